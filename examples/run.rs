@@ -1,0 +1,25 @@
+//! Run a whole problem from Rust and print its metrics:
+//! `cargo run --release --example run -- diffsim_env/problems/empty.yaml [seed]`.
+use std::sync::Arc;
+
+fn main() {
+    let mut args = std::env::args().skip(1);
+    let path = args
+        .next()
+        .unwrap_or_else(|| "diffsim_env/problems/empty.yaml".into());
+    let seed: u64 = args.next().and_then(|s| s.parse().ok()).unwrap_or(0);
+    let problem = match diffsim::Problem::from_path(&path) {
+        Ok(p) => Arc::new(p),
+        Err(e) => {
+            eprintln!("error: {path}: {e}");
+            std::process::exit(2);
+        }
+    };
+    let (log, m) = diffsim::simulate(problem, seed);
+    println!("problem {path}, seed {seed}, {} ticks", log.len());
+    println!("tracking_cost {:.6}", m.tracking_cost);
+    println!("rms_pos       {:.6} m", m.rms_pos);
+    println!("rms_heading   {:.6} rad", m.rms_heading);
+    println!("final_error   {:.6} m", m.final_error);
+    println!("collided      {}", m.collided);
+}

@@ -1,0 +1,619 @@
+//! The YAML problem schema: one definition, used by Rust, by Python (dicts go through the
+//! same serde types) and by everything written back out (tuned problems, run summaries).
+//!
+//! ```yaml
+//! sim_time: 5.0            # s, > 0
+//! time_step: 0.01          # s, > 0 and <= sim_time
+//! environment:
+//!   min: [-5, -5]          # lower-left corner of the bounds
+//!   max: [5, 5]            # upper-right corner
+//!   obstacles:             # optional, default []
+//!     - {center: [1.0, 1.0], size: [0.2, 0.4]}          # axis-aligned box ([x, y, z] / [sx, sy, sz] also accepted)
+//!     - {center: [0.5, -0.5], radius: 0.1}              # circle
+//! start: [0.0, 0.0, 0.0]   # x, y[, heading]
+//! goal:  [2.0, 1.0, 1.57]  # x, y[, heading]
+//! planner:
+//!   waypoints: [[0.5, 0.0, -1.57], [1.0, 0.5]]          # each x, y[, heading]
+//!   time: 4.0              # s, duration of the S-curve time scaling
+//! controller:
+//!   gains: [5.0, 5.0, 3.0, 0.4, 0.4, 0.2, 0.2]          # kx, ky, ktheta, kp_r, kp_l, ki_r, ki_l
+//! robot:
+//!   type: differential_drive   # optional
+//!   wheel_radius: 0.016        # m, > 0
+//!   base_diameter: 0.089       # m, > 0 (distance between the wheels)
+//!   max_wheel_speed: 40.0      # rad/s, > 0
+//!   time_constant: 0.05        # s, >= 0 (first-order motor lag; < 1e-3 means none)
+//!   slip_r: 0.4                # in [0, 1): eps ~ U[-slip, slip], wheel *= 1 - eps
+//!   slip_l: 0.5
+//! estimator:
+//!   type: kf                   # kf (extended Kalman filter) or dr (dead reckoning)
+//!   wheel_radius: 0.015        # the estimator's (and controller's) model of the robot
+//!   base_diameter: 0.09
+//!   noise_pos: 0.0001          # std of the position measurement, m
+//!   noise_angle: 0.07          # std of the heading measurement, rad
+//!   enc_angle_noise: 0.01      # std of each encoder's angle increment per tick, rad
+//!   proc_pos_std: 0.7          # EKF process noise std on x and y per tick
+//!   proc_theta_std: 0.7        # EKF process noise std on theta per tick
+//!   start: [0.0, 0.0, 0.0]     # optional, default: the problem's start
+//! ```
+//!
+//! Every struct rejects unknown keys, so a typo is an error that names the key.
+//! [`parse_yaml`] reports type errors with the dotted path of the field and the line;
+//! [`ProblemConfig::validate`] reports values out of range, e.g.
+//! `robot.time_constant: must be >= 0, got -0.1`.
+
+use serde::{Deserialize, Serialize};
+use std::fmt;
+
+/// Most waypoints a planner problem may have (the KKT system is dense).
+pub const MAX_WAYPOINTS: usize = 100;
+/// Most ticks (and reference samples) a problem may ask for.
+pub const MAX_TICKS: usize = 100_000_000;
+
+/// A problem that cannot be used, with the field it is about.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ConfigError {
+    /// Dotted path of the field, e.g. `robot.time_constant` or `planner.waypoints[1]`;
+    /// `(document)` when the whole document is wrong.
+    pub field: String,
+    /// What is wrong with it.
+    pub message: String,
+    /// 1-based line in the YAML source, where the parser knows it.
+    pub line: Option<usize>,
+}
+
+impl ConfigError {
+    /// An error about `field`.
+    pub fn new(field: impl Into<String>, message: impl Into<String>) -> Self {
+        Self {
+            field: field.into(),
+            message: message.into(),
+            line: None,
+        }
+    }
+}
+
+impl fmt::Display for ConfigError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}: {}", self.field, self.message)?;
+        if let Some(line) = self.line {
+            write!(f, " (line {line})")?;
+        }
+        Ok(())
+    }
+}
+
+impl std::error::Error for ConfigError {}
+
+/// `x, y` and an optional heading: 2 or 3 numbers in YAML.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(try_from = "Vec<f64>", into = "Vec<f64>")]
+pub struct Waypoint {
+    pub x: f64,
+    pub y: f64,
+    /// Heading in rad; `None` leaves it free.
+    pub heading: Option<f64>,
+}
+
+impl Waypoint {
+    /// A waypoint without a heading.
+    pub fn new(x: f64, y: f64) -> Self {
+        Self {
+            x,
+            y,
+            heading: None,
+        }
+    }
+    /// A waypoint with a heading.
+    pub fn with_heading(x: f64, y: f64, heading: f64) -> Self {
+        Self {
+            x,
+            y,
+            heading: Some(heading),
+        }
+    }
+}
+
+impl TryFrom<Vec<f64>> for Waypoint {
+    type Error = String;
+    fn try_from(v: Vec<f64>) -> Result<Self, String> {
+        match v[..] {
+            [x, y] => Ok(Self::new(x, y)),
+            [x, y, h] => Ok(Self::with_heading(x, y, h)),
+            _ => Err(format!(
+                "expected 2 or 3 numbers [x, y] or [x, y, heading], got {}",
+                v.len()
+            )),
+        }
+    }
+}
+
+impl From<Waypoint> for Vec<f64> {
+    fn from(w: Waypoint) -> Self {
+        match w.heading {
+            Some(h) => vec![w.x, w.y, h],
+            None => vec![w.x, w.y],
+        }
+    }
+}
+
+/// Exactly two numbers `[x, y]`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(try_from = "Vec<f64>", into = "Vec<f64>")]
+pub struct Vec2 {
+    pub x: f64,
+    pub y: f64,
+}
+
+impl TryFrom<Vec<f64>> for Vec2 {
+    type Error = String;
+    fn try_from(v: Vec<f64>) -> Result<Self, String> {
+        match v[..] {
+            [x, y] => Ok(Self { x, y }),
+            _ => Err(format!("expected 2 numbers [x, y], got {}", v.len())),
+        }
+    }
+}
+
+impl From<Vec2> for Vec<f64> {
+    fn from(v: Vec2) -> Self {
+        vec![v.x, v.y]
+    }
+}
+
+/// Two or three numbers; the third (height, for drawing) is optional.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(try_from = "Vec<f64>", into = "Vec<f64>")]
+pub struct Vec2or3 {
+    pub x: f64,
+    pub y: f64,
+    pub z: Option<f64>,
+}
+
+impl TryFrom<Vec<f64>> for Vec2or3 {
+    type Error = String;
+    fn try_from(v: Vec<f64>) -> Result<Self, String> {
+        match v[..] {
+            [x, y] => Ok(Self { x, y, z: None }),
+            [x, y, z] => Ok(Self { x, y, z: Some(z) }),
+            _ => Err(format!("expected 2 or 3 numbers, got {}", v.len())),
+        }
+    }
+}
+
+impl From<Vec2or3> for Vec<f64> {
+    fn from(v: Vec2or3) -> Self {
+        match v.z {
+            Some(z) => vec![v.x, v.y, z],
+            None => vec![v.x, v.y],
+        }
+    }
+}
+
+/// The seven controller gains, in the order of the YAML list.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(try_from = "Vec<f64>", into = "Vec<f64>")]
+pub struct Gains {
+    pub kx: f64,
+    pub ky: f64,
+    pub ktheta: f64,
+    pub kp_r: f64,
+    pub kp_l: f64,
+    pub ki_r: f64,
+    pub ki_l: f64,
+}
+
+/// Names of the gains in list order.
+pub const GAIN_NAMES: [&str; 7] = ["kx", "ky", "ktheta", "kp_r", "kp_l", "ki_r", "ki_l"];
+
+impl Gains {
+    /// Gains from `[kx, ky, ktheta, kp_r, kp_l, ki_r, ki_l]`.
+    pub fn from_array(g: [f64; 7]) -> Self {
+        Self {
+            kx: g[0],
+            ky: g[1],
+            ktheta: g[2],
+            kp_r: g[3],
+            kp_l: g[4],
+            ki_r: g[5],
+            ki_l: g[6],
+        }
+    }
+    /// `[kx, ky, ktheta, kp_r, kp_l, ki_r, ki_l]`.
+    pub fn to_array(self) -> [f64; 7] {
+        [
+            self.kx,
+            self.ky,
+            self.ktheta,
+            self.kp_r,
+            self.kp_l,
+            self.ki_r,
+            self.ki_l,
+        ]
+    }
+    /// Gains must be finite and >= 0; `field` names them in the error.
+    pub fn validate(&self, field: &str) -> Result<(), ConfigError> {
+        for (name, g) in GAIN_NAMES.iter().zip(self.to_array()) {
+            non_negative(&format!("{field}.{name}"), g)?;
+        }
+        Ok(())
+    }
+}
+
+impl TryFrom<Vec<f64>> for Gains {
+    type Error = String;
+    fn try_from(v: Vec<f64>) -> Result<Self, String> {
+        let arr: [f64; 7] = v.as_slice().try_into().map_err(|_| {
+            format!(
+                "expected 7 gains [kx, ky, ktheta, kp_r, kp_l, ki_r, ki_l], got {}",
+                v.len()
+            )
+        })?;
+        Ok(Self::from_array(arr))
+    }
+}
+
+impl From<Gains> for Vec<f64> {
+    fn from(g: Gains) -> Self {
+        g.to_array().to_vec()
+    }
+}
+
+/// An obstacle: an axis-aligned box (`center`, `size`) or a circle (`center`, `radius`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ObstacleConfig {
+    pub center: Vec2or3,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub size: Option<Vec2or3>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub radius: Option<f64>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EnvironmentConfig {
+    pub min: Vec2,
+    pub max: Vec2,
+    #[serde(default)]
+    pub obstacles: Vec<ObstacleConfig>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlannerConfig {
+    pub waypoints: Vec<Waypoint>,
+    pub time: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControllerConfig {
+    pub gains: Gains,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RobotType {
+    DifferentialDrive,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotConfig {
+    #[serde(rename = "type", default, skip_serializing_if = "Option::is_none")]
+    pub kind: Option<RobotType>,
+    pub wheel_radius: f64,
+    pub base_diameter: f64,
+    pub max_wheel_speed: f64,
+    pub time_constant: f64,
+    pub slip_r: f64,
+    pub slip_l: f64,
+}
+
+/// Which estimator feeds the controller.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum EstimatorKind {
+    /// Dead reckoning from the encoders; the controller sees it plus measurement noise.
+    Dr,
+    /// Extended Kalman filter: encoder prediction, pose measurement update.
+    Kf,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EstimatorConfig {
+    #[serde(rename = "type")]
+    pub kind: EstimatorKind,
+    pub wheel_radius: f64,
+    pub base_diameter: f64,
+    pub noise_pos: f64,
+    pub noise_angle: f64,
+    pub enc_angle_noise: f64,
+    pub proc_pos_std: f64,
+    pub proc_theta_std: f64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub start: Option<Waypoint>,
+}
+
+/// A whole problem file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ProblemConfig {
+    pub sim_time: f64,
+    pub time_step: f64,
+    pub environment: EnvironmentConfig,
+    pub start: Waypoint,
+    pub goal: Waypoint,
+    pub planner: PlannerConfig,
+    pub controller: ControllerConfig,
+    pub robot: RobotConfig,
+    pub estimator: EstimatorConfig,
+}
+
+/// `field` must be a finite number.
+pub(crate) fn finite(field: &str, v: f64) -> Result<(), ConfigError> {
+    if v.is_finite() {
+        Ok(())
+    } else {
+        Err(ConfigError::new(
+            field,
+            format!("must be a finite number, got {v}"),
+        ))
+    }
+}
+
+/// `field` must be finite and > 0.
+pub(crate) fn positive(field: &str, v: f64) -> Result<(), ConfigError> {
+    finite(field, v)?;
+    if v > 0.0 {
+        Ok(())
+    } else {
+        Err(ConfigError::new(field, format!("must be > 0, got {v}")))
+    }
+}
+
+/// `field` must be finite and >= 0.
+pub(crate) fn non_negative(field: &str, v: f64) -> Result<(), ConfigError> {
+    finite(field, v)?;
+    if v >= 0.0 {
+        Ok(())
+    } else {
+        Err(ConfigError::new(field, format!("must be >= 0, got {v}")))
+    }
+}
+
+fn waypoint(field: &str, w: &Waypoint) -> Result<(), ConfigError> {
+    finite(&format!("{field}[0]"), w.x)?;
+    finite(&format!("{field}[1]"), w.y)?;
+    if let Some(h) = w.heading {
+        finite(&format!("{field}[2]"), h)?;
+    }
+    Ok(())
+}
+
+impl ProblemConfig {
+    /// Number of ticks: `round(sim_time / time_step) + 1`, the first at t = 0.
+    pub fn n_ticks(&self) -> usize {
+        (self.sim_time / self.time_step).round() as usize + 1
+    }
+
+    /// The pose the estimator starts from: `estimator.start`, or the problem's start.
+    pub fn estimator_start(&self) -> Waypoint {
+        self.estimator.start.unwrap_or(self.start)
+    }
+
+    /// Check every value; the error names the first field that is wrong.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        positive("sim_time", self.sim_time)?;
+        positive("time_step", self.time_step)?;
+        if self.time_step > self.sim_time {
+            return Err(ConfigError::new(
+                "time_step",
+                format!(
+                    "must be <= sim_time ({}), got {}",
+                    self.sim_time, self.time_step
+                ),
+            ));
+        }
+        if self.sim_time / self.time_step > MAX_TICKS as f64 {
+            return Err(ConfigError::new(
+                "time_step",
+                format!("sim_time / time_step must be at most {MAX_TICKS} ticks"),
+            ));
+        }
+
+        let env = &self.environment;
+        for (axis, lo, hi) in [("x", env.min.x, env.max.x), ("y", env.min.y, env.max.y)] {
+            finite(&format!("environment.min ({axis})"), lo)?;
+            finite(&format!("environment.max ({axis})"), hi)?;
+            if lo >= hi {
+                return Err(ConfigError::new(
+                    "environment.max",
+                    format!("{axis} must be > environment.min ({lo}), got {hi}"),
+                ));
+            }
+        }
+        for (i, o) in env.obstacles.iter().enumerate() {
+            let field = format!("environment.obstacles[{i}]");
+            finite(&format!("{field}.center"), o.center.x)?;
+            finite(&format!("{field}.center"), o.center.y)?;
+            if let Some(z) = o.center.z {
+                finite(&format!("{field}.center"), z)?;
+            }
+            match (o.size, o.radius) {
+                (Some(s), None) => {
+                    positive(&format!("{field}.size"), s.x)?;
+                    positive(&format!("{field}.size"), s.y)?;
+                    if let Some(z) = s.z {
+                        positive(&format!("{field}.size"), z)?;
+                    }
+                }
+                (None, Some(r)) => positive(&format!("{field}.radius"), r)?,
+                _ => {
+                    return Err(ConfigError::new(
+                        field,
+                        "needs exactly one of `size` (a box) or `radius` (a circle)",
+                    ))
+                }
+            }
+        }
+
+        waypoint("start", &self.start)?;
+        waypoint("goal", &self.goal)?;
+        if self.planner.waypoints.len() > MAX_WAYPOINTS {
+            return Err(ConfigError::new(
+                "planner.waypoints",
+                format!(
+                    "at most {MAX_WAYPOINTS} waypoints, got {}",
+                    self.planner.waypoints.len()
+                ),
+            ));
+        }
+        for (i, w) in self.planner.waypoints.iter().enumerate() {
+            waypoint(&format!("planner.waypoints[{i}]"), w)?;
+        }
+        positive("planner.time", self.planner.time)?;
+        if self.planner.time < self.time_step {
+            return Err(ConfigError::new(
+                "planner.time",
+                format!(
+                    "must be >= time_step ({}), got {}",
+                    self.time_step, self.planner.time
+                ),
+            ));
+        }
+        if self.planner.time / self.time_step > MAX_TICKS as f64 {
+            return Err(ConfigError::new(
+                "planner.time",
+                format!("planner.time / time_step must be at most {MAX_TICKS} samples"),
+            ));
+        }
+
+        self.controller.gains.validate("controller.gains")?;
+
+        let r = &self.robot;
+        positive("robot.wheel_radius", r.wheel_radius)?;
+        positive("robot.base_diameter", r.base_diameter)?;
+        positive("robot.max_wheel_speed", r.max_wheel_speed)?;
+        non_negative("robot.time_constant", r.time_constant)?;
+        for (field, s) in [("robot.slip_r", r.slip_r), ("robot.slip_l", r.slip_l)] {
+            non_negative(field, s)?;
+            if s >= 1.0 {
+                return Err(ConfigError::new(
+                    field,
+                    format!("must be in [0, 1), got {s}"),
+                ));
+            }
+        }
+
+        let e = &self.estimator;
+        positive("estimator.wheel_radius", e.wheel_radius)?;
+        positive("estimator.base_diameter", e.base_diameter)?;
+        non_negative("estimator.noise_pos", e.noise_pos)?;
+        non_negative("estimator.noise_angle", e.noise_angle)?;
+        non_negative("estimator.enc_angle_noise", e.enc_angle_noise)?;
+        non_negative("estimator.proc_pos_std", e.proc_pos_std)?;
+        non_negative("estimator.proc_theta_std", e.proc_theta_std)?;
+        if let Some(s) = &e.start {
+            waypoint("estimator.start", s)?;
+        }
+        Ok(())
+    }
+
+    /// The problem as YAML (what [`parse_yaml`] reads back).
+    pub fn to_yaml(&self) -> String {
+        // Serializing plain structs of numbers cannot fail.
+        serde_norway::to_string(self).unwrap_or_default()
+    }
+}
+
+/// Turn a serde error at `path` into a [`ConfigError`] that names the field.
+pub(crate) fn from_serde_error(path: &str, message: &str, line: Option<usize>) -> ConfigError {
+    // The YAML parser writes its own " at line L column C" and may prefix its own path.
+    let stripped = strip_positions(message);
+    let mut msg = stripped.as_str();
+    if let Some((head, rest)) = msg.split_once(": ") {
+        if !head.contains(' ') && !head.contains('`') {
+            msg = rest;
+        }
+    }
+    // serde_path_to_error writes `?` for a segment it could not name.
+    let mut field = if path.is_empty() || path == "." || path.contains('?') {
+        String::new()
+    } else {
+        path.to_string()
+    };
+    let mut text = msg.to_string();
+    let quoted = |s: &str| s.split('`').nth(1).map(str::to_string);
+    if let Some(name) = msg.strip_prefix("missing field ").and_then(quoted) {
+        field = join(&field, &name);
+        text = "missing field".into();
+    } else if let Some(rest) = msg.strip_prefix("unknown field ") {
+        if let Some(name) = quoted(rest) {
+            // The tracked path already ends at the unknown key.
+            if !(field == name || field.ends_with(&format!(".{name}"))) {
+                field = join(&field, &name);
+            }
+            let expected = rest.split_once(", ").map(|(_, e)| e).unwrap_or("");
+            text = if expected.is_empty() {
+                "unknown key".into()
+            } else {
+                format!("unknown key ({expected})")
+            };
+        }
+    } else if msg.starts_with("EOF while parsing") {
+        text = "the problem is empty".into();
+    } else if field.is_empty() && !msg.starts_with("invalid type") {
+        text = format!("not a valid YAML problem: {msg}");
+    }
+    if field.is_empty() {
+        field = "(document)".into();
+    }
+    ConfigError {
+        field,
+        message: text,
+        line,
+    }
+}
+
+/// `message` without the parser's " at line L column C" marks (the line is reported apart).
+fn strip_positions(message: &str) -> String {
+    let mut out = String::with_capacity(message.len());
+    let mut rest = message;
+    while let Some(i) = rest.find(" at line ") {
+        out.push_str(&rest[..i]);
+        let tail = &rest[i + " at line ".len()..];
+        let tail = tail.trim_start_matches(|c: char| c.is_ascii_digit());
+        let tail = tail.strip_prefix(" column ").unwrap_or(tail);
+        rest = tail.trim_start_matches(|c: char| c.is_ascii_digit());
+    }
+    out.push_str(rest);
+    out
+}
+
+fn join(parent: &str, name: &str) -> String {
+    if parent.is_empty() {
+        name.to_string()
+    } else {
+        format!("{parent}.{name}")
+    }
+}
+
+/// Parse a problem from YAML text (JSON is YAML too); types and keys are checked here,
+/// values by [`ProblemConfig::validate`].
+pub fn parse_yaml(text: &str) -> Result<ProblemConfig, ConfigError> {
+    let blank = text.lines().all(|l| {
+        let t = l.trim();
+        t.is_empty() || t.starts_with('#') || t == "---"
+    });
+    if blank {
+        return Err(ConfigError::new("(document)", "the problem is empty"));
+    }
+    let de = serde_norway::Deserializer::from_str(text);
+    serde_path_to_error::deserialize(de).map_err(|e| {
+        let line = e.inner().location().map(|l| l.line());
+        from_serde_error(&e.path().to_string(), &e.inner().to_string(), line)
+    })
+}

@@ -1,0 +1,230 @@
+//! Geometric pose controller with wheel-speed PI loops.
+//!
+//! From the estimate `(x, y, th)` and the reference `(x_d, y_d, th_d, v_d, omega_d)`, the
+//! tracking error in the robot frame is
+//! `e_x = cos th (x_d - x) + sin th (y_d - y)`, `e_y = -sin th (x_d - x) + cos th (y_d - y)`,
+//! `e_th = wrap(th_d - th)`, and the body command is
+//!
+//! `v = v_d cos e_th + kx e_x`,
+//! `omega = omega_d + ky v_d e_y + ktheta e_th + ktheta v_d sin e_th`.
+//!
+//! With the estimator's model (wheel radius `r`, base diameter `L`) the desired wheel speeds
+//! are `u_r* = (v + omega L/2) / r`, `u_l* = (v - omega L/2) / r`. Each wheel then has a PI
+//! loop on the encoder speed `u_hat`: `e = u* - u_hat`, `I += e dt` (before it is used, no
+//! anti-windup), `u = u* + kp e + ki I`, clipped to `+-max_wheel_speed`.
+
+use crate::config::{Gains, ProblemConfig};
+use crate::math::{wrap_angle, Pose, Wheels};
+use crate::planner::RefSample;
+
+/// The controller's fixed parameters.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Controller {
+    /// `1 / r` with the estimator's wheel radius (the controller's model of the robot).
+    inv_wheel_radius: f64,
+    base_diameter: f64,
+    max_wheel_speed: f64,
+    dt: f64,
+}
+
+/// The PI integrators.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct PiState {
+    pub ir: f64,
+    pub il: f64,
+}
+
+/// Tracking error of `pose` against `reference`, in the frame of `pose`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrackingError {
+    pub ex: f64,
+    pub ey: f64,
+    pub etheta: f64,
+    /// `sin e_th`, `cos e_th`.
+    pub sin_e: f64,
+    pub cos_e: f64,
+}
+
+impl TrackingError {
+    #[inline]
+    pub fn new(pose: &Pose, reference: &RefSample) -> Self {
+        Self::with_sin_cos(pose, pose.theta.sin_cos(), reference)
+    }
+
+    /// As [`TrackingError::new`] with `(sin th, cos th)` of the pose already known; the sine
+    /// and cosine of `e_th` come from the angle-difference identities (no further trig).
+    #[inline]
+    pub fn with_sin_cos(pose: &Pose, (s, c): (f64, f64), reference: &RefSample) -> Self {
+        let dx = reference.x - pose.x;
+        let dy = reference.y - pose.y;
+        let (sr, cr) = (reference.sin_theta, reference.cos_theta);
+        Self {
+            ex: c * dx + s * dy,
+            ey: -s * dx + c * dy,
+            etheta: wrap_angle(reference.theta - pose.theta),
+            sin_e: sr * c - cr * s,
+            cos_e: cr * c + sr * s,
+        }
+    }
+}
+
+impl Controller {
+    /// A controller with the model `wheel_radius`, `base_diameter`.
+    pub fn new(wheel_radius: f64, base_diameter: f64, max_wheel_speed: f64, dt: f64) -> Self {
+        Self {
+            inv_wheel_radius: 1.0 / wheel_radius,
+            base_diameter,
+            max_wheel_speed,
+            dt,
+        }
+    }
+
+    pub fn from_config(cfg: &ProblemConfig) -> Self {
+        Self::new(
+            cfg.estimator.wheel_radius,
+            cfg.estimator.base_diameter,
+            cfg.robot.max_wheel_speed,
+            cfg.time_step,
+        )
+    }
+
+    /// The wheel-speed limit commands are clipped to.
+    pub fn max_wheel_speed(&self) -> f64 {
+        self.max_wheel_speed
+    }
+
+    /// The body command `(v, omega)` of the pose law.
+    #[inline]
+    pub fn body_command(gains: &Gains, err: &TrackingError, reference: &RefSample) -> (f64, f64) {
+        let v = reference.v * err.cos_e + gains.kx * err.ex;
+        let omega = reference.omega
+            + gains.ky * reference.v * err.ey
+            + gains.ktheta * err.etheta
+            + gains.ktheta * reference.v * err.sin_e;
+        (v, omega)
+    }
+
+    /// Wheel commands for this tick from the estimate (with its `(sin, cos)` of the heading);
+    /// advances the integrators.
+    #[inline]
+    pub fn command(
+        &self,
+        gains: &Gains,
+        pi: &mut PiState,
+        estimate: &Pose,
+        est_sin_cos: (f64, f64),
+        reference: &RefSample,
+        u_hat: Wheels,
+    ) -> Wheels {
+        let err = TrackingError::with_sin_cos(estimate, est_sin_cos, reference);
+        let (v, omega) = Self::body_command(gains, &err, reference);
+        let half = 0.5 * omega * self.base_diameter;
+        let ur_d = (v + half) * self.inv_wheel_radius;
+        let ul_d = (v - half) * self.inv_wheel_radius;
+        let er = ur_d - u_hat.r;
+        let el = ul_d - u_hat.l;
+        pi.ir += er * self.dt;
+        pi.il += el * self.dt;
+        Wheels::new(
+            ur_d + gains.kp_r * er + gains.ki_r * pi.ir,
+            ul_d + gains.kp_l * el + gains.ki_l * pi.il,
+        )
+        .clip(self.max_wheel_speed)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn ctrl() -> Controller {
+        Controller::new(0.015, 0.09, 150.0, 0.01)
+    }
+    const G: Gains = Gains {
+        kx: 5.0,
+        ky: 4.0,
+        ktheta: 3.0,
+        kp_r: 0.4,
+        kp_l: 0.5,
+        ki_r: 0.2,
+        ki_l: 0.3,
+    };
+
+    /// A reference sample with its cached sine and cosine.
+    fn rs(mut r: RefSample) -> RefSample {
+        (r.sin_theta, r.cos_theta) = r.theta.sin_cos();
+        r
+    }
+
+    #[test]
+    fn on_the_reference_it_feeds_forward() {
+        let r = rs(RefSample {
+            x: 1.0,
+            y: 2.0,
+            theta: 0.3,
+            v: 0.5,
+            omega: 0.2,
+            ..Default::default()
+        });
+        let pose = Pose::new(1.0, 2.0, 0.3);
+        let c = ctrl();
+        // Encoders already at the feed-forward speeds: the PI loops add nothing.
+        let ur = (0.5 + 0.2 * 0.045) / 0.015;
+        let ul = (0.5 - 0.2 * 0.045) / 0.015;
+        let mut pi = PiState::default();
+        let u = c.command(
+            &G,
+            &mut pi,
+            &pose,
+            pose.theta.sin_cos(),
+            &r,
+            Wheels::new(ur, ul),
+        );
+        assert!((u.r - ur).abs() < 1e-12 && (u.l - ul).abs() < 1e-12);
+        assert_eq!(pi, PiState::default());
+    }
+
+    #[test]
+    fn error_in_robot_frame_and_pi_loop() {
+        // Robot facing +y, reference 1 m ahead of it: e_x = 1, e_y = 0.
+        let r = rs(RefSample {
+            x: 0.0,
+            y: 1.0,
+            theta: std::f64::consts::FRAC_PI_2,
+            ..Default::default()
+        });
+        let pose = Pose::new(0.0, 0.0, std::f64::consts::FRAC_PI_2);
+        let e = TrackingError::new(&pose, &r);
+        assert!((e.ex - 1.0).abs() < 1e-12 && e.ey.abs() < 1e-12 && e.etheta == 0.0);
+        let (v, w) = Controller::body_command(&G, &e, &r);
+        assert_eq!((v, w), (5.0, 0.0));
+        let c = ctrl();
+        let mut pi = PiState::default();
+        let u = c.command(&G, &mut pi, &pose, pose.theta.sin_cos(), &r, Wheels::ZERO);
+        let ud = 5.0 / 0.015;
+        assert!((pi.ir - ud * 0.01).abs() < 1e-12);
+        // ud + kp ud + ki ud dt = 390 > 150: clipped.
+        assert_eq!(u, Wheels::new(150.0, 150.0));
+        // A reference to the left turns left (omega > 0) through k_y v_d e_y.
+        let r2 = rs(RefSample {
+            x: 0.0,
+            y: 0.1,
+            v: 1.0,
+            ..Default::default()
+        });
+        let e2 = TrackingError::new(&Pose::default(), &r2);
+        let (_, w2) = Controller::body_command(&G, &e2, &r2);
+        assert!((w2 - 4.0 * 0.1).abs() < 1e-12);
+    }
+
+    #[test]
+    fn heading_error_is_wrapped() {
+        let r = rs(RefSample {
+            theta: 3.0,
+            ..Default::default()
+        });
+        let pose = Pose::new(0.0, 0.0, -3.0);
+        let e = TrackingError::new(&pose, &r);
+        assert!((e.etheta - (6.0 - std::f64::consts::TAU)).abs() < 1e-12);
+    }
+}

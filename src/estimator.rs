@@ -1,0 +1,400 @@
+//! Pose estimation from the wheel encoders: dead reckoning or an extended Kalman filter.
+//!
+//! **Encoders.** The estimator reads the motor outputs `u` of the previous tick (before slip)
+//! as angle increments `dphi = u dt + N(0, enc_angle_noise^2)`, so `u_hat = dphi / dt`.
+//!
+//! **Prediction** (both kinds) with the estimator's own `r`, `L` and the heading before the
+//! update: `v = r (u_hat,r + u_hat,l)/2`, `omega = r (u_hat,r - u_hat,l)/L`,
+//! `x += v cos th dt`, `y += v sin th dt`, `th += omega dt`.
+//!
+//! **EKF.** `F = [[1, 0, -v sin th dt], [0, 1, v cos th dt], [0, 0, 1]]`,
+//! `P <- F P F^T + Q`, `Q = diag(proc_pos_std^2, proc_pos_std^2, proc_theta_std^2)`.
+//! The measurement is the true pose plus `N(0, R)`, `R = diag(noise_pos^2, noise_pos^2,
+//! noise_angle^2)`, with `H = I`: residual `y = z - x` (angle wrapped), `S = P + R`,
+//! `K = P S^-1`, `x += K y` (heading wrapped), `P <- (I - K) P`. When `S` is singular
+//! (`det S <= `[`SINGULAR_DET`], which happens when `Q = R = 0` collapses `P` after the first
+//! update), `1e-6 I` is added to `S` first, so the gain is about 0 and the estimate never NaN.
+//! Initial `P = diag(0.05^2, 0.05^2, (5 deg)^2)`.
+//!
+//! **Dead reckoning.** The prediction alone; the controller receives it plus the measurement
+//! noise.
+
+use nalgebra::Matrix3;
+use rand::{Rng, RngExt};
+use rand_distr::StandardNormal;
+
+use crate::config::{EstimatorKind, ProblemConfig};
+use crate::math::{wrap_angle, Pose, Wheels};
+
+/// `det S` at or below which `S` is treated as singular. A covariance collapsed by a perfect
+/// measurement leaves only round-off (det ~ 1e-55); any physically meaningful measurement
+/// noise (std >= 1e-8 m) keeps det S far above this.
+pub const SINGULAR_DET: f64 = 1e-40;
+/// Regularisation added to a singular `S`.
+pub const SINGULAR_REG: f64 = 1e-6;
+
+/// A symmetric 3x3 matrix, upper triangle `[a00, a01, a02, a11, a12, a22]`: the EKF's
+/// covariances, kept exactly symmetric and multiplied without the zeros of `F` and `H = I`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sym3(pub [f64; 6]);
+
+impl Sym3 {
+    pub const fn diagonal(d: [f64; 3]) -> Self {
+        Self([d[0], 0.0, 0.0, d[1], 0.0, d[2]])
+    }
+
+    /// The full matrix.
+    pub fn to_matrix(self) -> Matrix3<f64> {
+        let [a, b, c, d, e, f] = self.0;
+        Matrix3::new(a, b, c, b, d, e, c, e, f)
+    }
+
+    /// `F P F^T` for `F = [[1, 0, f02], [0, 1, f12], [0, 0, 1]]`.
+    #[inline]
+    fn propagate(self, f02: f64, f12: f64) -> Self {
+        let [p00, p01, p02, p11, p12, p22] = self.0;
+        let m02 = p02 + f02 * p22;
+        let m12 = p12 + f12 * p22;
+        Self([
+            p00 + f02 * p02 + f02 * m02,
+            p01 + f02 * p12 + f12 * m02,
+            m02,
+            p11 + f12 * p12 + f12 * m12,
+            m12,
+            p22,
+        ])
+    }
+
+    #[inline]
+    fn add_diagonal(self, d: [f64; 3]) -> Self {
+        let mut a = self.0;
+        a[0] += d[0];
+        a[3] += d[1];
+        a[5] += d[2];
+        Self(a)
+    }
+
+    /// Cofactors (the adjugate, also symmetric) and the determinant.
+    #[inline]
+    fn adjugate(self) -> (Self, f64) {
+        let [s00, s01, s02, s11, s12, s22] = self.0;
+        let c00 = s11 * s22 - s12 * s12;
+        let c01 = s02 * s12 - s01 * s22;
+        let c02 = s01 * s12 - s02 * s11;
+        let c11 = s00 * s22 - s02 * s02;
+        let c12 = s01 * s02 - s00 * s12;
+        let c22 = s00 * s11 - s01 * s01;
+        let det = s00 * c00 + s01 * c01 + s02 * c02;
+        (Self([c00, c01, c02, c11, c12, c22]), det)
+    }
+
+    #[inline]
+    fn row(&self, i: usize) -> [f64; 3] {
+        let [a, b, c, d, e, f] = self.0;
+        match i {
+            0 => [a, b, c],
+            1 => [b, d, e],
+            _ => [c, e, f],
+        }
+    }
+}
+
+/// The estimator's fixed parameters.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Estimator {
+    kind: EstimatorKind,
+    wheel_radius: f64,
+    /// `r / L` of the estimator's model.
+    r_over_l: f64,
+    dt: f64,
+    /// Encoder speed noise std, `enc_angle_noise / dt`.
+    enc_speed_std: f64,
+    noise_pos: f64,
+    noise_angle: f64,
+    /// Diagonal of Q.
+    q: [f64; 3],
+    /// Diagonal of R.
+    r: [f64; 3],
+}
+
+/// The estimator's state.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EstimatorState {
+    /// The internal estimate after the last update.
+    pub pose: Pose,
+    /// `(sin, cos)` of `pose.theta`.
+    pub sin_cos: (f64, f64),
+    /// Covariance (EKF only; NaN for dead reckoning).
+    pub p: Sym3,
+}
+
+/// What one estimator update produced.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EstimatorOutput {
+    /// The pose the controller uses this tick.
+    pub estimate: Pose,
+    /// `(sin, cos)` of its heading.
+    pub estimate_sin_cos: (f64, f64),
+    /// Encoder wheel speeds.
+    pub u_hat: Wheels,
+    /// The pose measurement (dead reckoning: the noisy estimate itself).
+    pub meas: Pose,
+    /// `det S` before regularisation (NaN for dead reckoning).
+    pub det_s: f64,
+}
+
+/// Initial covariance `diag(0.05^2, 0.05^2, (5 deg)^2)`.
+pub fn initial_covariance() -> Sym3 {
+    let a = 5f64.to_radians();
+    Sym3::diagonal([0.05 * 0.05, 0.05 * 0.05, a * a])
+}
+
+impl Estimator {
+    pub fn from_config(cfg: &ProblemConfig) -> Self {
+        let e = &cfg.estimator;
+        let dt = cfg.time_step;
+        Self {
+            kind: e.kind,
+            wheel_radius: e.wheel_radius,
+            r_over_l: e.wheel_radius / e.base_diameter,
+            dt,
+            enc_speed_std: e.enc_angle_noise / dt,
+            noise_pos: e.noise_pos,
+            noise_angle: e.noise_angle,
+            q: [
+                e.proc_pos_std * e.proc_pos_std,
+                e.proc_pos_std * e.proc_pos_std,
+                e.proc_theta_std * e.proc_theta_std,
+            ],
+            r: [
+                e.noise_pos * e.noise_pos,
+                e.noise_pos * e.noise_pos,
+                e.noise_angle * e.noise_angle,
+            ],
+        }
+    }
+
+    pub fn kind(&self) -> EstimatorKind {
+        self.kind
+    }
+
+    /// The state at the start of an episode.
+    pub fn initial_state(&self, start: Pose) -> EstimatorState {
+        EstimatorState {
+            pose: start,
+            sin_cos: start.theta.sin_cos(),
+            p: match self.kind {
+                EstimatorKind::Kf => initial_covariance(),
+                EstimatorKind::Dr => Sym3([f64::NAN; 6]),
+            },
+        }
+    }
+
+    /// One update from the motor outputs `u_in` of the previous tick and the true pose.
+    /// Draws five normals (two encoders, three measurement components), always.
+    #[inline]
+    pub fn update<R: Rng + ?Sized>(
+        &self,
+        st: &mut EstimatorState,
+        u_in: Wheels,
+        truth: &Pose,
+        rng: &mut R,
+    ) -> EstimatorOutput {
+        let dt = self.dt;
+        let n_r: f64 = rng.sample(StandardNormal);
+        let n_l: f64 = rng.sample(StandardNormal);
+        // (u dt + N(0, enc^2)) / dt
+        let u_hat = Wheels::new(
+            u_in.r + self.enc_speed_std * n_r,
+            u_in.l + self.enc_speed_std * n_l,
+        );
+        let v = self.wheel_radius * (u_hat.r + u_hat.l) * 0.5;
+        let omega = self.r_over_l * (u_hat.r - u_hat.l);
+        let (sin, cos) = st.sin_cos;
+        let prior = Pose::new(
+            st.pose.x + v * cos * dt,
+            st.pose.y + v * sin * dt,
+            st.pose.theta + omega * dt,
+        );
+        let m: [f64; 3] = [
+            rng.sample(StandardNormal),
+            rng.sample(StandardNormal),
+            rng.sample(StandardNormal),
+        ];
+        match self.kind {
+            EstimatorKind::Dr => {
+                st.pose = Pose::new(prior.x, prior.y, wrap_angle(prior.theta));
+                st.sin_cos = st.pose.theta.sin_cos();
+                let noisy = Pose::new(
+                    st.pose.x + self.noise_pos * m[0],
+                    st.pose.y + self.noise_pos * m[1],
+                    wrap_angle(st.pose.theta + self.noise_angle * m[2]),
+                );
+                EstimatorOutput {
+                    estimate: noisy,
+                    estimate_sin_cos: noisy.theta.sin_cos(),
+                    u_hat,
+                    meas: noisy,
+                    det_s: f64::NAN,
+                }
+            }
+            EstimatorKind::Kf => {
+                let p =
+                    st.p.propagate(-v * sin * dt, v * cos * dt)
+                        .add_diagonal(self.q);
+                let z = Pose::new(
+                    truth.x + self.noise_pos * m[0],
+                    truth.y + self.noise_pos * m[1],
+                    wrap_angle(truth.theta + self.noise_angle * m[2]),
+                );
+                let mut s = p.add_diagonal(self.r);
+                let (mut adj, mut det_s_reg) = s.adjugate();
+                let det_s = det_s_reg;
+                if !(det_s.abs() > SINGULAR_DET && det_s.is_finite()) {
+                    s = s.add_diagonal([SINGULAR_REG; 3]);
+                    (adj, det_s_reg) = s.adjugate();
+                }
+                // K = P S^-1 = P adj(S) / det(S).
+                let inv_det = 1.0 / det_s_reg;
+                let mut k = [[0.0; 3]; 3];
+                for (i, ki) in k.iter_mut().enumerate() {
+                    let pi = p.row(i);
+                    for (j, kij) in ki.iter_mut().enumerate() {
+                        let aj = adj.row(j);
+                        *kij = (pi[0] * aj[0] + pi[1] * aj[1] + pi[2] * aj[2]) * inv_det;
+                    }
+                }
+                let y = [
+                    z.x - prior.x,
+                    z.y - prior.y,
+                    wrap_angle(z.theta - prior.theta),
+                ];
+                let dx = k.map(|ki| ki[0] * y[0] + ki[1] * y[1] + ki[2] * y[2]);
+                st.pose = Pose::new(
+                    prior.x + dx[0],
+                    prior.y + dx[1],
+                    wrap_angle(prior.theta + dx[2]),
+                );
+                st.sin_cos = st.pose.theta.sin_cos();
+                // P <- (I - K) P = P - K P (symmetric: only the upper triangle).
+                let kp = |i: usize, j: usize| {
+                    let pj = p.row(j);
+                    k[i][0] * pj[0] + k[i][1] * pj[1] + k[i][2] * pj[2]
+                };
+                let [p00, p01, p02, p11, p12, p22] = p.0;
+                st.p = Sym3([
+                    p00 - kp(0, 0),
+                    p01 - kp(0, 1),
+                    p02 - kp(0, 2),
+                    p11 - kp(1, 1),
+                    p12 - kp(1, 2),
+                    p22 - kp(2, 2),
+                ]);
+                if !st.p.0.iter().all(|v| v.is_finite()) || !dx.iter().all(|v| v.is_finite()) {
+                    // Cannot happen for finite inputs; never let NaN reach the controller.
+                    *st = self.initial_state(prior);
+                }
+                EstimatorOutput {
+                    estimate: st.pose,
+                    estimate_sin_cos: st.sin_cos,
+                    u_hat,
+                    meas: z,
+                    det_s,
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::robot::{Robot, RobotState};
+    use rand::SeedableRng;
+    use rand_xoshiro::Xoshiro256PlusPlus;
+
+    fn est(kind: EstimatorKind, noise: f64) -> Estimator {
+        Estimator {
+            kind,
+            wheel_radius: 0.02,
+            r_over_l: 0.2,
+            dt: 0.01,
+            enc_speed_std: 0.0,
+            noise_pos: noise,
+            noise_angle: noise,
+            q: [1e-4, 1e-4, 1e-4],
+            r: [noise * noise; 3],
+        }
+    }
+
+    fn robot(r: f64) -> Robot {
+        Robot::new(r, 0.1, 50.0, 0.0, (0.0, 0.0), 0.01)
+    }
+
+    /// Drive the robot on an arc and feed the estimator; returns the worst estimate error.
+    fn track(e: &Estimator, rb: &Robot, seed: u64) -> f64 {
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
+        let mut s = RobotState::default();
+        let mut st = e.initial_state(Pose::default());
+        let mut worst: f64 = 0.0;
+        for k in 0..500 {
+            let out = e.update(&mut st, s.wheels, &s.pose, &mut rng);
+            for v in [out.estimate.x, out.estimate.y, out.estimate.theta] {
+                assert!(v.is_finite());
+            }
+            worst = worst.max((out.estimate.x - s.pose.x).hypot(out.estimate.y - s.pose.y));
+            worst = worst.max(wrap_angle(out.estimate.theta - s.pose.theta).abs());
+            let cmd = Wheels::new(30.0, 20.0 + (k as f64 * 0.01).sin());
+            rb.step(&mut s, cmd, &mut rng);
+        }
+        worst
+    }
+
+    #[test]
+    fn perfect_model_without_noise_tracks_truth() {
+        for kind in [EstimatorKind::Kf, EstimatorKind::Dr] {
+            let worst = track(&est(kind, 0.0), &robot(0.02), 1);
+            assert!(worst < 1e-12, "{kind:?}: {worst}");
+        }
+    }
+
+    #[test]
+    fn singular_s_gives_zero_gain_not_nan() {
+        // Q = R = 0: after the first update P collapses and S is singular from then on.
+        let mut e = est(EstimatorKind::Kf, 0.0);
+        e.q = [0.0; 3];
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(1);
+        let mut st = e.initial_state(Pose::default());
+        let first = e.update(&mut st, Wheels::ZERO, &Pose::new(0.1, 0.0, 0.0), &mut rng);
+        assert!(first.det_s > 0.0);
+        assert!((first.estimate.x - 0.1).abs() < 1e-12); // K = I on the first update
+        let out = e.update(&mut st, Wheels::ZERO, &Pose::new(0.5, 0.5, 1.0), &mut rng);
+        assert!(out.det_s.abs() <= SINGULAR_DET);
+        // Gain ~ 0: the estimate stays at the prediction and ignores the measurement.
+        assert!((out.estimate.x - 0.1).abs() < 1e-9, "{:?}", out.estimate);
+        assert!(st.p.0.iter().all(|v| v.is_finite()));
+    }
+
+    #[test]
+    fn symmetric_algebra_matches_nalgebra() {
+        let p = Sym3([0.3, 0.01, -0.02, 0.2, 0.05, 0.4]);
+        let f = Matrix3::new(1.0, 0.0, 0.7, 0.0, 1.0, -0.3, 0.0, 0.0, 1.0);
+        let full = f * p.to_matrix() * f.transpose();
+        assert!((p.propagate(0.7, -0.3).to_matrix() - full).amax() < 1e-15);
+        let (adj, det) = p.adjugate();
+        let inv = p.to_matrix().try_inverse().unwrap();
+        assert!((det - p.to_matrix().determinant()).abs() < 1e-15);
+        assert!((adj.to_matrix() / det - inv).amax() < 1e-12);
+    }
+
+    #[test]
+    fn ekf_beats_dead_reckoning_with_model_error() {
+        // Estimator believes r = 0.02, the robot has 0.021: dead reckoning drifts, the EKF
+        // corrects with (noisy) pose measurements.
+        let rb = robot(0.021);
+        let dr = track(&est(EstimatorKind::Dr, 0.0), &rb, 2);
+        let kf = track(&est(EstimatorKind::Kf, 0.01), &rb, 2);
+        assert!(dr > 0.05, "{dr}");
+        assert!(kf < 0.05, "{kf}");
+    }
+}

@@ -1,0 +1,152 @@
+//! Tracking metrics, in one place for the simulator, the environments, the batch engine and
+//! the tuner.
+//!
+//! Per tick `k`, with `p_k` the true pose after the robot's step and `p_ref,k` the reference
+//! used at tick `k`: `c_k = |p_k - p_ref,k|^2 + wrap(theta_k - theta_ref,k)^2`.
+//! Per episode of `N` ticks: `tracking_cost = mean c_k`, `rms_pos = sqrt(mean |p_k - p_ref,k|^2)`,
+//! `rms_heading = sqrt(mean wrap(...)^2)`, `final_error = |p_N - goal|`, and `collided` when any
+//! tick collided.
+
+use serde::{Deserialize, Serialize};
+
+use crate::math::{wrap_angle, Pose};
+use crate::planner::RefSample;
+
+/// The error terms of one tick.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct TickError {
+    /// `|p - p_ref|^2`.
+    pub pos2: f64,
+    /// `wrap(theta - theta_ref)^2`.
+    pub heading2: f64,
+}
+
+impl TickError {
+    #[inline]
+    pub fn new(pose: &Pose, reference: &RefSample) -> Self {
+        let dx = pose.x - reference.x;
+        let dy = pose.y - reference.y;
+        let dth = wrap_angle(pose.theta - reference.theta);
+        Self {
+            pos2: dx * dx + dy * dy,
+            heading2: dth * dth,
+        }
+    }
+
+    /// The per-tick cost `c_k`.
+    #[inline]
+    pub fn cost(&self) -> f64 {
+        self.pos2 + self.heading2
+    }
+}
+
+/// Metrics of a whole episode.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct EpisodeMetrics {
+    pub tracking_cost: f64,
+    pub rms_pos: f64,
+    pub rms_heading: f64,
+    pub final_error: f64,
+    pub collided: bool,
+    /// Ticks the metrics cover.
+    pub ticks: usize,
+}
+
+/// Names of the episode metrics, in the order of [`EpisodeMetrics::values`].
+pub const METRIC_NAMES: [&str; 5] = [
+    "tracking_cost",
+    "rms_pos",
+    "rms_heading",
+    "final_error",
+    "collided",
+];
+
+impl EpisodeMetrics {
+    /// The metrics as numbers (collided as 0 or 1), in the order of [`METRIC_NAMES`].
+    pub fn values(&self) -> [f64; 5] {
+        [
+            self.tracking_cost,
+            self.rms_pos,
+            self.rms_heading,
+            self.final_error,
+            f64::from(u8::from(self.collided)),
+        ]
+    }
+}
+
+/// Running sums over the ticks of an episode.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct MetricsAccumulator {
+    pub ticks: usize,
+    pub sum_pos2: f64,
+    pub sum_heading2: f64,
+    pub collided: bool,
+}
+
+impl MetricsAccumulator {
+    #[inline]
+    pub fn add(&mut self, err: &TickError, collided: bool) {
+        self.ticks += 1;
+        self.sum_pos2 += err.pos2;
+        self.sum_heading2 += err.heading2;
+        self.collided |= collided;
+    }
+
+    /// The episode's metrics, with the final pose and the goal position.
+    pub fn finish(&self, final_pose: &Pose, goal: (f64, f64)) -> EpisodeMetrics {
+        let n = self.ticks.max(1) as f64;
+        EpisodeMetrics {
+            tracking_cost: (self.sum_pos2 + self.sum_heading2) / n,
+            rms_pos: (self.sum_pos2 / n).sqrt(),
+            rms_heading: (self.sum_heading2 / n).sqrt(),
+            final_error: (final_pose.x - goal.0).hypot(final_pose.y - goal.1),
+            collided: self.collided,
+            ticks: self.ticks,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn costs_and_episode_metrics() {
+        let r = RefSample {
+            x: 1.0,
+            y: 1.0,
+            theta: 3.1,
+            ..Default::default()
+        };
+        let e = TickError::new(&Pose::new(1.3, 0.6, -3.1), &r);
+        assert!((e.pos2 - 0.25).abs() < 1e-12);
+        // -3.1 - 3.1 wraps to 2 pi - 6.2 = 0.0832
+        let w = std::f64::consts::TAU - 6.2;
+        assert!((e.heading2 - w * w).abs() < 1e-12);
+        assert!((e.cost() - 0.25 - w * w).abs() < 1e-12);
+
+        let mut acc = MetricsAccumulator::default();
+        acc.add(
+            &TickError {
+                pos2: 1.0,
+                heading2: 4.0,
+            },
+            false,
+        );
+        acc.add(
+            &TickError {
+                pos2: 3.0,
+                heading2: 0.0,
+            },
+            true,
+        );
+        let m = acc.finish(&Pose::new(3.0, 4.0, 0.0), (0.0, 0.0));
+        assert_eq!(m.tracking_cost, 4.0);
+        assert_eq!(m.rms_pos, 2f64.sqrt());
+        assert_eq!(m.rms_heading, 2f64.sqrt());
+        assert_eq!(m.final_error, 5.0);
+        assert!(m.collided);
+        assert_eq!(m.ticks, 2);
+        assert_eq!(m.values()[4], 1.0);
+    }
+}

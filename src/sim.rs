@@ -1,0 +1,454 @@
+//! One simulation: owns the robot, estimator and controller state and the random stream, and
+//! advances them one tick at a time in the order of the established implementation:
+//!
+//! 1. estimator: encoder prediction from the previous tick's motor outputs, then the pose
+//!    measurement update ([`crate::estimator`]);
+//! 2. reference: the planner's sample at `t = k dt`, or the last one after `planner.time`;
+//! 3. controller: wheel commands from the reference, the estimate and the encoder speeds
+//!    ([`crate::controller`]) — or the caller's commands;
+//! 4. robot: saturation, lag, slip and kinematics ([`crate::robot`]);
+//! 5. record: cost ([`crate::metrics`]), collision ([`crate::world`]) and every signal.
+//!
+//! The random stream is a xoshiro256++ seeded with `seed_from_u64(seed)`; each tick draws the
+//! same seven numbers (two encoder normals, three measurement normals, two slip uniforms)
+//! whatever the parameters, so one seed gives one noise realization for every gain setting.
+
+use std::sync::Arc;
+
+use nalgebra::Matrix3;
+use rand::SeedableRng;
+use rand_xoshiro::Xoshiro256PlusPlus;
+
+use crate::config::Gains;
+use crate::controller::PiState;
+use crate::estimator::EstimatorState;
+use crate::math::{Pose, Wheels};
+use crate::metrics::{EpisodeMetrics, MetricsAccumulator, TickError};
+use crate::planner::RefSample;
+use crate::problem::Problem;
+use crate::robot::{BodySpeed, RobotState};
+
+/// Who commands the wheels this tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Command {
+    /// The problem's controller.
+    Controller,
+    /// These wheel speeds (rad/s) instead of the controller; its integrators do not advance.
+    Wheels(Wheels),
+    /// The controller's command plus this offset (rad/s).
+    Residual(Wheels),
+}
+
+/// Why a tick could not be taken.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SimError {
+    #[error("the simulation is done ({0} ticks); reset it first")]
+    Done(usize),
+    #[error("wheel command must be finite, got ({0}, {1})")]
+    NonFiniteCommand(f64, f64),
+}
+
+/// Everything one tick produced: the signals of the golden logs, plus the cost and collision.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TickRecord {
+    pub k: usize,
+    pub t: f64,
+    pub ref_idx: usize,
+    /// True pose after the robot's step.
+    pub pose: Pose,
+    /// The pose the controller used.
+    pub est: Pose,
+    /// The estimator's internal estimate after this tick's update.
+    pub hat_post: Pose,
+    /// The estimator's internal estimate of the tick before.
+    pub hat_plot: Pose,
+    pub meas: Pose,
+    /// Motor outputs given to the estimator (the previous tick's).
+    pub u_in: Wheels,
+    /// Encoder speeds used by the PI loops.
+    pub u_hat: Wheels,
+    pub reference: RefSample,
+    /// Wheel command sent to the robot (clipped).
+    pub cmd: Wheels,
+    /// Motor output after the step, before slip.
+    pub wheels: Wheels,
+    pub body: BodySpeed,
+    pub pi: PiState,
+    pub det_s: f64,
+    /// Covariance after the tick (NaN for dead reckoning).
+    pub p: Matrix3<f64>,
+    pub error: TickError,
+    pub collided: bool,
+}
+
+/// Names of the logged signals, in the order of [`TickRecord::values`] (the golden columns,
+/// then `cost` and `collided`).
+pub const SIGNALS: [&str; 50] = [
+    "k",
+    "t",
+    "ref_idx",
+    "x",
+    "y",
+    "theta",
+    "est_x",
+    "est_y",
+    "est_theta",
+    "hat_post_x",
+    "hat_post_y",
+    "hat_post_theta",
+    "hat_plot_x",
+    "hat_plot_y",
+    "hat_plot_theta",
+    "meas_x",
+    "meas_y",
+    "meas_theta",
+    "ur_in",
+    "ul_in",
+    "ur_hat",
+    "ul_hat",
+    "ref_x",
+    "ref_y",
+    "ref_theta",
+    "ref_vx",
+    "ref_vy",
+    "ref_omega",
+    "ref_ax",
+    "ref_ay",
+    "ur_cmd",
+    "ul_cmd",
+    "ur",
+    "ul",
+    "v",
+    "w",
+    "ir",
+    "il",
+    "detS",
+    "P00",
+    "P01",
+    "P02",
+    "P10",
+    "P11",
+    "P12",
+    "P20",
+    "P21",
+    "P22",
+    "cost",
+    "collided",
+];
+
+impl TickRecord {
+    /// The signals as numbers, in the order of [`SIGNALS`].
+    pub fn values(&self) -> [f64; 50] {
+        let r = &self.reference;
+        let p = &self.p;
+        [
+            self.k as f64,
+            self.t,
+            self.ref_idx as f64,
+            self.pose.x,
+            self.pose.y,
+            self.pose.theta,
+            self.est.x,
+            self.est.y,
+            self.est.theta,
+            self.hat_post.x,
+            self.hat_post.y,
+            self.hat_post.theta,
+            self.hat_plot.x,
+            self.hat_plot.y,
+            self.hat_plot.theta,
+            self.meas.x,
+            self.meas.y,
+            self.meas.theta,
+            self.u_in.r,
+            self.u_in.l,
+            self.u_hat.r,
+            self.u_hat.l,
+            r.x,
+            r.y,
+            r.theta,
+            r.vx,
+            r.vy,
+            r.omega,
+            r.ax,
+            r.ay,
+            self.cmd.r,
+            self.cmd.l,
+            self.wheels.r,
+            self.wheels.l,
+            self.body.v,
+            self.body.omega,
+            self.pi.ir,
+            self.pi.il,
+            self.det_s,
+            p[(0, 0)],
+            p[(0, 1)],
+            p[(0, 2)],
+            p[(1, 0)],
+            p[(1, 1)],
+            p[(1, 2)],
+            p[(2, 0)],
+            p[(2, 1)],
+            p[(2, 2)],
+            self.error.cost(),
+            f64::from(u8::from(self.collided)),
+        ]
+    }
+}
+
+/// What every tick reports, recorded or not.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TickOutcome {
+    pub error: TickError,
+    pub collided: bool,
+}
+
+/// One running simulation of a [`Problem`].
+#[derive(Debug, Clone)]
+pub struct Sim {
+    problem: Arc<Problem>,
+    gains: Gains,
+    seed: u64,
+    k: usize,
+    robot: RobotState,
+    est: EstimatorState,
+    pi: PiState,
+    rng: Xoshiro256PlusPlus,
+    metrics: MetricsAccumulator,
+    last: Option<TickRecord>,
+    log: Option<Vec<TickRecord>>,
+}
+
+impl Sim {
+    /// A simulation at tick 0 with the problem's gains.
+    pub fn new(problem: Arc<Problem>, seed: u64) -> Self {
+        let gains = problem.gains();
+        let mut sim = Self {
+            robot: RobotState::default(),
+            est: problem
+                .estimator
+                .initial_state(problem.estimator_start_pose()),
+            problem,
+            gains,
+            seed,
+            k: 0,
+            pi: PiState::default(),
+            rng: Xoshiro256PlusPlus::seed_from_u64(seed),
+            metrics: MetricsAccumulator::default(),
+            last: None,
+            log: None,
+        };
+        sim.reset(seed);
+        sim
+    }
+
+    /// Back to tick 0 with a new seed; keeps the current gains and the logging choice.
+    pub fn reset(&mut self, seed: u64) {
+        let p = &self.problem;
+        self.seed = seed;
+        self.k = 0;
+        self.robot = RobotState {
+            pose: p.start_pose(),
+            wheels: Wheels::ZERO,
+        };
+        self.est = p.estimator.initial_state(p.estimator_start_pose());
+        self.pi = PiState::default();
+        self.rng = Xoshiro256PlusPlus::seed_from_u64(seed);
+        self.metrics = MetricsAccumulator::default();
+        self.last = None;
+        if let Some(log) = &mut self.log {
+            log.clear();
+        }
+    }
+
+    /// Keep a record of every tick from now on (see [`Sim::log`]).
+    pub fn enable_log(&mut self) {
+        if self.log.is_none() {
+            let cap = self.problem.n_ticks().min(1 << 20);
+            self.log = Some(Vec::with_capacity(cap));
+        }
+    }
+
+    /// Use other gains from the next tick on (validated: finite, >= 0).
+    pub fn set_gains(&mut self, gains: Gains) -> Result<(), crate::config::ConfigError> {
+        gains.validate("gains")?;
+        self.gains = gains;
+        Ok(())
+    }
+
+    /// Advance one tick.
+    #[inline]
+    pub fn tick(&mut self, command: Command) -> Result<&TickRecord, SimError> {
+        if self.done() {
+            return Err(SimError::Done(self.problem.n_ticks()));
+        }
+        if let Command::Wheels(w) | Command::Residual(w) = command {
+            if !(w.r.is_finite() && w.l.is_finite()) {
+                return Err(SimError::NonFiniteCommand(w.r, w.l));
+            }
+        }
+        self.advance::<true>(command);
+        Ok(self.last.as_ref().expect("advance records the tick"))
+    }
+
+    /// One tick without the checks of [`Sim::tick`]; the caller guarantees `!done()` and a
+    /// finite command. With `RECORD` the tick's [`TickRecord`] is kept (and logged); without,
+    /// only the state and the metrics advance (the fast path of whole-episode runs).
+    #[inline(always)]
+    pub(crate) fn advance<const RECORD: bool>(&mut self, command: Command) -> TickOutcome {
+        let p = &*self.problem;
+        let k = self.k;
+        let hat_plot = self.est.pose;
+        let u_in = self.robot.wheels;
+
+        // 1. estimator
+        let out = p
+            .estimator
+            .update(&mut self.est, u_in, &self.robot.pose, &mut self.rng);
+        // 2. reference
+        let ref_idx = p.reference().index_at_tick(k);
+        let reference = &p.reference().samples()[ref_idx];
+        // 3. controller
+        let ctrl = p.controller;
+        let cmd = match command {
+            Command::Controller => ctrl.command(
+                &self.gains,
+                &mut self.pi,
+                &out.estimate,
+                out.estimate_sin_cos,
+                reference,
+                out.u_hat,
+            ),
+            Command::Wheels(w) => w.clip(ctrl.max_wheel_speed()),
+            Command::Residual(w) => {
+                let c = ctrl.command(
+                    &self.gains,
+                    &mut self.pi,
+                    &out.estimate,
+                    out.estimate_sin_cos,
+                    reference,
+                    out.u_hat,
+                );
+                Wheels::new(c.r + w.r, c.l + w.l).clip(ctrl.max_wheel_speed())
+            }
+        };
+        // 4. robot
+        let body = p.robot.step(&mut self.robot, cmd, &mut self.rng);
+        // 5. record
+        let pose = self.robot.pose;
+        let error = TickError::new(&pose, reference);
+        let collided = p.world().collides(pose.x, pose.y, p.robot_radius());
+        self.metrics.add(&error, collided);
+        self.k = k + 1;
+        if !RECORD {
+            self.last = None;
+            return TickOutcome { error, collided };
+        }
+        let rec = TickRecord {
+            k,
+            t: k as f64 * p.dt(),
+            ref_idx,
+            pose,
+            est: out.estimate,
+            hat_post: self.est.pose,
+            hat_plot,
+            meas: out.meas,
+            u_in,
+            u_hat: out.u_hat,
+            reference: *reference,
+            cmd,
+            wheels: self.robot.wheels,
+            body,
+            pi: self.pi,
+            det_s: out.det_s,
+            p: self.est.p.to_matrix(),
+            error,
+            collided,
+        };
+        if let Some(log) = &mut self.log {
+            log.push(rec);
+        }
+        self.last = Some(rec);
+        TickOutcome { error, collided }
+    }
+
+    /// Run with the controller to the end; returns the episode's metrics.
+    pub fn run(&mut self) -> EpisodeMetrics {
+        if self.log.is_some() {
+            while !self.done() {
+                self.advance::<true>(Command::Controller);
+            }
+        } else {
+            while !self.done() {
+                self.advance::<false>(Command::Controller);
+            }
+        }
+        self.metrics()
+    }
+
+    /// The metrics of the ticks run so far (final error from the current pose).
+    pub fn metrics(&self) -> EpisodeMetrics {
+        self.metrics.finish(&self.robot.pose, self.problem.goal())
+    }
+
+    pub fn problem(&self) -> &Arc<Problem> {
+        &self.problem
+    }
+    pub fn gains(&self) -> Gains {
+        self.gains
+    }
+    pub fn seed(&self) -> u64 {
+        self.seed
+    }
+    /// Ticks taken so far (the index of the next tick).
+    pub fn k(&self) -> usize {
+        self.k
+    }
+    /// Time of the next tick, `k dt`.
+    pub fn t(&self) -> f64 {
+        self.k as f64 * self.problem.dt()
+    }
+    pub fn done(&self) -> bool {
+        self.k >= self.problem.n_ticks()
+    }
+    /// The true pose.
+    pub fn pose(&self) -> Pose {
+        self.robot.pose
+    }
+    /// The robot's motor outputs (before slip).
+    pub fn wheels(&self) -> Wheels {
+        self.robot.wheels
+    }
+    /// The pose the controller used at the last recorded tick (the estimator's internal
+    /// estimate when the last tick was not recorded or before the first).
+    pub fn estimate(&self) -> Pose {
+        self.last.map_or(self.est.pose, |r| r.est)
+    }
+    /// The reference sample of the next tick.
+    pub fn reference(&self) -> &RefSample {
+        self.problem.reference().at_tick(self.k)
+    }
+    /// The EKF covariance (NaN for dead reckoning).
+    pub fn covariance(&self) -> Matrix3<f64> {
+        self.est.p.to_matrix()
+    }
+    pub fn pi_state(&self) -> PiState {
+        self.pi
+    }
+    /// The record of the last tick, if it was recorded ([`Sim::tick`] records).
+    pub fn last(&self) -> Option<&TickRecord> {
+        self.last.as_ref()
+    }
+    /// Every tick recorded since [`Sim::enable_log`] (empty if logging is off).
+    pub fn log(&self) -> &[TickRecord] {
+        self.log.as_deref().unwrap_or(&[])
+    }
+}
+
+/// Run a whole problem with its controller and return every tick and the metrics.
+pub fn simulate(problem: Arc<Problem>, seed: u64) -> (Vec<TickRecord>, EpisodeMetrics) {
+    let mut sim = Sim::new(problem, seed);
+    sim.enable_log();
+    let metrics = sim.run();
+    (sim.log.take().unwrap_or_default(), metrics)
+}

@@ -1,0 +1,150 @@
+//! The simulator as a whole: seeds, commands, the bundled problems.
+
+mod common;
+
+use std::sync::Arc;
+
+use common::{bundled, data, problem};
+use diffsim::{Command, Gains, Problem, Sim, SimError, Wheels};
+
+const BUNDLED: [&str; 7] = [
+    "empty",
+    "ideal",
+    "feasible",
+    "figure_eight",
+    "dead_reckoning",
+    "obstacles",
+    "tune_benchmark",
+];
+
+#[test]
+fn one_seed_gives_one_episode() {
+    let p = problem(bundled("empty"));
+    let run = |seed| {
+        let mut s = Sim::new(p.clone(), seed);
+        s.enable_log();
+        s.run();
+        s.log().iter().map(|r| r.values()).collect::<Vec<_>>()
+    };
+    let a = run(42);
+    let b = run(42);
+    assert_eq!(a.len(), 501);
+    // Bit for bit (NaN-free for the EKF).
+    assert!(a
+        .iter()
+        .flatten()
+        .zip(b.iter().flatten())
+        .all(|(x, y)| x.to_bits() == y.to_bits()));
+    assert_ne!(a, run(43));
+    // reset() gives the same episode as a fresh Sim.
+    let mut s = Sim::new(p.clone(), 1);
+    s.run();
+    s.reset(42);
+    s.enable_log();
+    s.run();
+    let c: Vec<_> = s.log().iter().map(|r| r.values()).collect();
+    assert_eq!(a, c);
+}
+
+#[test]
+fn ticks_end_with_an_error_and_commands_are_checked() {
+    let p = problem(bundled("ideal"));
+    let mut s = Sim::new(p.clone(), 0);
+    assert_eq!(s.k(), 0);
+    assert_eq!(s.t(), 0.0);
+    let n = p.n_ticks();
+    for _ in 0..n {
+        s.tick(Command::Controller).unwrap();
+    }
+    assert!(s.done());
+    assert_eq!(s.tick(Command::Controller).unwrap_err(), SimError::Done(n));
+    s.reset(0);
+    let err = s
+        .tick(Command::Wheels(Wheels::new(f64::NAN, 0.0)))
+        .unwrap_err();
+    assert!(matches!(err, SimError::NonFiniteCommand(..)));
+    assert_eq!(s.k(), 0, "a refused tick does not advance");
+}
+
+#[test]
+fn zero_residual_is_the_controller_and_wheel_commands_replace_it() {
+    let p = problem(bundled("feasible"));
+    let mut a = Sim::new(p.clone(), 5);
+    let mut b = Sim::new(p.clone(), 5);
+    while !a.done() {
+        let ra = *a.tick(Command::Controller).unwrap();
+        let rb = *b.tick(Command::Residual(Wheels::ZERO)).unwrap();
+        assert_eq!(ra.values().map(f64::to_bits), rb.values().map(f64::to_bits));
+    }
+    // Full wheel commands: clipped to the limit, integrators untouched.
+    let mut c = Sim::new(p.clone(), 5);
+    let rec = *c.tick(Command::Wheels(Wheels::new(1e9, -1e9))).unwrap();
+    let lim = p.config().robot.max_wheel_speed;
+    assert_eq!(rec.cmd, Wheels::new(lim, -lim));
+    assert_eq!((rec.pi.ir, rec.pi.il), (0.0, 0.0));
+    // Spinning on the spot: the heading turns, the position barely moves.
+    for _ in 0..50 {
+        c.tick(Command::Wheels(Wheels::new(20.0, -20.0))).unwrap();
+    }
+    assert!(c.pose().theta.abs() > 0.5);
+}
+
+#[test]
+fn gains_change_the_episode_and_are_validated() {
+    let p = problem(bundled("feasible"));
+    let mut s = Sim::new(p.clone(), 3);
+    let base = s.run();
+    let mut g = p.gains().to_array();
+    g[0] = 0.5;
+    s.reset(3);
+    s.set_gains(Gains::from_array(g)).unwrap();
+    let other = s.run();
+    assert_ne!(base.tracking_cost, other.tracking_cost);
+    g[2] = f64::NAN;
+    let err = s.set_gains(Gains::from_array(g)).unwrap_err();
+    assert_eq!(err.field, "gains.ktheta");
+    // The gains are kept across reset, and Problem::with_gains gives the same run.
+    let q = Arc::new(p.with_gains(s.gains()).unwrap());
+    assert_eq!(Sim::new(q, 3).run(), other);
+}
+
+#[test]
+fn every_bundled_problem_runs_and_stays_clear_of_its_obstacles() {
+    for name in BUNDLED {
+        let p = problem(bundled(name));
+        let m = Sim::new(p.clone(), 0).run();
+        assert_eq!(m.ticks, p.n_ticks(), "{name}");
+        assert!(m.tracking_cost.is_finite(), "{name}");
+        // The reference itself keeps the robot's disc clear of obstacles and bounds.
+        let radius = p.robot_radius();
+        for s in p.reference().samples() {
+            assert!(
+                !p.world().collides(s.x, s.y, radius),
+                "{name}: reference collides at {s:?}"
+            );
+        }
+    }
+    // The noise-free bundled problem is the golden case.
+    let ideal = Problem::from_path(bundled("ideal")).unwrap();
+    let golden = Problem::from_path(data("empty_ideal.yaml")).unwrap();
+    assert_eq!(ideal.reference(), golden.reference());
+}
+
+#[test]
+fn collisions_are_reported_per_tick() {
+    // Veer right into the first box of the obstacle problem.
+    let p = problem(bundled("obstacles"));
+    let mut s = Sim::new(p.clone(), 0);
+    let mut first = None;
+    for k in 0..300 {
+        let rec = *s.tick(Command::Wheels(Wheels::new(30.0, 31.0))).unwrap();
+        if rec.collided && first.is_none() {
+            first = Some(k);
+        }
+    }
+    let k = first.expect("the robot hits something");
+    assert!(k > 0);
+    assert!(s.metrics().collided);
+    // The default controller on this problem does not collide.
+    assert!(!Sim::new(p, 0).run().collided);
+}
