@@ -1,13 +1,29 @@
 #!/usr/bin/env bash
-# Every check and test of the project, from a fresh clone: formatting, lints, Rust tests.
+# Every check and test, set-up included: Rust formatting, lints and tests; Python lints and
+# the pytest suite (environments, CLI outputs, training, the MeshCat page in Chromium).
 set -euo pipefail
 cd "$(dirname "$0")/.."
+
+echo "== set-up"
+bash scripts/setup.sh dev
+. .venv/bin/activate
+if ! command -v chromium >/dev/null 2>&1 && [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+    echo "== installing chromium (for the MeshCat page test)"
+    (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null) \
+        || echo "could not install chromium; the browser test will skip"
+fi
 
 echo "== cargo fmt --check"
 cargo fmt --all -- --check
 echo "== cargo clippy"
 cargo clippy --all-targets -- -D warnings
+cargo clippy --all-targets --features python -- -D warnings
 echo "== cargo test"
 cargo test --all-targets
 cargo test --doc
+echo "== ruff"
+ruff check diffsim_env tests train
+ruff format --check diffsim_env tests train
+echo "== pytest"
+python -m pytest -q
 echo "all tests passed"

@@ -30,8 +30,10 @@
 //! assert!(m.final_error < 0.05);
 //! ```
 
+pub mod batch;
 pub mod config;
 pub mod controller;
+pub mod env;
 pub mod estimator;
 pub mod math;
 pub mod metrics;
@@ -40,6 +42,9 @@ pub mod problem;
 pub mod robot;
 pub mod sim;
 pub mod world;
+
+#[cfg(feature = "python")]
+mod python;
 
 pub use config::{parse_yaml, ConfigError, Gains, ProblemConfig};
 pub use math::{wrap_angle, Pose, Wheels};

@@ -43,6 +43,8 @@ pub struct RefSample {
     pub vx: f64,
     pub vy: f64,
     pub omega: f64,
+    /// Path curvature `kappa` (1/m); `omega = kappa v`.
+    pub kappa: f64,
     pub ax: f64,
     pub ay: f64,
     /// Speed `|(vx, vy)|`.
@@ -286,6 +288,7 @@ impl Reference {
                 vx,
                 vy,
                 omega: kappa * v,
+                kappa,
                 ax: x2 * du * du + x1 * ddu,
                 ay: y2 * du * du + y1 * ddu,
                 v,

@@ -215,8 +215,29 @@ pub struct Sim {
     pi: PiState,
     rng: Xoshiro256PlusPlus,
     metrics: MetricsAccumulator,
+    seen: Seen,
     last: Option<TickRecord>,
     log: Option<Vec<TickRecord>>,
+}
+
+/// What the controller saw at the last tick: the estimate and the encoder speeds (kept on
+/// every tick, recorded or not, for observations).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Seen {
+    pub estimate: Pose,
+    /// `(sin, cos)` of `estimate.theta`.
+    pub estimate_sin_cos: (f64, f64),
+    pub u_hat: Wheels,
+}
+
+impl Seen {
+    fn initial(estimate: Pose) -> Self {
+        Self {
+            estimate,
+            estimate_sin_cos: estimate.theta.sin_cos(),
+            u_hat: Wheels::ZERO,
+        }
+    }
 }
 
 impl Sim {
@@ -235,6 +256,7 @@ impl Sim {
             pi: PiState::default(),
             rng: Xoshiro256PlusPlus::seed_from_u64(seed),
             metrics: MetricsAccumulator::default(),
+            seen: Seen::initial(Pose::default()),
             last: None,
             log: None,
         };
@@ -255,6 +277,7 @@ impl Sim {
         self.pi = PiState::default();
         self.rng = Xoshiro256PlusPlus::seed_from_u64(seed);
         self.metrics = MetricsAccumulator::default();
+        self.seen = Seen::initial(self.est.pose);
         self.last = None;
         if let Some(log) = &mut self.log {
             log.clear();
@@ -305,6 +328,11 @@ impl Sim {
         let out = p
             .estimator
             .update(&mut self.est, u_in, &self.robot.pose, &mut self.rng);
+        self.seen = Seen {
+            estimate: out.estimate,
+            estimate_sin_cos: out.estimate_sin_cos,
+            u_hat: out.u_hat,
+        };
         // 2. reference
         let ref_idx = p.reference().index_at_tick(k);
         let reference = &p.reference().samples()[ref_idx];
@@ -419,10 +447,13 @@ impl Sim {
     pub fn wheels(&self) -> Wheels {
         self.robot.wheels
     }
-    /// The pose the controller used at the last recorded tick (the estimator's internal
-    /// estimate when the last tick was not recorded or before the first).
+    /// The pose the controller used at the last tick (the start estimate before the first).
     pub fn estimate(&self) -> Pose {
-        self.last.map_or(self.est.pose, |r| r.est)
+        self.seen.estimate
+    }
+    /// The estimate, its heading's sine and cosine, and the encoder speeds of the last tick.
+    pub fn seen(&self) -> &Seen {
+        &self.seen
     }
     /// The reference sample of the next tick.
     pub fn reference(&self) -> &RefSample {

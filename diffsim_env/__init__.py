@@ -1,0 +1,64 @@
+"""diffsim_env: a differential-drive robot simulator with a Rust core, as Gymnasium environments.
+
+Quick start::
+
+    import gymnasium as gym
+    import diffsim_env
+
+    problem = diffsim_env.load_problem("empty")        # a bundled name, a path or a dict
+    sim = diffsim_env.Simulator(problem, seed=0)
+    metrics = sim.run()                                 # whole episode with the controller
+    log = sim.log()                                     # dict of 1-D numpy arrays
+
+    env = gym.make("diffsim_env:DiffDriveGains-v0")     # or DiffDriveWheels-v0
+    obs, info = env.reset(seed=0)
+"""
+
+from diffsim_env._core import Problem, metric_names, signals
+from diffsim_env.problem import bundled_problems, load_problem, problem_path
+from diffsim_env.simulator import Simulator
+from diffsim_env.vector import DiffDriveVectorEnv, batch_rollout
+
+__all__ = [
+    "DiffDriveVectorEnv",
+    "Problem",
+    "Simulator",
+    "batch_rollout",
+    "bundled_problems",
+    "load_problem",
+    "metric_names",
+    "problem_path",
+    "signals",
+]
+__version__ = "0.1.0"
+
+
+def __getattr__(name: str):
+    # The SB3 adapter imports torch: load it only when asked for.
+    if name == "DiffDriveVecEnv":
+        from diffsim_env.sb3 import DiffDriveVecEnv
+
+        return DiffDriveVecEnv
+    raise AttributeError(f"module 'diffsim_env' has no attribute {name!r}")
+
+
+def _register() -> None:
+    from gymnasium.envs.registration import register, registry
+
+    for env_id, entry, vector in (
+        (
+            "DiffDriveWheels-v0",
+            "diffsim_env.envs.wheels:DiffDriveWheelsEnv",
+            "diffsim_env.vector:make_vector_wheels",
+        ),
+        (
+            "DiffDriveGains-v0",
+            "diffsim_env.envs.gains:DiffDriveGainsEnv",
+            "diffsim_env.vector:make_vector_gains",
+        ),
+    ):
+        if env_id not in registry:
+            register(id=env_id, entry_point=entry, vector_entry_point=vector)
+
+
+_register()

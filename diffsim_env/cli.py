@@ -1,0 +1,223 @@
+"""The ``diffsim`` command line: ``simulate`` and ``plan`` (``python -m diffsim_env`` too).
+
+Every command prints one clear line and exits non-zero on bad input, and writes its outputs
+atomically: a failed run leaves no half-written files.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import os
+import shutil
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Iterator, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from diffsim_env import __version__, signals
+from diffsim_env.problem import load_problem
+from diffsim_env.simulator import Simulator
+
+
+class CliError(Exception):
+    """A user error: printed as one line, exit status 2."""
+
+
+@contextlib.contextmanager
+def staged_outputs(out_dir: Path, targets: Sequence[str]) -> Iterator[dict[str, Path]]:
+    """Write outputs into a staging directory and move them into place only if all succeed.
+
+    Yields a mapping from each relative target (e.g. ``"visualize/run.pdf"``) to the staging
+    path to write; on success each staged file replaces its target.
+    """
+    out_dir.mkdir(parents=True, exist_ok=True)
+    stage = Path(tempfile.mkdtemp(prefix=".diffsim-", dir=out_dir))
+    try:
+        paths = {t: stage / t for t in targets}
+        for p in paths.values():
+            p.parent.mkdir(parents=True, exist_ok=True)
+        yield paths
+        for target, staged in paths.items():
+            final = out_dir / target
+            final.parent.mkdir(parents=True, exist_ok=True)
+            os.replace(staged, final)
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
+
+
+def write_log_csv(path: Path, log: dict[str, np.ndarray]) -> None:
+    """Every logged signal as a CSV column, one row per tick (full float64 precision)."""
+    names = signals()
+    table = np.column_stack([log[n] for n in names])
+    np.savetxt(path, table, delimiter=",", header=",".join(names), comments="", fmt="%.17g")
+
+
+def _stages(items: Sequence[tuple[str, Callable[[], Any]]], quiet: bool) -> list[Any]:
+    """Run named stages with a progress bar."""
+    from tqdm import tqdm
+
+    results = []
+    with tqdm(total=len(items), disable=quiet, unit="step", leave=False) as bar:
+        for name, fn in items:
+            bar.set_description(name)
+            results.append(fn())
+            bar.update()
+    return results
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    """Run a whole simulation and write its PDF report, MeshCat HTML, CSV log and JSON."""
+    from diffsim_env.viz.meshcat_html import write_meshcat_html
+    from diffsim_env.viz.report import write_simulation_pdf
+
+    problem = load_problem(args.problem)
+    name = args.output
+    targets = {
+        "pdf": f"visualize/{name}.pdf",
+        "html": f"visualize/{name}.html",
+        "csv": f"results/{name}.csv",
+        "json": f"results/{name}.json",
+    }
+    out_dir = Path(args.out_dir)
+    t0 = time.perf_counter()
+    sim = Simulator(problem, seed=args.seed)
+    metrics = sim.run()
+    log = sim.log()
+    title = f"{args.problem} (seed {args.seed})"
+    with staged_outputs(out_dir, list(targets.values())) as paths:
+        summary = {
+            "problem": str(args.problem),
+            "seed": args.seed,
+            "metrics": metrics,
+            "ticks": len(log["k"]),
+            "files": {k: str(out_dir / v) for k, v in targets.items()},
+            "diffsim_version": __version__,
+            "problem_config": problem.to_dict(),
+        }
+        _stages(
+            [
+                ("csv", lambda: write_log_csv(paths[targets["csv"]], log)),
+                (
+                    "pdf",
+                    lambda: write_simulation_pdf(
+                        paths[targets["pdf"]], log, problem, metrics, title=title
+                    ),
+                ),
+                (
+                    "html",
+                    lambda: write_meshcat_html(
+                        paths[targets["html"]], log, problem, title=title, metrics=metrics
+                    ),
+                ),
+                ("json", lambda: paths[targets["json"]].write_text(json.dumps(summary, indent=2))),
+            ],
+            args.quiet,
+        )
+    elapsed = time.perf_counter() - t0
+    if not args.quiet:
+        print(
+            f"{args.problem}: tracking_cost {metrics['tracking_cost']:.4f}, rms_pos "
+            f"{metrics['rms_pos']:.4f} m, rms_heading {metrics['rms_heading']:.4f} rad, "
+            f"final_error {metrics['final_error']:.4f} m, collided {metrics['collided']} "
+            f"({metrics['ticks']} ticks, {elapsed:.1f} s)"
+        )
+        for v in targets.values():
+            print(f"  wrote {out_dir / v}")
+    return 0
+
+
+def cmd_plan(args: argparse.Namespace) -> int:
+    """Write the planner debug plot of a problem, without simulating."""
+    from diffsim_env.viz.report import write_plan_pdf
+
+    problem = load_problem(args.problem)
+    target = f"visualize/{args.output}.pdf"
+    out_dir = Path(args.out_dir)
+    with staged_outputs(out_dir, [target]) as paths:
+        pages = write_plan_pdf(paths[target], problem, title=str(args.problem))
+    if not args.quiet:
+        print(f"wrote {out_dir / target} ({pages} pages)")
+    return 0
+
+
+def _non_negative_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if v < 0 or v >= 2**64:
+        raise argparse.ArgumentTypeError(f"must be in [0, 2**64), got {v}")
+    return v
+
+
+def _output_name(text: str) -> str:
+    if not text or "/" in text or os.sep in text or text in (".", ".."):
+        raise argparse.ArgumentTypeError(f"must be a plain file name without '/', got {text!r}")
+    return text
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``diffsim``."""
+    parser = argparse.ArgumentParser(
+        prog="diffsim", description="Differential-drive robot simulator (Rust core)."
+    )
+    parser.add_argument("--version", action="version", version=f"diffsim {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    def common(p: argparse.ArgumentParser, default_output: str) -> None:
+        p.add_argument(
+            "--problem", default="empty", help="bundled problem name or YAML path (default: empty)"
+        )
+        p.add_argument(
+            "--output",
+            default=default_output,
+            type=_output_name,
+            help=f"base name of the outputs (default: {default_output})",
+        )
+        p.add_argument(
+            "--out-dir", default=".", help="directory holding visualize/ and results/ (default: .)"
+        )
+        p.add_argument("--quiet", action="store_true", help="no progress or summary")
+
+    p = sub.add_parser(
+        "simulate",
+        help="run a whole simulation; write PDF, MeshCat HTML, CSV and JSON",
+        description="Writes visualize/NAME.pdf, visualize/NAME.html, results/NAME.csv and "
+        "results/NAME.json under --out-dir.",
+    )
+    common(p, "simulation_visualization")
+    p.add_argument("--seed", type=_non_negative_int, default=0, help="random seed (default: 0)")
+    p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser(
+        "plan",
+        help="planner debug plot: path, heading, curvature, velocities, accelerations",
+        description="Writes visualize/NAME.pdf under --out-dir without simulating.",
+    )
+    common(p, "plan")
+    p.set_defaults(func=cmd_plan)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``diffsim`` console script."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except (CliError, ValueError, TypeError, OSError) as e:
+        print(f"diffsim {args.command}: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"diffsim {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

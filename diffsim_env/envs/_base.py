@@ -1,0 +1,131 @@
+"""What the two environments share: the Rust env core, spaces, seeding, rendering."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any, ClassVar
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from diffsim_env import _core
+from diffsim_env.problem import ProblemLike, load_problem
+
+#: Default lookahead offsets (ticks) of the reference points in the observation.
+LOOKAHEAD = (10, 25, 50)
+
+
+def observation_bounds(n_lookahead: int, gains: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Per-column bounds of the observation (see the env docstrings for the columns).
+
+    Unbounded columns use the largest float32, as Gymnasium's CartPole does.
+    """
+    n = 9 + 2 * n_lookahead + (7 if gains else 0)
+    big = np.finfo(np.float32).max
+    low = np.full(n, -big, dtype=np.float32)
+    high = np.full(n, big, dtype=np.float32)
+    low[2:4], high[2:4] = -1.0, 1.0  # sin, cos of the heading error
+    t = 8 + 2 * n_lookahead
+    low[t], high[t] = 0.0, 1.0  # fraction of time left
+    if gains:
+        low[t + 1 :], high[t + 1 :] = -1.0, 1.0
+    return low, high
+
+
+class DiffDriveBaseEnv(gym.Env):
+    """Shared machinery; use :class:`DiffDriveWheelsEnv` or :class:`DiffDriveGainsEnv`."""
+
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["human", "rgb_array"], "render_fps": 50}
+
+    def __init__(
+        self,
+        kind: str,
+        problem: ProblemLike = "empty",
+        decision_ticks: int | None = None,
+        reward_scale: float = 1.0,
+        action_penalty: float = 0.0,
+        collision_penalty: float = 10.0,
+        lookahead: Sequence[int] = LOOKAHEAD,
+        gain_low: Sequence[float] | None = None,
+        gain_high: Sequence[float] | None = None,
+        render_mode: str | None = None,
+    ):
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode: expected one of {self.metadata['render_modes']} or None, "
+                f"got {render_mode!r}"
+            )
+        self.problem = load_problem(problem)
+        self._core = _core.EnvCore(
+            self.problem,
+            kind,
+            decision_ticks=decision_ticks,
+            reward_scale=float(reward_scale),
+            action_penalty=float(action_penalty),
+            collision_penalty=float(collision_penalty),
+            lookahead=[int(d) for d in lookahead],
+            gain_low=None if gain_low is None else [float(g) for g in gain_low],
+            gain_high=None if gain_high is None else [float(g) for g in gain_high],
+        )
+        n_act = self._core.action_dim
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(n_act,), dtype=np.float32)
+        low, high = observation_bounds(len(self._core.lookahead), kind == "gains")
+        self.observation_space = spaces.Box(low, high, dtype=np.float32)
+        self.decision_ticks = self._core.decision_ticks
+        self.render_mode = render_mode
+        self.metadata = dict(self.metadata)
+        self.metadata["render_fps"] = max(1, round(1.0 / (self.problem.dt * self.decision_ticks)))
+        self._renderer = None
+        self._trace: list[tuple[float, float]] = []
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Start an episode. ``reset(seed=s)`` runs the episode of seed ``s`` (the same as
+        ``Simulator(problem, seed=s)``); ``reset()`` continues that seed's sequence."""
+        super().reset(seed=seed)
+        obs = self._core.reset(seed)
+        if self.render_mode is not None:
+            self._trace = [self._core.pose[:2]]
+            if self.render_mode == "human":
+                self.render()
+        return obs, {"episode_seed": self._core.episode_seed}
+
+    def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        obs, reward, terminated, truncated = self._core.step(action)
+        info: dict[str, Any] = {}
+        if terminated or truncated:
+            info = self._core.metrics()
+        if self.render_mode is not None:
+            self._trace.append(self._core.pose[:2])
+            if self.render_mode == "human":
+                self.render()
+        return obs, reward, terminated, truncated, info
+
+    @property
+    def gains(self) -> list[float]:
+        """The controller gains in use."""
+        return list(self._core.gains)
+
+    @property
+    def pose(self) -> tuple[float, float, float]:
+        """The true pose (for rendering and analysis; not part of the observation)."""
+        return self._core.pose
+
+    def render(self) -> np.ndarray | None:
+        """``rgb_array``: an RGB frame (top view); ``human``: draw it in a window."""
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode= to make()")
+            return None
+        if self._renderer is None:
+            from diffsim_env.viz.frames import TopViewRenderer
+
+            self._renderer = TopViewRenderer(self.problem, human=self.render_mode == "human")
+        frame = self._renderer.draw(self._core.pose, self._core.estimate, self._trace)
+        return frame if self.render_mode == "rgb_array" else None
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None

@@ -1,0 +1,104 @@
+"""Gain scheduling: the agent retunes the controller while it drives."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from diffsim_env.envs._base import LOOKAHEAD, DiffDriveBaseEnv
+from diffsim_env.problem import ProblemLike
+
+
+class DiffDriveGainsEnv(DiffDriveBaseEnv):
+    """Follow the planned reference by scheduling the controller's seven gains.
+
+    ## Description
+
+    The problem's geometric pose controller with wheel-speed PI loops drives the robot; every
+    ``decision_ticks`` ticks the agent sets its gains ``[kx, ky, ktheta, kp_r, kp_l, ki_r,
+    ki_l]`` from what the robot knows (estimate, encoders, plan, the current gains).
+
+    ## Action Space
+
+    ``Box(-1, 1, (7,), float32)``, clipped. Component ``i`` maps piecewise linearly onto gain
+    ``i``: ``-1 -> gain_low[i]``, ``0 -> g0[i]`` (the problem's gain, exactly), ``+1 ->
+    gain_high[i]``. Default bounds: ``gain_low = g0 / 4``, ``gain_high = max(4 g0, 1)``.
+
+    ## Observation Space
+
+    ``Box(float32)`` of 16 + 2 L columns (L lookahead points, 3 by default: 22 columns): the
+    15 columns of ``DiffDriveWheels-v0`` (tracking error in the robot frame, heading error as
+    sin and cos, reference speed and turn rate, encoder speeds, lookahead points, fraction of
+    time left), then
+
+    | Num | Observation | Unit |
+    |-----|-------------|------|
+    | 9 + 2L + i | gain ``i`` scaled to [-1, 1]: ``2 (g - low) / (high - low) - 1`` | - |
+
+    ## Rewards
+
+    ``-reward_scale * sum_k c_k - action_penalty * |a - a_prev|^2`` over the step's ticks,
+    with ``c_k = |p_k - p_ref,k|^2 + wrap(theta_k - theta_ref,k)^2`` the core's per-tick
+    tracking cost, and ``-collision_penalty`` once on a collision.
+
+    ## Starting State
+
+    The problem's ``start`` pose at rest with the problem's gains.
+
+    ## Episode End
+
+    Termination: collision with an obstacle or the bounds. Truncation: ``sim_time`` is over.
+    The final ``info`` holds ``tracking_cost``, ``rms_pos``, ``rms_heading``,
+    ``final_error``, ``collided`` and ``ticks``.
+
+    ## Arguments
+
+    ```python
+    gymnasium.make("diffsim_env:DiffDriveGains-v0", problem="empty", decision_ticks=10,
+                   gain_low=None, gain_high=None, reward_scale=1.0, action_penalty=0.0,
+                   collision_penalty=10.0, lookahead=(10, 25, 50), render_mode=None)
+    ```
+
+    - ``problem``: a bundled problem name, a YAML path, a dict or a ``Problem``.
+    - ``decision_ticks``: ticks per step (the gains are held between decisions).
+    - ``gain_low``, ``gain_high``: seven bounds each; they must contain the problem's gains.
+    - ``reward_scale``, ``action_penalty``, ``collision_penalty``: see Rewards.
+    - ``lookahead``: tick offsets of the reference points in the observation.
+    - ``render_mode``: ``"rgb_array"`` or ``"human"``.
+
+    An action of all zeros reproduces ``diffsim_env.Simulator(problem, seed=s).run()``
+    exactly for ``reset(seed=s)``.
+    """
+
+    def __init__(
+        self,
+        problem: ProblemLike = "empty",
+        decision_ticks: int = 10,
+        gain_low: Sequence[float] | None = None,
+        gain_high: Sequence[float] | None = None,
+        reward_scale: float = 1.0,
+        action_penalty: float = 0.0,
+        collision_penalty: float = 10.0,
+        lookahead: Sequence[int] = LOOKAHEAD,
+        render_mode: str | None = None,
+    ):
+        super().__init__(
+            "gains",
+            problem=problem,
+            decision_ticks=decision_ticks,
+            reward_scale=reward_scale,
+            action_penalty=action_penalty,
+            collision_penalty=collision_penalty,
+            lookahead=lookahead,
+            gain_low=gain_low,
+            gain_high=gain_high,
+            render_mode=render_mode,
+        )
+
+    @property
+    def gain_bounds(self) -> tuple[list[float], list[float]]:
+        """``(gain_low, gain_high)``."""
+        return list(self._core.gain_low), list(self._core.gain_high)
+
+    def gains_for(self, action: Sequence[float]) -> list[float]:
+        """The gains an action maps to."""
+        return list(self._core.gains_for(action))

@@ -1,0 +1,111 @@
+"""Tracking with wheel commands."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from diffsim_env.envs._base import LOOKAHEAD, DiffDriveBaseEnv
+from diffsim_env.problem import ProblemLike
+
+
+class DiffDriveWheelsEnv(DiffDriveBaseEnv):
+    """Follow the planned reference by commanding the wheels.
+
+    ## Description
+
+    A differential-drive robot (wheel saturation, motor lag, random slip) must follow the
+    reference trajectory of a problem: a quintic spline through waypoints with S-curve time
+    scaling. The agent sees what the robot knows (its EKF or dead-reckoning estimate, its
+    encoders, the plan) and commands the two wheels every tick.
+
+    ## Action Space
+
+    ``Box(-1, 1, (2,), float32)``, clipped:
+
+    | Num | Action | Unit |
+    |-----|--------|------|
+    | 0 | right wheel speed / ``max_wheel_speed`` | - |
+    | 1 | left wheel speed / ``max_wheel_speed`` | - |
+
+    With ``residual=False`` the scaled action replaces the problem's controller; with
+    ``residual=True`` it is added to the controller's command, so action 0 is exactly the
+    default controller.
+
+    ## Observation Space
+
+    ``Box(float32)`` of 9 + 2 L columns (L lookahead points, 3 by default: 15 columns).
+    ``e`` is the robot's estimate after the last tick, ``r`` the reference of the next tick:
+
+    | Num | Observation | Unit |
+    |-----|-------------|------|
+    | 0 | x_e: ``r - e`` along the robot's heading | m |
+    | 1 | y_e: ``r - e`` to the robot's left | m |
+    | 2 | sin of the heading error ``wrap(theta_r - theta_e)`` | - |
+    | 3 | cos of the heading error | - |
+    | 4 | reference speed v_r | m/s |
+    | 5 | reference turn rate omega_r | rad/s |
+    | 6 | right encoder speed / ``max_wheel_speed`` | - |
+    | 7 | left encoder speed / ``max_wheel_speed`` | - |
+    | 8 + 2i, 9 + 2i | reference point ``lookahead[i]`` ticks ahead, in the robot frame | m |
+    | 8 + 2L | fraction of the episode left | - |
+
+    ## Rewards
+
+    ``-reward_scale * sum_k c_k - action_penalty * |a - a_prev|^2`` over the step's ticks,
+    with ``c_k = |p_k - p_ref,k|^2 + wrap(theta_k - theta_ref,k)^2`` the core's per-tick
+    tracking cost (true pose after the tick against the reference of that tick), and
+    ``-collision_penalty`` once on a collision.
+
+    ## Starting State
+
+    The problem's ``start`` pose at rest; the estimator at ``estimator.start``.
+
+    ## Episode End
+
+    Termination: the robot's disc (radius ``base_diameter / 2``) touches an obstacle or
+    leaves the bounds. Truncation: ``sim_time`` is over (``round(sim_time / time_step) + 1``
+    ticks). The final ``info`` holds the episode metrics ``tracking_cost``, ``rms_pos``,
+    ``rms_heading``, ``final_error``, ``collided`` and ``ticks``.
+
+    ## Arguments
+
+    ```python
+    gymnasium.make("diffsim_env:DiffDriveWheels-v0", problem="empty", residual=False,
+                   decision_ticks=1, reward_scale=1.0, action_penalty=0.0,
+                   collision_penalty=10.0, lookahead=(10, 25, 50), render_mode=None)
+    ```
+
+    - ``problem``: a bundled problem name (``diffsim_env.bundled_problems()``), a YAML path,
+      a dict or a ``Problem``.
+    - ``residual``: add the action to the controller instead of replacing it.
+    - ``decision_ticks``: ticks each action is held for.
+    - ``reward_scale``, ``action_penalty``, ``collision_penalty``: see Rewards.
+    - ``lookahead``: tick offsets of the reference points in the observation.
+    - ``render_mode``: ``"rgb_array"`` (frames of the top view) or ``"human"`` (a window).
+
+    ``reset(seed=s)`` runs the episode of seed ``s`` bit for bit (the same as
+    ``diffsim_env.Simulator(problem, seed=s)``); ``reset()`` continues the seed's sequence.
+    """
+
+    def __init__(
+        self,
+        problem: ProblemLike = "empty",
+        residual: bool = False,
+        decision_ticks: int = 1,
+        reward_scale: float = 1.0,
+        action_penalty: float = 0.0,
+        collision_penalty: float = 10.0,
+        lookahead: Sequence[int] = LOOKAHEAD,
+        render_mode: str | None = None,
+    ):
+        self.residual = bool(residual)
+        super().__init__(
+            "residual" if self.residual else "wheels",
+            problem=problem,
+            decision_ticks=decision_ticks,
+            reward_scale=reward_scale,
+            action_penalty=action_penalty,
+            collision_penalty=collision_penalty,
+            lookahead=lookahead,
+            render_mode=render_mode,
+        )

@@ -1,0 +1,136 @@
+"""A stable-baselines3 ``VecEnv`` over the Rust batch engine (needs the ``train`` extra)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from stable_baselines3.common.vec_env.base_vec_env import VecEnv
+
+from diffsim_env.envs._base import LOOKAHEAD, observation_bounds
+from diffsim_env.problem import ProblemLike
+from diffsim_env.vector import METRICS, _Batch, _kind
+
+
+class DiffDriveVecEnv(VecEnv):
+    """A stable-baselines3 ``VecEnv`` over the Rust batch.
+
+    ``infos[i]`` holds ``terminal_observation`` and ``TimeLimit.truncated`` at the end of
+    an episode (SB3's conventions), plus the episode metrics and an ``episode`` entry
+    (``r``: return, ``l``: length in steps) so SB3 logs ``rollout/ep_rew_mean`` without a
+    ``VecMonitor``. Arguments as for :class:`DiffDriveVectorEnv`; ``seed`` fixes the seeds
+    of the next reset (sub-environment ``i`` gets ``seed + i``).
+    """
+
+    def __init__(
+        self,
+        env_id: str = "DiffDriveWheels-v0",
+        num_envs: int = 1,
+        problem: ProblemLike = "empty",
+        residual: bool = False,
+        decision_ticks: int | None = None,
+        reward_scale: float = 1.0,
+        action_penalty: float = 0.0,
+        collision_penalty: float = 10.0,
+        lookahead: Sequence[int] = LOOKAHEAD,
+        gain_low: Sequence[float] | None = None,
+        gain_high: Sequence[float] | None = None,
+        seed: int | None = None,
+    ):
+        kind = _kind(env_id, residual)
+        self._b = _Batch(
+            kind,
+            num_envs,
+            problem,
+            "SameStep",
+            decision_ticks,
+            reward_scale,
+            action_penalty,
+            collision_penalty,
+            lookahead,
+            gain_low,
+            gain_high,
+        )
+        low, high = observation_bounds(len(lookahead), kind == "gains")
+        super().__init__(
+            self._b.n,
+            spaces.Box(low, high, dtype=np.float32),
+            spaces.Box(-1.0, 1.0, shape=(self._b.act_dim,), dtype=np.float32),
+        )
+        self.problem = self._b.problem
+        self.env_id = env_id
+        self._next_seed = seed
+        self._actions: np.ndarray | None = None
+        self._ep_return = np.zeros(self.num_envs, dtype=np.float64)
+        self._ep_len = np.zeros(self.num_envs, dtype=np.int64)
+
+    def reset(self) -> np.ndarray:
+        seed, self._next_seed = self._next_seed, None
+        self._b.reset(seed)
+        self._ep_return[:] = 0.0
+        self._ep_len[:] = 0
+        self.reset_infos = [{} for _ in range(self.num_envs)]
+        return self._b.obs.copy()
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = actions
+
+    def step_wait(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict[str, Any]]]:
+        b = self._b
+        b.step(self._actions)
+        self._ep_return += b.rewards
+        self._ep_len += 1
+        dones = b.terminated | b.truncated
+        infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
+        for i in np.flatnonzero(dones):
+            m = b.final_metrics[i]
+            infos[i] = {
+                "terminal_observation": b.final_obs[i].copy(),
+                "TimeLimit.truncated": bool(b.truncated[i] and not b.terminated[i]),
+                "episode": {"r": float(self._ep_return[i]), "l": int(self._ep_len[i])},
+                **{
+                    name: (
+                        bool(m[j] > 0.5)
+                        if name == "collided"
+                        else int(m[j])
+                        if name == "ticks"
+                        else float(m[j])
+                    )
+                    for j, name in enumerate(METRICS)
+                },
+            }
+        self._ep_return[dones] = 0.0
+        self._ep_len[dones] = 0
+        return b.obs.copy(), b.rewards.astype(np.float32), dones, infos
+
+    def seed(self, seed: int | None = None) -> list[int | None]:
+        self._next_seed = seed
+        return [None if seed is None else seed + i for i in range(self.num_envs)]
+
+    def close(self) -> None:
+        self._b = None  # type: ignore[assignment]
+
+    def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:
+        n = len(self._get_indices(indices))
+        if attr_name == "render_mode":
+            return [None] * n
+        if hasattr(self, attr_name):
+            return [getattr(self, attr_name)] * n
+        raise AttributeError(f"DiffDriveVecEnv has no attribute {attr_name!r}")
+
+    def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
+        raise AttributeError("DiffDriveVecEnv sub-environments have no settable attributes")
+
+    def env_method(
+        self, method_name: str, *args: Any, indices: Any = None, **kwargs: Any
+    ) -> list[Any]:
+        raise AttributeError(f"DiffDriveVecEnv sub-environments have no method {method_name!r}")
+
+    def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: Any = None) -> list[bool]:
+        return [False] * len(self._get_indices(indices))
+
+    def get_images(self) -> Sequence[np.ndarray | None]:
+        return [None] * self.num_envs

@@ -1,0 +1,108 @@
+"""One simulation stepped from Python, tick by tick."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from diffsim_env import _core
+from diffsim_env.problem import ProblemLike, load_problem
+
+
+class Simulator:
+    """One episode of a problem, advanced one tick at a time.
+
+    Args:
+        problem: a bundled name, a YAML path, a dict or a :class:`~diffsim_env.Problem`.
+        seed: seed of the random stream (slip, encoder and measurement noise); the same seed
+            gives the same episode, bit for bit. ``None`` draws one.
+        log: keep every tick's record for :meth:`log`.
+
+    Example::
+
+        sim = Simulator("empty", seed=1)
+        rec = sim.tick()                 # the controller drives; rec is a dict of signals
+        rec = sim.tick((20.0, 10.0))     # these wheel speeds (rad/s) replace the controller
+        metrics = sim.run()              # to the end
+    """
+
+    def __init__(self, problem: ProblemLike = "empty", seed: int | None = None, log: bool = True):
+        self.problem = load_problem(problem)
+        self._sim = _core.Sim(self.problem, seed, log)
+
+    def reset(self, seed: int | None = None) -> None:
+        """Back to tick 0 with a new seed (``None``: random); the gains are kept."""
+        self._sim.reset(seed)
+
+    def tick(
+        self, wheel_cmd: Sequence[float] | None = None, residual: bool = False
+    ) -> dict[str, float]:
+        """Advance one tick and return its record (the signals of :func:`diffsim_env.signals`).
+
+        ``wheel_cmd=(u_r, u_l)`` in rad/s replaces the controller for this tick (clipped to
+        ``max_wheel_speed``); with ``residual=True`` it is added to the controller's command.
+        """
+        return self._sim.tick(wheel_cmd, residual)
+
+    def run(self) -> dict[str, float]:
+        """Run with the controller to the end; returns :meth:`metrics`."""
+        return self._sim.run()
+
+    def set_gains(self, gains: Sequence[float]) -> None:
+        """Use ``[kx, ky, ktheta, kp_r, kp_l, ki_r, ki_l]`` from the next tick on."""
+        self._sim.set_gains(gains)
+
+    def log(self) -> dict[str, np.ndarray]:
+        """Every signal of every tick so far: a dict of 1-D float64 arrays."""
+        return self._sim.log()
+
+    def metrics(self) -> dict[str, float]:
+        """``tracking_cost``, ``rms_pos``, ``rms_heading``, ``final_error``, ``collided``,
+        ``ticks`` of the ticks run so far."""
+        return self._sim.metrics()
+
+    @property
+    def t(self) -> float:
+        """Time of the next tick (s)."""
+        return self._sim.t
+
+    @property
+    def k(self) -> int:
+        """Index of the next tick (ticks taken so far)."""
+        return self._sim.k
+
+    @property
+    def done(self) -> bool:
+        """Whether all ``round(sim_time/dt) + 1`` ticks have run."""
+        return self._sim.done
+
+    @property
+    def pose(self) -> tuple[float, float, float]:
+        """True pose ``(x, y, theta)``."""
+        return self._sim.pose
+
+    @property
+    def estimate(self) -> tuple[float, float, float]:
+        """The pose the controller used at the last tick."""
+        return self._sim.estimate
+
+    @property
+    def reference(self) -> dict[str, float]:
+        """The reference sample of the next tick."""
+        return self._sim.reference
+
+    @property
+    def gains(self) -> list[float]:
+        """The current gains."""
+        return list(self._sim.gains)
+
+    @property
+    def seed(self) -> int:
+        """The seed of the current episode."""
+        return self._sim.seed
+
+    @property
+    def n_ticks(self) -> int:
+        """Ticks in an episode."""
+        return self._sim.n_ticks

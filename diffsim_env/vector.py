@@ -1,0 +1,335 @@
+"""Native vectorized environments over the Rust batch engine.
+
+- :class:`DiffDriveVectorEnv`: a ``gymnasium.vector.VectorEnv``; reach it with
+  ``gymnasium.make_vec("diffsim_env:DiffDriveGains-v0", num_envs=N)``.
+- :class:`diffsim_env.sb3.DiffDriveVecEnv`: a stable-baselines3 ``VecEnv`` over the same
+  batch, so that ``PPO("MlpPolicy", DiffDriveVecEnv("DiffDriveWheels-v0", num_envs=16))``
+  trains on it.
+
+Both step every sub-environment inside Rust with the GIL released (on both cores for 256
+environments or more), writing into arrays allocated once. Sub-environment ``i`` reset with
+seed ``s`` runs the same episode, bit for bit, as the single environment reset with seed
+``s + i``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any, ClassVar
+
+import numpy as np
+from gymnasium import spaces
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from diffsim_env import _core
+from diffsim_env.envs._base import LOOKAHEAD, observation_bounds
+from diffsim_env.problem import ProblemLike, load_problem
+
+#: Per-episode metrics reported at the end of an episode, in the batch's column order.
+METRICS = ("tracking_cost", "rms_pos", "rms_heading", "final_error", "collided", "ticks")
+
+_KINDS = {"DiffDriveWheels-v0": "wheels", "DiffDriveGains-v0": "gains"}
+
+
+def _kind(env_id: str, residual: bool) -> str:
+    name = env_id.split(":")[-1]
+    if name not in _KINDS:
+        raise ValueError(f"env_id: expected one of {sorted(_KINDS)}, got {env_id!r}")
+    kind = _KINDS[name]
+    if residual:
+        if kind != "wheels":
+            raise ValueError("residual: only DiffDriveWheels-v0 has residual actions")
+        kind = "residual"
+    return kind
+
+
+def _seeds(seed: int | Sequence[int] | np.ndarray | None, n: int) -> np.ndarray | None:
+    """Per-sub-environment seeds: ``s + i`` for an int, the sequence itself for a sequence."""
+    if seed is None:
+        return None
+    if isinstance(seed, bool):
+        raise ValueError("seed: must be an integer or a sequence of integers, got a bool")
+    if isinstance(seed, int | np.integer):
+        s = int(seed)
+        if s < 0 or s + n > 2**64:
+            raise ValueError(f"seed: must be in [0, 2**64 - num_envs], got {s}")
+        return np.arange(n, dtype=np.uint64) + np.uint64(s)
+    arr = np.asarray(seed)
+    if arr.shape != (n,):
+        raise ValueError(f"seed: expected an int or {n} seeds, got shape {arr.shape}")
+    if arr.dtype.kind not in "iu" or (arr.dtype.kind == "i" and (arr < 0).any()):
+        raise ValueError("seed: seeds must be non-negative integers")
+    return arr.astype(np.uint64)
+
+
+class _Batch:
+    """The Rust batch and its buffers, shared by both adapters."""
+
+    def __init__(
+        self,
+        kind: str,
+        num_envs: int,
+        problem: ProblemLike,
+        autoreset: str,
+        decision_ticks: int | None,
+        reward_scale: float,
+        action_penalty: float,
+        collision_penalty: float,
+        lookahead: Sequence[int],
+        gain_low: Sequence[float] | None,
+        gain_high: Sequence[float] | None,
+    ):
+        if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer):
+            raise ValueError(f"num_envs: must be an integer >= 1, got {num_envs!r}")
+        self.problem = load_problem(problem)
+        self.core = _core.BatchCore(
+            self.problem,
+            kind,
+            int(num_envs),
+            autoreset,
+            decision_ticks=decision_ticks,
+            reward_scale=float(reward_scale),
+            action_penalty=float(action_penalty),
+            collision_penalty=float(collision_penalty),
+            lookahead=[int(d) for d in lookahead],
+            gain_low=None if gain_low is None else [float(g) for g in gain_low],
+            gain_high=None if gain_high is None else [float(g) for g in gain_high],
+        )
+        n, d = self.core.num_envs, self.core.obs_dim
+        self.n, self.obs_dim, self.act_dim = n, d, self.core.action_dim
+        self.kind = kind
+        self.obs = np.zeros((n, d), dtype=np.float32)
+        self.rewards = np.zeros(n, dtype=np.float64)
+        self.terminated = np.zeros(n, dtype=np.bool_)
+        self.truncated = np.zeros(n, dtype=np.bool_)
+        self.final_obs = np.zeros((n, d), dtype=np.float32)
+        self.final_metrics = np.zeros((n, len(METRICS)), dtype=np.float64)
+        self.reset_flags = np.zeros(n, dtype=np.bool_)
+        self.seeded = False
+
+    def reset(self, seed: Any = None, mask: np.ndarray | None = None) -> None:
+        seeds = _seeds(seed, self.n)
+        if seeds is None and not self.seeded:
+            seeds = _seeds(
+                int(np.random.SeedSequence().generate_state(1, np.uint64)[0] >> 1), self.n
+            )
+        if mask is not None:
+            mask = np.asarray(mask)
+            if mask.shape != (self.n,) or mask.dtype != np.bool_:
+                raise ValueError(f"reset_mask: expected a bool array of shape ({self.n},)")
+        self.core.reset(self.obs, seeds, mask)
+        self.seeded = True
+
+    def step(self, actions: Any) -> None:
+        a = np.asarray(actions)
+        if a.dtype != np.float32:
+            if a.dtype.kind not in "fiu":
+                raise ValueError(f"actions: expected a float array, got dtype {a.dtype}")
+            a = a.astype(np.float32)
+        if a.shape != (self.n, self.act_dim):
+            raise ValueError(f"actions: expected shape ({self.n}, {self.act_dim}), got {a.shape}")
+        self.core.step(
+            np.ascontiguousarray(a),
+            self.obs,
+            self.rewards,
+            self.terminated,
+            self.truncated,
+            self.final_obs,
+            self.final_metrics,
+            self.reset_flags,
+        )
+
+    def ended(self) -> np.ndarray:
+        """Mask of the sub-environments whose episode ended in the last step."""
+        return ~np.isnan(self.final_metrics[:, 0])
+
+    def metrics_info(self, mask: np.ndarray) -> dict[str, Any]:
+        """Episode metrics of the masked sub-environments, Gymnasium-style (arrays + masks)."""
+        info: dict[str, Any] = {}
+        for j, name in enumerate(METRICS):
+            col = self.final_metrics[:, j]
+            if name == "collided":
+                col = np.nan_to_num(col) > 0.5
+            elif name == "ticks":
+                col = np.nan_to_num(col).astype(np.int64)
+            else:
+                col = np.where(mask, col, 0.0)
+            info[name] = col
+            info[f"_{name}"] = mask.copy()
+        return info
+
+
+class DiffDriveVectorEnv(VectorEnv):
+    """``num_envs`` copies of ``DiffDriveWheels-v0`` or ``DiffDriveGains-v0`` stepped in Rust.
+
+    Spaces, reward, termination and truncation are those of the single environment (see its
+    docstring); ``single_observation_space`` and ``single_action_space`` are its spaces.
+
+    Args:
+        env_id: ``"DiffDriveWheels-v0"`` or ``"DiffDriveGains-v0"`` (a ``diffsim_env:``
+            prefix is accepted).
+        num_envs: number of sub-environments (>= 1).
+        autoreset_mode: ``AutoresetMode.NEXT_STEP`` (default) or ``SAME_STEP`` (then
+            ``infos["final_obs"]`` and ``infos["final_info"]`` hold the ended episodes) or
+            ``DISABLED`` (reset ended sub-environments yourself with
+            ``reset(options={"reset_mask": mask})``).
+        copy: return copies of the observation and reward arrays (default); ``False`` returns
+            the internal buffers, overwritten by the next step.
+        problem, residual, decision_ticks, reward_scale, action_penalty, collision_penalty,
+        lookahead, gain_low, gain_high: as for the single environment.
+
+    ``reset(seed=s)`` seeds sub-environment ``i`` with ``s + i`` (or ``seed[i]`` for a list);
+    later episodes continue each sub-environment's seed sequence exactly as the single
+    environment's ``reset()`` does. The episode metrics arrive in ``infos`` at the end of each
+    episode (``tracking_cost``, ``rms_pos``, ``rms_heading``, ``final_error``, ``collided``,
+    ``ticks``, each with its ``_name`` mask).
+    """
+
+    metadata: ClassVar[dict[str, Any]] = {
+        "autoreset_mode": AutoresetMode.NEXT_STEP,
+        "render_modes": [],
+    }
+
+    def __init__(
+        self,
+        env_id: str = "DiffDriveWheels-v0",
+        num_envs: int = 1,
+        problem: ProblemLike = "empty",
+        residual: bool = False,
+        decision_ticks: int | None = None,
+        reward_scale: float = 1.0,
+        action_penalty: float = 0.0,
+        collision_penalty: float = 10.0,
+        lookahead: Sequence[int] = LOOKAHEAD,
+        gain_low: Sequence[float] | None = None,
+        gain_high: Sequence[float] | None = None,
+        autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
+        copy: bool = True,
+        render_mode: str | None = None,
+    ):
+        if render_mode is not None:
+            raise ValueError(
+                "render_mode: the vector environment does not render; use a single env"
+            )
+        mode = AutoresetMode(autoreset_mode)
+        kind = _kind(env_id, residual)
+        self._b = _Batch(
+            kind,
+            num_envs,
+            problem,
+            mode.value,
+            decision_ticks,
+            reward_scale,
+            action_penalty,
+            collision_penalty,
+            lookahead,
+            gain_low,
+            gain_high,
+        )
+        self.num_envs = self._b.n
+        self.autoreset_mode = mode
+        self.metadata = {**self.metadata, "autoreset_mode": mode}
+        self.copy = copy
+        low, high = observation_bounds(len(lookahead), kind == "gains")
+        self.single_observation_space = spaces.Box(low, high, dtype=np.float32)
+        self.single_action_space = spaces.Box(-1.0, 1.0, shape=(self._b.act_dim,), dtype=np.float32)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self.problem = self._b.problem
+        self.render_mode = None
+
+    def reset(
+        self, *, seed: int | Sequence[int] | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Reset every sub-environment (or those of ``options["reset_mask"]``)."""
+        super().reset(seed=seed)
+        mask = None if options is None else options.get("reset_mask")
+        self._b.reset(seed, mask)
+        return self._out(self._b.obs), {"episode_seed": self._b.core.episode_seeds()}
+
+    def step(
+        self, actions: Any
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        b = self._b
+        b.step(actions)
+        infos: dict[str, Any] = {}
+        ended = b.ended()
+        if ended.any():
+            metrics = b.metrics_info(ended)
+            if self.autoreset_mode == AutoresetMode.SAME_STEP:
+                final_obs = np.full(self.num_envs, None, dtype=object)
+                idx = np.flatnonzero(ended)
+                final_obs[idx] = list(b.final_obs[idx].copy())
+                infos = {
+                    "final_obs": final_obs,
+                    "_final_obs": ended,
+                    "final_info": metrics,
+                    "_final_info": ended.copy(),
+                }
+            else:
+                infos = metrics
+        return (
+            self._out(b.obs),
+            self._out(b.rewards),
+            self._out(b.terminated),
+            self._out(b.truncated),
+            infos,
+        )
+
+    def _out(self, a: np.ndarray) -> np.ndarray:
+        return a.copy() if self.copy else a
+
+    def close_extras(self, **kwargs: Any) -> None:
+        self._b = None  # type: ignore[assignment]
+
+    def __repr__(self) -> str:
+        return f"DiffDriveVectorEnv({self._b.kind}, num_envs={self.num_envs})"
+
+
+def make_vector_wheels(num_envs: int = 1, **kwargs: Any) -> DiffDriveVectorEnv:
+    """``vector_entry_point`` of ``DiffDriveWheels-v0``."""
+    return DiffDriveVectorEnv("DiffDriveWheels-v0", num_envs=num_envs, **kwargs)
+
+
+def make_vector_gains(num_envs: int = 1, **kwargs: Any) -> DiffDriveVectorEnv:
+    """``vector_entry_point`` of ``DiffDriveGains-v0``."""
+    return DiffDriveVectorEnv("DiffDriveGains-v0", num_envs=num_envs, **kwargs)
+
+
+def batch_rollout(
+    problem: ProblemLike, gains: Any, seeds: Any, threads: int | None = None
+) -> dict[str, np.ndarray]:
+    """Whole episodes with the controller for every row of ``gains`` and every seed.
+
+    Args:
+        problem: a bundled name, a YAML path, a dict or a ``Problem``.
+        gains: array of shape ``(M, 7)`` (or ``(7,)`` for one row):
+            ``[kx, ky, ktheta, kp_r, kp_l, ki_r, ki_l]`` per row, finite and >= 0.
+        seeds: ``R`` non-negative integer seeds (the same for every row: common random
+            numbers).
+        threads: worker threads (default: all cores).
+
+    Returns:
+        a dict of ``(M, R)`` arrays: ``tracking_cost``, ``rms_pos``, ``rms_heading``,
+        ``final_error`` (float64), ``collided`` (bool) and ``ticks`` (int64). Entry
+        ``[m, r]`` equals ``Simulator(problem.with_gains(gains[m]), seed=seeds[r]).run()``.
+    """
+    p = load_problem(problem)
+    g = np.asarray(gains, dtype=np.float64)
+    if g.ndim == 1:
+        g = g[None, :]
+    if g.ndim != 2 or g.shape[1] != 7:
+        raise ValueError(f"gains: expected shape (M, 7), got {np.shape(gains)}")
+    s = np.asarray(seeds)
+    if s.ndim != 1 or s.dtype.kind not in "iu" or (s.dtype.kind == "i" and (s < 0).any()):
+        raise ValueError("seeds: expected a 1-D array of non-negative integers")
+    if threads is not None and (isinstance(threads, bool) or int(threads) < 1):
+        raise ValueError(f"threads: must be >= 1, got {threads}")
+    out = _core.batch_rollout(
+        p, np.ascontiguousarray(g), np.ascontiguousarray(s.astype(np.uint64)), threads
+    )
+    result = {name: out[:, :, j] for j, name in enumerate(METRICS)}
+    result["collided"] = result["collided"] > 0.5
+    result["ticks"] = result["ticks"].astype(np.int64)
+    return result

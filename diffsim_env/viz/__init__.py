@@ -1,0 +1,1 @@
+"""Plots, MeshCat animations and rgb frames of simulations."""

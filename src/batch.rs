@@ -1,0 +1,420 @@
+//! Many environments stepped together, and whole-episode Monte-Carlo rollouts.
+//!
+//! [`Batch`] holds `N` [`Env`]s and steps them in one call, writing observations, rewards
+//! and flags into caller-owned buffers (no allocation per step), in parallel over the cores
+//! once `N` is large enough for that to pay ([`PARALLEL_MIN_ENVS`]). It reuses the single
+//! environment's action mapping, observation and reward: there is no second copy.
+//!
+//! [`rollout`] runs whole episodes for every (gain row, seed) pair with the problem's
+//! controller and returns their metrics: the engine of gain tuning.
+
+use std::sync::Arc;
+
+use rayon::prelude::*;
+
+use crate::config::Gains;
+use crate::env::{Env, EnvError, EnvSpec};
+use crate::metrics::EpisodeMetrics;
+use crate::problem::Problem;
+use crate::sim::Sim;
+
+/// Below this many environments a step runs on the calling thread.
+pub const PARALLEL_MIN_ENVS: usize = 256;
+/// Environments per parallel work item.
+const CHUNK: usize = 64;
+
+/// What happens when a sub-environment's episode ends (Gymnasium's `AutoresetMode`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Autoreset {
+    /// The step after the end resets it (its action is ignored, reward 0, flags false).
+    NextStep,
+    /// It is reset within the same step; the final observation and metrics are kept apart.
+    SameStep,
+    /// Never reset automatically; stepping it again is an error.
+    Disabled,
+}
+
+/// Caller-owned output buffers of one batch step (`N` = number of environments).
+pub struct StepBuffers<'a> {
+    /// `N * obs_dim` observations.
+    pub obs: &'a mut [f32],
+    pub rewards: &'a mut [f64],
+    pub terminated: &'a mut [bool],
+    pub truncated: &'a mut [bool],
+    /// `N * obs_dim`: the last observation of each episode that ended this step (SameStep).
+    pub final_obs: &'a mut [f32],
+    /// `N * 6`: metrics of each episode that ended this step ([`metrics_row`]), else NaN.
+    pub final_metrics: &'a mut [f64],
+    /// Whether the sub-environment was reset by this step (NextStep) or within it (SameStep).
+    pub reset: &'a mut [bool],
+}
+
+/// Columns of a metrics row: the five of [`crate::metrics::METRIC_NAMES`] then `ticks`.
+pub const METRICS_ROW: usize = 6;
+
+/// One episode's metrics as a row of [`METRICS_ROW`] numbers.
+pub fn metrics_row(m: &EpisodeMetrics) -> [f64; METRICS_ROW] {
+    let v = m.values();
+    [v[0], v[1], v[2], v[3], v[4], m.ticks as f64]
+}
+
+/// `N` environments of one problem and one spec.
+#[derive(Debug, Clone)]
+pub struct Batch {
+    envs: Vec<Env>,
+    /// Sub-environments whose episode has ended and that NextStep resets at the next step.
+    pending: Vec<bool>,
+    spec: Arc<EnvSpec>,
+}
+
+impl Batch {
+    pub fn new(problem: Arc<Problem>, spec: Arc<EnvSpec>, n: usize) -> Result<Self, EnvError> {
+        if n == 0 {
+            return Err(EnvError::new("num_envs", "must be >= 1, got 0"));
+        }
+        let first = Env::new(problem, spec.clone(), 0)?;
+        Ok(Self {
+            envs: vec![first; n],
+            pending: vec![false; n],
+            spec,
+        })
+    }
+
+    pub fn len(&self) -> usize {
+        self.envs.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.envs.is_empty()
+    }
+    pub fn spec(&self) -> &Arc<EnvSpec> {
+        &self.spec
+    }
+    pub fn envs(&self) -> &[Env] {
+        &self.envs
+    }
+
+    /// Reset the environments where `mask` is true (all if `None`): with `seeds[i]` where
+    /// given, else the next seed of their sequence. Writes their observations.
+    pub fn reset(&mut self, seeds: Option<&[u64]>, mask: Option<&[bool]>, obs: &mut [f32]) {
+        let d = self.spec.obs_dim();
+        let one = |i: usize, env: &mut Env, pending: &mut bool, o: &mut [f32]| {
+            if mask.is_some_and(|m| !m[i]) {
+                return;
+            }
+            match seeds {
+                Some(s) => env.reset(s[i], o),
+                None => env.reset_next(o),
+            }
+            *pending = false;
+        };
+        if self.envs.len() >= PARALLEL_MIN_ENVS {
+            (
+                self.envs.par_iter_mut(),
+                self.pending.par_iter_mut(),
+                obs.par_chunks_mut(d),
+            )
+                .into_par_iter()
+                .enumerate()
+                .with_min_len(CHUNK)
+                .for_each(|(i, (env, pending, o))| one(i, env, pending, o));
+        } else {
+            for (i, ((env, pending), o)) in self
+                .envs
+                .iter_mut()
+                .zip(self.pending.iter_mut())
+                .zip(obs.chunks_mut(d))
+                .enumerate()
+            {
+                one(i, env, pending, o);
+            }
+        }
+    }
+
+    /// Check a batch of actions (`N * action_dim`): shape and finiteness.
+    pub fn check_actions(&self, actions: &[f32]) -> Result<(), EnvError> {
+        let (n, a) = (self.envs.len(), self.spec.action_dim());
+        if actions.len() != n * a {
+            return Err(EnvError::new(
+                "actions",
+                format!("expected shape ({n}, {a}), got {} numbers", actions.len()),
+            ));
+        }
+        if let Some(i) = actions.iter().position(|v| !v.is_finite()) {
+            return Err(EnvError::new(
+                "actions",
+                format!("must be finite, got {} at row {}", actions[i], i / a),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Step every environment (actions already checked with [`Batch::check_actions`]).
+    pub fn step(
+        &mut self,
+        actions: &[f32],
+        mode: Autoreset,
+        out: StepBuffers<'_>,
+    ) -> Result<(), EnvError> {
+        let d = self.spec.obs_dim();
+        let a = self.spec.action_dim();
+        if mode == Autoreset::Disabled {
+            if let Some(i) = self.envs.iter().position(Env::is_over) {
+                return Err(EnvError::new(
+                    "step",
+                    format!("sub-environment {i} is over; reset it first (autoreset disabled)"),
+                ));
+            }
+        }
+        let StepBuffers {
+            obs,
+            rewards,
+            terminated,
+            truncated,
+            final_obs,
+            final_metrics,
+            reset,
+        } = out;
+        let n = self.envs.len();
+        if n >= PARALLEL_MIN_ENVS {
+            (
+                self.envs.par_iter_mut(),
+                self.pending.par_iter_mut(),
+                actions.par_chunks(a),
+                obs.par_chunks_mut(d),
+                rewards.par_iter_mut(),
+                terminated.par_iter_mut(),
+                truncated.par_iter_mut(),
+                final_obs.par_chunks_mut(d),
+                final_metrics.par_chunks_mut(METRICS_ROW),
+                reset.par_iter_mut(),
+            )
+                .into_par_iter()
+                .with_min_len(CHUNK)
+                .for_each(|(env, pending, act, o, r, te, tr, fo, fm, rs)| {
+                    step_one(env, pending, act, mode, o, r, te, tr, fo, fm, rs)
+                });
+        } else {
+            for (i, env) in self.envs.iter_mut().enumerate() {
+                step_one(
+                    env,
+                    &mut self.pending[i],
+                    &actions[i * a..(i + 1) * a],
+                    mode,
+                    &mut obs[i * d..(i + 1) * d],
+                    &mut rewards[i],
+                    &mut terminated[i],
+                    &mut truncated[i],
+                    &mut final_obs[i * d..(i + 1) * d],
+                    &mut final_metrics[i * METRICS_ROW..(i + 1) * METRICS_ROW],
+                    &mut reset[i],
+                );
+            }
+        }
+        Ok(())
+    }
+}
+
+/// One sub-environment's step with autoreset.
+#[allow(clippy::too_many_arguments)]
+#[inline]
+fn step_one(
+    env: &mut Env,
+    pending: &mut bool,
+    action: &[f32],
+    mode: Autoreset,
+    obs: &mut [f32],
+    reward: &mut f64,
+    terminated: &mut bool,
+    truncated: &mut bool,
+    final_obs: &mut [f32],
+    final_metrics: &mut [f64],
+    reset: &mut bool,
+) {
+    final_metrics.fill(f64::NAN);
+    if mode == Autoreset::NextStep && *pending {
+        env.reset_next(obs);
+        *pending = false;
+        *reward = 0.0;
+        *terminated = false;
+        *truncated = false;
+        *reset = true;
+        return;
+    }
+    *reset = false;
+    let out = env.step_unchecked(action, obs);
+    *reward = out.reward;
+    *terminated = out.terminated;
+    *truncated = out.truncated;
+    if out.terminated || out.truncated {
+        final_metrics.copy_from_slice(&metrics_row(&env.metrics()));
+        match mode {
+            Autoreset::NextStep => *pending = true,
+            Autoreset::SameStep => {
+                final_obs.copy_from_slice(obs);
+                env.reset_next(obs);
+                *reset = true;
+            }
+            Autoreset::Disabled => {}
+        }
+    }
+}
+
+/// Whole episodes with the problem's controller for every row of `gains` and every seed:
+/// `out[m * seeds.len() + r]` is the metrics of gains `m` with seed `r`. Runs in parallel on
+/// the rayon pool; no allocation per tick.
+pub fn rollout(problem: &Arc<Problem>, gains: &[Gains], seeds: &[u64], out: &mut [EpisodeMetrics]) {
+    let r = seeds.len();
+    assert_eq!(out.len(), gains.len() * r, "rollout: output length");
+    if r == 0 {
+        return;
+    }
+    // Chunks of up to 16 episodes share one Sim (reset, not rebuilt).
+    let size = r.clamp(1, 16);
+    out.par_chunks_mut(size).enumerate().for_each_init(
+        || Sim::new(problem.clone(), 0),
+        |sim, (c, chunk)| {
+            let start = c * size;
+            for (j, slot) in chunk.iter_mut().enumerate() {
+                let idx = start + j;
+                let (m, s) = (idx / r, idx % r);
+                sim.reset(seeds[s]);
+                // Gains are validated by the caller.
+                sim.set_gains(gains[m]).ok();
+                *slot = sim.run();
+            }
+        },
+    );
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::env::ActionKind;
+
+    fn problem(name: &str) -> Arc<Problem> {
+        let path = format!(
+            "{}/diffsim_env/problems/{name}.yaml",
+            env!("CARGO_MANIFEST_DIR")
+        );
+        Arc::new(Problem::from_path(path).unwrap())
+    }
+
+    struct Bufs {
+        obs: Vec<f32>,
+        rew: Vec<f64>,
+        te: Vec<bool>,
+        tr: Vec<bool>,
+        fo: Vec<f32>,
+        fm: Vec<f64>,
+        rs: Vec<bool>,
+    }
+
+    impl Bufs {
+        fn new(n: usize, d: usize) -> Self {
+            Self {
+                obs: vec![0.0; n * d],
+                rew: vec![0.0; n],
+                te: vec![false; n],
+                tr: vec![false; n],
+                fo: vec![0.0; n * d],
+                fm: vec![0.0; n * METRICS_ROW],
+                rs: vec![false; n],
+            }
+        }
+        fn view(&mut self) -> StepBuffers<'_> {
+            StepBuffers {
+                obs: &mut self.obs,
+                rewards: &mut self.rew,
+                terminated: &mut self.te,
+                truncated: &mut self.tr,
+                final_obs: &mut self.fo,
+                final_metrics: &mut self.fm,
+                reset: &mut self.rs,
+            }
+        }
+    }
+
+    /// Sub-env i of a batch reset with seed s equals a single env reset with s + i, through
+    /// autoresets, serial and parallel.
+    #[test]
+    fn sub_envs_equal_single_envs() {
+        let p = problem("feasible");
+        for (n, mode) in [(3, Autoreset::NextStep), (300, Autoreset::SameStep)] {
+            let spec = Arc::new(EnvSpec::new(ActionKind::Residual, &p));
+            let d = spec.obs_dim();
+            let mut batch = Batch::new(p.clone(), spec.clone(), n).unwrap();
+            let mut b = Bufs::new(n, d);
+            let seeds: Vec<u64> = (0..n as u64).map(|i| 100 + i).collect();
+            batch.reset(Some(&seeds), None, &mut b.obs);
+            let mut singles: Vec<Env> = (0..n)
+                .map(|_| Env::new(p.clone(), spec.clone(), 0).unwrap())
+                .collect();
+            let mut so = vec![0.0f32; d];
+            let mut single_pending = vec![false; n];
+            for (i, e) in singles.iter_mut().enumerate() {
+                e.reset(100 + i as u64, &mut so);
+                assert_eq!(&so[..], &b.obs[i * d..(i + 1) * d]);
+            }
+            let action: Vec<f32> = (0..n * 2).map(|j| ((j % 7) as f32 - 3.0) * 0.01).collect();
+            for _ in 0..(p.n_ticks() + 20) {
+                batch.check_actions(&action).unwrap();
+                batch.step(&action, mode, b.view()).unwrap();
+                for (i, e) in singles.iter_mut().enumerate() {
+                    if mode == Autoreset::NextStep && single_pending[i] {
+                        e.reset_next(&mut so);
+                        single_pending[i] = false;
+                        assert!(b.rs[i] && b.rew[i] == 0.0);
+                    } else {
+                        let out = e.step(&action[i * 2..i * 2 + 2], &mut so).unwrap();
+                        assert_eq!(out.reward.to_bits(), b.rew[i].to_bits());
+                        assert_eq!((out.terminated, out.truncated), (b.te[i], b.tr[i]));
+                        if out.truncated {
+                            assert_eq!(b.fm[i * METRICS_ROW], e.metrics().tracking_cost);
+                            if mode == Autoreset::SameStep {
+                                assert_eq!(&so[..], &b.fo[i * d..(i + 1) * d]);
+                                e.reset_next(&mut so);
+                            } else {
+                                single_pending[i] = true;
+                            }
+                        } else {
+                            assert!(b.fm[i * METRICS_ROW].is_nan());
+                        }
+                    }
+                    assert_eq!(&so[..], &b.obs[i * d..(i + 1) * d], "env {i}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn actions_are_checked() {
+        let p = problem("ideal");
+        let spec = Arc::new(EnvSpec::new(ActionKind::Wheels, &p));
+        let batch = Batch::new(p.clone(), spec.clone(), 4).unwrap();
+        assert_eq!(batch.check_actions(&[0.0; 6]).unwrap_err().arg, "actions");
+        let mut a = [0.0f32; 8];
+        a[5] = f32::NAN;
+        let e = batch.check_actions(&a).unwrap_err();
+        assert!(e.message.contains("row 2"), "{e}");
+        assert_eq!(Batch::new(p, spec, 0).unwrap_err().arg, "num_envs");
+    }
+
+    #[test]
+    fn rollout_equals_one_by_one() {
+        let p = problem("feasible");
+        let g0 = p.gains();
+        let mut g1 = g0.to_array();
+        g1[0] = 2.0;
+        let gains = [g0, Gains::from_array(g1)];
+        let seeds: Vec<u64> = (0..37).collect();
+        let mut out = vec![EpisodeMetrics::default(); gains.len() * seeds.len()];
+        rollout(&p, &gains, &seeds, &mut out);
+        for (m, g) in gains.iter().enumerate() {
+            for (r, &s) in seeds.iter().enumerate() {
+                let mut sim = Sim::new(p.clone(), s);
+                sim.set_gains(*g).unwrap();
+                assert_eq!(out[m * seeds.len() + r], sim.run(), "gains {m} seed {s}");
+            }
+        }
+    }
+}

@@ -1,0 +1,517 @@
+//! The reinforcement-learning view of a [`Sim`]: how actions become commands, what the agent
+//! observes, and the reward. One implementation for the single Gymnasium environments and
+//! the batch engine.
+//!
+//! **Actions** (`a` in `[-1, 1]^n`, clipped):
+//! - [`ActionKind::Wheels`]: `(u_r, u_l) = a * max_wheel_speed`, sent instead of the controller;
+//! - [`ActionKind::Residual`]: the same, added to the controller's command;
+//! - [`ActionKind::Gains`]: seven gains, piecewise linear in each component, `g = g0` at
+//!   `a = 0`, `g = low` at `a = -1`, `g = high` at `a = +1`.
+//!
+//! One step holds the action for `decision_ticks` ticks (fewer if the episode ends).
+//!
+//! **Observation** (float32), from what the robot knows (the estimate, the encoders, the plan),
+//! with `e` the estimate after the last tick and `r_k` the reference of the next tick:
+//!
+//! | index | signal |
+//! |---|---|
+//! | 0, 1 | `x_e`, `y_e`: `r_k - e` in the estimate's frame (m) |
+//! | 2, 3 | `sin`, `cos` of `wrap(theta_ref - theta_e)` |
+//! | 4, 5 | `v_ref` (m/s), `omega_ref` (rad/s) of `r_k` |
+//! | 6, 7 | encoder wheel speeds `u_hat_r`, `u_hat_l` / `max_wheel_speed` |
+//! | 8 .. 8+2L | for each lookahead offset `d`: `r_{k+d} - e` in the estimate's frame (m) |
+//! | 8+2L | fraction of the episode left, `1 - k / N` |
+//! | then (gains only) | the current gains scaled to `[-1, 1]` by their bounds |
+//!
+//! **Reward** per step: `-reward_scale * sum c_k` over the step's ticks ([`crate::metrics`]),
+//! minus `action_penalty * |a - a_prev|^2`, minus `collision_penalty` when the step ends in a
+//! collision. **Termination**: a collision with an obstacle or the bounds.
+//! **Truncation**: the end of `sim_time`.
+
+use std::sync::Arc;
+
+use crate::config::{Gains, GAIN_NAMES};
+use crate::metrics::EpisodeMetrics;
+use crate::problem::Problem;
+use crate::sim::{Command, Sim};
+use crate::Wheels;
+
+/// What the action commands.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ActionKind {
+    Wheels,
+    Residual,
+    Gains,
+}
+
+/// A bad environment setting or input, naming the argument.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{arg}: {message}")]
+pub struct EnvError {
+    pub arg: String,
+    pub message: String,
+}
+
+impl EnvError {
+    pub fn new(arg: impl Into<String>, message: impl Into<String>) -> Self {
+        Self {
+            arg: arg.into(),
+            message: message.into(),
+        }
+    }
+}
+
+/// The environment's settings (shared by every copy of it).
+#[derive(Debug, Clone, PartialEq)]
+pub struct EnvSpec {
+    pub kind: ActionKind,
+    /// Ticks per step, >= 1.
+    pub decision_ticks: usize,
+    /// Reward = `-reward_scale * sum c_k` (> 0).
+    pub reward_scale: f64,
+    /// Weight of `|a - a_prev|^2` (>= 0).
+    pub action_penalty: f64,
+    /// Subtracted once when a step ends in a collision (>= 0).
+    pub collision_penalty: f64,
+    /// Tick offsets of the reference points in the observation.
+    pub lookahead: Vec<usize>,
+    /// Gain bounds for [`ActionKind::Gains`] (`low <= g0 <= high`).
+    pub gain_low: [f64; 7],
+    pub gain_high: [f64; 7],
+}
+
+/// Default lookahead offsets, in ticks.
+pub const DEFAULT_LOOKAHEAD: [usize; 3] = [10, 25, 50];
+
+/// Default gain bounds around `g0`: `[g0 / 4, max(4 g0, 1)]`.
+pub fn default_gain_bounds(g0: Gains) -> ([f64; 7], [f64; 7]) {
+    let g = g0.to_array();
+    (g.map(|v| v / 4.0), g.map(|v| (4.0 * v).max(1.0)))
+}
+
+impl EnvSpec {
+    /// The defaults for `kind` on `problem`: 1 tick per step for wheel actions, 10 for gains.
+    pub fn new(kind: ActionKind, problem: &Problem) -> Self {
+        let (gain_low, gain_high) = default_gain_bounds(problem.gains());
+        Self {
+            kind,
+            decision_ticks: if kind == ActionKind::Gains { 10 } else { 1 },
+            reward_scale: 1.0,
+            action_penalty: 0.0,
+            collision_penalty: 10.0,
+            lookahead: DEFAULT_LOOKAHEAD.to_vec(),
+            gain_low,
+            gain_high,
+        }
+    }
+
+    /// Check the settings against the problem.
+    pub fn validate(&self, problem: &Problem) -> Result<(), EnvError> {
+        if self.decision_ticks == 0 {
+            return Err(EnvError::new("decision_ticks", "must be >= 1, got 0"));
+        }
+        for (name, v, strict) in [
+            ("reward_scale", self.reward_scale, true),
+            ("action_penalty", self.action_penalty, false),
+            ("collision_penalty", self.collision_penalty, false),
+        ] {
+            if !v.is_finite() || v < 0.0 || (strict && v == 0.0) {
+                let want = if strict { "> 0" } else { ">= 0" };
+                return Err(EnvError::new(
+                    name,
+                    format!("must be finite and {want}, got {v}"),
+                ));
+            }
+        }
+        if self.lookahead.len() > 64 {
+            return Err(EnvError::new("lookahead", "at most 64 points"));
+        }
+        if self.kind == ActionKind::Gains {
+            let g0 = problem.gains().to_array();
+            for i in 0..7 {
+                let (lo, hi) = (self.gain_low[i], self.gain_high[i]);
+                let name = GAIN_NAMES[i];
+                if !(lo.is_finite() && hi.is_finite()) || lo < 0.0 {
+                    return Err(EnvError::new(
+                        "gain_bounds",
+                        format!("{name}: bounds must be finite and >= 0, got [{lo}, {hi}]"),
+                    ));
+                }
+                if !(lo <= g0[i] && g0[i] <= hi) || lo == hi && hi != g0[i] {
+                    return Err(EnvError::new(
+                        "gain_bounds",
+                        format!(
+                            "{name}: [{lo}, {hi}] must contain the problem's gain {}",
+                            g0[i]
+                        ),
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    pub fn action_dim(&self) -> usize {
+        match self.kind {
+            ActionKind::Gains => 7,
+            ActionKind::Wheels | ActionKind::Residual => 2,
+        }
+    }
+
+    pub fn obs_dim(&self) -> usize {
+        9 + 2 * self.lookahead.len() + if self.kind == ActionKind::Gains { 7 } else { 0 }
+    }
+
+    /// Gains for a gain action (clipped to `[-1, 1]`).
+    pub fn gains_for(&self, g0: Gains, action: &[f32]) -> Gains {
+        let g0 = g0.to_array();
+        let mut g = [0.0; 7];
+        for i in 0..7 {
+            let a = f64::from(action[i]).clamp(-1.0, 1.0);
+            // (1 - t) x + t y is exact at t = 0 and t = 1.
+            let (t, end) = if a >= 0.0 {
+                (a, self.gain_high[i])
+            } else {
+                (-a, self.gain_low[i])
+            };
+            g[i] = (1.0 - t) * g0[i] + t * end;
+        }
+        Gains::from_array(g)
+    }
+}
+
+/// What one step gave.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct StepOutcome {
+    pub reward: f64,
+    pub terminated: bool,
+    pub truncated: bool,
+}
+
+/// One environment: a [`Sim`] behind actions, observations and rewards.
+#[derive(Debug, Clone)]
+pub struct Env {
+    sim: Sim,
+    spec: Arc<EnvSpec>,
+    prev_action: [f32; 7],
+    over: bool,
+    /// The seed of the last explicit reset and the episodes since (see [`Env::reset_next`]).
+    base_seed: u64,
+    episode: u64,
+}
+
+/// The seed of episode `episode` after an explicit reset with `base` (episode 0 is `base`).
+pub fn episode_seed(base: u64, episode: u64) -> u64 {
+    if episode == 0 {
+        return base;
+    }
+    // splitmix64 of the pair: well spread, cheap, and the same in the single env and the batch.
+    let mut z = base ^ episode.wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+impl Env {
+    pub fn new(problem: Arc<Problem>, spec: Arc<EnvSpec>, seed: u64) -> Result<Self, EnvError> {
+        spec.validate(&problem)?;
+        Ok(Self {
+            sim: Sim::new(problem, seed),
+            spec,
+            prev_action: [0.0; 7],
+            over: false,
+            base_seed: seed,
+            episode: 0,
+        })
+    }
+
+    pub fn spec(&self) -> &Arc<EnvSpec> {
+        &self.spec
+    }
+    pub fn sim(&self) -> &Sim {
+        &self.sim
+    }
+    /// Whether the episode has ended (terminated or truncated).
+    pub fn is_over(&self) -> bool {
+        self.over
+    }
+
+    /// Start an episode from `seed`; writes the first observation. Later
+    /// [`Env::reset_next`] calls continue from this seed.
+    pub fn reset(&mut self, seed: u64, obs: &mut [f32]) {
+        self.base_seed = seed;
+        self.episode = 0;
+        self.start_episode(seed, obs);
+    }
+
+    /// Start the next episode of the seed sequence: [`episode_seed`]`(seed, n)` for the n-th
+    /// episode after the last [`Env::reset`].
+    pub fn reset_next(&mut self, obs: &mut [f32]) {
+        self.episode += 1;
+        self.start_episode(episode_seed(self.base_seed, self.episode), obs);
+    }
+
+    fn start_episode(&mut self, seed: u64, obs: &mut [f32]) {
+        let g0 = self.sim.problem().gains();
+        self.sim.reset(seed);
+        // Gains are part of the episode: back to the problem's own.
+        self.sim.set_gains(g0).ok();
+        self.prev_action = [0.0; 7];
+        self.over = false;
+        self.observe(obs);
+    }
+
+    /// Check an action: length and finiteness.
+    pub fn check_action(&self, action: &[f32]) -> Result<(), EnvError> {
+        let n = self.spec.action_dim();
+        if action.len() != n {
+            return Err(EnvError::new(
+                "action",
+                format!("expected {n} numbers, got {}", action.len()),
+            ));
+        }
+        if let Some(v) = action.iter().find(|v| !v.is_finite()) {
+            return Err(EnvError::new("action", format!("must be finite, got {v}")));
+        }
+        Ok(())
+    }
+
+    /// One step; writes the next observation.
+    pub fn step(&mut self, action: &[f32], obs: &mut [f32]) -> Result<StepOutcome, EnvError> {
+        self.check_action(action)?;
+        if self.over {
+            return Err(EnvError::new(
+                "step",
+                "the episode is over; call reset() first",
+            ));
+        }
+        Ok(self.step_unchecked(action, obs))
+    }
+
+    /// [`Env::step`] for an action already checked and an episode not over.
+    #[inline]
+    pub(crate) fn step_unchecked(&mut self, action: &[f32], obs: &mut [f32]) -> StepOutcome {
+        let spec = &*self.spec;
+        let umax = self.sim.problem().config().robot.max_wheel_speed;
+        let clip = |v: f32| f64::from(v).clamp(-1.0, 1.0);
+        let command = match spec.kind {
+            ActionKind::Wheels => {
+                Command::Wheels(Wheels::new(clip(action[0]) * umax, clip(action[1]) * umax))
+            }
+            ActionKind::Residual => {
+                Command::Residual(Wheels::new(clip(action[0]) * umax, clip(action[1]) * umax))
+            }
+            ActionKind::Gains => {
+                let g = spec.gains_for(self.sim.problem().gains(), action);
+                // Bounds are finite and >= 0, so the mapped gains are valid.
+                self.sim.set_gains(g).ok();
+                Command::Controller
+            }
+        };
+        let mut cost = 0.0;
+        let mut collided = false;
+        for _ in 0..spec.decision_ticks {
+            let t = self.sim.advance::<false>(command);
+            cost += t.error.cost();
+            if t.collided {
+                collided = true;
+                break;
+            }
+            if self.sim.done() {
+                break;
+            }
+        }
+        let n = spec.action_dim();
+        let mut change = 0.0;
+        for (prev, &a) in self.prev_action[..n].iter_mut().zip(action) {
+            let d = f64::from(a) - f64::from(*prev);
+            change += d * d;
+            *prev = a;
+        }
+        let mut reward = -spec.reward_scale * cost - spec.action_penalty * change;
+        if collided {
+            reward -= spec.collision_penalty;
+        }
+        let terminated = collided;
+        let truncated = !terminated && self.sim.done();
+        self.over = terminated || truncated;
+        self.observe(obs);
+        StepOutcome {
+            reward,
+            terminated,
+            truncated,
+        }
+    }
+
+    /// Write the observation of the current state into `obs` (length [`EnvSpec::obs_dim`]).
+    #[inline]
+    pub fn observe(&self, obs: &mut [f32]) {
+        let sim = &self.sim;
+        let p = sim.problem();
+        let seen = sim.seen();
+        let e = seen.estimate;
+        let (s, c) = seen.estimate_sin_cos;
+        let k = sim.k();
+        let reference = p.reference();
+        let r = reference.at_tick(k);
+        let umax = p.config().robot.max_wheel_speed;
+        let to_frame = |x: f64, y: f64| {
+            let (dx, dy) = (x - e.x, y - e.y);
+            (c * dx + s * dy, -s * dx + c * dy)
+        };
+        let (xe, ye) = to_frame(r.x, r.y);
+        // sin, cos of (theta_ref - theta_e) from the cached sines and cosines.
+        let sin_e = r.sin_theta * c - r.cos_theta * s;
+        let cos_e = r.cos_theta * c + r.sin_theta * s;
+        obs[0] = xe as f32;
+        obs[1] = ye as f32;
+        obs[2] = sin_e as f32;
+        obs[3] = cos_e as f32;
+        obs[4] = r.v as f32;
+        obs[5] = r.omega as f32;
+        obs[6] = (seen.u_hat.r / umax) as f32;
+        obs[7] = (seen.u_hat.l / umax) as f32;
+        let mut i = 8;
+        for &d in &self.spec.lookahead {
+            let q = reference.at_tick(k + d);
+            let (lx, ly) = to_frame(q.x, q.y);
+            obs[i] = lx as f32;
+            obs[i + 1] = ly as f32;
+            i += 2;
+        }
+        let n = p.n_ticks();
+        obs[i] = (1.0 - k as f64 / n as f64) as f32;
+        i += 1;
+        if self.spec.kind == ActionKind::Gains {
+            let g = sim.gains().to_array();
+            for j in 0..7 {
+                let (lo, hi) = (self.spec.gain_low[j], self.spec.gain_high[j]);
+                obs[i + j] = if hi > lo {
+                    (2.0 * (g[j] - lo) / (hi - lo) - 1.0) as f32
+                } else {
+                    0.0
+                };
+            }
+        }
+    }
+
+    /// Metrics of the episode so far.
+    pub fn metrics(&self) -> EpisodeMetrics {
+        self.sim.metrics()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn problem(name: &str) -> Arc<Problem> {
+        let path = format!(
+            "{}/diffsim_env/problems/{name}.yaml",
+            env!("CARGO_MANIFEST_DIR")
+        );
+        Arc::new(Problem::from_path(path).unwrap())
+    }
+
+    fn episode(env: &mut Env, action: &[f32], seed: u64) -> (f64, usize, StepOutcome) {
+        let mut obs = vec![0.0; env.spec().obs_dim()];
+        env.reset(seed, &mut obs);
+        let (mut ret, mut steps) = (0.0, 0);
+        loop {
+            let out = env.step(action, &mut obs).unwrap();
+            assert!(obs.iter().all(|v| v.is_finite()));
+            ret += out.reward;
+            steps += 1;
+            if out.terminated || out.truncated {
+                return (ret, steps, out);
+            }
+        }
+    }
+
+    #[test]
+    fn zero_gain_action_is_the_default_controller() {
+        let p = problem("feasible");
+        let spec = Arc::new(EnvSpec::new(ActionKind::Gains, &p));
+        let mut env = Env::new(p.clone(), spec, 0).unwrap();
+        let (ret, steps, out) = episode(&mut env, &[0.0; 7], 9);
+        assert!(out.truncated && !out.terminated);
+        assert_eq!(steps, p.n_ticks().div_ceil(10));
+        let m = Sim::new(p.clone(), 9).run();
+        assert_eq!(env.metrics(), m);
+        // Reward is minus the summed cost.
+        assert!((ret + m.tracking_cost * m.ticks as f64).abs() < 1e-9);
+        // The action after the episode is refused.
+        let mut obs = vec![0.0; env.spec().obs_dim()];
+        assert_eq!(env.step(&[0.0; 7], &mut obs).unwrap_err().arg, "step");
+    }
+
+    #[test]
+    fn gain_mapping_hits_its_bounds() {
+        let p = problem("feasible");
+        let spec = EnvSpec::new(ActionKind::Gains, &p);
+        let g0 = p.gains();
+        assert_eq!(spec.gains_for(g0, &[0.0; 7]), g0);
+        assert_eq!(spec.gains_for(g0, &[1.0; 7]).to_array(), spec.gain_high);
+        assert_eq!(spec.gains_for(g0, &[-1.0; 7]).to_array(), spec.gain_low);
+        assert_eq!(spec.gains_for(g0, &[5.0; 7]).to_array(), spec.gain_high);
+        let mut bad = spec.clone();
+        bad.gain_low[0] = 100.0;
+        assert_eq!(bad.validate(&p).unwrap_err().arg, "gain_bounds");
+    }
+
+    #[test]
+    fn zero_residual_is_the_controller_and_wheels_are_scaled() {
+        let p = problem("feasible");
+        let spec = Arc::new(EnvSpec::new(ActionKind::Residual, &p));
+        let mut env = Env::new(p.clone(), spec, 0).unwrap();
+        episode(&mut env, &[0.0, 0.0], 4);
+        assert_eq!(env.metrics(), Sim::new(p.clone(), 4).run());
+
+        let spec = Arc::new(EnvSpec::new(ActionKind::Wheels, &p));
+        let mut env = Env::new(p.clone(), spec, 0).unwrap();
+        let mut obs = vec![0.0; env.spec().obs_dim()];
+        env.reset(1, &mut obs);
+        env.step(&[0.5, 0.5], &mut obs).unwrap();
+        env.step(&[0.5, 0.5], &mut obs).unwrap();
+        // Encoder speed / max is about 0.5 (motor lag 0.05 s makes it lower at first).
+        assert!(obs[6] > 0.0 && obs[6] <= 0.5 + 1e-3, "{obs:?}");
+        assert!(env.check_action(&[f32::NAN, 0.0]).is_err());
+        assert_eq!(env.check_action(&[0.0]).unwrap_err().arg, "action");
+    }
+
+    #[test]
+    fn collision_terminates_with_a_penalty() {
+        let p = problem("obstacles");
+        let spec = Arc::new(EnvSpec::new(ActionKind::Wheels, &p));
+        let mut env = Env::new(p.clone(), spec, 0).unwrap();
+        let (ret, steps, out) = episode(&mut env, &[1.0, 1.0], 0);
+        assert!(out.terminated && !out.truncated);
+        assert!(steps < p.n_ticks());
+        assert!(ret < -10.0);
+        assert!(env.metrics().collided);
+    }
+
+    #[test]
+    fn observation_on_the_reference() {
+        let p = problem("ideal");
+        let spec = Arc::new(EnvSpec::new(ActionKind::Residual, &p));
+        let mut env = Env::new(p.clone(), spec.clone(), 0).unwrap();
+        let mut obs = vec![0.0; spec.obs_dim()];
+        env.reset(0, &mut obs);
+        assert_eq!(obs.len(), 15);
+        // At rest on the start of the path: no error, heading aligned, all time left.
+        assert!(obs[0].abs() < 1e-6 && obs[1].abs() < 1e-6);
+        assert!(obs[2].abs() < 1e-6 && (obs[3] - 1.0).abs() < 1e-6);
+        assert_eq!(obs[14], 1.0);
+        // Lookahead points lie ahead (x > 0) once the reference moves.
+        for _ in 0..50 {
+            env.step(&[0.0, 0.0], &mut obs).unwrap();
+        }
+        assert!(
+            obs[8] > 0.0 && obs[10] > obs[8] && obs[12] > obs[10],
+            "{obs:?}"
+        );
+        assert!((obs[14] - (1.0 - 50.0 / 501.0)).abs() < 1e-6);
+    }
+}

@@ -1,0 +1,272 @@
+//! `EnvCore`: the Rust side of the Gymnasium environments (actions, observations, rewards).
+
+use std::sync::Arc;
+
+use numpy::{PyArray1, PyArrayMethods, PyReadonlyArray1, PyUntypedArrayMethods};
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+use super::problem::PyProblem;
+use super::{env_err, metrics_dict, seed_or_random};
+use crate::env::{ActionKind, Env, EnvError, EnvSpec};
+
+/// Parse the action kind name.
+pub(crate) fn action_kind(kind: &str) -> PyResult<ActionKind> {
+    match kind {
+        "wheels" => Ok(ActionKind::Wheels),
+        "residual" => Ok(ActionKind::Residual),
+        "gains" => Ok(ActionKind::Gains),
+        other => Err(PyValueError::new_err(format!(
+            "kind: expected 'wheels', 'residual' or 'gains', got {other:?}"
+        ))),
+    }
+}
+
+/// Build and validate an [`EnvSpec`] from the constructor arguments.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn build_spec(
+    problem: &PyProblem,
+    kind: &str,
+    decision_ticks: Option<usize>,
+    reward_scale: f64,
+    action_penalty: f64,
+    collision_penalty: f64,
+    lookahead: Option<Vec<usize>>,
+    gain_low: Option<Vec<f64>>,
+    gain_high: Option<Vec<f64>>,
+) -> PyResult<EnvSpec> {
+    let p = &problem.inner;
+    let mut spec = EnvSpec::new(action_kind(kind)?, p);
+    if let Some(d) = decision_ticks {
+        spec.decision_ticks = d;
+    }
+    spec.reward_scale = reward_scale;
+    spec.action_penalty = action_penalty;
+    spec.collision_penalty = collision_penalty;
+    if let Some(l) = lookahead {
+        spec.lookahead = l;
+    }
+    for (name, given, slot) in [
+        ("gain_low", gain_low, &mut spec.gain_low),
+        ("gain_high", gain_high, &mut spec.gain_high),
+    ] {
+        if let Some(v) = given {
+            *slot = v.as_slice().try_into().map_err(|_| {
+                PyValueError::new_err(format!("{name}: expected 7 numbers, got {}", v.len()))
+            })?;
+        }
+    }
+    spec.validate(p).map_err(env_err)?;
+    Ok(spec)
+}
+
+/// An action as f32: a 1-D float32 array without a copy, anything else through a conversion.
+pub(crate) fn with_action<R>(
+    action: &Bound<'_, PyAny>,
+    n: usize,
+    f: impl FnOnce(&[f32]) -> PyResult<R>,
+) -> PyResult<R> {
+    if let Ok(a) = action.cast::<numpy::PyArray1<f32>>() {
+        let ro: PyReadonlyArray1<f32> = a.readonly();
+        if let Ok(s) = ro.as_slice() {
+            return f(s);
+        }
+    }
+    if let Ok(a) = action.cast::<numpy::PyUntypedArray>() {
+        if a.ndim() != 1 || a.len() != n {
+            return Err(PyValueError::new_err(format!(
+                "action: expected shape ({n},), got {:?}",
+                a.shape()
+            )));
+        }
+    }
+    let v: Vec<f32> = action.extract().map_err(|_| {
+        PyValueError::new_err(format!(
+            "action: expected {n} numbers, got {}",
+            action
+                .get_type()
+                .name()
+                .map(|s| s.to_string())
+                .unwrap_or_default()
+        ))
+    })?;
+    f(&v)
+}
+
+#[pyclass(name = "EnvCore", module = "diffsim_env._core")]
+pub struct PyEnvCore {
+    env: Env,
+    obs: Vec<f32>,
+    /// Whether a reset has fixed the seed sequence.
+    seeded: bool,
+}
+
+fn check(env: &Env, action: &[f32]) -> PyResult<()> {
+    env.check_action(action).map_err(env_err)?;
+    if env.is_over() {
+        return Err(env_err(EnvError::new(
+            "step",
+            "the episode is over; call reset() first",
+        )));
+    }
+    Ok(())
+}
+
+#[pymethods]
+impl PyEnvCore {
+    #[new]
+    #[pyo3(signature = (problem, kind, decision_ticks=None, reward_scale=1.0, action_penalty=0.0,
+                        collision_penalty=10.0, lookahead=None, gain_low=None, gain_high=None))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        problem: &PyProblem,
+        kind: &str,
+        decision_ticks: Option<usize>,
+        reward_scale: f64,
+        action_penalty: f64,
+        collision_penalty: f64,
+        lookahead: Option<Vec<usize>>,
+        gain_low: Option<Vec<f64>>,
+        gain_high: Option<Vec<f64>>,
+    ) -> PyResult<Self> {
+        let spec = build_spec(
+            problem,
+            kind,
+            decision_ticks,
+            reward_scale,
+            action_penalty,
+            collision_penalty,
+            lookahead,
+            gain_low,
+            gain_high,
+        )?;
+        let n = spec.obs_dim();
+        let env = Env::new(problem.inner.clone(), Arc::new(spec), 0).map_err(env_err)?;
+        Ok(Self {
+            env,
+            obs: vec![0.0; n],
+            seeded: false,
+        })
+    }
+
+    /// Start an episode; returns the first observation. `seed=None` continues the seed
+    /// sequence of the last seeded reset (a random one if there was none).
+    #[pyo3(signature = (seed=None))]
+    fn reset<'py>(
+        &mut self,
+        py: Python<'py>,
+        seed: Option<&Bound<'py, PyAny>>,
+    ) -> PyResult<Bound<'py, PyArray1<f32>>> {
+        match seed {
+            Some(s) if !s.is_none() => {
+                let s = seed_or_random(Some(s))?;
+                self.env.reset(s, &mut self.obs);
+                self.seeded = true;
+            }
+            _ if self.seeded => self.env.reset_next(&mut self.obs),
+            _ => {
+                self.env.reset(seed_or_random(None)?, &mut self.obs);
+                self.seeded = true;
+            }
+        }
+        Ok(PyArray1::from_slice(py, &self.obs))
+    }
+
+    /// The seed of the current episode.
+    #[getter]
+    fn episode_seed(&self) -> u64 {
+        self.env.sim().seed()
+    }
+
+    /// One step: `(observation, reward, terminated, truncated)`.
+    fn step<'py>(
+        &mut self,
+        py: Python<'py>,
+        action: &Bound<'py, PyAny>,
+    ) -> PyResult<(Bound<'py, PyArray1<f32>>, f64, bool, bool)> {
+        let n = self.env.spec().action_dim();
+        let env = &mut self.env;
+        let obs = &mut self.obs;
+        let out = with_action(action, n, |a| {
+            check(env, a)?;
+            Ok(env.step_unchecked(a, obs))
+        })?;
+        Ok((
+            PyArray1::from_slice(py, obs),
+            out.reward,
+            out.terminated,
+            out.truncated,
+        ))
+    }
+
+    /// Metrics of the episode so far.
+    fn metrics<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        metrics_dict(py, &self.env.metrics())
+    }
+
+    /// The gains a gain action maps to (clipped to [-1, 1]).
+    fn gains_for(&self, action: &Bound<'_, PyAny>) -> PyResult<[f64; 7]> {
+        let spec = self.env.spec().clone();
+        let g0 = self.env.sim().problem().gains();
+        with_action(action, 7, |a| {
+            if a.len() != 7 {
+                return Err(PyValueError::new_err("action: expected 7 numbers"));
+            }
+            Ok(spec.gains_for(g0, a).to_array())
+        })
+    }
+
+    #[getter]
+    fn obs_dim(&self) -> usize {
+        self.env.spec().obs_dim()
+    }
+    #[getter]
+    fn action_dim(&self) -> usize {
+        self.env.spec().action_dim()
+    }
+    #[getter]
+    fn decision_ticks(&self) -> usize {
+        self.env.spec().decision_ticks
+    }
+    #[getter]
+    fn lookahead(&self) -> Vec<usize> {
+        self.env.spec().lookahead.clone()
+    }
+    #[getter]
+    fn gain_low(&self) -> [f64; 7] {
+        self.env.spec().gain_low
+    }
+    #[getter]
+    fn gain_high(&self) -> [f64; 7] {
+        self.env.spec().gain_high
+    }
+    #[getter]
+    fn gains(&self) -> [f64; 7] {
+        self.env.sim().gains().to_array()
+    }
+    #[getter]
+    fn k(&self) -> usize {
+        self.env.sim().k()
+    }
+    #[getter]
+    fn pose(&self) -> (f64, f64, f64) {
+        let p = self.env.sim().pose();
+        (p.x, p.y, p.theta)
+    }
+    #[getter]
+    fn estimate(&self) -> (f64, f64, f64) {
+        let p = self.env.sim().estimate();
+        (p.x, p.y, p.theta)
+    }
+    #[getter]
+    fn over(&self) -> bool {
+        self.env.is_over()
+    }
+    #[getter]
+    fn problem(&self) -> PyProblem {
+        PyProblem {
+            inner: self.env.sim().problem().clone(),
+        }
+    }
+}

@@ -1,0 +1,99 @@
+//! pyo3 bindings, the extension module `diffsim_env._core`: conversions, errors and numpy
+//! arrays only. Every equation lives in the Rust core; every error becomes a Python exception
+//! that names the argument or field (`ValueError`), never a panic.
+
+use pyo3::exceptions::{PyRuntimeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+mod batch;
+mod env;
+mod problem;
+mod sim;
+
+use crate::config::ConfigError;
+use crate::env::EnvError;
+use crate::metrics::{EpisodeMetrics, METRIC_NAMES};
+use crate::sim::SimError;
+
+pub(crate) fn config_err(e: ConfigError) -> PyErr {
+    PyValueError::new_err(e.to_string())
+}
+
+pub(crate) fn env_err(e: EnvError) -> PyErr {
+    if e.arg == "step" {
+        PyRuntimeError::new_err(e.to_string())
+    } else {
+        PyValueError::new_err(e.to_string())
+    }
+}
+
+pub(crate) fn sim_err(e: SimError) -> PyErr {
+    match e {
+        SimError::Done(_) => PyRuntimeError::new_err(e.to_string()),
+        SimError::NonFiniteCommand(..) => PyValueError::new_err(format!("wheel_cmd: {e}")),
+    }
+}
+
+/// Episode metrics as a dict (`collided` a bool, `ticks` an int).
+pub(crate) fn metrics_dict<'py>(
+    py: Python<'py>,
+    m: &EpisodeMetrics,
+) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("tracking_cost", m.tracking_cost)?;
+    d.set_item("rms_pos", m.rms_pos)?;
+    d.set_item("rms_heading", m.rms_heading)?;
+    d.set_item("final_error", m.final_error)?;
+    d.set_item("collided", m.collided)?;
+    d.set_item("ticks", m.ticks)?;
+    Ok(d)
+}
+
+/// A seed from Python: a non-negative integer below 2**64, or None for a random one.
+pub(crate) fn seed_or_random(seed: Option<&Bound<'_, PyAny>>) -> PyResult<u64> {
+    match seed {
+        None => Ok(rand::random()),
+        Some(s) if s.is_none() => Ok(rand::random()),
+        Some(s) => {
+            if s.is_instance_of::<pyo3::types::PyBool>() {
+                return Err(PyValueError::new_err(
+                    "seed: must be an integer, got a bool",
+                ));
+            }
+            s.extract::<u64>().map_err(|_| {
+                PyValueError::new_err(format!(
+                    "seed: must be an integer in [0, 2**64), got {}",
+                    s.repr()
+                        .map(|r| r.to_string())
+                        .unwrap_or_else(|_| "?".into())
+                ))
+            })
+        }
+    }
+}
+
+/// Names of the logged signals, in log order.
+#[pyfunction]
+fn signals() -> Vec<&'static str> {
+    crate::sim::SIGNALS.to_vec()
+}
+
+/// Names of the episode metrics.
+#[pyfunction]
+fn metric_names() -> Vec<&'static str> {
+    METRIC_NAMES.to_vec()
+}
+
+#[pymodule]
+fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<problem::PyProblem>()?;
+    m.add_class::<sim::PySim>()?;
+    m.add_class::<env::PyEnvCore>()?;
+    m.add_class::<batch::PyBatch>()?;
+    m.add_function(wrap_pyfunction!(batch::batch_rollout, m)?)?;
+    m.add_function(wrap_pyfunction!(signals, m)?)?;
+    m.add_function(wrap_pyfunction!(metric_names, m)?)?;
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    Ok(())
+}

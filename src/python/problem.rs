@@ -1,0 +1,155 @@
+//! `Problem`: a validated, planned problem.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+
+use numpy::PyArray1;
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+use super::config_err;
+use crate::config::{from_serde_error, ConfigError, Gains, ProblemConfig};
+use crate::problem::Problem;
+
+/// A validated problem with its planned reference. Build it with `diffsim_env.load_problem`.
+#[pyclass(name = "Problem", module = "diffsim_env._core", frozen)]
+pub struct PyProblem {
+    pub(crate) inner: Arc<Problem>,
+}
+
+impl PyProblem {
+    pub(crate) fn new(p: Problem) -> Self {
+        Self { inner: Arc::new(p) }
+    }
+}
+
+/// `gains` as seven finite numbers.
+pub(crate) fn gains_from(arg: &str, gains: &Bound<'_, PyAny>) -> PyResult<Gains> {
+    let v: Vec<f64> = gains.extract().map_err(|_| {
+        pyo3::exceptions::PyValueError::new_err(format!("{arg}: expected 7 numbers"))
+    })?;
+    let g = Gains::try_from(v)
+        .map_err(|m| pyo3::exceptions::PyValueError::new_err(format!("{arg}: {m}")))?;
+    g.validate(arg).map_err(config_err)?;
+    Ok(g)
+}
+
+#[pymethods]
+impl PyProblem {
+    /// Parse, validate and plan a YAML (or JSON) document.
+    #[staticmethod]
+    fn from_yaml(py: Python<'_>, text: &str) -> PyResult<Self> {
+        let text = text.to_owned();
+        py.detach(|| Problem::from_yaml_str(&text))
+            .map(Self::new)
+            .map_err(config_err)
+    }
+
+    /// Read a problem file.
+    #[staticmethod]
+    fn from_file(path: PathBuf) -> PyResult<Self> {
+        Problem::from_path(path).map(Self::new).map_err(config_err)
+    }
+
+    /// A problem from a dict of the same shape as the YAML file.
+    #[staticmethod]
+    fn from_dict(obj: &Bound<'_, PyAny>) -> PyResult<Self> {
+        if !obj.is_instance_of::<PyDict>() {
+            return Err(config_err(ConfigError::new(
+                "(document)",
+                format!("expected a dict, got {}", obj.get_type().name()?),
+            )));
+        }
+        let mut de = pythonize::Depythonizer::from_object(obj);
+        let cfg: ProblemConfig = serde_path_to_error::deserialize(&mut de).map_err(|e| {
+            config_err(from_serde_error(
+                &e.path().to_string(),
+                &e.inner().to_string(),
+                None,
+            ))
+        })?;
+        Problem::new(cfg).map(Self::new).map_err(config_err)
+    }
+
+    /// The problem as a dict (the YAML schema).
+    fn to_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        pythonize::pythonize(py, self.inner.config())
+            .map_err(|e| pyo3::exceptions::PyRuntimeError::new_err(e.to_string()))
+    }
+
+    /// The problem as YAML.
+    fn to_yaml(&self) -> String {
+        self.inner.config().to_yaml()
+    }
+
+    /// The same problem with other gains `[kx, ky, ktheta, kp_r, kp_l, ki_r, ki_l]`.
+    fn with_gains(&self, gains: &Bound<'_, PyAny>) -> PyResult<Self> {
+        let g = gains_from("gains", gains)?;
+        self.inner.with_gains(g).map(Self::new).map_err(config_err)
+    }
+
+    /// Ticks per episode, `round(sim_time / time_step) + 1`.
+    #[getter]
+    fn n_ticks(&self) -> usize {
+        self.inner.n_ticks()
+    }
+    #[getter]
+    fn dt(&self) -> f64 {
+        self.inner.dt()
+    }
+    #[getter]
+    fn sim_time(&self) -> f64 {
+        self.inner.config().sim_time
+    }
+    /// The controller gains `[kx, ky, ktheta, kp_r, kp_l, ki_r, ki_l]`.
+    #[getter]
+    fn gains(&self) -> [f64; 7] {
+        self.inner.gains().to_array()
+    }
+    #[getter]
+    fn max_wheel_speed(&self) -> f64 {
+        self.inner.config().robot.max_wheel_speed
+    }
+    /// Collision radius of the robot, `base_diameter / 2`.
+    #[getter]
+    fn robot_radius(&self) -> f64 {
+        self.inner.robot_radius()
+    }
+
+    /// The planner's samples, one per `t = k dt` up to `planner.time`: a dict of arrays
+    /// `t, x, y, theta, vx, vy, v, omega, kappa, ax, ay`.
+    fn reference<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let s = self.inner.reference().samples();
+        let dt = self.inner.dt();
+        let d = PyDict::new(py);
+        let col = |f: &dyn Fn(usize) -> f64| (0..s.len()).map(f).collect::<Vec<f64>>();
+        d.set_item("t", PyArray1::from_vec(py, col(&|i| i as f64 * dt)))?;
+        d.set_item("x", PyArray1::from_vec(py, col(&|i| s[i].x)))?;
+        d.set_item("y", PyArray1::from_vec(py, col(&|i| s[i].y)))?;
+        d.set_item("theta", PyArray1::from_vec(py, col(&|i| s[i].theta)))?;
+        d.set_item("vx", PyArray1::from_vec(py, col(&|i| s[i].vx)))?;
+        d.set_item("vy", PyArray1::from_vec(py, col(&|i| s[i].vy)))?;
+        d.set_item("v", PyArray1::from_vec(py, col(&|i| s[i].v)))?;
+        d.set_item("omega", PyArray1::from_vec(py, col(&|i| s[i].omega)))?;
+        d.set_item("kappa", PyArray1::from_vec(py, col(&|i| s[i].kappa)))?;
+        d.set_item("ax", PyArray1::from_vec(py, col(&|i| s[i].ax)))?;
+        d.set_item("ay", PyArray1::from_vec(py, col(&|i| s[i].ay)))?;
+        Ok(d)
+    }
+
+    fn __repr__(&self) -> String {
+        let c = self.inner.config();
+        format!(
+            "Problem(sim_time={}, time_step={}, waypoints={}, estimator={:?}, obstacles={})",
+            c.sim_time,
+            c.time_step,
+            c.planner.waypoints.len(),
+            c.estimator.kind,
+            c.environment.obstacles.len()
+        )
+    }
+
+    fn __eq__(&self, other: &Self) -> bool {
+        self.inner.config() == other.inner.config()
+    }
+}

@@ -1,0 +1,179 @@
+//! `Sim`: one simulation stepped from Python.
+
+use numpy::PyArray1;
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+use super::problem::{gains_from, PyProblem};
+use super::{config_err, metrics_dict, seed_or_random, sim_err};
+use crate::math::Pose;
+use crate::sim::{Command, Sim, TickRecord, SIGNALS};
+use crate::Wheels;
+
+#[pyclass(name = "Sim", module = "diffsim_env._core")]
+pub struct PySim {
+    sim: Sim,
+}
+
+fn pose_tuple(p: Pose) -> (f64, f64, f64) {
+    (p.x, p.y, p.theta)
+}
+
+fn record_dict<'py>(py: Python<'py>, rec: &TickRecord) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    for (name, v) in SIGNALS.iter().zip(rec.values()) {
+        d.set_item(*name, v)?;
+    }
+    Ok(d)
+}
+
+/// Two finite wheel speeds.
+fn wheels_from(cmd: &Bound<'_, PyAny>) -> PyResult<Wheels> {
+    let v: Vec<f64> = cmd.extract().map_err(|_| {
+        PyValueError::new_err("wheel_cmd: expected two numbers (u_r, u_l) in rad/s")
+    })?;
+    match v[..] {
+        [r, l] if r.is_finite() && l.is_finite() => Ok(Wheels::new(r, l)),
+        [r, l] => Err(PyValueError::new_err(format!(
+            "wheel_cmd: must be finite, got ({r}, {l})"
+        ))),
+        _ => Err(PyValueError::new_err(format!(
+            "wheel_cmd: expected two numbers (u_r, u_l), got {}",
+            v.len()
+        ))),
+    }
+}
+
+#[pymethods]
+impl PySim {
+    #[new]
+    #[pyo3(signature = (problem, seed=None, log=true))]
+    fn new(problem: &PyProblem, seed: Option<&Bound<'_, PyAny>>, log: bool) -> PyResult<Self> {
+        let mut sim = Sim::new(problem.inner.clone(), seed_or_random(seed)?);
+        if log {
+            sim.enable_log();
+        }
+        Ok(Self { sim })
+    }
+
+    /// Back to tick 0 with a new seed (None: random); keeps the gains.
+    #[pyo3(signature = (seed=None))]
+    fn reset(&mut self, seed: Option<&Bound<'_, PyAny>>) -> PyResult<()> {
+        self.sim.reset(seed_or_random(seed)?);
+        Ok(())
+    }
+
+    /// Advance one tick; `wheel_cmd=(u_r, u_l)` replaces the controller (or, with
+    /// `residual=True`, is added to it). Returns the tick's record.
+    #[pyo3(signature = (wheel_cmd=None, residual=false))]
+    fn tick<'py>(
+        &mut self,
+        py: Python<'py>,
+        wheel_cmd: Option<&Bound<'py, PyAny>>,
+        residual: bool,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let command = match wheel_cmd {
+            Some(c) if !c.is_none() => {
+                let w = wheels_from(c)?;
+                if residual {
+                    Command::Residual(w)
+                } else {
+                    Command::Wheels(w)
+                }
+            }
+            _ => Command::Controller,
+        };
+        let rec = *self.sim.tick(command).map_err(sim_err)?;
+        record_dict(py, &rec)
+    }
+
+    /// Run with the controller to the end; returns the metrics.
+    fn run<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let sim = &mut self.sim;
+        let m = py.detach(|| sim.run());
+        metrics_dict(py, &m)
+    }
+
+    /// Use other gains `[kx, ky, ktheta, kp_r, kp_l, ki_r, ki_l]` from the next tick on.
+    fn set_gains(&mut self, gains: &Bound<'_, PyAny>) -> PyResult<()> {
+        let g = gains_from("gains", gains)?;
+        self.sim.set_gains(g).map_err(config_err)
+    }
+
+    /// Every signal of every tick since the start: a dict of 1-D float64 arrays.
+    fn log<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let log = self.sim.log();
+        let d = PyDict::new(py);
+        let rows: Vec<[f64; 50]> = log.iter().map(TickRecord::values).collect();
+        for (j, name) in SIGNALS.iter().enumerate() {
+            let col: Vec<f64> = rows.iter().map(|r| r[j]).collect();
+            d.set_item(*name, PyArray1::from_vec(py, col))?;
+        }
+        Ok(d)
+    }
+
+    /// Metrics of the ticks so far.
+    fn metrics<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        metrics_dict(py, &self.sim.metrics())
+    }
+
+    #[getter]
+    fn t(&self) -> f64 {
+        self.sim.t()
+    }
+    #[getter]
+    fn k(&self) -> usize {
+        self.sim.k()
+    }
+    #[getter]
+    fn done(&self) -> bool {
+        self.sim.done()
+    }
+    #[getter]
+    fn seed(&self) -> u64 {
+        self.sim.seed()
+    }
+    #[getter]
+    fn n_ticks(&self) -> usize {
+        self.sim.problem().n_ticks()
+    }
+    #[getter]
+    fn pose(&self) -> (f64, f64, f64) {
+        pose_tuple(self.sim.pose())
+    }
+    #[getter]
+    fn estimate(&self) -> (f64, f64, f64) {
+        pose_tuple(self.sim.estimate())
+    }
+    #[getter]
+    fn gains(&self) -> [f64; 7] {
+        self.sim.gains().to_array()
+    }
+    /// The reference sample of the next tick.
+    #[getter]
+    fn reference<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let r = self.sim.reference();
+        let d = PyDict::new(py);
+        for (name, v) in [
+            ("x", r.x),
+            ("y", r.y),
+            ("theta", r.theta),
+            ("vx", r.vx),
+            ("vy", r.vy),
+            ("v", r.v),
+            ("omega", r.omega),
+            ("ax", r.ax),
+            ("ay", r.ay),
+        ] {
+            d.set_item(name, v)?;
+        }
+        Ok(d)
+    }
+    #[getter]
+    fn problem(&self) -> PyProblem {
+        PyProblem {
+            inner: self.sim.problem().clone(),
+        }
+    }
+}
