@@ -1,4 +1,4 @@
-"""The ``diffsim`` command line: ``simulate`` and ``plan`` (``python -m diffsim_env`` too).
+"""The ``diffsim`` command line: ``simulate``, ``plan``, ``bench`` (``python -m diffsim_env`` too).
 
 Every command prints one clear line and exits non-zero on bad input, and writes its outputs
 atomically: a failed run leaves no half-written files.
@@ -146,6 +146,31 @@ def cmd_plan(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_bench(args: argparse.Namespace) -> int:
+    """Measure throughput against CartPole; write JSON and print a table."""
+    from diffsim_env import bench
+
+    if args.repeats < 1:
+        raise CliError(f"--repeats must be >= 1, got {args.repeats}")
+    if args.soak_steps < 0:
+        raise CliError(f"--soak-steps must be >= 0, got {args.soak_steps}")
+    say = (lambda msg: None) if args.quiet else (lambda msg: print(f"... {msg}", file=sys.stderr))
+    res = bench.run(
+        repeats=args.repeats, quick=args.quick, soak_steps=args.soak_steps, progress=say
+    )
+    bench.write(res, args.output)
+    print(bench.table(res))
+    print(f"wrote {args.output}")
+    return 0
+
+
+def _positive_int(text: str) -> int:
+    v = _non_negative_int(text)
+    if v == 0:
+        raise argparse.ArgumentTypeError("must be >= 1")
+    return v
+
+
 def _non_negative_int(text: str) -> int:
     try:
         v = int(text)
@@ -202,6 +227,23 @@ def build_parser() -> argparse.ArgumentParser:
     )
     common(p, "plan")
     p.set_defaults(func=cmd_plan)
+
+    p = sub.add_parser(
+        "bench",
+        help="throughput of the core, the envs and the batch against CartPole (JSON + table)",
+        description="Medians of several repeats, every comparison in the same run.",
+    )
+    p.add_argument("--repeats", type=_positive_int, default=5, help="repeats per measurement")
+    p.add_argument(
+        "--soak-steps",
+        type=_non_negative_int,
+        default=10_000_000,
+        help="vector-env steps of the memory soak run (default: 10,000,000)",
+    )
+    p.add_argument("--quick", action="store_true", help="tiny workloads (a smoke test, no figures)")
+    p.add_argument("--output", default="results/bench.json", help="JSON file to write")
+    p.add_argument("--quiet", action="store_true", help="no progress")
+    p.set_defaults(func=cmd_bench)
     return parser
 
 

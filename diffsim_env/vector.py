@@ -243,9 +243,10 @@ class DiffDriveVectorEnv(VectorEnv):
         self, *, seed: int | Sequence[int] | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         """Reset every sub-environment (or those of ``options["reset_mask"]``)."""
-        super().reset(seed=seed)
         mask = None if options is None else options.get("reset_mask")
-        self._b.reset(seed, mask)
+        self._b.reset(seed, mask)  # validates the seeds
+        # VectorEnv.reset seeds the vector env's own np_random, which takes one int.
+        super().reset(seed=seed if isinstance(seed, int) and not isinstance(seed, bool) else None)
         return self._out(self._b.obs), {"episode_seed": self._b.core.episode_seeds()}
 
     def step(

@@ -14,7 +14,7 @@
 //! anti-windup), `u = u* + kp e + ki I`, clipped to `+-max_wheel_speed`.
 
 use crate::config::{Gains, ProblemConfig};
-use crate::math::{wrap_angle, Pose, Wheels};
+use crate::math::{sin_cos, wrap_angle, Pose, Wheels};
 use crate::planner::RefSample;
 
 /// The controller's fixed parameters.
@@ -48,7 +48,7 @@ pub struct TrackingError {
 impl TrackingError {
     #[inline]
     pub fn new(pose: &Pose, reference: &RefSample) -> Self {
-        Self::with_sin_cos(pose, pose.theta.sin_cos(), reference)
+        Self::with_sin_cos(pose, sin_cos(pose.theta), reference)
     }
 
     /// As [`TrackingError::new`] with `(sin th, cos th)` of the pose already known; the sine

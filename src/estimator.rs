@@ -24,7 +24,7 @@ use rand::{Rng, RngExt};
 use rand_distr::StandardNormal;
 
 use crate::config::{EstimatorKind, ProblemConfig};
-use crate::math::{wrap_angle, Pose, Wheels};
+use crate::math::{sin_cos, wrap_angle, Pose, Wheels};
 
 /// `det S` at or below which `S` is treated as singular. A covariance collapsed by a perfect
 /// measurement leaves only round-off (det ~ 1e-55); any physically meaningful measurement
@@ -182,7 +182,7 @@ impl Estimator {
     pub fn initial_state(&self, start: Pose) -> EstimatorState {
         EstimatorState {
             pose: start,
-            sin_cos: start.theta.sin_cos(),
+            sin_cos: sin_cos(start.theta),
             p: match self.kind {
                 EstimatorKind::Kf => initial_covariance(),
                 EstimatorKind::Dr => Sym3([f64::NAN; 6]),
@@ -224,7 +224,7 @@ impl Estimator {
         match self.kind {
             EstimatorKind::Dr => {
                 st.pose = Pose::new(prior.x, prior.y, wrap_angle(prior.theta));
-                st.sin_cos = st.pose.theta.sin_cos();
+                st.sin_cos = sin_cos(st.pose.theta);
                 let noisy = Pose::new(
                     st.pose.x + self.noise_pos * m[0],
                     st.pose.y + self.noise_pos * m[1],
@@ -232,7 +232,7 @@ impl Estimator {
                 );
                 EstimatorOutput {
                     estimate: noisy,
-                    estimate_sin_cos: noisy.theta.sin_cos(),
+                    estimate_sin_cos: sin_cos(noisy.theta),
                     u_hat,
                     meas: noisy,
                     det_s: f64::NAN,
@@ -275,7 +275,7 @@ impl Estimator {
                     prior.y + dx[1],
                     wrap_angle(prior.theta + dx[2]),
                 );
-                st.sin_cos = st.pose.theta.sin_cos();
+                st.sin_cos = sin_cos(st.pose.theta);
                 // P <- (I - K) P = P - K P (symmetric: only the upper triangle).
                 let kp = |i: usize, j: usize| {
                     let pj = p.row(j);

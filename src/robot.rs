@@ -11,7 +11,7 @@
 use rand::{Rng, RngExt};
 
 use crate::config::ProblemConfig;
-use crate::math::{wrap_angle, Pose, Wheels};
+use crate::math::{sin_cos, wrap_angle, Pose, Wheels};
 
 /// Time constants below this are treated as no lag.
 pub const MIN_TIME_CONSTANT: f64 = 1e-3;
@@ -98,7 +98,7 @@ impl Robot {
             v: self.wheel_radius * (ur + ul) * 0.5,
             omega: self.r_over_l * (ur - ul),
         };
-        let (sin, cos) = s.pose.theta.sin_cos();
+        let (sin, cos) = sin_cos(s.pose.theta);
         s.pose.x += body.v * cos * self.dt;
         s.pose.y += body.v * sin * self.dt;
         s.pose.theta = wrap_angle(s.pose.theta + body.omega * self.dt);

@@ -234,7 +234,7 @@ impl Seen {
     fn initial(estimate: Pose) -> Self {
         Self {
             estimate,
-            estimate_sin_cos: estimate.theta.sin_cos(),
+            estimate_sin_cos: crate::math::sin_cos(estimate.theta),
             u_hat: Wheels::ZERO,
         }
     }
