@@ -15,7 +15,7 @@ Quick start::
 """
 
 from diffsim_env._core import Problem, metric_names, signals
-from diffsim_env.problem import bundled_problems, load_problem, problem_path
+from diffsim_env.problem import bundled_problems, load_problem, problem_path, with_randomize
 from diffsim_env.simulator import Simulator
 from diffsim_env.vector import DiffDriveVectorEnv, batch_rollout
 
@@ -29,6 +29,7 @@ __all__ = [
     "metric_names",
     "problem_path",
     "signals",
+    "with_randomize",
 ]
 __version__ = "0.1.0"
 

@@ -12,8 +12,19 @@ __version__: str
 def signals() -> list[str]:
     """Names of the logged signals, in log order."""
 
+def gain_names() -> list[str]:
+    """Names of the seven controller gains, in list order."""
+
 def metric_names() -> list[str]:
     """Names of the episode metrics."""
+
+def batch_rollout(
+    problem: Problem,
+    gains: npt.NDArray[np.float64],
+    seeds: npt.NDArray[np.uint64],
+    threads: int | None = None,
+) -> npt.NDArray[np.float64]:
+    """(M, R, 6) metrics of every gain row and seed; use diffsim_env.batch_rollout."""
 
 class Problem:
     """A validated problem with its planned reference."""
@@ -27,7 +38,10 @@ class Problem:
     def to_dict(self) -> dict[str, Any]: ...
     def to_yaml(self) -> str: ...
     def with_gains(self, gains: Sequence[float]) -> Problem: ...
+    def episode(self, seed: int) -> Problem: ...
     def reference(self) -> dict[str, npt.NDArray[np.float64]]: ...
+    @property
+    def randomized(self) -> bool: ...
     @property
     def n_ticks(self) -> int: ...
     @property
@@ -92,6 +106,8 @@ class EnvCore:
     def reset(self, seed: int | None = None) -> npt.NDArray[np.float32]: ...
     def step(self, action: Any) -> tuple[npt.NDArray[np.float32], float, bool, bool]: ...
     def metrics(self) -> dict[str, Any]: ...
+    def enable_log(self) -> None: ...
+    def log(self) -> dict[str, npt.NDArray[np.float64]]: ...
     def gains_for(self, action: Any) -> list[float]: ...
     @property
     def obs_dim(self) -> int: ...
@@ -119,3 +135,45 @@ class EnvCore:
     def episode_seed(self) -> int: ...
     @property
     def problem(self) -> Problem: ...
+
+class BatchCore:
+    """N environments stepped together in Rust, writing into caller-owned arrays."""
+
+    def __init__(
+        self,
+        problem: Problem,
+        kind: str,
+        num_envs: int,
+        autoreset_mode: str = "NextStep",
+        decision_ticks: int | None = None,
+        reward_scale: float = 1.0,
+        action_penalty: float = 0.0,
+        collision_penalty: float = 10.0,
+        lookahead: Sequence[int] | None = None,
+        gain_low: Sequence[float] | None = None,
+        gain_high: Sequence[float] | None = None,
+    ) -> None: ...
+    def reset(
+        self,
+        obs: npt.NDArray[np.float32],
+        seeds: npt.NDArray[np.uint64] | None = None,
+        mask: npt.NDArray[np.bool_] | None = None,
+    ) -> None: ...
+    def step(
+        self,
+        actions: npt.NDArray[np.float32],
+        obs: npt.NDArray[np.float32],
+        rewards: npt.NDArray[np.float64],
+        terminated: npt.NDArray[np.bool_],
+        truncated: npt.NDArray[np.bool_],
+        final_obs: npt.NDArray[np.float32],
+        final_metrics: npt.NDArray[np.float64],
+        reset: npt.NDArray[np.bool_],
+    ) -> None: ...
+    def episode_seeds(self) -> npt.NDArray[np.uint64]: ...
+    @property
+    def num_envs(self) -> int: ...
+    @property
+    def obs_dim(self) -> int: ...
+    @property
+    def action_dim(self) -> int: ...

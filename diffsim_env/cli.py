@@ -1,4 +1,5 @@
-"""The ``diffsim`` command line: ``simulate``, ``plan``, ``bench`` (``python -m diffsim_env`` too).
+"""The ``diffsim`` command line: ``simulate``, ``plan``, ``evaluate``, ``tune``, ``bench``
+(``python -m diffsim_env`` too).
 
 Every command prints one clear line and exits non-zero on bad input, and writes its outputs
 atomically: a failed run leaves no half-written files.
@@ -146,6 +147,58 @@ def cmd_plan(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    """A trained policy against the default controller on the same held-out tasks."""
+    try:
+        from diffsim_env import evaluate
+    except ImportError as e:
+        raise CliError(f"needs stable-baselines3 (pip install 'diffsim-env[train]'): {e}") from e
+
+    say = (lambda msg: None) if args.quiet else (lambda msg: print(f"... {msg}", file=sys.stderr))
+    res = evaluate.evaluate(
+        args.model,
+        env_id=args.env,
+        problem=args.problem,
+        episodes=args.episodes,
+        seed=args.seed,
+        out_dir=args.out_dir,
+        name=args.name,
+        replay_episode=not args.no_replay,
+        say=say,
+    )
+    print(evaluate.table(res))
+    for f in res["files"].values():
+        print(f"  wrote {f}")
+    return 0
+
+
+def cmd_tune(args: argparse.Namespace) -> int:
+    """Tune the seven gains with Optuna over Monte-Carlo batches; held-out check."""
+    try:
+        from diffsim_env import tune
+    except ImportError as e:
+        raise CliError(f"needs optuna (pip install 'diffsim-env[train]'): {e}") from e
+
+    say = (lambda msg: None) if args.quiet else (lambda msg: print(f"... {msg}", file=sys.stderr))
+    summary = tune.tune(
+        problem=args.problem,
+        trials=args.trials,
+        realizations=args.realizations,
+        sampler=args.sampler,
+        seed=args.seed,
+        storage=args.storage,
+        study=args.study,
+        timeout=args.timeout,
+        output=args.output,
+        heldout_seeds=args.heldout,
+        progress=not args.quiet,
+        say=say,
+    )
+    print(tune.table(summary))
+    print(f"wrote {args.output}/tuned.yaml, trials.csv, convergence.pdf, summary.json")
+    return 0
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     """Measure throughput against CartPole; write JSON and print a table."""
     from diffsim_env import bench
@@ -227,6 +280,48 @@ def build_parser() -> argparse.ArgumentParser:
     )
     common(p, "plan")
     p.set_defaults(func=cmd_plan)
+
+    p = sub.add_parser(
+        "evaluate",
+        help="a trained policy against the default controller on the same held-out tasks",
+        description="Runs the policy and the problem's controller on --episodes tasks (seeds "
+        "--seed, --seed + 1, ...); writes results/eval_NAME.{json,csv}, "
+        "visualize/eval_NAME_comparison.pdf and a replay (visualize/eval_NAME_replay.{pdf,html}).",
+    )
+    p.add_argument("--model", required=True, help="model.zip of a run (config.yaml beside it)")
+    p.add_argument("--env", help="environment id (must be the one the model was trained on)")
+    p.add_argument("--problem", help="problem to evaluate on (default: the training problem)")
+    p.add_argument("--episodes", type=int, default=200, help="held-out tasks (default: 200)")
+    p.add_argument("--seed", type=_non_negative_int, default=1_000_000, help="first task seed")
+    p.add_argument("--out-dir", default=".", help="directory holding results/ and visualize/")
+    p.add_argument("--name", help="base name of the outputs (default: the run name)")
+    p.add_argument("--no-replay", action="store_true", help="skip the replay PDF and HTML")
+    p.add_argument("--quiet", action="store_true", help="no progress")
+    p.set_defaults(func=cmd_evaluate)
+
+    p = sub.add_parser(
+        "tune",
+        help="tune the controller gains (Optuna: GP, TPE or CMA-ES over batch_rollout)",
+        description="Minimizes the mean tracking_cost over --realizations seeds (the same for "
+        "every trial) and checks the result on --heldout fresh seeds. Writes DIR/tuned.yaml, "
+        "DIR/trials.csv, DIR/convergence.pdf and DIR/summary.json.",
+    )
+    p.add_argument("--problem", default="tune_benchmark", help="problem (default: tune_benchmark)")
+    p.add_argument(
+        "--trials", type=int, default=100, help="trials this process runs (default: 100)"
+    )
+    p.add_argument(
+        "--realizations", type=int, default=64, help="noise realizations per trial (default: 64)"
+    )
+    p.add_argument("--sampler", default="gp", help="gp (default), tpe or cmaes")
+    p.add_argument("--seed", type=_non_negative_int, default=0, help="sampler and seed-set seed")
+    p.add_argument("--storage", help="Optuna RDB URL, e.g. sqlite:///study.db (shared studies)")
+    p.add_argument("--study", help="study name (default: derived from the settings)")
+    p.add_argument("--timeout", type=float, help="stop starting trials after this many seconds")
+    p.add_argument("--heldout", type=int, default=1000, help="held-out seeds (default: 1000)")
+    p.add_argument("--output", default="results/tune", help="output directory")
+    p.add_argument("--quiet", action="store_true", help="no progress")
+    p.set_defaults(func=cmd_tune)
 
     p = sub.add_parser(
         "bench",

@@ -53,3 +53,27 @@ def load_problem(src: ProblemLike = "empty") -> Problem:
     raise TypeError(
         f"problem: expected a bundled name, a path, a dict or a Problem, got {type(src).__name__}"
     )
+
+
+def with_randomize(problem: Problem, randomize: bool | dict[str, Any] | None) -> Problem:
+    """``problem`` with its ``randomize:`` section overridden.
+
+    ``None`` (or ``True``) keeps it as it is, ``False`` removes it (every episode is the
+    problem itself), and a dict is merged over it key by key (``track``, ``start_heading``,
+    ``robot``, ``noise``; a key set to ``None`` removes that part). The result is validated like
+    a problem file: a bad range raises ``ValueError`` naming it, e.g.
+    ``randomize.robot.slip: min must be <= max``.
+    """
+    if randomize is None or randomize is True:
+        return problem
+    d = problem.to_dict()
+    if randomize is False:
+        d.pop("randomize", None)
+    elif isinstance(randomize, dict):
+        merged = {**(d.get("randomize") or {}), **randomize}
+        d["randomize"] = {k: v for k, v in merged.items() if v is not None}
+    else:
+        raise TypeError(
+            f"randomize: expected None, a bool or a dict, got {type(randomize).__name__}"
+        )
+    return Problem.from_dict(d)

@@ -38,6 +38,7 @@ class DiffDriveVecEnv(VecEnv):
         lookahead: Sequence[int] = LOOKAHEAD,
         gain_low: Sequence[float] | None = None,
         gain_high: Sequence[float] | None = None,
+        randomize: bool | dict[str, Any] | None = None,
         seed: int | None = None,
     ):
         kind = _kind(env_id, residual)
@@ -53,6 +54,7 @@ class DiffDriveVecEnv(VecEnv):
             lookahead,
             gain_low,
             gain_high,
+            randomize,
         )
         low, high = observation_bounds(len(lookahead), kind == "gains")
         super().__init__(

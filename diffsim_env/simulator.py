@@ -28,8 +28,8 @@ class Simulator:
     """
 
     def __init__(self, problem: ProblemLike = "empty", seed: int | None = None, log: bool = True):
-        self.problem = load_problem(problem)
-        self._sim = _core.Sim(self.problem, seed, log)
+        self.base_problem = load_problem(problem)
+        self._sim = _core.Sim(self.base_problem, seed, log)
 
     def reset(self, seed: int | None = None) -> None:
         """Back to tick 0 with a new seed (``None``: random); the gains are kept."""
@@ -61,6 +61,12 @@ class Simulator:
         """``tracking_cost``, ``rms_pos``, ``rms_heading``, ``final_error``, ``collided``,
         ``ticks`` of the ticks run so far."""
         return self._sim.metrics()
+
+    @property
+    def problem(self) -> _core.Problem:
+        """The problem of the current episode: ``base_problem``, or the task its seed draws
+        when the problem has a ``randomize:`` section."""
+        return self._sim.problem
 
     @property
     def t(self) -> float:

@@ -24,7 +24,7 @@ from gymnasium.vector.utils import batch_space
 
 from diffsim_env import _core
 from diffsim_env.envs._base import LOOKAHEAD, observation_bounds
-from diffsim_env.problem import ProblemLike, load_problem
+from diffsim_env.problem import ProblemLike, load_problem, with_randomize
 
 #: Per-episode metrics reported at the end of an episode, in the batch's column order.
 METRICS = ("tracking_cost", "rms_pos", "rms_heading", "final_error", "collided", "ticks")
@@ -79,10 +79,11 @@ class _Batch:
         lookahead: Sequence[int],
         gain_low: Sequence[float] | None,
         gain_high: Sequence[float] | None,
+        randomize: bool | dict[str, Any] | None = None,
     ):
         if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer):
             raise ValueError(f"num_envs: must be an integer >= 1, got {num_envs!r}")
-        self.problem = load_problem(problem)
+        self.problem = with_randomize(load_problem(problem), randomize)
         self.core = _core.BatchCore(
             self.problem,
             kind,
@@ -177,7 +178,7 @@ class DiffDriveVectorEnv(VectorEnv):
         copy: return copies of the observation and reward arrays (default); ``False`` returns
             the internal buffers, overwritten by the next step.
         problem, residual, decision_ticks, reward_scale, action_penalty, collision_penalty,
-        lookahead, gain_low, gain_high: as for the single environment.
+        lookahead, gain_low, gain_high, randomize: as for the single environment.
 
     ``reset(seed=s)`` seeds sub-environment ``i`` with ``s + i`` (or ``seed[i]`` for a list);
     later episodes continue each sub-environment's seed sequence exactly as the single
@@ -204,6 +205,7 @@ class DiffDriveVectorEnv(VectorEnv):
         lookahead: Sequence[int] = LOOKAHEAD,
         gain_low: Sequence[float] | None = None,
         gain_high: Sequence[float] | None = None,
+        randomize: bool | dict[str, Any] | None = None,
         autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
         copy: bool = True,
         render_mode: str | None = None,
@@ -226,6 +228,7 @@ class DiffDriveVectorEnv(VectorEnv):
             lookahead,
             gain_low,
             gain_high,
+            randomize,
         )
         self.num_envs = self._b.n
         self.autoreset_mode = mode

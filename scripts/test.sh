@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Every check and test, set-up included: Rust formatting, lints and tests; Python lints and
-# the pytest suite (environments, CLI outputs, training, the MeshCat page in Chromium).
+# the pytest suite (environments, CLI outputs, training, tuning with SQLite and PostgreSQL,
+# the MeshCat page in Chromium).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -25,5 +26,10 @@ echo "== ruff"
 ruff check diffsim_env tests train
 ruff format --check diffsim_env tests train
 echo "== pytest"
-python -m pytest -q
+if [ "$(id -u)" = 0 ] && { ls /usr/lib/postgresql/*/bin/initdb >/dev/null 2>&1 || command -v apt-get >/dev/null; }; then
+    # A throwaway PostgreSQL server for the shared-study tuning test.
+    bash scripts/with_postgres.sh python -m pytest -q
+else
+    python -m pytest -q
+fi
 echo "all tests passed"

@@ -45,6 +45,8 @@
 use serde::{Deserialize, Serialize};
 use std::fmt;
 
+use crate::randomize::RandomizeConfig;
+
 /// Most waypoints a planner problem may have (the KKT system is dense).
 pub const MAX_WAYPOINTS: usize = 100;
 /// Most ticks (and reference samples) a problem may ask for.
@@ -350,6 +352,9 @@ pub struct ProblemConfig {
     pub controller: ControllerConfig,
     pub robot: RobotConfig,
     pub estimator: EstimatorConfig,
+    /// Task and domain randomization applied at every reset (see [`crate::randomize`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub randomize: Option<RandomizeConfig>,
 }
 
 /// `field` must be a finite number.
@@ -518,6 +523,9 @@ impl ProblemConfig {
         non_negative("estimator.proc_theta_std", e.proc_theta_std)?;
         if let Some(s) = &e.start {
             waypoint("estimator.start", s)?;
+        }
+        if let Some(rz) = &self.randomize {
+            rz.validate(self)?;
         }
         Ok(())
     }

@@ -232,6 +232,10 @@ impl Env {
     pub fn sim(&self) -> &Sim {
         &self.sim
     }
+    /// Record every tick from now on (see [`Sim::log`]); for replays, not for training.
+    pub fn enable_log(&mut self) {
+        self.sim.enable_log();
+    }
     /// Whether the episode has ended (terminated or truncated).
     pub fn is_over(&self) -> bool {
         self.over
@@ -253,7 +257,7 @@ impl Env {
     }
 
     fn start_episode(&mut self, seed: u64, obs: &mut [f32]) {
-        let g0 = self.sim.problem().gains();
+        let g0 = self.sim.base_problem().gains();
         self.sim.reset(seed);
         // Gains are part of the episode: back to the problem's own.
         self.sim.set_gains(g0).ok();
@@ -311,8 +315,13 @@ impl Env {
         };
         let mut cost = 0.0;
         let mut collided = false;
+        let record = self.sim.is_logging();
         for _ in 0..spec.decision_ticks {
-            let t = self.sim.advance::<false>(command);
+            let t = if record {
+                self.sim.advance::<true>(command)
+            } else {
+                self.sim.advance::<false>(command)
+            };
             cost += t.error.cost();
             if t.collided {
                 collided = true;

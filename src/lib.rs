@@ -39,6 +39,7 @@ pub mod math;
 pub mod metrics;
 pub mod planner;
 pub mod problem;
+pub mod randomize;
 pub mod robot;
 pub mod sim;
 pub mod world;

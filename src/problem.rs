@@ -2,6 +2,7 @@
 //! (reference samples, world, subsystem parameters), shared by every `Sim` that runs it.
 
 use std::path::Path;
+use std::sync::Arc;
 
 use crate::config::{parse_yaml, ConfigError, Gains, ProblemConfig, Waypoint};
 use crate::controller::Controller;
@@ -66,6 +67,25 @@ impl Problem {
             ConfigError::new("(document)", format!("cannot read {}: {e}", path.display()))
         })?;
         Self::from_yaml_str(&text)
+    }
+
+    /// The problem of the episode with `seed`: this one, or, with a `randomize:` section, the
+    /// task drawn for that seed ([`crate::randomize`]).
+    pub fn episode(self: &Arc<Self>, seed: u64) -> Arc<Problem> {
+        match &self.config.randomize {
+            None => self.clone(),
+            // The ranges are validated, so a drawn task is always valid; keep the problem
+            // itself if that ever failed rather than stop an episode.
+            Some(rz) => rz
+                .episode(self, seed)
+                .map(Arc::new)
+                .unwrap_or_else(|_| self.clone()),
+        }
+    }
+
+    /// Whether episodes draw their own task ([`Problem::episode`]).
+    pub fn is_randomized(&self) -> bool {
+        self.config.randomize.is_some()
     }
 
     /// The same problem with other controller gains (no replanning).

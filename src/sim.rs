@@ -206,6 +206,9 @@ pub struct TickOutcome {
 /// One running simulation of a [`Problem`].
 #[derive(Debug, Clone)]
 pub struct Sim {
+    /// The problem as given (its `randomize:` section, if any, draws each episode's task).
+    base: Arc<Problem>,
+    /// The problem of the current episode.
     problem: Arc<Problem>,
     gains: Gains,
     seed: u64,
@@ -249,6 +252,7 @@ impl Sim {
             est: problem
                 .estimator
                 .initial_state(problem.estimator_start_pose()),
+            base: problem.clone(),
             problem,
             gains,
             seed,
@@ -264,8 +268,12 @@ impl Sim {
         sim
     }
 
-    /// Back to tick 0 with a new seed; keeps the current gains and the logging choice.
+    /// Back to tick 0 with a new seed (and, for a randomized problem, the seed's task); keeps
+    /// the current gains and the logging choice.
     pub fn reset(&mut self, seed: u64) {
+        if self.base.is_randomized() {
+            self.problem = self.base.episode(seed);
+        }
         let p = &self.problem;
         self.seed = seed;
         self.k = 0;
@@ -290,6 +298,11 @@ impl Sim {
             let cap = self.problem.n_ticks().min(1 << 20);
             self.log = Some(Vec::with_capacity(cap));
         }
+    }
+
+    /// Whether every tick is recorded ([`Sim::enable_log`]).
+    pub fn is_logging(&self) -> bool {
+        self.log.is_some()
     }
 
     /// Use other gains from the next tick on (validated: finite, >= 0).
@@ -419,8 +432,13 @@ impl Sim {
         self.metrics.finish(&self.robot.pose, self.problem.goal())
     }
 
+    /// The problem of the current episode.
     pub fn problem(&self) -> &Arc<Problem> {
         &self.problem
+    }
+    /// The problem as given (the same as [`Sim::problem`] unless it is randomized).
+    pub fn base_problem(&self) -> &Arc<Problem> {
+        &self.base
     }
     pub fn gains(&self) -> Gains {
         self.gains

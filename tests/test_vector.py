@@ -103,7 +103,7 @@ def test_episode_ends_reach_infos_and_seeds():
     act = np.ones((2, 2), np.float32)
     ended = None
     for _ in range(800):
-        _, _, term, trunc, info = envs.step(act)
+        _, _, term, _, info = envs.step(act)
         if term.any():
             ended = info
             break
@@ -129,7 +129,7 @@ def test_disabled_autoreset_needs_reset_mask():
             break
     with pytest.raises(RuntimeError, match="reset it first"):
         envs.step(act)
-    obs, _ = envs.reset(options={"reset_mask": term | trunc})
+    envs.reset(options={"reset_mask": term | trunc})
     envs.step(act)
 
 
@@ -242,7 +242,14 @@ def test_batch_rollout_equals_simulator_one_by_one():
     gains = np.stack([g0, g0 * 1.5, g0 * 0.5])
     seeds = np.arange(20, 31)
     out = batch_rollout(problem, gains, seeds)
-    assert set(out) == {"tracking_cost", "rms_pos", "rms_heading", "final_error", "collided", "ticks"}
+    assert set(out) == {
+        "tracking_cost",
+        "rms_pos",
+        "rms_heading",
+        "final_error",
+        "collided",
+        "ticks",
+    }
     for name, arr in out.items():
         assert arr.shape == (3, 11), name
     assert out["collided"].dtype == np.bool_ and out["ticks"].dtype == np.int64

@@ -10,7 +10,7 @@ import numpy as np
 from gymnasium import spaces
 
 from diffsim_env import _core
-from diffsim_env.problem import ProblemLike, load_problem
+from diffsim_env.problem import ProblemLike, load_problem, with_randomize
 
 #: Default lookahead offsets (ticks) of the reference points in the observation.
 LOOKAHEAD = (10, 25, 50)
@@ -49,6 +49,7 @@ class DiffDriveBaseEnv(gym.Env):
         lookahead: Sequence[int] = LOOKAHEAD,
         gain_low: Sequence[float] | None = None,
         gain_high: Sequence[float] | None = None,
+        randomize: bool | dict[str, Any] | None = None,
         render_mode: str | None = None,
     ):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -56,7 +57,7 @@ class DiffDriveBaseEnv(gym.Env):
                 f"render_mode: expected one of {self.metadata['render_modes']} or None, "
                 f"got {render_mode!r}"
             )
-        self.problem = load_problem(problem)
+        self.problem = with_randomize(load_problem(problem), randomize)
         self._core = _core.EnvCore(
             self.problem,
             kind,
@@ -87,6 +88,9 @@ class DiffDriveBaseEnv(gym.Env):
         super().reset(seed=seed)
         obs = self._core.reset(seed)
         if self.render_mode is not None:
+            if self._renderer is not None and self.problem.randomized:
+                self._renderer.close()  # a new task: a new scene
+                self._renderer = None
             self._trace = [self._core.pose[:2]]
             if self.render_mode == "human":
                 self.render()
@@ -109,6 +113,11 @@ class DiffDriveBaseEnv(gym.Env):
         return list(self._core.gains)
 
     @property
+    def episode_problem(self) -> _core.Problem:
+        """The problem of the current episode (the task drawn for its seed if randomized)."""
+        return self._core.problem
+
+    @property
     def pose(self) -> tuple[float, float, float]:
         """The true pose (for rendering and analysis; not part of the observation)."""
         return self._core.pose
@@ -121,7 +130,9 @@ class DiffDriveBaseEnv(gym.Env):
         if self._renderer is None:
             from diffsim_env.viz.frames import TopViewRenderer
 
-            self._renderer = TopViewRenderer(self.problem, human=self.render_mode == "human")
+            self._renderer = TopViewRenderer(
+                self.episode_problem, human=self.render_mode == "human"
+            )
         frame = self._renderer.draw(self._core.pose, self._core.estimate, self._trace)
         return frame if self.render_mode == "rgb_array" else None
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 from diffsim_env.envs._base import LOOKAHEAD, DiffDriveBaseEnv
 from diffsim_env.problem import ProblemLike
@@ -55,7 +56,8 @@ class DiffDriveGainsEnv(DiffDriveBaseEnv):
     ```python
     gymnasium.make("diffsim_env:DiffDriveGains-v0", problem="empty", decision_ticks=10,
                    gain_low=None, gain_high=None, reward_scale=1.0, action_penalty=0.0,
-                   collision_penalty=10.0, lookahead=(10, 25, 50), render_mode=None)
+                   collision_penalty=10.0, lookahead=(10, 25, 50), randomize=None,
+                   render_mode=None)
     ```
 
     - ``problem``: a bundled problem name, a YAML path, a dict or a ``Problem``.
@@ -63,6 +65,10 @@ class DiffDriveGainsEnv(DiffDriveBaseEnv):
     - ``gain_low``, ``gain_high``: seven bounds each; they must contain the problem's gains.
     - ``reward_scale``, ``action_penalty``, ``collision_penalty``: see Rewards.
     - ``lookahead``: tick offsets of the reference points in the observation.
+    - ``randomize``: override the problem's ``randomize:`` section (task and domain
+      randomization applied at every reset from the episode's seed): ``False`` turns it off,
+      a dict is merged over it (see ``diffsim_env.with_randomize``); e.g.
+      ``problem="random_tracks"`` draws a new track, robot and noise level every episode.
     - ``render_mode``: ``"rgb_array"`` or ``"human"``.
 
     An action of all zeros reproduces ``diffsim_env.Simulator(problem, seed=s).run()``
@@ -79,6 +85,7 @@ class DiffDriveGainsEnv(DiffDriveBaseEnv):
         action_penalty: float = 0.0,
         collision_penalty: float = 10.0,
         lookahead: Sequence[int] = LOOKAHEAD,
+        randomize: bool | dict[str, Any] | None = None,
         render_mode: str | None = None,
     ):
         super().__init__(
@@ -91,6 +98,7 @@ class DiffDriveGainsEnv(DiffDriveBaseEnv):
             lookahead=lookahead,
             gain_low=gain_low,
             gain_high=gain_high,
+            randomize=randomize,
             render_mode=render_mode,
         )
 

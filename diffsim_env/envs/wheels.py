@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 from diffsim_env.envs._base import LOOKAHEAD, DiffDriveBaseEnv
 from diffsim_env.problem import ProblemLike
@@ -72,7 +73,8 @@ class DiffDriveWheelsEnv(DiffDriveBaseEnv):
     ```python
     gymnasium.make("diffsim_env:DiffDriveWheels-v0", problem="empty", residual=False,
                    decision_ticks=1, reward_scale=1.0, action_penalty=0.0,
-                   collision_penalty=10.0, lookahead=(10, 25, 50), render_mode=None)
+                   collision_penalty=10.0, lookahead=(10, 25, 50), randomize=None,
+                   render_mode=None)
     ```
 
     - ``problem``: a bundled problem name (``diffsim_env.bundled_problems()``), a YAML path,
@@ -81,6 +83,10 @@ class DiffDriveWheelsEnv(DiffDriveBaseEnv):
     - ``decision_ticks``: ticks each action is held for.
     - ``reward_scale``, ``action_penalty``, ``collision_penalty``: see Rewards.
     - ``lookahead``: tick offsets of the reference points in the observation.
+    - ``randomize``: override the problem's ``randomize:`` section (task and domain
+      randomization applied at every reset from the episode's seed): ``False`` turns it off,
+      a dict is merged over it (see ``diffsim_env.with_randomize``); e.g.
+      ``problem="random_tracks"`` draws a new track, robot and noise level every episode.
     - ``render_mode``: ``"rgb_array"`` (frames of the top view) or ``"human"`` (a window).
 
     ``reset(seed=s)`` runs the episode of seed ``s`` bit for bit (the same as
@@ -96,6 +102,7 @@ class DiffDriveWheelsEnv(DiffDriveBaseEnv):
         action_penalty: float = 0.0,
         collision_penalty: float = 10.0,
         lookahead: Sequence[int] = LOOKAHEAD,
+        randomize: bool | dict[str, Any] | None = None,
         render_mode: str | None = None,
     ):
         self.residual = bool(residual)
@@ -107,5 +114,6 @@ class DiffDriveWheelsEnv(DiffDriveBaseEnv):
             action_penalty=action_penalty,
             collision_penalty=collision_penalty,
             lookahead=lookahead,
+            randomize=randomize,
             render_mode=render_mode,
         )

@@ -205,6 +205,16 @@ impl PyEnvCore {
         metrics_dict(py, &self.env.metrics())
     }
 
+    /// Record every tick from now on (for replays; slows stepping down).
+    fn enable_log(&mut self) {
+        self.env.enable_log();
+    }
+
+    /// The ticks of the current episode recorded since `enable_log`, as `Sim.log()`.
+    fn log<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        super::sim::log_dict(py, self.env.sim().log())
+    }
+
     /// The gains a gain action maps to (clipped to [-1, 1]).
     fn gains_for(&self, action: &Bound<'_, PyAny>) -> PyResult<[f64; 7]> {
         let spec = self.env.spec().clone();

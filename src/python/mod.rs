@@ -79,6 +79,12 @@ fn signals() -> Vec<&'static str> {
     crate::sim::SIGNALS.to_vec()
 }
 
+/// Names of the seven controller gains, in list order.
+#[pyfunction]
+fn gain_names() -> Vec<&'static str> {
+    crate::config::GAIN_NAMES.to_vec()
+}
+
 /// Names of the episode metrics.
 #[pyfunction]
 fn metric_names() -> Vec<&'static str> {
@@ -94,6 +100,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(batch::batch_rollout, m)?)?;
     m.add_function(wrap_pyfunction!(signals, m)?)?;
     m.add_function(wrap_pyfunction!(metric_names, m)?)?;
+    m.add_function(wrap_pyfunction!(gain_names, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

@@ -82,6 +82,21 @@ impl PyProblem {
         self.inner.config().to_yaml()
     }
 
+    /// The problem of the episode with `seed`: itself, or with a `randomize:` section the
+    /// task that seed draws.
+    fn episode(&self, seed: &Bound<'_, PyAny>) -> PyResult<Self> {
+        let seed = super::seed_or_random(Some(seed))?;
+        Ok(Self {
+            inner: self.inner.episode(seed),
+        })
+    }
+
+    /// Whether the problem has a `randomize:` section.
+    #[getter]
+    fn randomized(&self) -> bool {
+        self.inner.is_randomized()
+    }
+
     /// The same problem with other gains `[kx, ky, ktheta, kp_r, kp_l, ki_r, ki_l]`.
     fn with_gains(&self, gains: &Bound<'_, PyAny>) -> PyResult<Self> {
         let g = gains_from("gains", gains)?;

@@ -45,6 +45,17 @@ fn wheels_from(cmd: &Bound<'_, PyAny>) -> PyResult<Wheels> {
     }
 }
 
+/// A log as a dict of 1-D float64 arrays, one per signal.
+pub(crate) fn log_dict<'py>(py: Python<'py>, log: &[TickRecord]) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    let rows: Vec<[f64; 50]> = log.iter().map(TickRecord::values).collect();
+    for (j, name) in SIGNALS.iter().enumerate() {
+        let col: Vec<f64> = rows.iter().map(|r| r[j]).collect();
+        d.set_item(*name, PyArray1::from_vec(py, col))?;
+    }
+    Ok(d)
+}
+
 #[pymethods]
 impl PySim {
     #[new]
@@ -103,14 +114,7 @@ impl PySim {
 
     /// Every signal of every tick since the start: a dict of 1-D float64 arrays.
     fn log<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        let log = self.sim.log();
-        let d = PyDict::new(py);
-        let rows: Vec<[f64; 50]> = log.iter().map(TickRecord::values).collect();
-        for (j, name) in SIGNALS.iter().enumerate() {
-            let col: Vec<f64> = rows.iter().map(|r| r[j]).collect();
-            d.set_item(*name, PyArray1::from_vec(py, col))?;
-        }
-        Ok(d)
+        log_dict(py, self.sim.log())
     }
 
     /// Metrics of the ticks so far.

@@ -1,0 +1,322 @@
+"""Evaluate a trained policy against the default controller on the same held-out tasks.
+
+``diffsim evaluate --model RUN/model.zip --episodes N --seed S`` (or :func:`evaluate`) runs the
+policy on ``N`` episodes with seeds ``S, S+1, ...`` (with a ``randomize:`` problem, ``N``
+different tasks) and the problem's own controller (action 0) on the very same tasks through
+``batch_rollout``, then reports per-metric means with 95% confidence intervals, the paired
+difference of ``tracking_cost``, and writes JSON, CSV, a comparison plot and a replay of one
+episode (the PDF and MeshCat HTML of ``diffsim simulate``).
+
+Needs stable-baselines3 (the ``train`` extra).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from diffsim_env.problem import load_problem, with_randomize
+from diffsim_env.vector import METRICS, batch_rollout
+
+ENV_IDS = ("DiffDriveWheels-v0", "DiffDriveGains-v0")
+
+
+class EvaluationError(ValueError):
+    """A bad model, environment or argument."""
+
+
+def _env_name(env_id: str) -> str:
+    name = env_id.split(":")[-1]
+    if name not in ENV_IDS:
+        raise EvaluationError(
+            f"--env: unknown environment id {env_id!r} (expected one of {ENV_IDS})"
+        )
+    return name
+
+
+def load_run(model: str | Path) -> tuple[Path, dict[str, Any]]:
+    """The model file and the run config beside it (``config.yaml``)."""
+    import yaml
+
+    path = Path(model)
+    if path.is_dir():
+        path = path / "model.zip"
+    if not path.is_file():
+        raise EvaluationError(f"--model: no such model file {str(path)!r}")
+    cfg_path = path.parent / "config.yaml"
+    if not cfg_path.is_file():
+        raise EvaluationError(
+            f"--model: no config.yaml beside {path} (train with `python -m train.train`)"
+        )
+    cfg = yaml.safe_load(cfg_path.read_text())
+    if not isinstance(cfg, dict) or "algo" not in cfg or "env_id" not in cfg:
+        raise EvaluationError(f"--model: {cfg_path} is not a run config")
+    return path, cfg
+
+
+def mean_ci(x: np.ndarray, level: float = 0.95) -> tuple[float, float, float]:
+    """Mean and the two ends of its t confidence interval."""
+    x = np.asarray(x, dtype=float)
+    n = len(x)
+    m = float(np.mean(x))
+    if n < 2:
+        return m, m, m
+    from scipy import stats
+
+    half = float(stats.t.ppf(0.5 + level / 2, n - 1) * np.std(x, ddof=1) / math.sqrt(n))
+    return m, m - half, m + half
+
+
+def summarize(per_episode: dict[str, np.ndarray]) -> dict[str, Any]:
+    """Means (with 95% CI for tracking_cost) and the collision rate."""
+    m, lo, hi = mean_ci(per_episode["tracking_cost"])
+    return {
+        "tracking_cost": {"mean": m, "ci95": [lo, hi]},
+        "rms_pos": float(np.mean(per_episode["rms_pos"])),
+        "rms_heading": float(np.mean(per_episode["rms_heading"])),
+        "final_error": float(np.mean(per_episode["final_error"])),
+        "collision_rate": float(np.mean(per_episode["collided"])),
+    }
+
+
+def run_policy(
+    model: Any,
+    cfg: dict[str, Any],
+    env_kwargs: dict[str, Any],
+    vecnormalize: Path | None,
+    episodes: int,
+    seed: int,
+) -> dict[str, np.ndarray]:
+    """The policy's first episode on each of ``episodes`` sub-environments (seeds seed + i)."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from diffsim_env.sb3 import DiffDriveVecEnv
+
+    venv: Any = DiffDriveVecEnv(cfg["env_id"], num_envs=episodes, seed=seed, **env_kwargs)
+    if venv.observation_space.shape != model.observation_space.shape:
+        raise EvaluationError(
+            f"--model: the model observes {model.observation_space.shape}, "
+            f"{cfg['env_id']} gives {venv.observation_space.shape}: a model for another env?"
+        )
+    if venv.action_space.shape != model.action_space.shape:
+        raise EvaluationError(
+            f"--model: the model acts with {model.action_space.shape}, "
+            f"{cfg['env_id']} takes {venv.action_space.shape}: a model for another env?"
+        )
+    if vecnormalize is not None:
+        venv = VecNormalize.load(str(vecnormalize), venv)
+        venv.training = False
+        venv.norm_reward = False
+    out = {name: np.full(episodes, np.nan) for name in METRICS}
+    done = np.zeros(episodes, dtype=bool)
+    obs = venv.reset()
+    max_steps = 10_000_000 // episodes + 100_000
+    for _ in range(max_steps):
+        action, _ = model.predict(obs, deterministic=True)
+        obs, _, dones, infos = venv.step(action)
+        for i in np.flatnonzero(dones & ~done):
+            for name in METRICS:
+                out[name][i] = float(infos[i][name])
+            done[i] = True
+        if done.all():
+            break
+    venv.close()
+    if not done.all():
+        raise EvaluationError("the policy's episodes did not end")
+    out["collided"] = out["collided"] > 0.5
+    return out
+
+
+def replay(
+    model: Any,
+    cfg: dict[str, Any],
+    env_kwargs: dict[str, Any],
+    vecnormalize: Path | None,
+    seed: int,
+) -> tuple[dict[str, np.ndarray], Any, dict[str, Any]]:
+    """One logged episode of the policy: (log, episode problem, metrics)."""
+    import pickle
+
+    from diffsim_env.envs.gains import DiffDriveGainsEnv
+    from diffsim_env.envs.wheels import DiffDriveWheelsEnv
+
+    cls = (
+        DiffDriveGainsEnv if _env_name(cfg["env_id"]) == "DiffDriveGains-v0" else DiffDriveWheelsEnv
+    )
+    env = cls(**env_kwargs)
+    normalize: Callable[[np.ndarray], np.ndarray] = lambda o: o  # noqa: E731
+    if vecnormalize is not None:
+        with open(vecnormalize, "rb") as f:
+            vn = pickle.load(f)
+        normalize = vn.normalize_obs
+    env._core.enable_log()
+    obs, _ = env.reset(seed=seed)
+    while True:
+        action, _ = model.predict(normalize(obs), deterministic=True)
+        obs, _, term, trunc, info = env.step(action)
+        if term or trunc:
+            break
+    return env._core.log(), env.episode_problem, info
+
+
+def evaluate(
+    model_path: str | Path,
+    env_id: str | None = None,
+    problem: str | None = None,
+    episodes: int = 200,
+    seed: int = 1_000_000,
+    out_dir: str | Path = ".",
+    name: str | None = None,
+    replay_episode: bool = True,
+    say: Callable[[str], None] = lambda _m: None,
+) -> dict[str, Any]:
+    """Evaluate a policy and the default controller on the same tasks; see the module doc."""
+    import stable_baselines3 as sb3
+
+    if episodes < 1:
+        raise EvaluationError(f"--episodes must be >= 1, got {episodes}")
+    if seed < 0:
+        raise EvaluationError(f"--seed must be >= 0, got {seed}")
+    path, cfg = load_run(model_path)
+    trained_on = _env_name(cfg["env_id"])
+    if env_id is not None and _env_name(env_id) != trained_on:
+        raise EvaluationError(
+            f"--env: the model was trained on {trained_on}, not {_env_name(env_id)}"
+        )
+    env_kwargs = dict(cfg.get("env_kwargs") or {})
+    if problem is not None:
+        env_kwargs["problem"] = problem
+    algo = getattr(sb3, str(cfg["algo"]), None)
+    if algo is None:
+        raise EvaluationError(f"--model: unknown algorithm {cfg['algo']!r} in config.yaml")
+    try:
+        model = algo.load(path, device="cpu")
+    except Exception as e:  # SB3 raises many kinds for a file that is not its model
+        raise EvaluationError(f"--model: cannot load {path} as {cfg['algo']}: {e}") from e
+    vn_path = path.parent / "vecnormalize.pkl"
+    vecnormalize = vn_path if vn_path.is_file() else None
+
+    # The problem first: a bad --problem is an error before any work.
+    p = with_randomize(
+        load_problem(env_kwargs.get("problem", "empty")), env_kwargs.get("randomize")
+    )
+    say(f"policy on {episodes} tasks")
+    policy = run_policy(model, cfg, env_kwargs, vecnormalize, episodes, seed)
+    say("default controller on the same tasks")
+    seeds = np.arange(seed, seed + episodes, dtype=np.uint64)
+    base = batch_rollout(p, np.array(p.gains), seeds)
+    default = {k: v[0] for k, v in base.items()}
+
+    diff = policy["tracking_cost"] - default["tracking_cost"]
+    dm, dlo, dhi = mean_ci(diff)
+    result = {
+        "model": str(path),
+        "algo": cfg["algo"],
+        "env_id": trained_on,
+        "env_kwargs": env_kwargs,
+        "episodes": episodes,
+        "seeds": [seed, seed + episodes - 1],
+        "trained": cfg.get("trained", {}),
+        "policy": summarize(policy),
+        "default": summarize(default),
+        "difference": {
+            "tracking_cost_policy_minus_default": {"mean": dm, "ci95": [dlo, dhi]},
+            "relative_change": dm / float(np.mean(default["tracking_cost"])),
+            "policy_better_fraction": float(np.mean(diff < 0)),
+            "significant": bool(dhi < 0 or dlo > 0),
+        },
+    }
+    name = name or cfg.get("name") or path.parent.name
+    out = Path(out_dir)
+    (out / "results").mkdir(parents=True, exist_ok=True)
+    (out / "visualize").mkdir(parents=True, exist_ok=True)
+    json_path = out / "results" / f"eval_{name}.json"
+    csv_path = out / "results" / f"eval_{name}.csv"
+    plot_path = out / "visualize" / f"eval_{name}_comparison.pdf"
+    cols = ["seed"] + [f"policy_{m}" for m in METRICS] + [f"default_{m}" for m in METRICS]
+    table = np.column_stack(
+        [seeds.astype(float)]
+        + [np.asarray(policy[m], dtype=float) for m in METRICS]
+        + [np.asarray(default[m], dtype=float) for m in METRICS]
+    )
+    np.savetxt(csv_path, table, delimiter=",", header=",".join(cols), comments="", fmt="%.10g")
+    _plot(plot_path, policy, default, result)
+    files = {"json": str(json_path), "csv": str(csv_path), "comparison": str(plot_path)}
+    if replay_episode:
+        say("replay")
+        from diffsim_env.viz.meshcat_html import write_meshcat_html
+        from diffsim_env.viz.report import write_simulation_pdf
+
+        log, ep_problem, metrics = replay(model, cfg, env_kwargs, vecnormalize, seed)
+        title = f"{name} on seed {seed}"
+        pdf = out / "visualize" / f"eval_{name}_replay.pdf"
+        html = out / "visualize" / f"eval_{name}_replay.html"
+        write_simulation_pdf(pdf, log, ep_problem, metrics, title=title)
+        write_meshcat_html(html, log, ep_problem, title=title, metrics=metrics)
+        files.update({"replay_pdf": str(pdf), "replay_html": str(html)})
+    result["files"] = files
+    json_path.write_text(json.dumps(result, indent=2))
+    return result
+
+
+def _plot(
+    path: Path, policy: dict[str, np.ndarray], default: dict[str, np.ndarray], res: dict[str, Any]
+) -> None:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(11, 4.5))
+    FigureCanvasAgg(fig)
+    ax1, ax2 = fig.subplots(1, 2)
+    d, p = default["tracking_cost"], policy["tracking_cost"]
+    ax1.loglog(d, p, ".", alpha=0.6)
+    lo, hi = float(min(d.min(), p.min())), float(max(d.max(), p.max()))
+    ax1.plot([lo, hi], [lo, hi], "k--", linewidth=0.8, label="equal")
+    ax1.set_xlabel("default controller tracking_cost")
+    ax1.set_ylabel("policy tracking_cost")
+    ax1.set_title("per episode (below the line: policy better)")
+    ax1.legend()
+    ax1.grid(True, which="both", alpha=0.3)
+    rel = (p - d) / d
+    ax2.hist(100 * rel, bins=40)
+    ax2.axvline(0, color="k", linewidth=0.8)
+    m = res["difference"]["tracking_cost_policy_minus_default"]
+    ax2.set_title(
+        f"change in tracking_cost per episode; mean diff {m['mean']:.3g} "
+        f"[{m['ci95'][0]:.3g}, {m['ci95'][1]:.3g}]"
+    )
+    ax2.set_xlabel("policy vs default [%]")
+    ax2.set_ylabel("episodes")
+    fig.suptitle(f"{res['algo']} on {res['env_id']}: {res['episodes']} held-out tasks")
+    fig.tight_layout()
+    fig.savefig(path)
+
+
+def table(res: dict[str, Any]) -> str:
+    """The result as a Markdown table."""
+    rows = [
+        "| controller | tracking_cost (mean, 95% CI) | rms_pos [m] | rms_heading [rad] | final_error [m] | collisions |",
+        "|---|---|---|---|---|---|",
+    ]
+    for label, key in (("policy", "policy"), ("default gains", "default")):
+        s = res[key]
+        tc = s["tracking_cost"]
+        rows.append(
+            f"| {label} | {tc['mean']:.5f} [{tc['ci95'][0]:.5f}, {tc['ci95'][1]:.5f}] | "
+            f"{s['rms_pos']:.4f} | {s['rms_heading']:.4f} | {s['final_error']:.4f} | "
+            f"{100 * s['collision_rate']:.1f}% |"
+        )
+    d = res["difference"]
+    m = d["tracking_cost_policy_minus_default"]
+    rows.append("")
+    rows.append(
+        f"policy - default tracking_cost: {m['mean']:+.5f} [{m['ci95'][0]:+.5f}, {m['ci95'][1]:+.5f}] "
+        f"({100 * d['relative_change']:+.1f}%; policy better on {100 * d['policy_better_fraction']:.0f}% "
+        f"of {res['episodes']} tasks; {'significant' if d['significant'] else 'not significant'} at 95%)"
+    )
+    return "\n".join(rows)

@@ -1,0 +1,430 @@
+//! Task and domain randomization: a `randomize:` section of the problem turns one problem into
+//! a distribution of episodes, each a function of its seed only.
+//!
+//! ```yaml
+//! randomize:
+//!   track:                     # random reference tracks (omit to keep the problem's own)
+//!     waypoints: [2, 5]        # interior waypoints, inclusive range
+//!     spread: 0.8              # fraction of the (inset) bounds the points may use, (0, 1]
+//!     margin: 0.3              # m kept clear of the bounds
+//!     min_step: 0.3            # m, least distance between consecutive points
+//!     heading_prob: 0.3        # chance that a waypoint (and the goal) fixes its heading
+//!     speed: 0.5               # peak wheel speed needed, as a fraction of the limit, (0, 1]
+//!     settle: 1.0              # s simulated after the planner's time
+//!   start_heading: [-3.1416, 3.1416]   # rad, uniform
+//!   robot:                     # the true robot, around the estimator's model
+//!     wheel_radius: [0.97, 1.03]       # factor on estimator.wheel_radius
+//!     base_diameter: [0.97, 1.03]      # factor on estimator.base_diameter
+//!     slip: [0.0, 0.2]                 # slip_r and slip_l, each uniform
+//!     time_constant: [0.02, 0.1]       # s
+//!   noise: [0.5, 1.5]          # factor on every sensor noise std (and the EKF's R)
+//! ```
+//!
+//! Every part is optional. For each episode seed a separate random stream (independent of the
+//! simulation's) draws the task: the start heading, the robot, the noise, then the track (it
+//! starts at the problem's start; its last point is the goal). The track's planner time `T`
+//! is the shortest (in whole ticks) for which the wheel speed the reference needs,
+//! `v_d (1 + |kappa| L/2) / r`, stays within `speed * max_wheel_speed` (true robot's `r`, `L`),
+//! so every track is feasible; `sim_time = T + settle`. A track that needs more than
+//! [`MAX_TURN_FACTOR`] times the wheel speed of a straight track of its length (a sharp turn),
+//! or whose reference leaves the bounds or hits an obstacle, is drawn again (up to [`MAX_TRACK_TRIES`] times, then the
+//! problem's own track is kept).
+
+use rand::{RngExt, SeedableRng};
+use rand_xoshiro::Xoshiro256PlusPlus;
+use serde::{Deserialize, Serialize};
+
+use crate::config::{finite, non_negative, positive, ConfigError, ProblemConfig, Waypoint};
+use crate::planner::{s_curve, Reference, Spline};
+use crate::problem::Problem;
+use crate::world::World;
+
+/// Tracks drawn per episode before falling back to the problem's own.
+pub const MAX_TRACK_TRIES: usize = 100;
+/// A track may need at most this many times the wheel speed of a straight track of its length.
+pub const MAX_TURN_FACTOR: f64 = 2.0;
+
+/// An inclusive range `[min, max]`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(try_from = "Vec<f64>", into = "Vec<f64>")]
+pub struct Range {
+    pub min: f64,
+    pub max: f64,
+}
+
+impl TryFrom<Vec<f64>> for Range {
+    type Error = String;
+    fn try_from(v: Vec<f64>) -> Result<Self, String> {
+        match v[..] {
+            [min, max] => Ok(Self { min, max }),
+            _ => Err(format!(
+                "expected a range [min, max], got {} numbers",
+                v.len()
+            )),
+        }
+    }
+}
+
+impl From<Range> for Vec<f64> {
+    fn from(r: Range) -> Self {
+        vec![r.min, r.max]
+    }
+}
+
+impl Range {
+    fn validate(&self, field: &str) -> Result<(), ConfigError> {
+        finite(field, self.min)?;
+        finite(field, self.max)?;
+        if self.min > self.max {
+            return Err(ConfigError::new(
+                field,
+                format!("min must be <= max, got [{}, {}]", self.min, self.max),
+            ));
+        }
+        Ok(())
+    }
+
+    fn non_negative(&self, field: &str) -> Result<(), ConfigError> {
+        self.validate(field)?;
+        non_negative(field, self.min)
+    }
+
+    fn positive(&self, field: &str) -> Result<(), ConfigError> {
+        self.validate(field)?;
+        positive(field, self.min)
+    }
+
+    fn sample(&self, rng: &mut Xoshiro256PlusPlus) -> f64 {
+        self.min + (self.max - self.min) * rng.random::<f64>()
+    }
+}
+
+/// An inclusive integer range.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(try_from = "Vec<u32>", into = "Vec<u32>")]
+pub struct Count {
+    pub min: u32,
+    pub max: u32,
+}
+
+impl TryFrom<Vec<u32>> for Count {
+    type Error = String;
+    fn try_from(v: Vec<u32>) -> Result<Self, String> {
+        match v[..] {
+            [min, max] => Ok(Self { min, max }),
+            [n] => Ok(Self { min: n, max: n }),
+            _ => Err(format!("expected [min, max], got {} numbers", v.len())),
+        }
+    }
+}
+
+impl From<Count> for Vec<u32> {
+    fn from(c: Count) -> Self {
+        vec![c.min, c.max]
+    }
+}
+
+fn default_waypoints() -> Count {
+    Count { min: 2, max: 5 }
+}
+fn default_spread() -> f64 {
+    0.8
+}
+fn default_margin() -> f64 {
+    0.3
+}
+fn default_min_step() -> f64 {
+    0.3
+}
+fn default_heading_prob() -> f64 {
+    0.3
+}
+fn default_speed() -> f64 {
+    0.5
+}
+fn default_settle() -> f64 {
+    1.0
+}
+
+/// Random reference tracks.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrackConfig {
+    #[serde(default = "default_waypoints")]
+    pub waypoints: Count,
+    #[serde(default = "default_spread")]
+    pub spread: f64,
+    #[serde(default = "default_margin")]
+    pub margin: f64,
+    #[serde(default = "default_min_step")]
+    pub min_step: f64,
+    #[serde(default = "default_heading_prob")]
+    pub heading_prob: f64,
+    #[serde(default = "default_speed")]
+    pub speed: f64,
+    #[serde(default = "default_settle")]
+    pub settle: f64,
+}
+
+/// Domain randomization of the true robot.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotRandomization {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub wheel_radius: Option<Range>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub base_diameter: Option<Range>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub slip: Option<Range>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub time_constant: Option<Range>,
+}
+
+/// The `randomize:` section.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RandomizeConfig {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub track: Option<TrackConfig>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub start_heading: Option<Range>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub robot: Option<RobotRandomization>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub noise: Option<Range>,
+}
+
+impl RandomizeConfig {
+    /// Check the ranges against the problem they randomize.
+    pub fn validate(&self, cfg: &ProblemConfig) -> Result<(), ConfigError> {
+        if let Some(t) = &self.track {
+            let f = |name: &str| format!("randomize.track.{name}");
+            if t.waypoints.min > t.waypoints.max {
+                return Err(ConfigError::new(
+                    f("waypoints"),
+                    format!(
+                        "min must be <= max, got [{}, {}]",
+                        t.waypoints.min, t.waypoints.max
+                    ),
+                ));
+            }
+            if t.waypoints.max as usize > crate::config::MAX_WAYPOINTS - 1 {
+                return Err(ConfigError::new(f("waypoints"), "too many waypoints"));
+            }
+            positive(&f("spread"), t.spread)?;
+            if t.spread > 1.0 {
+                return Err(ConfigError::new(
+                    f("spread"),
+                    format!("must be <= 1, got {}", t.spread),
+                ));
+            }
+            non_negative(&f("margin"), t.margin)?;
+            let env = &cfg.environment;
+            let (w, h) = (env.max.x - env.min.x, env.max.y - env.min.y);
+            if 2.0 * t.margin >= w.min(h) {
+                return Err(ConfigError::new(
+                    f("margin"),
+                    format!(
+                        "leaves no room inside the bounds ({w} x {h} m), got {}",
+                        t.margin
+                    ),
+                ));
+            }
+            non_negative(&f("min_step"), t.min_step)?;
+            non_negative(&f("heading_prob"), t.heading_prob)?;
+            if t.heading_prob > 1.0 {
+                return Err(ConfigError::new(
+                    f("heading_prob"),
+                    format!("must be in [0, 1], got {}", t.heading_prob),
+                ));
+            }
+            positive(&f("speed"), t.speed)?;
+            if t.speed > 1.0 {
+                return Err(ConfigError::new(
+                    f("speed"),
+                    format!("must be <= 1, got {}", t.speed),
+                ));
+            }
+            non_negative(&f("settle"), t.settle)?;
+        }
+        if let Some(r) = &self.start_heading {
+            r.validate("randomize.start_heading")?;
+        }
+        if let Some(r) = &self.robot {
+            if let Some(x) = &r.wheel_radius {
+                x.positive("randomize.robot.wheel_radius")?;
+            }
+            if let Some(x) = &r.base_diameter {
+                x.positive("randomize.robot.base_diameter")?;
+            }
+            if let Some(x) = &r.slip {
+                x.non_negative("randomize.robot.slip")?;
+                if x.max >= 1.0 {
+                    return Err(ConfigError::new(
+                        "randomize.robot.slip",
+                        format!("must be in [0, 1), got max {}", x.max),
+                    ));
+                }
+            }
+            if let Some(x) = &r.time_constant {
+                x.non_negative("randomize.robot.time_constant")?;
+            }
+        }
+        if let Some(n) = &self.noise {
+            n.non_negative("randomize.noise")?;
+        }
+        Ok(())
+    }
+
+    /// The problem of the episode with `seed`.
+    pub fn episode(&self, base: &Problem, seed: u64) -> Result<Problem, ConfigError> {
+        // A stream of its own, so that the task does not shift the simulation's noise.
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed ^ 0x7A5C_0FF1_CE00_D1CE);
+        let mut cfg = base.config().clone();
+        cfg.randomize = None;
+
+        if let Some(r) = &self.start_heading {
+            let th = r.sample(&mut rng);
+            cfg.start.heading = Some(th);
+            if cfg.estimator.start.is_some() {
+                cfg.estimator.start = Some(Waypoint::with_heading(cfg.start.x, cfg.start.y, th));
+            }
+        }
+        if let Some(r) = &self.robot {
+            let e = &cfg.estimator;
+            if let Some(x) = &r.wheel_radius {
+                cfg.robot.wheel_radius = e.wheel_radius * x.sample(&mut rng);
+            }
+            if let Some(x) = &r.base_diameter {
+                cfg.robot.base_diameter = e.base_diameter * x.sample(&mut rng);
+            }
+            if let Some(x) = &r.slip {
+                cfg.robot.slip_r = x.sample(&mut rng);
+                cfg.robot.slip_l = x.sample(&mut rng);
+            }
+            if let Some(x) = &r.time_constant {
+                cfg.robot.time_constant = x.sample(&mut rng);
+            }
+        }
+        if let Some(n) = &self.noise {
+            let k = n.sample(&mut rng);
+            let e = &mut cfg.estimator;
+            e.noise_pos *= k;
+            e.noise_angle *= k;
+            e.enc_angle_noise *= k;
+        }
+        if let Some(t) = &self.track {
+            let world = World::from_config(&cfg.environment);
+            let radius = 0.5 * cfg.robot.base_diameter;
+            let v_top = cfg.robot.max_wheel_speed * cfg.robot.wheel_radius;
+            for _ in 0..MAX_TRACK_TRIES {
+                if let Some(track) = draw_track(&cfg, t, &world, radius, v_top, &mut rng) {
+                    cfg.planner.waypoints = track.waypoints;
+                    cfg.goal = track.goal;
+                    cfg.planner.time = track.time;
+                    cfg.sim_time = track.time + t.settle;
+                    break;
+                }
+            }
+        }
+        Problem::new(cfg)
+    }
+}
+
+struct Track {
+    waypoints: Vec<Waypoint>,
+    goal: Waypoint,
+    time: f64,
+}
+
+/// One random track, or `None` if it is degenerate or its reference collides.
+fn draw_track(
+    cfg: &ProblemConfig,
+    t: &TrackConfig,
+    world: &World,
+    radius: f64,
+    v_top: f64,
+    rng: &mut Xoshiro256PlusPlus,
+) -> Option<Track> {
+    let env = &cfg.environment;
+    let (cx, cy) = (0.5 * (env.min.x + env.max.x), 0.5 * (env.min.y + env.max.y));
+    let hw = 0.5 * (env.max.x - env.min.x - 2.0 * t.margin) * t.spread;
+    let hh = 0.5 * (env.max.y - env.min.y - 2.0 * t.margin) * t.spread;
+    let n = t.waypoints.min + (rng.random::<u32>() % (t.waypoints.max - t.waypoints.min + 1));
+    let mut points = vec![cfg.start];
+    for _ in 0..=n {
+        let prev = *points.last().expect("start");
+        let mut p = None;
+        for _ in 0..50 {
+            let x = cx + hw * (2.0 * rng.random::<f64>() - 1.0);
+            let y = cy + hh * (2.0 * rng.random::<f64>() - 1.0);
+            if (x - prev.x).hypot(y - prev.y) >= t.min_step {
+                p = Some((x, y));
+                break;
+            }
+        }
+        let (x, y) = p?;
+        let heading = (rng.random::<f64>() < t.heading_prob)
+            .then(|| (y - prev.y).atan2(x - prev.x) + 0.5 * (2.0 * rng.random::<f64>() - 1.0));
+        points.push(Waypoint { x, y, heading });
+    }
+    let spline = Spline::fit(&points).ok()?;
+    // The wheel speed the reference needs, v (1 + |kappa| L / 2) / r, scales as 1 / T: find
+    // it for T = 1 on a dense grid and pick the T that brings it to `speed` of the limit.
+    let half_base = 0.5 * cfg.robot.base_diameter;
+    let grid = 400 * (points.len() - 1);
+    let mut need = 0.0f64;
+    let mut length = 0.0;
+    let mut last = spline.eval(0.0).p;
+    for i in 0..=grid {
+        let tau = i as f64 / grid as f64;
+        let (u, du, _) = s_curve(tau);
+        let e = spline.eval(u);
+        let [x1, y1] = e.d1;
+        let [x2, y2] = e.d2;
+        let speed = x1.hypot(y1);
+        let kappa = (x1 * y2 - y1 * x2) / (x1 * x1 + y1 * y1 + 1e-8).powf(1.5);
+        need = need.max(speed * du * (1.0 + kappa.abs() * half_base));
+        length += (e.p[0] - last[0]).hypot(e.p[1] - last[1]);
+        last = e.p;
+    }
+    // A straight track needs the S-curve's peak-to-mean ratio 1.875 times its length; a track
+    // needing much more turns sharply somewhere (a cusp): draw another.
+    if !(need.is_finite() && length > 0.0) || need > MAX_TURN_FACTOR * 1.875 * length {
+        return None;
+    }
+    let dt = cfg.time_step;
+    let limit = t.speed * v_top;
+    let mut time = (need / limit / dt).ceil().max(1.0) * dt;
+    let fallback = points[0].heading.unwrap_or(0.0);
+    let mut reference = Reference::sample(&spline, time, dt, fallback);
+    // The grid can miss a sharp peak between its points: check the samples themselves and
+    // stretch the time until they are within the limit too.
+    for _ in 0..4 {
+        let need_here = reference
+            .samples()
+            .iter()
+            .map(|s| s.v * (1.0 + s.kappa.abs() * half_base))
+            .fold(0.0, f64::max);
+        if need_here <= limit {
+            break;
+        }
+        time = (time * need_here / limit / dt).ceil() * dt;
+        reference = Reference::sample(&spline, time, dt, fallback);
+    }
+    let clear = reference.samples().iter().all(|s| {
+        !world.collides(s.x, s.y, radius)
+            && [s.x, s.y, s.theta, s.v, s.omega]
+                .iter()
+                .all(|v| v.is_finite())
+    });
+    if !clear {
+        return None;
+    }
+    let goal = points.pop().expect("goal");
+    Some(Track {
+        waypoints: points[1..].to_vec(),
+        goal,
+        time,
+    })
+}

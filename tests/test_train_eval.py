@@ -1,0 +1,194 @@
+"""The training scripts (a short real run of each) and `diffsim evaluate`."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import diffsim_env
+from diffsim_env import batch_rollout
+
+pytest.importorskip("stable_baselines3")
+ROOT = Path(__file__).resolve().parents[1]
+CONFIGS = sorted((ROOT / "train" / "configs").glob("*.yaml"))
+
+
+def run(*args: str, cwd: Path = ROOT) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, *args], cwd=cwd, capture_output=True, text=True, timeout=900
+    )
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory) -> dict[str, Path]:
+    """Every default config trained for a few thousand steps."""
+    out = {}
+    for cfg in CONFIGS:
+        d = tmp_path_factory.mktemp(cfg.stem)
+        r = run(
+            "-m",
+            "train.train",
+            str(cfg),
+            "--timesteps",
+            "3000",
+            "--num-envs",
+            "4",
+            "--out",
+            str(d),
+            "--no-progress",
+        )
+        assert r.returncode == 0, r.stderr
+        out[cfg.stem] = d
+    return out
+
+
+def test_the_five_default_runs_exist():
+    assert {c.stem for c in CONFIGS} == {
+        "ppo_gains",
+        "ppo_residual",
+        "ppo_wheels",
+        "sac_residual",
+        "sac_wheels",
+    }
+
+
+@pytest.mark.slow
+def test_each_script_saves_a_model_that_evaluate_loads(trained, tmp_path):
+    for name, d in trained.items():
+        for f in ("model.zip", "config.yaml"):
+            assert (d / f).is_file(), (name, f)
+        assert (d / "vecnormalize.pkl").is_file()
+        assert list((d / "tb").iterdir()), "TensorBoard logs"
+        r = run(
+            "-m",
+            "diffsim_env",
+            "evaluate",
+            "--model",
+            str(d / "model.zip"),
+            "--episodes",
+            "3",
+            "--seed",
+            "500",
+            "--out-dir",
+            str(tmp_path),
+            "--name",
+            name,
+            "--quiet",
+            *([] if name == "ppo_gains" else ["--no-replay"]),
+        )
+        assert r.returncode == 0, (name, r.stderr)
+        res = json.loads((tmp_path / "results" / f"eval_{name}.json").read_text())
+        assert res["episodes"] == 3 and res["algo"] in ("PPO", "SAC")
+        rows = np.loadtxt(tmp_path / "results" / f"eval_{name}.csv", delimiter=",", skiprows=1)
+        assert rows.shape[0] == 3
+        assert "tracking_cost" in r.stdout
+    assert (tmp_path / "visualize" / "eval_ppo_gains_replay.html").is_file()
+    assert (tmp_path / "visualize" / "eval_ppo_gains_replay.pdf").is_file()
+
+
+@pytest.mark.slow
+def test_default_row_equals_batch_rollout_and_zero_actions(trained, tmp_path):
+    from diffsim_env.evaluate import evaluate
+
+    res = evaluate(
+        trained["ppo_gains"] / "model.zip",
+        episodes=5,
+        seed=77,
+        out_dir=tmp_path,
+        replay_episode=False,
+    )
+    rows = np.loadtxt(tmp_path / "results" / "eval_ppo_gains.csv", delimiter=",", skiprows=1)
+    header = (tmp_path / "results" / "eval_ppo_gains.csv").read_text().splitlines()[0].split(",")
+    default_cost = rows[:, header.index("default_tracking_cost")]
+    problem = diffsim_env.load_problem("random_tracks")
+    expect = batch_rollout(problem, problem.gains, np.arange(77, 82))["tracking_cost"][0]
+    assert np.array_equal(default_cost, np.round(expect, 17)) or np.allclose(
+        default_cost, expect, rtol=1e-9
+    )
+    # The same tasks through the gain env with action 0 (the default controller).
+    env = gym.make("diffsim_env:DiffDriveGains-v0", problem="random_tracks")
+    for i, s in enumerate(range(77, 82)):
+        env.reset(seed=s)
+        while True:
+            *_, term, trunc, info = env.step(np.zeros(7, np.float32))
+            if term or trunc:
+                break
+        assert info["tracking_cost"] == expect[i]
+    assert res["default"]["tracking_cost"]["mean"] == pytest.approx(float(np.mean(expect)))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--env", "CartPole-v1"], "unknown environment id"),
+        (["--env", "DiffDriveWheels-v0"], "trained on DiffDriveGains-v0, not DiffDriveWheels-v0"),
+        (["--episodes", "0"], "--episodes must be >= 1"),
+        (["--problem", "nope"], "no bundled problem 'nope'"),
+    ],
+)
+def test_evaluate_bad_arguments(trained, tmp_path, extra, message):
+    r = run(
+        "-m",
+        "diffsim_env",
+        "evaluate",
+        "--model",
+        str(trained["ppo_gains"] / "model.zip"),
+        "--out-dir",
+        str(tmp_path),
+        *extra,
+    )
+    assert r.returncode == 2
+    lines = [x for x in r.stderr.splitlines() if x.strip()]
+    assert len(lines) == 1 and message in lines[0], r.stderr
+
+
+@pytest.mark.slow
+def test_model_for_the_wrong_env_is_refused(trained, tmp_path):
+    # A gains model whose config claims the wheel env: the spaces do not match.
+    d = tmp_path / "wrong"
+    d.mkdir()
+    (d / "model.zip").write_bytes((trained["ppo_gains"] / "model.zip").read_bytes())
+    cfg = (trained["ppo_gains"] / "config.yaml").read_text()
+    (d / "config.yaml").write_text(
+        cfg.replace("env_id: DiffDriveGains-v0", "env_id: DiffDriveWheels-v0")
+    )
+    r = run(
+        "-m",
+        "diffsim_env",
+        "evaluate",
+        "--model",
+        str(d / "model.zip"),
+        "--episodes",
+        "2",
+        "--out-dir",
+        str(tmp_path),
+    )
+    assert r.returncode == 2 and "a model for another env" in r.stderr, r.stderr
+    r = run("-m", "diffsim_env", "evaluate", "--model", str(tmp_path / "missing.zip"))
+    assert r.returncode == 2 and "no such model file" in r.stderr
+
+
+def test_randomize_min_greater_than_max_is_one_clear_error(tmp_path):
+    text = (ROOT / "diffsim_env" / "problems" / "random_tracks.yaml").read_text()
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(text.replace("slip: [0.0, 0.15]", "slip: [0.2, 0.15]"))
+    r = run("-m", "diffsim_env", "simulate", "--problem", str(bad), "--out-dir", str(tmp_path))
+    assert r.returncode == 2
+    assert (
+        r.stderr.strip()
+        == "diffsim simulate: error: randomize.robot.slip: min must be <= max, got [0.2, 0.15]"
+    )
+
+
+def test_train_script_bad_config(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("algo: DQN\nenv_id: DiffDriveGains-v0\ntotal_timesteps: 10\n")
+    r = run("-m", "train.train", str(bad), "--out", str(tmp_path / "o"))
+    assert r.returncode == 2 and "algo must be one of" in r.stderr

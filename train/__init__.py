@@ -1,0 +1,1 @@
+"""Training, evaluation and tuning scripts for diffsim (stable-baselines3, Optuna)."""
