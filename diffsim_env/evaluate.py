@@ -13,7 +13,6 @@ Needs stable-baselines3 (the ``train`` extra).
 from __future__ import annotations
 
 import json
-import math
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -21,9 +20,10 @@ from typing import Any
 import numpy as np
 
 from diffsim_env.problem import load_problem, with_randomize
-from diffsim_env.vector import METRICS, batch_rollout
+from diffsim_env.stats import mean_ci
+from diffsim_env.vector import _KINDS, METRICS, batch_rollout
 
-ENV_IDS = ("DiffDriveWheels-v0", "DiffDriveGains-v0")
+ENV_IDS = tuple(_KINDS)
 
 
 class EvaluationError(ValueError):
@@ -53,27 +53,22 @@ def load_run(model: str | Path) -> tuple[Path, dict[str, Any]]:
         raise EvaluationError(
             f"--model: no config.yaml beside {path} (train with `python -m train.train`)"
         )
-    cfg = yaml.safe_load(cfg_path.read_text())
+    try:
+        cfg = yaml.safe_load(cfg_path.read_text())
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        where = f" (line {mark.line + 1})" if mark is not None else ""
+        what = getattr(e, "problem", None) or "parse error"
+        raise EvaluationError(f"--model: {cfg_path} is not valid YAML: {what}{where}") from e
     if not isinstance(cfg, dict) or "algo" not in cfg or "env_id" not in cfg:
         raise EvaluationError(f"--model: {cfg_path} is not a run config")
     return path, cfg
 
 
-def mean_ci(x: np.ndarray, level: float = 0.95) -> tuple[float, float, float]:
-    """Mean and the two ends of its t confidence interval."""
-    x = np.asarray(x, dtype=float)
-    n = len(x)
-    m = float(np.mean(x))
-    if n < 2:
-        return m, m, m
-    from scipy import stats
-
-    half = float(stats.t.ppf(0.5 + level / 2, n - 1) * np.std(x, ddof=1) / math.sqrt(n))
-    return m, m - half, m + half
-
-
 def summarize(per_episode: dict[str, np.ndarray]) -> dict[str, Any]:
-    """Means (with 95% CI for tracking_cost) and the collision rate."""
+    """Means (with 95% CI for tracking_cost) and the collision rate. A policy's episode ends
+    at a collision, so its metrics cover the ticks before it; the default controller's
+    ``batch_rollout`` drives on: compare collision rates before costs."""
     m, lo, hi = mean_ci(per_episode["tracking_cost"])
     return {
         "tracking_cost": {"mean": m, "ci95": [lo, hi]},

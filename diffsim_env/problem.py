@@ -59,8 +59,8 @@ def with_randomize(problem: Problem, randomize: bool | dict[str, Any] | None) ->
     """``problem`` with its ``randomize:`` section overridden.
 
     ``None`` (or ``True``) keeps it as it is, ``False`` removes it (every episode is the
-    problem itself), and a dict is merged over it key by key (``track``, ``start_heading``,
-    ``robot``, ``noise``; a key set to ``None`` removes that part). The result is validated like
+    problem itself), and a dict replaces its top-level parts (``track``, ``start_heading``,
+    ``robot``, ``noise``: a part given replaces the whole part, ``None`` removes it). The result is validated like
     a problem file: a bad range raises ``ValueError`` naming it, e.g.
     ``randomize.robot.slip: min must be <= max``.
     """

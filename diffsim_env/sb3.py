@@ -10,7 +10,7 @@ import numpy as np
 from gymnasium import spaces
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
-from diffsim_env.envs._base import LOOKAHEAD, observation_bounds
+from diffsim_env.envs._base import observation_space
 from diffsim_env.problem import ProblemLike
 from diffsim_env.vector import METRICS, _Batch, _kind
 
@@ -32,10 +32,10 @@ class DiffDriveVecEnv(VecEnv):
         problem: ProblemLike = "empty",
         residual: bool = False,
         decision_ticks: int | None = None,
-        reward_scale: float = 1.0,
-        action_penalty: float = 0.0,
-        collision_penalty: float = 10.0,
-        lookahead: Sequence[int] = LOOKAHEAD,
+        reward_scale: float | None = None,
+        action_penalty: float | None = None,
+        collision_penalty: float | None = None,
+        lookahead: Sequence[int] | None = None,
         gain_low: Sequence[float] | None = None,
         gain_high: Sequence[float] | None = None,
         randomize: bool | dict[str, Any] | None = None,
@@ -47,19 +47,20 @@ class DiffDriveVecEnv(VecEnv):
             num_envs,
             problem,
             "SameStep",
-            decision_ticks,
-            reward_scale,
-            action_penalty,
-            collision_penalty,
-            lookahead,
-            gain_low,
-            gain_high,
             randomize,
+            {
+                "decision_ticks": decision_ticks,
+                "reward_scale": reward_scale,
+                "action_penalty": action_penalty,
+                "collision_penalty": collision_penalty,
+                "lookahead": lookahead,
+                "gain_low": gain_low,
+                "gain_high": gain_high,
+            },
         )
-        low, high = observation_bounds(len(lookahead), kind == "gains")
         super().__init__(
             self._b.n,
-            spaces.Box(low, high, dtype=np.float32),
+            observation_space(self._b.core),
             spaces.Box(-1.0, 1.0, shape=(self._b.act_dim,), dtype=np.float32),
         )
         self.problem = self._b.problem

@@ -32,6 +32,7 @@ import numpy as np
 
 from diffsim_env._core import gain_names
 from diffsim_env.problem import ProblemLike, load_problem
+from diffsim_env.stats import mean_ci
 from diffsim_env.vector import batch_rollout
 
 GAIN_NAMES = tuple(gain_names())
@@ -109,30 +110,21 @@ def heldout(
     names = list(rows)
     out = batch_rollout(problem, np.array([rows[k] for k in names]), seeds, threads=threads)
     res: dict[str, Any] = {"seeds": [int(seeds[0]), int(seeds[-1])], "n": n}
-    z = 1.959963984540054
     for i, k in enumerate(names):
-        tc = out["tracking_cost"][i]
-        half = z * float(np.std(tc, ddof=1)) / math.sqrt(n) if n > 1 else 0.0
+        m, lo, hi = mean_ci(out["tracking_cost"][i])
         res[k] = {
             "gains": rows[k],
-            "tracking_cost": {
-                "mean": float(tc.mean()),
-                "ci95": [float(tc.mean() - half), float(tc.mean() + half)],
-            },
+            "tracking_cost": {"mean": m, "ci95": [lo, hi]},
             "rms_pos": float(out["rms_pos"][i].mean()),
             "rms_heading": float(out["rms_heading"][i].mean()),
             "final_error": float(out["final_error"][i].mean()),
             "collision_rate": float(out["collided"][i].mean()),
         }
-    d = out["tracking_cost"][-1] - out["tracking_cost"][0]
-    half = z * float(np.std(d, ddof=1)) / math.sqrt(n) if n > 1 else 0.0
+    dm, dlo, dhi = mean_ci(out["tracking_cost"][-1] - out["tracking_cost"][0])
     base = float(out["tracking_cost"][0].mean())
     res["improvement"] = {
-        "relative": -float(d.mean()) / base,
-        "difference": {
-            "mean": float(d.mean()),
-            "ci95": [float(d.mean() - half), float(d.mean() + half)],
-        },
+        "relative": -dm / base,
+        "difference": {"mean": dm, "ci95": [dlo, dhi]},
     }
     return res
 
@@ -160,8 +152,8 @@ def tune(
         raise TuneError(f"--realizations must be >= 1, got {realizations}")
     if heldout_seeds < 2:
         raise TuneError(f"--heldout must be >= 2, got {heldout_seeds}")
-    if seed < 0:
-        raise TuneError(f"--seed must be >= 0, got {seed}")
+    if not 0 <= seed < 2**32:
+        raise TuneError(f"--seed must be in [0, 2**32), got {seed}")
     if timeout is not None and not timeout > 0:
         raise TuneError(f"--timeout must be > 0, got {timeout}")
     if sampler not in SAMPLERS:
@@ -231,7 +223,11 @@ def tune(
         "search_space": {n: {"low": box[n][0], "high": box[n][1], "log": True} for n in GAIN_NAMES},
         "given_gains": given,
         "tuned_gains": best,
-        "training_cost": {"given": _given_value(st), "tuned": math.exp(st.best_value)},
+        "training_cost": {
+            "given": cost_of(given),
+            "given_clipped_into_the_space": _given_value(st),
+            "tuned": math.exp(st.best_value),
+        },
         "heldout": ho,
         "wall_seconds": {"tuning": wall, "heldout": ho_wall},
     }

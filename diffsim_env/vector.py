@@ -6,7 +6,7 @@
   batch, so that ``PPO("MlpPolicy", DiffDriveVecEnv("DiffDriveWheels-v0", num_envs=16))``
   trains on it.
 
-Both step every sub-environment inside Rust with the GIL released (on both cores for 256
+Both step every sub-environment inside Rust with the GIL released (on all cores for 256
 environments or more), writing into arrays allocated once. Sub-environment ``i`` reset with
 seed ``s`` runs the same episode, bit for bit, as the single environment reset with seed
 ``s + i``.
@@ -23,11 +23,12 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from diffsim_env import _core
-from diffsim_env.envs._base import LOOKAHEAD, observation_bounds
+from diffsim_env._core import metric_names
+from diffsim_env.envs._base import core_settings, observation_space
 from diffsim_env.problem import ProblemLike, load_problem, with_randomize
 
 #: Per-episode metrics reported at the end of an episode, in the batch's column order.
-METRICS = ("tracking_cost", "rms_pos", "rms_heading", "final_error", "collided", "ticks")
+METRICS = (*metric_names(), "ticks")
 
 _KINDS = {"DiffDriveWheels-v0": "wheels", "DiffDriveGains-v0": "gains"}
 
@@ -72,30 +73,14 @@ class _Batch:
         num_envs: int,
         problem: ProblemLike,
         autoreset: str,
-        decision_ticks: int | None,
-        reward_scale: float,
-        action_penalty: float,
-        collision_penalty: float,
-        lookahead: Sequence[int],
-        gain_low: Sequence[float] | None,
-        gain_high: Sequence[float] | None,
-        randomize: bool | dict[str, Any] | None = None,
+        randomize: bool | dict[str, Any] | None,
+        settings: dict[str, Any],
     ):
         if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer):
             raise ValueError(f"num_envs: must be an integer >= 1, got {num_envs!r}")
         self.problem = with_randomize(load_problem(problem), randomize)
         self.core = _core.BatchCore(
-            self.problem,
-            kind,
-            int(num_envs),
-            autoreset,
-            decision_ticks=decision_ticks,
-            reward_scale=float(reward_scale),
-            action_penalty=float(action_penalty),
-            collision_penalty=float(collision_penalty),
-            lookahead=[int(d) for d in lookahead],
-            gain_low=None if gain_low is None else [float(g) for g in gain_low],
-            gain_high=None if gain_high is None else [float(g) for g in gain_high],
+            self.problem, kind, int(num_envs), autoreset, **core_settings(**settings)
         )
         n, d = self.core.num_envs, self.core.obs_dim
         self.n, self.obs_dim, self.act_dim = n, d, self.core.action_dim
@@ -199,10 +184,10 @@ class DiffDriveVectorEnv(VectorEnv):
         problem: ProblemLike = "empty",
         residual: bool = False,
         decision_ticks: int | None = None,
-        reward_scale: float = 1.0,
-        action_penalty: float = 0.0,
-        collision_penalty: float = 10.0,
-        lookahead: Sequence[int] = LOOKAHEAD,
+        reward_scale: float | None = None,
+        action_penalty: float | None = None,
+        collision_penalty: float | None = None,
+        lookahead: Sequence[int] | None = None,
         gain_low: Sequence[float] | None = None,
         gain_high: Sequence[float] | None = None,
         randomize: bool | dict[str, Any] | None = None,
@@ -221,21 +206,22 @@ class DiffDriveVectorEnv(VectorEnv):
             num_envs,
             problem,
             mode.value,
-            decision_ticks,
-            reward_scale,
-            action_penalty,
-            collision_penalty,
-            lookahead,
-            gain_low,
-            gain_high,
             randomize,
+            {
+                "decision_ticks": decision_ticks,
+                "reward_scale": reward_scale,
+                "action_penalty": action_penalty,
+                "collision_penalty": collision_penalty,
+                "lookahead": lookahead,
+                "gain_low": gain_low,
+                "gain_high": gain_high,
+            },
         )
         self.num_envs = self._b.n
         self.autoreset_mode = mode
         self.metadata = {**self.metadata, "autoreset_mode": mode}
         self.copy = copy
-        low, high = observation_bounds(len(lookahead), kind == "gains")
-        self.single_observation_space = spaces.Box(low, high, dtype=np.float32)
+        self.single_observation_space = observation_space(self._b.core)
         self.single_action_space = spaces.Box(-1.0, 1.0, shape=(self._b.act_dim,), dtype=np.float32)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
@@ -250,7 +236,13 @@ class DiffDriveVectorEnv(VectorEnv):
         self._b.reset(seed, mask)  # validates the seeds
         # VectorEnv.reset seeds the vector env's own np_random, which takes one int.
         super().reset(seed=seed if isinstance(seed, int) and not isinstance(seed, bool) else None)
-        return self._out(self._b.obs), {"episode_seed": self._b.core.episode_seeds()}
+        info = {
+            "episode_seed": self._b.core.episode_seeds(),
+            "_episode_seed": np.ones(self.num_envs, dtype=np.bool_)
+            if mask is None
+            else np.asarray(mask, dtype=np.bool_).copy(),
+        }
+        return self._out(self._b.obs), info
 
     def step(
         self, actions: Any

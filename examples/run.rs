@@ -15,7 +15,13 @@ fn main() {
             std::process::exit(2);
         }
     };
-    let (log, m) = diffsim::simulate(problem, seed);
+    let (log, m) = match diffsim::simulate(problem, seed) {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("error: {e}");
+            std::process::exit(2);
+        }
+    };
     println!("problem {path}, seed {seed}, {} ticks", log.len());
     println!("tracking_cost {:.6}", m.tracking_cost);
     println!("rms_pos       {:.6} m", m.rms_pos);

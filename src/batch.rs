@@ -18,6 +18,8 @@ use crate::metrics::EpisodeMetrics;
 use crate::problem::Problem;
 use crate::sim::Sim;
 
+/// Most environments in one batch.
+pub const MAX_ENVS: usize = 1 << 20;
 /// Below this many environments a step runs on the calling thread.
 pub const PARALLEL_MIN_ENVS: usize = 256;
 /// Environments per parallel work item.
@@ -69,8 +71,11 @@ pub struct Batch {
 
 impl Batch {
     pub fn new(problem: Arc<Problem>, spec: Arc<EnvSpec>, n: usize) -> Result<Self, EnvError> {
-        if n == 0 {
-            return Err(EnvError::new("num_envs", "must be >= 1, got 0"));
+        if n == 0 || n > MAX_ENVS {
+            return Err(EnvError::new(
+                "num_envs",
+                format!("must be in [1, {MAX_ENVS}], got {n}"),
+            ));
         }
         let first = Env::new(problem, spec.clone(), 0)?;
         Ok(Self {

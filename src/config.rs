@@ -49,8 +49,10 @@ use crate::randomize::RandomizeConfig;
 
 /// Most waypoints a planner problem may have (the KKT system is dense).
 pub const MAX_WAYPOINTS: usize = 100;
-/// Most ticks (and reference samples) a problem may ask for.
-pub const MAX_TICKS: usize = 100_000_000;
+/// Most ticks an episode may have (1e7: over a day at dt = 0.01 s).
+pub const MAX_TICKS: usize = 10_000_000;
+/// Most reference samples (`planner.time / time_step`) a problem may ask for (about 200 MB).
+pub const MAX_REFERENCE_SAMPLES: usize = 2_000_000;
 
 /// A problem that cannot be used, with the field it is about.
 #[derive(Debug, Clone, PartialEq)]
@@ -489,10 +491,10 @@ impl ProblemConfig {
                 ),
             ));
         }
-        if self.planner.time / self.time_step > MAX_TICKS as f64 {
+        if self.planner.time / self.time_step > MAX_REFERENCE_SAMPLES as f64 {
             return Err(ConfigError::new(
                 "planner.time",
-                format!("planner.time / time_step must be at most {MAX_TICKS} samples"),
+                format!("planner.time / time_step must be at most {MAX_REFERENCE_SAMPLES} samples"),
             ));
         }
 

@@ -11,26 +11,30 @@
 //! One step holds the action for `decision_ticks` ticks (fewer if the episode ends).
 //!
 //! **Observation** (float32), from what the robot knows (the estimate, the encoders, the plan),
-//! with `e` the estimate after the last tick and `r_k` the reference of the next tick:
+//! with `e` the estimate the controller uses at the next tick `k` (its estimator step is run
+//! before the observation, see [`Sim::prepare`]) and `r_k` the reference of that tick:
 //!
 //! | index | signal |
 //! |---|---|
 //! | 0, 1 | `x_e`, `y_e`: `r_k - e` in the estimate's frame (m) |
 //! | 2, 3 | `sin`, `cos` of `wrap(theta_ref - theta_e)` |
 //! | 4, 5 | `v_ref` (m/s), `omega_ref` (rad/s) of `r_k` |
-//! | 6, 7 | encoder wheel speeds `u_hat_r`, `u_hat_l` / `max_wheel_speed` |
+//! | 6, 7 | encoder wheel speeds `u_hat_r`, `u_hat_l` / `max_wheel_speed` (of the last motor output) |
 //! | 8 .. 8+2L | for each lookahead offset `d`: `r_{k+d} - e` in the estimate's frame (m) |
 //! | 8+2L | fraction of the episode left, `1 - k / N` |
 //! | then (gains only) | the current gains scaled to `[-1, 1]` by their bounds |
 //!
 //! **Reward** per step: `-reward_scale * sum c_k` over the step's ticks ([`crate::metrics`]),
-//! minus `action_penalty * |a - a_prev|^2`, minus `collision_penalty` when the step ends in a
-//! collision. **Termination**: a collision with an obstacle or the bounds.
+//! minus `action_penalty * |a - a_prev|^2`; a step that ends in a collision also pays
+//! `collision_penalty + reward_scale * c_last * (ticks left)`, the ticks it skips charged at
+//! the collision tick's cost, so that crashing is never cheaper than driving on.
+//! **Termination**: a collision with an obstacle or the bounds.
 //! **Truncation**: the end of `sim_time`.
 
 use std::sync::Arc;
 
-use crate::config::{Gains, GAIN_NAMES};
+use crate::config::{Gains, GAIN_NAMES, MAX_TICKS};
+use crate::controller::TrackingError;
 use crate::metrics::EpisodeMetrics;
 use crate::problem::Problem;
 use crate::sim::{Command, Sim};
@@ -123,8 +127,20 @@ impl EnvSpec {
                 ));
             }
         }
+        if self.decision_ticks > MAX_TICKS {
+            return Err(EnvError::new(
+                "decision_ticks",
+                format!("must be <= {MAX_TICKS}, got {}", self.decision_ticks),
+            ));
+        }
         if self.lookahead.len() > 64 {
             return Err(EnvError::new("lookahead", "at most 64 points"));
+        }
+        if let Some(d) = self.lookahead.iter().find(|&&d| d > MAX_TICKS) {
+            return Err(EnvError::new(
+                "lookahead",
+                format!("offsets must be <= {MAX_TICKS} ticks, got {d}"),
+            ));
         }
         if self.kind == ActionKind::Gains {
             let g0 = problem.gains().to_array();
@@ -137,7 +153,7 @@ impl EnvSpec {
                         format!("{name}: bounds must be finite and >= 0, got [{lo}, {hi}]"),
                     ));
                 }
-                if !(lo <= g0[i] && g0[i] <= hi) || lo == hi && hi != g0[i] {
+                if !(lo <= g0[i] && g0[i] <= hi) {
                     return Err(EnvError::new(
                         "gain_bounds",
                         format!(
@@ -160,6 +176,23 @@ impl EnvSpec {
 
     pub fn obs_dim(&self) -> usize {
         9 + 2 * self.lookahead.len() + if self.kind == ActionKind::Gains { 7 } else { 0 }
+    }
+
+    /// Per-column bounds of the observation: `[-1, 1]` for the heading error's sine and cosine
+    /// and the scaled gains, `[0, 1]` for the time left, the largest `f32` elsewhere.
+    pub fn obs_bounds(&self) -> (Vec<f32>, Vec<f32>) {
+        let n = self.obs_dim();
+        let mut low = vec![-f32::MAX; n];
+        let mut high = vec![f32::MAX; n];
+        for i in [2, 3] {
+            (low[i], high[i]) = (-1.0, 1.0);
+        }
+        let t = 8 + 2 * self.lookahead.len();
+        (low[t], high[t]) = (0.0, 1.0);
+        for i in t + 1..n {
+            (low[i], high[i]) = (-1.0, 1.0);
+        }
+        (low, high)
     }
 
     /// Gains for a gain action (clipped to `[-1, 1]`).
@@ -233,8 +266,8 @@ impl Env {
         &self.sim
     }
     /// Record every tick from now on (see [`Sim::log`]); for replays, not for training.
-    pub fn enable_log(&mut self) {
-        self.sim.enable_log();
+    pub fn enable_log(&mut self) -> Result<(), crate::sim::SimError> {
+        self.sim.enable_log()
     }
     /// Whether the episode has ended (terminated or truncated).
     pub fn is_over(&self) -> bool {
@@ -263,6 +296,7 @@ impl Env {
         self.sim.set_gains(g0).ok();
         self.prev_action = [0.0; 7];
         self.over = false;
+        self.sim.prepare();
         self.observe(obs);
     }
 
@@ -314,6 +348,7 @@ impl Env {
             }
         };
         let mut cost = 0.0;
+        let mut last_cost = 0.0;
         let mut collided = false;
         let record = self.sim.is_logging();
         for _ in 0..spec.decision_ticks {
@@ -322,7 +357,8 @@ impl Env {
             } else {
                 self.sim.advance::<false>(command)
             };
-            cost += t.error.cost();
+            last_cost = t.error.cost();
+            cost += last_cost;
             if t.collided {
                 collided = true;
                 break;
@@ -340,11 +376,17 @@ impl Env {
         }
         let mut reward = -spec.reward_scale * cost - spec.action_penalty * change;
         if collided {
-            reward -= spec.collision_penalty;
+            // Ending early must not be cheaper than going on: charge the ticks left at the
+            // collision tick's cost, plus the fixed penalty.
+            let left = (self.sim.problem().n_ticks() - self.sim.k()) as f64;
+            reward -= spec.collision_penalty + spec.reward_scale * last_cost * left;
         }
         let terminated = collided;
         let truncated = !terminated && self.sim.done();
         self.over = terminated || truncated;
+        if !self.over {
+            self.sim.prepare();
+        }
         self.observe(obs);
         StepOutcome {
             reward,
@@ -365,28 +407,20 @@ impl Env {
         let reference = p.reference();
         let r = reference.at_tick(k);
         let umax = p.config().robot.max_wheel_speed;
-        let to_frame = |x: f64, y: f64| {
-            let (dx, dy) = (x - e.x, y - e.y);
-            (c * dx + s * dy, -s * dx + c * dy)
-        };
-        let (xe, ye) = to_frame(r.x, r.y);
-        // sin, cos of (theta_ref - theta_e) from the cached sines and cosines.
-        let sin_e = r.sin_theta * c - r.cos_theta * s;
-        let cos_e = r.cos_theta * c + r.sin_theta * s;
-        obs[0] = xe as f32;
-        obs[1] = ye as f32;
-        obs[2] = sin_e as f32;
-        obs[3] = cos_e as f32;
+        let err = TrackingError::with_sin_cos(&e, (s, c), r);
+        obs[0] = err.ex as f32;
+        obs[1] = err.ey as f32;
+        obs[2] = err.sin_e as f32;
+        obs[3] = err.cos_e as f32;
         obs[4] = r.v as f32;
         obs[5] = r.omega as f32;
         obs[6] = (seen.u_hat.r / umax) as f32;
         obs[7] = (seen.u_hat.l / umax) as f32;
         let mut i = 8;
         for &d in &self.spec.lookahead {
-            let q = reference.at_tick(k + d);
-            let (lx, ly) = to_frame(q.x, q.y);
-            obs[i] = lx as f32;
-            obs[i + 1] = ly as f32;
+            let q = TrackingError::with_sin_cos(&e, (s, c), reference.at_tick(k.saturating_add(d)));
+            obs[i] = q.ex as f32;
+            obs[i + 1] = q.ey as f32;
             i += 2;
         }
         let n = p.n_ticks();

@@ -235,6 +235,15 @@ impl Spline {
     }
 }
 
+/// Path curvature from the first and second derivatives in `u`:
+/// `(x'y'' - y'x'') / (x'^2 + y'^2 + 1e-8)^1.5` (the `1e-8` keeps it finite where the path stops).
+#[inline]
+pub fn curvature(d1: [f64; 2], d2: [f64; 2]) -> f64 {
+    let [x1, y1] = d1;
+    let [x2, y2] = d2;
+    (x1 * y2 - y1 * x2) / (x1 * x1 + y1 * y1 + 1e-8).powf(1.5)
+}
+
 /// The S-curve `s(tau)` and its first two derivatives in `tau`.
 #[inline]
 pub fn s_curve(tau: f64) -> (f64, f64, f64) {
@@ -278,7 +287,7 @@ impl Reference {
             let vx = x1 * du;
             let vy = y1 * du;
             let v = vx.hypot(vy);
-            let kappa = (x1 * y2 - y1 * x2) / (x1 * x1 + y1 * y1 + 1e-8).powf(1.5);
+            let kappa = curvature(sp.d1, sp.d2);
             let tangent2 = x1 * x1 + y1 * y1;
             raw_heading.push((tangent2 > HEADING_HOLD_EPS).then(|| y1.atan2(x1)));
             samples.push(RefSample {
@@ -317,8 +326,7 @@ impl Reference {
     /// The sample used at tick `k`: the planner's sample, or the last once `k dt` passes `T`.
     #[inline]
     pub fn at_tick(&self, k: usize) -> &RefSample {
-        let last = self.samples.len() - 1;
-        &self.samples[k.min(last)]
+        &self.samples[self.index_at_tick(k)]
     }
 
     /// Index of the sample used at tick `k`.

@@ -34,8 +34,11 @@ use rand::{RngExt, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
 use serde::{Deserialize, Serialize};
 
-use crate::config::{finite, non_negative, positive, ConfigError, ProblemConfig, Waypoint};
-use crate::planner::{s_curve, Reference, Spline};
+use crate::config::{
+    finite, non_negative, positive, ConfigError, ProblemConfig, Waypoint, MAX_REFERENCE_SAMPLES,
+    MAX_TICKS,
+};
+use crate::planner::{curvature, s_curve, Reference, Spline};
 use crate::problem::Problem;
 use crate::world::World;
 
@@ -285,9 +288,12 @@ impl RandomizeConfig {
 
         if let Some(r) = &self.start_heading {
             let th = r.sample(&mut rng);
+            let old = cfg.start.heading.unwrap_or(0.0);
             cfg.start.heading = Some(th);
-            if cfg.estimator.start.is_some() {
-                cfg.estimator.start = Some(Waypoint::with_heading(cfg.start.x, cfg.start.y, th));
+            // The estimator's start keeps its offset from the true start.
+            if let Some(e) = cfg.estimator.start {
+                let eh = e.heading.unwrap_or(0.0);
+                cfg.estimator.start = Some(Waypoint::with_heading(e.x, e.y, eh + th - old));
             }
         }
         if let Some(r) = &self.robot {
@@ -381,9 +387,8 @@ fn draw_track(
         let (u, du, _) = s_curve(tau);
         let e = spline.eval(u);
         let [x1, y1] = e.d1;
-        let [x2, y2] = e.d2;
         let speed = x1.hypot(y1);
-        let kappa = (x1 * y2 - y1 * x2) / (x1 * x1 + y1 * y1 + 1e-8).powf(1.5);
+        let kappa = curvature(e.d1, e.d2);
         need = need.max(speed * du * (1.0 + kappa.abs() * half_base));
         length += (e.p[0] - last[0]).hypot(e.p[1] - last[1]);
         last = e.p;
@@ -395,7 +400,14 @@ fn draw_track(
     }
     let dt = cfg.time_step;
     let limit = t.speed * v_top;
+    // Too slow a robot for this track: its reference would not fit in a problem.
+    let fits = |time: f64| {
+        time / dt <= MAX_REFERENCE_SAMPLES as f64 && (time + t.settle) / dt <= MAX_TICKS as f64
+    };
     let mut time = (need / limit / dt).ceil().max(1.0) * dt;
+    if !fits(time) {
+        return None;
+    }
     let fallback = points[0].heading.unwrap_or(0.0);
     let mut reference = Reference::sample(&spline, time, dt, fallback);
     // The grid can miss a sharp peak between its points: check the samples themselves and
@@ -410,6 +422,9 @@ fn draw_track(
             break;
         }
         time = (time * need_here / limit / dt).ceil() * dt;
+        if !fits(time) {
+            return None;
+        }
         reference = Reference::sample(&spline, time, dt, fallback);
     }
     let clear = reference.samples().iter().all(|s| {

@@ -21,7 +21,7 @@ use rand_xoshiro::Xoshiro256PlusPlus;
 
 use crate::config::Gains;
 use crate::controller::PiState;
-use crate::estimator::EstimatorState;
+use crate::estimator::{EstimatorOutput, EstimatorState};
 use crate::math::{Pose, Wheels};
 use crate::metrics::{EpisodeMetrics, MetricsAccumulator, TickError};
 use crate::planner::RefSample;
@@ -46,7 +46,12 @@ pub enum SimError {
     Done(usize),
     #[error("wheel command must be finite, got ({0}, {1})")]
     NonFiniteCommand(f64, f64),
+    #[error("log: {0} ticks is more than a log keeps ({MAX_LOG_TICKS}); run without a log")]
+    LogTooLong(usize),
 }
+
+/// Most ticks a log keeps.
+pub const MAX_LOG_TICKS: usize = 2_000_000;
 
 /// Everything one tick produced: the signals of the golden logs, plus the cost and collision.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -219,8 +224,19 @@ pub struct Sim {
     rng: Xoshiro256PlusPlus,
     metrics: MetricsAccumulator,
     seen: Seen,
+    /// The estimator phase of the next tick, when [`Sim::prepare`] ran it early.
+    pending: Option<Estimated>,
     last: Option<TickRecord>,
     log: Option<Vec<TickRecord>>,
+    log_overflow: bool,
+}
+
+/// The result of a tick's estimator phase.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Estimated {
+    out: EstimatorOutput,
+    hat_plot: Pose,
+    u_in: Wheels,
 }
 
 /// What the controller saw at the last tick: the estimate and the encoder speeds (kept on
@@ -261,8 +277,10 @@ impl Sim {
             rng: Xoshiro256PlusPlus::seed_from_u64(seed),
             metrics: MetricsAccumulator::default(),
             seen: Seen::initial(Pose::default()),
+            pending: None,
             last: None,
             log: None,
+            log_overflow: false,
         };
         sim.reset(seed);
         sim
@@ -286,18 +304,25 @@ impl Sim {
         self.rng = Xoshiro256PlusPlus::seed_from_u64(seed);
         self.metrics = MetricsAccumulator::default();
         self.seen = Seen::initial(self.est.pose);
+        self.pending = None;
         self.last = None;
         if let Some(log) = &mut self.log {
             log.clear();
         }
+        self.log_overflow = false;
     }
 
-    /// Keep a record of every tick from now on (see [`Sim::log`]).
-    pub fn enable_log(&mut self) {
-        if self.log.is_none() {
-            let cap = self.problem.n_ticks().min(1 << 20);
-            self.log = Some(Vec::with_capacity(cap));
+    /// Keep a record of every tick from now on (see [`Sim::log`]); refused for problems longer
+    /// than [`MAX_LOG_TICKS`] ticks (about 0.5 KB a tick).
+    pub fn enable_log(&mut self) -> Result<(), SimError> {
+        let n = self.problem.n_ticks();
+        if n > MAX_LOG_TICKS {
+            return Err(SimError::LogTooLong(n));
         }
+        if self.log.is_none() {
+            self.log = Some(Vec::with_capacity(n));
+        }
+        Ok(())
     }
 
     /// Whether every tick is recorded ([`Sim::enable_log`]).
@@ -327,25 +352,54 @@ impl Sim {
         Ok(self.last.as_ref().expect("advance records the tick"))
     }
 
-    /// One tick without the checks of [`Sim::tick`]; the caller guarantees `!done()` and a
-    /// finite command. With `RECORD` the tick's [`TickRecord`] is kept (and logged); without,
-    /// only the state and the metrics advance (the fast path of whole-episode runs).
+    /// Step 1 of a tick: the estimator's update from the previous motor outputs and the
+    /// measurement of the current true pose.
     #[inline(always)]
-    pub(crate) fn advance<const RECORD: bool>(&mut self, command: Command) -> TickOutcome {
-        let p = &*self.problem;
-        let k = self.k;
+    fn estimate_phase(&mut self) -> Estimated {
         let hat_plot = self.est.pose;
         let u_in = self.robot.wheels;
-
-        // 1. estimator
-        let out = p
-            .estimator
-            .update(&mut self.est, u_in, &self.robot.pose, &mut self.rng);
+        let out =
+            self.problem
+                .estimator
+                .update(&mut self.est, u_in, &self.robot.pose, &mut self.rng);
         self.seen = Seen {
             estimate: out.estimate,
             estimate_sin_cos: out.estimate_sin_cos,
             u_hat: out.u_hat,
         };
+        Estimated {
+            out,
+            hat_plot,
+            u_in,
+        }
+    }
+
+    /// Run step 1 (the estimator) of the next tick now, so that [`Sim::seen`] is exactly what
+    /// the controller will use at that tick; the tick itself then skips it. The random stream
+    /// and every result are the same as without it. No-op when done or already prepared.
+    #[inline]
+    pub fn prepare(&mut self) {
+        if self.pending.is_none() && !self.done() {
+            self.pending = Some(self.estimate_phase());
+        }
+    }
+
+    /// One tick without the checks of [`Sim::tick`]; the caller guarantees `!done()` and a
+    /// finite command. With `RECORD` the tick's [`TickRecord`] is kept (and logged); without,
+    /// only the state and the metrics advance (the fast path of whole-episode runs).
+    #[inline(always)]
+    pub(crate) fn advance<const RECORD: bool>(&mut self, command: Command) -> TickOutcome {
+        // 1. estimator (unless `prepare` already ran it for this tick)
+        let Estimated {
+            out,
+            hat_plot,
+            u_in,
+        } = match self.pending.take() {
+            Some(e) => e,
+            None => self.estimate_phase(),
+        };
+        let p = &*self.problem;
+        let k = self.k;
         // 2. reference
         let ref_idx = p.reference().index_at_tick(k);
         let reference = &p.reference().samples()[ref_idx];
@@ -407,7 +461,12 @@ impl Sim {
             collided,
         };
         if let Some(log) = &mut self.log {
-            log.push(rec);
+            // A randomized episode can be longer than the problem the log was sized for.
+            if log.len() < MAX_LOG_TICKS {
+                log.push(rec);
+            } else {
+                self.log_overflow = true;
+            }
         }
         self.last = Some(rec);
         TickOutcome { error, collided }
@@ -465,11 +524,12 @@ impl Sim {
     pub fn wheels(&self) -> Wheels {
         self.robot.wheels
     }
-    /// The pose the controller used at the last tick (the start estimate before the first).
+    /// The pose the controller used at the last tick (the start estimate before the first), or,
+    /// after [`Sim::prepare`], the one it will use at the next tick.
     pub fn estimate(&self) -> Pose {
         self.seen.estimate
     }
-    /// The estimate, its heading's sine and cosine, and the encoder speeds of the last tick.
+    /// The estimate, its heading's sine and cosine, and the encoder speeds of [`Sim::estimate`].
     pub fn seen(&self) -> &Seen {
         &self.seen
     }
@@ -488,16 +548,24 @@ impl Sim {
     pub fn last(&self) -> Option<&TickRecord> {
         self.last.as_ref()
     }
-    /// Every tick recorded since [`Sim::enable_log`] (empty if logging is off).
-    pub fn log(&self) -> &[TickRecord] {
-        self.log.as_deref().unwrap_or(&[])
+    /// Every tick recorded since [`Sim::enable_log`] (empty if logging is off); an error if the
+    /// episode outgrew [`MAX_LOG_TICKS`].
+    pub fn log(&self) -> Result<&[TickRecord], SimError> {
+        if self.log_overflow {
+            return Err(SimError::LogTooLong(self.k));
+        }
+        Ok(self.log.as_deref().unwrap_or(&[]))
     }
 }
 
 /// Run a whole problem with its controller and return every tick and the metrics.
-pub fn simulate(problem: Arc<Problem>, seed: u64) -> (Vec<TickRecord>, EpisodeMetrics) {
+pub fn simulate(
+    problem: Arc<Problem>,
+    seed: u64,
+) -> Result<(Vec<TickRecord>, EpisodeMetrics), SimError> {
     let mut sim = Sim::new(problem, seed);
-    sim.enable_log();
+    sim.enable_log()?;
     let metrics = sim.run();
-    (sim.log.take().unwrap_or_default(), metrics)
+    sim.log()?;
+    Ok((sim.log.take().unwrap_or_default(), metrics))
 }

@@ -11,7 +11,7 @@ const TOL: f64 = 1e-6;
 fn check_case(case: &str) {
     let p = problem(data(&format!("{case}.yaml")));
     let golden = read_csv(data(&format!("{case}.csv")));
-    let (log, _) = simulate(p.clone(), 0);
+    let (log, _) = simulate(p.clone(), 0).unwrap();
     let n = golden["k"].len();
     assert_eq!(log.len(), n, "{case}: tick count");
     let mut compared = 0;

@@ -22,9 +22,13 @@ fn one_seed_gives_one_episode() {
     let p = problem(bundled("empty"));
     let run = |seed| {
         let mut s = Sim::new(p.clone(), seed);
-        s.enable_log();
+        s.enable_log().unwrap();
         s.run();
-        s.log().iter().map(|r| r.values()).collect::<Vec<_>>()
+        s.log()
+            .unwrap()
+            .iter()
+            .map(|r| r.values())
+            .collect::<Vec<_>>()
     };
     let a = run(42);
     let b = run(42);
@@ -40,9 +44,9 @@ fn one_seed_gives_one_episode() {
     let mut s = Sim::new(p.clone(), 1);
     s.run();
     s.reset(42);
-    s.enable_log();
+    s.enable_log().unwrap();
     s.run();
-    let c: Vec<_> = s.log().iter().map(|r| r.values()).collect();
+    let c: Vec<_> = s.log().unwrap().iter().map(|r| r.values()).collect();
     assert_eq!(a, c);
 }
 
@@ -147,4 +151,37 @@ fn collisions_are_reported_per_tick() {
     assert!(s.metrics().collided);
     // The default controller on this problem does not collide.
     assert!(!Sim::new(p, 0).run().collided);
+}
+
+#[test]
+fn preparing_the_estimator_early_changes_nothing() {
+    let p = problem(bundled("empty"));
+    let mut a = Sim::new(p.clone(), 9);
+    let mut b = Sim::new(p.clone(), 9);
+    while !a.done() {
+        b.prepare();
+        let seen = *b.seen();
+        b.prepare(); // idempotent
+        let ra = *a.tick(Command::Controller).unwrap();
+        let rb = *b.tick(Command::Controller).unwrap();
+        assert_eq!(ra.values().map(f64::to_bits), rb.values().map(f64::to_bits));
+        // What prepare() showed is what the controller then used.
+        assert_eq!(seen.estimate, rb.est);
+        assert_eq!(seen.u_hat, rb.u_hat);
+    }
+    b.prepare();
+    assert!(b.done());
+}
+
+#[test]
+fn logs_have_a_size_limit() {
+    let mut cfg = Problem::from_path(bundled("ideal"))
+        .unwrap()
+        .config()
+        .clone();
+    cfg.sim_time = 30_000.0;
+    let p = Arc::new(Problem::new(cfg).unwrap());
+    let mut s = Sim::new(p, 0);
+    assert_eq!(s.enable_log(), Err(SimError::LogTooLong(3_000_001)));
+    assert!(!s.is_logging());
 }

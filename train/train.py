@@ -126,7 +126,7 @@ def train(
         "trained": {
             "timesteps": int(model.num_timesteps),
             "wall_seconds": round(wall, 1),
-            "command": " ".join(shlex.quote(a) for a in sys.argv),
+            "command": "python -m train.train " + " ".join(shlex.quote(a) for a in sys.argv[1:]),
             "machine": platform.processor() or platform.machine(),
             "versions": {
                 "diffsim": diffsim_env.__version__,

@@ -12,25 +12,38 @@ from gymnasium import spaces
 from diffsim_env import _core
 from diffsim_env.problem import ProblemLike, load_problem, with_randomize
 
-#: Default lookahead offsets (ticks) of the reference points in the observation.
-LOOKAHEAD = (10, 25, 50)
+
+def core_settings(
+    decision_ticks: int | None = None,
+    reward_scale: float | None = None,
+    action_penalty: float | None = None,
+    collision_penalty: float | None = None,
+    lookahead: Sequence[int] | None = None,
+    gain_low: Sequence[float] | None = None,
+    gain_high: Sequence[float] | None = None,
+) -> dict[str, Any]:
+    """Keyword arguments of the Rust env core; ``None`` keeps the core's default (1 or 10
+    ticks per step, reward_scale 1, action_penalty 0, collision_penalty 10, lookahead
+    (10, 25, 50), gains within ``[g/4, max(4g, 1)]``), and the core validates every value."""
+
+    def seq(v: Any, conv: Any) -> list[Any] | None:
+        return None if v is None else [conv(x) for x in v]
+
+    return {
+        "decision_ticks": decision_ticks,
+        "reward_scale": reward_scale,
+        "action_penalty": action_penalty,
+        "collision_penalty": collision_penalty,
+        "lookahead": seq(lookahead, int),
+        "gain_low": seq(gain_low, float),
+        "gain_high": seq(gain_high, float),
+    }
 
 
-def observation_bounds(n_lookahead: int, gains: bool) -> tuple[np.ndarray, np.ndarray]:
-    """Per-column bounds of the observation (see the env docstrings for the columns).
-
-    Unbounded columns use the largest float32, as Gymnasium's CartPole does.
-    """
-    n = 9 + 2 * n_lookahead + (7 if gains else 0)
-    big = np.finfo(np.float32).max
-    low = np.full(n, -big, dtype=np.float32)
-    high = np.full(n, big, dtype=np.float32)
-    low[2:4], high[2:4] = -1.0, 1.0  # sin, cos of the heading error
-    t = 8 + 2 * n_lookahead
-    low[t], high[t] = 0.0, 1.0  # fraction of time left
-    if gains:
-        low[t + 1 :], high[t + 1 :] = -1.0, 1.0
-    return low, high
+def observation_space(core: Any) -> spaces.Box:
+    """The observation space of a Rust env core (its bounds are defined there)."""
+    low, high = core.obs_bounds
+    return spaces.Box(np.array(low, np.float32), np.array(high, np.float32), dtype=np.float32)
 
 
 class DiffDriveBaseEnv(gym.Env):
@@ -42,15 +55,9 @@ class DiffDriveBaseEnv(gym.Env):
         self,
         kind: str,
         problem: ProblemLike = "empty",
-        decision_ticks: int | None = None,
-        reward_scale: float = 1.0,
-        action_penalty: float = 0.0,
-        collision_penalty: float = 10.0,
-        lookahead: Sequence[int] = LOOKAHEAD,
-        gain_low: Sequence[float] | None = None,
-        gain_high: Sequence[float] | None = None,
         randomize: bool | dict[str, Any] | None = None,
         render_mode: str | None = None,
+        **settings: Any,
     ):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
@@ -58,21 +65,10 @@ class DiffDriveBaseEnv(gym.Env):
                 f"got {render_mode!r}"
             )
         self.problem = with_randomize(load_problem(problem), randomize)
-        self._core = _core.EnvCore(
-            self.problem,
-            kind,
-            decision_ticks=decision_ticks,
-            reward_scale=float(reward_scale),
-            action_penalty=float(action_penalty),
-            collision_penalty=float(collision_penalty),
-            lookahead=[int(d) for d in lookahead],
-            gain_low=None if gain_low is None else [float(g) for g in gain_low],
-            gain_high=None if gain_high is None else [float(g) for g in gain_high],
-        )
+        self._core = _core.EnvCore(self.problem, kind, **core_settings(**settings))
         n_act = self._core.action_dim
         self.action_space = spaces.Box(-1.0, 1.0, shape=(n_act,), dtype=np.float32)
-        low, high = observation_bounds(len(self._core.lookahead), kind == "gains")
-        self.observation_space = spaces.Box(low, high, dtype=np.float32)
+        self.observation_space = observation_space(self._core)
         self.decision_ticks = self._core.decision_ticks
         self.render_mode = render_mode
         self.metadata = dict(self.metadata)
@@ -94,7 +90,7 @@ class DiffDriveBaseEnv(gym.Env):
             self._trace = [self._core.pose[:2]]
             if self.render_mode == "human":
                 self.render()
-        return obs, {"episode_seed": self._core.episode_seed}
+        return obs, {"episode_seed": np.uint64(self._core.episode_seed)}
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         obs, reward, terminated, truncated = self._core.step(action)

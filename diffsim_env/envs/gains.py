@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
-from diffsim_env.envs._base import LOOKAHEAD, DiffDriveBaseEnv
+from diffsim_env.envs._base import DiffDriveBaseEnv
 from diffsim_env.problem import ProblemLike
 
 
@@ -39,7 +39,8 @@ class DiffDriveGainsEnv(DiffDriveBaseEnv):
 
     ``-reward_scale * sum_k c_k - action_penalty * |a - a_prev|^2`` over the step's ticks,
     with ``c_k = |p_k - p_ref,k|^2 + wrap(theta_k - theta_ref,k)^2`` the core's per-tick
-    tracking cost, and ``-collision_penalty`` once on a collision.
+    tracking cost. A step that ends in a collision also pays
+    ``collision_penalty + reward_scale * c_last * ticks_left``.
 
     ## Starting State
 
@@ -61,10 +62,12 @@ class DiffDriveGainsEnv(DiffDriveBaseEnv):
     ```
 
     - ``problem``: a bundled problem name, a YAML path, a dict or a ``Problem``.
-    - ``decision_ticks``: ticks per step (the gains are held between decisions).
+    - ``decision_ticks``: ticks per step (default 10; the gains are held between decisions).
     - ``gain_low``, ``gain_high``: seven bounds each; they must contain the problem's gains.
-    - ``reward_scale``, ``action_penalty``, ``collision_penalty``: see Rewards.
-    - ``lookahead``: tick offsets of the reference points in the observation.
+    - ``reward_scale`` (default 1), ``action_penalty`` (0), ``collision_penalty`` (10): see
+      Rewards.
+    - ``lookahead``: tick offsets of the reference points in the observation (default
+      ``(10, 25, 50)``).
     - ``randomize``: override the problem's ``randomize:`` section (task and domain
       randomization applied at every reset from the episode's seed): ``False`` turns it off,
       a dict is merged over it (see ``diffsim_env.with_randomize``); e.g.
@@ -72,19 +75,20 @@ class DiffDriveGainsEnv(DiffDriveBaseEnv):
     - ``render_mode``: ``"rgb_array"`` or ``"human"``.
 
     An action of all zeros reproduces ``diffsim_env.Simulator(problem, seed=s).run()``
-    exactly for ``reset(seed=s)``.
+    exactly for ``reset(seed=s)`` (up to a collision, where the env ends the episode and the
+    simulator drives on).
     """
 
     def __init__(
         self,
         problem: ProblemLike = "empty",
-        decision_ticks: int = 10,
+        decision_ticks: int | None = None,
         gain_low: Sequence[float] | None = None,
         gain_high: Sequence[float] | None = None,
-        reward_scale: float = 1.0,
-        action_penalty: float = 0.0,
-        collision_penalty: float = 10.0,
-        lookahead: Sequence[int] = LOOKAHEAD,
+        reward_scale: float | None = None,
+        action_penalty: float | None = None,
+        collision_penalty: float | None = None,
+        lookahead: Sequence[int] | None = None,
         randomize: bool | dict[str, Any] | None = None,
         render_mode: str | None = None,
     ):

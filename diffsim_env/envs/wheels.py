@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
-from diffsim_env.envs._base import LOOKAHEAD, DiffDriveBaseEnv
+from diffsim_env.envs._base import DiffDriveBaseEnv
 from diffsim_env.problem import ProblemLike
 
 
@@ -35,7 +35,8 @@ class DiffDriveWheelsEnv(DiffDriveBaseEnv):
     ## Observation Space
 
     ``Box(float32)`` of 9 + 2 L columns (L lookahead points, 3 by default: 15 columns).
-    ``e`` is the robot's estimate after the last tick, ``r`` the reference of the next tick:
+    ``e`` is the estimate the controller uses at the next tick (the estimator's update for that
+    tick runs before the observation), ``r`` the reference of that tick:
 
     | Num | Observation | Unit |
     |-----|-------------|------|
@@ -45,7 +46,7 @@ class DiffDriveWheelsEnv(DiffDriveBaseEnv):
     | 3 | cos of the heading error | - |
     | 4 | reference speed v_r | m/s |
     | 5 | reference turn rate omega_r | rad/s |
-    | 6 | right encoder speed / ``max_wheel_speed`` | - |
+    | 6 | right encoder speed / ``max_wheel_speed`` (of the last motor output) | - |
     | 7 | left encoder speed / ``max_wheel_speed`` | - |
     | 8 + 2i, 9 + 2i | reference point ``lookahead[i]`` ticks ahead, in the robot frame | m |
     | 8 + 2L | fraction of the episode left | - |
@@ -54,12 +55,14 @@ class DiffDriveWheelsEnv(DiffDriveBaseEnv):
 
     ``-reward_scale * sum_k c_k - action_penalty * |a - a_prev|^2`` over the step's ticks,
     with ``c_k = |p_k - p_ref,k|^2 + wrap(theta_k - theta_ref,k)^2`` the core's per-tick
-    tracking cost (true pose after the tick against the reference of that tick), and
-    ``-collision_penalty`` once on a collision.
+    tracking cost (true pose after the tick against the reference of that tick). A step that
+    ends in a collision also pays ``collision_penalty + reward_scale * c_last * ticks_left``:
+    the ticks it skips are charged at the collision tick's cost, so crashing never pays.
 
     ## Starting State
 
-    The problem's ``start`` pose at rest; the estimator at ``estimator.start``.
+    The problem's ``start`` pose at rest (its heading drawn from the episode's seed with a
+    ``randomize: start_heading`` range); the estimator at ``estimator.start``.
 
     ## Episode End
 
@@ -80,9 +83,11 @@ class DiffDriveWheelsEnv(DiffDriveBaseEnv):
     - ``problem``: a bundled problem name (``diffsim_env.bundled_problems()``), a YAML path,
       a dict or a ``Problem``.
     - ``residual``: add the action to the controller instead of replacing it.
-    - ``decision_ticks``: ticks each action is held for.
-    - ``reward_scale``, ``action_penalty``, ``collision_penalty``: see Rewards.
-    - ``lookahead``: tick offsets of the reference points in the observation.
+    - ``decision_ticks``: ticks each action is held for (default 1).
+    - ``reward_scale`` (default 1), ``action_penalty`` (0), ``collision_penalty`` (10): see
+      Rewards.
+    - ``lookahead``: tick offsets of the reference points in the observation (default
+      ``(10, 25, 50)``).
     - ``randomize``: override the problem's ``randomize:`` section (task and domain
       randomization applied at every reset from the episode's seed): ``False`` turns it off,
       a dict is merged over it (see ``diffsim_env.with_randomize``); e.g.
@@ -97,11 +102,11 @@ class DiffDriveWheelsEnv(DiffDriveBaseEnv):
         self,
         problem: ProblemLike = "empty",
         residual: bool = False,
-        decision_ticks: int = 1,
-        reward_scale: float = 1.0,
-        action_penalty: float = 0.0,
-        collision_penalty: float = 10.0,
-        lookahead: Sequence[int] = LOOKAHEAD,
+        decision_ticks: int | None = None,
+        reward_scale: float | None = None,
+        action_penalty: float | None = None,
+        collision_penalty: float | None = None,
+        lookahead: Sequence[int] | None = None,
         randomize: bool | dict[str, Any] | None = None,
         render_mode: str | None = None,
     ):

@@ -74,8 +74,8 @@ _C_OBST = "0.55"
 
 
 def wrap_angle(a: np.ndarray | float) -> np.ndarray:
-    """Angles wrapped to ``(-pi, pi]`` (element-wise; NaN stays NaN)."""
-    return np.angle(np.exp(1j * np.asarray(a, dtype=float)))
+    """Angles wrapped to ``[-pi, pi)`` as the core wraps them (element-wise; NaN stays NaN)."""
+    return (np.asarray(a, dtype=float) + np.pi) % (2 * np.pi) - np.pi
 
 
 def _unwrap_near(theta: np.ndarray, ref0: float | None = None) -> np.ndarray:

@@ -69,19 +69,19 @@ pub struct PyBatch {
 impl PyBatch {
     #[new]
     #[pyo3(signature = (problem, kind, num_envs, autoreset_mode="NextStep", decision_ticks=None,
-                        reward_scale=1.0, action_penalty=0.0, collision_penalty=10.0,
+                        reward_scale=None, action_penalty=None, collision_penalty=None,
                         lookahead=None, gain_low=None, gain_high=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         problem: &PyProblem,
         kind: &str,
-        num_envs: usize,
+        num_envs: i128,
         autoreset_mode: &str,
-        decision_ticks: Option<usize>,
-        reward_scale: f64,
-        action_penalty: f64,
-        collision_penalty: f64,
-        lookahead: Option<Vec<usize>>,
+        decision_ticks: Option<i128>,
+        reward_scale: Option<f64>,
+        action_penalty: Option<f64>,
+        collision_penalty: Option<f64>,
+        lookahead: Option<Vec<i128>>,
         gain_low: Option<Vec<f64>>,
         gain_high: Option<Vec<f64>>,
     ) -> PyResult<Self> {
@@ -97,7 +97,8 @@ impl PyBatch {
             gain_low,
             gain_high,
         )?;
-        let batch = Batch::new(problem.inner.clone(), Arc::new(spec), num_envs).map_err(env_err)?;
+        let n = super::env::count("num_envs", num_envs)?;
+        let batch = Batch::new(problem.inner.clone(), Arc::new(spec), n).map_err(env_err)?;
         Ok(Self { batch, mode })
     }
 
@@ -198,6 +199,11 @@ impl PyBatch {
     #[getter]
     fn obs_dim(&self) -> usize {
         self.batch.spec().obs_dim()
+    }
+    /// Lower and upper bounds of each observation column.
+    #[getter]
+    fn obs_bounds(&self) -> (Vec<f32>, Vec<f32>) {
+        self.batch.spec().obs_bounds()
     }
     #[getter]
     fn action_dim(&self) -> usize {

@@ -9,7 +9,7 @@ use pyo3::types::PyDict;
 
 use super::problem::PyProblem;
 use super::{env_err, metrics_dict, seed_or_random};
-use crate::env::{ActionKind, Env, EnvError, EnvSpec};
+use crate::env::{ActionKind, Env, EnvSpec};
 
 /// Parse the action kind name.
 pub(crate) fn action_kind(kind: &str) -> PyResult<ActionKind> {
@@ -23,29 +23,46 @@ pub(crate) fn action_kind(kind: &str) -> PyResult<ActionKind> {
     }
 }
 
-/// Build and validate an [`EnvSpec`] from the constructor arguments.
+/// A non-negative integer argument.
+pub(crate) fn count(name: &str, v: i128) -> PyResult<usize> {
+    usize::try_from(v).map_err(|_| {
+        PyValueError::new_err(format!("{name}: must be a non-negative integer, got {v}"))
+    })
+}
+
+/// Build and validate an [`EnvSpec`]; arguments left `None` keep the defaults of
+/// [`EnvSpec::new`].
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn build_spec(
     problem: &PyProblem,
     kind: &str,
-    decision_ticks: Option<usize>,
-    reward_scale: f64,
-    action_penalty: f64,
-    collision_penalty: f64,
-    lookahead: Option<Vec<usize>>,
+    decision_ticks: Option<i128>,
+    reward_scale: Option<f64>,
+    action_penalty: Option<f64>,
+    collision_penalty: Option<f64>,
+    lookahead: Option<Vec<i128>>,
     gain_low: Option<Vec<f64>>,
     gain_high: Option<Vec<f64>>,
 ) -> PyResult<EnvSpec> {
     let p = &problem.inner;
     let mut spec = EnvSpec::new(action_kind(kind)?, p);
     if let Some(d) = decision_ticks {
-        spec.decision_ticks = d;
+        spec.decision_ticks = count("decision_ticks", d)?;
     }
-    spec.reward_scale = reward_scale;
-    spec.action_penalty = action_penalty;
-    spec.collision_penalty = collision_penalty;
+    if let Some(v) = reward_scale {
+        spec.reward_scale = v;
+    }
+    if let Some(v) = action_penalty {
+        spec.action_penalty = v;
+    }
+    if let Some(v) = collision_penalty {
+        spec.collision_penalty = v;
+    }
     if let Some(l) = lookahead {
-        spec.lookahead = l;
+        spec.lookahead = l
+            .into_iter()
+            .map(|d| count("lookahead", d))
+            .collect::<PyResult<_>>()?;
     }
     for (name, given, slot) in [
         ("gain_low", gain_low, &mut spec.gain_low),
@@ -102,31 +119,20 @@ pub struct PyEnvCore {
     seeded: bool,
 }
 
-fn check(env: &Env, action: &[f32]) -> PyResult<()> {
-    env.check_action(action).map_err(env_err)?;
-    if env.is_over() {
-        return Err(env_err(EnvError::new(
-            "step",
-            "the episode is over; call reset() first",
-        )));
-    }
-    Ok(())
-}
-
 #[pymethods]
 impl PyEnvCore {
     #[new]
-    #[pyo3(signature = (problem, kind, decision_ticks=None, reward_scale=1.0, action_penalty=0.0,
-                        collision_penalty=10.0, lookahead=None, gain_low=None, gain_high=None))]
+    #[pyo3(signature = (problem, kind, decision_ticks=None, reward_scale=None, action_penalty=None,
+                        collision_penalty=None, lookahead=None, gain_low=None, gain_high=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         problem: &PyProblem,
         kind: &str,
-        decision_ticks: Option<usize>,
-        reward_scale: f64,
-        action_penalty: f64,
-        collision_penalty: f64,
-        lookahead: Option<Vec<usize>>,
+        decision_ticks: Option<i128>,
+        reward_scale: Option<f64>,
+        action_penalty: Option<f64>,
+        collision_penalty: Option<f64>,
+        lookahead: Option<Vec<i128>>,
         gain_low: Option<Vec<f64>>,
         gain_high: Option<Vec<f64>>,
     ) -> PyResult<Self> {
@@ -188,10 +194,7 @@ impl PyEnvCore {
         let n = self.env.spec().action_dim();
         let env = &mut self.env;
         let obs = &mut self.obs;
-        let out = with_action(action, n, |a| {
-            check(env, a)?;
-            Ok(env.step_unchecked(a, obs))
-        })?;
+        let out = with_action(action, n, |a| env.step(a, obs).map_err(env_err))?;
         Ok((
             PyArray1::from_slice(py, obs),
             out.reward,
@@ -206,13 +209,13 @@ impl PyEnvCore {
     }
 
     /// Record every tick from now on (for replays; slows stepping down).
-    fn enable_log(&mut self) {
-        self.env.enable_log();
+    fn enable_log(&mut self) -> PyResult<()> {
+        self.env.enable_log().map_err(super::sim_err)
     }
 
     /// The ticks of the current episode recorded since `enable_log`, as `Sim.log()`.
     fn log<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        super::sim::log_dict(py, self.env.sim().log())
+        super::sim::log_dict(py, self.env.sim().log().map_err(super::sim_err)?)
     }
 
     /// The gains a gain action maps to (clipped to [-1, 1]).
@@ -230,6 +233,11 @@ impl PyEnvCore {
     #[getter]
     fn obs_dim(&self) -> usize {
         self.env.spec().obs_dim()
+    }
+    /// Lower and upper bounds of each observation column.
+    #[getter]
+    fn obs_bounds(&self) -> (Vec<f32>, Vec<f32>) {
+        self.env.spec().obs_bounds()
     }
     #[getter]
     fn action_dim(&self) -> usize {

@@ -32,6 +32,7 @@ pub(crate) fn sim_err(e: SimError) -> PyErr {
     match e {
         SimError::Done(_) => PyRuntimeError::new_err(e.to_string()),
         SimError::NonFiniteCommand(..) => PyValueError::new_err(format!("wheel_cmd: {e}")),
+        SimError::LogTooLong(_) => PyValueError::new_err(e.to_string()),
     }
 }
 

@@ -63,7 +63,7 @@ impl PySim {
     fn new(problem: &PyProblem, seed: Option<&Bound<'_, PyAny>>, log: bool) -> PyResult<Self> {
         let mut sim = Sim::new(problem.inner.clone(), seed_or_random(seed)?);
         if log {
-            sim.enable_log();
+            sim.enable_log().map_err(sim_err)?;
         }
         Ok(Self { sim })
     }
@@ -114,7 +114,7 @@ impl PySim {
 
     /// Every signal of every tick since the start: a dict of 1-D float64 arrays.
     fn log<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        log_dict(py, self.sim.log())
+        log_dict(py, self.sim.log().map_err(sim_err)?)
     }
 
     /// Metrics of the ticks so far.

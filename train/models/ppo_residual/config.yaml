@@ -1,0 +1,42 @@
+name: ppo_residual
+algo: PPO
+env_id: DiffDriveWheels-v0
+env_kwargs:
+  problem: random_tracks
+  residual: true
+  decision_ticks: 5
+  reward_scale: 100.0
+  action_penalty: 0.01
+num_envs: 16
+seed: 0
+total_timesteps: 1000000
+vecnormalize:
+  norm_obs: true
+  norm_reward: true
+  clip_obs: 10.0
+hyperparams:
+  n_steps: 256
+  batch_size: 1024
+  n_epochs: 10
+  learning_rate: 0.0003
+  gamma: 0.99
+  gae_lambda: 0.95
+  clip_range: 0.2
+  policy_kwargs:
+    net_arch:
+    - 64
+    - 64
+    log_std_init: -2.5
+checkpoint_every: 200000
+torch_threads: 1
+trained:
+  timesteps: 1003520
+  wall_seconds: 73.9
+  command: /work/main/train/train.py train/configs/ppo_residual.yaml --out train/models/ppo_residual
+    --no-progress
+  machine: x86_64
+  versions:
+    diffsim: 0.1.0
+    stable_baselines3: 2.9.2
+    torch: 2.15.0+cu132
+    python: 3.11.7
