@@ -30,8 +30,8 @@ checkpoint_every: 80000
 torch_threads: 1
 trained:
   timesteps: 401408
-  wall_seconds: 36.4
-  command: /work/main/train/train.py train/configs/ppo_gains.yaml --out train/models/ppo_gains
+  wall_seconds: 44.0
+  command: python -m train.train train/configs/ppo_gains.yaml --out train/models/ppo_gains
     --no-progress
   machine: x86_64
   versions:

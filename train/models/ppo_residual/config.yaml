@@ -31,8 +31,8 @@ checkpoint_every: 200000
 torch_threads: 1
 trained:
   timesteps: 1003520
-  wall_seconds: 73.9
-  command: /work/main/train/train.py train/configs/ppo_residual.yaml --out train/models/ppo_residual
+  wall_seconds: 72.3
+  command: python -m train.train train/configs/ppo_residual.yaml --out train/models/ppo_residual
     --no-progress
   machine: x86_64
   versions:

@@ -30,8 +30,8 @@ checkpoint_every: 200000
 torch_threads: 1
 trained:
   timesteps: 1003520
-  wall_seconds: 113.5
-  command: /work/main/train/train.py train/configs/ppo_wheels.yaml --out train/models/ppo_wheels
+  wall_seconds: 94.1
+  command: python -m train.train train/configs/ppo_wheels.yaml --out train/models/ppo_wheels
     --no-progress
   machine: x86_64
   versions:

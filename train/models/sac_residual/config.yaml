@@ -35,8 +35,8 @@ checkpoint_every: 20000
 torch_threads: 1
 trained:
   timesteps: 100000
-  wall_seconds: 171.3
-  command: /work/main/train/train.py train/configs/sac_residual.yaml --out train/models/sac_residual
+  wall_seconds: 155.2
+  command: python -m train.train train/configs/sac_residual.yaml --out train/models/sac_residual
     --no-progress
   machine: x86_64
   versions:

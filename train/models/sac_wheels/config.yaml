@@ -31,8 +31,8 @@ checkpoint_every: 20000
 torch_threads: 1
 trained:
   timesteps: 100000
-  wall_seconds: 206.9
-  command: /work/main/train/train.py train/configs/sac_wheels.yaml --out train/models/sac_wheels
+  wall_seconds: 193.4
+  command: python -m train.train train/configs/sac_wheels.yaml --out train/models/sac_wheels
     --no-progress
   machine: x86_64
   versions:
