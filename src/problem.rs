@@ -34,6 +34,21 @@ impl Problem {
         points.push(config.goal);
         let reference = Reference::plan(&points, config.planner.time, config.time_step)
             .map_err(|e| ConfigError::new("planner", e.to_string()))?;
+        Self::assemble(config, reference)
+    }
+
+    /// Validate `config` and take `reference` as its plan (the caller planned exactly
+    /// `config`'s start, waypoints, goal and time: a randomized track, see
+    /// [`crate::randomize`]).
+    pub(crate) fn with_reference(
+        config: ProblemConfig,
+        reference: Reference,
+    ) -> Result<Self, ConfigError> {
+        config.validate()?;
+        Self::assemble(config, reference)
+    }
+
+    fn assemble(config: ProblemConfig, reference: Reference) -> Result<Self, ConfigError> {
         if reference.samples().iter().any(|s| {
             ![s.x, s.y, s.theta, s.v, s.omega, s.ax, s.ay]
                 .iter()

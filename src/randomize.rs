@@ -329,7 +329,8 @@ impl RandomizeConfig {
                     cfg.goal = track.goal;
                     cfg.planner.time = track.time;
                     cfg.sim_time = track.time + t.settle;
-                    break;
+                    // The track's reference is already planned (and checked): no second solve.
+                    return Problem::with_reference(cfg, track.reference);
                 }
             }
         }
@@ -341,6 +342,7 @@ struct Track {
     waypoints: Vec<Waypoint>,
     goal: Waypoint,
     time: f64,
+    reference: Reference,
 }
 
 /// One random track, or `None` if it is degenerate or its reference collides.
@@ -441,5 +443,6 @@ fn draw_track(
         waypoints: points[1..].to_vec(),
         goal,
         time,
+        reference,
     })
 }

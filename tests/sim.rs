@@ -185,3 +185,16 @@ fn logs_have_a_size_limit() {
     assert_eq!(s.enable_log(), Err(SimError::LogTooLong(3_000_001)));
     assert!(!s.is_logging());
 }
+
+#[test]
+fn a_randomized_episode_is_the_problem_its_config_describes() {
+    // The episode reuses the reference its track was checked with; planning its config from
+    // scratch gives the same problem.
+    let p = problem(bundled("random_tracks"));
+    for seed in 0..20 {
+        let ep = p.episode(seed);
+        assert!(!ep.is_randomized());
+        let replanned = Problem::new(ep.config().clone()).unwrap();
+        assert_eq!(*ep, replanned, "seed {seed}");
+    }
+}
