@@ -14,56 +14,84 @@
 //! anti-windup), `u = u* + kp e + ki I`, clipped to `+-max_wheel_speed`.
 
 use crate::config::{Gains, ProblemConfig};
-use crate::math::{sin_cos, wrap_angle, Pose, Wheels};
+use crate::math::{Pose, Wheels};
+use crate::params::PhysParams;
 use crate::planner::RefSample;
+use crate::real::Real;
+
+/// The seven gains over any scalar (the schema's [`Gains`] is the `f64` form).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ControlGains<T = f64> {
+    pub kx: T,
+    pub ky: T,
+    pub ktheta: T,
+    pub kp_r: T,
+    pub kp_l: T,
+    pub ki_r: T,
+    pub ki_l: T,
+}
+
+impl From<Gains> for ControlGains {
+    fn from(g: Gains) -> Self {
+        Self {
+            kx: g.kx,
+            ky: g.ky,
+            ktheta: g.ktheta,
+            kp_r: g.kp_r,
+            kp_l: g.kp_l,
+            ki_r: g.ki_r,
+            ki_l: g.ki_l,
+        }
+    }
+}
 
 /// The controller's fixed parameters.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Controller {
+pub struct Controller<T = f64> {
     /// `1 / r` with the estimator's wheel radius (the controller's model of the robot).
-    inv_wheel_radius: f64,
-    base_diameter: f64,
+    inv_wheel_radius: T,
+    base_diameter: T,
     max_wheel_speed: f64,
     dt: f64,
 }
 
 /// The PI integrators.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct PiState {
-    pub ir: f64,
-    pub il: f64,
+pub struct PiState<T = f64> {
+    pub ir: T,
+    pub il: T,
 }
 
 /// Tracking error of `pose` against `reference`, in the frame of `pose`.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct TrackingError {
-    pub ex: f64,
-    pub ey: f64,
-    pub etheta: f64,
+pub struct TrackingError<T = f64> {
+    pub ex: T,
+    pub ey: T,
+    pub etheta: T,
     /// `sin e_th`, `cos e_th`.
-    pub sin_e: f64,
-    pub cos_e: f64,
+    pub sin_e: T,
+    pub cos_e: T,
 }
 
-impl TrackingError {
+impl<T: Real> TrackingError<T> {
     #[inline]
-    pub fn new(pose: &Pose, reference: &RefSample) -> Self {
-        Self::with_sin_cos(pose, sin_cos(pose.theta), reference)
+    pub fn new(pose: &Pose<T>, reference: &RefSample) -> Self {
+        Self::with_sin_cos(pose, pose.theta.sin_cos(), reference)
     }
 
     /// As [`TrackingError::new`] with `(sin th, cos th)` of the pose already known; the sine
     /// and cosine of `e_th` come from the angle-difference identities (no further trig).
     #[inline]
-    pub fn with_sin_cos(pose: &Pose, (s, c): (f64, f64), reference: &RefSample) -> Self {
-        let dx = reference.x - pose.x;
-        let dy = reference.y - pose.y;
+    pub fn with_sin_cos(pose: &Pose<T>, (s, c): (T, T), reference: &RefSample) -> Self {
+        let dx = pose.x.sub_from(reference.x);
+        let dy = pose.y.sub_from(reference.y);
         let (sr, cr) = (reference.sin_theta, reference.cos_theta);
         Self {
             ex: c * dx + s * dy,
             ey: -s * dx + c * dy,
-            etheta: wrap_angle(reference.theta - pose.theta),
-            sin_e: sr * c - cr * s,
-            cos_e: cr * c + sr * s,
+            etheta: pose.theta.sub_from(reference.theta).wrap_angle(),
+            sin_e: c * sr - s * cr,
+            cos_e: c * cr + s * sr,
         }
     }
 }
@@ -71,18 +99,30 @@ impl TrackingError {
 impl Controller {
     /// A controller with the model `wheel_radius`, `base_diameter`.
     pub fn new(wheel_radius: f64, base_diameter: f64, max_wheel_speed: f64, dt: f64) -> Self {
+        Self::with(wheel_radius, base_diameter, max_wheel_speed, dt)
+    }
+
+    pub fn from_config(cfg: &ProblemConfig) -> Self {
+        Self::from_params(&PhysParams::from_config(cfg), cfg)
+    }
+}
+
+impl<T: Real> Controller<T> {
+    /// [`Controller::new`] over any scalar.
+    pub fn with(wheel_radius: T, base_diameter: T, max_wheel_speed: f64, dt: f64) -> Self {
         Self {
-            inv_wheel_radius: 1.0 / wheel_radius,
+            inv_wheel_radius: wheel_radius.recip(),
             base_diameter,
             max_wheel_speed,
             dt,
         }
     }
 
-    pub fn from_config(cfg: &ProblemConfig) -> Self {
-        Self::new(
-            cfg.estimator.wheel_radius,
-            cfg.estimator.base_diameter,
+    /// The controller of `params` (the estimator's model of the robot).
+    pub fn from_params(params: &PhysParams<T>, cfg: &ProblemConfig) -> Self {
+        Self::with(
+            params.est_wheel_radius,
+            params.est_base_diameter,
             cfg.robot.max_wheel_speed,
             cfg.time_step,
         )
@@ -95,10 +135,14 @@ impl Controller {
 
     /// The body command `(v, omega)` of the pose law.
     #[inline]
-    pub fn body_command(gains: &Gains, err: &TrackingError, reference: &RefSample) -> (f64, f64) {
-        let v = reference.v * err.cos_e + gains.kx * err.ex;
-        let omega = reference.omega
-            + gains.ky * reference.v * err.ey
+    pub fn body_command(
+        gains: &ControlGains<T>,
+        err: &TrackingError<T>,
+        reference: &RefSample,
+    ) -> (T, T) {
+        let v = err.cos_e * reference.v + gains.kx * err.ex;
+        let omega = gains.ky * reference.v * err.ey
+            + reference.omega
             + gains.ktheta * err.etheta
             + gains.ktheta * reference.v * err.sin_e;
         (v, omega)
@@ -109,16 +153,16 @@ impl Controller {
     #[inline]
     pub fn command(
         &self,
-        gains: &Gains,
-        pi: &mut PiState,
-        estimate: &Pose,
-        est_sin_cos: (f64, f64),
+        gains: &ControlGains<T>,
+        pi: &mut PiState<T>,
+        estimate: &Pose<T>,
+        est_sin_cos: (T, T),
         reference: &RefSample,
-        u_hat: Wheels,
-    ) -> Wheels {
+        u_hat: Wheels<T>,
+    ) -> Wheels<T> {
         let err = TrackingError::with_sin_cos(estimate, est_sin_cos, reference);
         let (v, omega) = Self::body_command(gains, &err, reference);
-        let half = 0.5 * omega * self.base_diameter;
+        let half = omega * 0.5 * self.base_diameter;
         let ur_d = (v + half) * self.inv_wheel_radius;
         let ul_d = (v - half) * self.inv_wheel_radius;
         let er = ur_d - u_hat.r;
@@ -137,10 +181,14 @@ impl Controller {
 mod tests {
     use super::*;
 
+    fn g() -> ControlGains {
+        GAINS.into()
+    }
+
     fn ctrl() -> Controller {
         Controller::new(0.015, 0.09, 150.0, 0.01)
     }
-    const G: Gains = Gains {
+    const GAINS: Gains = Gains {
         kx: 5.0,
         ky: 4.0,
         ktheta: 3.0,
@@ -173,7 +221,7 @@ mod tests {
         let ul = (0.5 - 0.2 * 0.045) / 0.015;
         let mut pi = PiState::default();
         let u = c.command(
-            &G,
+            &g(),
             &mut pi,
             &pose,
             pose.theta.sin_cos(),
@@ -196,11 +244,11 @@ mod tests {
         let pose = Pose::new(0.0, 0.0, std::f64::consts::FRAC_PI_2);
         let e = TrackingError::new(&pose, &r);
         assert!((e.ex - 1.0).abs() < 1e-12 && e.ey.abs() < 1e-12 && e.etheta == 0.0);
-        let (v, w) = Controller::body_command(&G, &e, &r);
+        let (v, w) = Controller::body_command(&g(), &e, &r);
         assert_eq!((v, w), (5.0, 0.0));
         let c = ctrl();
         let mut pi = PiState::default();
-        let u = c.command(&G, &mut pi, &pose, pose.theta.sin_cos(), &r, Wheels::ZERO);
+        let u = c.command(&g(), &mut pi, &pose, pose.theta.sin_cos(), &r, Wheels::ZERO);
         let ud = 5.0 / 0.015;
         assert!((pi.ir - ud * 0.01).abs() < 1e-12);
         // ud + kp ud + ki ud dt = 390 > 150: clipped.
@@ -213,7 +261,7 @@ mod tests {
             ..Default::default()
         });
         let e2 = TrackingError::new(&Pose::default(), &r2);
-        let (_, w2) = Controller::body_command(&G, &e2, &r2);
+        let (_, w2) = Controller::body_command(&g(), &e2, &r2);
         assert!((w2 - 4.0 * 0.1).abs() < 1e-12);
     }
 

@@ -24,7 +24,9 @@ use rand::{Rng, RngExt};
 use rand_distr::StandardNormal;
 
 use crate::config::{EstimatorKind, ProblemConfig};
-use crate::math::{sin_cos, wrap_angle, Pose, Wheels};
+use crate::math::{Pose, Wheels};
+use crate::params::PhysParams;
+use crate::real::Real;
 
 /// `det S` at or below which `S` is treated as singular. A covariance collapsed by a perfect
 /// measurement leaves only round-off (det ~ 1e-55); any physically meaningful measurement
@@ -36,7 +38,7 @@ pub const SINGULAR_REG: f64 = 1e-6;
 /// A symmetric 3x3 matrix, upper triangle `[a00, a01, a02, a11, a12, a22]`: the EKF's
 /// covariances, kept exactly symmetric and multiplied without the zeros of `F` and `H = I`.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Sym3(pub [f64; 6]);
+pub struct Sym3<T = f64>(pub [T; 6]);
 
 impl Sym3 {
     pub const fn diagonal(d: [f64; 3]) -> Self {
@@ -48,10 +50,22 @@ impl Sym3 {
         let [a, b, c, d, e, f] = self.0;
         Matrix3::new(a, b, c, b, d, e, c, e, f)
     }
+}
+
+impl<T: Real> Sym3<T> {
+    /// A constant matrix of this scalar.
+    pub fn lift(m: Sym3) -> Self {
+        Self(m.0.map(T::cst))
+    }
+
+    /// The values.
+    pub fn re(&self) -> Sym3 {
+        Sym3(self.0.map(|v| v.re()))
+    }
 
     /// `F P F^T` for `F = [[1, 0, f02], [0, 1, f12], [0, 0, 1]]`.
     #[inline]
-    fn propagate(self, f02: f64, f12: f64) -> Self {
+    pub fn propagate(self, f02: T, f12: T) -> Self {
         let [p00, p01, p02, p11, p12, p22] = self.0;
         let m02 = p02 + f02 * p22;
         let m12 = p12 + f12 * p22;
@@ -66,7 +80,7 @@ impl Sym3 {
     }
 
     #[inline]
-    fn add_diagonal(self, d: [f64; 3]) -> Self {
+    pub fn add_diagonal(self, d: [T; 3]) -> Self {
         let mut a = self.0;
         a[0] += d[0];
         a[3] += d[1];
@@ -74,9 +88,19 @@ impl Sym3 {
         Self(a)
     }
 
+    /// `self + other`.
+    #[inline]
+    pub fn add(self, other: Self) -> Self {
+        let mut a = self.0;
+        for (x, y) in a.iter_mut().zip(other.0) {
+            *x += y;
+        }
+        Self(a)
+    }
+
     /// Cofactors (the adjugate, also symmetric) and the determinant.
     #[inline]
-    fn adjugate(self) -> (Self, f64) {
+    pub fn adjugate(self) -> (Self, T) {
         let [s00, s01, s02, s11, s12, s22] = self.0;
         let c00 = s11 * s22 - s12 * s12;
         let c01 = s02 * s12 - s01 * s22;
@@ -89,7 +113,7 @@ impl Sym3 {
     }
 
     #[inline]
-    fn row(&self, i: usize) -> [f64; 3] {
+    pub fn row(&self, i: usize) -> [T; 3] {
         let [a, b, c, d, e, f] = self.0;
         match i {
             0 => [a, b, c],
@@ -101,46 +125,46 @@ impl Sym3 {
 
 /// The estimator's fixed parameters.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Estimator {
+pub struct Estimator<T = f64> {
     kind: EstimatorKind,
-    wheel_radius: f64,
+    wheel_radius: T,
     /// `r / L` of the estimator's model.
-    r_over_l: f64,
+    r_over_l: T,
     dt: f64,
     /// Encoder speed noise std, `enc_angle_noise / dt`.
-    enc_speed_std: f64,
-    noise_pos: f64,
-    noise_angle: f64,
+    enc_speed_std: T,
+    noise_pos: T,
+    noise_angle: T,
     /// Diagonal of Q.
-    q: [f64; 3],
+    q: [T; 3],
     /// Diagonal of R.
-    r: [f64; 3],
+    r: [T; 3],
 }
 
 /// The estimator's state.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct EstimatorState {
+pub struct EstimatorState<T = f64> {
     /// The internal estimate after the last update.
-    pub pose: Pose,
+    pub pose: Pose<T>,
     /// `(sin, cos)` of `pose.theta`.
-    pub sin_cos: (f64, f64),
+    pub sin_cos: (T, T),
     /// Covariance (EKF only; NaN for dead reckoning).
-    pub p: Sym3,
+    pub p: Sym3<T>,
 }
 
 /// What one estimator update produced.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct EstimatorOutput {
+pub struct EstimatorOutput<T = f64> {
     /// The pose the controller uses this tick.
-    pub estimate: Pose,
+    pub estimate: Pose<T>,
     /// `(sin, cos)` of its heading.
-    pub estimate_sin_cos: (f64, f64),
+    pub estimate_sin_cos: (T, T),
     /// Encoder wheel speeds.
-    pub u_hat: Wheels,
+    pub u_hat: Wheels<T>,
     /// The pose measurement (dead reckoning: the noisy estimate itself).
-    pub meas: Pose,
+    pub meas: Pose<T>,
     /// `det S` before regularisation (NaN for dead reckoning).
-    pub det_s: f64,
+    pub det_s: T,
 }
 
 /// Initial covariance `diag(0.05^2, 0.05^2, (5 deg)^2)`.
@@ -151,25 +175,32 @@ pub fn initial_covariance() -> Sym3 {
 
 impl Estimator {
     pub fn from_config(cfg: &ProblemConfig) -> Self {
-        let e = &cfg.estimator;
+        Self::from_params(&PhysParams::from_config(cfg), cfg)
+    }
+}
+
+impl<T: Real> Estimator<T> {
+    /// The estimator of `params` (its kind and time step from `cfg`).
+    pub fn from_params(params: &PhysParams<T>, cfg: &ProblemConfig) -> Self {
+        let p = params;
         let dt = cfg.time_step;
         Self {
-            kind: e.kind,
-            wheel_radius: e.wheel_radius,
-            r_over_l: e.wheel_radius / e.base_diameter,
+            kind: cfg.estimator.kind,
+            wheel_radius: p.est_wheel_radius,
+            r_over_l: p.est_wheel_radius / p.est_base_diameter,
             dt,
-            enc_speed_std: e.enc_angle_noise / dt,
-            noise_pos: e.noise_pos,
-            noise_angle: e.noise_angle,
+            enc_speed_std: p.enc_angle_noise / dt,
+            noise_pos: p.noise_pos,
+            noise_angle: p.noise_angle,
             q: [
-                e.proc_pos_std * e.proc_pos_std,
-                e.proc_pos_std * e.proc_pos_std,
-                e.proc_theta_std * e.proc_theta_std,
+                p.proc_pos_std * p.proc_pos_std,
+                p.proc_pos_std * p.proc_pos_std,
+                p.proc_theta_std * p.proc_theta_std,
             ],
             r: [
-                e.noise_pos * e.noise_pos,
-                e.noise_pos * e.noise_pos,
-                e.noise_angle * e.noise_angle,
+                p.noise_pos * p.noise_pos,
+                p.noise_pos * p.noise_pos,
+                p.noise_angle * p.noise_angle,
             ],
         }
     }
@@ -179,27 +210,28 @@ impl Estimator {
     }
 
     /// The state at the start of an episode.
-    pub fn initial_state(&self, start: Pose) -> EstimatorState {
+    pub fn initial_state(&self, start: Pose<T>) -> EstimatorState<T> {
         EstimatorState {
             pose: start,
-            sin_cos: sin_cos(start.theta),
+            sin_cos: start.theta.sin_cos(),
             p: match self.kind {
-                EstimatorKind::Kf => initial_covariance(),
-                EstimatorKind::Dr => Sym3([f64::NAN; 6]),
+                EstimatorKind::Kf => Sym3::lift(initial_covariance()),
+                EstimatorKind::Dr => Sym3([T::cst(f64::NAN); 6]),
             },
         }
     }
 
     /// One update from the motor outputs `u_in` of the previous tick and the true pose.
-    /// Draws five normals (two encoders, three measurement components), always.
+    /// Draws five normals (two encoders, three measurement components), always; the noise is
+    /// reparameterized, `n = sigma z`.
     #[inline]
     pub fn update<R: Rng + ?Sized>(
         &self,
-        st: &mut EstimatorState,
-        u_in: Wheels,
-        truth: &Pose,
+        st: &mut EstimatorState<T>,
+        u_in: Wheels<T>,
+        truth: &Pose<T>,
         rng: &mut R,
-    ) -> EstimatorOutput {
+    ) -> EstimatorOutput<T> {
         let dt = self.dt;
         let n_r: f64 = rng.sample(StandardNormal);
         let n_l: f64 = rng.sample(StandardNormal);
@@ -223,19 +255,19 @@ impl Estimator {
         ];
         match self.kind {
             EstimatorKind::Dr => {
-                st.pose = Pose::new(prior.x, prior.y, wrap_angle(prior.theta));
-                st.sin_cos = sin_cos(st.pose.theta);
+                st.pose = Pose::new(prior.x, prior.y, prior.theta.wrap_angle());
+                st.sin_cos = st.pose.theta.sin_cos();
                 let noisy = Pose::new(
                     st.pose.x + self.noise_pos * m[0],
                     st.pose.y + self.noise_pos * m[1],
-                    wrap_angle(st.pose.theta + self.noise_angle * m[2]),
+                    (st.pose.theta + self.noise_angle * m[2]).wrap_angle(),
                 );
                 EstimatorOutput {
                     estimate: noisy,
-                    estimate_sin_cos: sin_cos(noisy.theta),
+                    estimate_sin_cos: noisy.theta.sin_cos(),
                     u_hat,
                     meas: noisy,
-                    det_s: f64::NAN,
+                    det_s: T::cst(f64::NAN),
                 }
             }
             EstimatorKind::Kf => {
@@ -245,18 +277,18 @@ impl Estimator {
                 let z = Pose::new(
                     truth.x + self.noise_pos * m[0],
                     truth.y + self.noise_pos * m[1],
-                    wrap_angle(truth.theta + self.noise_angle * m[2]),
+                    (truth.theta + self.noise_angle * m[2]).wrap_angle(),
                 );
                 let mut s = p.add_diagonal(self.r);
                 let (mut adj, mut det_s_reg) = s.adjugate();
                 let det_s = det_s_reg;
-                if !(det_s.abs() > SINGULAR_DET && det_s.is_finite()) {
-                    s = s.add_diagonal([SINGULAR_REG; 3]);
+                if !(det_s.re().abs() > SINGULAR_DET && det_s.re().is_finite()) {
+                    s = s.add_diagonal([T::cst(SINGULAR_REG); 3]);
                     (adj, det_s_reg) = s.adjugate();
                 }
                 // K = P S^-1 = P adj(S) / det(S).
-                let inv_det = 1.0 / det_s_reg;
-                let mut k = [[0.0; 3]; 3];
+                let inv_det = det_s_reg.recip();
+                let mut k = [[T::cst(0.0); 3]; 3];
                 for (i, ki) in k.iter_mut().enumerate() {
                     let pi = p.row(i);
                     for (j, kij) in ki.iter_mut().enumerate() {
@@ -267,15 +299,15 @@ impl Estimator {
                 let y = [
                     z.x - prior.x,
                     z.y - prior.y,
-                    wrap_angle(z.theta - prior.theta),
+                    (z.theta - prior.theta).wrap_angle(),
                 ];
                 let dx = k.map(|ki| ki[0] * y[0] + ki[1] * y[1] + ki[2] * y[2]);
                 st.pose = Pose::new(
                     prior.x + dx[0],
                     prior.y + dx[1],
-                    wrap_angle(prior.theta + dx[2]),
+                    (prior.theta + dx[2]).wrap_angle(),
                 );
-                st.sin_cos = sin_cos(st.pose.theta);
+                st.sin_cos = st.pose.theta.sin_cos();
                 // P <- (I - K) P = P - K P (symmetric: only the upper triangle).
                 let kp = |i: usize, j: usize| {
                     let pj = p.row(j);
@@ -290,7 +322,9 @@ impl Estimator {
                     p12 - kp(1, 2),
                     p22 - kp(2, 2),
                 ]);
-                if !st.p.0.iter().all(|v| v.is_finite()) || !dx.iter().all(|v| v.is_finite()) {
+                if !st.p.0.iter().all(|v| v.re().is_finite())
+                    || !dx.iter().all(|v| v.re().is_finite())
+                {
                     // Cannot happen for finite inputs; never let NaN reach the controller.
                     *st = self.initial_state(prior);
                 }
@@ -337,6 +371,7 @@ mod tests {
         let mut s = RobotState::default();
         let mut st = e.initial_state(Pose::default());
         let mut worst: f64 = 0.0;
+        let wrap_angle = crate::math::wrap_angle;
         for k in 0..500 {
             let out = e.update(&mut st, s.wheels, &s.pose, &mut rng);
             for v in [out.estimate.x, out.estimate.y, out.estimate.theta] {

@@ -37,10 +37,13 @@ pub mod env;
 pub mod estimator;
 pub mod math;
 pub mod metrics;
+pub mod params;
 pub mod planner;
 pub mod problem;
 pub mod randomize;
+pub mod real;
 pub mod robot;
+pub mod sensitivity;
 pub mod sim;
 pub mod world;
 

@@ -3,41 +3,67 @@
 use serde::{Deserialize, Serialize};
 use std::f64::consts::{PI, TAU};
 
-/// A planar pose: position in m, heading in rad.
+use crate::real::Real;
+
+/// A planar pose: position in m, heading in rad (over `f64`, or a dual number for
+/// derivatives, see [`crate::real`]).
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
-pub struct Pose {
-    pub x: f64,
-    pub y: f64,
-    pub theta: f64,
+pub struct Pose<T = f64> {
+    pub x: T,
+    pub y: T,
+    pub theta: T,
 }
 
-impl Pose {
-    pub const fn new(x: f64, y: f64, theta: f64) -> Self {
+impl<T> Pose<T> {
+    pub const fn new(x: T, y: T, theta: T) -> Self {
         Self { x, y, theta }
+    }
+}
+
+impl<T: Real> Pose<T> {
+    /// A constant pose of this scalar.
+    pub fn lift(p: Pose) -> Self {
+        Self::new(T::cst(p.x), T::cst(p.y), T::cst(p.theta))
+    }
+    /// The values.
+    pub fn re(&self) -> Pose {
+        Pose::new(self.x.re(), self.y.re(), self.theta.re())
     }
 }
 
 /// A pair of wheel angular speeds in rad/s, right and left.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
-pub struct Wheels {
-    pub r: f64,
-    pub l: f64,
+pub struct Wheels<T = f64> {
+    pub r: T,
+    pub l: T,
 }
 
 impl Wheels {
     pub const ZERO: Wheels = Wheels { r: 0.0, l: 0.0 };
+}
 
-    pub const fn new(r: f64, l: f64) -> Self {
+impl<T> Wheels<T> {
+    pub const fn new(r: T, l: T) -> Self {
         Self { r, l }
     }
+}
 
+impl<T: Real> Wheels<T> {
     /// Both wheels clipped to `[-limit, limit]`.
     #[inline]
     pub fn clip(self, limit: f64) -> Self {
         Self {
-            r: clip(self.r, limit),
-            l: clip(self.l, limit),
+            r: self.r.clip(limit),
+            l: self.l.clip(limit),
         }
+    }
+    /// A constant pair of this scalar.
+    pub fn lift(w: Wheels) -> Self {
+        Self::new(T::cst(w.r), T::cst(w.l))
+    }
+    /// The values.
+    pub fn re(&self) -> Wheels {
+        Wheels::new(self.r.re(), self.l.re())
     }
 }
 

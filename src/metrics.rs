@@ -9,24 +9,25 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::math::{wrap_angle, Pose};
+use crate::math::Pose;
 use crate::planner::RefSample;
+use crate::real::Real;
 
 /// The error terms of one tick.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct TickError {
+pub struct TickError<T = f64> {
     /// `|p - p_ref|^2`.
-    pub pos2: f64,
+    pub pos2: T,
     /// `wrap(theta - theta_ref)^2`.
-    pub heading2: f64,
+    pub heading2: T,
 }
 
-impl TickError {
+impl<T: Real> TickError<T> {
     #[inline]
-    pub fn new(pose: &Pose, reference: &RefSample) -> Self {
+    pub fn new(pose: &Pose<T>, reference: &RefSample) -> Self {
         let dx = pose.x - reference.x;
         let dy = pose.y - reference.y;
-        let dth = wrap_angle(pose.theta - reference.theta);
+        let dth = (pose.theta - reference.theta).wrap_angle();
         Self {
             pos2: dx * dx + dy * dy,
             heading2: dth * dth,
@@ -35,18 +36,18 @@ impl TickError {
 
     /// The per-tick cost `c_k`.
     #[inline]
-    pub fn cost(&self) -> f64 {
+    pub fn cost(&self) -> T {
         self.pos2 + self.heading2
     }
 }
 
 /// Metrics of a whole episode.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
-pub struct EpisodeMetrics {
-    pub tracking_cost: f64,
-    pub rms_pos: f64,
-    pub rms_heading: f64,
-    pub final_error: f64,
+pub struct EpisodeMetrics<T = f64> {
+    pub tracking_cost: T,
+    pub rms_pos: T,
+    pub rms_heading: T,
+    pub final_error: T,
     pub collided: bool,
     /// Ticks the metrics cover.
     pub ticks: usize,
@@ -61,31 +62,31 @@ pub const METRIC_NAMES: [&str; 5] = [
     "collided",
 ];
 
-impl EpisodeMetrics {
+impl<T: Real> EpisodeMetrics<T> {
     /// The metrics as numbers (collided as 0 or 1), in the order of [`METRIC_NAMES`].
-    pub fn values(&self) -> [f64; 5] {
+    pub fn values(&self) -> [T; 5] {
         [
             self.tracking_cost,
             self.rms_pos,
             self.rms_heading,
             self.final_error,
-            f64::from(u8::from(self.collided)),
+            T::cst(f64::from(u8::from(self.collided))),
         ]
     }
 }
 
 /// Running sums over the ticks of an episode.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct MetricsAccumulator {
+pub struct MetricsAccumulator<T = f64> {
     pub ticks: usize,
-    pub sum_pos2: f64,
-    pub sum_heading2: f64,
+    pub sum_pos2: T,
+    pub sum_heading2: T,
     pub collided: bool,
 }
 
-impl MetricsAccumulator {
+impl<T: Real> MetricsAccumulator<T> {
     #[inline]
-    pub fn add(&mut self, err: &TickError, collided: bool) {
+    pub fn add(&mut self, err: &TickError<T>, collided: bool) {
         self.ticks += 1;
         self.sum_pos2 += err.pos2;
         self.sum_heading2 += err.heading2;
@@ -93,7 +94,7 @@ impl MetricsAccumulator {
     }
 
     /// The episode's metrics, with the final pose and the goal position.
-    pub fn finish(&self, final_pose: &Pose, goal: (f64, f64)) -> EpisodeMetrics {
+    pub fn finish(&self, final_pose: &Pose<T>, goal: (f64, f64)) -> EpisodeMetrics<T> {
         let n = self.ticks.max(1) as f64;
         EpisodeMetrics {
             tracking_cost: (self.sum_pos2 + self.sum_heading2) / n,

@@ -11,98 +11,144 @@
 use rand::{Rng, RngExt};
 
 use crate::config::ProblemConfig;
-use crate::math::{sin_cos, wrap_angle, Pose, Wheels};
+use crate::math::{Pose, Wheels};
+use crate::params::PhysParams;
+use crate::real::Real;
 
 /// Time constants below this are treated as no lag.
 pub const MIN_TIME_CONSTANT: f64 = 1e-3;
 
-/// The robot's fixed parameters.
+/// The robot's fixed parameters (over `f64`, or a dual number for derivatives).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Robot {
-    wheel_radius: f64,
+pub struct Robot<T = f64> {
+    wheel_radius: T,
     /// `r / L`.
-    r_over_l: f64,
+    r_over_l: T,
     max_wheel_speed: f64,
     /// `exp(-dt / tau)`, or 0.
-    alpha: f64,
-    slip_r: f64,
-    slip_l: f64,
+    alpha: T,
+    /// `1 - alpha`.
+    beta: T,
+    slip_r: T,
+    slip_l: T,
     dt: f64,
 }
 
 /// The robot's state.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct RobotState {
-    pub pose: Pose,
+pub struct RobotState<T = f64> {
+    pub pose: Pose<T>,
     /// Motor output, before slip.
-    pub wheels: Wheels,
+    pub wheels: Wheels<T>,
 }
 
 /// Body speeds the robot achieved in one tick.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct BodySpeed {
-    pub v: f64,
-    pub omega: f64,
+pub struct BodySpeed<T = f64> {
+    pub v: T,
+    pub omega: T,
 }
 
 /// `exp(-dt / tau)`, or 0 below [`MIN_TIME_CONSTANT`].
-pub fn lag_alpha(dt: f64, tau: f64) -> f64 {
-    if tau < MIN_TIME_CONSTANT {
-        0.0
+pub fn lag_alpha<T: Real>(dt: f64, tau: T) -> T {
+    if tau.re() < MIN_TIME_CONSTANT {
+        T::cst(0.0)
     } else {
-        (-dt / tau).exp()
+        (-tau.div_from(dt)).exp()
     }
+}
+
+/// One tick of first-order motor lag: `alpha u + (1 - alpha) u_c` (`beta = 1 - alpha`).
+#[inline(always)]
+pub fn motor_lag<T: Real>(u: Wheels<T>, cmd: Wheels<T>, alpha: T, beta: T) -> Wheels<T> {
+    Wheels::new(alpha * u.r + beta * cmd.r, alpha * u.l + beta * cmd.l)
+}
+
+/// The diff-drive kinematics of one tick from the wheel speeds after slip: body speeds with
+/// wheel radius `r` and `r / L`, and forward Euler with the heading before the update.
+#[inline(always)]
+pub fn kinematics<T: Real>(
+    pose: &mut Pose<T>,
+    u: Wheels<T>,
+    r: T,
+    r_over_l: T,
+    dt: f64,
+) -> BodySpeed<T> {
+    let body = BodySpeed {
+        v: r * (u.r + u.l) * 0.5,
+        omega: r_over_l * (u.r - u.l),
+    };
+    let (sin, cos) = pose.theta.sin_cos();
+    pose.x += body.v * cos * dt;
+    pose.y += body.v * sin * dt;
+    pose.theta = (pose.theta + body.omega * dt).wrap_angle();
+    body
 }
 
 impl Robot {
     /// A robot with wheel radius `r`, base diameter `l`, motor time constant `tau`.
     pub fn new(r: f64, l: f64, max_wheel_speed: f64, tau: f64, slip: (f64, f64), dt: f64) -> Self {
+        Self::with(r, l, max_wheel_speed, tau, slip, dt)
+    }
+
+    pub fn from_config(cfg: &ProblemConfig) -> Self {
+        Self::from_params(&PhysParams::from_config(cfg), cfg)
+    }
+}
+
+impl<T: Real> Robot<T> {
+    /// [`Robot::new`] over any scalar.
+    pub fn with(r: T, l: T, max_wheel_speed: f64, tau: T, slip: (T, T), dt: f64) -> Self {
+        let alpha = lag_alpha(dt, tau);
         Self {
             wheel_radius: r,
             r_over_l: r / l,
             max_wheel_speed,
-            alpha: lag_alpha(dt, tau),
+            alpha,
+            beta: alpha.sub_from(1.0),
             slip_r: slip.0,
             slip_l: slip.1,
             dt,
         }
     }
 
-    pub fn from_config(cfg: &ProblemConfig) -> Self {
-        let r = &cfg.robot;
-        Self::new(
-            r.wheel_radius,
-            r.base_diameter,
-            r.max_wheel_speed,
-            r.time_constant,
-            (r.slip_r, r.slip_l),
+    /// The robot of `params` (the rest of `cfg`: wheel-speed limit, time step).
+    pub fn from_params(params: &PhysParams<T>, cfg: &ProblemConfig) -> Self {
+        Self::with(
+            params.wheel_radius,
+            params.base_diameter,
+            cfg.robot.max_wheel_speed,
+            params.time_constant,
+            (params.slip_r, params.slip_l),
             cfg.time_step,
         )
     }
 
     /// Advance one tick; draws the two slip factors from `rng` (always, so that the random
-    /// stream does not depend on the parameters).
+    /// stream does not depend on the parameters). The slip is reparameterized,
+    /// `eps = slip * xi` with `xi ~ U[-1, 1]`, so it has derivatives in the half-widths.
     #[inline]
-    pub fn step<R: Rng + ?Sized>(&self, s: &mut RobotState, cmd: Wheels, rng: &mut R) -> BodySpeed {
+    pub fn step<R: Rng + ?Sized>(
+        &self,
+        s: &mut RobotState<T>,
+        cmd: Wheels<T>,
+        rng: &mut R,
+    ) -> BodySpeed<T> {
         let cmd = cmd.clip(self.max_wheel_speed);
-        let a = self.alpha;
-        s.wheels = Wheels::new(
-            a * s.wheels.r + (1.0 - a) * cmd.r,
-            a * s.wheels.l + (1.0 - a) * cmd.l,
-        );
+        s.wheels = motor_lag(s.wheels, cmd, self.alpha, self.beta);
         let eps_r = self.slip_r * (2.0 * rng.random::<f64>() - 1.0);
         let eps_l = self.slip_l * (2.0 * rng.random::<f64>() - 1.0);
-        let ur = s.wheels.r * (1.0 - eps_r);
-        let ul = s.wheels.l * (1.0 - eps_l);
-        let body = BodySpeed {
-            v: self.wheel_radius * (ur + ul) * 0.5,
-            omega: self.r_over_l * (ur - ul),
-        };
-        let (sin, cos) = sin_cos(s.pose.theta);
-        s.pose.x += body.v * cos * self.dt;
-        s.pose.y += body.v * sin * self.dt;
-        s.pose.theta = wrap_angle(s.pose.theta + body.omega * self.dt);
-        body
+        let slipped = Wheels::new(
+            s.wheels.r * eps_r.sub_from(1.0),
+            s.wheels.l * eps_l.sub_from(1.0),
+        );
+        kinematics(
+            &mut s.pose,
+            slipped,
+            self.wheel_radius,
+            self.r_over_l,
+            self.dt,
+        )
     }
 }
 

@@ -19,14 +19,17 @@ use nalgebra::Matrix3;
 use rand::SeedableRng;
 use rand_xoshiro::Xoshiro256PlusPlus;
 
+use rand::Rng;
+
 use crate::config::Gains;
-use crate::controller::PiState;
+use crate::controller::{ControlGains, Controller, PiState};
 use crate::estimator::{EstimatorOutput, EstimatorState};
 use crate::math::{Pose, Wheels};
 use crate::metrics::{EpisodeMetrics, MetricsAccumulator, TickError};
 use crate::planner::RefSample;
 use crate::problem::Problem;
-use crate::robot::{BodySpeed, RobotState};
+use crate::real::Real;
+use crate::robot::{BodySpeed, Robot, RobotState};
 
 /// Who commands the wheels this tick.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -216,6 +219,8 @@ pub struct Sim {
     /// The problem of the current episode.
     problem: Arc<Problem>,
     gains: Gains,
+    /// `gains` as the controller takes them.
+    control_gains: ControlGains,
     seed: u64,
     k: usize,
     robot: RobotState,
@@ -271,6 +276,7 @@ impl Sim {
             base: problem.clone(),
             problem,
             gains,
+            control_gains: gains.into(),
             seed,
             k: 0,
             pi: PiState::default(),
@@ -334,6 +340,7 @@ impl Sim {
     pub fn set_gains(&mut self, gains: Gains) -> Result<(), crate::config::ConfigError> {
         gains.validate("gains")?;
         self.gains = gains;
+        self.control_gains = gains.into();
         Ok(())
     }
 
@@ -403,32 +410,18 @@ impl Sim {
         // 2. reference
         let ref_idx = p.reference().index_at_tick(k);
         let reference = &p.reference().samples()[ref_idx];
-        // 3. controller
-        let ctrl = p.controller;
-        let cmd = match command {
-            Command::Controller => ctrl.command(
-                &self.gains,
-                &mut self.pi,
-                &out.estimate,
-                out.estimate_sin_cos,
-                reference,
-                out.u_hat,
-            ),
-            Command::Wheels(w) => w.clip(ctrl.max_wheel_speed()),
-            Command::Residual(w) => {
-                let c = ctrl.command(
-                    &self.gains,
-                    &mut self.pi,
-                    &out.estimate,
-                    out.estimate_sin_cos,
-                    reference,
-                    out.u_hat,
-                );
-                Wheels::new(c.r + w.r, c.l + w.l).clip(ctrl.max_wheel_speed())
-            }
-        };
-        // 4. robot
-        let body = p.robot.step(&mut self.robot, cmd, &mut self.rng);
+        // 3. controller, 4. robot
+        let (cmd, body) = control_and_step(
+            &p.controller,
+            &p.robot,
+            &self.control_gains,
+            &mut self.pi,
+            &mut self.robot,
+            &out,
+            reference,
+            command,
+            &mut self.rng,
+        );
         // 5. record
         let pose = self.robot.pose;
         let error = TickError::new(&pose, reference);
@@ -556,6 +549,44 @@ impl Sim {
         }
         Ok(self.log.as_deref().unwrap_or(&[]))
     }
+}
+
+/// Steps 3 and 4 of a tick, over any scalar: wheel commands from the controller (or the
+/// caller's, or both), then the robot's step. The one definition of that sequence, for the
+/// simulator and for its dual-number runs ([`crate::sensitivity`]).
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+pub(crate) fn control_and_step<T: Real, R: Rng + ?Sized>(
+    ctrl: &Controller<T>,
+    robot: &Robot<T>,
+    gains: &ControlGains<T>,
+    pi: &mut PiState<T>,
+    state: &mut RobotState<T>,
+    est: &EstimatorOutput<T>,
+    reference: &RefSample,
+    command: Command,
+    rng: &mut R,
+) -> (Wheels<T>, BodySpeed<T>) {
+    let controller = |pi: &mut PiState<T>| {
+        ctrl.command(
+            gains,
+            pi,
+            &est.estimate,
+            est.estimate_sin_cos,
+            reference,
+            est.u_hat,
+        )
+    };
+    let cmd = match command {
+        Command::Controller => controller(pi),
+        Command::Wheels(w) => Wheels::lift(w).clip(ctrl.max_wheel_speed()),
+        Command::Residual(w) => {
+            let c = controller(pi);
+            Wheels::new(c.r + w.r, c.l + w.l).clip(ctrl.max_wheel_speed())
+        }
+    };
+    let body = robot.step(state, cmd, rng);
+    (cmd, body)
 }
 
 /// Run a whole problem with its controller and return every tick and the metrics.
