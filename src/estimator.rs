@@ -90,7 +90,7 @@ impl<T: Real> Sym3<T> {
 
     /// `self + other`.
     #[inline]
-    pub fn add(self, other: Self) -> Self {
+    pub fn plus(self, other: Self) -> Self {
         let mut a = self.0;
         for (x, y) in a.iter_mut().zip(other.0) {
             *x += y;

@@ -195,13 +195,9 @@ impl<const N: usize> Mul for Dual<N> {
     type Output = Self;
     #[inline(always)]
     fn mul(self, o: Self) -> Self {
-        let mut eps = [0.0; N];
-        for i in 0..N {
-            eps[i] = self.eps[i] * o.re + self.re * o.eps[i];
-        }
         Self {
             re: self.re * o.re,
-            eps,
+            eps: std::array::from_fn(|i| self.eps[i] * o.re + self.re * o.eps[i]),
         }
     }
 }
@@ -212,11 +208,10 @@ impl<const N: usize> Div for Dual<N> {
     fn div(self, o: Self) -> Self {
         let re = self.re / o.re;
         let inv = 1.0 / o.re;
-        let mut eps = [0.0; N];
-        for i in 0..N {
-            eps[i] = (self.eps[i] - re * o.eps[i]) * inv;
+        Self {
+            re,
+            eps: std::array::from_fn(|i| (self.eps[i] - re * o.eps[i]) * inv),
         }
-        Self { re, eps }
     }
 }
 
@@ -357,11 +352,10 @@ impl<const N: usize> Real for Dual<N> {
         let h = self.re.hypot(o.re);
         if h > 0.0 {
             let (a, b) = (self.re / h, o.re / h);
-            let mut eps = [0.0; N];
-            for i in 0..N {
-                eps[i] = a * self.eps[i] + b * o.eps[i];
+            Self {
+                re: h,
+                eps: std::array::from_fn(|i| a * self.eps[i] + b * o.eps[i]),
             }
-            Self { re: h, eps }
         } else {
             Self::cst(h)
         }
