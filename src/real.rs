@@ -14,6 +14,9 @@
 //! derivative test can never be confused by a value that took another branch. `f64` on the
 //! left of an operator also works (`2.0 * x`), which keeps the generic code readable.
 
+// The product rule adds inside `Mul`, the quotient rule subtracts inside `Div`.
+#![allow(clippy::suspicious_arithmetic_impl)]
+
 use std::fmt::Debug;
 use std::ops::{Add, AddAssign, Div, Mul, MulAssign, Neg, Sub, SubAssign};
 

@@ -1,1 +1,253 @@
+//! Exact derivatives of a simulation: the same tick ([`crate::sim::control_and_step`], the
+//! same estimator, robot and metrics code) run over [`Dual<N>`] instead of `f64`.
+//!
+//! Chosen parameters ([`Param`]) are seeded as the dual directions; everything else stays a
+//! constant. The random draws are held fixed (the same seed gives the same `xi` and `z`), and
+//! slip and noise enter as `eps = s xi`, `n = sigma z`, so the derivatives with respect to
+//! slip half-widths and noise levels are those of the reparameterized simulation. The value
+//! parts equal the plain `f64` run bit for bit. A clip that is active passes no derivative;
+//! the derivative of a collision flag is zero.
+//!
+//! One pass gives all `P` partials; `P` is padded to the next supported size
+//! ([`SUPPORTED_SIZES`]).
 
+use std::sync::Arc;
+
+use rand::SeedableRng;
+use rand_xoshiro::Xoshiro256PlusPlus;
+use rayon::prelude::*;
+
+use crate::config::{ConfigError, Gains};
+use crate::controller::{Controller, PiState};
+use crate::estimator::Estimator;
+use crate::math::{Pose, Wheels};
+use crate::metrics::{MetricsAccumulator, TickError};
+use crate::params::{Param, PhysParams};
+use crate::problem::Problem;
+use crate::real::{Dual, Real};
+use crate::robot::{Robot, RobotState};
+use crate::sim::{control_and_step, Command};
+
+/// The metrics differentiated, in this order.
+pub const SENS_METRICS: [&str; 4] = ["tracking_cost", "rms_pos", "rms_heading", "final_error"];
+
+/// Numbers of directions compiled in; a request is padded to the next one.
+pub const SUPPORTED_SIZES: [usize; 10] = [1, 2, 3, 4, 6, 8, 10, 12, 16, 19];
+
+/// Most seeds x ticks one call may ask for (about 10 s of one core at 19 directions).
+pub const MAX_WORK: usize = 200_000_000;
+
+/// One episode's values and derivatives.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EpisodeSensitivity {
+    /// [`SENS_METRICS`] values.
+    pub metrics: [f64; 4],
+    /// `d metric / d param`, `[metric][param]`.
+    pub metrics_jac: Vec<[f64; 4]>,
+    /// The true pose after every tick (when asked for).
+    pub poses: Vec<Pose>,
+    /// `d pose_k / d param`, `[tick][param]` of `[x, y, theta]`.
+    pub poses_jac: Vec<Vec<[f64; 3]>>,
+    pub collided: bool,
+}
+
+/// What to differentiate and where.
+#[derive(Debug, Clone)]
+pub struct SensitivityRequest {
+    pub params: Vec<Param>,
+    /// Gains to use instead of the problem's.
+    pub gains: Option<Gains>,
+    /// Also the pose after every tick and its Jacobian.
+    pub trajectories: bool,
+}
+
+impl SensitivityRequest {
+    fn check(&self) -> Result<(), ConfigError> {
+        if self.params.is_empty() || self.params.len() > Param::ALL.len() {
+            return Err(ConfigError::new(
+                "params",
+                format!(
+                    "expected 1 to {} parameter names, got {}",
+                    Param::ALL.len(),
+                    self.params.len()
+                ),
+            ));
+        }
+        for (i, p) in self.params.iter().enumerate() {
+            if self.params[..i].contains(p) {
+                return Err(ConfigError::new(
+                    "params",
+                    format!("{} is named twice", p.name()),
+                ));
+            }
+        }
+        if let Some(g) = &self.gains {
+            g.validate("gains")?;
+        }
+        Ok(())
+    }
+}
+
+/// The parameters of `problem` with the request's gains, as `Dual<N>` with direction `i`
+/// seeded for `params[i]`.
+fn seeded<const N: usize>(base: &PhysParams, params: &[Param]) -> PhysParams<Dual<N>> {
+    let mut d = PhysParams::<Dual<N>>::lift(base);
+    for (i, &p) in params.iter().enumerate() {
+        *d.get_mut(p) = Dual::var(base.get(p), i);
+    }
+    d
+}
+
+/// One episode over `Dual<N>`, with the problem's controller.
+fn episode<const N: usize>(
+    problem: &Arc<Problem>,
+    req: &SensitivityRequest,
+    seed: u64,
+) -> EpisodeSensitivity {
+    let ep = problem.episode(seed);
+    let cfg = ep.config();
+    let mut base = PhysParams::from_config(cfg);
+    if let Some(g) = req.gains {
+        base.gains = g.into();
+    }
+    let pd = seeded::<N>(&base, &req.params);
+    let robot = Robot::from_params(&pd, cfg);
+    let ctrl = Controller::from_params(&pd, cfg);
+    let est = Estimator::from_params(&pd, cfg);
+    let mut state = RobotState {
+        pose: Pose::lift(ep.start_pose()),
+        wheels: Wheels::lift(Wheels::ZERO),
+    };
+    let mut est_state = est.initial_state(Pose::lift(ep.estimator_start_pose()));
+    let mut pi = PiState::default();
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
+    let mut acc = MetricsAccumulator::default();
+    let n = ep.n_ticks();
+    let np = req.params.len();
+    let mut poses = Vec::new();
+    let mut poses_jac = Vec::new();
+    if req.trajectories {
+        poses.reserve(n);
+        poses_jac.reserve(n);
+    }
+    let radius = ep.robot_radius();
+    for k in 0..n {
+        let out = est.update(&mut est_state, state.wheels, &state.pose, &mut rng);
+        let reference = ep.reference().at_tick(k);
+        control_and_step(
+            &ctrl,
+            &robot,
+            &pd.gains,
+            &mut pi,
+            &mut state,
+            &out,
+            reference,
+            Command::Controller,
+            &mut rng,
+        );
+        let p = state.pose;
+        let err = TickError::new(&p, reference);
+        let collided = ep.world().collides(p.x.re, p.y.re, radius);
+        acc.add(&err, collided);
+        if req.trajectories {
+            poses.push(p.re());
+            poses_jac.push(
+                (0..np)
+                    .map(|i| [p.x.eps[i], p.y.eps[i], p.theta.eps[i]])
+                    .collect(),
+            );
+        }
+    }
+    let m = acc.finish(&state.pose, ep.goal());
+    let vals = [m.tracking_cost, m.rms_pos, m.rms_heading, m.final_error];
+    EpisodeSensitivity {
+        metrics: vals.map(|v| v.re),
+        metrics_jac: (0..np).map(|i| vals.map(|v| v.eps[i])).collect(),
+        poses,
+        poses_jac,
+        collided: m.collided,
+    }
+}
+
+/// Values and exact Jacobians of every seed's episode (in parallel over seeds).
+pub fn sensitivities(
+    problem: &Arc<Problem>,
+    req: &SensitivityRequest,
+    seeds: &[u64],
+) -> Result<Vec<EpisodeSensitivity>, ConfigError> {
+    req.check()?;
+    let work = seeds.len().saturating_mul(problem.n_ticks());
+    if work > MAX_WORK {
+        return Err(ConfigError::new(
+            "seeds",
+            format!(
+                "{} seeds x {} ticks is more than one call computes ({MAX_WORK})",
+                seeds.len(),
+                problem.n_ticks()
+            ),
+        ));
+    }
+    let p = req.params.len();
+    macro_rules! dispatch {
+        ($($n:literal),*) => {
+            match SUPPORTED_SIZES.iter().find(|&&s| s >= p) {
+                $(Some($n) => Ok(seeds.par_iter().map(|&s| episode::<$n>(problem, req, s)).collect()),)*
+                _ => unreachable!("checked: 1 <= P <= 19"),
+            }
+        };
+    }
+    dispatch!(1, 2, 3, 4, 6, 8, 10, 12, 16, 19)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sim::Sim;
+
+    fn problem() -> Arc<Problem> {
+        let path = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/diffsim_env/problems/empty.yaml"
+        );
+        Arc::new(Problem::from_path(path).unwrap())
+    }
+
+    #[test]
+    fn values_are_the_plain_simulation_bit_for_bit() {
+        let p = problem();
+        let req = SensitivityRequest {
+            params: vec![Param::Kx, Param::WheelRadius, Param::SlipR],
+            gains: None,
+            trajectories: true,
+        };
+        let out = sensitivities(&p, &req, &[3, 4]).unwrap();
+        for (o, seed) in out.iter().zip([3, 4]) {
+            let (log, m) = crate::sim::simulate(p.clone(), seed).unwrap();
+            assert_eq!(
+                o.metrics,
+                [m.tracking_cost, m.rms_pos, m.rms_heading, m.final_error]
+            );
+            assert_eq!(o.poses.len(), log.len());
+            assert!(o.poses.iter().zip(&log).all(|(a, r)| *a == r.pose));
+        }
+        let _ = Sim::new(p, 0);
+    }
+
+    #[test]
+    fn bad_requests_name_the_argument() {
+        let p = problem();
+        let mut req = SensitivityRequest {
+            params: vec![],
+            gains: None,
+            trajectories: false,
+        };
+        assert_eq!(sensitivities(&p, &req, &[0]).unwrap_err().field, "params");
+        req.params = vec![Param::Kx, Param::Kx];
+        assert!(sensitivities(&p, &req, &[0])
+            .unwrap_err()
+            .to_string()
+            .contains("kx is named twice"));
+        assert!(Param::parse("robot.wheel_radiu").is_err());
+        assert_eq!(Param::parse("controller.gains.ky").unwrap(), Param::Ky);
+    }
+}

@@ -1,0 +1,114 @@
+//! Exact derivatives against central finite differences with common random numbers (the same
+//! seed on both sides, so the draws `xi`, `z` are the same and slip and noise levels enter as
+//! `s xi`, `sigma z`).
+
+mod common;
+
+use std::sync::Arc;
+
+use diffsim::params::{Param, PhysParams};
+use diffsim::sensitivity::{sensitivities, SensitivityRequest};
+use diffsim::{Problem, Sim};
+
+/// The problem with parameter `p` moved by `delta`.
+fn moved(base: &Problem, p: Param, delta: f64) -> Arc<Problem> {
+    let mut cfg = base.config().clone();
+    let mut params = PhysParams::from_config(&cfg);
+    *params.get_mut(p) += delta;
+    params.apply(&mut cfg);
+    Arc::new(Problem::new(cfg).unwrap())
+}
+
+fn metrics_and_poses(p: Arc<Problem>, seed: u64) -> (Vec<f64>, Vec<[f64; 3]>) {
+    let (log, m) = diffsim::simulate(p, seed).unwrap();
+    let poses = log
+        .iter()
+        .map(|r| [r.pose.x, r.pose.y, r.pose.theta])
+        .collect();
+    (
+        vec![m.tracking_cost, m.rms_pos, m.rms_heading, m.final_error],
+        poses,
+    )
+}
+
+#[test]
+fn every_parameter_matches_central_differences() {
+    let base = common::problem(common::bundled("feasible"));
+    let req = SensitivityRequest {
+        params: Param::ALL.to_vec(),
+        gains: None,
+        trajectories: true,
+    };
+    let seed = 11;
+    let sens = &sensitivities(&base, &req, &[seed]).unwrap()[0];
+    let mut worst_metric: f64 = 0.0;
+    let mut worst_pose: f64 = 0.0;
+    for (i, &p) in Param::ALL.iter().enumerate() {
+        let v = PhysParams::from_config(base.config()).get(p);
+        // A relative step of 1e-4: truncation error ~1e-8 relative, round-off far below.
+        let h = 1e-4 * v.abs().max(1e-3);
+        let (mp, pp) = metrics_and_poses(moved(&base, p, h), seed);
+        let (mm, pm) = metrics_and_poses(moved(&base, p, -h), seed);
+        for m in 0..4 {
+            let fd = (mp[m] - mm[m]) / (2.0 * h);
+            let exact = sens.metrics_jac[i][m];
+            let scale = exact.abs().max(1e-6);
+            let rel = (fd - exact).abs() / scale;
+            assert!(
+                rel < 1e-6,
+                "d {} / d {}: exact {exact:e}, central difference {fd:e} (rel {rel:e})",
+                diffsim::sensitivity::SENS_METRICS[m],
+                p.name()
+            );
+            worst_metric = worst_metric.max(rel);
+        }
+        // Poses: the last tick's, relative to the largest sensitivity along the run.
+        let n = pp.len() - 1;
+        for c in 0..3 {
+            let fd = (pp[n][c] - pm[n][c]) / (2.0 * h);
+            let exact = sens.poses_jac[n][i][c];
+            let scale = sens
+                .poses_jac
+                .iter()
+                .map(|j| j[i][c].abs())
+                .fold(1e-6, f64::max);
+            let rel = (fd - exact).abs() / scale;
+            assert!(
+                rel < 1e-6,
+                "d pose[{c}] / d {}: exact {exact:e}, central difference {fd:e}",
+                p.name()
+            );
+            worst_pose = worst_pose.max(rel);
+        }
+    }
+    println!("worst relative error: metrics {worst_metric:e}, final pose {worst_pose:e}");
+}
+
+#[test]
+fn gains_override_and_seeds_give_the_plain_runs() {
+    let base = common::problem(common::bundled("random_tracks"));
+    let gains = diffsim::Gains {
+        kx: 4.0,
+        ky: 6.0,
+        ktheta: 10.0,
+        kp_r: 0.3,
+        kp_l: 0.3,
+        ki_r: 0.1,
+        ki_l: 0.1,
+    };
+    let req = SensitivityRequest {
+        params: vec![Param::Ktheta],
+        gains: Some(gains),
+        trajectories: false,
+    };
+    let seeds = [5, 900];
+    let out = sensitivities(&base, &req, &seeds).unwrap();
+    for (o, &s) in out.iter().zip(&seeds) {
+        let mut sim = Sim::new(base.clone(), s);
+        sim.set_gains(gains).unwrap();
+        let m = sim.run();
+        assert_eq!(o.metrics[0], m.tracking_cost);
+        assert_eq!(o.metrics[3], m.final_error);
+    }
+    assert_ne!(out[0].metrics, out[1].metrics);
+}
