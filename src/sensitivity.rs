@@ -24,7 +24,7 @@ use crate::math::{Pose, Wheels};
 use crate::metrics::{MetricsAccumulator, TickError};
 use crate::params::{Param, PhysParams};
 use crate::problem::Problem;
-use crate::real::{Dual, Real};
+use crate::real::Dual;
 use crate::robot::{Robot, RobotState};
 use crate::sim::{control_and_step, Command};
 
