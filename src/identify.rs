@@ -1,0 +1,731 @@
+//! System identification of the true robot from experiment logs: maximum likelihood with
+//! exact derivatives, and the Fisher information of an experiment.
+//!
+//! **Data.** Only what a real robot records: the wheel commands `c_k` (as sent, clipped), the
+//! encoder speeds `u_hat_k` and the pose measurements `z_k` of every tick (and `dt`). True-state
+//! columns are never read.
+//!
+//! **Model** (the simulator's own equations, [`crate::robot`]): the motor outputs follow the
+//! lag `w_k = alpha w_{k-1} + (1 - alpha) clip(c_k)` from `w_{-1} = 0` (deterministic given the
+//! commands and `tau`); the encoders read `u_hat_k = w_{k-1} + N(0, sigma_e^2)`,
+//! `sigma_e = enc_angle_noise / dt`; the pose measured at tick `k` is the pose after tick
+//! `k - 1`, `z_k = P_{k-1} + N(0, R)`, and `P_k = f(P_{k-1}, w_k (1 - eps_k))` with the
+//! diff-drive kinematics of wheel radius `r` and base `L`, `eps ~ U[-s, s]` per wheel.
+//!
+//! **Likelihood.** The encoder part is exactly Gaussian. The pose part is evaluated through an
+//! extended Kalman filter over `P` whose process noise is the slip's own covariance (`var eps =
+//! s^2 / 3`, mapped through the kinematics: `Q_k = G_k diag(w_r^2 s_r^2, w_l^2 s_l^2) G_k^T / 3`),
+//! so the negative log-likelihood is `sum_k 1/2 (ln det S_k + y_k^T S_k^-1 y_k)` over the
+//! innovations `y_k`, `S_k` (prediction-error decomposition). The filter starts at `z_0` with
+//! covariance `R`. Slip and sensor noise are in the model, so the information is that of the
+//! stochastic experiment, not of a noise-free one.
+//!
+//! **Estimation.** Levenberg-Marquardt on Fisher scoring: the gradient and the Fisher
+//! information `I_ij = sum_k [dy_i^T S^-1 dy_j + 1/2 tr(S^-1 dS_i S^-1 dS_j)] + sum (dw_i dw_j) /
+//! sigma_e^2` come exactly from one pass over [`Dual`] numbers. Start: least squares of the
+//! encoder lag (for `tau`) and of windowed displacements and turns (for `r`, `r/L`), so a
+//! nominal model off by a factor of five does not matter. Standard deviations are
+//! `sqrt(diag I^-1)` at the estimate (the Cramer-Rao bound of the model).
+
+// Index loops over the 5x5 information read as the formulas do.
+#![allow(clippy::needless_range_loop)]
+
+use nalgebra::{DMatrix, DVector, Matrix3, SymmetricEigen};
+
+use crate::config::ConfigError;
+use crate::estimator::Sym3;
+use crate::math::{Pose, Wheels};
+use crate::real::{Dual, Real};
+use crate::robot::{kinematics, lag_alpha, motor_lag};
+
+/// The parameters of the true robot that can be identified.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum IdParam {
+    WheelRadius,
+    BaseDiameter,
+    TimeConstant,
+    /// One slip half-width for both wheels.
+    Slip,
+    SlipR,
+    SlipL,
+}
+
+impl IdParam {
+    pub const ALL: [IdParam; 6] = [
+        IdParam::WheelRadius,
+        IdParam::BaseDiameter,
+        IdParam::TimeConstant,
+        IdParam::Slip,
+        IdParam::SlipR,
+        IdParam::SlipL,
+    ];
+    pub const NAMES: [&'static str; 6] = [
+        "robot.wheel_radius",
+        "robot.base_diameter",
+        "robot.time_constant",
+        "robot.slip",
+        "robot.slip_r",
+        "robot.slip_l",
+    ];
+    /// The default set: radius, base, time constant, one slip.
+    pub const DEFAULT: [IdParam; 4] = [
+        IdParam::WheelRadius,
+        IdParam::BaseDiameter,
+        IdParam::TimeConstant,
+        IdParam::Slip,
+    ];
+
+    pub fn name(self) -> &'static str {
+        Self::NAMES[self as usize]
+    }
+
+    pub fn parse(name: &str) -> Result<Self, ConfigError> {
+        let short = name.strip_prefix("robot.").unwrap_or(name);
+        Self::NAMES
+            .iter()
+            .position(|n| n.strip_prefix("robot.") == Some(short))
+            .map(|i| Self::ALL[i])
+            .ok_or_else(|| {
+                ConfigError::new(
+                    "params",
+                    format!(
+                        "unknown parameter {name:?} (expected one of {})",
+                        Self::NAMES.join(", ")
+                    ),
+                )
+            })
+    }
+
+    /// Its column in the full model vector `[r, L, tau, s_r, s_l]`.
+    fn columns(self) -> &'static [usize] {
+        match self {
+            IdParam::WheelRadius => &[0],
+            IdParam::BaseDiameter => &[1],
+            IdParam::TimeConstant => &[2],
+            IdParam::Slip => &[3, 4],
+            IdParam::SlipR => &[3],
+            IdParam::SlipL => &[4],
+        }
+    }
+}
+
+/// The true robot's model: `[wheel_radius, base_diameter, time_constant, slip_r, slip_l]`.
+pub type Model = [f64; 5];
+
+/// What is known and fixed: the time step, the wheel-speed limit and the sensor noise.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sensors {
+    pub dt: f64,
+    pub max_wheel_speed: f64,
+    /// Encoder angle noise (rad, per tick).
+    pub enc_angle_noise: f64,
+    pub noise_pos: f64,
+    pub noise_angle: f64,
+}
+
+/// Standard deviations below these are floored (a noise-free sensor would make the
+/// likelihood singular).
+const MIN_POS_STD: f64 = 1e-6;
+const MIN_ANGLE_STD: f64 = 1e-6;
+const MIN_ENC_SPEED_STD: f64 = 1e-6;
+
+/// One experiment: what the robot recorded at every tick.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Experiment {
+    pub cmd: Vec<Wheels>,
+    pub enc: Vec<Wheels>,
+    pub meas: Vec<Pose>,
+}
+
+impl Experiment {
+    /// From a simulator log (its command, encoder and measurement columns only).
+    pub fn from_log(log: &[crate::sim::TickRecord]) -> Self {
+        Self {
+            cmd: log.iter().map(|r| r.cmd).collect(),
+            enc: log.iter().map(|r| r.u_hat).collect(),
+            meas: log.iter().map(|r| r.meas).collect(),
+        }
+    }
+
+    fn check(&self, name: &str) -> Result<(), ConfigError> {
+        let n = self.cmd.len();
+        if n < 3 || self.enc.len() != n || self.meas.len() != n {
+            return Err(ConfigError::new(
+                name,
+                format!(
+                    "needs at least 3 ticks of equal length, got {} commands, {} encoder rows, {} measurements",
+                    n,
+                    self.enc.len(),
+                    self.meas.len()
+                ),
+            ));
+        }
+        for k in 0..n {
+            let (c, e, z) = (self.cmd[k], self.enc[k], self.meas[k]);
+            if ![c.r, c.l, e.r, e.l, z.x, z.y, z.theta]
+                .iter()
+                .all(|v| v.is_finite())
+            {
+                return Err(ConfigError::new(name, format!("row {k} is not finite")));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The per-tick signals of a fit, for plots.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Trace {
+    /// The filter's one-step prediction of each measured pose (`NaN` at tick 0).
+    pub predicted: Vec<Pose>,
+    /// Innovations `z - prediction` (angle wrapped).
+    pub innovation: Vec<[f64; 3]>,
+    /// Their standard deviations `sqrt(diag S)`.
+    pub innovation_std: Vec<[f64; 3]>,
+    /// The model's motor outputs, compared with the encoders one tick later.
+    pub motor: Vec<Wheels>,
+}
+
+/// Negative log-likelihood, its gradient and the Fisher information, in the full model's
+/// five coordinates.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Evaluation {
+    pub nll: f64,
+    pub grad: [f64; 5],
+    pub fim: [[f64; 5]; 5],
+    /// Scalar measurements used (for per-measurement losses).
+    pub count: usize,
+}
+
+type D5 = Dual<5>;
+
+/// One experiment's likelihood over dual numbers seeded in all five model coordinates.
+fn evaluate_one(
+    exp: &Experiment,
+    sensors: &Sensors,
+    model: &Model,
+    mut trace: Option<&mut Trace>,
+) -> Evaluation {
+    let th: [D5; 5] = std::array::from_fn(|i| D5::var(model[i], i));
+    let [r, l, tau, s_r, s_l] = th;
+    let dt = sensors.dt;
+    let alpha = lag_alpha(dt, tau);
+    let beta = alpha.sub_from(1.0);
+    let r_over_l = r / l;
+    let var_r = s_r * s_r / 3.0;
+    let var_l = s_l * s_l / 3.0;
+    let sig_e = (sensors.enc_angle_noise / dt).max(MIN_ENC_SPEED_STD);
+    let rp = sensors.noise_pos.max(MIN_POS_STD).powi(2);
+    let ra = sensors.noise_angle.max(MIN_ANGLE_STD).powi(2);
+    let rdiag = [D5::cst(rp), D5::cst(rp), D5::cst(ra)];
+
+    let mut nll = D5::cst(0.0);
+    let mut fim = [[0.0; 5]; 5];
+    let mut count = 0;
+    let n = exp.cmd.len();
+    // Motor output after the previous tick (w_{-1} = 0).
+    let mut w = Wheels::new(D5::cst(0.0), D5::cst(0.0));
+    // Filter state: the pose measured at the current tick.
+    let mut x = Pose::<D5>::lift(exp.meas[0]);
+    let mut p = Sym3::<D5>::lift(Sym3::diagonal([rp, rp, ra]));
+    if let Some(t) = trace.as_deref_mut() {
+        let nan = f64::NAN;
+        t.predicted.push(Pose::new(nan, nan, nan));
+        t.innovation.push([nan; 3]);
+        t.innovation_std.push([nan; 3]);
+    }
+    for k in 0..n {
+        // Encoders at tick k read w_{k-1}.
+        for (e, m) in [(exp.enc[k].r, w.r), (exp.enc[k].l, w.l)] {
+            let res = (m - e) / sig_e;
+            nll += res * res * 0.5;
+            for i in 0..5 {
+                for j in 0..5 {
+                    fim[i][j] += res.eps[i] * res.eps[j];
+                }
+            }
+            count += 1;
+        }
+        // Motor output of tick k, then the move to the pose measured at tick k + 1.
+        let c = Wheels::lift(exp.cmd[k].clip(sensors.max_wheel_speed));
+        w = motor_lag(w, c, alpha, beta);
+        if let Some(t) = trace.as_deref_mut() {
+            t.motor.push(w.re());
+        }
+        if k + 1 == n {
+            break;
+        }
+        let (sin, cos) = x.theta.sin_cos();
+        let body = kinematics(&mut x, w, r, r_over_l, dt);
+        // Slip noise mapped through the kinematics: G = d(x, y, th) / d(eps_r, eps_l).
+        let gv = r * (-0.5 * dt);
+        let g = [
+            [gv * w.r * cos, gv * w.l * cos],
+            [gv * w.r * sin, gv * w.l * sin],
+            [r_over_l * w.r * (-dt), r_over_l * w.l * dt],
+        ];
+        let q = |a: usize, b: usize| g[a][0] * g[b][0] * var_r + g[a][1] * g[b][1] * var_l;
+        let qm = Sym3([q(0, 0), q(0, 1), q(0, 2), q(1, 1), q(1, 2), q(2, 2)]);
+        p = p
+            .propagate(-(body.v * sin * dt), body.v * cos * dt)
+            .plus(qm);
+        let s = p.add_diagonal(rdiag);
+        let (adj, det) = s.adjugate();
+        let inv_det = det.recip();
+        let z = exp.meas[k + 1];
+        let y = [
+            x.x.sub_from(z.x),
+            x.y.sub_from(z.y),
+            x.theta.sub_from(z.theta).wrap_angle(),
+        ];
+        // y^T S^-1 y = y^T adj y / det.
+        let mut quad = D5::cst(0.0);
+        for a in 0..3 {
+            let row = adj.row(a);
+            quad += y[a] * (row[0] * y[0] + row[1] * y[1] + row[2] * y[2]);
+        }
+        nll += (det.ln() + quad * inv_det) * 0.5;
+        count += 3;
+        // Fisher information of this innovation.
+        let sre = s.re().to_matrix();
+        let sinv = sre.try_inverse().unwrap_or_else(Matrix3::zeros);
+        let dy: [nalgebra::Vector3<f64>; 5] =
+            std::array::from_fn(|i| nalgebra::Vector3::new(y[0].eps[i], y[1].eps[i], y[2].eps[i]));
+        let ds: [Matrix3<f64>; 5] = std::array::from_fn(|i| {
+            let e = s.0.map(|v| v.eps[i]);
+            sinv * Sym3(e).to_matrix()
+        });
+        for i in 0..5 {
+            let sy = sinv * dy[i];
+            for j in i..5 {
+                let v = dy[j].dot(&sy) + 0.5 * (ds[i] * ds[j]).trace();
+                fim[i][j] += v;
+                if i != j {
+                    fim[j][i] += v;
+                }
+            }
+        }
+        if let Some(t) = trace.as_deref_mut() {
+            t.predicted.push(x.re());
+            t.innovation.push(y.map(|v| v.re));
+            t.innovation_std
+                .push([sre[(0, 0)].sqrt(), sre[(1, 1)].sqrt(), sre[(2, 2)].sqrt()]);
+        }
+        // Update: K = P S^-1, x += K y, P <- P - K P.
+        let mut kg = [[D5::cst(0.0); 3]; 3];
+        for (a, ka) in kg.iter_mut().enumerate() {
+            let pa = p.row(a);
+            for (b, kab) in ka.iter_mut().enumerate() {
+                let ab = adj.row(b);
+                *kab = (pa[0] * ab[0] + pa[1] * ab[1] + pa[2] * ab[2]) * inv_det;
+            }
+        }
+        let dx = kg.map(|ka| ka[0] * y[0] + ka[1] * y[1] + ka[2] * y[2]);
+        x = Pose::new(x.x + dx[0], x.y + dx[1], (x.theta + dx[2]).wrap_angle());
+        let kp = |a: usize, b: usize| {
+            let pb = p.row(b);
+            kg[a][0] * pb[0] + kg[a][1] * pb[1] + kg[a][2] * pb[2]
+        };
+        let [p00, p01, p02, p11, p12, p22] = p.0;
+        p = Sym3([
+            p00 - kp(0, 0),
+            p01 - kp(0, 1),
+            p02 - kp(0, 2),
+            p11 - kp(1, 1),
+            p12 - kp(1, 2),
+            p22 - kp(2, 2),
+        ]);
+    }
+    Evaluation {
+        nll: nll.re,
+        grad: nll.eps,
+        fim,
+        count,
+    }
+}
+
+/// The likelihood of several experiments (a sum), with their traces if asked for.
+pub fn evaluate(
+    exps: &[Experiment],
+    sensors: &Sensors,
+    model: &Model,
+    traces: Option<&mut Vec<Trace>>,
+) -> Evaluation {
+    let mut total = Evaluation {
+        nll: 0.0,
+        grad: [0.0; 5],
+        fim: [[0.0; 5]; 5],
+        count: 0,
+    };
+    let mut local = Vec::new();
+    let want = traces.is_some();
+    for e in exps {
+        let mut t = Trace::default();
+        let ev = evaluate_one(e, sensors, model, want.then_some(&mut t));
+        total.nll += ev.nll;
+        total.count += ev.count;
+        for i in 0..5 {
+            total.grad[i] += ev.grad[i];
+            for j in 0..5 {
+                total.fim[i][j] += ev.fim[i][j];
+            }
+        }
+        if want {
+            local.push(t);
+        }
+    }
+    if let Some(t) = traces {
+        *t = local;
+    }
+    total
+}
+
+/// Options of a fit.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FitOptions {
+    pub params: Vec<IdParam>,
+    /// The model the fit starts from where the data gives no better start (and the values of
+    /// the parameters not fitted).
+    pub nominal: Model,
+    pub max_iterations: usize,
+}
+
+/// A fitted model with its uncertainty.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Fit {
+    pub params: Vec<IdParam>,
+    pub model: Model,
+    /// The fitted parameters' values, standard deviations (Cramer-Rao, `sqrt(diag I^-1)`).
+    pub values: Vec<f64>,
+    pub std: Vec<f64>,
+    /// Fisher information of the fitted parameters.
+    pub fim: Vec<Vec<f64>>,
+    /// Negative log-likelihood per scalar measurement (constant terms dropped).
+    pub loss: f64,
+    pub iterations: usize,
+    pub converged: bool,
+    /// Parameters the data does not pin down (relative standard deviation above 50 %, or a
+    /// direction of the information with no weight), with why.
+    pub warnings: Vec<String>,
+    /// Root mean square of the normalized innovations and encoder residuals (about 1 when
+    /// the model explains the data).
+    pub residual_rms: f64,
+}
+
+/// Parameters mapped to the five model coordinates: `A` with `theta_full = A theta_free`.
+fn selection(params: &[IdParam]) -> DMatrix<f64> {
+    let mut a = DMatrix::zeros(5, params.len());
+    for (j, p) in params.iter().enumerate() {
+        for &c in p.columns() {
+            a[(c, j)] = 1.0;
+        }
+    }
+    a
+}
+
+fn reduce(ev: &Evaluation, a: &DMatrix<f64>) -> (DVector<f64>, DMatrix<f64>) {
+    let g = DVector::from_row_slice(&ev.grad);
+    let f = DMatrix::from_fn(5, 5, |i, j| ev.fim[i][j]);
+    (a.transpose() * g, a.transpose() * f * a)
+}
+
+/// Least-squares start from the data: `tau` from the encoder lag, `r` from windowed
+/// displacements, `r / L` from windowed turns. `None` entries fall back to the nominal.
+pub fn initial_guess(exps: &[Experiment], sensors: &Sensors) -> [Option<f64>; 3] {
+    let dt = sensors.dt;
+    // enc_{k+1} - c_k = alpha (enc_k - c_k) + noise.
+    let (mut sab, mut sbb) = (0.0, 0.0);
+    for e in exps {
+        for k in 0..e.cmd.len().saturating_sub(1) {
+            let c = e.cmd[k].clip(sensors.max_wheel_speed);
+            for (a, b) in [
+                (e.enc[k + 1].r - c.r, e.enc[k].r - c.r),
+                (e.enc[k + 1].l - c.l, e.enc[k].l - c.l),
+            ] {
+                sab += a * b;
+                sbb += b * b;
+            }
+        }
+    }
+    let alpha = if sbb > 0.0 { sab / sbb } else { f64::NAN };
+    let tau = if alpha.is_finite() && alpha > 1e-6 && alpha < 1.0 - 1e-9 {
+        Some(-dt / alpha.ln())
+    } else if alpha.is_finite() && alpha <= 1e-6 {
+        Some(0.0)
+    } else {
+        None
+    };
+    // Windows of M ticks: measured displacement along the mean heading against the encoder
+    // distance per unit radius; measured turn against the encoder turn per unit r / L.
+    const M: usize = 25;
+    let (mut sdp, mut spp, mut sth, mut stt) = (0.0, 0.0, 0.0, 0.0);
+    for e in exps {
+        let n = e.cmd.len();
+        let mut k = 0;
+        while k + M < n {
+            let (z0, z1) = (e.meas[k], e.meas[k + M]);
+            let (mut dist, mut turn) = (0.0, 0.0);
+            for j in k + 1..=k + M {
+                // The encoder one tick later reads the motor output that moved the robot.
+                let u = e.enc[(j + 1).min(n - 1)];
+                dist += 0.5 * (u.r + u.l) * dt;
+                turn += (u.r - u.l) * dt;
+            }
+            let heading = z0.theta + 0.5 * crate::math::wrap_angle(z1.theta - z0.theta);
+            let d = (z1.x - z0.x) * heading.cos() + (z1.y - z0.y) * heading.sin();
+            sdp += d * dist;
+            spp += dist * dist;
+            sth += crate::math::wrap_angle(z1.theta - z0.theta) * turn;
+            stt += turn * turn;
+            k += M;
+        }
+    }
+    let r = (spp > 0.0).then(|| sdp / spp).filter(|v| *v > 0.0);
+    let rho = (stt > 0.0).then(|| sth / stt).filter(|v| *v > 0.0);
+    let l = match (r, rho) {
+        (Some(r), Some(rho)) => Some(r / rho),
+        _ => None,
+    };
+    [r, l, tau]
+}
+
+/// The bounds each coordinate is kept in during the fit.
+const LOWER: Model = [1e-5, 1e-4, 0.0, 1e-4, 1e-4];
+
+/// Maximum-likelihood fit of `opts.params` to the experiments.
+pub fn fit(exps: &[Experiment], sensors: &Sensors, opts: &FitOptions) -> Result<Fit, ConfigError> {
+    check_inputs(exps, sensors, opts)?;
+    let a = selection(&opts.params);
+    let mut model = opts.nominal;
+    let guess = initial_guess(exps, sensors);
+    for (c, g) in guess.iter().enumerate() {
+        if let Some(v) = g {
+            if a.row(c).iter().any(|&x| x != 0.0) && v.is_finite() {
+                model[c] = *v;
+            }
+        }
+    }
+    // A fitted slip starts from a generic 5 % (never from the problem's own value).
+    for c in [3, 4] {
+        if a.row(c).iter().any(|&x| x != 0.0) {
+            model[c] = 0.05;
+        }
+    }
+    for c in 0..5 {
+        model[c] = model[c].max(LOWER[c]);
+    }
+    let free = |m: &Model| -> DVector<f64> {
+        DVector::from_iterator(
+            opts.params.len(),
+            opts.params.iter().map(|p| m[p.columns()[0]]),
+        )
+    };
+    let set = |m: &Model, th: &DVector<f64>| -> Model {
+        let mut out = *m;
+        for (j, p) in opts.params.iter().enumerate() {
+            for &c in p.columns() {
+                out[c] = th[j].max(LOWER[c]);
+            }
+        }
+        out
+    };
+    let mut ev = evaluate(exps, sensors, &model, None);
+    let mut lambda = 1e-3;
+    let mut converged = false;
+    let mut it = 0;
+    while it < opts.max_iterations {
+        it += 1;
+        let (g, f) = reduce(&ev, &a);
+        let th = free(&model);
+        let mut accepted = false;
+        for _ in 0..30 {
+            let mut lhs = f.clone();
+            for i in 0..lhs.nrows() {
+                lhs[(i, i)] += lambda * f[(i, i)].max(1e-12);
+            }
+            let Some(step) = lhs.clone().cholesky().map(|c| c.solve(&(-&g))) else {
+                lambda = (lambda * 10.0).max(1e-6);
+                continue;
+            };
+            let cand = set(&model, &(&th + &step));
+            let e2 = evaluate(exps, sensors, &cand, None);
+            if e2.nll.is_finite() && e2.nll <= ev.nll {
+                let rel = (0..th.len())
+                    .map(|j| step[j].abs() / th[j].abs().max(1e-9))
+                    .fold(0.0, f64::max);
+                let dn = ev.nll - e2.nll;
+                model = cand;
+                ev = e2;
+                lambda = (lambda * 0.1).max(1e-9);
+                accepted = true;
+                if rel < 1e-9 || dn < 1e-10 * (1.0 + ev.nll.abs()) {
+                    converged = true;
+                }
+                break;
+            }
+            lambda = (lambda * 10.0).max(1e-6);
+        }
+        if !accepted {
+            // No step lowers the likelihood: at the optimum to round-off.
+            converged = true;
+        }
+        if converged {
+            break;
+        }
+    }
+    let (_, f) = reduce(&ev, &a);
+    let (cov, warnings) = covariance(&f, &free(&model), &opts.params);
+    let values: Vec<f64> = free(&model).iter().copied().collect();
+    let std = (0..values.len())
+        .map(|i| cov[(i, i)].max(0.0).sqrt())
+        .collect();
+    let mut traces = Vec::new();
+    evaluate(exps, sensors, &model, Some(&mut traces));
+    let mut ss = 0.0;
+    let mut cnt = 0usize;
+    for t in &traces {
+        for (y, s) in t.innovation.iter().zip(&t.innovation_std).skip(1) {
+            for c in 0..3 {
+                ss += (y[c] / s[c]).powi(2);
+                cnt += 1;
+            }
+        }
+    }
+    Ok(Fit {
+        params: opts.params.clone(),
+        model,
+        values,
+        std,
+        fim: (0..f.nrows())
+            .map(|i| (0..f.ncols()).map(|j| f[(i, j)]).collect())
+            .collect(),
+        loss: ev.nll / ev.count.max(1) as f64,
+        iterations: it,
+        converged,
+        warnings,
+        residual_rms: (ss / cnt.max(1) as f64).sqrt(),
+    })
+}
+
+/// `I^-1` through the eigen-decomposition of the information scaled to relative units, and
+/// the parameters it cannot pin down.
+fn covariance(
+    f: &DMatrix<f64>,
+    theta: &DVector<f64>,
+    params: &[IdParam],
+) -> (DMatrix<f64>, Vec<String>) {
+    let p = theta.len();
+    let scale = DVector::from_iterator(p, theta.iter().map(|v| v.abs().max(1e-9)));
+    let fs = DMatrix::from_fn(p, p, |i, j| f[(i, j)] * scale[i] * scale[j]);
+    let eig = SymmetricEigen::new(fs);
+    let max_ev = eig.eigenvalues.iter().fold(0.0f64, |a, &b| a.max(b));
+    let mut warnings = Vec::new();
+    let mut inv = DMatrix::zeros(p, p);
+    let mut unidentified = vec![false; p];
+    for (k, &ev) in eig.eigenvalues.iter().enumerate() {
+        let v = eig.eigenvectors.column(k);
+        if ev <= max_ev * 1e-12 || ev <= 0.0 {
+            // A direction with no information: name its dominant parameter.
+            let (i, _) =
+                v.iter().enumerate().fold(
+                    (0, 0.0),
+                    |b, (i, &x)| if x.abs() > b.1 { (i, x.abs()) } else { b },
+                );
+            warnings.push(format!(
+                "{}: not identifiable from these experiments (the Fisher information has no weight in its direction)",
+                params[i].name()
+            ));
+            for a in 0..p {
+                if v[a].abs() > 0.1 {
+                    unidentified[a] = true;
+                }
+            }
+            continue;
+        }
+        inv += (v * v.transpose()) / ev;
+    }
+    let cov = DMatrix::from_fn(p, p, |i, j| {
+        if unidentified[i] || unidentified[j] {
+            if i == j {
+                f64::INFINITY
+            } else {
+                f64::NAN
+            }
+        } else {
+            inv[(i, j)] * scale[i] * scale[j]
+        }
+    });
+    for i in 0..p {
+        let rel = cov[(i, i)].max(0.0).sqrt() / scale[i];
+        if rel.is_finite() && rel > 0.5 && !warnings.iter().any(|w| w.starts_with(params[i].name()))
+        {
+            warnings.push(format!(
+                "{}: poorly identified (standard deviation {:.0} % of its value); the experiment carries little information about it",
+                params[i].name(),
+                100.0 * rel
+            ));
+        }
+    }
+    (cov, warnings)
+}
+
+fn check_inputs(
+    exps: &[Experiment],
+    sensors: &Sensors,
+    opts: &FitOptions,
+) -> Result<(), ConfigError> {
+    if exps.is_empty() {
+        return Err(ConfigError::new(
+            "logs",
+            "at least one experiment log is needed",
+        ));
+    }
+    for (i, e) in exps.iter().enumerate() {
+        e.check(&format!("logs[{i}]"))?;
+    }
+    if !(sensors.dt.is_finite() && sensors.dt > 0.0) {
+        return Err(ConfigError::new(
+            "time_step",
+            format!("must be > 0, got {}", sensors.dt),
+        ));
+    }
+    if opts.params.is_empty() {
+        return Err(ConfigError::new("params", "name at least one parameter"));
+    }
+    for (i, p) in opts.params.iter().enumerate() {
+        let clash = opts.params[..i]
+            .iter()
+            .any(|q| p.columns().iter().any(|c| q.columns().contains(c)));
+        if clash {
+            return Err(ConfigError::new(
+                "params",
+                format!("{} overlaps another parameter named", p.name()),
+            ));
+        }
+    }
+    if !opts.nominal.iter().all(|v| v.is_finite() && *v >= 0.0) {
+        return Err(ConfigError::new(
+            "nominal",
+            "the nominal model must be finite and >= 0",
+        ));
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parameter_names_parse() {
+        assert_eq!(
+            IdParam::parse("robot.wheel_radius").unwrap(),
+            IdParam::WheelRadius
+        );
+        assert_eq!(IdParam::parse("slip").unwrap(), IdParam::Slip);
+        assert!(IdParam::parse("robot.mass")
+            .unwrap_err()
+            .to_string()
+            .contains("robot.mass"));
+    }
+}

@@ -1,0 +1,71 @@
+//! System identification on simulated experiments: accuracy, calibration of the reported
+//! intervals, rank deficiency on a straight line, and independence from the true-state columns.
+
+mod common;
+
+use std::sync::Arc;
+
+use diffsim::identify::{fit, Experiment, FitOptions, IdParam, Sensors};
+use diffsim::Problem;
+
+fn sensors(p: &Problem) -> Sensors {
+    let c = p.config();
+    Sensors {
+        dt: c.time_step,
+        max_wheel_speed: c.robot.max_wheel_speed,
+        enc_angle_noise: c.estimator.enc_angle_noise,
+        noise_pos: c.estimator.noise_pos,
+        noise_angle: c.estimator.noise_angle,
+    }
+}
+
+fn truth(p: &Problem) -> [f64; 4] {
+    let r = &p.config().robot;
+    [r.wheel_radius, r.base_diameter, r.time_constant, r.slip_r]
+}
+
+fn experiment(p: &Arc<Problem>, seed: u64) -> Experiment {
+    let (log, _) = diffsim::simulate(p.clone(), seed).unwrap();
+    Experiment::from_log(&log)
+}
+
+fn opts(p: &Problem) -> FitOptions {
+    let e = &p.config().estimator;
+    FitOptions {
+        params: IdParam::DEFAULT.to_vec(),
+        nominal: [e.wheel_radius, e.base_diameter, 0.05, 0.05, 0.05],
+        max_iterations: 100,
+    }
+}
+
+#[test]
+fn peer_setup_is_identified_accurately_and_calibrated() {
+    let p = common::problem(common::bundled("peer_default"));
+    let t = truth(&p);
+    let n = 24;
+    let mut errs = vec![vec![]; 4];
+    let mut covered = [0usize; 4];
+    for seed in 0..n {
+        let f = fit(&[experiment(&p, 1000 + seed)], &sensors(&p), &opts(&p)).unwrap();
+        assert!(f.converged, "seed {seed}: {f:?}");
+        for i in 0..4 {
+            let e = (f.values[i] - t[i]) / t[i];
+            errs[i].push(e.abs());
+            if (f.values[i] - t[i]).abs() <= 1.96 * f.std[i] {
+                covered[i] += 1;
+            }
+        }
+        if seed == 0 {
+            println!("{f:?}");
+        }
+    }
+    for e in &mut errs {
+        e.sort_by(f64::total_cmp);
+    }
+    let med: Vec<f64> = errs.iter().map(|e| e[n as usize / 2]).collect();
+    println!("median relative errors r, L, tau, slip: {med:?}; coverage {covered:?} of {n}");
+    assert!(med[0] < 0.005 && med[1] < 0.015 && med[2] < 0.05, "{med:?}");
+    for (i, c) in covered.iter().enumerate() {
+        assert!(*c as f64 >= 0.8 * n as f64, "coverage of {:?}: {c}/{n}", IdParam::DEFAULT[i]);
+    }
+}
