@@ -15,7 +15,9 @@ Quick start::
 """
 
 from diffsim_env._core import Problem, metric_names, signals
+from diffsim_env.identify import identify
 from diffsim_env.problem import bundled_problems, load_problem, problem_path, with_randomize
+from diffsim_env.sensitivity import sensitivities
 from diffsim_env.simulator import Simulator
 from diffsim_env.vector import DiffDriveVectorEnv, batch_rollout
 
@@ -25,9 +27,11 @@ __all__ = [
     "Simulator",
     "batch_rollout",
     "bundled_problems",
+    "identify",
     "load_problem",
     "metric_names",
     "problem_path",
+    "sensitivities",
     "signals",
     "with_randomize",
 ]

@@ -1,4 +1,5 @@
-"""The ``diffsim`` command line: ``simulate``, ``plan``, ``evaluate``, ``tune``, ``bench``
+"""The ``diffsim`` command line: ``simulate``, ``plan``, ``evaluate``, ``tune``, ``identify``,
+``design``, ``bench``
 (``python -m diffsim_env`` too).
 
 Every command prints one clear line and exits non-zero on bad input, and writes its outputs
@@ -217,6 +218,75 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_identify(args: argparse.Namespace) -> int:
+    """Identify the true robot from experiment logs; write identified.yaml, summary.json, PDF."""
+    from diffsim_env.identify import identify, write_outputs
+
+    t0 = time.perf_counter()
+    res = identify(args.problem, args.logs, args.params, args.validate)
+    out = Path(args.output)
+    names = ["identified.yaml", "identify.pdf", "summary.json"]
+    command = " ".join(["diffsim", *args.argv])
+    with staged_outputs(out, names) as paths:
+        write_outputs(paths["summary.json"].parent, args.problem, res, command, t0)
+    if not args.quiet:
+        print(f"{'parameter':<22} {'estimate':>12} {'std':>10} {'95 % interval':>27}")
+        for n, e in res["estimates"].items():
+            if e["std"] is None:
+                print(f"{n:<22} {e['value']:>12.6g} {'-':>10} {'not identifiable':>27}")
+            else:
+                lo, hi = e["ci95"]
+                print(f"{n:<22} {e['value']:>12.6g} {e['std']:>10.3g}   [{lo:.6g}, {hi:.6g}]")
+        val = res["validation_loss"]
+        print(
+            f"loss {res['loss']:.4f}/measurement, residual rms {res['residual_rms']:.2f}"
+            + (f", validation loss {val:.4f}" if val is not None else "")
+            + f" ({res['iterations']} iterations, {res['wall_seconds']:.2f} s)"
+        )
+        for n in names:
+            print(f"  wrote {out / n}")
+    for w in res["warnings"]:
+        print(f"warning: {w}", file=sys.stderr)
+    return 0
+
+
+def cmd_design(args: argparse.Namespace) -> int:
+    """Rank candidate experiments by information; write the best as a problem file."""
+    from diffsim_env import design
+
+    cands: Any = args.candidate_problems or args.candidates
+    res = design.rank(
+        args.problem, cands, args.params, args.criterion, args.seed, args.realizations
+    )
+    out = Path(args.output)
+    names = ["best.yaml", "ranking.csv", "summary.json"]
+    command = " ".join(["diffsim", *args.argv])
+    with staged_outputs(out, names) as paths:
+        design.write_outputs(paths["summary.json"].parent, res, command)
+    if not args.quiet:
+        order = res["order"]
+        show = order if len(order) <= 6 else [*order[:3], *order[-3:]]
+        print(
+            f"{'rank':>4}  {'candidate':<28} {res['criterion'] + '-score':>10}  "
+            + "  ".join(f"{n.split('.')[-1]:>14}" for n in res["params"])
+        )
+        for i in show:
+            rel = "  ".join(
+                f"{v * 100:>13.3g}%" if np.isfinite(v) else f"{'no info':>14}"
+                for v in res["rel_std"][i]
+            )
+            print(
+                f"{order.index(i) + 1:>4}  {res['labels'][i]:<28} {res['scores'][i]:>10.2f}  {rel}"
+            )
+        print("(Cramér-Rao standard deviations relative to the values)")
+        for n in names:
+            print(f"  wrote {out / n}")
+    for i in res["order"]:
+        for w in res["warnings"][i]:
+            print(f"warning: {res['labels'][i]}: {w}", file=sys.stderr)
+    return 0
+
+
 def _positive_int(text: str) -> int:
     v = _non_negative_int(text)
     if v == 0:
@@ -324,6 +394,49 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_tune)
 
     p = sub.add_parser(
+        "identify",
+        help="identify the true robot (r, L, tau, slip) from experiment logs, with intervals",
+        description="Maximum likelihood from the logs' commands, encoder speeds and pose "
+        "measurements only (never the true-pose columns), with exact Jacobians and the Fisher "
+        "information. Writes DIR/identified.yaml (the problem with the identified robot and "
+        "estimator model), DIR/summary.json and DIR/identify.pdf.",
+    )
+    p.add_argument("logs", nargs="+", help="experiment CSV logs (as diffsim simulate writes)")
+    p.add_argument("--problem", required=True, help="the problem the experiments ran (sensors, dt)")
+    p.add_argument("--validate", nargs="*", default=[], help="logs to score the fit on")
+    p.add_argument(
+        "--params",
+        nargs="+",
+        help="parameters (default: robot.wheel_radius robot.base_diameter robot.time_constant "
+        "robot.slip; also robot.slip_r, robot.slip_l)",
+    )
+    p.add_argument("--output", default="results/identify", help="output directory")
+    p.add_argument("--quiet", action="store_true", help="no table")
+    p.set_defaults(func=cmd_identify)
+
+    p = sub.add_parser(
+        "design",
+        help="rank candidate experiments by the information they carry; write the best",
+        description="Candidates: N tracks drawn by the problem's randomize: section (robot and "
+        "sensors kept), or listed problem files. Writes DIR/best.yaml, DIR/ranking.csv, "
+        "DIR/summary.json.",
+    )
+    p.add_argument("--problem", required=True, help="problem with the current robot model")
+    p.add_argument(
+        "--candidates", type=_positive_int, default=50, help="random tracks (default: 50)"
+    )
+    p.add_argument("--candidate-problems", nargs="+", help="list candidate problem files instead")
+    p.add_argument("--params", nargs="+", help="parameters (as for identify)")
+    p.add_argument(
+        "--criterion", default="D", choices=["D", "A", "E"], help="optimality (default: D)"
+    )
+    p.add_argument("--seed", type=_non_negative_int, default=0, help="first track seed")
+    p.add_argument("--realizations", type=_positive_int, default=4, help="noise realizations")
+    p.add_argument("--output", default="results/design", help="output directory")
+    p.add_argument("--quiet", action="store_true", help="no table")
+    p.set_defaults(func=cmd_design)
+
+    p = sub.add_parser(
         "bench",
         help="throughput of the core, the envs and the batch against CartPole (JSON + table)",
         description="Medians of several repeats, every comparison in the same run.",
@@ -345,7 +458,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``diffsim`` console script."""
     parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
     args = parser.parse_args(argv)
+    args.argv = argv
     try:
         return int(args.func(args) or 0)
     except (CliError, ValueError, TypeError, OSError) as e:

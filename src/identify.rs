@@ -97,7 +97,7 @@ impl IdParam {
     }
 
     /// Its column in the full model vector `[r, L, tau, s_r, s_l]`.
-    fn columns(self) -> &'static [usize] {
+    pub(crate) fn columns(self) -> &'static [usize] {
         match self {
             IdParam::WheelRadius => &[0],
             IdParam::BaseDiameter => &[1],
@@ -121,6 +121,32 @@ pub struct Sensors {
     pub enc_angle_noise: f64,
     pub noise_pos: f64,
     pub noise_angle: f64,
+}
+
+impl Sensors {
+    /// The time step, wheel limit and sensor noise of a problem.
+    pub fn of(p: &crate::problem::Problem) -> Self {
+        let c = p.config();
+        Self {
+            dt: c.time_step,
+            max_wheel_speed: c.robot.max_wheel_speed,
+            enc_angle_noise: c.estimator.enc_angle_noise,
+            noise_pos: c.estimator.noise_pos,
+            noise_angle: c.estimator.noise_angle,
+        }
+    }
+}
+
+/// A problem's true robot as a [`Model`].
+pub fn robot_model(p: &crate::problem::Problem) -> Model {
+    let r = &p.config().robot;
+    [
+        r.wheel_radius,
+        r.base_diameter,
+        r.time_constant,
+        r.slip_r,
+        r.slip_l,
+    ]
 }
 
 /// Standard deviations below these are floored (a noise-free sensor would make the
@@ -413,7 +439,7 @@ pub struct Fit {
 }
 
 /// Parameters mapped to the five model coordinates: `A` with `theta_full = A theta_free`.
-fn selection(params: &[IdParam]) -> DMatrix<f64> {
+pub(crate) fn selection(params: &[IdParam]) -> DMatrix<f64> {
     let mut a = DMatrix::zeros(5, params.len());
     for (j, p) in params.iter().enumerate() {
         for &c in p.columns() {
@@ -423,7 +449,7 @@ fn selection(params: &[IdParam]) -> DMatrix<f64> {
     a
 }
 
-fn reduce(ev: &Evaluation, a: &DMatrix<f64>) -> (DVector<f64>, DMatrix<f64>) {
+pub(crate) fn reduce(ev: &Evaluation, a: &DMatrix<f64>) -> (DVector<f64>, DMatrix<f64>) {
     let g = DVector::from_row_slice(&ev.grad);
     let f = DMatrix::from_fn(5, 5, |i, j| ev.fim[i][j]);
     (a.transpose() * g, a.transpose() * f * a)
@@ -609,7 +635,7 @@ pub fn fit(exps: &[Experiment], sensors: &Sensors, opts: &FitOptions) -> Result<
 
 /// `I^-1` through the eigen-decomposition of the information scaled to relative units, and
 /// the parameters it cannot pin down.
-fn covariance(
+pub(crate) fn covariance(
     f: &DMatrix<f64>,
     theta: &DVector<f64>,
     params: &[IdParam],

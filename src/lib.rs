@@ -33,6 +33,7 @@
 pub mod batch;
 pub mod config;
 pub mod controller;
+pub mod design;
 pub mod env;
 pub mod estimator;
 pub mod identify;

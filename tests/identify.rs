@@ -66,6 +66,10 @@ fn peer_setup_is_identified_accurately_and_calibrated() {
     println!("median relative errors r, L, tau, slip: {med:?}; coverage {covered:?} of {n}");
     assert!(med[0] < 0.005 && med[1] < 0.015 && med[2] < 0.05, "{med:?}");
     for (i, c) in covered.iter().enumerate() {
-        assert!(*c as f64 >= 0.8 * n as f64, "coverage of {:?}: {c}/{n}", IdParam::DEFAULT[i]);
+        assert!(
+            *c as f64 >= 0.8 * n as f64,
+            "coverage of {:?}: {c}/{n}",
+            IdParam::DEFAULT[i]
+        );
     }
 }

@@ -6,6 +6,7 @@ use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
+mod analysis;
 mod batch;
 mod env;
 mod problem;
@@ -99,6 +100,9 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<env::PyEnvCore>()?;
     m.add_class::<batch::PyBatch>()?;
     m.add_function(wrap_pyfunction!(batch::batch_rollout, m)?)?;
+    m.add_function(wrap_pyfunction!(analysis::sensitivities, m)?)?;
+    m.add_function(wrap_pyfunction!(analysis::identify, m)?)?;
+    m.add_function(wrap_pyfunction!(analysis::design_rank, m)?)?;
     m.add_function(wrap_pyfunction!(signals, m)?)?;
     m.add_function(wrap_pyfunction!(metric_names, m)?)?;
     m.add_function(wrap_pyfunction!(gain_names, m)?)?;

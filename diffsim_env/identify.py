@@ -1,0 +1,184 @@
+"""System identification of the true robot from experiment logs (``diffsim identify``).
+
+The estimator (maximum likelihood through an EKF whose process noise is the slip's own
+covariance, exact Jacobians, Fisher information) lives in the Rust core (``src/identify.rs``);
+this module reads the logs, checks them, and writes the outputs.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from diffsim_env import _core
+from diffsim_env.problem import ProblemLike, load_problem
+
+#: What a real robot records: the only columns identification reads.
+EXPERIMENT_COLUMNS = ("t", "ur_cmd", "ul_cmd", "ur_hat", "ul_hat", "meas_x", "meas_y", "meas_theta")
+#: Parameters that can be identified (``robot.slip`` is one half-width for both wheels).
+PARAMETERS = (
+    "robot.wheel_radius",
+    "robot.base_diameter",
+    "robot.time_constant",
+    "robot.slip",
+    "robot.slip_r",
+    "robot.slip_l",
+)
+DEFAULT_PARAMETERS = PARAMETERS[:4]
+
+
+class LogError(ValueError):
+    """An experiment log that cannot be used (names the file and the problem)."""
+
+
+def read_log(path: str | Path) -> dict[str, np.ndarray]:
+    """The columns of a CSV log written by ``diffsim simulate`` (or any CSV with a header)."""
+    path = Path(path)
+    try:
+        with path.open() as f:
+            header = f.readline().strip()
+    except OSError as e:
+        raise LogError(f"{path}: cannot read: {e.strerror or e}") from e
+    names = [h.strip() for h in header.split(",")]
+    if not header or len(set(names)) != len(names):
+        raise LogError(f"{path}: the first line must be a header of distinct column names")
+    try:
+        data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    except ValueError as e:
+        raise LogError(f"{path}: not a numeric CSV: {e}") from e
+    if data.shape[1] != len(names):
+        raise LogError(f"{path}: {data.shape[1]} columns of data under {len(names)} names")
+    return {n: data[:, i] for i, n in enumerate(names)}
+
+
+def experiment_array(log: dict[str, np.ndarray], dt: float, name: str = "log") -> np.ndarray:
+    """The ``(T, 7)`` array the core fits (commands, encoders, measurements), after checks.
+
+    Raises :class:`LogError` naming the log and the problem: missing columns, fewer than 3
+    rows, a time column whose step is not the problem's, NaN or inf in a needed column.
+    """
+    missing = [c for c in EXPERIMENT_COLUMNS if c not in log]
+    if missing:
+        raise LogError(f"{name}: missing column(s) {', '.join(missing)}")
+    t = np.asarray(log["t"], dtype=float)
+    if len(t) < 3:
+        raise LogError(f"{name}: needs at least 3 rows, got {len(t)}")
+    cols = np.column_stack([np.asarray(log[c], dtype=float) for c in EXPERIMENT_COLUMNS])
+    bad = ~np.isfinite(cols).all(axis=1)
+    if bad.any():
+        row = int(np.argmax(bad))
+        col = EXPERIMENT_COLUMNS[int(np.argmax(~np.isfinite(cols[row])))]
+        raise LogError(
+            f"{name}: row {row + 1} has a non-finite {col} ({cols[row, EXPERIMENT_COLUMNS.index(col)]})"
+        )
+    steps = np.diff(t)
+    if not np.allclose(steps, dt, rtol=1e-6, atol=1e-9):
+        i = int(np.argmax(np.abs(steps - dt)))
+        raise LogError(
+            f"{name}: time step {steps[i]:.6g} s at row {i + 2} does not match the problem's "
+            f"time_step {dt:.6g} s"
+        )
+    return np.ascontiguousarray(cols[:, 1:])
+
+
+def identify(
+    problem: ProblemLike,
+    logs: Sequence[dict[str, np.ndarray] | str | Path],
+    params: Sequence[str] | None = None,
+    validate: Sequence[dict[str, np.ndarray] | str | Path] = (),
+) -> dict[str, Any]:
+    """Identify the true robot from experiment logs.
+
+    Args:
+        problem: the problem the experiments ran (its time step, wheel limit and sensor
+            noise are taken as known; its robot section is only a fallback start).
+        logs: experiment logs (dicts of columns, or CSV paths); only
+            :data:`EXPERIMENT_COLUMNS` are read.
+        params: names from :data:`PARAMETERS` (default: radius, base, time constant, slip).
+        validate: logs to score the identified model on (not fitted).
+
+    Returns:
+        ``estimates`` (``{name: {value, std, ci95}}``; ``std`` is ``None`` where the data
+        carries no information), ``fim``, ``loss`` and ``validation_loss`` (negative
+        log-likelihood per measurement), ``warnings``, ``residual_rms``, ``model`` (the full
+        robot), ``traces`` (per log: predicted poses, innovations and their std, motor
+        outputs), ``converged``, ``iterations``.
+    """
+    p = load_problem(problem)
+    if isinstance(params, str):
+        raise TypeError("params: expected a list of parameter names, got a str")
+
+    def arrays(items: Sequence[Any], what: str) -> list[np.ndarray]:
+        out = []
+        for i, item in enumerate(items):
+            name = str(item) if isinstance(item, str | Path) else f"{what}[{i}]"
+            log = read_log(item) if isinstance(item, str | Path) else item
+            out.append(experiment_array(log, p.dt, name))
+        return out
+
+    exps = arrays(logs, "logs")
+    if not exps:
+        raise LogError("logs: at least one experiment log is needed")
+    vals = arrays(validate, "validate")
+    res = _core.identify(p, exps, None if params is None else list(params), vals or None)
+    est = {}
+    for name, v, s in zip(res["params"], res["values"], res["std"], strict=True):
+        finite = bool(np.isfinite(s))
+        est[name] = {
+            "value": v,
+            "std": s if finite else None,
+            "ci95": [v - 1.96 * s, v + 1.96 * s] if finite else None,
+        }
+    res["estimates"] = est
+    res["fim"] = [[float(x) for x in row] for row in res["fim"]]
+    res["logs"] = [
+        str(x) if isinstance(x, str | Path) else f"logs[{i}]" for i, x in enumerate(logs)
+    ]
+    res["validation_logs"] = [
+        str(x) if isinstance(x, str | Path) else f"validate[{i}]" for i, x in enumerate(validate)
+    ]
+    res["experiments"] = exps
+    return res
+
+
+def identified_problem(problem: ProblemLike, result: dict[str, Any]) -> Any:
+    """The problem with the identified robot, and the estimator's model set to it."""
+    p = load_problem(problem)
+    d = p.to_dict()
+    r, base, tau, slip_r, slip_l = result["model"]
+    d["robot"].update(
+        wheel_radius=r, base_diameter=base, time_constant=tau, slip_r=slip_r, slip_l=slip_l
+    )
+    d["estimator"].update(wheel_radius=r, base_diameter=base)
+    return _core.Problem.from_dict(d)
+
+
+def write_outputs(
+    out: Path, problem: ProblemLike, result: dict[str, Any], command: str, t0: float
+) -> dict[str, Path]:
+    """``identified.yaml``, ``identify.pdf`` and ``summary.json`` (last, with the wall time
+    since ``t0``) into the directory ``out``."""
+    from diffsim_env.viz.identify import write_identify_pdf
+
+    files = {
+        "yaml": out / "identified.yaml",
+        "pdf": out / "identify.pdf",
+        "json": out / "summary.json",
+    }
+    ident = identified_problem(problem, result)
+    notes = "".join(
+        f"#   {n} = {e['value']:.6g} (std {e['std'] if e['std'] is not None else 'unbounded'})\n"
+        for n, e in result["estimates"].items()
+    )
+    files["yaml"].write_text(f"# Identified by: {command}\n{notes}" + ident.to_yaml())
+    write_identify_pdf(files["pdf"], result, load_problem(problem).dt)
+    summary = {k: v for k, v in result.items() if k not in ("traces", "experiments")}
+    summary["wall_seconds"] = time.perf_counter() - t0
+    files["json"].write_text(json.dumps(summary, indent=2, allow_nan=False))
+    result["wall_seconds"] = summary["wall_seconds"]
+    return files

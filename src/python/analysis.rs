@@ -1,0 +1,338 @@
+//! Derivatives, identification and experiment design: `sensitivities`, `identify`,
+//! `design_rank` (conversions only; the mathematics is in `crate::sensitivity`,
+//! `crate::identify` and `crate::design`).
+
+use std::sync::Arc;
+
+use numpy::{PyArray1, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyList};
+
+use super::config_err;
+use super::problem::{gains_from, PyProblem};
+use crate::design::{rank, track_candidate, Criterion};
+use crate::identify::{evaluate, fit, robot_model, Experiment, FitOptions, IdParam, Sensors};
+use crate::math::{Pose, Wheels};
+use crate::params::Param;
+use crate::problem::Problem;
+use crate::sensitivity::{sensitivities as run_sens, SensitivityRequest, SENS_METRICS};
+
+fn seeds_vec(seeds: &PyReadonlyArray1<'_, u64>) -> PyResult<Vec<u64>> {
+    let s = seeds
+        .as_slice()
+        .map_err(|_| PyValueError::new_err("seeds: must be contiguous"))?;
+    if s.is_empty() {
+        return Err(PyValueError::new_err("seeds: needs at least one seed"));
+    }
+    Ok(s.to_vec())
+}
+
+/// Values and exact Jacobians of the episode metrics (and, with `trajectories`, of the pose
+/// after every tick) with respect to the named parameters, for every seed.
+#[pyfunction]
+#[pyo3(signature = (problem, params, seeds, gains=None, trajectories=false))]
+pub fn sensitivities<'py>(
+    py: Python<'py>,
+    problem: &PyProblem,
+    params: Vec<String>,
+    seeds: PyReadonlyArray1<'py, u64>,
+    gains: Option<&Bound<'py, PyAny>>,
+    trajectories: bool,
+) -> PyResult<Bound<'py, PyDict>> {
+    let params: Vec<Param> = params
+        .iter()
+        .map(|n| Param::parse(n))
+        .collect::<Result<_, _>>()
+        .map_err(config_err)?;
+    let gains = match gains {
+        Some(g) if !g.is_none() => Some(gains_from("gains", g)?),
+        _ => None,
+    };
+    let seeds = seeds_vec(&seeds)?;
+    let req = SensitivityRequest {
+        params: params.clone(),
+        gains,
+        trajectories,
+    };
+    let p = problem.inner.clone();
+    let out = py
+        .detach(|| run_sens(&p, &req, &seeds))
+        .map_err(config_err)?;
+    let (s, np) = (seeds.len(), params.len());
+    let d = PyDict::new(py);
+    d.set_item(
+        "params",
+        params.iter().map(|p| p.name()).collect::<Vec<_>>(),
+    )?;
+    d.set_item("metric_names", SENS_METRICS.to_vec())?;
+    let vals: Vec<f64> = out.iter().flat_map(|e| e.metrics).collect();
+    d.set_item("metrics", PyArray1::from_vec(py, vals).reshape([s, 4])?)?;
+    let mut jac = vec![0.0; s * 4 * np];
+    for (i, e) in out.iter().enumerate() {
+        for (j, col) in e.metrics_jac.iter().enumerate() {
+            for m in 0..4 {
+                jac[(i * 4 + m) * np + j] = col[m];
+            }
+        }
+    }
+    d.set_item(
+        "metrics_jac",
+        PyArray1::from_vec(py, jac).reshape([s, 4, np])?,
+    )?;
+    d.set_item(
+        "collided",
+        PyArray1::from_vec(py, out.iter().map(|e| e.collided).collect()),
+    )?;
+    if trajectories {
+        let n = out.iter().map(|e| e.poses.len()).max().unwrap_or(0);
+        let mut poses = vec![f64::NAN; s * n * 3];
+        let mut pj = vec![f64::NAN; s * n * 3 * np];
+        for (i, e) in out.iter().enumerate() {
+            for (k, (pose, jk)) in e.poses.iter().zip(&e.poses_jac).enumerate() {
+                let b = (i * n + k) * 3;
+                poses[b..b + 3].copy_from_slice(&[pose.x, pose.y, pose.theta]);
+                for (j, dj) in jk.iter().enumerate() {
+                    for c in 0..3 {
+                        pj[(b + c) * np + j] = dj[c];
+                    }
+                }
+            }
+        }
+        d.set_item("poses", PyArray1::from_vec(py, poses).reshape([s, n, 3])?)?;
+        d.set_item(
+            "poses_jac",
+            PyArray1::from_vec(py, pj).reshape([s, n, 3, np])?,
+        )?;
+        d.set_item(
+            "ticks",
+            PyArray1::from_vec(py, out.iter().map(|e| e.poses.len() as u64).collect()),
+        )?;
+    }
+    Ok(d)
+}
+
+/// An experiment from the (T, 7) array `ur_cmd, ul_cmd, ur_hat, ul_hat, meas_x, meas_y,
+/// meas_theta`.
+fn experiment(name: &str, a: &PyReadonlyArray2<'_, f64>) -> PyResult<Experiment> {
+    let shape = a.shape();
+    if shape.len() != 2 || shape[1] != 7 {
+        return Err(PyValueError::new_err(format!(
+            "{name}: expected shape (T, 7), got {shape:?}"
+        )));
+    }
+    let v = a.as_array();
+    let rows = 0..shape[0];
+    Ok(Experiment {
+        cmd: rows
+            .clone()
+            .map(|k| Wheels::new(v[(k, 0)], v[(k, 1)]))
+            .collect(),
+        enc: rows
+            .clone()
+            .map(|k| Wheels::new(v[(k, 2)], v[(k, 3)]))
+            .collect(),
+        meas: rows
+            .map(|k| Pose::new(v[(k, 4)], v[(k, 5)], v[(k, 6)]))
+            .collect(),
+    })
+}
+
+fn id_params(names: Option<Vec<String>>) -> PyResult<Vec<IdParam>> {
+    match names {
+        None => Ok(IdParam::DEFAULT.to_vec()),
+        Some(n) => n
+            .iter()
+            .map(|s| IdParam::parse(s))
+            .collect::<Result<_, _>>()
+            .map_err(config_err),
+    }
+}
+
+fn matrix(m: &nalgebra::DMatrix<f64>) -> Vec<Vec<f64>> {
+    (0..m.nrows())
+        .map(|i| (0..m.ncols()).map(|j| m[(i, j)]).collect())
+        .collect()
+}
+
+/// Maximum-likelihood identification of the true robot from experiment arrays (see
+/// `diffsim_env.identify`).
+#[pyfunction]
+#[pyo3(signature = (problem, logs, params=None, validate=None))]
+pub fn identify<'py>(
+    py: Python<'py>,
+    problem: &PyProblem,
+    logs: Vec<PyReadonlyArray2<'py, f64>>,
+    params: Option<Vec<String>>,
+    validate: Option<Vec<PyReadonlyArray2<'py, f64>>>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let params = id_params(params)?;
+    let exps: Vec<Experiment> = logs
+        .iter()
+        .enumerate()
+        .map(|(i, a)| experiment(&format!("logs[{i}]"), a))
+        .collect::<PyResult<_>>()?;
+    let vals: Vec<Experiment> = validate
+        .unwrap_or_default()
+        .iter()
+        .enumerate()
+        .map(|(i, a)| experiment(&format!("validate[{i}]"), a))
+        .collect::<PyResult<_>>()?;
+    let p = problem.inner.clone();
+    let sensors = Sensors::of(&p);
+    let c = p.config();
+    let opts = FitOptions {
+        params: params.clone(),
+        nominal: [
+            c.estimator.wheel_radius,
+            c.estimator.base_diameter,
+            c.robot.time_constant,
+            c.robot.slip_r,
+            c.robot.slip_l,
+        ],
+        max_iterations: 100,
+    };
+    let (f, traces, val) = py
+        .detach(|| -> Result<_, crate::config::ConfigError> {
+            let f = fit(&exps, &sensors, &opts)?;
+            let mut traces = Vec::new();
+            evaluate(&exps, &sensors, &f.model, Some(&mut traces));
+            let val = if vals.is_empty() {
+                None
+            } else {
+                for (i, v) in vals.iter().enumerate() {
+                    if v.cmd.len() < 3 {
+                        return Err(crate::config::ConfigError::new(
+                            format!("validate[{i}]"),
+                            "needs at least 3 ticks",
+                        ));
+                    }
+                }
+                let e = evaluate(&vals, &sensors, &f.model, None);
+                Some(e.nll / e.count.max(1) as f64)
+            };
+            Ok((f, traces, val))
+        })
+        .map_err(config_err)?;
+    let d = PyDict::new(py);
+    d.set_item(
+        "params",
+        params.iter().map(|p| p.name()).collect::<Vec<_>>(),
+    )?;
+    d.set_item("values", f.values.clone())?;
+    d.set_item("std", f.std.clone())?;
+    d.set_item("fim", f.fim.clone())?;
+    d.set_item("model", f.model.to_vec())?;
+    d.set_item("loss", f.loss)?;
+    d.set_item("validation_loss", val)?;
+    d.set_item("iterations", f.iterations)?;
+    d.set_item("converged", f.converged)?;
+    d.set_item("warnings", f.warnings.clone())?;
+    d.set_item("residual_rms", f.residual_rms)?;
+    let tl = PyList::empty(py);
+    for t in &traces {
+        let td = PyDict::new(py);
+        let n = t.predicted.len();
+        let pred: Vec<f64> = t
+            .predicted
+            .iter()
+            .flat_map(|p| [p.x, p.y, p.theta])
+            .collect();
+        td.set_item("predicted", PyArray1::from_vec(py, pred).reshape([n, 3])?)?;
+        let inn: Vec<f64> = t.innovation.iter().flatten().copied().collect();
+        td.set_item("innovation", PyArray1::from_vec(py, inn).reshape([n, 3])?)?;
+        let is: Vec<f64> = t.innovation_std.iter().flatten().copied().collect();
+        td.set_item(
+            "innovation_std",
+            PyArray1::from_vec(py, is).reshape([n, 3])?,
+        )?;
+        let m: Vec<f64> = t.motor.iter().flat_map(|w| [w.r, w.l]).collect();
+        td.set_item(
+            "motor",
+            PyArray1::from_vec(py, m).reshape([t.motor.len(), 2])?,
+        )?;
+        tl.append(td)?;
+    }
+    d.set_item("traces", tl)?;
+    Ok(d)
+}
+
+/// The information each candidate experiment carries about `params`: candidates are the
+/// tracks of `seeds` drawn by `problem`'s `randomize:` section, or the `problems` listed.
+#[pyfunction]
+#[pyo3(signature = (problem, params=None, seeds=None, problems=None, criterion="D", realizations=4))]
+pub fn design_rank<'py>(
+    py: Python<'py>,
+    problem: &PyProblem,
+    params: Option<Vec<String>>,
+    seeds: Option<PyReadonlyArray1<'py, u64>>,
+    problems: Option<Vec<PyRef<'py, PyProblem>>>,
+    criterion: &str,
+    realizations: usize,
+) -> PyResult<Bound<'py, PyDict>> {
+    let params = id_params(params)?;
+    let criterion = Criterion::parse(criterion).map_err(config_err)?;
+    if !(1..=64).contains(&realizations) {
+        return Err(PyValueError::new_err(format!(
+            "realizations: must be in [1, 64], got {realizations}"
+        )));
+    }
+    let base = problem.inner.clone();
+    let candidates: Vec<Arc<Problem>> = match (&seeds, &problems) {
+        (Some(s), None) => seeds_vec(s)?
+            .iter()
+            .map(|&s| track_candidate(&base, s))
+            .collect::<Result<_, _>>()
+            .map_err(config_err)?,
+        (None, Some(list)) if !list.is_empty() => list.iter().map(|p| p.inner.clone()).collect(),
+        _ => {
+            return Err(PyValueError::new_err(
+                "candidates: give either seeds (tracks drawn by the problem's randomize: section) or a non-empty list of problems",
+            ))
+        }
+    };
+    if candidates.len() > 10_000 {
+        return Err(PyValueError::new_err(format!(
+            "candidates: at most 10000, got {}",
+            candidates.len()
+        )));
+    }
+    let noise: Vec<u64> = (0..realizations as u64).map(|i| 7_000_000 + i).collect();
+    let ranked = py
+        .detach(|| rank(&candidates, &params, &noise, criterion))
+        .map_err(config_err)?;
+    let d = PyDict::new(py);
+    d.set_item(
+        "params",
+        params.iter().map(|p| p.name()).collect::<Vec<_>>(),
+    )?;
+    d.set_item("scores", ranked.iter().map(|c| c.score).collect::<Vec<_>>())?;
+    d.set_item(
+        "rel_std",
+        ranked.iter().map(|c| c.rel_std.clone()).collect::<Vec<_>>(),
+    )?;
+    d.set_item(
+        "fim",
+        ranked.iter().map(|c| matrix(&c.fim)).collect::<Vec<_>>(),
+    )?;
+    d.set_item(
+        "warnings",
+        ranked
+            .iter()
+            .map(|c| c.warnings.clone())
+            .collect::<Vec<_>>(),
+    )?;
+    d.set_item(
+        "model",
+        candidates
+            .iter()
+            .map(|c| robot_model(c).to_vec())
+            .collect::<Vec<_>>(),
+    )?;
+    let yaml = PyList::empty(py);
+    for c in &candidates {
+        yaml.append(PyProblem::new((**c).clone()).into_pyobject(py)?)?;
+    }
+    d.set_item("candidates", yaml)?;
+    Ok(d)
+}
