@@ -96,6 +96,16 @@ impl IdParam {
             })
     }
 
+    /// The relative standard deviation above which the data is said to carry almost no
+    /// information about it: 10 % for the geometry and the lag, 50 % for a slip half-width (a
+    /// noise level, always known less well than the quantities it blurs).
+    pub fn warn_above(self) -> f64 {
+        match self {
+            IdParam::WheelRadius | IdParam::BaseDiameter | IdParam::TimeConstant => 0.1,
+            _ => 0.5,
+        }
+    }
+
     /// Its column in the full model vector `[r, L, tau, s_r, s_l]`.
     pub(crate) fn columns(self) -> &'static [usize] {
         match self {
@@ -430,8 +440,8 @@ pub struct Fit {
     pub loss: f64,
     pub iterations: usize,
     pub converged: bool,
-    /// Parameters the data does not pin down (relative standard deviation above 50 %, or a
-    /// direction of the information with no weight), with why.
+    /// Parameters the data does not pin down (relative standard deviation above
+    /// [`IdParam::warn_above`], or a direction of the information with no weight), with why.
     pub warnings: Vec<String>,
     /// Root mean square of the normalized innovations and encoder residuals (about 1 when
     /// the model explains the data).
@@ -683,10 +693,12 @@ pub(crate) fn covariance(
     });
     for i in 0..p {
         let rel = cov[(i, i)].max(0.0).sqrt() / scale[i];
-        if rel.is_finite() && rel > 0.5 && !warnings.iter().any(|w| w.starts_with(params[i].name()))
+        if rel.is_finite()
+            && rel > params[i].warn_above()
+            && !warnings.iter().any(|w| w.starts_with(params[i].name()))
         {
             warnings.push(format!(
-                "{}: poorly identified (standard deviation {:.0} % of its value); the experiment carries little information about it",
+                "{}: not identifiable from these experiments (standard deviation {:.0} % of its value: they carry almost no information about it)",
                 params[i].name(),
                 100.0 * rel
             ));

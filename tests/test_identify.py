@@ -1,0 +1,266 @@
+"""Sensitivities, identification and experiment design from Python and the command line."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import diffsim_env as de
+from diffsim_env import design
+from diffsim_env.cli import main, write_log_csv
+from diffsim_env.identify import EXPERIMENT_COLUMNS, identify, read_log
+
+
+def straight_line(base: str = "peer_default") -> de.Problem:
+    d = de.load_problem(base).to_dict()
+    d["planner"]["waypoints"] = [[0.5, 0.0], [1.0, 0.0]]
+    d["goal"] = [2.0, 0.0, 0.0]
+    return de.Problem.from_dict(d)
+
+
+def moved(name: str, section: str, key: str, delta: float) -> de.Problem:
+    d = de.load_problem(name).to_dict()
+    d[section][key] += delta
+    return de.Problem.from_dict(d)
+
+
+def experiment_log(problem, seed: int) -> dict[str, np.ndarray]:
+    sim = de.Simulator(problem, seed=seed)
+    sim.run()
+    return sim.log()
+
+
+@pytest.fixture(scope="module")
+def logs(tmp_path_factory):
+    """Two experiments on the peer's setup, written as diffsim simulate writes them."""
+    d = tmp_path_factory.mktemp("logs")
+    paths = []
+    for seed in (21, 22):
+        path = d / f"exp{seed}.csv"
+        write_log_csv(path, experiment_log("peer_default", seed))
+        paths.append(path)
+    return paths
+
+
+# --- sensitivities ----------------------------------------------------------------------
+
+
+def test_sensitivity_values_are_the_simulators_and_derivatives_match_differences():
+    params = ["kx", "robot.wheel_radius", "estimator.noise_pos"]
+    out = de.sensitivities("feasible", params, [4, 5], trajectories=True)
+    assert out["metrics_jac"].shape == (2, 4, 3)
+    assert out["poses_jac"].shape[0] == 2 and out["poses_jac"].shape[2:] == (3, 3)
+    for i, seed in enumerate((4, 5)):
+        m = de.Simulator("feasible", seed=seed).run()
+        assert out["metrics"][i, 0] == m["tracking_cost"]
+        assert out["metrics"][i, 3] == m["final_error"]
+    # Central difference in the true wheel radius with common random numbers.
+    h = 1e-4 * 0.016
+    plus = de.Simulator(moved("feasible", "robot", "wheel_radius", h), seed=4).run()
+    minus = de.Simulator(moved("feasible", "robot", "wheel_radius", -h), seed=4).run()
+    fd = (plus["tracking_cost"] - minus["tracking_cost"]) / (2 * h)
+    exact = out["metrics_jac"][0, 0, 1]
+    assert abs(fd - exact) <= 1e-6 * abs(exact), (fd, exact)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"params": ["robot.mass"]}, "robot.mass"),
+        ({"params": "kx"}, "params"),
+        ({"params": ["kx"], "seeds": [[1, 2]]}, "seeds"),
+        ({"params": ["kx"], "seeds": [-1]}, "seeds"),
+        ({"params": ["kx"], "gains": [1, 2]}, "gains"),
+        ({"params": ["kx", "kx"]}, "named twice"),
+    ],
+)
+def test_sensitivity_bad_input_names_the_argument(kwargs, match):
+    args = {"params": ["kx"], "seeds": [0], **kwargs}
+    with pytest.raises((ValueError, TypeError), match=match):
+        de.sensitivities("feasible", args["params"], args["seeds"], gains=args.get("gains"))
+
+
+# --- identify ---------------------------------------------------------------------------
+
+
+def test_identify_cli_writes_outputs_near_the_truth(logs, tmp_path, capsys):
+    out = tmp_path / "id"
+    rc = main(
+        [
+            "identify",
+            str(logs[0]),
+            "--problem",
+            "peer_default",
+            "--validate",
+            str(logs[1]),
+            "--output",
+            str(out),
+        ]
+    )
+    assert rc == 0
+    assert {p.name for p in out.iterdir()} == {"identified.yaml", "summary.json", "identify.pdf"}
+    s = json.loads((out / "summary.json").read_text())
+    assert set(s) >= {"estimates", "fim", "loss", "validation_loss", "wall_seconds"}
+    truth = {"robot.wheel_radius": 0.015, "robot.base_diameter": 0.09, "robot.time_constant": 0.1}
+    for name, value in truth.items():
+        e = s["estimates"][name]
+        assert abs(e["value"] - value) < 4 * e["std"], (name, e)
+        assert e["ci95"][0] < e["value"] < e["ci95"][1]
+    assert np.asarray(s["fim"]).shape == (4, 4)
+    assert s["validation_loss"] is not None and s["wall_seconds"] > 0
+    ident = de.load_problem(str(out / "identified.yaml")).to_dict()
+    assert ident["robot"]["wheel_radius"] == pytest.approx(
+        s["estimates"]["robot.wheel_radius"]["value"]
+    )
+    assert ident["estimator"]["base_diameter"] == pytest.approx(
+        s["estimates"]["robot.base_diameter"]["value"]
+    )
+    assert (out / "identify.pdf").read_bytes()[:4] == b"%PDF"
+    assert "robot.wheel_radius" in capsys.readouterr().out
+
+
+def test_true_state_columns_are_never_read(logs, tmp_path):
+    full = read_log(logs[0])
+    only = tmp_path / "recorded.csv"
+    np.savetxt(
+        only,
+        np.column_stack([full[c] for c in EXPERIMENT_COLUMNS]),
+        delimiter=",",
+        header=",".join(EXPERIMENT_COLUMNS),
+        comments="",
+        fmt="%.17g",
+    )
+    # And a copy whose true-state columns are garbage.
+    garbled = dict(full)
+    for c in ("x", "y", "theta", "ur", "ul", "v", "w", "ur_in", "ul_in", "est_x", "hat_post_x"):
+        garbled[c] = np.full_like(full[c], 1e6)
+    a = identify("peer_default", [logs[0]])
+    b = identify("peer_default", [only])
+    c = identify("peer_default", [garbled])
+    assert a["values"] == b["values"] == c["values"]
+    assert a["std"] == b["std"] == c["std"]
+
+
+def test_straight_line_warns_that_the_base_is_not_identifiable():
+    res = identify(straight_line(), [experiment_log(straight_line(), 3)])
+    assert any(w.startswith("robot.base_diameter") for w in res["warnings"]), res["warnings"]
+    assert not any(w.startswith("robot.wheel_radius") for w in res["warnings"])
+    full = identify("peer_default", [experiment_log("peer_default", 3)])
+    assert not any(w.startswith("robot.base_diameter") for w in full["warnings"])
+
+
+def _one_line_error(capsys, argv, *needles):
+    rc = main(argv)
+    err = capsys.readouterr().err.strip()
+    assert rc == 2, err
+    assert len(err.splitlines()) == 1, err
+    for n in needles:
+        assert n in err, err
+    return err
+
+
+def test_bad_logs_exit_2_with_one_line(logs, tmp_path, capsys):
+    full = read_log(logs[0])
+    names = list(full)
+
+    def write(name, cols):
+        p = tmp_path / name
+        np.savetxt(
+            p,
+            np.column_stack([cols[n] for n in cols]),
+            delimiter=",",
+            header=",".join(cols),
+            comments="",
+            fmt="%.17g",
+        )
+        return str(p)
+
+    missing = write("missing.csv", {n: full[n] for n in names if n != "ur_hat"})
+    _one_line_error(
+        capsys,
+        ["identify", missing, "--problem", "peer_default", "--output", str(tmp_path / "o1")],
+        "missing column",
+        "ur_hat",
+    )
+    slow = write("dt.csv", {**full, "t": full["t"] * 2})
+    _one_line_error(
+        capsys,
+        ["identify", slow, "--problem", "peer_default", "--output", str(tmp_path / "o2")],
+        "time step",
+        "time_step",
+    )
+    nan = dict(full)
+    nan["meas_y"] = full["meas_y"].copy()
+    nan["meas_y"][10] = np.nan
+    _one_line_error(
+        capsys,
+        [
+            "identify",
+            write("nan.csv", nan),
+            "--problem",
+            "peer_default",
+            "--output",
+            str(tmp_path / "o3"),
+        ],
+        "row 11",
+        "meas_y",
+    )
+    _one_line_error(
+        capsys,
+        [
+            "identify",
+            str(logs[0]),
+            "--problem",
+            "peer_default",
+            "--params",
+            "robot.mass",
+            "--output",
+            str(tmp_path / "o4"),
+        ],
+        "robot.mass",
+    )
+    _one_line_error(
+        capsys,
+        [
+            "identify",
+            str(tmp_path / "nope.csv"),
+            "--problem",
+            "peer_default",
+            "--output",
+            str(tmp_path / "o5"),
+        ],
+        "nope.csv",
+    )
+    for i in range(1, 6):
+        assert not (tmp_path / f"o{i}").exists() or not any((tmp_path / f"o{i}").iterdir())
+
+
+# --- design -----------------------------------------------------------------------------
+
+
+def test_design_flags_a_straight_line_and_ranks_it_last(tmp_path):
+    res = design.rank("peer_default", [straight_line(), "peer_default"])
+    assert res["order"] == [1, 0]
+    assert any(w.startswith("robot.base_diameter") for w in res["warnings"][0])
+    assert res["warnings"][1] == [] or not any(
+        w.startswith("robot.base_diameter") for w in res["warnings"][1]
+    )
+
+
+def test_design_cli_writes_the_best_track(tmp_path, capsys):
+    out = tmp_path / "design"
+    rc = main(["design", "--problem", "random_tracks", "--candidates", "6", "--output", str(out)])
+    assert rc == 0
+    s = json.loads((out / "summary.json").read_text())
+    scores = [r["score"] for r in s["ranking"]]
+    assert scores == sorted(scores, reverse=True) and len(scores) == 6
+    best = de.load_problem(str(out / "best.yaml"))
+    assert not best.randomized
+    assert best.to_dict()["robot"] == de.load_problem("random_tracks").to_dict()["robot"]
+    _one_line_error(
+        capsys,
+        ["design", "--problem", "peer_default", "--output", str(tmp_path / "d2")],
+        "randomize",
+    )
