@@ -9,14 +9,7 @@ use diffsim::identify::{fit, Experiment, FitOptions, IdParam, Sensors};
 use diffsim::Problem;
 
 fn sensors(p: &Problem) -> Sensors {
-    let c = p.config();
-    Sensors {
-        dt: c.time_step,
-        max_wheel_speed: c.robot.max_wheel_speed,
-        enc_angle_noise: c.estimator.enc_angle_noise,
-        noise_pos: c.estimator.noise_pos,
-        noise_angle: c.estimator.noise_angle,
-    }
+    Sensors::of(p)
 }
 
 fn truth(p: &Problem) -> [f64; 4] {
@@ -39,24 +32,66 @@ fn opts(p: &Problem) -> FitOptions {
 }
 
 #[test]
+fn a_straight_line_leaves_the_base_unidentified() {
+    let base = common::problem(common::bundled("peer_default"));
+    let mut cfg = base.config().clone();
+    cfg.planner.waypoints = vec![
+        diffsim::config::Waypoint {
+            x: 0.5,
+            y: 0.0,
+            heading: None,
+        },
+        diffsim::config::Waypoint {
+            x: 1.0,
+            y: 0.0,
+            heading: None,
+        },
+    ];
+    cfg.goal = diffsim::config::Waypoint {
+        x: 2.0,
+        y: 0.0,
+        heading: Some(0.0),
+    };
+    let line = Arc::new(Problem::new(cfg).unwrap());
+    let f = fit(&[experiment(&line, 3)], &sensors(&line), &opts(&line)).unwrap();
+    assert!(
+        f.warnings
+            .iter()
+            .any(|w| w.starts_with("robot.base_diameter")),
+        "{:?}",
+        f.warnings
+    );
+    assert!(!f
+        .warnings
+        .iter()
+        .any(|w| w.starts_with("robot.wheel_radius")));
+    let g = fit(&[experiment(&base, 3)], &sensors(&base), &opts(&base)).unwrap();
+    assert!(g
+        .warnings
+        .iter()
+        .all(|w| !w.starts_with("robot.base_diameter")));
+}
+
+#[test]
 fn peer_setup_is_identified_accurately_and_calibrated() {
     let p = common::problem(common::bundled("peer_default"));
     let t = truth(&p);
-    let n = 24;
+    let n = 60;
     let mut errs = vec![vec![]; 4];
     let mut covered = [0usize; 4];
+    let mut values = vec![vec![]; 4];
+    let mut stds = vec![vec![]; 4];
     for seed in 0..n {
         let f = fit(&[experiment(&p, 1000 + seed)], &sensors(&p), &opts(&p)).unwrap();
         assert!(f.converged, "seed {seed}: {f:?}");
         for i in 0..4 {
             let e = (f.values[i] - t[i]) / t[i];
             errs[i].push(e.abs());
+            values[i].push(f.values[i]);
+            stds[i].push(f.std[i]);
             if (f.values[i] - t[i]).abs() <= 1.96 * f.std[i] {
                 covered[i] += 1;
             }
-        }
-        if seed == 0 {
-            println!("{f:?}");
         }
     }
     for e in &mut errs {
