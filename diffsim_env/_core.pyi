@@ -177,3 +177,25 @@ class BatchCore:
     def obs_dim(self) -> int: ...
     @property
     def action_dim(self) -> int: ...
+
+def sensitivities(
+    problem: Problem,
+    params: list[str],
+    seeds: npt.NDArray[np.uint64],
+    gains: Sequence[float] | None = None,
+    trajectories: bool = False,
+) -> dict[str, Any]: ...
+def identify(
+    problem: Problem,
+    logs: list[npt.NDArray[np.float64]],
+    params: list[str] | None = None,
+    validate: list[npt.NDArray[np.float64]] | None = None,
+) -> dict[str, Any]: ...
+def design_rank(
+    problem: Problem,
+    params: list[str] | None = None,
+    seeds: npt.NDArray[np.uint64] | None = None,
+    problems: list[Problem] | None = None,
+    criterion: str = "D",
+    realizations: int = 4,
+) -> dict[str, Any]: ...

@@ -188,6 +188,9 @@ def identify_then_tune(heldout: int, trials: int) -> dict:
     cost = {
         "a_given": de.batch_rollout(hidden, np.array([hidden.gains]), seeds)["tracking_cost"][0],
         "b_tuned_on_nominal": de.batch_rollout(hidden, np.array([gb]), seeds)["tracking_cost"][0],
+        "a2_given_gains_identified_model": de.batch_rollout(
+            deploy_c, np.array([hidden.gains]), seeds
+        )["tracking_cost"][0],
         "c_identified_then_tuned": de.batch_rollout(deploy_c, np.array([gc]), seeds)[
             "tracking_cost"
         ][0],

@@ -6,6 +6,11 @@
 //! dead-reckoning or EKF estimator ([`estimator`]), configured by one YAML problem
 //! ([`config`]). [`sim::Sim`] runs one episode; [`metrics`] scores it.
 //!
+//! The physics is generic over a scalar ([`real::Real`]): `f64` simulates, [`real::Dual`]
+//! differentiates the same code exactly ([`sensitivity`], by the parameters of [`params`]).
+//! On top of that, [`identify`] estimates the true robot from experiment logs by maximum
+//! likelihood with its Fisher information, and [`design`] ranks candidate experiments by it.
+//!
 //! ```
 //! use std::sync::Arc;
 //! use diffsim::{Problem, Sim};
