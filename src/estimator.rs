@@ -123,6 +123,85 @@ impl<T: Real> Sym3<T> {
     }
 }
 
+/// The EKF's measurement update with `H = I`, the one definition for the estimator and for
+/// the identification's likelihood ([`crate::identify`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MeasurementUpdate<T = f64> {
+    /// The posterior pose (heading wrapped) and covariance `P - K P`.
+    pub pose: Pose<T>,
+    pub p: Sym3<T>,
+    /// The correction `K y`.
+    pub dx: [T; 3],
+    /// The innovation `z - prior` (angle wrapped) and its covariance `S = P + R` as used
+    /// (regularised when singular), with `adj S` and `det S`.
+    pub y: [T; 3],
+    pub s: Sym3<T>,
+    pub adj: Sym3<T>,
+    pub det: T,
+    /// `det S` before any regularisation.
+    pub det_raw: T,
+}
+
+impl<T: Real> Sym3<T> {
+    /// The update of this prior covariance with measurement `z` of noise `R = diag(r)`:
+    /// `S = P + R` (plus [`SINGULAR_REG`] `I` when `det S <= `[`SINGULAR_DET`]), `K = P S^-1
+    /// = P adj(S) / det(S)`, `x = prior + K y`, `P <- (I - K) P` (only the upper triangle).
+    #[inline]
+    pub fn measurement_update(self, r: [T; 3], prior: Pose<T>, z: Pose<T>) -> MeasurementUpdate<T> {
+        let p = self;
+        let mut s = p.add_diagonal(r);
+        let (mut adj, mut det) = s.adjugate();
+        let det_raw = det;
+        if !(det.re().abs() > SINGULAR_DET && det.re().is_finite()) {
+            s = s.add_diagonal([T::cst(SINGULAR_REG); 3]);
+            (adj, det) = s.adjugate();
+        }
+        let inv_det = det.recip();
+        let mut k = [[T::cst(0.0); 3]; 3];
+        for (i, ki) in k.iter_mut().enumerate() {
+            let pi = p.row(i);
+            for (j, kij) in ki.iter_mut().enumerate() {
+                let aj = adj.row(j);
+                *kij = (pi[0] * aj[0] + pi[1] * aj[1] + pi[2] * aj[2]) * inv_det;
+            }
+        }
+        let y = [
+            z.x - prior.x,
+            z.y - prior.y,
+            (z.theta - prior.theta).wrap_angle(),
+        ];
+        let dx = k.map(|ki| ki[0] * y[0] + ki[1] * y[1] + ki[2] * y[2]);
+        let pose = Pose::new(
+            prior.x + dx[0],
+            prior.y + dx[1],
+            (prior.theta + dx[2]).wrap_angle(),
+        );
+        let kp = |i: usize, j: usize| {
+            let pj = p.row(j);
+            k[i][0] * pj[0] + k[i][1] * pj[1] + k[i][2] * pj[2]
+        };
+        let [p00, p01, p02, p11, p12, p22] = p.0;
+        let post = Sym3([
+            p00 - kp(0, 0),
+            p01 - kp(0, 1),
+            p02 - kp(0, 2),
+            p11 - kp(1, 1),
+            p12 - kp(1, 2),
+            p22 - kp(2, 2),
+        ]);
+        MeasurementUpdate {
+            pose,
+            p: post,
+            dx,
+            y,
+            s,
+            adj,
+            det,
+            det_raw,
+        }
+    }
+}
+
 /// The estimator's fixed parameters.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Estimator<T = f64> {
@@ -279,49 +358,11 @@ impl<T: Real> Estimator<T> {
                     truth.y + self.noise_pos * m[1],
                     (truth.theta + self.noise_angle * m[2]).wrap_angle(),
                 );
-                let mut s = p.add_diagonal(self.r);
-                let (mut adj, mut det_s_reg) = s.adjugate();
-                let det_s = det_s_reg;
-                if !(det_s.re().abs() > SINGULAR_DET && det_s.re().is_finite()) {
-                    s = s.add_diagonal([T::cst(SINGULAR_REG); 3]);
-                    (adj, det_s_reg) = s.adjugate();
-                }
-                // K = P S^-1 = P adj(S) / det(S).
-                let inv_det = det_s_reg.recip();
-                let mut k = [[T::cst(0.0); 3]; 3];
-                for (i, ki) in k.iter_mut().enumerate() {
-                    let pi = p.row(i);
-                    for (j, kij) in ki.iter_mut().enumerate() {
-                        let aj = adj.row(j);
-                        *kij = (pi[0] * aj[0] + pi[1] * aj[1] + pi[2] * aj[2]) * inv_det;
-                    }
-                }
-                let y = [
-                    z.x - prior.x,
-                    z.y - prior.y,
-                    (z.theta - prior.theta).wrap_angle(),
-                ];
-                let dx = k.map(|ki| ki[0] * y[0] + ki[1] * y[1] + ki[2] * y[2]);
-                st.pose = Pose::new(
-                    prior.x + dx[0],
-                    prior.y + dx[1],
-                    (prior.theta + dx[2]).wrap_angle(),
-                );
+                let u = p.measurement_update(self.r, prior, z);
+                st.pose = u.pose;
                 st.sin_cos = st.pose.theta.sin_cos();
-                // P <- (I - K) P = P - K P (symmetric: only the upper triangle).
-                let kp = |i: usize, j: usize| {
-                    let pj = p.row(j);
-                    k[i][0] * pj[0] + k[i][1] * pj[1] + k[i][2] * pj[2]
-                };
-                let [p00, p01, p02, p11, p12, p22] = p.0;
-                st.p = Sym3([
-                    p00 - kp(0, 0),
-                    p01 - kp(0, 1),
-                    p02 - kp(0, 2),
-                    p11 - kp(1, 1),
-                    p12 - kp(1, 2),
-                    p22 - kp(2, 2),
-                ]);
+                st.p = u.p;
+                let (det_s, dx) = (u.det_raw, u.dx);
                 if !st.p.0.iter().all(|v| v.re().is_finite())
                     || !dx.iter().all(|v| v.re().is_finite())
                 {

@@ -305,23 +305,18 @@ fn evaluate_one(
         p = p
             .propagate(-(body.v * sin * dt), body.v * cos * dt)
             .plus(qm);
-        let s = p.add_diagonal(rdiag);
-        let (adj, det) = s.adjugate();
-        let inv_det = det.recip();
         let z = exp.meas[k + 1];
-        let y = [
-            x.x.sub_from(z.x),
-            x.y.sub_from(z.y),
-            x.theta.sub_from(z.theta).wrap_angle(),
-        ];
+        let u = p.measurement_update(rdiag, x, Pose::lift(z));
+        let (y, adj) = (u.y, u.adj);
         // y^T S^-1 y = y^T adj y / det.
         let mut quad = D5::cst(0.0);
         for a in 0..3 {
             let row = adj.row(a);
             quad += y[a] * (row[0] * y[0] + row[1] * y[1] + row[2] * y[2]);
         }
-        nll += (det.ln() + quad * inv_det) * 0.5;
+        nll += (u.det.ln() + quad * u.det.recip()) * 0.5;
         count += 3;
+        let s = u.s;
         // Fisher information of this innovation.
         let sre = s.re().to_matrix();
         let sinv = sre.try_inverse().unwrap_or_else(Matrix3::zeros);
@@ -347,30 +342,8 @@ fn evaluate_one(
             t.innovation_std
                 .push([sre[(0, 0)].sqrt(), sre[(1, 1)].sqrt(), sre[(2, 2)].sqrt()]);
         }
-        // Update: K = P S^-1, x += K y, P <- P - K P.
-        let mut kg = [[D5::cst(0.0); 3]; 3];
-        for (a, ka) in kg.iter_mut().enumerate() {
-            let pa = p.row(a);
-            for (b, kab) in ka.iter_mut().enumerate() {
-                let ab = adj.row(b);
-                *kab = (pa[0] * ab[0] + pa[1] * ab[1] + pa[2] * ab[2]) * inv_det;
-            }
-        }
-        let dx = kg.map(|ka| ka[0] * y[0] + ka[1] * y[1] + ka[2] * y[2]);
-        x = Pose::new(x.x + dx[0], x.y + dx[1], (x.theta + dx[2]).wrap_angle());
-        let kp = |a: usize, b: usize| {
-            let pb = p.row(b);
-            kg[a][0] * pb[0] + kg[a][1] * pb[1] + kg[a][2] * pb[2]
-        };
-        let [p00, p01, p02, p11, p12, p22] = p.0;
-        p = Sym3([
-            p00 - kp(0, 0),
-            p01 - kp(0, 1),
-            p02 - kp(0, 2),
-            p11 - kp(1, 1),
-            p12 - kp(1, 2),
-            p22 - kp(2, 2),
-        ]);
+        x = u.pose;
+        p = u.p;
     }
     Evaluation {
         nll: nll.re,
