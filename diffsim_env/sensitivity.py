@@ -57,8 +57,10 @@ def sensitivities(
     Returns:
         ``params``, ``metric_names`` (tracking_cost, rms_pos, rms_heading, final_error),
         ``metrics`` ``(S, 4)``, ``metrics_jac`` ``(S, 4, P)``, ``collided`` ``(S,)``; with
-        ``trajectories`` also ``poses`` ``(S, T, 3)``, ``poses_jac`` ``(S, T, 3, P)`` and
-        ``ticks`` ``(S,)`` (rows past an episode's end are NaN).
+        ``trajectories`` also the true pose after every tick ``poses`` ``(S, T, 3)`` with
+        ``poses_jac`` ``(S, T, 3, P)``, the estimate the controller used ``estimates`` with
+        ``estimates_jac`` (same shapes), and ``ticks`` ``(S,)`` (rows past an episode's end
+        are NaN).
     """
     if isinstance(params, str):
         raise TypeError("params: expected a list of parameter names, got a str")

@@ -48,6 +48,9 @@ pub struct EpisodeSensitivity {
     pub poses: Vec<Pose>,
     /// `d pose_k / d param`, `[tick][param]` of `[x, y, theta]`.
     pub poses_jac: Vec<Vec<[f64; 3]>>,
+    /// The estimate the controller used at every tick, and its Jacobian (like `poses`).
+    pub estimates: Vec<Pose>,
+    pub estimates_jac: Vec<Vec<[f64; 3]>>,
     pub collided: bool,
 }
 
@@ -124,12 +127,13 @@ fn episode<const N: usize>(
     let mut acc = MetricsAccumulator::default();
     let n = ep.n_ticks();
     let np = req.params.len();
-    let mut poses = Vec::new();
-    let mut poses_jac = Vec::new();
-    if req.trajectories {
-        poses.reserve(n);
-        poses_jac.reserve(n);
-    }
+    let (mut poses, mut poses_jac) = (Vec::new(), Vec::new());
+    let (mut estimates, mut estimates_jac) = (Vec::new(), Vec::new());
+    let jac = |p: &Pose<Dual<N>>| -> Vec<[f64; 3]> {
+        (0..np)
+            .map(|i| [p.x.eps[i], p.y.eps[i], p.theta.eps[i]])
+            .collect()
+    };
     let radius = ep.robot_radius();
     for k in 0..n {
         let out = est.update(&mut est_state, state.wheels, &state.pose, &mut rng);
@@ -151,11 +155,9 @@ fn episode<const N: usize>(
         acc.add(&err, collided);
         if req.trajectories {
             poses.push(p.re());
-            poses_jac.push(
-                (0..np)
-                    .map(|i| [p.x.eps[i], p.y.eps[i], p.theta.eps[i]])
-                    .collect(),
-            );
+            poses_jac.push(jac(&p));
+            estimates.push(out.estimate.re());
+            estimates_jac.push(jac(&out.estimate));
         }
     }
     let m = acc.finish(&state.pose, ep.goal());
@@ -165,6 +167,8 @@ fn episode<const N: usize>(
         metrics_jac: (0..np).map(|i| vals.map(|v| v.eps[i])).collect(),
         poses,
         poses_jac,
+        estimates,
+        estimates_jac,
         collided: m.collided,
     }
 }
@@ -229,6 +233,7 @@ mod tests {
             );
             assert_eq!(o.poses.len(), log.len());
             assert!(o.poses.iter().zip(&log).all(|(a, r)| *a == r.pose));
+            assert!(o.estimates.iter().zip(&log).all(|(a, r)| *a == r.est));
         }
         let _ = Sim::new(p, 0);
     }

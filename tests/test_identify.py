@@ -52,6 +52,10 @@ def test_sensitivity_values_are_the_simulators_and_derivatives_match_differences
     out = de.sensitivities("feasible", params, [4, 5], trajectories=True)
     assert out["metrics_jac"].shape == (2, 4, 3)
     assert out["poses_jac"].shape[0] == 2 and out["poses_jac"].shape[2:] == (3, 3)
+    assert out["estimates_jac"].shape == out["poses_jac"].shape
+    sim = de.Simulator("feasible", seed=4)
+    sim.run()
+    assert np.array_equal(out["estimates"][0, :, 0], sim.log()["est_x"])
     for i, seed in enumerate((4, 5)):
         m = de.Simulator("feasible", seed=seed).run()
         assert out["metrics"][i, 0] == m["tracking_cost"]

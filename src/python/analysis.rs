@@ -86,24 +86,32 @@ pub fn sensitivities<'py>(
     )?;
     if trajectories {
         let n = out.iter().map(|e| e.poses.len()).max().unwrap_or(0);
-        let mut poses = vec![f64::NAN; s * n * 3];
-        let mut pj = vec![f64::NAN; s * n * 3 * np];
-        for (i, e) in out.iter().enumerate() {
-            for (k, (pose, jk)) in e.poses.iter().zip(&e.poses_jac).enumerate() {
-                let b = (i * n + k) * 3;
-                poses[b..b + 3].copy_from_slice(&[pose.x, pose.y, pose.theta]);
-                for (j, dj) in jk.iter().enumerate() {
-                    for c in 0..3 {
-                        pj[(b + c) * np + j] = dj[c];
+        type Get = fn(&crate::sensitivity::EpisodeSensitivity) -> (&[Pose], &[Vec<[f64; 3]>]);
+        let tracks: [(&str, Get); 2] = [
+            ("poses", |e| (&e.poses, &e.poses_jac)),
+            ("estimates", |e| (&e.estimates, &e.estimates_jac)),
+        ];
+        for (name, get) in tracks {
+            let mut vals = vec![f64::NAN; s * n * 3];
+            let mut pj = vec![f64::NAN; s * n * 3 * np];
+            for (i, e) in out.iter().enumerate() {
+                let (poses, jacs) = get(e);
+                for (k, (pose, jk)) in poses.iter().zip(jacs).enumerate() {
+                    let b = (i * n + k) * 3;
+                    vals[b..b + 3].copy_from_slice(&[pose.x, pose.y, pose.theta]);
+                    for (j, dj) in jk.iter().enumerate() {
+                        for c in 0..3 {
+                            pj[(b + c) * np + j] = dj[c];
+                        }
                     }
                 }
             }
+            d.set_item(name, PyArray1::from_vec(py, vals).reshape([s, n, 3])?)?;
+            d.set_item(
+                format!("{name}_jac"),
+                PyArray1::from_vec(py, pj).reshape([s, n, 3, np])?,
+            )?;
         }
-        d.set_item("poses", PyArray1::from_vec(py, poses).reshape([s, n, 3])?)?;
-        d.set_item(
-            "poses_jac",
-            PyArray1::from_vec(py, pj).reshape([s, n, 3, np])?,
-        )?;
         d.set_item(
             "ticks",
             PyArray1::from_vec(py, out.iter().map(|e| e.poses.len() as u64).collect()),
