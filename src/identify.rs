@@ -183,7 +183,8 @@ impl Experiment {
         }
     }
 
-    fn check(&self, name: &str) -> Result<(), ConfigError> {
+    /// Equal lengths, at least 3 ticks, every number finite.
+    pub fn check(&self, name: &str) -> Result<(), ConfigError> {
         let n = self.cmd.len();
         if n < 3 || self.enc.len() != n || self.meas.len() != n {
             return Err(ConfigError::new(

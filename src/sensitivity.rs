@@ -37,6 +37,10 @@ pub const SUPPORTED_SIZES: [usize; 10] = [1, 2, 3, 4, 6, 8, 10, 12, 16, 19];
 /// Most seeds x ticks one call may ask for (about 10 s of one core at 19 directions).
 pub const MAX_WORK: usize = 200_000_000;
 
+/// Most numbers the trajectories of one call may hold (seeds x ticks x 3 x parameters, twice;
+/// 8 bytes each: 800 MB).
+pub const MAX_TRAJECTORY_VALUES: usize = 50_000_000;
+
 /// One episode's values and derivatives.
 #[derive(Debug, Clone, PartialEq)]
 pub struct EpisodeSensitivity {
@@ -192,6 +196,17 @@ pub fn sensitivities(
         ));
     }
     let p = req.params.len();
+    let values = work.saturating_mul(3 * p);
+    if req.trajectories && values > MAX_TRAJECTORY_VALUES {
+        return Err(ConfigError::new(
+            "trajectories",
+            format!(
+                "{} seeds x {} ticks x 3 x {p} parameters is more than one call returns ({MAX_TRAJECTORY_VALUES}); ask for fewer seeds or no trajectories",
+                seeds.len(),
+                problem.n_ticks()
+            ),
+        ));
+    }
     macro_rules! dispatch {
         ($($n:literal),*) => {
             match SUPPORTED_SIZES.iter().find(|&&s| s >= p) {

@@ -241,6 +241,27 @@ def test_bad_logs_exit_2_with_one_line(logs, tmp_path, capsys):
         assert not (tmp_path / f"o{i}").exists() or not any((tmp_path / f"o{i}").iterdir())
 
 
+def test_dead_reckoning_logs_are_refused():
+    with pytest.raises(ValueError, match="estimator.type is dr"):
+        identify("dead_reckoning", [experiment_log("dead_reckoning", 0)])
+
+
+def test_design_bad_arguments_are_named():
+    with pytest.raises(ValueError, match="realizations"):
+        design.rank("random_tracks", 4, realizations=0)
+    with pytest.raises(ValueError, match="criterion"):
+        design.rank("random_tracks", 4, criterion="Z")
+    with pytest.raises(ValueError, match="candidates"):
+        design.rank("random_tracks", 1)
+
+
+def test_trajectory_size_is_capped():
+    with pytest.raises(ValueError, match="trajectories"):
+        de.sensitivities(
+            "feasible", list(de.sensitivity.PARAMETERS), np.arange(3000), trajectories=True
+        )
+
+
 # --- design -----------------------------------------------------------------------------
 
 

@@ -187,6 +187,11 @@ pub fn identify<'py>(
         .map(|(i, a)| experiment(&format!("validate[{i}]"), a))
         .collect::<PyResult<_>>()?;
     let p = problem.inner.clone();
+    if p.config().estimator.kind == crate::config::EstimatorKind::Dr {
+        return Err(PyValueError::new_err(
+            "problem: estimator.type is dr, so its logs hold no pose measurements (meas_* is the dead-reckoned estimate); identification needs a kf problem's logs",
+        ));
+    }
     let sensors = Sensors::of(&p);
     let c = p.config();
     let opts = FitOptions {
@@ -209,12 +214,7 @@ pub fn identify<'py>(
                 None
             } else {
                 for (i, v) in vals.iter().enumerate() {
-                    if v.cmd.len() < 3 {
-                        return Err(crate::config::ConfigError::new(
-                            format!("validate[{i}]"),
-                            "needs at least 3 ticks",
-                        ));
-                    }
+                    v.check(&format!("validate[{i}]"))?;
                 }
                 let e = evaluate(&vals, &sensors, &f.model, None);
                 Some(e.nll / e.count.max(1) as f64)
