@@ -230,13 +230,19 @@ def cmd_identify(args: argparse.Namespace) -> int:
     with staged_outputs(out, names) as paths:
         write_outputs(paths["summary.json"].parent, args.problem, res, command, t0)
     if not args.quiet:
-        print(f"{'parameter':<22} {'estimate':>12} {'std':>10} {'95 % interval':>27}")
+        print(
+            f"{'parameter':<22} {'estimate':>12} {'std':>10} {'95 % interval':>27} "
+            f"{'robust std':>11}"
+        )
         for n, e in res["estimates"].items():
             if e["std"] is None:
                 print(f"{n:<22} {e['value']:>12.6g} {'-':>10} {'not identifiable':>27}")
             else:
                 lo, hi = e["ci95"]
-                print(f"{n:<22} {e['value']:>12.6g} {e['std']:>10.3g}   [{lo:.6g}, {hi:.6g}]")
+                print(
+                    f"{n:<22} {e['value']:>12.6g} {e['std']:>10.3g}   [{lo:.6g}, {hi:.6g}] "
+                    f"{e['robust_std']:>11.3g}"
+                )
         val = res["validation_loss"]
         print(
             f"loss {res['loss']:.4f}/measurement, residual rms {res['residual_rms']:.2f}"

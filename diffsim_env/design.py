@@ -42,7 +42,11 @@ def rank(
         ``labels``.
     """
     p = load_problem(problem)
-    if isinstance(realizations, bool) or not isinstance(realizations, int) or not 1 <= realizations <= 64:
+    if (
+        isinstance(realizations, bool)
+        or not isinstance(realizations, int)
+        or not 1 <= realizations <= 64
+    ):
         raise ValueError(f"realizations: must be an integer in [1, 64], got {realizations!r}")
     if not isinstance(criterion, str):
         raise TypeError(f"criterion: expected 'D', 'A' or 'E', got {criterion!r}")

@@ -103,8 +103,10 @@ def identify(
         validate: logs to score the identified model on (not fitted).
 
     Returns:
-        ``estimates`` (``{name: {value, std, ci95}}``; ``std`` is ``None`` where the data
-        carries no information), ``fim``, ``loss`` and ``validation_loss`` (negative
+        ``estimates`` (``{name: {value, std, ci95, robust_std}}``: the Fisher (Cramér-Rao)
+        standard deviation and its 95 % interval, and the sandwich standard deviation that
+        does not rely on the Gaussian model of the slip; ``None`` where the data carries no
+        information), ``fim``, ``loss`` and ``validation_loss`` (negative
         log-likelihood per measurement), ``warnings``, ``residual_rms``, ``model`` (the full
         robot), ``traces`` (per log: predicted poses, innovations and their std, motor
         outputs), ``converged``, ``iterations``.
@@ -126,13 +128,21 @@ def identify(
         raise LogError("logs: at least one experiment log is needed")
     vals = arrays(validate, "validate")
     res = _core.identify(p, exps, None if params is None else list(params), vals or None)
+
+    def finite(x: float) -> float | None:
+        return float(x) if np.isfinite(x) else None
+
+    res["std"] = [finite(x) for x in res["std"]]
+    res["robust_std"] = [finite(x) for x in res["robust_std"]]
     est = {}
-    for name, v, s in zip(res["params"], res["values"], res["std"], strict=True):
-        finite = bool(np.isfinite(s))
+    for name, v, s, rs in zip(
+        res["params"], res["values"], res["std"], res["robust_std"], strict=True
+    ):
         est[name] = {
             "value": v,
-            "std": s if finite else None,
-            "ci95": [v - 1.96 * s, v + 1.96 * s] if finite else None,
+            "std": s,
+            "ci95": [v - 1.96 * s, v + 1.96 * s] if s is not None else None,
+            "robust_std": rs,
         }
     res["estimates"] = est
     res["fim"] = [[float(x) for x in row] for row in res["fim"]]

@@ -56,7 +56,7 @@ def accuracy(name: str, problem, n: int, first_seed: int, logs_per_fit: int = 1)
     """Identification over n experiments: errors, coverage, efficiency against the CRB."""
     truth = np.array(truth_of(problem))
     crb = np.array(design.rank(problem, [problem, problem], realizations=16)["rel_std"][0])
-    vals, stds, cover, times = [], [], [], []
+    vals, stds, cover, rcover, times = [], [], [], [], []
     for i in range(n):
         seeds = [first_seed + logs_per_fit * i + j for j in range(logs_per_fit)]
         logs = [log_of(problem, s) for s in seeds]
@@ -68,6 +68,8 @@ def accuracy(name: str, problem, n: int, first_seed: int, logs_per_fit: int = 1)
         vals.append(v)
         stds.append(s)
         cover.append(np.abs(v - truth) <= 1.96 * s)
+        rs = np.array([np.inf if x is None else x for x in res["robust_std"]])
+        rcover.append(np.abs(v - truth) <= 1.96 * rs)
     vals, stds, cover = np.array(vals), np.array(stds), np.array(cover)
     rel = np.abs(vals - truth) / truth
     out = {
@@ -77,6 +79,7 @@ def accuracy(name: str, problem, n: int, first_seed: int, logs_per_fit: int = 1)
         "logs_per_fit": logs_per_fit,
         "median_abs_rel_error": dict(zip(KEYS, np.median(rel, axis=0).tolist(), strict=True)),
         "coverage95": dict(zip(KEYS, cover.mean(axis=0).tolist(), strict=True)),
+        "coverage95_robust": dict(zip(KEYS, np.mean(rcover, axis=0).tolist(), strict=True)),
         "empirical_rel_std": dict(
             zip(KEYS, (np.std(vals, axis=0, ddof=1) / truth).tolist(), strict=True)
         ),

@@ -230,6 +230,10 @@ pub struct Evaluation {
     pub nll: f64,
     pub grad: [f64; 5],
     pub fim: [[f64; 5]; 5],
+    /// `sum_k g_k g_k^T` of the per-tick scores `g_k` (the "meat" of the robust sandwich
+    /// covariance `I^-1 J I^-1`, which stays right where the Gaussian model of the uniform
+    /// slip is not).
+    pub scores: [[f64; 5]; 5],
     /// Scalar measurements used (for per-measurement losses).
     pub count: usize,
 }
@@ -258,6 +262,17 @@ fn evaluate_one(
 
     let mut nll = D5::cst(0.0);
     let mut fim = [[0.0; 5]; 5];
+    let mut scores = [[0.0; 5]; 5];
+    let mut before = nll;
+    let mut add_score = |nll: D5, before: &mut D5| {
+        let g = (nll - *before).eps;
+        for i in 0..5 {
+            for j in 0..5 {
+                scores[i][j] += g[i] * g[j];
+            }
+        }
+        *before = nll;
+    };
     let mut count = 0;
     let n = exp.cmd.len();
     // Motor output after the previous tick (w_{-1} = 0).
@@ -272,6 +287,9 @@ fn evaluate_one(
         t.innovation_std.push([nan; 3]);
     }
     for k in 0..n {
+        if k > 0 {
+            add_score(nll, &mut before);
+        }
         // Encoders at tick k read w_{k-1}.
         for (e, m) in [(exp.enc[k].r, w.r), (exp.enc[k].l, w.l)] {
             let res = (m - e) / sig_e;
@@ -346,10 +364,12 @@ fn evaluate_one(
         x = u.pose;
         p = u.p;
     }
+    add_score(nll, &mut before);
     Evaluation {
         nll: nll.re,
         grad: nll.eps,
         fim,
+        scores,
         count,
     }
 }
@@ -365,6 +385,7 @@ pub fn evaluate(
         nll: 0.0,
         grad: [0.0; 5],
         fim: [[0.0; 5]; 5],
+        scores: [[0.0; 5]; 5],
         count: 0,
     };
     let mut local = Vec::new();
@@ -378,6 +399,7 @@ pub fn evaluate(
             total.grad[i] += ev.grad[i];
             for j in 0..5 {
                 total.fim[i][j] += ev.fim[i][j];
+                total.scores[i][j] += ev.scores[i][j];
             }
         }
         if want {
@@ -408,6 +430,9 @@ pub struct Fit {
     /// The fitted parameters' values, standard deviations (Cramer-Rao, `sqrt(diag I^-1)`).
     pub values: Vec<f64>,
     pub std: Vec<f64>,
+    /// Robust (sandwich) standard deviations, `sqrt(diag I^-1 J I^-1)` with `J` the sum of
+    /// the per-tick score outer products: a check on the Gaussian model of the slip.
+    pub robust_std: Vec<f64>,
     /// Fisher information of the fitted parameters.
     pub fim: Vec<Vec<f64>>,
     /// Negative log-likelihood per scalar measurement (constant terms dropped).
@@ -589,6 +614,18 @@ pub fn fit(exps: &[Experiment], sensors: &Sensors, opts: &FitOptions) -> Result<
     let std = (0..values.len())
         .map(|i| cov[(i, i)].max(0.0).sqrt())
         .collect();
+    let j = DMatrix::from_fn(5, 5, |r, c| ev.scores[r][c]);
+    let j = a.transpose() * j * &a;
+    let robust_std = (0..values.len())
+        .map(|i| {
+            if !cov[(i, i)].is_finite() {
+                return f64::INFINITY;
+            }
+            // Unidentified directions (NaN covariances) do not enter.
+            let row = cov.row(i).map(|v| if v.is_finite() { v } else { 0.0 });
+            (&row * &j * row.transpose())[(0, 0)].max(0.0).sqrt()
+        })
+        .collect();
     let mut traces = Vec::new();
     evaluate(exps, sensors, &model, Some(&mut traces));
     let mut ss = 0.0;
@@ -606,6 +643,7 @@ pub fn fit(exps: &[Experiment], sensors: &Sensors, opts: &FitOptions) -> Result<
         model,
         values,
         std,
+        robust_std,
         fim: (0..f.nrows())
             .map(|i| (0..f.ncols()).map(|j| f[(i, j)]).collect())
             .collect(),

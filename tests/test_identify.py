@@ -113,6 +113,8 @@ def test_identify_cli_writes_outputs_near_the_truth(logs, tmp_path, capsys):
         assert abs(e["value"] - value) < 4 * e["std"], (name, e)
         assert e["ci95"][0] < e["value"] < e["ci95"][1]
     assert np.asarray(s["fim"]).shape == (4, 4)
+    for e in s["estimates"].values():
+        assert 0.5 < e["robust_std"] / e["std"] < 2.0
     assert s["validation_loss"] is not None and s["wall_seconds"] > 0
     ident = de.load_problem(str(out / "identified.yaml")).to_dict()
     assert ident["robot"]["wheel_radius"] == pytest.approx(
@@ -147,7 +149,15 @@ def test_true_state_columns_are_never_read(logs, tmp_path):
     assert a["std"] == b["std"] == c["std"]
 
 
-def test_straight_line_warns_that_the_base_is_not_identifiable():
+def test_straight_line_warns_that_the_base_is_not_identifiable(tmp_path, capsys):
+    path = tmp_path / "line.csv"
+    write_log_csv(path, experiment_log(straight_line(), 3))
+    line_yaml = tmp_path / "line.yaml"
+    line_yaml.write_text(straight_line().to_yaml())
+    rc = main(["identify", str(path), "--problem", str(line_yaml), "--output", str(tmp_path / "o")])
+    assert rc == 0
+    assert "warning: robot.base_diameter" in capsys.readouterr().err
+    json.loads((tmp_path / "o" / "summary.json").read_text())
     res = identify(straight_line(), [experiment_log(straight_line(), 3)])
     assert any(w.startswith("robot.base_diameter") for w in res["warnings"]), res["warnings"]
     assert not any(w.startswith("robot.wheel_radius") for w in res["warnings"])
@@ -242,7 +252,7 @@ def test_bad_logs_exit_2_with_one_line(logs, tmp_path, capsys):
 
 
 def test_dead_reckoning_logs_are_refused():
-    with pytest.raises(ValueError, match="estimator.type is dr"):
+    with pytest.raises(ValueError, match=r"estimator\.type is dr"):
         identify("dead_reckoning", [experiment_log("dead_reckoning", 0)])
 
 

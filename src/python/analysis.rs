@@ -229,6 +229,7 @@ pub fn identify<'py>(
     )?;
     d.set_item("values", f.values.clone())?;
     d.set_item("std", f.std.clone())?;
+    d.set_item("robust_std", f.robust_std.clone())?;
     d.set_item("fim", f.fim.clone())?;
     d.set_item("model", f.model.to_vec())?;
     d.set_item("loss", f.loss)?;
