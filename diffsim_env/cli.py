@@ -239,9 +239,10 @@ def cmd_identify(args: argparse.Namespace) -> int:
                 print(f"{n:<22} {e['value']:>12.6g} {'-':>10} {'not identifiable':>27}")
             else:
                 lo, hi = e["ci95"]
+                robust = "-" if e["robust_std"] is None else f"{e['robust_std']:.3g}"
                 print(
                     f"{n:<22} {e['value']:>12.6g} {e['std']:>10.3g}   [{lo:.6g}, {hi:.6g}] "
-                    f"{e['robust_std']:>11.3g}"
+                    f"{robust:>11}"
                 )
         val = res["validation_loss"]
         print(
@@ -251,6 +252,11 @@ def cmd_identify(args: argparse.Namespace) -> int:
         )
         for n in names:
             print(f"  wrote {out / n}")
+    if not res["converged"]:
+        print(
+            f"warning: the fit stopped after {res['iterations']} iterations without converging",
+            file=sys.stderr,
+        )
     for w in res["warnings"]:
         print(f"warning: {w}", file=sys.stderr)
     return 0

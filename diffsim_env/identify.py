@@ -95,8 +95,11 @@ def identify(
     """Identify the true robot from experiment logs.
 
     Args:
-        problem: the problem the experiments ran (its time step, wheel limit and sensor
-            noise are taken as known; its robot section is only a fallback start).
+        problem: the problem the experiments ran: its time step, wheel limit and sensor noise
+            are taken as known, and robot parameters that are not fitted are held at its
+            robot section's values. Fitted ones start from the data (least squares) or generic
+            values, never from the robot section, which in a simulated experiment is the
+            hidden truth; the estimator's model is the fallback start of r and L.
         logs: experiment logs (dicts of columns, or CSV paths); only
             :data:`EXPERIMENT_COLUMNS` are read.
         params: names from :data:`PARAMETERS` (default: radius, base, time constant, slip).
@@ -133,6 +136,7 @@ def identify(
         return float(x) if np.isfinite(x) else None
 
     res["std"] = [finite(x) for x in res["std"]]
+    res["covariance"] = [[finite(x) for x in row] for row in res["covariance"]]
     res["robust_std"] = [finite(x) for x in res["robust_std"]]
     est = {}
     for name, v, s, rs in zip(

@@ -16,7 +16,8 @@ use rayon::prelude::*;
 
 use crate::config::ConfigError;
 use crate::identify::{
-    covariance, evaluate, reduce, robot_model, selection, Experiment, IdParam, Sensors,
+    check_experiment_problem, check_params, covariance, evaluate, reduce, robot_model, selection,
+    Experiment, IdParam, Sensors,
 };
 use crate::problem::Problem;
 
@@ -76,6 +77,8 @@ pub fn candidate(
     if noise_seeds.is_empty() {
         return Err(ConfigError::new("realizations", "must be >= 1"));
     }
+    check_params(params)?;
+    check_experiment_problem(problem, "candidate")?;
     let sensors = Sensors::of(problem);
     let model = robot_model(problem);
     let a = selection(params);
@@ -139,6 +142,10 @@ pub fn rank(
 ) -> Result<Vec<Candidate>, ConfigError> {
     candidates
         .par_iter()
-        .map(|c| candidate(c, params, noise_seeds, criterion))
+        .enumerate()
+        .map(|(i, c)| {
+            candidate(c, params, noise_seeds, criterion)
+                .map_err(|e| ConfigError::new(format!("candidates[{i}]: {}", e.field), e.message))
+        })
         .collect()
 }

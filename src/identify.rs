@@ -36,7 +36,7 @@ use crate::config::ConfigError;
 use crate::estimator::Sym3;
 use crate::math::{Pose, Wheels};
 use crate::real::{Dual, Real};
-use crate::robot::{kinematics, lag_alpha, motor_lag};
+use crate::robot::{kinematics, lag_alpha, motor_lag, MIN_TIME_CONSTANT};
 
 /// The parameters of the true robot that can be identified.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -433,8 +433,12 @@ pub struct Fit {
     /// Robust (sandwich) standard deviations, `sqrt(diag I^-1 J I^-1)` with `J` the sum of
     /// the per-tick score outer products: a check on the Gaussian model of the slip.
     pub robust_std: Vec<f64>,
-    /// Fisher information of the fitted parameters.
+    /// Fisher information of the fitted parameters, and its inverse (infinite or NaN where
+    /// the information has no weight).
     pub fim: Vec<Vec<f64>>,
+    pub covariance: Vec<Vec<f64>>,
+    /// Per experiment, the signals of the fit at the estimate.
+    pub traces: Vec<Trace>,
     /// Negative log-likelihood per scalar measurement (constant terms dropped).
     pub loss: f64,
     pub iterations: usize,
@@ -486,7 +490,7 @@ pub fn initial_guess(exps: &[Experiment], sensors: &Sensors) -> [Option<f64>; 3]
     let tau = if alpha.is_finite() && alpha > 1e-6 && alpha < 1.0 - 1e-9 {
         Some(-dt / alpha.ln())
     } else if alpha.is_finite() && alpha <= 1e-6 {
-        Some(0.0)
+        Some(LOWER[2])
     } else {
         None
     };
@@ -500,9 +504,10 @@ pub fn initial_guess(exps: &[Experiment], sensors: &Sensors) -> [Option<f64>; 3]
         while k + M < n {
             let (z0, z1) = (e.meas[k], e.meas[k + M]);
             let (mut dist, mut turn) = (0.0, 0.0);
-            for j in k + 1..=k + M {
-                // The encoder one tick later reads the motor output that moved the robot.
-                let u = e.enc[(j + 1).min(n - 1)];
+            // z_k -> z_{k+M} is the move of ticks k .. k+M-1; the encoder one tick later reads
+            // the motor output of each of them.
+            for j in k..k + M {
+                let u = e.enc[j + 1];
                 dist += 0.5 * (u.r + u.l) * dt;
                 turn += (u.r - u.l) * dt;
             }
@@ -524,8 +529,13 @@ pub fn initial_guess(exps: &[Experiment], sensors: &Sensors) -> [Option<f64>; 3]
     [r, l, tau]
 }
 
-/// The bounds each coordinate is kept in during the fit.
-const LOWER: Model = [1e-5, 1e-4, 0.0, 1e-4, 1e-4];
+/// The bounds each coordinate is kept in during the fit (a time constant below
+/// [`MIN_TIME_CONSTANT`] is no lag at all, with no derivative: stay above it).
+const LOWER: Model = [1e-5, 1e-4, 2.0 * MIN_TIME_CONSTANT, 1e-4, 1e-4];
+/// Generic starts of the time constant and slip when the data gives none (never the
+/// problem's own robot section, which in a simulated experiment is the hidden truth).
+const GENERIC_TAU: f64 = 0.05;
+const GENERIC_SLIP: f64 = 0.05;
 
 /// Maximum-likelihood fit of `opts.params` to the experiments.
 pub fn fit(exps: &[Experiment], sensors: &Sensors, opts: &FitOptions) -> Result<Fit, ConfigError> {
@@ -540,10 +550,14 @@ pub fn fit(exps: &[Experiment], sensors: &Sensors, opts: &FitOptions) -> Result<
             }
         }
     }
-    // A fitted slip starts from a generic 5 % (never from the problem's own value).
+    // A fitted time constant or slip without a data-driven start starts from a generic value.
+    let fitted = |c: usize| a.row(c).iter().any(|&x| x != 0.0);
+    if fitted(2) && guess[2].is_none() {
+        model[2] = GENERIC_TAU;
+    }
     for c in [3, 4] {
-        if a.row(c).iter().any(|&x| x != 0.0) {
-            model[c] = 0.05;
+        if fitted(c) {
+            model[c] = GENERIC_SLIP;
         }
     }
     for c in 0..5 {
@@ -565,6 +579,12 @@ pub fn fit(exps: &[Experiment], sensors: &Sensors, opts: &FitOptions) -> Result<
         out
     };
     let mut ev = evaluate(exps, sensors, &model, None);
+    if !ev.nll.is_finite() {
+        return Err(ConfigError::new(
+            "logs",
+            "the likelihood is not finite at the start (commands, encoders and measurements that no robot of this kind produces?)",
+        ));
+    }
     let mut lambda = 1e-3;
     let mut converged = false;
     let mut it = 0;
@@ -609,16 +629,33 @@ pub fn fit(exps: &[Experiment], sensors: &Sensors, opts: &FitOptions) -> Result<
         }
     }
     let (_, f) = reduce(&ev, &a);
-    let (cov, warnings) = covariance(&f, &free(&model), &opts.params);
+    let (cov, mut warnings) = covariance(&f, &free(&model), &opts.params);
+    for p in &opts.params {
+        let c = p.columns()[0];
+        if model[c] <= LOWER[c] * (1.0 + 1e-9) {
+            warnings.push(format!(
+                "{}: at its lower bound {} (the data shows none of it)",
+                p.name(),
+                LOWER[c]
+            ));
+        }
+    }
     let values: Vec<f64> = free(&model).iter().copied().collect();
-    let std = (0..values.len())
-        .map(|i| cov[(i, i)].max(0.0).sqrt())
+    let std: Vec<f64> = (0..values.len())
+        .map(|i| {
+            let c = cov[(i, i)];
+            if c.is_finite() {
+                c.max(0.0).sqrt()
+            } else {
+                f64::INFINITY
+            }
+        })
         .collect();
     let j = DMatrix::from_fn(5, 5, |r, c| ev.scores[r][c]);
     let j = a.transpose() * j * &a;
     let robust_std = (0..values.len())
         .map(|i| {
-            if !cov[(i, i)].is_finite() {
+            if !std[i].is_finite() {
                 return f64::INFINITY;
             }
             // Unidentified directions (NaN covariances) do not enter.
@@ -644,6 +681,10 @@ pub fn fit(exps: &[Experiment], sensors: &Sensors, opts: &FitOptions) -> Result<
         values,
         std,
         robust_std,
+        covariance: (0..cov.nrows())
+            .map(|i| (0..cov.ncols()).map(|j| cov[(i, j)]).collect())
+            .collect(),
+        traces,
         fim: (0..f.nrows())
             .map(|i| (0..f.ncols()).map(|j| f[(i, j)]).collect())
             .collect(),
@@ -673,16 +714,7 @@ pub(crate) fn covariance(
     for (k, &ev) in eig.eigenvalues.iter().enumerate() {
         let v = eig.eigenvectors.column(k);
         if ev <= max_ev * 1e-12 || ev <= 0.0 {
-            // A direction with no information: name its dominant parameter.
-            let (i, _) =
-                v.iter().enumerate().fold(
-                    (0, 0.0),
-                    |b, (i, &x)| if x.abs() > b.1 { (i, x.abs()) } else { b },
-                );
-            warnings.push(format!(
-                "{}: not identifiable from these experiments (the Fisher information has no weight in its direction)",
-                params[i].name()
-            ));
+            // A direction with no information: every parameter with weight in it.
             for a in 0..p {
                 if v[a].abs() > 0.1 {
                     unidentified[a] = true;
@@ -691,6 +723,18 @@ pub(crate) fn covariance(
             continue;
         }
         inv += (v * v.transpose()) / ev;
+    }
+    if !inv.iter().all(|v| v.is_finite()) {
+        // A non-finite information matrix: nothing is known.
+        unidentified.iter_mut().for_each(|u| *u = true);
+    }
+    for (i, u) in unidentified.iter().enumerate() {
+        if *u {
+            warnings.push(format!(
+                "{}: not identifiable from these experiments (the Fisher information has no weight in its direction)",
+                params[i].name()
+            ));
+        }
     }
     let cov = DMatrix::from_fn(p, p, |i, j| {
         if unidentified[i] || unidentified[j] {
@@ -719,6 +763,51 @@ pub(crate) fn covariance(
     (cov, warnings)
 }
 
+/// A problem whose experiments can be identified: pose measurements (an EKF problem: a
+/// dead-reckoning log's `meas_*` is the dead-reckoned estimate) and one fixed robot and
+/// sensor (no `randomize:` section, whose episodes each draw their own).
+pub fn check_experiment_problem(
+    p: &crate::problem::Problem,
+    what: &str,
+) -> Result<(), ConfigError> {
+    if p.config().estimator.kind == crate::config::EstimatorKind::Dr {
+        return Err(ConfigError::new(
+            what,
+            "estimator.type is dr, so its logs hold no pose measurements (meas_* is the dead-reckoned estimate); identification needs a kf problem",
+        ));
+    }
+    if p.is_randomized() {
+        return Err(ConfigError::new(
+            what,
+            "has a randomize: section, so every episode has its own robot and sensor noise; give the episode's own problem (Problem.episode(seed)) instead",
+        ));
+    }
+    Ok(())
+}
+
+/// At least one parameter, none named twice or overlapping (`robot.slip` with
+/// `robot.slip_r`).
+pub fn check_params(params: &[IdParam]) -> Result<(), ConfigError> {
+    if params.is_empty() {
+        return Err(ConfigError::new("params", "name at least one parameter"));
+    }
+    for (i, p) in params.iter().enumerate() {
+        let clash = params[..i]
+            .iter()
+            .any(|q| p.columns().iter().any(|c| q.columns().contains(c)));
+        if clash {
+            return Err(ConfigError::new(
+                "params",
+                format!(
+                    "{} is named twice or overlaps another parameter named",
+                    p.name()
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
 fn check_inputs(
     exps: &[Experiment],
     sensors: &Sensors,
@@ -739,20 +828,7 @@ fn check_inputs(
             format!("must be > 0, got {}", sensors.dt),
         ));
     }
-    if opts.params.is_empty() {
-        return Err(ConfigError::new("params", "name at least one parameter"));
-    }
-    for (i, p) in opts.params.iter().enumerate() {
-        let clash = opts.params[..i]
-            .iter()
-            .any(|q| p.columns().iter().any(|c| q.columns().contains(c)));
-        if clash {
-            return Err(ConfigError::new(
-                "params",
-                format!("{} overlaps another parameter named", p.name()),
-            ));
-        }
-    }
+    check_params(&opts.params)?;
     if !opts.nominal.iter().all(|v| v.is_finite() && *v >= 0.0) {
         return Err(ConfigError::new(
             "nominal",

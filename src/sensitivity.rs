@@ -37,6 +37,9 @@ pub const SUPPORTED_SIZES: [usize; 10] = [1, 2, 3, 4, 6, 8, 10, 12, 16, 19];
 /// Most seeds x ticks one call may ask for (about 10 s of one core at 19 directions).
 pub const MAX_WORK: usize = 200_000_000;
 
+/// Most seeds one call takes.
+pub const MAX_SEEDS: usize = 100_000;
+
 /// Most numbers the trajectories of one call may hold (seeds x ticks x 3 x parameters, twice;
 /// 8 bytes each: 800 MB).
 pub const MAX_TRAJECTORY_VALUES: usize = 50_000_000;
@@ -184,14 +187,33 @@ pub fn sensitivities(
     seeds: &[u64],
 ) -> Result<Vec<EpisodeSensitivity>, ConfigError> {
     req.check()?;
-    let work = seeds.len().saturating_mul(problem.n_ticks());
+    if seeds.len() > MAX_SEEDS {
+        return Err(ConfigError::new(
+            "seeds",
+            format!(
+                "{} seeds is more than one call takes ({MAX_SEEDS})",
+                seeds.len()
+            ),
+        ));
+    }
+    // Randomized episodes have their own lengths: size the work by the longest.
+    let longest = if problem.is_randomized() {
+        seeds
+            .iter()
+            .map(|&s| problem.episode(s).n_ticks())
+            .max()
+            .unwrap_or(0)
+    } else {
+        problem.n_ticks()
+    };
+    let work = seeds.len().saturating_mul(longest);
     if work > MAX_WORK {
         return Err(ConfigError::new(
             "seeds",
             format!(
                 "{} seeds x {} ticks is more than one call computes ({MAX_WORK})",
                 seeds.len(),
-                problem.n_ticks()
+                longest
             ),
         ));
     }
@@ -203,7 +225,7 @@ pub fn sensitivities(
             format!(
                 "{} seeds x {} ticks x 3 x {p} parameters is more than one call returns ({MAX_TRAJECTORY_VALUES}); ask for fewer seeds or no trajectories",
                 seeds.len(),
-                problem.n_ticks()
+                longest
             ),
         ));
     }
@@ -221,7 +243,6 @@ pub fn sensitivities(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sim::Sim;
 
     fn problem() -> Arc<Problem> {
         let path = concat!(
@@ -250,7 +271,6 @@ mod tests {
             assert!(o.poses.iter().zip(&log).all(|(a, r)| *a == r.pose));
             assert!(o.estimates.iter().zip(&log).all(|(a, r)| *a == r.est));
         }
-        let _ = Sim::new(p, 0);
     }
 
     #[test]

@@ -100,10 +100,32 @@ fn peer_setup_is_identified_accurately_and_calibrated() {
     let med: Vec<f64> = errs.iter().map(|e| e[n as usize / 2]).collect();
     println!("median relative errors r, L, tau, slip: {med:?}; coverage {covered:?} of {n}");
     assert!(med[0] < 0.005 && med[1] < 0.015 && med[2] < 0.05, "{med:?}");
+    // 95 % intervals over 60 experiments: the coverage's standard error is 2.8 points, so
+    // 85 % (slip: 80 %, its likelihood treats the uniform slip as Gaussian) fails on real
+    // miscalibration, not on chance. The full benchmark (200 experiments per setup) is in the
+    // README.
     for (i, c) in covered.iter().enumerate() {
+        let floor = if i == 3 { 0.8 } else { 0.85 };
         assert!(
-            *c as f64 >= 0.8 * n as f64,
+            *c as f64 >= floor * n as f64,
             "coverage of {:?}: {c}/{n}",
+            IdParam::DEFAULT[i]
+        );
+    }
+    // Efficient and honest: the reported standard deviations match the spread of the
+    // estimates over the experiments (within a factor 1.5 either way).
+    for i in 0..3 {
+        let mean = values[i].iter().sum::<f64>() / n as f64;
+        let var = values[i].iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1) as f64;
+        let spread = var.sqrt();
+        let reported = stds[i].iter().sum::<f64>() / n as f64;
+        println!(
+            "{:?}: empirical std {spread:e}, mean reported {reported:e}",
+            IdParam::DEFAULT[i]
+        );
+        assert!(
+            reported < 1.5 * spread && spread < 1.5 * reported,
+            "{:?}: empirical {spread:e}, reported {reported:e}",
             IdParam::DEFAULT[i]
         );
     }

@@ -149,6 +149,18 @@ def test_true_state_columns_are_never_read(logs, tmp_path):
     assert a["std"] == b["std"] == c["std"]
 
 
+def test_the_robot_section_is_never_a_start_of_fitted_parameters(logs):
+    """In a simulated experiment the problem's robot section is the hidden truth: garbling it
+    (all but the wheel limit, a known actuator spec) must not change a default fit."""
+    d = de.load_problem("peer_default").to_dict()
+    d["robot"].update(
+        wheel_radius=0.5, base_diameter=3.0, time_constant=2.0, slip_r=0.9, slip_l=0.9
+    )
+    a = identify("peer_default", [logs[0]])
+    b = identify(de.Problem.from_dict(d), [logs[0]])
+    assert a["values"] == b["values"] and a["std"] == b["std"]
+
+
 def test_straight_line_warns_that_the_base_is_not_identifiable(tmp_path, capsys):
     path = tmp_path / "line.csv"
     write_log_csv(path, experiment_log(straight_line(), 3))
@@ -254,6 +266,15 @@ def test_bad_logs_exit_2_with_one_line(logs, tmp_path, capsys):
 def test_dead_reckoning_logs_are_refused():
     with pytest.raises(ValueError, match=r"estimator\.type is dr"):
         identify("dead_reckoning", [experiment_log("dead_reckoning", 0)])
+
+
+def test_problems_without_measurements_or_with_randomization_are_refused():
+    with pytest.raises(ValueError, match="randomize"):
+        identify("random_tracks", [experiment_log("feasible", 0)])
+    with pytest.raises(ValueError, match=r"candidates\[1\].*estimator\.type is dr"):
+        design.rank("peer_default", ["peer_default", "dead_reckoning"])
+    with pytest.raises(ValueError, match="named twice"):
+        design.rank("peer_default", ["peer_default"] * 2, params=["robot.slip", "robot.slip_r"])
 
 
 def test_design_bad_arguments_are_named():

@@ -77,13 +77,15 @@ def write_identify_pdf(path: Path, result: dict[str, Any], dt: float) -> None:
         est = result["estimates"]
         if "robot.wheel_radius" in names and "robot.base_diameter" in names:
             i, j = names.index("robot.wheel_radius"), names.index("robot.base_diameter")
-            fim = np.asarray(result["fim"])
-            try:
-                cov = np.linalg.inv(fim)[np.ix_([i, j], [i, j])]
+            # The core's covariance (the Fisher inverse without its null space).
+            full = np.array(
+                [[np.nan if x is None else x for x in row] for row in result["covariance"]]
+            )
+            cov = full[np.ix_([i, j], [i, j])]
+            ok = bool(np.all(np.isfinite(cov)))
+            if ok:
                 vals, vecs = np.linalg.eigh(cov)
-                ok = bool(np.all(vals > 0) and np.all(np.isfinite(vals)))
-            except np.linalg.LinAlgError:
-                ok = False
+                ok = bool(np.all(vals > 0))
             c = np.array([result["values"][i], result["values"][j]])
             if ok:
                 k = np.sqrt(5.991)  # chi-square, 2 dof, 95 %

@@ -12,7 +12,10 @@ use pyo3::types::{PyDict, PyList};
 use super::config_err;
 use super::problem::{gains_from, PyProblem};
 use crate::design::{rank, track_candidate, Criterion};
-use crate::identify::{evaluate, fit, robot_model, Experiment, FitOptions, IdParam, Sensors};
+use crate::identify::{
+    check_experiment_problem, check_params, evaluate, fit, robot_model, Experiment, FitOptions,
+    IdParam, Sensors,
+};
 use crate::math::{Pose, Wheels};
 use crate::params::Param;
 use crate::problem::Problem;
@@ -187,13 +190,11 @@ pub fn identify<'py>(
         .map(|(i, a)| experiment(&format!("validate[{i}]"), a))
         .collect::<PyResult<_>>()?;
     let p = problem.inner.clone();
-    if p.config().estimator.kind == crate::config::EstimatorKind::Dr {
-        return Err(PyValueError::new_err(
-            "problem: estimator.type is dr, so its logs hold no pose measurements (meas_* is the dead-reckoned estimate); identification needs a kf problem's logs",
-        ));
-    }
+    check_experiment_problem(&p, "problem").map_err(config_err)?;
     let sensors = Sensors::of(&p);
     let c = p.config();
+    // Parameters not fitted are held at the problem's robot section (the user's belief);
+    // fitted ones start from the data or generic values, never from it.
     let opts = FitOptions {
         params: params.clone(),
         nominal: [
@@ -205,11 +206,9 @@ pub fn identify<'py>(
         ],
         max_iterations: 100,
     };
-    let (f, traces, val) = py
+    let (f, val) = py
         .detach(|| -> Result<_, crate::config::ConfigError> {
             let f = fit(&exps, &sensors, &opts)?;
-            let mut traces = Vec::new();
-            evaluate(&exps, &sensors, &f.model, Some(&mut traces));
             let val = if vals.is_empty() {
                 None
             } else {
@@ -219,7 +218,7 @@ pub fn identify<'py>(
                 let e = evaluate(&vals, &sensors, &f.model, None);
                 Some(e.nll / e.count.max(1) as f64)
             };
-            Ok((f, traces, val))
+            Ok((f, val))
         })
         .map_err(config_err)?;
     let d = PyDict::new(py);
@@ -231,6 +230,7 @@ pub fn identify<'py>(
     d.set_item("std", f.std.clone())?;
     d.set_item("robust_std", f.robust_std.clone())?;
     d.set_item("fim", f.fim.clone())?;
+    d.set_item("covariance", f.covariance.clone())?;
     d.set_item("model", f.model.to_vec())?;
     d.set_item("loss", f.loss)?;
     d.set_item("validation_loss", val)?;
@@ -239,7 +239,7 @@ pub fn identify<'py>(
     d.set_item("warnings", f.warnings.clone())?;
     d.set_item("residual_rms", f.residual_rms)?;
     let tl = PyList::empty(py);
-    for t in &traces {
+    for t in &f.traces {
         let td = PyDict::new(py);
         let n = t.predicted.len();
         let pred: Vec<f64> = t
@@ -280,10 +280,20 @@ pub fn design_rank<'py>(
     realizations: usize,
 ) -> PyResult<Bound<'py, PyDict>> {
     let params = id_params(params)?;
+    check_params(&params).map_err(config_err)?;
     let criterion = Criterion::parse(criterion).map_err(config_err)?;
     if !(1..=64).contains(&realizations) {
         return Err(PyValueError::new_err(format!(
             "realizations: must be in [1, 64], got {realizations}"
+        )));
+    }
+    let n = seeds
+        .as_ref()
+        .map(|s| s.len())
+        .or(problems.as_ref().map(|p| p.len()));
+    if let Some(n) = n.filter(|&n| n > 10_000) {
+        return Err(PyValueError::new_err(format!(
+            "candidates: at most 10000, got {n}"
         )));
     }
     let base = problem.inner.clone();
@@ -300,12 +310,6 @@ pub fn design_rank<'py>(
             ))
         }
     };
-    if candidates.len() > 10_000 {
-        return Err(PyValueError::new_err(format!(
-            "candidates: at most 10000, got {}",
-            candidates.len()
-        )));
-    }
     let noise: Vec<u64> = (0..realizations as u64).map(|i| 7_000_000 + i).collect();
     let ranked = py
         .detach(|| rank(&candidates, &params, &noise, criterion))
