@@ -56,13 +56,14 @@ def accuracy(name: str, problem, n: int, first_seed: int, logs_per_fit: int = 1)
     """Identification over n experiments: errors, coverage, efficiency against the CRB."""
     truth = np.array(truth_of(problem))
     crb = np.array(design.rank(problem, [problem, problem], realizations=16)["rel_std"][0])
-    vals, stds, cover, rcover, times = [], [], [], [], []
+    vals, stds, cover, rcover, times, iters = [], [], [], [], [], []
     for i in range(n):
         seeds = [first_seed + logs_per_fit * i + j for j in range(logs_per_fit)]
         logs = [log_of(problem, s) for s in seeds]
         t0 = time.perf_counter()
         res = identify(problem, logs)
         times.append(time.perf_counter() - t0)
+        iters.append(res["iterations"])
         v = np.array(res["values"])
         s = np.array([np.inf if x is None else x for x in res["std"]])
         vals.append(v)
@@ -88,6 +89,7 @@ def accuracy(name: str, problem, n: int, first_seed: int, logs_per_fit: int = 1)
         ),
         "crb_rel_std_at_truth": dict(zip(KEYS, (crb / logs_per_fit**0.5).tolist(), strict=True)),
         "fit_seconds_median": float(np.median(times)),
+        "iterations": [int(np.min(iters)), int(np.median(iters)), int(np.max(iters))],
     }
     return out
 
@@ -154,9 +156,11 @@ def gradient_cost(repeats: int) -> dict:
     }
 
 
-def identify_then_tune(heldout: int, trials: int) -> dict:
-    """(a) given gains, (b) tuned on the nominal model, (c) identified then tuned; all
-    deployed on the hidden robot and scored on the same fresh seeds."""
+def identify_then_tune(heldout: int, trials: int, repeats: int) -> dict:
+    """(a) given gains, (b) tuned on the nominal model, (a') given gains on the identified
+    model, (c) identified then tuned; all deployed on the hidden robot and scored on the same
+    fresh seeds. Repeated with other experiment and tuner seeds: each repeat is a new
+    identification experiment and new tuning runs."""
     from diffsim_env import tune
 
     hidden = de.load_problem("peer_default")
@@ -168,74 +172,133 @@ def identify_then_tune(heldout: int, trials: int) -> dict:
             "base_diameter": hd["estimator"]["base_diameter"],
         },
     )
-    t0 = time.perf_counter()
-    res = identify(hidden, [log_of(hidden, 1)])
-    ident = identified_problem(hidden, res)
-    t_id = time.perf_counter() - t0
-    with tempfile.TemporaryDirectory() as d:
-        t0 = time.perf_counter()
-        gb = tune.tune(
-            nominal, trials=trials, output=Path(d) / "b", heldout_seeds=2, progress=False
-        )["tuned_gains"]
-        t_b = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        gc = tune.tune(ident, trials=trials, output=Path(d) / "c", heldout_seeds=2, progress=False)[
-            "tuned_gains"
-        ]
-        t_c = time.perf_counter() - t0
-    # Deployment: the hidden robot, with the estimator's model each controller believes.
-    deploy_c = variant(
-        "peer_default", {}, {"wheel_radius": res["model"][0], "base_diameter": res["model"][1]}
-    )
     seeds = np.arange(9_000_000, 9_000_000 + heldout, dtype=np.uint64)
-    cost = {
-        "a_given": de.batch_rollout(hidden, np.array([hidden.gains]), seeds)["tracking_cost"][0],
-        "b_tuned_on_nominal": de.batch_rollout(hidden, np.array([gb]), seeds)["tracking_cost"][0],
-        "a2_given_gains_identified_model": de.batch_rollout(
-            deploy_c, np.array([hidden.gains]), seeds
-        )["tracking_cost"][0],
-        "c_identified_then_tuned": de.batch_rollout(deploy_c, np.array([gc]), seeds)[
-            "tracking_cost"
-        ][0],
-    }
-    out = {
-        "heldout_seeds": heldout,
-        "identify_seconds": t_id,
-        "tune_seconds": {"b": t_b, "c": t_c},
-        "gains": {"b": gb, "c": gc},
-        "identified": dict(zip(res["params"], res["values"], strict=True)),
-    }
-    out["mean_tracking_cost"] = {k: float(v.mean()) for k, v in cost.items()}
-    for other in ("a_given", "b_tuned_on_nominal", "a2_given_gains_identified_model"):
-        m, lo, hi = ci(cost["c_identified_then_tuned"] - cost[other])
-        out[f"c_minus_{other}"] = {
-            "mean": m,
-            "ci95": [lo, hi],
-            "wins": float(np.mean(cost["c_identified_then_tuned"] < cost[other])),
+    given = de.batch_rollout(hidden, np.array([hidden.gains]), seeds)["tracking_cost"][0]
+    runs = []
+    for rep in range(repeats):
+        t0 = time.perf_counter()
+        res = identify(hidden, [log_of(hidden, 1 + rep)])
+        ident = identified_problem(hidden, res)
+        t_id = time.perf_counter() - t0
+        with tempfile.TemporaryDirectory() as d:
+            t0 = time.perf_counter()
+            gb = tune.tune(
+                nominal,
+                trials=trials,
+                seed=rep,
+                output=Path(d) / "b",
+                heldout_seeds=2,
+                progress=False,
+            )["tuned_gains"]
+            t_b = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            gc = tune.tune(
+                ident,
+                trials=trials,
+                seed=rep,
+                output=Path(d) / "c",
+                heldout_seeds=2,
+                progress=False,
+            )["tuned_gains"]
+            t_c = time.perf_counter() - t0
+        # Deployed: the hidden robot, with the estimator's model each controller believes.
+        deploy_c = variant(
+            "peer_default", {}, {"wheel_radius": res["model"][0], "base_diameter": res["model"][1]}
+        )
+        cost = {
+            "a_given": given,
+            "b_tuned_on_nominal": de.batch_rollout(hidden, np.array([gb]), seeds)["tracking_cost"][
+                0
+            ],
+            "a2_given_gains_identified_model": de.batch_rollout(
+                deploy_c, np.array([hidden.gains]), seeds
+            )["tracking_cost"][0],
+            "c_identified_then_tuned": de.batch_rollout(deploy_c, np.array([gc]), seeds)[
+                "tracking_cost"
+            ][0],
         }
-    return out
+        run = {
+            "experiment_seed": 1 + rep,
+            "tuner_seed": rep,
+            "identify_seconds": t_id,
+            "tune_seconds": {"b": t_b, "c": t_c},
+            "gains": {"b": gb, "c": gc},
+            "identified": dict(zip(res["params"], res["values"], strict=True)),
+            "mean_tracking_cost": {k: float(v.mean()) for k, v in cost.items()},
+        }
+        for other in ("a_given", "b_tuned_on_nominal", "a2_given_gains_identified_model"):
+            m, lo, hi = ci(cost["c_identified_then_tuned"] - cost[other])
+            run[f"c_minus_{other}"] = {
+                "mean": m,
+                "ci95": [lo, hi],
+                "wins": float(np.mean(cost["c_identified_then_tuned"] < cost[other])),
+            }
+        runs.append(run)
+    return {"heldout_seeds": heldout, "trials": trials, "runs": runs}
+
+
+def spearman(a: np.ndarray, b: np.ndarray) -> float:
+    ra = np.argsort(np.argsort(a))
+    rb = np.argsort(np.argsort(b))
+    return float(np.corrcoef(ra, rb)[0, 1])
 
 
 def design_benchmark(candidates: int, repeats: int) -> dict:
-    """Identify L from the most, the median and the least informative of N random tracks."""
-    r = design.rank("random_tracks", candidates, seed=0, realizations=4)
+    """The loop as a user runs it: a pilot experiment on a hidden robot, identification, then
+    `design` of N random tracks with the identified robot as the belief; each candidate is
+    then run `repeats` times on the hidden robot and L identified from each run."""
+    hidden_robot = {
+        "wheel_radius": 0.0158,
+        "base_diameter": 0.094,
+        "time_constant": 0.07,
+        "slip_r": 0.1,
+        "slip_l": 0.1,
+    }
+    hidden = variant("random_tracks", hidden_robot)
+    pilot = design.rank(hidden, 2, seed=999_000, realizations=1)["candidates"][0]
+    res = identify(pilot, [log_of(pilot, 4242)])
+    belief = hidden.to_dict()
+    r0, l0, tau0, s0, s1 = res["model"]
+    belief["robot"].update(
+        wheel_radius=r0, base_diameter=l0, time_constant=tau0, slip_r=s0, slip_l=s1
+    )
+    belief["estimator"].update(wheel_radius=r0, base_diameter=l0)
+    t0 = time.perf_counter()
+    r = design.rank(de.Problem.from_dict(belief), candidates, seed=0, realizations=4)
+    t_design = time.perf_counter() - t0
+    L = hidden_robot["base_diameter"]
+    err = np.zeros((candidates, repeats))
+    for i, cand in enumerate(r["candidates"]):
+        d = cand.to_dict()
+        d["robot"].update(hidden_robot)  # the experiment runs on the hidden robot
+        real = de.Problem.from_dict(d)
+        for s in range(repeats):
+            fit = identify(cand, [log_of(real, 500_000 + 1000 * i + s)])
+            err[i, s] = abs(fit["values"][1] - L) / L
+    scores = np.asarray(r["scores"])
     order = r["order"]
     picks = {"best": order[0], "median": order[len(order) // 2], "worst": order[-1]}
-    truth = truth_of(r["candidates"][0])
-    out = {"candidates": candidates, "repeats": repeats, "picks": {}}
+    out = {
+        "candidates": candidates,
+        "repeats": repeats,
+        "pilot_identified": dict(zip(res["params"], res["values"], strict=True)),
+        "design_seconds": t_design,
+        "spearman_score_vs_mean_error_L": spearman(scores, err.mean(axis=1)),
+        "share_of_tracks_with_larger_mean_error_than_best": float(
+            np.mean(err.mean(axis=1) > err[order[0]].mean())
+        ),
+        "picks": {},
+    }
     for label, i in picks.items():
-        prob = r["candidates"][i]
-        errs = []
-        for s in range(repeats):
-            res = identify(prob, [log_of(prob, 500_000 + s)])
-            errs.append(abs(res["values"][1] - truth[1]) / truth[1])
         out["picks"][label] = {
             "candidate": r["labels"][i],
             "score": r["scores"][i],
             "crb_rel_std_L": r["rel_std"][i][1],
-            "median_abs_rel_error_L": float(np.median(errs)),
-            "mean_abs_rel_error_L": float(np.mean(errs)),
+            "median_abs_rel_error_L": float(np.median(err[i])),
+            "mean_abs_rel_error_L": float(np.mean(err[i])),
         }
+    m, lo, hi = ci(err[order[0]] - err[picks["median"]])
+    out["best_minus_median_mean_error_L"] = {"mean": m, "ci95": [lo, hi]}
     return out
 
 
@@ -279,9 +342,9 @@ def main() -> None:
     report["cli_identify_seconds"] = cli_seconds("peer_default", 3 if a.quick else 7)
     report["gradient"] = gradient_cost(5 if a.quick else 25)
     report["identify_then_tune"] = identify_then_tune(
-        200 if a.quick else 1000, 20 if a.quick else 100
+        200 if a.quick else 1000, 20 if a.quick else 100, 1 if a.quick else 3
     )
-    report["design"] = design_benchmark(50, 6 if a.quick else 30)
+    report["design"] = design_benchmark(50, 4 if a.quick else 20)
     report["wall_seconds"] = time.perf_counter() - t
     Path(a.output).parent.mkdir(parents=True, exist_ok=True)
     Path(a.output).write_text(json.dumps(report, indent=2))
