@@ -20,16 +20,11 @@ from diffsim_env.problem import ProblemLike, load_problem
 
 #: What a real robot records: the only columns identification reads.
 EXPERIMENT_COLUMNS = ("t", "ur_cmd", "ul_cmd", "ur_hat", "ul_hat", "meas_x", "meas_y", "meas_theta")
-#: Parameters that can be identified (``robot.slip`` is one half-width for both wheels).
-PARAMETERS = (
-    "robot.wheel_radius",
-    "robot.base_diameter",
-    "robot.time_constant",
-    "robot.slip",
-    "robot.slip_r",
-    "robot.slip_l",
-)
-DEFAULT_PARAMETERS = PARAMETERS[:4]
+#: Parameters that can be identified (``robot.slip`` is one half-width for both wheels) and the
+#: default set; defined in the core.
+_ALL, _DEFAULT = _core.identify_parameters()
+PARAMETERS: tuple[str, ...] = tuple(_ALL)
+DEFAULT_PARAMETERS: tuple[str, ...] = tuple(_DEFAULT)
 
 
 class LogError(ValueError):

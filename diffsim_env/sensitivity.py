@@ -10,28 +10,8 @@ import numpy as np
 from diffsim_env import _core
 from diffsim_env.problem import ProblemLike, load_problem
 
-#: Every parameter ``sensitivities`` differentiates with respect to.
-PARAMETERS = (
-    "kx",
-    "ky",
-    "ktheta",
-    "kp_r",
-    "kp_l",
-    "ki_r",
-    "ki_l",
-    "robot.wheel_radius",
-    "robot.base_diameter",
-    "robot.time_constant",
-    "robot.slip_r",
-    "robot.slip_l",
-    "estimator.wheel_radius",
-    "estimator.base_diameter",
-    "estimator.enc_angle_noise",
-    "estimator.noise_pos",
-    "estimator.noise_angle",
-    "estimator.proc_pos_std",
-    "estimator.proc_theta_std",
-)
+#: Every parameter ``sensitivities`` differentiates with respect to (defined in the core).
+PARAMETERS: tuple[str, ...] = tuple(_core.sensitivity_parameters())
 
 
 def sensitivities(

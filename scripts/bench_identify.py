@@ -21,6 +21,7 @@ import diffsim_env as de
 from diffsim_env import design
 from diffsim_env.cli import write_log_csv
 from diffsim_env.identify import identified_problem, identify
+from diffsim_env.sensitivity import PARAMETERS
 
 ROOT = Path(__file__).resolve().parent.parent
 KEYS = ("robot.wheel_radius", "robot.base_diameter", "robot.time_constant", "robot.slip")
@@ -122,18 +123,7 @@ def cli_seconds(problem_name: str, repeats: int) -> float:
 
 def gradient_cost(repeats: int) -> dict:
     """Gradient of a 16-realization batch mean w.r.t. 10 parameters against the plain batch."""
-    params = [
-        "kx",
-        "ky",
-        "ktheta",
-        "kp_r",
-        "kp_l",
-        "ki_r",
-        "ki_l",
-        "robot.wheel_radius",
-        "robot.base_diameter",
-        "robot.time_constant",
-    ]
+    params = list(PARAMETERS[:10])  # the seven gains, r, L, tau
     p = de.load_problem("peer_default")
     seeds = np.arange(16, dtype=np.uint64)
     g = np.array([p.gains])

@@ -21,6 +21,21 @@ use crate::params::Param;
 use crate::problem::Problem;
 use crate::sensitivity::{sensitivities as run_sens, SensitivityRequest, SENS_METRICS};
 
+/// The names `sensitivities` differentiates by.
+#[pyfunction]
+pub fn sensitivity_parameters() -> Vec<&'static str> {
+    Param::NAMES.to_vec()
+}
+
+/// The names `identify` estimates, and its default set.
+#[pyfunction]
+pub fn identify_parameters() -> (Vec<&'static str>, Vec<&'static str>) {
+    (
+        IdParam::NAMES.to_vec(),
+        IdParam::DEFAULT.iter().map(|p| p.name()).collect(),
+    )
+}
+
 fn seeds_vec(seeds: &PyReadonlyArray1<'_, u64>) -> PyResult<Vec<u64>> {
     let s = seeds
         .as_slice()

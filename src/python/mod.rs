@@ -103,6 +103,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(analysis::sensitivities, m)?)?;
     m.add_function(wrap_pyfunction!(analysis::identify, m)?)?;
     m.add_function(wrap_pyfunction!(analysis::design_rank, m)?)?;
+    m.add_function(wrap_pyfunction!(analysis::sensitivity_parameters, m)?)?;
+    m.add_function(wrap_pyfunction!(analysis::identify_parameters, m)?)?;
     m.add_function(wrap_pyfunction!(signals, m)?)?;
     m.add_function(wrap_pyfunction!(metric_names, m)?)?;
     m.add_function(wrap_pyfunction!(gain_names, m)?)?;
