@@ -17,7 +17,7 @@ fn main() {
     let (mut rew, mut fm) = (vec![0f64; n], vec![0f64; n * METRICS_ROW]);
     let (mut te, mut tr, mut rs) = (vec![false; n], vec![false; n], vec![false; n]);
     let seeds: Vec<u64> = (0..n as u64).collect();
-    batch.reset(Some(&seeds), None, &mut obs);
+    batch.reset(Some(&seeds), None, &mut obs).unwrap();
     let actions: Vec<f32> = (0..n * 2)
         .map(|i| ((i * 7919) % 200) as f32 / 100.0 - 1.0)
         .collect();

@@ -8,15 +8,17 @@
 //! [`rollout`] runs whole episodes for every (gain row, seed) pair with the problem's
 //! controller and returns their metrics: the engine of gain tuning.
 
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
 use rayon::prelude::*;
 
 use crate::config::Gains;
 use crate::env::{Env, EnvError, EnvSpec};
+use crate::limits::{MAX_BATCH_BYTES, MAX_ROLLOUT_EPISODES, MAX_STEP_TICKS};
 use crate::metrics::EpisodeMetrics;
-use crate::problem::Problem;
-use crate::sim::Sim;
+use crate::problem::{check_episode, Problem};
+use crate::sim::{Command, Sim};
 
 /// Most environments in one batch.
 pub const MAX_ENVS: usize = 1 << 20;
@@ -69,7 +71,26 @@ pub struct Batch {
     spec: Arc<EnvSpec>,
 }
 
+/// A vector of `n` copies of `value`, or an error naming `arg` instead of an abort when the
+/// memory is not there.
+pub(crate) fn try_vec<T: Clone>(arg: &str, n: usize, value: T) -> Result<Vec<T>, EnvError> {
+    let mut v = Vec::new();
+    v.try_reserve_exact(n).map_err(|_| {
+        EnvError::new(
+            arg,
+            format!(
+                "cannot allocate {n} x {} bytes",
+                std::mem::size_of::<T>().max(1)
+            ),
+        )
+    })?;
+    v.resize(n, value);
+    Ok(v)
+}
+
 impl Batch {
+    /// `n` environments; refused (before anything is allocated) beyond [`MAX_ENVS`], beyond
+    /// [`MAX_STEP_TICKS`] ticks per step or [`MAX_BATCH_BYTES`] of memory.
     pub fn new(problem: Arc<Problem>, spec: Arc<EnvSpec>, n: usize) -> Result<Self, EnvError> {
         if n == 0 || n > MAX_ENVS {
             return Err(EnvError::new(
@@ -77,10 +98,40 @@ impl Batch {
                 format!("must be in [1, {MAX_ENVS}], got {n}"),
             ));
         }
+        let ticks = spec.decision_ticks.min(problem.n_ticks());
+        if ticks.saturating_mul(n) > MAX_STEP_TICKS {
+            return Err(EnvError::new(
+                "num_envs",
+                format!(
+                    "{n} environments x {ticks} ticks per step is more than a step may run \
+                     ({MAX_STEP_TICKS} ticks); lower num_envs or decision_ticks"
+                ),
+            ));
+        }
+        // Each environment of a randomized problem holds its own episode's reference.
+        let per_env = std::mem::size_of::<Env>()
+            + 2 * spec.obs_dim() * std::mem::size_of::<f32>()
+            + 64
+            + if problem.is_randomized() {
+                let sample = std::mem::size_of_val(&problem.reference().samples()[0]);
+                let first = problem.try_episode(0).map_err(|e| EnvError::new(e.field, e.message))?;
+                first.reference().samples().len() * sample + std::mem::size_of::<Problem>()
+            } else {
+                0
+            };
+        if per_env.saturating_mul(n) > MAX_BATCH_BYTES {
+            return Err(EnvError::new(
+                "num_envs",
+                format!(
+                    "{n} environments of about {per_env} bytes each are more than a batch may \
+                     take ({MAX_BATCH_BYTES} bytes)"
+                ),
+            ));
+        }
         let first = Env::new(problem, spec.clone(), 0)?;
         Ok(Self {
-            envs: vec![first; n],
-            pending: vec![false; n],
+            envs: try_vec("num_envs", n, first)?,
+            pending: try_vec("num_envs", n, false)?,
             spec,
         })
     }
@@ -99,18 +150,39 @@ impl Batch {
     }
 
     /// Reset the environments where `mask` is true (all if `None`): with `seeds[i]` where
-    /// given, else the next seed of their sequence. Writes their observations.
-    pub fn reset(&mut self, seeds: Option<&[u64]>, mask: Option<&[bool]>, obs: &mut [f32]) {
+    /// given, else the next seed of their sequence. Writes their observations. An error names
+    /// a sub-environment whose randomized task could not be drawn (the others are reset).
+    pub fn reset(
+        &mut self,
+        seeds: Option<&[u64]>,
+        mask: Option<&[bool]>,
+        obs: &mut [f32],
+    ) -> Result<(), EnvError> {
+        self.reset_cancellable(seeds, mask, obs, &AtomicBool::new(false))
+    }
+
+    /// [`Batch::reset`] that stops early (with an error) once `cancel` is set.
+    pub fn reset_cancellable(
+        &mut self,
+        seeds: Option<&[u64]>,
+        mask: Option<&[bool]>,
+        obs: &mut [f32],
+        cancel: &AtomicBool,
+    ) -> Result<(), EnvError> {
         let d = self.spec.obs_dim();
         let one = |i: usize, env: &mut Env, pending: &mut bool, o: &mut [f32]| {
             if mask.is_some_and(|m| !m[i]) {
-                return;
+                return Ok(());
             }
+            if cancel.load(Ordering::Relaxed) {
+                return Err(EnvError::new("reset", "interrupted"));
+            }
+            *pending = false;
             match seeds {
                 Some(s) => env.reset(s[i], o),
                 None => env.reset_next(o),
             }
-            *pending = false;
+            .map_err(|e| sub_env_error(i, e))
         };
         if self.envs.len() >= PARALLEL_MIN_ENVS {
             (
@@ -121,7 +193,7 @@ impl Batch {
                 .into_par_iter()
                 .enumerate()
                 .with_min_len(CHUNK)
-                .for_each(|(i, (env, pending, o))| one(i, env, pending, o));
+                .try_for_each(|(i, (env, pending, o))| one(i, env, pending, o))
         } else {
             for (i, ((env, pending), o)) in self
                 .envs
@@ -130,8 +202,9 @@ impl Batch {
                 .zip(obs.chunks_mut(d))
                 .enumerate()
             {
-                one(i, env, pending, o);
+                one(i, env, pending, o)?;
             }
+            Ok(())
         }
     }
 
@@ -194,10 +267,12 @@ impl Batch {
                 reset.par_iter_mut(),
             )
                 .into_par_iter()
+                .enumerate()
                 .with_min_len(CHUNK)
-                .for_each(|(env, pending, act, o, r, te, tr, fo, fm, rs)| {
+                .try_for_each(|(i, (env, pending, act, o, r, te, tr, fo, fm, rs))| {
                     step_one(env, pending, act, mode, o, r, te, tr, fo, fm, rs)
-                });
+                        .map_err(|e| sub_env_error(i, e))
+                })?;
         } else {
             for (i, env) in self.envs.iter_mut().enumerate() {
                 step_one(
@@ -212,11 +287,17 @@ impl Batch {
                     &mut final_obs[i * d..(i + 1) * d],
                     &mut final_metrics[i * METRICS_ROW..(i + 1) * METRICS_ROW],
                     &mut reset[i],
-                );
+                )
+                .map_err(|e| sub_env_error(i, e))?;
             }
         }
         Ok(())
     }
+}
+
+/// `e` of sub-environment `i`.
+fn sub_env_error(i: usize, e: EnvError) -> EnvError {
+    EnvError::new(e.arg, format!("{} (sub-environment {i})", e.message))
 }
 
 /// One sub-environment's step with autoreset.
@@ -234,16 +315,15 @@ fn step_one(
     final_obs: &mut [f32],
     final_metrics: &mut [f64],
     reset: &mut bool,
-) {
+) -> Result<(), EnvError> {
     final_metrics.fill(f64::NAN);
     if mode == Autoreset::NextStep && *pending {
-        env.reset_next(obs);
         *pending = false;
         *reward = 0.0;
         *terminated = false;
         *truncated = false;
         *reset = true;
-        return;
+        return env.reset_next(obs);
     }
     *reset = false;
     let out = env.step_unchecked(action, obs);
@@ -256,39 +336,125 @@ fn step_one(
             Autoreset::NextStep => *pending = true,
             Autoreset::SameStep => {
                 final_obs.copy_from_slice(obs);
-                env.reset_next(obs);
                 *reset = true;
+                env.reset_next(obs)?;
             }
             Autoreset::Disabled => {}
         }
     }
+    Ok(())
+}
+
+/// Ticks between two looks at the cancel flag inside an episode (a few hundred microseconds).
+const CANCEL_EVERY: usize = 4096;
+
+/// Why a rollout stopped.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum RolloutError {
+    /// The sizes or the work were refused before anything ran.
+    #[error("{0}")]
+    Refused(EnvError),
+    /// An episode could not run or did not stay finite.
+    #[error("{0}")]
+    Episode(EnvError),
+    /// The cancel flag was set.
+    #[error("interrupted")]
+    Cancelled,
+}
+
+/// Check the size of a rollout of `rows` gain rows by `seeds` seeds before anything runs.
+pub fn check_rollout(rows: usize, seeds: usize) -> Result<(), EnvError> {
+    let episodes = rows.saturating_mul(seeds);
+    if episodes > MAX_ROLLOUT_EPISODES {
+        return Err(EnvError::new(
+            "gains",
+            format!(
+                "{rows} gain rows x {seeds} seeds = {episodes} episodes, more than one rollout \
+                 may run ({MAX_ROLLOUT_EPISODES}); split it"
+            ),
+        ));
+    }
+    Ok(())
 }
 
 /// Whole episodes with the problem's controller for every row of `gains` and every seed:
 /// `out[m * seeds.len() + r]` is the metrics of gains `m` with seed `r`. Runs in parallel on
 /// the rayon pool; no allocation per tick.
 pub fn rollout(problem: &Arc<Problem>, gains: &[Gains], seeds: &[u64], out: &mut [EpisodeMetrics]) {
+    assert_eq!(out.len(), gains.len() * seeds.len(), "rollout: output length");
+    if let Err(e) = rollout_cancellable(problem, gains, seeds, out, &AtomicBool::new(false)) {
+        panic!("rollout: {e}");
+    }
+}
+
+/// [`rollout`] that checks its sizes ([`check_rollout`]), reports an episode whose randomized
+/// task cannot be drawn or whose metrics are not finite, and stops within a few hundred
+/// microseconds of `cancel` being set.
+pub fn rollout_cancellable(
+    problem: &Arc<Problem>,
+    gains: &[Gains],
+    seeds: &[u64],
+    out: &mut [EpisodeMetrics],
+    cancel: &AtomicBool,
+) -> Result<(), RolloutError> {
     let r = seeds.len();
-    assert_eq!(out.len(), gains.len() * r, "rollout: output length");
+    check_rollout(gains.len(), r).map_err(RolloutError::Refused)?;
+    if out.len() != gains.len() * r {
+        return Err(RolloutError::Refused(EnvError::new(
+            "out",
+            format!("expected {} slots, got {}", gains.len() * r, out.len()),
+        )));
+    }
     if r == 0 {
-        return;
+        return Ok(());
     }
     // Chunks of up to 16 episodes share one Sim (reset, not rebuilt).
     let size = r.clamp(1, 16);
-    out.par_chunks_mut(size).enumerate().for_each_init(
+    out.par_chunks_mut(size).enumerate().try_for_each_init(
         || Sim::new(problem.clone(), 0),
         |sim, (c, chunk)| {
             let start = c * size;
             for (j, slot) in chunk.iter_mut().enumerate() {
                 let idx = start + j;
                 let (m, s) = (idx / r, idx % r);
+                if cancel.load(Ordering::Relaxed) {
+                    return Err(RolloutError::Cancelled);
+                }
                 sim.reset(seeds[s]);
+                check_episode(sim).map_err(|e| {
+                    RolloutError::Episode(EnvError::new(
+                        e.field,
+                        format!("{} (seeds[{s}] = {})", e.message, seeds[s]),
+                    ))
+                })?;
                 // Gains are validated by the caller.
                 sim.set_gains(gains[m]).ok();
-                *slot = sim.run();
+                // Sim::run, in slices, looking at the cancel flag between them.
+                while !sim.done() {
+                    for _ in 0..CANCEL_EVERY {
+                        if sim.done() {
+                            break;
+                        }
+                        sim.advance::<false>(Command::Controller);
+                    }
+                    if cancel.load(Ordering::Relaxed) {
+                        return Err(RolloutError::Cancelled);
+                    }
+                }
+                *slot = sim.metrics();
+                if !slot.values().iter().all(|v| v.is_finite()) {
+                    return Err(RolloutError::Episode(EnvError::new(
+                        "gains",
+                        format!(
+                            "the episode of gains[{m}] with seeds[{s}] = {} diverged: {:?}",
+                            seeds[s], slot
+                        ),
+                    )));
+                }
             }
+            Ok(())
         },
-    );
+    )
 }
 
 #[cfg(test)]
@@ -350,14 +516,14 @@ mod tests {
             let mut batch = Batch::new(p.clone(), spec.clone(), n).unwrap();
             let mut b = Bufs::new(n, d);
             let seeds: Vec<u64> = (0..n as u64).map(|i| 100 + i).collect();
-            batch.reset(Some(&seeds), None, &mut b.obs);
+            batch.reset(Some(&seeds), None, &mut b.obs).unwrap();
             let mut singles: Vec<Env> = (0..n)
                 .map(|_| Env::new(p.clone(), spec.clone(), 0).unwrap())
                 .collect();
             let mut so = vec![0.0f32; d];
             let mut single_pending = vec![false; n];
             for (i, e) in singles.iter_mut().enumerate() {
-                e.reset(100 + i as u64, &mut so);
+                e.reset(100 + i as u64, &mut so).unwrap();
                 assert_eq!(&so[..], &b.obs[i * d..(i + 1) * d]);
             }
             let action: Vec<f32> = (0..n * 2).map(|j| ((j % 7) as f32 - 3.0) * 0.01).collect();
@@ -366,7 +532,7 @@ mod tests {
                 batch.step(&action, mode, b.view()).unwrap();
                 for (i, e) in singles.iter_mut().enumerate() {
                     if mode == Autoreset::NextStep && single_pending[i] {
-                        e.reset_next(&mut so);
+                        e.reset_next(&mut so).unwrap();
                         single_pending[i] = false;
                         assert!(b.rs[i] && b.rew[i] == 0.0);
                     } else {
@@ -377,7 +543,7 @@ mod tests {
                             assert_eq!(b.fm[i * METRICS_ROW], e.metrics().tracking_cost);
                             if mode == Autoreset::SameStep {
                                 assert_eq!(&so[..], &b.fo[i * d..(i + 1) * d]);
-                                e.reset_next(&mut so);
+                                e.reset_next(&mut so).unwrap();
                             } else {
                                 single_pending[i] = true;
                             }

@@ -2,8 +2,8 @@
 //! same serde types) and by everything written back out (tuned problems, run summaries).
 //!
 //! ```yaml
-//! sim_time: 5.0            # s, > 0
-//! time_step: 0.01          # s, > 0 and <= sim_time
+//! sim_time: 5.0            # s, in (0, 1e6]
+//! time_step: 0.01          # s, in [1e-4, 1] and <= sim_time
 //! environment:
 //!   min: [-5, -5]          # lower-left corner of the bounds
 //!   max: [5, 5]            # upper-right corner
@@ -37,6 +37,10 @@
 //!   start: [0.0, 0.0, 0.0]     # optional, default: the problem's start
 //! ```
 //!
+//! Every number has a physical range, listed in [`crate::limits`] (positions within 10 km,
+//! headings within 100 rad, gains in [0, 1e4], wheel radius in [1 mm, 10 m], ...): within them
+//! every output of the simulation is finite.
+//!
 //! Every struct rejects unknown keys, so a typo is an error that names the key.
 //! [`parse_yaml`] reports type errors with the dotted path of the field and the line;
 //! [`ProblemConfig::validate`] reports values out of range, e.g.
@@ -45,6 +49,11 @@
 use serde::{Deserialize, Serialize};
 use std::fmt;
 
+use crate::limits::{
+    check_document, in_range, magnitude, BASE_DIAMETER, MAX_COORDINATE, MAX_DURATION, MAX_GAIN,
+    MAX_HEADING, MAX_NOISE, MAX_OBSTACLES, MAX_TIME_CONSTANT, MAX_WHEEL_SPEED, TIME_STEP,
+    WHEEL_RADIUS,
+};
 use crate::randomize::RandomizeConfig;
 
 /// Most waypoints a planner problem may have (the KKT system is dense).
@@ -235,10 +244,10 @@ impl Gains {
             self.ki_l,
         ]
     }
-    /// Gains must be finite and >= 0; `field` names them in the error.
+    /// Gains must be finite and in `[0, MAX_GAIN]`; `field` names them in the error.
     pub fn validate(&self, field: &str) -> Result<(), ConfigError> {
         for (name, g) in GAIN_NAMES.iter().zip(self.to_array()) {
-            non_negative(&format!("{field}.{name}"), g)?;
+            up_to(&format!("{field}.{name}"), g, MAX_GAIN, "")?;
         }
         Ok(())
     }
@@ -392,12 +401,24 @@ pub(crate) fn non_negative(field: &str, v: f64) -> Result<(), ConfigError> {
 }
 
 fn waypoint(field: &str, w: &Waypoint) -> Result<(), ConfigError> {
-    finite(&format!("{field}[0]"), w.x)?;
-    finite(&format!("{field}[1]"), w.y)?;
+    magnitude(&format!("{field}[0]"), w.x, MAX_COORDINATE, "m")?;
+    magnitude(&format!("{field}[1]"), w.y, MAX_COORDINATE, "m")?;
     if let Some(h) = w.heading {
-        finite(&format!("{field}[2]"), h)?;
+        magnitude(&format!("{field}[2]"), h, MAX_HEADING, "rad")?;
     }
     Ok(())
+}
+
+/// `field` > 0 and in `range`.
+fn positive_in(field: &str, v: f64, range: (f64, f64), unit: &str) -> Result<(), ConfigError> {
+    positive(field, v)?;
+    in_range(field, v, range, unit)
+}
+
+/// `field` in `[0, max]`.
+fn up_to(field: &str, v: f64, max: f64, unit: &str) -> Result<(), ConfigError> {
+    non_negative(field, v)?;
+    in_range(field, v, (0.0, max), unit)
 }
 
 impl ProblemConfig {
@@ -411,9 +432,11 @@ impl ProblemConfig {
         self.estimator.start.unwrap_or(self.start)
     }
 
-    /// Check every value; the error names the first field that is wrong.
+    /// Check every value; the error names the first field that is wrong. Every number must
+    /// lie in its physical range ([`crate::limits`]), which keeps every output finite.
     pub fn validate(&self) -> Result<(), ConfigError> {
         positive("sim_time", self.sim_time)?;
+        in_range("sim_time", self.sim_time, (0.0, MAX_DURATION), "s")?;
         positive("time_step", self.time_step)?;
         if self.time_step > self.sim_time {
             return Err(ConfigError::new(
@@ -430,11 +453,12 @@ impl ProblemConfig {
                 format!("sim_time / time_step must be at most {MAX_TICKS} ticks"),
             ));
         }
+        in_range("time_step", self.time_step, TIME_STEP, "s")?;
 
         let env = &self.environment;
         for (axis, lo, hi) in [("x", env.min.x, env.max.x), ("y", env.min.y, env.max.y)] {
-            finite(&format!("environment.min ({axis})"), lo)?;
-            finite(&format!("environment.max ({axis})"), hi)?;
+            magnitude(&format!("environment.min ({axis})"), lo, MAX_COORDINATE, "m")?;
+            magnitude(&format!("environment.max ({axis})"), hi, MAX_COORDINATE, "m")?;
             if lo >= hi {
                 return Err(ConfigError::new(
                     "environment.max",
@@ -442,22 +466,36 @@ impl ProblemConfig {
                 ));
             }
         }
+        if env.obstacles.len() > MAX_OBSTACLES {
+            return Err(ConfigError::new(
+                "environment.obstacles",
+                format!(
+                    "at most {MAX_OBSTACLES} obstacles, got {}",
+                    env.obstacles.len()
+                ),
+            ));
+        }
         for (i, o) in env.obstacles.iter().enumerate() {
             let field = format!("environment.obstacles[{i}]");
-            finite(&format!("{field}.center"), o.center.x)?;
-            finite(&format!("{field}.center"), o.center.y)?;
+            let center = format!("{field}.center");
+            magnitude(&center, o.center.x, MAX_COORDINATE, "m")?;
+            magnitude(&center, o.center.y, MAX_COORDINATE, "m")?;
             if let Some(z) = o.center.z {
-                finite(&format!("{field}.center"), z)?;
+                magnitude(&center, z, MAX_COORDINATE, "m")?;
             }
             match (o.size, o.radius) {
                 (Some(s), None) => {
-                    positive(&format!("{field}.size"), s.x)?;
-                    positive(&format!("{field}.size"), s.y)?;
-                    if let Some(z) = s.z {
-                        positive(&format!("{field}.size"), z)?;
+                    let size = format!("{field}.size");
+                    for v in [Some(s.x), Some(s.y), s.z].into_iter().flatten() {
+                        positive(&size, v)?;
+                        in_range(&size, v, (0.0, 2.0 * MAX_COORDINATE), "m")?;
                     }
                 }
-                (None, Some(r)) => positive(&format!("{field}.radius"), r)?,
+                (None, Some(r)) => {
+                    let radius = format!("{field}.radius");
+                    positive(&radius, r)?;
+                    in_range(&radius, r, (0.0, MAX_COORDINATE), "m")?;
+                }
                 _ => {
                     return Err(ConfigError::new(
                         field,
@@ -482,6 +520,7 @@ impl ProblemConfig {
             waypoint(&format!("planner.waypoints[{i}]"), w)?;
         }
         positive("planner.time", self.planner.time)?;
+        in_range("planner.time", self.planner.time, (0.0, MAX_DURATION), "s")?;
         if self.planner.time < self.time_step {
             return Err(ConfigError::new(
                 "planner.time",
@@ -501,10 +540,15 @@ impl ProblemConfig {
         self.controller.gains.validate("controller.gains")?;
 
         let r = &self.robot;
-        positive("robot.wheel_radius", r.wheel_radius)?;
-        positive("robot.base_diameter", r.base_diameter)?;
-        positive("robot.max_wheel_speed", r.max_wheel_speed)?;
-        non_negative("robot.time_constant", r.time_constant)?;
+        positive_in("robot.wheel_radius", r.wheel_radius, WHEEL_RADIUS, "m")?;
+        positive_in("robot.base_diameter", r.base_diameter, BASE_DIAMETER, "m")?;
+        positive_in(
+            "robot.max_wheel_speed",
+            r.max_wheel_speed,
+            MAX_WHEEL_SPEED,
+            "rad/s",
+        )?;
+        up_to("robot.time_constant", r.time_constant, MAX_TIME_CONSTANT, "s")?;
         for (field, s) in [("robot.slip_r", r.slip_r), ("robot.slip_l", r.slip_l)] {
             non_negative(field, s)?;
             if s >= 1.0 {
@@ -516,13 +560,23 @@ impl ProblemConfig {
         }
 
         let e = &self.estimator;
-        positive("estimator.wheel_radius", e.wheel_radius)?;
-        positive("estimator.base_diameter", e.base_diameter)?;
-        non_negative("estimator.noise_pos", e.noise_pos)?;
-        non_negative("estimator.noise_angle", e.noise_angle)?;
-        non_negative("estimator.enc_angle_noise", e.enc_angle_noise)?;
-        non_negative("estimator.proc_pos_std", e.proc_pos_std)?;
-        non_negative("estimator.proc_theta_std", e.proc_theta_std)?;
+        positive_in("estimator.wheel_radius", e.wheel_radius, WHEEL_RADIUS, "m")?;
+        positive_in(
+            "estimator.base_diameter",
+            e.base_diameter,
+            BASE_DIAMETER,
+            "m",
+        )?;
+        up_to("estimator.noise_pos", e.noise_pos, MAX_NOISE, "m")?;
+        up_to("estimator.noise_angle", e.noise_angle, MAX_NOISE, "rad")?;
+        up_to(
+            "estimator.enc_angle_noise",
+            e.enc_angle_noise,
+            MAX_NOISE,
+            "rad",
+        )?;
+        up_to("estimator.proc_pos_std", e.proc_pos_std, MAX_NOISE, "")?;
+        up_to("estimator.proc_theta_std", e.proc_theta_std, MAX_NOISE, "")?;
         if let Some(s) = &e.start {
             waypoint("estimator.start", s)?;
         }
@@ -621,6 +675,8 @@ pub fn parse_yaml(text: &str) -> Result<ProblemConfig, ConfigError> {
     if blank {
         return Err(ConfigError::new("(document)", "the problem is empty"));
     }
+    // Size, nesting and tags first: the parser's time grows fast with nesting depth.
+    check_document(text)?;
     let de = serde_norway::Deserializer::from_str(text);
     serde_path_to_error::deserialize(de).map_err(|e| {
         let line = e.inner().location().map(|l| l.line());

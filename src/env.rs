@@ -35,8 +35,9 @@ use std::sync::Arc;
 
 use crate::config::{Gains, GAIN_NAMES, MAX_TICKS};
 use crate::controller::TrackingError;
+use crate::limits::{num, MAX_GAIN, MAX_REWARD_WEIGHT};
 use crate::metrics::EpisodeMetrics;
-use crate::problem::Problem;
+use crate::problem::{check_episode, Problem};
 use crate::sim::{Command, Sim};
 use crate::Wheels;
 
@@ -87,10 +88,13 @@ pub struct EnvSpec {
 /// Default lookahead offsets, in ticks.
 pub const DEFAULT_LOOKAHEAD: [usize; 3] = [10, 25, 50];
 
-/// Default gain bounds around `g0`: `[g0 / 4, max(4 g0, 1)]`.
+/// Default gain bounds around `g0`: `[g0 / 4, max(4 g0, 1)]` (at most [`MAX_GAIN`]).
 pub fn default_gain_bounds(g0: Gains) -> ([f64; 7], [f64; 7]) {
     let g = g0.to_array();
-    (g.map(|v| v / 4.0), g.map(|v| (4.0 * v).max(1.0)))
+    (
+        g.map(|v| v / 4.0),
+        g.map(|v| (4.0 * v).max(1.0).min(MAX_GAIN)),
+    )
 }
 
 impl EnvSpec {
@@ -126,6 +130,12 @@ impl EnvSpec {
                     format!("must be finite and {want}, got {v}"),
                 ));
             }
+            if v > MAX_REWARD_WEIGHT {
+                return Err(EnvError::new(
+                    name,
+                    format!("must be <= {}, got {}", num(MAX_REWARD_WEIGHT), num(v)),
+                ));
+            }
         }
         if self.decision_ticks > MAX_TICKS {
             return Err(EnvError::new(
@@ -151,6 +161,16 @@ impl EnvSpec {
                     return Err(EnvError::new(
                         "gain_bounds",
                         format!("{name}: bounds must be finite and >= 0, got [{lo}, {hi}]"),
+                    ));
+                }
+                if hi > MAX_GAIN {
+                    return Err(EnvError::new(
+                        "gain_high",
+                        format!(
+                            "{name}: must be <= {} (the largest gain), got {}",
+                            num(MAX_GAIN),
+                            num(hi)
+                        ),
                     ));
                 }
                 if !(lo <= g0[i] && g0[i] <= hi) {
@@ -275,29 +295,36 @@ impl Env {
     }
 
     /// Start an episode from `seed`; writes the first observation. Later
-    /// [`Env::reset_next`] calls continue from this seed.
-    pub fn reset(&mut self, seed: u64, obs: &mut [f32]) {
+    /// [`Env::reset_next`] calls continue from this seed. An error (and an episode that is
+    /// over) if the seed's randomized task cannot be drawn.
+    pub fn reset(&mut self, seed: u64, obs: &mut [f32]) -> Result<(), EnvError> {
         self.base_seed = seed;
         self.episode = 0;
-        self.start_episode(seed, obs);
+        self.start_episode(seed, obs)
     }
 
     /// Start the next episode of the seed sequence: [`episode_seed`]`(seed, n)` for the n-th
     /// episode after the last [`Env::reset`].
-    pub fn reset_next(&mut self, obs: &mut [f32]) {
+    pub fn reset_next(&mut self, obs: &mut [f32]) -> Result<(), EnvError> {
         self.episode += 1;
-        self.start_episode(episode_seed(self.base_seed, self.episode), obs);
+        self.start_episode(episode_seed(self.base_seed, self.episode), obs)
     }
 
-    fn start_episode(&mut self, seed: u64, obs: &mut [f32]) {
+    fn start_episode(&mut self, seed: u64, obs: &mut [f32]) -> Result<(), EnvError> {
         let g0 = self.sim.base_problem().gains();
         self.sim.reset(seed);
+        if let Err(e) = check_episode(&self.sim) {
+            self.over = true;
+            obs.fill(0.0);
+            return Err(EnvError::new(e.field, e.message));
+        }
         // Gains are part of the episode: back to the problem's own.
         self.sim.set_gains(g0).ok();
         self.prev_action = [0.0; 7];
         self.over = false;
         self.sim.prepare();
         self.observe(obs);
+        Ok(())
     }
 
     /// Check an action: length and finiteness.
@@ -459,7 +486,7 @@ mod tests {
 
     fn episode(env: &mut Env, action: &[f32], seed: u64) -> (f64, usize, StepOutcome) {
         let mut obs = vec![0.0; env.spec().obs_dim()];
-        env.reset(seed, &mut obs);
+        env.reset(seed, &mut obs).unwrap();
         let (mut ret, mut steps) = (0.0, 0);
         loop {
             let out = env.step(action, &mut obs).unwrap();
@@ -514,7 +541,7 @@ mod tests {
         let spec = Arc::new(EnvSpec::new(ActionKind::Wheels, &p));
         let mut env = Env::new(p.clone(), spec, 0).unwrap();
         let mut obs = vec![0.0; env.spec().obs_dim()];
-        env.reset(1, &mut obs);
+        env.reset(1, &mut obs).unwrap();
         env.step(&[0.5, 0.5], &mut obs).unwrap();
         env.step(&[0.5, 0.5], &mut obs).unwrap();
         // Encoder speed / max is about 0.5 (motor lag 0.05 s makes it lower at first).
@@ -541,7 +568,7 @@ mod tests {
         let spec = Arc::new(EnvSpec::new(ActionKind::Residual, &p));
         let mut env = Env::new(p.clone(), spec.clone(), 0).unwrap();
         let mut obs = vec![0.0; spec.obs_dim()];
-        env.reset(0, &mut obs);
+        env.reset(0, &mut obs).unwrap();
         assert_eq!(obs.len(), 15);
         // At rest on the start of the path: no error, heading aligned, all time left.
         assert!(obs[0].abs() < 1e-6 && obs[1].abs() < 1e-6);

@@ -35,6 +35,7 @@ pub mod config;
 pub mod controller;
 pub mod env;
 pub mod estimator;
+pub mod limits;
 pub mod math;
 pub mod metrics;
 pub mod planner;

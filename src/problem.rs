@@ -5,6 +5,8 @@ use std::path::Path;
 use std::sync::Arc;
 
 use crate::config::{parse_yaml, ConfigError, Gains, ProblemConfig, Waypoint};
+use crate::limits::{num, MAX_REFERENCE_MAGNITUDE};
+use crate::sim::Sim;
 use crate::controller::Controller;
 use crate::estimator::Estimator;
 use crate::math::Pose;
@@ -25,8 +27,20 @@ pub struct Problem {
 }
 
 impl Problem {
-    /// Validate `config` and plan its reference.
+    /// Validate `config` and plan its reference. A randomized problem also draws the task of
+    /// seed 0, so that a randomization that cannot draw a task is refused here.
     pub fn new(config: ProblemConfig) -> Result<Self, ConfigError> {
+        let problem = Self::plan(config)?;
+        if let Some(rz) = &problem.config.randomize {
+            rz.episode(&problem, 0).map_err(|e| ConfigError {
+                message: format!("{} (checked when the problem is loaded)", e.message),
+                ..e
+            })?;
+        }
+        Ok(problem)
+    }
+
+    fn plan(config: ProblemConfig) -> Result<Self, ConfigError> {
         config.validate()?;
         let mut points = Vec::with_capacity(config.planner.waypoints.len() + 2);
         points.push(config.start);
@@ -59,6 +73,28 @@ impl Problem {
                 "the reference is not finite (waypoints too far apart for the time scaling?)",
             ));
         }
+        // Positions are bounded by the waypoints; speeds, turn rates and accelerations are not
+        // (a cusp): refuse a plan no robot could follow, before it reaches an observation.
+        if let Some((i, s)) = reference.samples().iter().enumerate().find(|(_, s)| {
+            ![s.v, s.omega, s.ax, s.ay, s.theta]
+                .iter()
+                .all(|v| v.abs() <= MAX_REFERENCE_MAGNITUDE)
+        }) {
+            return Err(ConfigError::new(
+                "planner",
+                format!(
+                    "the reference needs speed {} m/s, turn rate {} rad/s, acceleration ({}, {}) \
+                     m/s^2 at t = {} s (more than {} in magnitude: a cusp, or waypoints too far \
+                     apart for planner.time)",
+                    num(s.v),
+                    num(s.omega),
+                    num(s.ax),
+                    num(s.ay),
+                    i as f64 * config.time_step,
+                    num(MAX_REFERENCE_MAGNITUDE)
+                ),
+            ));
+        }
         Ok(Self {
             world: World::from_config(&config.environment),
             controller: Controller::from_config(&config),
@@ -78,6 +114,21 @@ impl Problem {
     /// Read a problem file.
     pub fn from_path(path: impl AsRef<Path>) -> Result<Self, ConfigError> {
         let path = path.as_ref();
+        let too_large = |len: u64| {
+            ConfigError::new(
+                "(document)",
+                format!(
+                    "{} is {len} bytes, larger than a problem may be ({} bytes)",
+                    path.display(),
+                    crate::limits::MAX_DOCUMENT_BYTES
+                ),
+            )
+        };
+        if let Ok(meta) = std::fs::metadata(path) {
+            if meta.len() > crate::limits::MAX_DOCUMENT_BYTES as u64 {
+                return Err(too_large(meta.len()));
+            }
+        }
         let text = std::fs::read_to_string(path).map_err(|e| {
             ConfigError::new("(document)", format!("cannot read {}: {e}", path.display()))
         })?;
@@ -85,17 +136,19 @@ impl Problem {
     }
 
     /// The problem of the episode with `seed`: this one, or, with a `randomize:` section, the
-    /// task drawn for that seed ([`crate::randomize`]).
-    pub fn episode(self: &Arc<Self>, seed: u64) -> Arc<Problem> {
+    /// task drawn for that seed ([`crate::randomize`]), or an error if none could be drawn.
+    pub fn try_episode(self: &Arc<Self>, seed: u64) -> Result<Arc<Problem>, ConfigError> {
         match &self.config.randomize {
-            None => self.clone(),
-            // The ranges are validated, so a drawn task is always valid; keep the problem
-            // itself if that ever failed rather than stop an episode.
-            Some(rz) => rz
-                .episode(self, seed)
-                .map(Arc::new)
-                .unwrap_or_else(|_| self.clone()),
+            None => Ok(self.clone()),
+            Some(rz) => rz.episode(self, seed).map(Arc::new),
         }
+    }
+
+    /// [`Problem::try_episode`] for callers that cannot fail ([`Sim::reset`]): a seed whose
+    /// task cannot be drawn gives the problem itself. Every public entry point that resets a
+    /// simulation checks for that with [`check_episode`] and raises instead.
+    pub fn episode(self: &Arc<Self>, seed: u64) -> Arc<Problem> {
+        self.try_episode(seed).unwrap_or_else(|_| self.clone())
     }
 
     /// Whether episodes draw their own task ([`Problem::episode`]).
@@ -144,6 +197,20 @@ impl Problem {
     pub fn robot_radius(&self) -> f64 {
         0.5 * self.config.robot.base_diameter
     }
+}
+
+/// An error if `sim`'s current episode is a randomized task that could not be drawn (a
+/// randomized problem's drawn episodes are always new problems, so the base problem itself in
+/// their place means the draw failed). Costs one pointer comparison when it was drawn.
+pub fn check_episode(sim: &Sim) -> Result<(), ConfigError> {
+    let base = sim.base_problem();
+    if base.is_randomized() && Arc::ptr_eq(base, sim.problem()) {
+        return Err(base
+            .try_episode(sim.seed())
+            .err()
+            .unwrap_or_else(|| ConfigError::new("randomize", "the episode could not be drawn")));
+    }
+    Ok(())
 }
 
 fn pose(w: Waypoint) -> Pose {

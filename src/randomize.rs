@@ -27,8 +27,14 @@
 //! `v_d (1 + |kappa| L/2) / r`, stays within `speed * max_wheel_speed` (true robot's `r`, `L`),
 //! so every track is feasible; `sim_time = T + settle`. A track that needs more than
 //! [`MAX_TURN_FACTOR`] times the wheel speed of a straight track of its length (a sharp turn),
-//! or whose reference leaves the bounds or hits an obstacle, is drawn again (up to [`MAX_TRACK_TRIES`] times, then the
-//! problem's own track is kept).
+//! or whose reference leaves the bounds or hits an obstacle, is drawn again, up to
+//! [`MAX_TRACK_TRIES`] times; then the episode is an error that says so (never a silent
+//! fallback). A problem whose randomization cannot draw the task of seed 0 is refused when it
+//! is loaded; another seed that cannot raises when an episode is reset with it.
+//!
+//! Every range is checked against the physical limits of [`crate::limits`] for the values it
+//! produces (e.g. `estimator.wheel_radius` times the `wheel_radius` factors), and a track
+//! has at most [`MAX_RANDOM_WAYPOINTS`] interior waypoints.
 
 use rand::{RngExt, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
@@ -38,11 +44,15 @@ use crate::config::{
     finite, non_negative, positive, ConfigError, ProblemConfig, Waypoint, MAX_REFERENCE_SAMPLES,
     MAX_TICKS,
 };
+use crate::limits::{
+    in_range, magnitude, num, BASE_DIAMETER, MAX_COORDINATE, MAX_DURATION, MAX_FACTOR,
+    MAX_HEADING, MAX_NOISE, MAX_RANDOM_WAYPOINTS, MAX_TIME_CONSTANT, WHEEL_RADIUS,
+};
 use crate::planner::{curvature, s_curve, Reference, Spline};
 use crate::problem::Problem;
 use crate::world::World;
 
-/// Tracks drawn per episode before falling back to the problem's own.
+/// Tracks drawn per episode before the episode is an error.
 pub const MAX_TRACK_TRIES: usize = 100;
 /// A track may need at most this many times the wheel speed of a straight track of its length.
 pub const MAX_TURN_FACTOR: f64 = 2.0;
@@ -95,6 +105,33 @@ impl Range {
     fn positive(&self, field: &str) -> Result<(), ConfigError> {
         self.validate(field)?;
         positive(field, self.min)
+    }
+
+    /// A range of factors on `base` whose products must lie in `limits`.
+    fn factor(
+        &self,
+        field: &str,
+        base: f64,
+        limits: (f64, f64),
+        unit: &str,
+    ) -> Result<(), ConfigError> {
+        self.positive(field)?;
+        in_range(field, self.max, (0.0, MAX_FACTOR), "")?;
+        for v in [self.min, self.max] {
+            if !(limits.0..=limits.1).contains(&(base * v)) {
+                return Err(ConfigError::new(
+                    field,
+                    format!(
+                        "factor {} makes {} {unit}, outside [{}, {}] {unit}",
+                        num(v),
+                        num(base * v),
+                        num(limits.0),
+                        num(limits.1)
+                    ),
+                ));
+            }
+        }
+        Ok(())
     }
 
     fn sample(&self, rng: &mut Xoshiro256PlusPlus) -> f64 {
@@ -211,8 +248,14 @@ impl RandomizeConfig {
                     ),
                 ));
             }
-            if t.waypoints.max as usize > crate::config::MAX_WAYPOINTS - 1 {
-                return Err(ConfigError::new(f("waypoints"), "too many waypoints"));
+            if t.waypoints.max > MAX_RANDOM_WAYPOINTS {
+                return Err(ConfigError::new(
+                    f("waypoints"),
+                    format!(
+                        "at most {MAX_RANDOM_WAYPOINTS} waypoints, got max {}",
+                        t.waypoints.max
+                    ),
+                ));
             }
             positive(&f("spread"), t.spread)?;
             if t.spread > 1.0 {
@@ -222,6 +265,7 @@ impl RandomizeConfig {
                 ));
             }
             non_negative(&f("margin"), t.margin)?;
+            in_range(&f("margin"), t.margin, (0.0, MAX_COORDINATE), "m")?;
             let env = &cfg.environment;
             let (w, h) = (env.max.x - env.min.x, env.max.y - env.min.y);
             if 2.0 * t.margin >= w.min(h) {
@@ -234,6 +278,7 @@ impl RandomizeConfig {
                 ));
             }
             non_negative(&f("min_step"), t.min_step)?;
+            in_range(&f("min_step"), t.min_step, (0.0, MAX_COORDINATE), "m")?;
             non_negative(&f("heading_prob"), t.heading_prob)?;
             if t.heading_prob > 1.0 {
                 return Err(ConfigError::new(
@@ -249,16 +294,30 @@ impl RandomizeConfig {
                 ));
             }
             non_negative(&f("settle"), t.settle)?;
+            in_range(&f("settle"), t.settle, (0.0, MAX_DURATION), "s")?;
         }
         if let Some(r) = &self.start_heading {
             r.validate("randomize.start_heading")?;
+            magnitude("randomize.start_heading", r.min, MAX_HEADING, "rad")?;
+            magnitude("randomize.start_heading", r.max, MAX_HEADING, "rad")?;
         }
+        let e = &cfg.estimator;
         if let Some(r) = &self.robot {
             if let Some(x) = &r.wheel_radius {
-                x.positive("randomize.robot.wheel_radius")?;
+                x.factor(
+                    "randomize.robot.wheel_radius",
+                    e.wheel_radius,
+                    WHEEL_RADIUS,
+                    "m",
+                )?;
             }
             if let Some(x) = &r.base_diameter {
-                x.positive("randomize.robot.base_diameter")?;
+                x.factor(
+                    "randomize.robot.base_diameter",
+                    e.base_diameter,
+                    BASE_DIAMETER,
+                    "m",
+                )?;
             }
             if let Some(x) = &r.slip {
                 x.non_negative("randomize.robot.slip")?;
@@ -271,10 +330,29 @@ impl RandomizeConfig {
             }
             if let Some(x) = &r.time_constant {
                 x.non_negative("randomize.robot.time_constant")?;
+                in_range(
+                    "randomize.robot.time_constant",
+                    x.max,
+                    (0.0, MAX_TIME_CONSTANT),
+                    "s",
+                )?;
             }
         }
         if let Some(n) = &self.noise {
             n.non_negative("randomize.noise")?;
+            in_range("randomize.noise", n.max, (0.0, MAX_FACTOR), "")?;
+            let largest = e.noise_pos.max(e.noise_angle).max(e.enc_angle_noise);
+            if largest * n.max > MAX_NOISE {
+                return Err(ConfigError::new(
+                    "randomize.noise",
+                    format!(
+                        "max {} makes a noise std of {} (at most {})",
+                        num(n.max),
+                        num(largest * n.max),
+                        num(MAX_NOISE)
+                    ),
+                ));
+            }
         }
         Ok(())
     }
@@ -333,6 +411,15 @@ impl RandomizeConfig {
                     return Problem::with_reference(cfg, track.reference);
                 }
             }
+            return Err(ConfigError::new(
+                "randomize.track",
+                format!(
+                    "no feasible track for seed {seed} in {MAX_TRACK_TRIES} draws (each needed a \
+                     turn sharper than {MAX_TURN_FACTOR} times a straight track, left the \
+                     bounds, hit an obstacle or needed a reference longer than a problem \
+                     may be); loosen waypoints, spread, min_step or speed"
+                ),
+            ));
         }
         Problem::new(cfg)
     }

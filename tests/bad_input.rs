@@ -419,7 +419,9 @@ fn degenerate_but_valid_problems_plan_finite_references() {
 
 #[test]
 fn unsolvable_planner_input_is_an_error_not_nan() {
+    // Out of the physical range: refused before the planner sees it.
     let err = Problem::from_yaml_str(&edit("goal:  [2.0, 1.0, 1.57]", "goal: [1.0e308, 1.0e308]"))
         .unwrap_err();
-    assert_eq!(err.field, "planner", "{err}");
+    assert_eq!(err.field, "goal[0]", "{err}");
+    assert!(err.message.contains("must be in [-10000, 10000] m"), "{err}");
 }

@@ -7,15 +7,20 @@ use numpy::{
     PyArray1, PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyReadwriteArray1,
     PyReadwriteArray2, PyUntypedArrayMethods,
 };
-use pyo3::exceptions::PyValueError;
+use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 
 use super::env::build_spec;
-use super::env_err;
 use super::problem::PyProblem;
-use crate::batch::{metrics_row, rollout, Autoreset, Batch, StepBuffers, METRICS_ROW};
+use super::{env_err, interruptible};
+use crate::batch::{
+    check_rollout, metrics_row, rollout_cancellable, try_vec, Autoreset, Batch, RolloutError,
+    StepBuffers, METRICS_ROW, PARALLEL_MIN_ENVS,
+};
 use crate::config::Gains;
+use crate::limits::MAX_THREADS;
 use crate::metrics::EpisodeMetrics;
+use std::sync::atomic::AtomicBool;
 
 fn autoreset(mode: &str) -> PyResult<Autoreset> {
     match mode {
@@ -63,6 +68,8 @@ fn slice2_mut<'a, T: numpy::Element>(
 pub struct PyBatch {
     batch: Batch,
     mode: Autoreset,
+    /// False until a reset succeeded, and again after a reset or step that failed part way.
+    ready: bool,
 }
 
 #[pymethods]
@@ -99,7 +106,11 @@ impl PyBatch {
         )?;
         let n = super::env::count("num_envs", num_envs)?;
         let batch = Batch::new(problem.inner.clone(), Arc::new(spec), n).map_err(env_err)?;
-        Ok(Self { batch, mode })
+        Ok(Self {
+            batch,
+            mode,
+            ready: false,
+        })
     }
 
     /// Reset into `obs` (N, obs_dim): with `seeds` (N,) uint64 if given, else each
@@ -140,8 +151,19 @@ impl PyBatch {
             ),
             None => None,
         };
+        self.ready = false;
         let batch = &mut self.batch;
-        py.detach(|| batch.reset(seeds, mask, obs));
+        let res = if batch.len() >= PARALLEL_MIN_ENVS && batch.envs()[0].sim().base_problem().is_randomized() {
+            // Drawing many randomized tasks takes a while: stay interruptible.
+            let cancel = AtomicBool::new(false);
+            interruptible(py, &cancel, || {
+                batch.reset_cancellable(seeds, mask, obs, &cancel)
+            })?
+        } else {
+            py.detach(|| batch.reset(seeds, mask, obs))
+        };
+        res.map_err(env_err)?;
+        self.ready = true;
         Ok(())
     }
 
@@ -160,6 +182,12 @@ impl PyBatch {
         mut final_metrics: PyReadwriteArray2<'_, f64>,
         mut reset: PyReadwriteArray1<'_, bool>,
     ) -> PyResult<()> {
+        if !self.ready {
+            return Err(PyRuntimeError::new_err(
+                "step: call reset() first (the environments were never reset, or the last \
+                 reset or step failed)",
+            ));
+        }
         let n = self.batch.len();
         let d = self.batch.spec().obs_dim();
         let a = self.batch.spec().action_dim();
@@ -183,7 +211,11 @@ impl PyBatch {
             reset: slice_mut("reset", &mut reset, n)?,
         };
         let (batch, mode) = (&mut self.batch, self.mode);
-        py.detach(|| batch.step(acts, mode, out)).map_err(env_err)
+        let res = py.detach(|| batch.step(acts, mode, out));
+        if res.is_err() {
+            self.ready = false;
+        }
+        res.map_err(env_err)
     }
 
     /// The seed of each sub-environment's current episode.
@@ -211,8 +243,13 @@ impl PyBatch {
     }
 }
 
+/// Below this many ticks of work a rollout runs on the calling thread without a watcher
+/// (it ends within milliseconds anyway).
+const WATCH_MIN_TICKS: usize = 1_000_000;
+
 /// Whole episodes for every row of `gains` (M, 7) and every seed (R,): an (M, R, 6) array of
-/// `tracking_cost, rms_pos, rms_heading, final_error, collided, ticks`.
+/// `tracking_cost, rms_pos, rms_heading, final_error, collided, ticks`. Ctrl-C stops it
+/// within a fraction of a second with `KeyboardInterrupt`.
 #[pyfunction]
 #[pyo3(signature = (problem, gains, seeds, threads=None))]
 pub fn batch_rollout<'py>(
@@ -220,7 +257,7 @@ pub fn batch_rollout<'py>(
     problem: &PyProblem,
     gains: PyReadonlyArray2<'py, f64>,
     seeds: PyReadonlyArray1<'py, u64>,
-    threads: Option<usize>,
+    threads: Option<i128>,
 ) -> PyResult<Bound<'py, PyArray3<f64>>> {
     let shape = gains.shape();
     if shape.len() != 2 || shape[1] != 7 {
@@ -228,6 +265,17 @@ pub fn batch_rollout<'py>(
             "gains: expected shape (M, 7), got {shape:?}"
         )));
     }
+    let threads = match threads {
+        None => None,
+        Some(t) if (1..=MAX_THREADS as i128).contains(&t) => Some(t as usize),
+        Some(t) => {
+            return Err(PyValueError::new_err(format!(
+                "threads: must be in [1, {MAX_THREADS}], got {t}"
+            )))
+        }
+    };
+    let (m, r) = (shape[0], seeds.len());
+    check_rollout(m, r).map_err(env_err)?;
     let g = gains
         .as_slice()
         .map_err(|_| PyValueError::new_err("gains: must be C-contiguous"))?;
@@ -244,24 +292,36 @@ pub fn batch_rollout<'py>(
         .as_slice()
         .map_err(|_| PyValueError::new_err("seeds: must be contiguous"))?
         .to_vec();
-    let (m, r) = (rows.len(), seeds.len());
     let p = problem.inner.clone();
-    let mut out = vec![EpisodeMetrics::default(); m * r];
-    let run = |out: &mut Vec<EpisodeMetrics>| rollout(&p, &rows, &seeds, out);
-    let res: PyResult<()> = py.detach(|| match threads {
-        None => {
-            run(&mut out);
-            Ok(())
+    let mut out = try_vec("gains", m * r, EpisodeMetrics::default()).map_err(env_err)?;
+    let cancel = AtomicBool::new(false);
+    let work = |out: &mut Vec<EpisodeMetrics>| -> PyResult<()> {
+        let run = |out: &mut Vec<EpisodeMetrics>| {
+            rollout_cancellable(&p, &rows, &seeds, out, &cancel).map_err(|e| match e {
+                RolloutError::Refused(e) | RolloutError::Episode(e) => env_err(e),
+                RolloutError::Cancelled => PyRuntimeError::new_err("batch_rollout: interrupted"),
+            })
+        };
+        match threads {
+            None => run(out),
+            Some(t) => rayon::ThreadPoolBuilder::new()
+                .num_threads(t)
+                .build()
+                .map_err(|e| PyRuntimeError::new_err(format!("threads: {e}")))?
+                .install(|| run(out)),
         }
-        Some(0) => Err(PyValueError::new_err("threads: must be >= 1, got 0")),
-        Some(t) => rayon::ThreadPoolBuilder::new()
-            .num_threads(t)
-            .build()
-            .map_err(|e| PyValueError::new_err(format!("threads: {e}")))
-            .map(|pool| pool.install(|| run(&mut out))),
-    });
-    res?;
-    let flat: Vec<f64> = out.iter().flat_map(metrics_row).collect();
+    };
+    let ticks = (m * r).saturating_mul(p.n_ticks());
+    if ticks < WATCH_MIN_TICKS && !p.is_randomized() {
+        py.detach(|| work(&mut out))?;
+    } else {
+        interruptible(py, &cancel, || work(&mut out))??;
+    }
+    let mut flat = try_vec("gains", m * r * METRICS_ROW, 0.0).map_err(env_err)?;
+    for (row, metrics) in flat.chunks_mut(METRICS_ROW).zip(&out) {
+        row.copy_from_slice(&metrics_row(metrics));
+    }
+    drop(out);
     let arr = PyArray1::from_vec(py, flat);
     arr.reshape([m, r, METRICS_ROW])
 }

@@ -2,8 +2,10 @@
 
 use std::sync::Arc;
 
-use numpy::{PyArray1, PyArrayMethods, PyReadonlyArray1, PyUntypedArrayMethods};
-use pyo3::exceptions::PyValueError;
+use numpy::{
+    PyArray1, PyArrayDescrMethods, PyArrayMethods, PyReadonlyArray1, PyUntypedArrayMethods,
+};
+use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
@@ -78,7 +80,10 @@ pub(crate) fn build_spec(
     Ok(spec)
 }
 
-/// An action as f32: a 1-D float32 array without a copy, anything else through a conversion.
+/// An action as f32: a 1-D float32 array without a copy; anything else goes through
+/// `numpy.asarray` and must be a real (float or integer) array of shape `(n,)`: the rule of the
+/// vector environment, so both accept the same actions (no bools, complex numbers, objects
+/// or strings).
 pub(crate) fn with_action<R>(
     action: &Bound<'_, PyAny>,
     n: usize,
@@ -90,25 +95,43 @@ pub(crate) fn with_action<R>(
             return f(s);
         }
     }
-    if let Ok(a) = action.cast::<numpy::PyUntypedArray>() {
-        if a.ndim() != 1 || a.len() != n {
-            return Err(PyValueError::new_err(format!(
-                "action: expected shape ({n},), got {:?}",
-                a.shape()
-            )));
-        }
-    }
-    let v: Vec<f32> = action.extract().map_err(|_| {
+    let py = action.py();
+    let np = py.import("numpy")?;
+    let arr = np.call_method1("asarray", (action,)).map_err(|_| {
         PyValueError::new_err(format!(
             "action: expected {n} numbers, got {}",
-            action
-                .get_type()
-                .name()
-                .map(|s| s.to_string())
-                .unwrap_or_default()
+            type_name(action)
         ))
     })?;
+    let arr = arr
+        .cast::<numpy::PyUntypedArray>()
+        .map_err(|_| PyValueError::new_err("action: expected an array of numbers"))?;
+    let kind = arr.dtype().kind();
+    if !matches!(kind, b'f' | b'i' | b'u') {
+        return Err(PyValueError::new_err(format!(
+            "action: expected a float array, got dtype {}",
+            arr.dtype()
+        )));
+    }
+    if arr.ndim() != 1 || arr.len() != n {
+        return Err(PyValueError::new_err(format!(
+            "action: expected shape ({n},), got {:?}",
+            arr.shape()
+        )));
+    }
+    let v: Vec<f32> = arr
+        .call_method1("astype", ("float32",))?
+        .extract()
+        .map_err(|_| PyValueError::new_err(format!("action: expected {n} numbers")))?;
     f(&v)
+}
+
+/// The type name of `v`, for messages.
+pub(crate) fn type_name(v: &Bound<'_, PyAny>) -> String {
+    v.get_type()
+        .name()
+        .map(|s| s.to_string())
+        .unwrap_or_default()
 }
 
 #[pyclass(name = "EnvCore", module = "diffsim_env._core")]
@@ -117,6 +140,8 @@ pub struct PyEnvCore {
     obs: Vec<f32>,
     /// Whether a reset has fixed the seed sequence.
     seeded: bool,
+    /// Whether the last reset succeeded (stepping needs one).
+    ready: bool,
 }
 
 #[pymethods]
@@ -153,6 +178,7 @@ impl PyEnvCore {
             env,
             obs: vec![0.0; n],
             seeded: false,
+            ready: false,
         })
     }
 
@@ -164,18 +190,21 @@ impl PyEnvCore {
         py: Python<'py>,
         seed: Option<&Bound<'py, PyAny>>,
     ) -> PyResult<Bound<'py, PyArray1<f32>>> {
-        match seed {
+        self.ready = false;
+        let res = match seed {
             Some(s) if !s.is_none() => {
                 let s = seed_or_random(Some(s))?;
-                self.env.reset(s, &mut self.obs);
                 self.seeded = true;
+                self.env.reset(s, &mut self.obs)
             }
             _ if self.seeded => self.env.reset_next(&mut self.obs),
             _ => {
-                self.env.reset(seed_or_random(None)?, &mut self.obs);
                 self.seeded = true;
+                self.env.reset(seed_or_random(None)?, &mut self.obs)
             }
-        }
+        };
+        res.map_err(env_err)?;
+        self.ready = true;
         Ok(PyArray1::from_slice(py, &self.obs))
     }
 
@@ -191,6 +220,12 @@ impl PyEnvCore {
         py: Python<'py>,
         action: &Bound<'py, PyAny>,
     ) -> PyResult<(Bound<'py, PyArray1<f32>>, f64, bool, bool)> {
+        if !self.ready {
+            return Err(PyRuntimeError::new_err(
+                "step: call reset() first (the environment was never reset, or its last reset \
+                 failed)",
+            ));
+        }
         let n = self.env.spec().action_dim();
         let env = &mut self.env;
         let obs = &mut self.obs;

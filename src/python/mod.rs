@@ -2,6 +2,10 @@
 //! arrays only. Every equation lives in the Rust core; every error becomes a Python exception
 //! that names the argument or field (`ValueError`), never a panic.
 
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{channel, RecvTimeoutError};
+use std::time::Duration;
+
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -34,6 +38,50 @@ pub(crate) fn sim_err(e: SimError) -> PyErr {
         SimError::NonFiniteCommand(..) => PyValueError::new_err(format!("wheel_cmd: {e}")),
         SimError::LogTooLong(_) => PyValueError::new_err(e.to_string()),
     }
+}
+
+/// How often a long call looks at Python's signals (Ctrl-C).
+pub(crate) const SIGNAL_POLL: Duration = Duration::from_millis(20);
+
+/// Run `work` on a thread of its own with the GIL released, looking at Python's signals every
+/// [`SIGNAL_POLL`]. On a signal whose handler raises (Ctrl-C: `KeyboardInterrupt`), set
+/// `cancel`, wait for `work` to see it and stop, and return that exception. A panic in `work`
+/// becomes a `RuntimeError`, never a crash.
+pub(crate) fn interruptible<T: Send>(
+    py: Python<'_>,
+    cancel: &AtomicBool,
+    work: impl FnOnce() -> T + Send,
+) -> PyResult<T> {
+    std::thread::scope(|scope| {
+        let (tx, rx) = channel::<()>();
+        let handle = scope.spawn(move || {
+            let out = work();
+            let _ = tx.send(());
+            out
+        });
+        let mut rx = Some(rx);
+        loop {
+            let (finished, back) = py.detach(move || {
+                let rx = rx.take().expect("the receiver is handed back");
+                let finished = match rx.recv_timeout(SIGNAL_POLL) {
+                    Ok(()) | Err(RecvTimeoutError::Disconnected) => true,
+                    Err(RecvTimeoutError::Timeout) => false,
+                };
+                (finished, rx)
+            });
+            rx = Some(back);
+            if finished {
+                break;
+            }
+            if let Err(e) = py.check_signals() {
+                cancel.store(true, Ordering::Relaxed);
+                let _ = py.detach(|| handle.join());
+                return Err(e);
+            }
+        }
+        py.detach(|| handle.join())
+            .map_err(|_| PyRuntimeError::new_err("internal error: a worker thread panicked"))
+    })
 }
 
 /// Episode metrics as a dict (`collided` a bool, `ticks` an int).

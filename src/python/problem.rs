@@ -4,10 +4,12 @@ use std::path::PathBuf;
 use std::sync::Arc;
 
 use numpy::PyArray1;
+use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
-use pyo3::types::PyDict;
+use pyo3::types::{PyBool, PyDict, PyFloat, PyInt, PyList, PyString, PyTuple};
 
 use super::config_err;
+use crate::limits::{MAX_DOCUMENT_NODES, MAX_NESTING_DEPTH};
 use crate::config::{from_serde_error, ConfigError, Gains, ProblemConfig};
 use crate::problem::Problem;
 
@@ -32,6 +34,87 @@ pub(crate) fn gains_from(arg: &str, gains: &Bound<'_, PyAny>) -> PyResult<Gains>
         .map_err(|m| pyo3::exceptions::PyValueError::new_err(format!("{arg}: {m}")))?;
     g.validate(arg).map_err(config_err)?;
     Ok(g)
+}
+
+/// Refuse, before serde sees it, anything in a problem dict that is not plain data of the
+/// schema's kinds: dicts with string keys, lists or tuples, str, int, float, None. Bools
+/// (`True` is an int to Python, not a number to the schema), complex numbers and other objects
+/// are type errors naming their place; nesting and size are limited ([`MAX_NESTING_DEPTH`],
+/// [`MAX_DOCUMENT_NODES`]).
+fn check_plain(v: &Bound<'_, PyAny>, path: &str, depth: usize, nodes: &mut usize) -> PyResult<()> {
+    let here = || {
+        if path.is_empty() {
+            "(document)".to_string()
+        } else {
+            path.to_string()
+        }
+    };
+    *nodes += 1;
+    if *nodes > MAX_DOCUMENT_NODES {
+        return Err(PyValueError::new_err(format!(
+            "(document): more than {MAX_DOCUMENT_NODES} values, larger than a problem may be"
+        )));
+    }
+    if depth > MAX_NESTING_DEPTH {
+        return Err(PyValueError::new_err(format!(
+            "{}: nested more than {MAX_NESTING_DEPTH} deep",
+            here()
+        )));
+    }
+    if v.is_instance_of::<PyBool>() {
+        return Err(PyTypeError::new_err(format!(
+            "{}: expected a number, got a bool ({})",
+            here(),
+            v.repr()?
+        )));
+    }
+    if v.is_none()
+        || v.is_instance_of::<PyFloat>()
+        || v.is_instance_of::<PyInt>()
+        || v.is_instance_of::<PyString>()
+    {
+        return Ok(());
+    }
+    if let Ok(d) = v.cast::<PyDict>() {
+        for (k, item) in d.iter() {
+            let key: String = k.extract().map_err(|_| {
+                PyTypeError::new_err(format!(
+                    "{}: keys must be strings, got {}",
+                    here(),
+                    k.repr().map(|r| r.to_string()).unwrap_or_default()
+                ))
+            })?;
+            let sub = if path.is_empty() {
+                key
+            } else {
+                format!("{path}.{key}")
+            };
+            check_plain(&item, &sub, depth + 1, nodes)?;
+        }
+        return Ok(());
+    }
+    if v.is_instance_of::<PyList>() || v.is_instance_of::<PyTuple>() {
+        for (i, item) in v.try_iter()?.enumerate() {
+            check_plain(&item?, &format!("{path}[{i}]"), depth + 1, nodes)?;
+        }
+        return Ok(());
+    }
+    // numpy scalars and arrays of real numbers are welcome as numbers and lists.
+    if let Ok(kind) = v
+        .getattr("dtype")
+        .and_then(|d| d.getattr("kind"))
+        .and_then(|k| k.extract::<String>())
+    {
+        if matches!(kind.as_str(), "f" | "i" | "u") {
+            return Ok(());
+        }
+    }
+    Err(PyTypeError::new_err(format!(
+        "{}: expected a number, a string, a list or a dict, got {} ({})",
+        here(),
+        v.get_type().name()?,
+        v.repr().map(|r| r.to_string()).unwrap_or_default()
+    )))
 }
 
 #[pymethods]
@@ -60,6 +143,8 @@ impl PyProblem {
                 format!("expected a dict, got {}", obj.get_type().name()?),
             )));
         }
+        let mut nodes = 0;
+        check_plain(obj, "", 0, &mut nodes)?;
         let mut de = pythonize::Depythonizer::from_object(obj);
         let cfg: ProblemConfig = serde_path_to_error::deserialize(&mut de).map_err(|e| {
             config_err(from_serde_error(
@@ -87,7 +172,7 @@ impl PyProblem {
     fn episode(&self, seed: &Bound<'_, PyAny>) -> PyResult<Self> {
         let seed = super::seed_or_random(Some(seed))?;
         Ok(Self {
-            inner: self.inner.episode(seed),
+            inner: self.inner.try_episode(seed).map_err(config_err)?,
         })
     }
 

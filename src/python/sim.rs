@@ -1,20 +1,26 @@
 //! `Sim`: one simulation stepped from Python.
 
 use numpy::PyArray1;
-use pyo3::exceptions::PyValueError;
+use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 use super::problem::{gains_from, PyProblem};
 use super::{config_err, metrics_dict, seed_or_random, sim_err};
 use crate::math::Pose;
+use crate::problem::check_episode;
 use crate::sim::{Command, Sim, TickRecord, SIGNALS};
 use crate::Wheels;
 
 #[pyclass(name = "Sim", module = "diffsim_env._core")]
 pub struct PySim {
     sim: Sim,
+    /// False after a reset whose randomized task could not be drawn.
+    ready: bool,
 }
+
+/// Ticks `run()` takes between two looks at Python's signals (about 10 ms).
+const RUN_SLICE: usize = 100_000;
 
 fn pose_tuple(p: Pose) -> (f64, f64, f64) {
     (p.x, p.y, p.theta)
@@ -56,22 +62,40 @@ pub(crate) fn log_dict<'py>(py: Python<'py>, log: &[TickRecord]) -> PyResult<Bou
     Ok(d)
 }
 
+impl PySim {
+    fn check_ready(&self) -> PyResult<()> {
+        if self.ready {
+            Ok(())
+        } else {
+            Err(PyRuntimeError::new_err(
+                "the last reset failed (its randomized task could not be drawn); reset with \
+                 another seed",
+            ))
+        }
+    }
+}
+
 #[pymethods]
 impl PySim {
     #[new]
     #[pyo3(signature = (problem, seed=None, log=true))]
     fn new(problem: &PyProblem, seed: Option<&Bound<'_, PyAny>>, log: bool) -> PyResult<Self> {
         let mut sim = Sim::new(problem.inner.clone(), seed_or_random(seed)?);
+        check_episode(&sim).map_err(config_err)?;
         if log {
             sim.enable_log().map_err(sim_err)?;
         }
-        Ok(Self { sim })
+        Ok(Self { sim, ready: true })
     }
 
     /// Back to tick 0 with a new seed (None: random); keeps the gains.
     #[pyo3(signature = (seed=None))]
     fn reset(&mut self, seed: Option<&Bound<'_, PyAny>>) -> PyResult<()> {
-        self.sim.reset(seed_or_random(seed)?);
+        let seed = seed_or_random(seed)?;
+        self.ready = false;
+        self.sim.reset(seed);
+        check_episode(&self.sim).map_err(config_err)?;
+        self.ready = true;
         Ok(())
     }
 
@@ -95,14 +119,45 @@ impl PySim {
             }
             _ => Command::Controller,
         };
+        self.check_ready()?;
         let rec = *self.sim.tick(command).map_err(sim_err)?;
         record_dict(py, &rec)
     }
 
-    /// Run with the controller to the end; returns the metrics.
+    /// Run with the controller to the end; returns the metrics. Ctrl-C stops it within a
+    /// fraction of a second (`KeyboardInterrupt`; the simulation stays where it stopped).
     fn run<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        self.check_ready()?;
         let sim = &mut self.sim;
-        let m = py.detach(|| sim.run());
+        // Sim::run in slices, with the GIL released for each and the signals looked at
+        // between them.
+        while !sim.done() {
+            py.detach(|| {
+                if sim.is_logging() {
+                    for _ in 0..RUN_SLICE {
+                        if sim.done() {
+                            break;
+                        }
+                        sim.advance::<true>(Command::Controller);
+                    }
+                } else {
+                    for _ in 0..RUN_SLICE {
+                        if sim.done() {
+                            break;
+                        }
+                        sim.advance::<false>(Command::Controller);
+                    }
+                }
+            });
+            py.check_signals()?;
+        }
+        let m = sim.metrics();
+        if !m.values().iter().all(|v| v.is_finite()) {
+            return Err(PyRuntimeError::new_err(format!(
+                "the simulation diverged: {m:?} (please report this problem: its values are \
+                 within the documented ranges)"
+            )));
+        }
         metrics_dict(py, &m)
     }
 
