@@ -8,20 +8,18 @@ atomically: a failed run leaves no half-written files.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import os
-import shutil
 import sys
-import tempfile
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 import numpy as np
 
 from diffsim_env import __version__, signals
+from diffsim_env._staging import staged_outputs
 from diffsim_env.problem import load_problem
 from diffsim_env.simulator import Simulator
 
@@ -30,26 +28,17 @@ class CliError(Exception):
     """A user error: printed as one line, exit status 2."""
 
 
-@contextlib.contextmanager
-def staged_outputs(out_dir: Path, targets: Sequence[str]) -> Iterator[dict[str, Path]]:
-    """Write outputs into a staging directory and move them into place only if all succeed.
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors (``diffsim simulate: error: ...``, exit 2), no usage dump."""
 
-    Yields a mapping from each relative target (e.g. ``"visualize/run.pdf"``) to the staging
-    path to write; on success each staged file replaces its target.
-    """
-    out_dir.mkdir(parents=True, exist_ok=True)
-    stage = Path(tempfile.mkdtemp(prefix=".diffsim-", dir=out_dir))
-    try:
-        paths = {t: stage / t for t in targets}
-        for p in paths.values():
-            p.parent.mkdir(parents=True, exist_ok=True)
-        yield paths
-        for target, staged in paths.items():
-            final = out_dir / target
-            final.parent.mkdir(parents=True, exist_ok=True)
-            os.replace(staged, final)
-    finally:
-        shutil.rmtree(stage, ignore_errors=True)
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {' '.join(message.split())} (see --help)\n")
+
+
+def _one_line(e: BaseException) -> str:
+    """An exception as one line of text."""
+    text = " ".join(str(e).split())
+    return text or type(e).__name__
 
 
 def write_log_csv(path: Path, log: dict[str, np.ndarray]) -> None:
@@ -57,6 +46,28 @@ def write_log_csv(path: Path, log: dict[str, np.ndarray]) -> None:
     names = signals()
     table = np.column_stack([log[n] for n in names])
     np.savetxt(path, table, delimiter=",", header=",".join(names), comments="", fmt="%.17g")
+
+
+#: Signals that are NaN by definition with dead reckoning (it keeps no covariance).
+NO_COVARIANCE = ("detS", "P00", "P01", "P02", "P10", "P11", "P12", "P20", "P21", "P22")
+
+
+def check_finite_log(log: dict[str, np.ndarray], problem: Any) -> None:
+    """A ``RuntimeError`` naming the first tick and signal that is not finite."""
+    dr = problem.to_dict()["estimator"]["type"] == "dr"
+    first: tuple[int, str] | None = None
+    for name, col in log.items():
+        if dr and name in NO_COVARIANCE:
+            continue
+        bad = np.flatnonzero(~np.isfinite(col))
+        if bad.size and (first is None or bad[0] < first[0]):
+            first = (int(bad[0]), name)
+    if first is not None:
+        k, name = first
+        raise RuntimeError(
+            f"the simulation diverged: {name} is {log[name][k]} at tick {k} "
+            "(lower the gains or the noise?)"
+        )
 
 
 def _stages(items: Sequence[tuple[str, Callable[[], Any]]], quiet: bool) -> list[Any]:
@@ -90,6 +101,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     sim = Simulator(problem, seed=args.seed)
     metrics = sim.run()
     log = sim.log()
+    check_finite_log(log, problem)
     title = f"{args.problem} (seed {args.seed})"
     with staged_outputs(out_dir, list(targets.values())) as paths:
         summary = {
@@ -242,9 +254,7 @@ def _output_name(text: str) -> str:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``diffsim``."""
-    parser = argparse.ArgumentParser(
-        prog="diffsim", description="Differential-drive robot simulator (Rust core)."
-    )
+    parser = _Parser(prog="diffsim", description="Differential-drive robot simulator (Rust core).")
     parser.add_argument("--version", action="version", version=f"diffsim {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
@@ -348,12 +358,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (CliError, ValueError, TypeError, OSError) as e:
-        print(f"diffsim {args.command}: error: {e}", file=sys.stderr)
+    except (CliError, ValueError, TypeError, OSError, RuntimeError, MemoryError) as e:
+        # Bad input, an unwritable output, a diverged run: one line, exit 2.
+        print(f"diffsim {args.command}: error: {_one_line(e)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"diffsim {args.command}: interrupted", file=sys.stderr)
         return 130
+    except Exception as e:  # a bug: still one line, never a traceback
+        print(
+            f"diffsim {args.command}: internal error: {type(e).__name__}: {_one_line(e)}",
+            file=sys.stderr,
+        )
+        return 1
 
 
 if __name__ == "__main__":

@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from diffsim_env._staging import staged_outputs
 from diffsim_env.problem import load_problem, with_randomize
 from diffsim_env.stats import mean_ci
 from diffsim_env.vector import _KINDS, METRICS, batch_rollout
@@ -228,34 +229,38 @@ def evaluate(
     }
     name = name or cfg.get("name") or path.parent.name
     out = Path(out_dir)
-    (out / "results").mkdir(parents=True, exist_ok=True)
-    (out / "visualize").mkdir(parents=True, exist_ok=True)
-    json_path = out / "results" / f"eval_{name}.json"
-    csv_path = out / "results" / f"eval_{name}.csv"
-    plot_path = out / "visualize" / f"eval_{name}_comparison.pdf"
+    rel = {
+        "json": f"results/eval_{name}.json",
+        "csv": f"results/eval_{name}.csv",
+        "comparison": f"visualize/eval_{name}_comparison.pdf",
+    }
+    if replay_episode:
+        rel["replay_pdf"] = f"visualize/eval_{name}_replay.pdf"
+        rel["replay_html"] = f"visualize/eval_{name}_replay.html"
     cols = ["seed"] + [f"policy_{m}" for m in METRICS] + [f"default_{m}" for m in METRICS]
     table = np.column_stack(
         [seeds.astype(float)]
         + [np.asarray(policy[m], dtype=float) for m in METRICS]
         + [np.asarray(default[m], dtype=float) for m in METRICS]
     )
-    np.savetxt(csv_path, table, delimiter=",", header=",".join(cols), comments="", fmt="%.10g")
-    _plot(plot_path, policy, default, result)
-    files = {"json": str(json_path), "csv": str(csv_path), "comparison": str(plot_path)}
-    if replay_episode:
-        say("replay")
-        from diffsim_env.viz.meshcat_html import write_meshcat_html
-        from diffsim_env.viz.report import write_simulation_pdf
+    # Every output is staged and moved into place only when all were written.
+    with staged_outputs(out, list(rel.values())) as staged:
+        paths = {k: staged[v] for k, v in rel.items()}
+        np.savetxt(
+            paths["csv"], table, delimiter=",", header=",".join(cols), comments="", fmt="%.10g"
+        )
+        _plot(paths["comparison"], policy, default, result)
+        if replay_episode:
+            say("replay")
+            from diffsim_env.viz.meshcat_html import write_meshcat_html
+            from diffsim_env.viz.report import write_simulation_pdf
 
-        log, ep_problem, metrics = replay(model, cfg, env_kwargs, vecnormalize, seed)
-        title = f"{name} on seed {seed}"
-        pdf = out / "visualize" / f"eval_{name}_replay.pdf"
-        html = out / "visualize" / f"eval_{name}_replay.html"
-        write_simulation_pdf(pdf, log, ep_problem, metrics, title=title)
-        write_meshcat_html(html, log, ep_problem, title=title, metrics=metrics)
-        files.update({"replay_pdf": str(pdf), "replay_html": str(html)})
-    result["files"] = files
-    json_path.write_text(json.dumps(result, indent=2))
+            log, ep_problem, metrics = replay(model, cfg, env_kwargs, vecnormalize, seed)
+            title = f"{name} on seed {seed}"
+            write_simulation_pdf(paths["replay_pdf"], log, ep_problem, metrics, title=title)
+            write_meshcat_html(paths["replay_html"], log, ep_problem, title=title, metrics=metrics)
+        result["files"] = {k: str(out / v) for k, v in rel.items()}
+        paths["json"].write_text(json.dumps(result, indent=2))
     return result
 
 

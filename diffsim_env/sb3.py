@@ -71,18 +71,19 @@ class DiffDriveVecEnv(VecEnv):
         self._ep_len = np.zeros(self.num_envs, dtype=np.int64)
 
     def reset(self) -> np.ndarray:
+        b = self._open()
         seed, self._next_seed = self._next_seed, None
-        self._b.reset(seed)
+        b.reset(seed)
         self._ep_return[:] = 0.0
         self._ep_len[:] = 0
         self.reset_infos = [{} for _ in range(self.num_envs)]
-        return self._b.obs.copy()
+        return b.obs.copy()
 
     def step_async(self, actions: np.ndarray) -> None:
         self._actions = actions
 
     def step_wait(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict[str, Any]]]:
-        b = self._b
+        b = self._open()
         b.step(self._actions)
         self._ep_return += b.rewards
         self._ep_len += 1
@@ -115,6 +116,11 @@ class DiffDriveVecEnv(VecEnv):
 
     def close(self) -> None:
         self._b = None  # type: ignore[assignment]
+
+    def _open(self) -> Any:
+        if self._b is None:
+            raise RuntimeError("DiffDriveVecEnv: used after close(); make a new one")
+        return self._b
 
     def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:
         n = len(self._get_indices(indices))

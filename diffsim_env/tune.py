@@ -268,15 +268,23 @@ def _given_value(st: Any) -> float | None:
     return None
 
 
-def _write_outputs(out: Path, p: Any, st: Any, summary: dict[str, Any]) -> None:
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "tuned.yaml").write_text(
+def _write_outputs(out_dir: Path, p: Any, st: Any, summary: dict[str, Any]) -> None:
+    """The four outputs, all or nothing (staged, then moved into ``out_dir``)."""
+    from diffsim_env._staging import staged_outputs
+
+    names = ["tuned.yaml", "trials.csv", "convergence.pdf", "summary.json"]
+    with staged_outputs(out_dir, names) as paths:
+        _write_staged(paths, p, st, summary)
+
+
+def _write_staged(paths: dict[str, Path], p: Any, st: Any, summary: dict[str, Any]) -> None:
+    paths["tuned.yaml"].write_text(
         "# The problem with the gains found by `diffsim tune` "
         f"(study {summary['study']}, {summary['trials_in_study']} trials).\n"
         + p.with_gains(summary["tuned_gains"]).to_yaml()
     )
     trials = [t for t in st.trials if t.value is not None]
-    with open(out / "trials.csv", "w", newline="") as f:
+    with open(paths["trials.csv"], "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["number", "tracking_cost", *GAIN_NAMES, "worker", "wall_seconds", "design"])
         for t in trials:
@@ -290,8 +298,8 @@ def _write_outputs(out: Path, p: Any, st: Any, summary: dict[str, Any]) -> None:
                     t.user_attrs.get("design", ""),
                 ]
             )
-    _plot_convergence(out / "convergence.pdf", trials)
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    _plot_convergence(paths["convergence.pdf"], trials)
+    paths["summary.json"].write_text(json.dumps(summary, indent=2))
 
 
 def _plot_convergence(path: Path, trials: list[Any]) -> None:

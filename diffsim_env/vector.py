@@ -22,6 +22,7 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from diffsim_env import _args as args
 from diffsim_env import _core
 from diffsim_env._core import metric_names
 from diffsim_env.envs._base import core_settings, observation_space
@@ -34,6 +35,9 @@ _KINDS = {"DiffDriveWheels-v0": "wheels", "DiffDriveGains-v0": "gains"}
 
 
 def _kind(env_id: str, residual: bool) -> str:
+    if not isinstance(env_id, str):
+        raise TypeError(f"env_id: expected a string, got {type(env_id).__name__}")
+    residual = args.boolean("residual", residual)
     name = env_id.split(":")[-1]
     if name not in _KINDS:
         raise ValueError(f"env_id: expected one of {sorted(_KINDS)}, got {env_id!r}")
@@ -108,7 +112,10 @@ class _Batch:
         self.seeded = True
 
     def step(self, actions: Any) -> None:
-        a = np.asarray(actions)
+        try:
+            a = np.asarray(actions)
+        except Exception as e:  # ragged nested lists
+            raise ValueError(f"actions: not an array of numbers ({e})") from None
         if a.dtype != np.float32:
             if a.dtype.kind not in "fiu":
                 raise ValueError(f"actions: expected a float array, got dtype {a.dtype}")
@@ -199,7 +206,15 @@ class DiffDriveVectorEnv(VectorEnv):
             raise ValueError(
                 "render_mode: the vector environment does not render; use a single env"
             )
-        mode = AutoresetMode(autoreset_mode)
+        try:
+            mode = AutoresetMode(autoreset_mode)
+        except (ValueError, TypeError):
+            modes = ", ".join(m.value for m in AutoresetMode)
+            raise ValueError(
+                f"autoreset_mode: expected an AutoresetMode or one of {modes}, "
+                f"got {autoreset_mode!r}"
+            ) from None
+        self.copy = args.boolean("copy", copy)
         kind = _kind(env_id, residual)
         self._b = _Batch(
             kind,
@@ -220,7 +235,6 @@ class DiffDriveVectorEnv(VectorEnv):
         self.num_envs = self._b.n
         self.autoreset_mode = mode
         self.metadata = {**self.metadata, "autoreset_mode": mode}
-        self.copy = copy
         self.single_observation_space = observation_space(self._b.core)
         self.single_action_space = spaces.Box(-1.0, 1.0, shape=(self._b.act_dim,), dtype=np.float32)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
@@ -232,8 +246,9 @@ class DiffDriveVectorEnv(VectorEnv):
         self, *, seed: int | Sequence[int] | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         """Reset every sub-environment (or those of ``options["reset_mask"]``)."""
-        mask = None if options is None else options.get("reset_mask")
-        self._b.reset(seed, mask)  # validates the seeds
+        b = self._open()
+        mask = args.options_dict(options, ("reset_mask",)).get("reset_mask")
+        b.reset(seed, mask)  # validates the seeds
         # VectorEnv.reset seeds the vector env's own np_random, which takes one int.
         super().reset(seed=seed if isinstance(seed, int) and not isinstance(seed, bool) else None)
         info = {
@@ -247,7 +262,7 @@ class DiffDriveVectorEnv(VectorEnv):
     def step(
         self, actions: Any
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
-        b = self._b
+        b = self._open()
         b.step(actions)
         infos: dict[str, Any] = {}
         ended = b.ended()
@@ -276,10 +291,17 @@ class DiffDriveVectorEnv(VectorEnv):
     def _out(self, a: np.ndarray) -> np.ndarray:
         return a.copy() if self.copy else a
 
+    def _open(self) -> _Batch:
+        if self._b is None:
+            raise RuntimeError("DiffDriveVectorEnv: used after close(); make a new one")
+        return self._b
+
     def close_extras(self, **kwargs: Any) -> None:
         self._b = None  # type: ignore[assignment]
 
     def __repr__(self) -> str:
+        if self._b is None:
+            return f"DiffDriveVectorEnv(closed, num_envs={self.num_envs})"
         return f"DiffDriveVectorEnv({self._b.kind}, num_envs={self.num_envs})"
 
 
@@ -312,16 +334,19 @@ def batch_rollout(
         ``[m, r]`` equals ``Simulator(problem.with_gains(gains[m]), seed=seeds[r]).run()``.
     """
     p = load_problem(problem)
-    g = np.asarray(gains, dtype=np.float64)
+    g = args.real_array("gains", gains)
     if g.ndim == 1:
         g = g[None, :]
     if g.ndim != 2 or g.shape[1] != 7:
-        raise ValueError(f"gains: expected shape (M, 7), got {np.shape(gains)}")
-    s = np.asarray(seeds)
+        raise ValueError(f"gains: expected shape (M, 7), got {g.shape}")
+    try:
+        s = np.asarray(seeds)
+    except Exception as e:
+        raise ValueError(f"seeds: not an array of integers ({e})") from None
     if s.ndim != 1 or s.dtype.kind not in "iu" or (s.dtype.kind == "i" and (s < 0).any()):
         raise ValueError("seeds: expected a 1-D array of non-negative integers")
-    if threads is not None and (isinstance(threads, bool) or int(threads) < 1):
-        raise ValueError(f"threads: must be >= 1, got {threads}")
+    if threads is not None:
+        threads = args.integer("threads", threads, minimum=1)
     out = _core.batch_rollout(
         p, np.ascontiguousarray(g), np.ascontiguousarray(s.astype(np.uint64)), threads
     )

@@ -27,11 +27,10 @@ def test_oversized_problems_are_value_errors_not_aborts():
     assert Simulator(p, seed=0, log=False).n_ticks == 3_000_001
 
 
-def test_a_robot_too_slow_for_any_track_keeps_the_problem_track():
-    p = with_randomize(load_problem("random_tracks"), {"track": {"speed": 1e-9}})
-    ep = p.episode(0)
-    assert ep.to_dict()["planner"] == load_problem("random_tracks").to_dict()["planner"]
-    assert math.isfinite(Simulator(p, seed=0, log=False).run()["tracking_cost"])
+def test_a_robot_too_slow_for_any_track_is_refused_at_load_time():
+    # It used to fall back silently to the problem's own track.
+    with pytest.raises(ValueError, match=r"randomize.track: no feasible track for seed 0"):
+        with_randomize(load_problem("random_tracks"), {"track": {"speed": 1e-9}})
 
 
 @pytest.mark.parametrize("n", [2**62, 10**13, -1])

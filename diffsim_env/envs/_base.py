@@ -9,6 +9,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from diffsim_env import _args as args
 from diffsim_env import _core
 from diffsim_env.problem import ProblemLike, load_problem, with_randomize
 
@@ -24,19 +25,17 @@ def core_settings(
 ) -> dict[str, Any]:
     """Keyword arguments of the Rust env core; ``None`` keeps the core's default (1 or 10
     ticks per step, reward_scale 1, action_penalty 0, collision_penalty 10, lookahead
-    (10, 25, 50), gains within ``[g/4, max(4g, 1)]``), and the core validates every value."""
-
-    def seq(v: Any, conv: Any) -> list[Any] | None:
-        return None if v is None else [conv(x) for x in v]
+    (10, 25, 50), gains within ``[g/4, max(4g, 1)]``). Types are checked here (a
+    ``TypeError`` naming the argument), values by the core (a ``ValueError``)."""
 
     return {
-        "decision_ticks": decision_ticks,
-        "reward_scale": reward_scale,
-        "action_penalty": action_penalty,
-        "collision_penalty": collision_penalty,
-        "lookahead": seq(lookahead, int),
-        "gain_low": seq(gain_low, float),
-        "gain_high": seq(gain_high, float),
+        "decision_ticks": args.optional_integer("decision_ticks", decision_ticks),
+        "reward_scale": args.optional_real("reward_scale", reward_scale),
+        "action_penalty": args.optional_real("action_penalty", action_penalty),
+        "collision_penalty": args.optional_real("collision_penalty", collision_penalty),
+        "lookahead": args.optional_sequence("lookahead", lookahead, args.integer),
+        "gain_low": args.optional_sequence("gain_low", gain_low, args.real, 7),
+        "gain_high": args.optional_sequence("gain_high", gain_high, args.real, 7),
     }
 
 
@@ -81,6 +80,7 @@ class DiffDriveBaseEnv(gym.Env):
     ) -> tuple[np.ndarray, dict[str, Any]]:
         """Start an episode. ``reset(seed=s)`` runs the episode of seed ``s`` (the same as
         ``Simulator(problem, seed=s)``); ``reset()`` continues that seed's sequence."""
+        args.options_dict(options, ())
         super().reset(seed=seed)
         obs = self._core.reset(seed)
         if self.render_mode is not None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
+from diffsim_env._args import boolean
 from diffsim_env.envs._base import DiffDriveBaseEnv
 from diffsim_env.problem import ProblemLike
 
@@ -110,7 +111,7 @@ class DiffDriveWheelsEnv(DiffDriveBaseEnv):
         randomize: bool | dict[str, Any] | None = None,
         render_mode: str | None = None,
     ):
-        self.residual = bool(residual)
+        self.residual = boolean("residual", residual)
         super().__init__(
             "residual" if self.residual else "wheels",
             problem=problem,
