@@ -668,6 +668,7 @@ fn join(parent: &str, name: &str) -> String {
 /// Parse a problem from YAML text (JSON is YAML too); types and keys are checked here,
 /// values by [`ProblemConfig::validate`].
 pub fn parse_yaml(text: &str) -> Result<ProblemConfig, ConfigError> {
+    crate::limits::check_size(text)?;
     let blank = text.lines().all(|l| {
         let t = l.trim();
         t.is_empty() || t.starts_with('#') || t == "---"

@@ -35,6 +35,8 @@ pub mod config;
 pub mod controller;
 pub mod env;
 pub mod estimator;
+#[doc(hidden)]
+pub mod fuzzing;
 pub mod limits;
 pub mod math;
 pub mod metrics;

@@ -62,9 +62,9 @@ pub const MAX_NOISE: f64 = 100.0;
 pub const MAX_FACTOR: f64 = 100.0;
 /// Largest reward weight (`reward_scale`, `action_penalty`, `collision_penalty`).
 pub const MAX_REWARD_WEIGHT: f64 = 1e6;
-/// Largest magnitude of a planned reference's speeds, turn rates and accelerations (a
+/// Largest magnitude of a planned reference's speeds, turn rates and accelerations (m/s, rad/s, m/s^2; a
 /// sharper plan is refused: it names a cusp, not a path a robot can follow).
-pub const MAX_REFERENCE_MAGNITUDE: f64 = 1e9;
+pub const MAX_REFERENCE_MAGNITUDE: f64 = 1e8;
 
 /// `field` must be a finite number in `[lo, hi]` (`unit` for the message, may be empty).
 pub fn in_range(field: &str, v: f64, (lo, hi): (f64, f64), unit: &str) -> Result<(), ConfigError> {
@@ -104,9 +104,8 @@ pub fn magnitude(field: &str, v: f64, max: f64, unit: &str) -> Result<(), Config
     in_range(field, v, (-max, max), unit)
 }
 
-/// A problem document too large or too deeply nested to parse quickly, or using YAML tags:
-/// checked on the text before the YAML parser sees it.
-pub fn check_document(text: &str) -> Result<(), ConfigError> {
+/// A problem document larger than [`MAX_DOCUMENT_BYTES`] is an error.
+pub fn check_size(text: &str) -> Result<(), ConfigError> {
     if text.len() > MAX_DOCUMENT_BYTES {
         return Err(ConfigError::new(
             "(document)",
@@ -116,6 +115,13 @@ pub fn check_document(text: &str) -> Result<(), ConfigError> {
             ),
         ));
     }
+    Ok(())
+}
+
+/// A problem document too large or too deeply nested to parse quickly, or using YAML tags:
+/// checked on the text before the YAML parser sees it.
+pub fn check_document(text: &str) -> Result<(), ConfigError> {
+    check_size(text)?;
     let too_deep = |depth: usize, line: usize| ConfigError {
         field: "(document)".into(),
         message: format!("nested {depth} deep, more than a problem may be ({MAX_NESTING_DEPTH})"),

@@ -216,3 +216,58 @@ pub fn check_episode(sim: &Sim) -> Result<(), ConfigError> {
 fn pose(w: Waypoint) -> Pose {
     Pose::new(w.x, w.y, w.heading.unwrap_or(0.0))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::env::{ActionKind, Env, EnvSpec};
+
+    fn random_tracks(speed: f64) -> ProblemConfig {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/diffsim_env/problems/random_tracks.yaml");
+        let mut cfg = parse_yaml(&std::fs::read_to_string(path).unwrap()).unwrap();
+        cfg.randomize.as_mut().unwrap().track.as_mut().unwrap().speed = speed;
+        cfg
+    }
+
+    #[test]
+    fn a_task_that_cannot_be_drawn_is_an_error_at_load_time_and_at_reset() {
+        let e = Problem::new(random_tracks(1e-9)).unwrap_err();
+        assert_eq!(e.field, "randomize.track", "{e}");
+        assert!(e.message.contains("seed 0") && e.message.contains("loaded"), "{e}");
+        // Past the load-time check (as a seed other than 0 could be): every reset says so.
+        let p = Arc::new(Problem::plan(random_tracks(1e-9)).unwrap());
+        assert!(p.try_episode(5).is_err());
+        let sim = Sim::new(p.clone(), 5);
+        let e = check_episode(&sim).unwrap_err();
+        assert!(e.message.contains("seed 5"), "{e}");
+        let spec = Arc::new(EnvSpec::new(ActionKind::Wheels, &p));
+        let mut env = Env::new(p.clone(), spec, 0).unwrap();
+        let mut obs = vec![1.0; env.spec().obs_dim()];
+        let e = env.reset(7, &mut obs).unwrap_err();
+        assert_eq!(e.arg, "randomize.track");
+        assert!(env.is_over() && obs.iter().all(|v| *v == 0.0));
+        // A drawable randomization passes both checks.
+        let ok = Arc::new(Problem::new(random_tracks(0.6)).unwrap());
+        check_episode(&Sim::new(ok.clone(), 5)).unwrap();
+        assert!(!Arc::ptr_eq(&ok.episode(5), &ok));
+    }
+
+    #[test]
+    fn a_cusp_in_the_plan_is_refused() {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/diffsim_env/problems/empty.yaml");
+        let mut cfg = parse_yaml(&std::fs::read_to_string(path).unwrap()).unwrap();
+        // There and back through a repeated waypoint in three ticks of 0.1 ms: about 6e8 m/s^2.
+        cfg.start = Waypoint::with_heading(0.0, 0.0, 0.0);
+        cfg.goal = Waypoint::new(0.0, 0.0);
+        cfg.planner.waypoints = vec![Waypoint::new(1.0, 0.0), Waypoint::new(1.0, 0.0)];
+        cfg.time_step = 1e-4;
+        cfg.planner.time = 3e-4;
+        cfg.sim_time = 1.0;
+        let e = Problem::new(cfg.clone()).unwrap_err();
+        assert_eq!(e.field, "planner", "{e}");
+        assert!(e.message.contains("more than 1e8"), "{e}");
+        // The same path over a second is fine.
+        cfg.planner.time = 1.0;
+        Problem::new(cfg).unwrap();
+    }
+}

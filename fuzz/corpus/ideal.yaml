@@ -1,0 +1,34 @@
+# The default path without noise, slip or motor lag; robot and estimator models agree.
+sim_time: 5.0
+time_step: 0.01
+environment:
+  min: [-5, -5]
+  max: [5, 5]
+  obstacles: []
+start: [0.0, 0.0, 0.0]
+goal: [2.0, 1.0, 1.57]
+planner:
+  waypoints:
+    - [0.5, 0.0, -1.57]
+    - [1.0, 0.5, 1.57]
+  time: 4.0
+controller:
+  gains: [5.0, 5.0, 3.0, 0.4, 0.4, 0.2, 0.2]
+robot:
+  type: differential_drive
+  wheel_radius: 0.015
+  base_diameter: 0.09
+  max_wheel_speed: 150.0
+  time_constant: 0.0
+  slip_r: 0.0
+  slip_l: 0.0
+estimator:
+  type: kf
+  wheel_radius: 0.015
+  base_diameter: 0.09
+  noise_pos: 0.0
+  noise_angle: 0.0
+  enc_angle_noise: 0.0
+  proc_pos_std: 0.0
+  proc_theta_std: 0.0
+  start: [0.0, 0.0, 0.0]

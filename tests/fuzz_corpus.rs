@@ -1,0 +1,147 @@
+//! The fuzz target's property (`diffsim::fuzzing::yaml_and_ticks`) over a generated corpus, on
+//! stable: every bundled problem and test problem mutated many ways (numbers replaced by
+//! extremes, lines dropped or repeated, brackets and tags inserted, bytes flipped). Each case
+//! is refused with a named error or runs finite; none panics. `cargo +nightly fuzz run
+//! yaml_tick` (see `fuzz/`) explores the same property without end.
+
+use std::time::Instant;
+
+use diffsim::fuzzing::{yaml_and_ticks, FuzzOutcome};
+use rand::{Rng, RngExt, SeedableRng};
+use rand_xoshiro::Xoshiro256PlusPlus;
+
+/// Cases generated (about 10 s in a debug build on one core).
+const CASES: usize = 10_000;
+
+const EXTREMES: [&str; 24] = [
+    "1e308", "-1e308", "1e-300", "0", "-0.0", "1e154", "1e200", "1e-100", ".nan", ".inf",
+    "-.inf", "1e4", "-1e4", "10001", "1e-4", "0.99999", "1", "-1", "2", "1e6", "3.5", "100",
+    "true", "~",
+];
+
+fn sources() -> Vec<String> {
+    let root = env!("CARGO_MANIFEST_DIR");
+    let mut out = vec![];
+    for dir in ["diffsim_env/problems", "tests/data"] {
+        let mut paths: Vec<_> = std::fs::read_dir(format!("{root}/{dir}"))
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .filter(|p| p.extension().is_some_and(|e| e == "yaml"))
+            .collect();
+        paths.sort();
+        out.extend(paths.iter().map(|p| std::fs::read_to_string(p).unwrap()));
+    }
+    out
+}
+
+/// Byte ranges of the numbers in `text`.
+fn numbers(text: &str) -> Vec<(usize, usize)> {
+    let b = text.as_bytes();
+    let mut out = vec![];
+    let mut i = 0;
+    while i < b.len() {
+        let starts = (b[i].is_ascii_digit() || b[i] == b'-')
+            && (i == 0 || matches!(b[i - 1], b' ' | b'[' | b','));
+        if starts {
+            let j = i + 1 + b[i + 1..]
+                .iter()
+                .take_while(|c| c.is_ascii_digit() || matches!(c, b'.' | b'e' | b'-' | b'+'))
+                .count();
+            out.push((i, j));
+            i = j;
+        } else {
+            i += 1;
+        }
+    }
+    out
+}
+
+fn mutate(src: &str, rng: &mut impl Rng) -> Vec<u8> {
+    let mut text = src.to_string();
+    for _ in 0..rng.random_range(1..4) {
+        match rng.random_range(0..10) {
+            0..=4 => {
+                let nums = numbers(&text);
+                if nums.is_empty() {
+                    continue;
+                }
+                let (a, b) = nums[rng.random_range(0..nums.len())];
+                let v = if rng.random_bool(0.7) {
+                    EXTREMES[rng.random_range(0..EXTREMES.len())].to_string()
+                } else {
+                    let e: i32 = rng.random_range(-12..12);
+                    format!("{}e{e}", rng.random_range(-9.0..9.0))
+                };
+                text.replace_range(a..b, &v);
+            }
+            5 => {
+                let lines: Vec<&str> = text.lines().collect();
+                let drop = rng.random_range(0..lines.len());
+                text = lines
+                    .iter()
+                    .enumerate()
+                    .filter(|(i, _)| *i != drop)
+                    .map(|(_, l)| format!("{l}\n"))
+                    .collect();
+            }
+            6 => {
+                let lines: Vec<&str> = text.lines().collect();
+                let l = lines[rng.random_range(0..lines.len())];
+                text.push_str(&format!("{l}\n"));
+            }
+            7 => {
+                let depth = rng.random_range(1..60);
+                text.push_str(&format!("extra: {}1{}\n", "[".repeat(depth), "]".repeat(depth)));
+            }
+            8 => {
+                let at = rng.random_range(0..text.len());
+                if text.is_char_boundary(at) {
+                    text.insert_str(at, ["!tag ", "&a ", "*a", "{", "]", "- ", ": "][rng.random_range(0..7)]);
+                }
+            }
+            _ => {}
+        }
+    }
+    let mut bytes = text.into_bytes();
+    if rng.random_bool(0.05) {
+        let i = rng.random_range(0..bytes.len());
+        bytes[i] = rng.random();
+    }
+    bytes
+}
+
+#[test]
+fn generated_corpus_is_refused_by_name_or_runs_finite() {
+    let sources = sources();
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(12);
+    let (mut ran, mut refused, mut other) = (0, 0, 0);
+    let mut slowest = 0.0f64;
+    let t0 = Instant::now();
+    for case in 0..CASES {
+        let src = &sources[case % sources.len()];
+        let input = mutate(src, &mut rng);
+        let start = Instant::now();
+        match yaml_and_ticks(&input) {
+            FuzzOutcome::Ran => ran += 1,
+            FuzzOutcome::Refused => refused += 1,
+            FuzzOutcome::NotText => other += 1,
+        }
+        let took = start.elapsed().as_secs_f64();
+        slowest = slowest.max(took);
+        assert!(took < 5.0, "case {case} took {took} s:\n{}", String::from_utf8_lossy(&input));
+    }
+    println!(
+        "{CASES} cases in {:.1} s (slowest {:.1} ms): {ran} ran, {refused} refused, {other} not text",
+        t0.elapsed().as_secs_f64(),
+        1e3 * slowest
+    );
+    // The corpus must exercise both sides of the property.
+    assert!(ran > CASES / 10 && refused > CASES / 4, "ran {ran}, refused {refused}");
+}
+
+#[test]
+fn every_bundled_problem_runs_finite() {
+    for src in sources() {
+        assert_eq!(yaml_and_ticks(src.as_bytes()), FuzzOutcome::Ran, "{src}");
+    }
+}

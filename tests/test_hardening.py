@@ -1,0 +1,492 @@
+"""Issue 12's battery: sizes, magnitudes, types, lifecycle, CLI outputs and Ctrl-C.
+
+Every case gives a clear named error (or finite results); none aborts, hangs or returns NaN.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import diffsim_env
+from diffsim_env import DiffDriveVectorEnv, Problem, Simulator, batch_rollout, load_problem
+
+DIFFSIM = [sys.executable, "-m", "diffsim_env"]
+
+
+def edited(name="empty", **changes):
+    """A bundled problem's dict with dotted fields replaced."""
+    d = load_problem(name).to_dict()
+    for path, v in changes.items():
+        *head, last = path.split("__")
+        node = d
+        for k in head:
+            node = node[k]
+        node[last] = v
+    return d
+
+
+# ---- 1. sizes ----------------------------------------------------------------------------
+
+
+def test_a_huge_rollout_is_refused_before_any_allocation():
+    gains = np.broadcast_to(np.array(load_problem("empty").gains), (100_000, 7))
+    seeds = np.zeros(100_000, np.uint64)
+    t0 = time.perf_counter()
+    with pytest.raises(ValueError, match=r"gains: 100000 gain rows x 100000 seeds .* \(4194304\)"):
+        batch_rollout("empty", gains, seeds)
+    assert time.perf_counter() - t0 < 1.0
+
+
+@pytest.mark.parametrize("threads", [257, 10**9, 2**70])
+def test_too_many_threads(threads):
+    with pytest.raises(ValueError, match=r"threads: must be in \[1, 256\], got"):
+        batch_rollout("empty", load_problem("empty").gains, [0], threads=threads)
+
+
+@pytest.mark.parametrize("threads", ["4", 1.5, True])
+def test_threads_of_the_wrong_type(threads):
+    with pytest.raises(TypeError, match="threads: expected an integer"):
+        batch_rollout("empty", load_problem("empty").gains, [0], threads=threads)
+
+
+def test_deeply_nested_yaml_is_refused_fast():
+    text = "sim_time: " + "[" * 100_000 + "]" * 100_000  # 200 KB of brackets
+    t0 = time.perf_counter()
+    with pytest.raises(ValueError, match=r"\(document\): nested 33 deep, more than a problem"):
+        Problem.from_yaml(text)
+    assert time.perf_counter() - t0 < 0.5
+
+
+def test_a_huge_document_is_refused(tmp_path):
+    big = tmp_path / "big.yaml"
+    big.write_text("# padding\n" * 200_000)
+    with pytest.raises(ValueError, match="larger than a problem may be"):
+        load_problem(big)
+    with pytest.raises(ValueError, match="larger than a problem may be"):
+        Problem.from_yaml("#" * (2 << 20))
+
+
+def test_too_many_obstacles():
+    obstacles = [{"center": [3.0, 3.0], "radius": 0.01}] * 1001
+    with pytest.raises(ValueError, match="environment.obstacles: at most 1000 obstacles, got 1001"):
+        load_problem(edited(environment__obstacles=obstacles))
+
+
+def test_too_many_random_waypoints_is_refused_and_the_limit_is_fast():
+    d = load_problem("random_tracks").to_dict()
+    d["randomize"]["track"]["waypoints"] = [2, 99]
+    with pytest.raises(ValueError, match=r"randomize.track.waypoints: at most 20 waypoints"):
+        load_problem(d)
+    d["randomize"]["track"]["waypoints"] = [20, 20]
+    d["randomize"]["track"]["spread"] = 1.0
+    t0 = time.perf_counter()
+    try:
+        p = load_problem(d)
+    except ValueError as e:  # may be infeasible: then it says so at load time
+        assert "randomize.track" in str(e)
+    else:
+        sim = Simulator(p, seed=3, log=False)
+        for seed in range(5):
+            try:
+                sim.reset(seed)
+            except ValueError as e:
+                assert "randomize.track: no feasible track for seed" in str(e)
+    assert time.perf_counter() - t0 < 10.0
+
+
+def test_a_batch_that_would_run_too_long_per_step_is_refused():
+    with pytest.raises(ValueError, match="num_envs: 1000000 environments x 501 ticks per step"):
+        DiffDriveVectorEnv("DiffDriveGains-v0", num_envs=10**6, decision_ticks=10**6)
+
+
+# ---- 2. magnitudes: named range errors instead of NaN -------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("changes", "match"),
+    [
+        ({"controller__gains": [1e308] * 7}, r"controller.gains.kx: must be in \[0, 10000\]"),
+        ({"estimator__noise_pos": 1e308}, r"estimator.noise_pos: must be in \[0, 100\] m"),
+        ({"estimator__proc_theta_std": 1e200}, r"estimator.proc_theta_std: must be in \[0, 100\]"),
+        ({"robot__wheel_radius": 1e200}, r"robot.wheel_radius: must be in \[0.001, 10\] m"),
+        ({"start": [1e154, 0.0, 0.0]}, r"start\[0\]: must be in \[-10000, 10000\] m, got 1e154"),
+        ({"robot__max_wheel_speed": 1e-100}, r"robot.max_wheel_speed: must be in \[0.01, 10000\]"),
+        ({"time_step": 1e-5, "sim_time": 1.0}, r"time_step: must be in \[1e-4, 1\] s, got 1e-5"),
+        ({"goal": [0.0, 0.0, 1e9]}, r"goal\[2\]: must be in \[-100, 100\] rad"),
+        ({"environment__max": [1e6, 5.0]}, r"environment.max \(x\): must be in"),
+        ({"robot__time_constant": 1e9}, r"robot.time_constant: must be in \[0, 1000\] s"),
+    ],
+)
+def test_magnitudes_out_of_their_physical_range(changes, match):
+    with pytest.raises(ValueError, match=match):
+        load_problem(edited(**changes))
+
+
+def test_gain_high_out_of_range_and_reward_weights():
+    with pytest.raises(ValueError, match=r"gain_high: kx: must be <= 10000"):
+        gym.make("diffsim_env:DiffDriveGains-v0", gain_high=[1e308] * 7)
+    with pytest.raises(ValueError, match=r"reward_scale: must be <= 1e6"):
+        gym.make("diffsim_env:DiffDriveWheels-v0", reward_scale=1e300)
+
+
+def test_the_largest_accepted_values_stay_finite():
+    d = edited(
+        "empty",
+        controller__gains=[1e4] * 7,
+        robot__wheel_radius=10.0,
+        robot__max_wheel_speed=1e4,
+        estimator__wheel_radius=1e-3,
+        estimator__noise_pos=100.0,
+        estimator__noise_angle=100.0,
+        estimator__enc_angle_noise=100.0,
+        estimator__proc_pos_std=100.0,
+        estimator__proc_theta_std=100.0,
+        start=[1e4, -1e4, 100.0],
+        environment__min=[-1e4, -1e4],
+        environment__max=[1e4, 1e4],
+        time_step=1.0,
+        sim_time=5000.0,
+        planner__time=10.0,
+    )
+    for estimator in ("kf", "dr"):
+        d["estimator"]["type"] = estimator
+        m = Simulator(d, seed=1, log=False).run()
+        assert all(math.isfinite(float(v)) for v in m.values()), m
+        env = gym.make("diffsim_env:DiffDriveGains-v0", problem=d, reward_scale=1e6).unwrapped
+        obs, _ = env.reset(seed=0)
+        for _ in range(20):
+            obs, r, term, trunc, _ = env.step(np.ones(7, np.float32))
+            assert np.isfinite(obs).all() and math.isfinite(r)
+            if term or trunc:
+                break
+
+
+# ---- 5. types and lifecycle --------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "error", "match"),
+    [
+        ({"lookahead": "abc"}, TypeError, "lookahead: expected a list of numbers, got 'abc'"),
+        ({"lookahead": [1.5]}, TypeError, r"lookahead\[0\]: expected an integer, got 1.5"),
+        ({"decision_ticks": 1.5}, TypeError, "decision_ticks: expected an integer, got 1.5"),
+        ({"decision_ticks": True}, TypeError, "decision_ticks: expected an integer, got True"),
+        ({"reward_scale": "1"}, TypeError, "reward_scale: expected a number, got '1'"),
+        ({"action_penalty": 1j}, TypeError, "action_penalty: expected a number, got 1j"),
+        ({"gain_low": "abc"}, TypeError, "gain_low: expected a list of numbers, got 'abc'"),
+        ({"gain_low": [1.0] * 6}, ValueError, "gain_low: expected 7 numbers, got 6"),
+        ({"gain_high": ["x"] * 7}, TypeError, r"gain_high\[0\]: expected a number, got 'x'"),
+    ],
+)
+def test_constructor_arguments_of_the_wrong_type_name_themselves(kwargs, error, match):
+    with pytest.raises(error, match=match):
+        gym.make("diffsim_env:DiffDriveGains-v0", **kwargs)
+    with pytest.raises(error, match=match):
+        DiffDriveVectorEnv("DiffDriveGains-v0", num_envs=2, **kwargs)
+
+
+def test_residual_must_be_a_bool():
+    with pytest.raises(TypeError, match="residual: expected True or False, got 'yes'"):
+        gym.make("diffsim_env:DiffDriveWheels-v0", residual="yes")
+    with pytest.raises(TypeError, match="residual: expected True or False"):
+        DiffDriveVectorEnv("DiffDriveWheels-v0", residual="yes")
+
+
+def test_vector_env_lifecycle_errors():
+    with pytest.raises(ValueError, match="autoreset_mode: expected an AutoresetMode or one of"):
+        DiffDriveVectorEnv("DiffDriveWheels-v0", num_envs=2, autoreset_mode="foo")
+    envs = DiffDriveVectorEnv("DiffDriveWheels-v0", num_envs=2)
+    with pytest.raises(RuntimeError, match=r"step: call reset\(\) first"):
+        envs.step(np.zeros((2, 2), np.float32))
+    with pytest.raises(TypeError, match="options: expected a dict or None, got 'x'"):
+        envs.reset(options="x")
+    with pytest.raises(ValueError, match="options: unknown key 'mask'"):
+        envs.reset(options={"mask": None})
+    envs.reset(seed=0)
+    envs.step(np.zeros((2, 2), np.float32))
+    envs.close()
+    with pytest.raises(RuntimeError, match=r"used after close\(\)"):
+        envs.step(np.zeros((2, 2), np.float32))
+    with pytest.raises(RuntimeError, match=r"used after close\(\)"):
+        envs.reset()
+    assert "closed" in repr(envs)
+
+
+def test_sb3_adapter_after_close():
+    pytest.importorskip("stable_baselines3")
+    from diffsim_env.sb3 import DiffDriveVecEnv
+
+    venv = DiffDriveVecEnv("DiffDriveWheels-v0", num_envs=2)
+    venv.reset()
+    venv.close()
+    with pytest.raises(RuntimeError, match=r"used after close\(\)"):
+        venv.reset()
+
+
+def test_single_env_step_before_reset_and_bad_options():
+    env = gym.make("diffsim_env:DiffDriveWheels-v0").unwrapped
+    with pytest.raises(RuntimeError, match=r"step: call reset\(\) first"):
+        env.step(np.zeros(2, np.float32))
+    with pytest.raises(TypeError, match="options: expected a dict or None"):
+        env.reset(options="x")
+
+
+BAD_ACTIONS = [
+    np.array([True, False]),
+    np.array([1 + 1j, 0j]),
+    np.array([0.0, 0.0], dtype=object),
+    [True, False],
+    [1j, 0.0],
+    ["0", "0"],
+    np.array(["a", "b"]),
+    [[0.0, 0.0]],
+    0.5,
+]
+
+
+@pytest.mark.parametrize("action", BAD_ACTIONS, ids=[repr(a)[:30] for a in BAD_ACTIONS])
+def test_single_and_vector_env_refuse_the_same_actions(action):
+    env = gym.make("diffsim_env:DiffDriveWheels-v0").unwrapped
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="action"):
+        env.step(action)
+    envs = DiffDriveVectorEnv("DiffDriveWheels-v0", num_envs=1)
+    envs.reset(seed=0)
+    with pytest.raises(ValueError, match="action"):
+        envs.step([action])  # the batch of that one action
+
+
+@pytest.mark.parametrize("action", [[0.5, -0.5], (1, 0), np.array([0.5, -0.5]), np.int64([1, 0])])
+def test_single_env_accepts_real_sequences(action):
+    env = gym.make("diffsim_env:DiffDriveWheels-v0").unwrapped
+    env.reset(seed=0)
+    obs, r, *_ = env.step(action)
+    assert np.isfinite(obs).all() and math.isfinite(r)
+
+
+@pytest.mark.parametrize(
+    ("value", "match"),
+    [
+        (True, r"sim_time: expected a number, got a bool \(True\)"),
+        (1j, "sim_time: expected a number, a string, a list or a dict, got complex"),
+        (object(), "sim_time: expected a number, a string, a list or a dict, got object"),
+    ],
+)
+def test_problem_dicts_refuse_bools_and_objects(value, match):
+    with pytest.raises(TypeError, match=match):
+        load_problem(edited(sim_time=value))
+
+
+def test_problem_dict_bool_inside_a_list_names_its_place():
+    with pytest.raises(TypeError, match=r"controller.gains\[2\]: expected a number, got a bool"):
+        load_problem(edited(controller__gains=[5.0, 5.0, True, 0.4, 0.4, 0.2, 0.2]))
+
+
+def test_problem_dicts_accept_numpy_numbers():
+    d = edited(sim_time=np.float64(2.0), controller__gains=list(np.array([5, 5, 3, 0.4, 0.4, 0.2, 0.2])))
+    assert load_problem(d).sim_time == 2.0
+
+
+@pytest.mark.parametrize("tag", ["!!float 5", "!foo 5", "!!str 5"])
+def test_yaml_tags_are_refused(tag):
+    text = load_problem("empty").to_yaml().replace("sim_time: 5.0", f"sim_time: {tag}")
+    assert tag in text
+    with pytest.raises(ValueError, match=r"\(document\): YAML tags .* \(line \d+\)"):
+        Problem.from_yaml(text)
+
+
+# ---- 4. CLI --------------------------------------------------------------------------------
+
+
+def run_cli(*args, cwd=None):
+    return subprocess.run([*DIFFSIM, *args], capture_output=True, text=True, cwd=cwd, timeout=300)
+
+
+def one_line(r):
+    lines = [x for x in r.stderr.splitlines() if x.strip()]
+    assert len(lines) == 1, r.stderr
+    return lines[0]
+
+
+def test_simulate_leaves_nothing_when_a_later_output_is_blocked(tmp_path):
+    (tmp_path / "results").write_text("a file where the directory should be")
+    r = run_cli("simulate", "--problem", "ideal", "--out-dir", str(tmp_path), "--quiet")
+    assert r.returncode == 2
+    assert "results" in one_line(r) and "not a directory" in one_line(r)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["results"]
+
+
+def test_simulate_into_a_new_directory_leaves_no_directory_on_failure(tmp_path):
+    out = tmp_path / "new" / "deeper"
+    r = run_cli("simulate", "--problem", str(tmp_path / "missing.yaml"), "--out-dir", str(out))
+    assert r.returncode == 2 and "no such file" in one_line(r)
+    assert not (tmp_path / "new").exists()
+
+
+def test_a_start_far_out_of_range_is_one_line(tmp_path):
+    bad = tmp_path / "far.yaml"
+    bad.write_text(load_problem("empty").to_yaml().replace("start:\n- 0.0", "start:\n- 1.0e154"))
+    assert "1.0e154" in bad.read_text()
+    r = run_cli("simulate", "--problem", str(bad), "--out-dir", str(tmp_path), "--quiet")
+    assert r.returncode == 2
+    assert one_line(r) == (
+        "diffsim simulate: error: start[0]: must be in [-10000, 10000] m, got 1e154"
+    )
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["far.yaml"]
+
+
+@pytest.mark.parametrize(
+    "args",
+    [["simulate", "--seed", "x"], ["nope"], [], ["simulate", "--bogus"], ["bench", "--repeats", "0"]],
+)
+def test_argparse_errors_are_one_line(args):
+    r = run_cli(*args)
+    assert r.returncode == 2
+    assert one_line(r).startswith("diffsim")
+
+
+def test_staging_rolls_back_a_failed_move(tmp_path):
+    from diffsim_env._staging import staged_outputs
+
+    (tmp_path / "a").mkdir()
+    (tmp_path / "a" / "x.txt").write_text("old")
+    (tmp_path / "b").mkdir()
+    (tmp_path / "b" / "y.txt").mkdir()  # a directory where a file goes
+    with pytest.raises(IsADirectoryError):
+        with staged_outputs(tmp_path, ["a/x.txt", "c/z.txt", "b/y.txt"]) as paths:
+            for p in paths.values():
+                p.write_text("new")
+    assert (tmp_path / "a" / "x.txt").read_text() == "old"
+    assert not (tmp_path / "c").exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a", "b"]
+    with staged_outputs(tmp_path, ["a/x.txt", "c/z.txt"]) as paths:
+        for p in paths.values():
+            p.write_text("new")
+    assert (tmp_path / "a" / "x.txt").read_text() == "new"
+    assert (tmp_path / "c" / "z.txt").read_text() == "new"
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".diffsim-")]
+
+
+def test_a_diverged_log_is_named_by_tick_and_signal():
+    from diffsim_env.cli import check_finite_log
+
+    log = Simulator("ideal", seed=0).run() and Simulator("ideal", seed=0)
+    sim = Simulator("ideal", seed=0)
+    sim.run()
+    log = sim.log()
+    check_finite_log(log, load_problem("ideal"))
+    log["v"][7] = np.inf
+    with pytest.raises(RuntimeError, match="the simulation diverged: v is inf at tick 7"):
+        check_finite_log(log, load_problem("ideal"))
+    # Dead reckoning has no covariance: its NaN columns are not a divergence.
+    sim = Simulator("dead_reckoning", seed=0)
+    sim.run()
+    check_finite_log(sim.log(), load_problem("dead_reckoning"))
+
+
+# ---- 3. Ctrl-C -----------------------------------------------------------------------------
+
+
+def interrupt_after_ready(script: str, delay: float = 0.3) -> tuple[float, str, int]:
+    """Run ``script`` (which prints READY before its long call), send SIGINT ``delay`` s after
+    READY; return the seconds from the signal to the process's exit, its stdout and code."""
+    p = subprocess.Popen(
+        [sys.executable, "-c", textwrap.dedent(script)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    assert p.stdout.readline().strip() == "READY", p.stderr.read()
+    time.sleep(delay)
+    p.send_signal(signal.SIGINT)
+    t0 = time.perf_counter()
+    out, err = p.communicate(timeout=60)
+    return time.perf_counter() - t0, out + err, p.returncode
+
+
+def test_ctrl_c_stops_a_long_batch_rollout():
+    took, out, code = interrupt_after_ready(
+        """
+        import time, numpy as np, diffsim_env
+        p = diffsim_env.load_problem("tune_benchmark")
+        gains = np.tile(p.gains, (64, 1))
+        seeds = np.arange(60000, dtype=np.uint64)   # 3.8M episodes, minutes of work
+        print("READY", flush=True)
+        t = time.perf_counter()
+        try:
+            diffsim_env.batch_rollout(p, gains, seeds)
+        except KeyboardInterrupt:
+            print("KeyboardInterrupt after", time.perf_counter() - t)
+        """
+    )
+    assert "KeyboardInterrupt after" in out, out
+    assert took < 0.5, took
+
+
+def test_ctrl_c_stops_a_long_run():
+    took, out, code = interrupt_after_ready(
+        """
+        import diffsim_env
+        d = diffsim_env.load_problem("empty").to_dict()
+        d["time_step"], d["sim_time"] = 1e-4, 999.0      # 1e7 ticks, seconds of work
+        sim = diffsim_env.Simulator(d, seed=0, log=False)
+        print("READY", flush=True)
+        try:
+            sim.run()
+        except KeyboardInterrupt:
+            print("KeyboardInterrupt at tick", sim.k, "of", sim.n_ticks)
+        """,
+        delay=0.1,
+    )
+    assert "KeyboardInterrupt at tick" in out, out
+    k, n = (int(x) for x in out.split("at tick")[1].split("of"))
+    assert 0 < k < n
+    assert took < 0.5, took
+
+
+def test_ctrl_c_stops_tune_with_one_line(tmp_path):
+    pytest.importorskip("optuna")
+    p = subprocess.Popen(
+        [
+            *DIFFSIM,
+            "tune",
+            "--trials",
+            "1000",
+            "--realizations",
+            "100000",
+            "--output",
+            str(tmp_path / "tune"),
+            "--quiet",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )
+    time.sleep(4.0)  # imports and the start of the first trial's rollout
+    assert p.poll() is None, p.stderr.read()
+    p.send_signal(signal.SIGINT)
+    t0 = time.perf_counter()
+    _, err = p.communicate(timeout=60)
+    took = time.perf_counter() - t0
+    lines = [x for x in err.splitlines() if x.strip()]
+    assert p.returncode == 130 and lines == ["diffsim tune: interrupted"], err
+    assert took < 1.0, took
+    assert not (tmp_path / "tune").exists()
+
+
+def test_signals_of_the_module_still_work_after_interrupts():
+    # A rollout after an interrupted one in the same process runs normally (no stuck flag).
+    out = batch_rollout("ideal", load_problem("ideal").gains, [0, 1])
+    assert np.isfinite(out["tracking_cost"]).all()
+    assert diffsim_env.bundled_problems()
