@@ -119,7 +119,11 @@ class _Batch:
         if a.dtype != np.float32:
             if a.dtype.kind not in "fiu":
                 raise ValueError(f"actions: expected a float array, got dtype {a.dtype}")
-            a = a.astype(np.float32)
+            wide = a.astype(np.float64)
+            if not (np.abs(wide) <= np.finfo(np.float32).max).all():
+                bad = wide[~(np.abs(wide) <= np.finfo(np.float32).max)].flat[0]
+                raise ValueError(f"actions: must be finite float32 values, got {bad}")
+            a = wide.astype(np.float32)
         if a.shape != (self.n, self.act_dim):
             raise ValueError(f"actions: expected shape ({self.n}, {self.act_dim}), got {a.shape}")
         self.core.step(

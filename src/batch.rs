@@ -114,7 +114,9 @@ impl Batch {
             + 64
             + if problem.is_randomized() {
                 let sample = std::mem::size_of_val(&problem.reference().samples()[0]);
-                let first = problem.try_episode(0).map_err(|e| EnvError::new(e.field, e.message))?;
+                let first = problem
+                    .try_episode(0)
+                    .map_err(|e| EnvError::new(e.field, e.message))?;
                 first.reference().samples().len() * sample + std::mem::size_of::<Problem>()
             } else {
                 0
@@ -269,10 +271,12 @@ impl Batch {
                 .into_par_iter()
                 .enumerate()
                 .with_min_len(CHUNK)
-                .try_for_each(|(i, (env, pending, act, o, r, te, tr, fo, fm, rs))| {
-                    step_one(env, pending, act, mode, o, r, te, tr, fo, fm, rs)
-                        .map_err(|e| sub_env_error(i, e))
-                })?;
+                .try_for_each(
+                    |(i, (env, pending, act, o, r, te, tr, fo, fm, rs))| {
+                        step_one(env, pending, act, mode, o, r, te, tr, fo, fm, rs)
+                            .map_err(|e| sub_env_error(i, e))
+                    },
+                )?;
         } else {
             for (i, env) in self.envs.iter_mut().enumerate() {
                 step_one(
@@ -381,7 +385,11 @@ pub fn check_rollout(rows: usize, seeds: usize) -> Result<(), EnvError> {
 /// `out[m * seeds.len() + r]` is the metrics of gains `m` with seed `r`. Runs in parallel on
 /// the rayon pool; no allocation per tick.
 pub fn rollout(problem: &Arc<Problem>, gains: &[Gains], seeds: &[u64], out: &mut [EpisodeMetrics]) {
-    assert_eq!(out.len(), gains.len() * seeds.len(), "rollout: output length");
+    assert_eq!(
+        out.len(),
+        gains.len() * seeds.len(),
+        "rollout: output length"
+    );
     if let Err(e) = rollout_cancellable(problem, gains, seeds, out, &AtomicBool::new(false)) {
         panic!("rollout: {e}");
     }

@@ -86,9 +86,27 @@ impl ConfigError {
     }
 }
 
+/// `s` with control characters (newlines in a key, ...) escaped: an error stays one line.
+fn one_line(s: &str) -> std::borrow::Cow<'_, str> {
+    if s.chars().any(char::is_control) {
+        s.chars()
+            .map(|c| {
+                if c.is_control() {
+                    c.escape_default().to_string()
+                } else {
+                    c.to_string()
+                }
+            })
+            .collect::<String>()
+            .into()
+    } else {
+        s.into()
+    }
+}
+
 impl fmt::Display for ConfigError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "{}: {}", self.field, self.message)?;
+        write!(f, "{}: {}", one_line(&self.field), one_line(&self.message))?;
         if let Some(line) = self.line {
             write!(f, " (line {line})")?;
         }
@@ -457,8 +475,18 @@ impl ProblemConfig {
 
         let env = &self.environment;
         for (axis, lo, hi) in [("x", env.min.x, env.max.x), ("y", env.min.y, env.max.y)] {
-            magnitude(&format!("environment.min ({axis})"), lo, MAX_COORDINATE, "m")?;
-            magnitude(&format!("environment.max ({axis})"), hi, MAX_COORDINATE, "m")?;
+            magnitude(
+                &format!("environment.min ({axis})"),
+                lo,
+                MAX_COORDINATE,
+                "m",
+            )?;
+            magnitude(
+                &format!("environment.max ({axis})"),
+                hi,
+                MAX_COORDINATE,
+                "m",
+            )?;
             if lo >= hi {
                 return Err(ConfigError::new(
                     "environment.max",
@@ -548,7 +576,12 @@ impl ProblemConfig {
             MAX_WHEEL_SPEED,
             "rad/s",
         )?;
-        up_to("robot.time_constant", r.time_constant, MAX_TIME_CONSTANT, "s")?;
+        up_to(
+            "robot.time_constant",
+            r.time_constant,
+            MAX_TIME_CONSTANT,
+            "s",
+        )?;
         for (field, s) in [("robot.slip_r", r.slip_r), ("robot.slip_l", r.slip_l)] {
             non_negative(field, s)?;
             if s >= 1.0 {

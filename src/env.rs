@@ -93,7 +93,7 @@ pub fn default_gain_bounds(g0: Gains) -> ([f64; 7], [f64; 7]) {
     let g = g0.to_array();
     (
         g.map(|v| v / 4.0),
-        g.map(|v| (4.0 * v).max(1.0).min(MAX_GAIN)),
+        g.map(|v| (4.0 * v).clamp(1.0, MAX_GAIN)),
     )
 }
 

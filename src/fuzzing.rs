@@ -45,9 +45,17 @@ pub fn yaml_and_ticks(data: &[u8]) -> FuzzOutcome {
             return FuzzOutcome::Refused;
         }
     };
-    let seed = data.iter().fold(0u64, |h, &b| h.rotate_left(5) ^ u64::from(b));
+    let seed = data
+        .iter()
+        .fold(0u64, |h, &b| h.rotate_left(5) ^ u64::from(b));
     let mut sim = Sim::new(problem.clone(), seed);
-    check_episode(&sim).expect("seed 0 is checked at load time; other seeds raise cleanly");
+    if let Err(e) = check_episode(&sim) {
+        // Seed 0 is checked at load time; another seed's task may not be drawable: a clean
+        // error naming the randomization (what a reset raises).
+        assert!(e.field.starts_with("randomize"), "{e}");
+        sim.reset(0);
+        check_episode(&sim).expect("seed 0 was drawn at load time");
+    }
     let umax = problem.config().robot.max_wheel_speed;
     for k in 0..FUZZ_TICKS {
         if sim.done() {
@@ -67,7 +75,10 @@ pub fn yaml_and_ticks(data: &[u8]) -> FuzzOutcome {
         }
     }
     let m = sim.metrics();
-    assert!(m.values().iter().all(|v| v.is_finite()), "metrics {m:?}\n{text}");
+    assert!(
+        m.values().iter().all(|v| v.is_finite()),
+        "metrics {m:?}\n{text}"
+    );
     for kind in [ActionKind::Gains, ActionKind::Residual] {
         let spec = Arc::new(EnvSpec::new(kind, &problem));
         let mut env = Env::new(problem.clone(), spec.clone(), seed).expect("default spec");

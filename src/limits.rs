@@ -84,7 +84,12 @@ pub fn in_range(field: &str, v: f64, (lo, hi): (f64, f64), unit: &str) -> Result
     }
     Err(ConfigError::new(
         field,
-        format!("must be in [{}, {}]{unit}, got {}", num(lo), num(hi), num(v)),
+        format!(
+            "must be in [{}, {}]{unit}, got {}",
+            num(lo),
+            num(hi),
+            num(v)
+        ),
     ))
 }
 
@@ -225,14 +230,23 @@ mod tests {
     #[test]
     fn deep_large_and_tagged_documents_fail() {
         let deep = format!("a: {}1{}", "[".repeat(40), "]".repeat(40));
-        assert!(check_document(&deep).unwrap_err().message.contains("nested"));
+        assert!(check_document(&deep)
+            .unwrap_err()
+            .message
+            .contains("nested"));
         let mut block = String::new();
         for i in 0..40 {
             block.push_str(&format!("{}k{i}:\n", " ".repeat(i)));
         }
-        assert!(check_document(&block).unwrap_err().message.contains("nested"));
+        assert!(check_document(&block)
+            .unwrap_err()
+            .message
+            .contains("nested"));
         let dashes = format!("{}1\n", "- ".repeat(40));
-        assert!(check_document(&dashes).unwrap_err().message.contains("nested"));
+        assert!(check_document(&dashes)
+            .unwrap_err()
+            .message
+            .contains("nested"));
         let big = "#".repeat(MAX_DOCUMENT_BYTES + 1);
         assert!(check_document(&big).unwrap_err().message.contains("bytes"));
         let tag = "sim_time: !!float 5\n";

@@ -5,13 +5,13 @@ use std::path::Path;
 use std::sync::Arc;
 
 use crate::config::{parse_yaml, ConfigError, Gains, ProblemConfig, Waypoint};
-use crate::limits::{num, MAX_REFERENCE_MAGNITUDE};
-use crate::sim::Sim;
 use crate::controller::Controller;
 use crate::estimator::Estimator;
+use crate::limits::{num, MAX_REFERENCE_MAGNITUDE};
 use crate::math::Pose;
 use crate::planner::Reference;
 use crate::robot::Robot;
+use crate::sim::Sim;
 use crate::world::World;
 
 /// A problem ready to simulate. Immutable; share it with `Arc`.
@@ -223,9 +223,18 @@ mod tests {
     use crate::env::{ActionKind, Env, EnvSpec};
 
     fn random_tracks(speed: f64) -> ProblemConfig {
-        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/diffsim_env/problems/random_tracks.yaml");
+        let path = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/diffsim_env/problems/random_tracks.yaml"
+        );
         let mut cfg = parse_yaml(&std::fs::read_to_string(path).unwrap()).unwrap();
-        cfg.randomize.as_mut().unwrap().track.as_mut().unwrap().speed = speed;
+        cfg.randomize
+            .as_mut()
+            .unwrap()
+            .track
+            .as_mut()
+            .unwrap()
+            .speed = speed;
         cfg
     }
 
@@ -233,7 +242,10 @@ mod tests {
     fn a_task_that_cannot_be_drawn_is_an_error_at_load_time_and_at_reset() {
         let e = Problem::new(random_tracks(1e-9)).unwrap_err();
         assert_eq!(e.field, "randomize.track", "{e}");
-        assert!(e.message.contains("seed 0") && e.message.contains("loaded"), "{e}");
+        assert!(
+            e.message.contains("seed 0") && e.message.contains("loaded"),
+            "{e}"
+        );
         // Past the load-time check (as a seed other than 0 could be): every reset says so.
         let p = Arc::new(Problem::plan(random_tracks(1e-9)).unwrap());
         assert!(p.try_episode(5).is_err());
@@ -254,7 +266,10 @@ mod tests {
 
     #[test]
     fn a_cusp_in_the_plan_is_refused() {
-        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/diffsim_env/problems/empty.yaml");
+        let path = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/diffsim_env/problems/empty.yaml"
+        );
         let mut cfg = parse_yaml(&std::fs::read_to_string(path).unwrap()).unwrap();
         // There and back through a repeated waypoint in three ticks of 0.1 ms: about 6e8 m/s^2.
         cfg.start = Waypoint::with_heading(0.0, 0.0, 0.0);

@@ -45,8 +45,8 @@ use crate::config::{
     MAX_TICKS,
 };
 use crate::limits::{
-    in_range, magnitude, num, BASE_DIAMETER, MAX_COORDINATE, MAX_DURATION, MAX_FACTOR,
-    MAX_HEADING, MAX_NOISE, MAX_RANDOM_WAYPOINTS, MAX_TIME_CONSTANT, WHEEL_RADIUS,
+    in_range, magnitude, num, BASE_DIAMETER, MAX_COORDINATE, MAX_DURATION, MAX_FACTOR, MAX_HEADING,
+    MAX_NOISE, MAX_RANDOM_WAYPOINTS, MAX_TIME_CONSTANT, WHEEL_RADIUS,
 };
 use crate::planner::{curvature, s_curve, Reference, Spline};
 use crate::problem::Problem;

@@ -423,5 +423,8 @@ fn unsolvable_planner_input_is_an_error_not_nan() {
     let err = Problem::from_yaml_str(&edit("goal:  [2.0, 1.0, 1.57]", "goal: [1.0e308, 1.0e308]"))
         .unwrap_err();
     assert_eq!(err.field, "goal[0]", "{err}");
-    assert!(err.message.contains("must be in [-10000, 10000] m"), "{err}");
+    assert!(
+        err.message.contains("must be in [-10000, 10000] m"),
+        "{err}"
+    );
 }

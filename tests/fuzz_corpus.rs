@@ -14,9 +14,8 @@ use rand_xoshiro::Xoshiro256PlusPlus;
 const CASES: usize = 10_000;
 
 const EXTREMES: [&str; 24] = [
-    "1e308", "-1e308", "1e-300", "0", "-0.0", "1e154", "1e200", "1e-100", ".nan", ".inf",
-    "-.inf", "1e4", "-1e4", "10001", "1e-4", "0.99999", "1", "-1", "2", "1e6", "3.5", "100",
-    "true", "~",
+    "1e308", "-1e308", "1e-300", "0", "-0.0", "1e154", "1e200", "1e-100", ".nan", ".inf", "-.inf",
+    "1e4", "-1e4", "10001", "1e-4", "0.99999", "1", "-1", "2", "1e6", "3.5", "100", "true", "~",
 ];
 
 fn sources() -> Vec<String> {
@@ -43,10 +42,12 @@ fn numbers(text: &str) -> Vec<(usize, usize)> {
         let starts = (b[i].is_ascii_digit() || b[i] == b'-')
             && (i == 0 || matches!(b[i - 1], b' ' | b'[' | b','));
         if starts {
-            let j = i + 1 + b[i + 1..]
-                .iter()
-                .take_while(|c| c.is_ascii_digit() || matches!(c, b'.' | b'e' | b'-' | b'+'))
-                .count();
+            let j = i
+                + 1
+                + b[i + 1..]
+                    .iter()
+                    .take_while(|c| c.is_ascii_digit() || matches!(c, b'.' | b'e' | b'-' | b'+'))
+                    .count();
             out.push((i, j));
             i = j;
         } else {
@@ -91,12 +92,19 @@ fn mutate(src: &str, rng: &mut impl Rng) -> Vec<u8> {
             }
             7 => {
                 let depth = rng.random_range(1..60);
-                text.push_str(&format!("extra: {}1{}\n", "[".repeat(depth), "]".repeat(depth)));
+                text.push_str(&format!(
+                    "extra: {}1{}\n",
+                    "[".repeat(depth),
+                    "]".repeat(depth)
+                ));
             }
             8 => {
                 let at = rng.random_range(0..text.len());
                 if text.is_char_boundary(at) {
-                    text.insert_str(at, ["!tag ", "&a ", "*a", "{", "]", "- ", ": "][rng.random_range(0..7)]);
+                    text.insert_str(
+                        at,
+                        ["!tag ", "&a ", "*a", "{", "]", "- ", ": "][rng.random_range(0..7)],
+                    );
                 }
             }
             _ => {}
@@ -128,7 +136,11 @@ fn generated_corpus_is_refused_by_name_or_runs_finite() {
         }
         let took = start.elapsed().as_secs_f64();
         slowest = slowest.max(took);
-        assert!(took < 5.0, "case {case} took {took} s:\n{}", String::from_utf8_lossy(&input));
+        assert!(
+            took < 5.0,
+            "case {case} took {took} s:\n{}",
+            String::from_utf8_lossy(&input)
+        );
     }
     println!(
         "{CASES} cases in {:.1} s (slowest {:.1} ms): {ran} ran, {refused} refused, {other} not text",
@@ -136,7 +148,10 @@ fn generated_corpus_is_refused_by_name_or_runs_finite() {
         1e3 * slowest
     );
     // The corpus must exercise both sides of the property.
-    assert!(ran > CASES / 10 && refused > CASES / 4, "ran {ran}, refused {refused}");
+    assert!(
+        ran > CASES / 10 && refused > CASES / 4,
+        "ran {ran}, refused {refused}"
+    );
 }
 
 #[test]

@@ -78,7 +78,9 @@ def test_a_huge_document_is_refused(tmp_path):
 
 def test_too_many_obstacles():
     obstacles = [{"center": [3.0, 3.0], "radius": 0.01}] * 1001
-    with pytest.raises(ValueError, match="environment.obstacles: at most 1000 obstacles, got 1001"):
+    with pytest.raises(
+        ValueError, match=r"environment\.obstacles: at most 1000 obstacles, got 1001"
+    ):
         load_problem(edited(environment__obstacles=obstacles))
 
 
@@ -293,7 +295,9 @@ def test_problem_dict_bool_inside_a_list_names_its_place():
 
 
 def test_problem_dicts_accept_numpy_numbers():
-    d = edited(sim_time=np.float64(2.0), controller__gains=list(np.array([5, 5, 3, 0.4, 0.4, 0.2, 0.2])))
+    d = edited(
+        sim_time=np.float64(2.0), controller__gains=list(np.array([5, 5, 3, 0.4, 0.4, 0.2, 0.2]))
+    )
     assert load_problem(d).sim_time == 2.0
 
 
@@ -347,7 +351,13 @@ def test_a_start_far_out_of_range_is_one_line(tmp_path):
 
 @pytest.mark.parametrize(
     "args",
-    [["simulate", "--seed", "x"], ["nope"], [], ["simulate", "--bogus"], ["bench", "--repeats", "0"]],
+    [
+        ["simulate", "--seed", "x"],
+        ["nope"],
+        [],
+        ["simulate", "--bogus"],
+        ["bench", "--repeats", "0"],
+    ],
 )
 def test_argparse_errors_are_one_line(args):
     r = run_cli(*args)
@@ -362,10 +372,12 @@ def test_staging_rolls_back_a_failed_move(tmp_path):
     (tmp_path / "a" / "x.txt").write_text("old")
     (tmp_path / "b").mkdir()
     (tmp_path / "b" / "y.txt").mkdir()  # a directory where a file goes
-    with pytest.raises(IsADirectoryError):
-        with staged_outputs(tmp_path, ["a/x.txt", "c/z.txt", "b/y.txt"]) as paths:
-            for p in paths.values():
-                p.write_text("new")
+    with (
+        pytest.raises(IsADirectoryError),
+        staged_outputs(tmp_path, ["a/x.txt", "c/z.txt", "b/y.txt"]) as paths,
+    ):
+        for p in paths.values():
+            p.write_text("new")
     assert (tmp_path / "a" / "x.txt").read_text() == "old"
     assert not (tmp_path / "c").exists()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a", "b"]
@@ -380,7 +392,6 @@ def test_staging_rolls_back_a_failed_move(tmp_path):
 def test_a_diverged_log_is_named_by_tick_and_signal():
     from diffsim_env.cli import check_finite_log
 
-    log = Simulator("ideal", seed=0).run() and Simulator("ideal", seed=0)
     sim = Simulator("ideal", seed=0)
     sim.run()
     log = sim.log()
@@ -415,7 +426,7 @@ def interrupt_after_ready(script: str, delay: float = 0.3) -> tuple[float, str, 
 
 
 def test_ctrl_c_stops_a_long_batch_rollout():
-    took, out, code = interrupt_after_ready(
+    took, out, _ = interrupt_after_ready(
         """
         import time, numpy as np, diffsim_env
         p = diffsim_env.load_problem("tune_benchmark")
@@ -434,7 +445,7 @@ def test_ctrl_c_stops_a_long_batch_rollout():
 
 
 def test_ctrl_c_stops_a_long_run():
-    took, out, code = interrupt_after_ready(
+    took, out, _ = interrupt_after_ready(
         """
         import diffsim_env
         d = diffsim_env.load_problem("empty").to_dict()

@@ -153,7 +153,9 @@ impl PyBatch {
         };
         self.ready = false;
         let batch = &mut self.batch;
-        let res = if batch.len() >= PARALLEL_MIN_ENVS && batch.envs()[0].sim().base_problem().is_randomized() {
+        let res = if batch.len() >= PARALLEL_MIN_ENVS
+            && batch.envs()[0].sim().base_problem().is_randomized()
+        {
             // Drawing many randomized tasks takes a while: stay interruptible.
             let cancel = AtomicBool::new(false);
             interruptible(py, &cancel, || {

@@ -119,10 +119,19 @@ pub(crate) fn with_action<R>(
             arr.shape()
         )));
     }
-    let v: Vec<f32> = arr
-        .call_method1("astype", ("float32",))?
+    let wide: Vec<f64> = arr
+        .call_method1("astype", ("float64",))?
         .extract()
         .map_err(|_| PyValueError::new_err(format!("action: expected {n} numbers")))?;
+    if let Some(v) = wide
+        .iter()
+        .find(|v| !v.is_finite() || v.abs() > f64::from(f32::MAX))
+    {
+        return Err(PyValueError::new_err(format!(
+            "action: must be finite float32 values, got {v}"
+        )));
+    }
+    let v: Vec<f32> = wide.iter().map(|&x| x as f32).collect();
     f(&v)
 }
 

@@ -9,8 +9,8 @@ use pyo3::prelude::*;
 use pyo3::types::{PyBool, PyDict, PyFloat, PyInt, PyList, PyString, PyTuple};
 
 use super::config_err;
-use crate::limits::{MAX_DOCUMENT_NODES, MAX_NESTING_DEPTH};
 use crate::config::{from_serde_error, ConfigError, Gains, ProblemConfig};
+use crate::limits::{MAX_DOCUMENT_NODES, MAX_NESTING_DEPTH};
 use crate::problem::Problem;
 
 /// A validated problem with its planned reference. Build it with `diffsim_env.load_problem`.
