@@ -160,3 +160,88 @@ fn every_bundled_problem_runs_finite() {
         assert_eq!(yaml_and_ticks(src.as_bytes()), FuzzOutcome::Ran, "{src}");
     }
 }
+
+/// A value of `range` at one of its ends or log-uniform inside it.
+fn corner(rng: &mut impl Rng, (lo, hi): (f64, f64)) -> f64 {
+    match rng.random_range(0..4) {
+        0 => lo,
+        1 => hi,
+        _ if lo > 0.0 => (lo.ln() + (hi.ln() - lo.ln()) * rng.random::<f64>()).exp(),
+        _ => lo + (hi - lo) * rng.random::<f64>(),
+    }
+}
+
+/// Every number of the problem at once at (or near) the ends of its physical range, whole
+/// episodes: all outputs finite. This is the promise of the ranges in `src/limits.rs`.
+#[test]
+fn problems_at_the_corners_of_every_range_run_finite() {
+    use diffsim::config::{parse_yaml, EstimatorKind, Waypoint};
+    use diffsim::limits::*;
+    use std::sync::Arc;
+
+    let base = parse_yaml(include_str!("../diffsim_env/problems/empty.yaml")).unwrap();
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(3);
+    let (mut ran, mut refused) = (0, 0);
+    for case in 0..400 {
+        let mut c = base.clone();
+        let coord = |rng: &mut Xoshiro256PlusPlus| corner(rng, (-MAX_COORDINATE, MAX_COORDINATE));
+        let heading = |rng: &mut Xoshiro256PlusPlus| corner(rng, (-MAX_HEADING, MAX_HEADING));
+        c.time_step = corner(&mut rng, TIME_STEP);
+        c.sim_time = c.time_step * rng.random_range(1..3000) as f64;
+        c.planner.time = c.time_step * rng.random_range(1..3000) as f64;
+        c.environment.min.x = -MAX_COORDINATE;
+        c.environment.min.y = -MAX_COORDINATE;
+        c.environment.max.x = MAX_COORDINATE;
+        c.environment.max.y = MAX_COORDINATE;
+        c.start = Waypoint::with_heading(coord(&mut rng), coord(&mut rng), heading(&mut rng));
+        c.goal = Waypoint::with_heading(coord(&mut rng), coord(&mut rng), heading(&mut rng));
+        c.planner.waypoints = (0..rng.random_range(0..4))
+            .map(|_| Waypoint::new(coord(&mut rng), coord(&mut rng)))
+            .collect();
+        let g: [f64; 7] = std::array::from_fn(|_| corner(&mut rng, (0.0, MAX_GAIN)));
+        c.controller.gains = diffsim::Gains::from_array(g);
+        c.robot.wheel_radius = corner(&mut rng, WHEEL_RADIUS);
+        c.robot.base_diameter = corner(&mut rng, BASE_DIAMETER);
+        c.robot.max_wheel_speed = corner(&mut rng, MAX_WHEEL_SPEED);
+        c.robot.time_constant = corner(&mut rng, (0.0, MAX_TIME_CONSTANT));
+        c.robot.slip_r = corner(&mut rng, (0.0, 0.999));
+        c.robot.slip_l = corner(&mut rng, (0.0, 0.999));
+        let e = &mut c.estimator;
+        e.kind = if case % 2 == 0 {
+            EstimatorKind::Kf
+        } else {
+            EstimatorKind::Dr
+        };
+        e.wheel_radius = corner(&mut rng, WHEEL_RADIUS);
+        e.base_diameter = corner(&mut rng, BASE_DIAMETER);
+        e.noise_pos = corner(&mut rng, (0.0, MAX_NOISE));
+        e.noise_angle = corner(&mut rng, (0.0, MAX_NOISE));
+        e.enc_angle_noise = corner(&mut rng, (0.0, MAX_NOISE));
+        e.proc_pos_std = corner(&mut rng, (0.0, MAX_NOISE));
+        e.proc_theta_std = corner(&mut rng, (0.0, MAX_NOISE));
+        e.start = Some(Waypoint::with_heading(
+            coord(&mut rng),
+            coord(&mut rng),
+            heading(&mut rng),
+        ));
+        let problem = match diffsim::Problem::new(c.clone()) {
+            Ok(p) => Arc::new(p),
+            Err(e) => {
+                // Only the plan may refuse (a cusp); every number is in its range.
+                assert_eq!(e.field, "planner", "case {case}: {e}");
+                refused += 1;
+                continue;
+            }
+        };
+        let yaml = c.to_yaml();
+        assert_eq!(yaml_and_ticks(yaml.as_bytes()), FuzzOutcome::Ran, "{yaml}");
+        let m = diffsim::Sim::new(problem, case).run();
+        assert!(
+            m.values().iter().all(|v| v.is_finite()),
+            "case {case}: {m:?}\n{yaml}"
+        );
+        ran += 1;
+    }
+    println!("corners: {ran} ran whole episodes, {refused} plans refused as cusps");
+    assert!(ran > 200, "{ran}");
+}

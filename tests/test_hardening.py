@@ -501,3 +501,18 @@ def test_signals_of_the_module_still_work_after_interrupts():
     out = batch_rollout("ideal", load_problem("ideal").gains, [0, 1])
     assert np.isfinite(out["tracking_cost"]).all()
     assert diffsim_env.bundled_problems()
+
+
+@pytest.mark.parametrize("bad", [[True] * 7, np.ones(7, bool), [1j] * 7, np.ones(7, complex)])
+def test_gains_refuse_bools_and_complex(bad):
+    sim = Simulator("ideal", seed=0)
+    with pytest.raises(TypeError, match="gains: expected real numbers"):
+        sim.set_gains(bad)
+    with pytest.raises(TypeError, match="gains: expected real numbers"):
+        load_problem("ideal").with_gains(bad)
+
+
+@pytest.mark.parametrize("bad", [(True, False), (1j, 0.0), np.array([1, 0], bool)])
+def test_wheel_commands_refuse_bools_and_complex(bad):
+    with pytest.raises(TypeError, match="wheel_cmd: expected real numbers"):
+        Simulator("ideal", seed=0).tick(bad)

@@ -25,8 +25,43 @@ impl PyProblem {
     }
 }
 
+/// A `TypeError` naming `arg` if `obj` (a number or a sequence of them) holds a bool or a
+/// complex number: Python would turn `True` into 1.0 and numpy `1+0j` into 1.0 silently.
+pub(crate) fn reject_non_real(arg: &str, obj: &Bound<'_, PyAny>) -> PyResult<()> {
+    let bad = |v: &Bound<'_, PyAny>| -> bool {
+        v.is_instance_of::<PyBool>()
+            || v.is_instance_of::<pyo3::types::PyComplex>()
+            || v.getattr("dtype")
+                .and_then(|d| d.getattr("kind"))
+                .and_then(|k| k.extract::<String>())
+                .is_ok_and(|k| !matches!(k.as_str(), "f" | "i" | "u"))
+    };
+    if bad(obj) {
+        return Err(PyTypeError::new_err(format!(
+            "{arg}: expected real numbers, got {}",
+            obj.repr()?
+        )));
+    }
+    if obj.is_instance_of::<PyString>() {
+        return Ok(());
+    }
+    if let Ok(items) = obj.try_iter() {
+        for item in items.take(64) {
+            let item = item?;
+            if bad(&item) {
+                return Err(PyTypeError::new_err(format!(
+                    "{arg}: expected real numbers, got {}",
+                    item.repr()?
+                )));
+            }
+        }
+    }
+    Ok(())
+}
+
 /// `gains` as seven finite numbers.
 pub(crate) fn gains_from(arg: &str, gains: &Bound<'_, PyAny>) -> PyResult<Gains> {
+    reject_non_real(arg, gains)?;
     let v: Vec<f64> = gains.extract().map_err(|_| {
         pyo3::exceptions::PyValueError::new_err(format!("{arg}: expected 7 numbers"))
     })?;

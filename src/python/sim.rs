@@ -36,6 +36,7 @@ fn record_dict<'py>(py: Python<'py>, rec: &TickRecord) -> PyResult<Bound<'py, Py
 
 /// Two finite wheel speeds.
 fn wheels_from(cmd: &Bound<'_, PyAny>) -> PyResult<Wheels> {
+    super::problem::reject_non_real("wheel_cmd", cmd)?;
     let v: Vec<f64> = cmd.extract().map_err(|_| {
         PyValueError::new_err("wheel_cmd: expected two numbers (u_r, u_l) in rad/s")
     })?;
