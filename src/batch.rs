@@ -9,7 +9,7 @@
 //! controller and returns their metrics: the engine of gain tuning.
 
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 
 use rayon::prelude::*;
 
@@ -256,6 +256,7 @@ impl Batch {
         } = out;
         let n = self.envs.len();
         if n >= PARALLEL_MIN_ENVS {
+            let failed: Mutex<Option<(usize, EnvError)>> = Mutex::new(None);
             (
                 self.envs.par_iter_mut(),
                 self.pending.par_iter_mut(),
@@ -271,12 +272,19 @@ impl Batch {
                 .into_par_iter()
                 .enumerate()
                 .with_min_len(CHUNK)
-                .try_for_each(
-                    |(i, (env, pending, act, o, r, te, tr, fo, fm, rs))| {
-                        step_one(env, pending, act, mode, o, r, te, tr, fo, fm, rs)
-                            .map_err(|e| sub_env_error(i, e))
-                    },
-                )?;
+                .for_each(|(i, (env, pending, act, o, r, te, tr, fo, fm, rs))| {
+                    // Errors are rare (an autoreset whose task cannot be drawn): keep the first
+                    // aside instead of paying try_for_each's check on every step.
+                    if let Err(e) = step_one(env, pending, act, mode, o, r, te, tr, fo, fm, rs) {
+                        let mut first = failed.lock().unwrap_or_else(|p| p.into_inner());
+                        if first.as_ref().map_or(true, |(j, _)| i < *j) {
+                            *first = Some((i, e));
+                        }
+                    }
+                });
+            if let Some((i, e)) = failed.into_inner().unwrap_or_else(|p| p.into_inner()) {
+                return Err(sub_env_error(i, e));
+            }
         } else {
             for (i, env) in self.envs.iter_mut().enumerate() {
                 step_one(
