@@ -516,3 +516,30 @@ def test_gains_refuse_bools_and_complex(bad):
 def test_wheel_commands_refuse_bools_and_complex(bad):
     with pytest.raises(TypeError, match="wheel_cmd: expected real numbers"):
         Simulator("ideal", seed=0).tick(bad)
+
+
+def test_a_seed_whose_task_cannot_be_drawn_raises_at_reset():
+    # Found by the fuzz target: seed 0 draws (checked at load time), seed 1 cannot.
+    p = load_problem(os.path.join(os.path.dirname(__file__), "data", "undrawable_seeds.yaml"))
+    p.episode(0)
+    with pytest.raises(ValueError, match=r"randomize\.track: no feasible track for seed 1 "):
+        p.episode(1)
+    sim = Simulator(p, seed=0, log=False)
+    with pytest.raises(ValueError, match=r"randomize\.track: no feasible track for seed 1 "):
+        sim.reset(1)
+    with pytest.raises(RuntimeError, match="the last reset failed"):
+        sim.run()
+    sim.reset(2)
+    assert math.isfinite(sim.run()["tracking_cost"])
+    env = gym.make("diffsim_env:DiffDriveWheels-v0", problem=p).unwrapped
+    with pytest.raises(ValueError, match="for seed 1 "):
+        env.reset(seed=1)
+    with pytest.raises(RuntimeError, match=r"call reset\(\) first"):
+        env.step(np.zeros(2, np.float32))
+    envs = DiffDriveVectorEnv("DiffDriveWheels-v0", num_envs=3, problem=p)
+    with pytest.raises(ValueError, match=r"for seed 1 .*\(sub-environment 1\)"):
+        envs.reset(seed=0)  # sub-environment i gets seed i
+    with pytest.raises(RuntimeError, match=r"call reset\(\) first"):
+        envs.step(np.zeros((3, 2), np.float32))
+    with pytest.raises(ValueError, match=r"for seed 8 .*seeds\[1\] = 8"):
+        batch_rollout(p, p.gains, [0, 8, 2])
