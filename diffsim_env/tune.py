@@ -255,7 +255,12 @@ def _open_study(name: str, storage: str | None, sampler: Any) -> tuple[Any, bool
                 return optuna.load_study(study_name=name, storage=storage, sampler=sampler), False
         except Exception as e:  # SQLAlchemy raises many kinds for a bad or unreachable URL
             last = e
-            if "IntegrityError" not in type(e).__name__ and "locked" not in str(e):
+            # Racing creators: a unique-key clash, a locked file, or a table the other
+            # process created between our check and our CREATE TABLE.
+            racing = "IntegrityError" in type(e).__name__ or any(
+                m in str(e) for m in ("locked", "already exists")
+            )
+            if not racing:
                 break
             time.sleep(0.2 * (attempt + 1))
     raise TuneError(f"--storage: cannot open {storage!r}: {type(last).__name__}: {last}") from last

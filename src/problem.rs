@@ -1,6 +1,7 @@
 //! A validated, planned problem: the configuration plus everything derived from it once
 //! (reference samples, world, subsystem parameters), shared by every `Sim` that runs it.
 
+use std::io::Read;
 use std::path::Path;
 use std::sync::Arc;
 
@@ -129,8 +130,26 @@ impl Problem {
                 return Err(too_large(meta.len()));
             }
         }
-        let text = std::fs::read_to_string(path).map_err(|e| {
+        let cannot = |e: std::io::Error| {
             ConfigError::new("(document)", format!("cannot read {}: {e}", path.display()))
+        };
+        // Read at most one byte more than a problem may have: a device or a pipe that never
+        // ends is an error, not a hang.
+        let mut bytes = Vec::new();
+        std::fs::File::open(path)
+            .and_then(|f| {
+                f.take(crate::limits::MAX_DOCUMENT_BYTES as u64 + 1)
+                    .read_to_end(&mut bytes)
+            })
+            .map_err(cannot)?;
+        if bytes.len() > crate::limits::MAX_DOCUMENT_BYTES {
+            return Err(too_large(bytes.len() as u64));
+        }
+        let text = String::from_utf8(bytes).map_err(|_| {
+            ConfigError::new(
+                "(document)",
+                format!("cannot read {}: not UTF-8 text", path.display()),
+            )
         })?;
         Self::from_yaml_str(&text)
     }

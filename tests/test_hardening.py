@@ -543,3 +543,10 @@ def test_a_seed_whose_task_cannot_be_drawn_raises_at_reset():
         envs.step(np.zeros((3, 2), np.float32))
     with pytest.raises(ValueError, match=r"for seed 8 .*seeds\[1\] = 8"):
         batch_rollout(p, p.gains, [0, 8, 2])
+
+
+def test_an_endless_file_is_an_error_not_a_hang():
+    t0 = time.perf_counter()
+    with pytest.raises(ValueError, match="larger than a problem may be"):
+        Problem.from_file("/dev/zero")
+    assert time.perf_counter() - t0 < 2.0
