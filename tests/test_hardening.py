@@ -241,6 +241,13 @@ def test_single_env_step_before_reset_and_bad_options():
         env.step(np.zeros(2, np.float32))
     with pytest.raises(TypeError, match="options: expected a dict or None"):
         env.reset(options="x")
+    env.reset(seed=0)
+    env.close()
+    env.close()
+    with pytest.raises(RuntimeError, match=r"DiffDriveWheelsEnv: used after close\(\)"):
+        env.step(np.zeros(2, np.float32))
+    with pytest.raises(RuntimeError, match=r"used after close\(\)"):
+        env.reset()
 
 
 BAD_ACTIONS = [
@@ -292,6 +299,13 @@ def test_problem_dicts_refuse_bools_and_objects(value, match):
 def test_problem_dict_bool_inside_a_list_names_its_place():
     with pytest.raises(TypeError, match=r"controller.gains\[2\]: expected a number, got a bool"):
         load_problem(edited(controller__gains=[5.0, 5.0, True, 0.4, 0.4, 0.2, 0.2]))
+
+
+def test_an_unknown_key_wins_over_the_type_of_its_value():
+    d = edited()
+    d["colour"] = True
+    with pytest.raises(ValueError, match="colour: unknown key"):
+        load_problem(d)
 
 
 def test_problem_dicts_accept_numpy_numbers():

@@ -74,12 +74,14 @@ class DiffDriveBaseEnv(gym.Env):
         self.metadata["render_fps"] = max(1, round(1.0 / (self.problem.dt * self.decision_ticks)))
         self._renderer = None
         self._trace: list[tuple[float, float]] = []
+        self._closed = False
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         """Start an episode. ``reset(seed=s)`` runs the episode of seed ``s`` (the same as
         ``Simulator(problem, seed=s)``); ``reset()`` continues that seed's sequence."""
+        self._check_open()
         args.options_dict(options, ())
         super().reset(seed=seed)
         obs = self._core.reset(seed)
@@ -93,6 +95,7 @@ class DiffDriveBaseEnv(gym.Env):
         return obs, {"episode_seed": np.uint64(self._core.episode_seed)}
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        self._check_open()
         obs, reward, terminated, truncated = self._core.step(action)
         info: dict[str, Any] = {}
         if terminated or truncated:
@@ -132,7 +135,14 @@ class DiffDriveBaseEnv(gym.Env):
         frame = self._renderer.draw(self._core.pose, self._core.estimate, self._trace)
         return frame if self.render_mode == "rgb_array" else None
 
+    def _check_open(self) -> None:
+        if self._closed:
+            raise RuntimeError(f"{type(self).__name__}: used after close(); make a new one")
+
     def close(self) -> None:
+        """Release the renderer; the environment cannot be used afterwards (closing twice is
+        fine)."""
+        self._closed = True
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None

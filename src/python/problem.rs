@@ -179,15 +179,32 @@ impl PyProblem {
             )));
         }
         let mut nodes = 0;
-        check_plain(obj, "", 0, &mut nodes)?;
+        let plain = match check_plain(obj, "", 0, &mut nodes) {
+            // Too deep or too large: never hand it to serde.
+            Err(e) if !e.is_instance_of::<PyTypeError>(obj.py()) => return Err(e),
+            other => other,
+        };
         let mut de = pythonize::Depythonizer::from_object(obj);
-        let cfg: ProblemConfig = serde_path_to_error::deserialize(&mut de).map_err(|e| {
-            config_err(from_serde_error(
-                &e.path().to_string(),
-                &e.inner().to_string(),
-                None,
-            ))
-        })?;
+        let parsed: Result<ProblemConfig, _> = serde_path_to_error::deserialize(&mut de);
+        let cfg = match (parsed, plain) {
+            // A key the schema does not know is the clearer error (its value's type is moot).
+            (Err(e), Err(_)) if e.inner().to_string().contains("unknown field") => {
+                return Err(config_err(from_serde_error(
+                    &e.path().to_string(),
+                    &e.inner().to_string(),
+                    None,
+                )))
+            }
+            (_, Err(type_error)) => return Err(type_error),
+            (Err(e), Ok(())) => {
+                return Err(config_err(from_serde_error(
+                    &e.path().to_string(),
+                    &e.inner().to_string(),
+                    None,
+                )))
+            }
+            (Ok(cfg), Ok(())) => cfg,
+        };
         Problem::new(cfg).map(Self::new).map_err(config_err)
     }
 
