@@ -116,7 +116,9 @@ pub fn track_candidate(problem: &Arc<Problem>, seed: u64) -> Result<Arc<Problem>
             "has no randomize: section to draw candidate tracks from",
         ));
     }
-    let ep = problem.episode(seed);
+    let ep = problem
+        .try_episode(seed)
+        .map_err(|e| ConfigError::new(format!("candidate track {seed}"), e.to_string()))?;
     let mut cfg = ep.config().clone();
     let base = problem.config();
     cfg.robot = base.robot.clone();

@@ -41,7 +41,10 @@ pub mod controller;
 pub mod design;
 pub mod env;
 pub mod estimator;
+#[doc(hidden)]
+pub mod fuzzing;
 pub mod identify;
+pub mod limits;
 pub mod math;
 pub mod metrics;
 pub mod params;

@@ -1,15 +1,18 @@
 //! A validated, planned problem: the configuration plus everything derived from it once
 //! (reference samples, world, subsystem parameters), shared by every `Sim` that runs it.
 
+use std::io::Read;
 use std::path::Path;
 use std::sync::Arc;
 
 use crate::config::{parse_yaml, ConfigError, Gains, ProblemConfig, Waypoint};
 use crate::controller::Controller;
 use crate::estimator::Estimator;
+use crate::limits::{num, MAX_REFERENCE_MAGNITUDE};
 use crate::math::Pose;
 use crate::planner::Reference;
 use crate::robot::Robot;
+use crate::sim::Sim;
 use crate::world::World;
 
 /// A problem ready to simulate. Immutable; share it with `Arc`.
@@ -25,8 +28,20 @@ pub struct Problem {
 }
 
 impl Problem {
-    /// Validate `config` and plan its reference.
+    /// Validate `config` and plan its reference. A randomized problem also draws the task of
+    /// seed 0, so that a randomization that cannot draw a task is refused here.
     pub fn new(config: ProblemConfig) -> Result<Self, ConfigError> {
+        let problem = Self::plan(config)?;
+        if let Some(rz) = &problem.config.randomize {
+            rz.episode(&problem, 0).map_err(|e| ConfigError {
+                message: format!("{} (checked when the problem is loaded)", e.message),
+                ..e
+            })?;
+        }
+        Ok(problem)
+    }
+
+    fn plan(config: ProblemConfig) -> Result<Self, ConfigError> {
         config.validate()?;
         let mut points = Vec::with_capacity(config.planner.waypoints.len() + 2);
         points.push(config.start);
@@ -59,6 +74,28 @@ impl Problem {
                 "the reference is not finite (waypoints too far apart for the time scaling?)",
             ));
         }
+        // Positions are bounded by the waypoints; speeds, turn rates and accelerations are not
+        // (a cusp): refuse a plan no robot could follow, before it reaches an observation.
+        if let Some((i, s)) = reference.samples().iter().enumerate().find(|(_, s)| {
+            ![s.v, s.omega, s.ax, s.ay, s.theta]
+                .iter()
+                .all(|v| v.abs() <= MAX_REFERENCE_MAGNITUDE)
+        }) {
+            return Err(ConfigError::new(
+                "planner",
+                format!(
+                    "the reference needs speed {} m/s, turn rate {} rad/s, acceleration ({}, {}) \
+                     m/s^2 at t = {} s (more than {} in magnitude: a cusp, or waypoints too far \
+                     apart for planner.time)",
+                    num(s.v),
+                    num(s.omega),
+                    num(s.ax),
+                    num(s.ay),
+                    i as f64 * config.time_step,
+                    num(MAX_REFERENCE_MAGNITUDE)
+                ),
+            ));
+        }
         Ok(Self {
             world: World::from_config(&config.environment),
             controller: Controller::from_config(&config),
@@ -78,24 +115,59 @@ impl Problem {
     /// Read a problem file.
     pub fn from_path(path: impl AsRef<Path>) -> Result<Self, ConfigError> {
         let path = path.as_ref();
-        let text = std::fs::read_to_string(path).map_err(|e| {
+        let too_large = |len: u64| {
+            ConfigError::new(
+                "(document)",
+                format!(
+                    "{} is {len} bytes, larger than a problem may be ({} bytes)",
+                    path.display(),
+                    crate::limits::MAX_DOCUMENT_BYTES
+                ),
+            )
+        };
+        if let Ok(meta) = std::fs::metadata(path) {
+            if meta.len() > crate::limits::MAX_DOCUMENT_BYTES as u64 {
+                return Err(too_large(meta.len()));
+            }
+        }
+        let cannot = |e: std::io::Error| {
             ConfigError::new("(document)", format!("cannot read {}: {e}", path.display()))
+        };
+        // Read at most one byte more than a problem may have: a device or a pipe that never
+        // ends is an error, not a hang.
+        let mut bytes = Vec::new();
+        std::fs::File::open(path)
+            .and_then(|f| {
+                f.take(crate::limits::MAX_DOCUMENT_BYTES as u64 + 1)
+                    .read_to_end(&mut bytes)
+            })
+            .map_err(cannot)?;
+        if bytes.len() > crate::limits::MAX_DOCUMENT_BYTES {
+            return Err(too_large(bytes.len() as u64));
+        }
+        let text = String::from_utf8(bytes).map_err(|_| {
+            ConfigError::new(
+                "(document)",
+                format!("cannot read {}: not UTF-8 text", path.display()),
+            )
         })?;
         Self::from_yaml_str(&text)
     }
 
     /// The problem of the episode with `seed`: this one, or, with a `randomize:` section, the
-    /// task drawn for that seed ([`crate::randomize`]).
-    pub fn episode(self: &Arc<Self>, seed: u64) -> Arc<Problem> {
+    /// task drawn for that seed ([`crate::randomize`]), or an error if none could be drawn.
+    pub fn try_episode(self: &Arc<Self>, seed: u64) -> Result<Arc<Problem>, ConfigError> {
         match &self.config.randomize {
-            None => self.clone(),
-            // The ranges are validated, so a drawn task is always valid; keep the problem
-            // itself if that ever failed rather than stop an episode.
-            Some(rz) => rz
-                .episode(self, seed)
-                .map(Arc::new)
-                .unwrap_or_else(|_| self.clone()),
+            None => Ok(self.clone()),
+            Some(rz) => rz.episode(self, seed).map(Arc::new),
         }
+    }
+
+    /// [`Problem::try_episode`] for callers that cannot fail ([`Sim::reset`]): a seed whose
+    /// task cannot be drawn gives the problem itself. Every public entry point that resets a
+    /// simulation checks for that with [`check_episode`] and raises instead.
+    pub fn episode(self: &Arc<Self>, seed: u64) -> Arc<Problem> {
+        self.try_episode(seed).unwrap_or_else(|_| self.clone())
     }
 
     /// Whether episodes draw their own task ([`Problem::episode`]).
@@ -146,6 +218,90 @@ impl Problem {
     }
 }
 
+/// An error if `sim`'s current episode is a randomized task that could not be drawn (a
+/// randomized problem's drawn episodes are always new problems, so the base problem itself in
+/// their place means the draw failed). Costs one pointer comparison when it was drawn.
+pub fn check_episode(sim: &Sim) -> Result<(), ConfigError> {
+    let base = sim.base_problem();
+    if base.is_randomized() && Arc::ptr_eq(base, sim.problem()) {
+        return Err(base
+            .try_episode(sim.seed())
+            .err()
+            .unwrap_or_else(|| ConfigError::new("randomize", "the episode could not be drawn")));
+    }
+    Ok(())
+}
+
 fn pose(w: Waypoint) -> Pose {
     Pose::new(w.x, w.y, w.heading.unwrap_or(0.0))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::env::{ActionKind, Env, EnvSpec};
+
+    fn random_tracks(speed: f64) -> ProblemConfig {
+        let path = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/diffsim_env/problems/random_tracks.yaml"
+        );
+        let mut cfg = parse_yaml(&std::fs::read_to_string(path).unwrap()).unwrap();
+        cfg.randomize
+            .as_mut()
+            .unwrap()
+            .track
+            .as_mut()
+            .unwrap()
+            .speed = speed;
+        cfg
+    }
+
+    #[test]
+    fn a_task_that_cannot_be_drawn_is_an_error_at_load_time_and_at_reset() {
+        let e = Problem::new(random_tracks(1e-9)).unwrap_err();
+        assert_eq!(e.field, "randomize.track", "{e}");
+        assert!(
+            e.message.contains("seed 0") && e.message.contains("loaded"),
+            "{e}"
+        );
+        // Past the load-time check (as a seed other than 0 could be): every reset says so.
+        let p = Arc::new(Problem::plan(random_tracks(1e-9)).unwrap());
+        assert!(p.try_episode(5).is_err());
+        let sim = Sim::new(p.clone(), 5);
+        let e = check_episode(&sim).unwrap_err();
+        assert!(e.message.contains("seed 5"), "{e}");
+        let spec = Arc::new(EnvSpec::new(ActionKind::Wheels, &p));
+        let mut env = Env::new(p.clone(), spec, 0).unwrap();
+        let mut obs = vec![1.0; env.spec().obs_dim()];
+        let e = env.reset(7, &mut obs).unwrap_err();
+        assert_eq!(e.arg, "randomize.track");
+        assert!(env.is_over() && obs.iter().all(|v| *v == 0.0));
+        // A drawable randomization passes both checks.
+        let ok = Arc::new(Problem::new(random_tracks(0.6)).unwrap());
+        check_episode(&Sim::new(ok.clone(), 5)).unwrap();
+        assert!(!Arc::ptr_eq(&ok.episode(5), &ok));
+    }
+
+    #[test]
+    fn a_cusp_in_the_plan_is_refused() {
+        let path = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/diffsim_env/problems/empty.yaml"
+        );
+        let mut cfg = parse_yaml(&std::fs::read_to_string(path).unwrap()).unwrap();
+        // There and back through a repeated waypoint in three ticks of 0.1 ms: about 6e8 m/s^2.
+        cfg.start = Waypoint::with_heading(0.0, 0.0, 0.0);
+        cfg.goal = Waypoint::new(0.0, 0.0);
+        cfg.planner.waypoints = vec![Waypoint::new(1.0, 0.0), Waypoint::new(1.0, 0.0)];
+        cfg.time_step = 1e-4;
+        cfg.planner.time = 3e-4;
+        cfg.sim_time = 1.0;
+        let e = Problem::new(cfg.clone()).unwrap_err();
+        assert_eq!(e.field, "planner", "{e}");
+        assert!(e.message.contains("more than 1e8"), "{e}");
+        // The same path over a second is fine.
+        cfg.planner.time = 1.0;
+        Problem::new(cfg).unwrap();
+    }
 }

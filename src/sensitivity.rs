@@ -196,13 +196,17 @@ pub fn sensitivities(
             ),
         ));
     }
-    // Randomized episodes have their own lengths: size the work by the longest.
+    // Randomized episodes have their own lengths: size the work by the longest (and refuse
+    // a seed whose task cannot be drawn, naming it; the runs below then draw the same tasks).
     let longest = if problem.is_randomized() {
-        seeds
-            .iter()
-            .map(|&s| problem.episode(s).n_ticks())
-            .max()
-            .unwrap_or(0)
+        let mut longest = 0;
+        for (i, &s) in seeds.iter().enumerate() {
+            let ep = problem
+                .try_episode(s)
+                .map_err(|e| ConfigError::new(format!("seeds[{i}]"), e.to_string()))?;
+            longest = longest.max(ep.n_ticks());
+        }
+        longest
     } else {
         problem.n_ticks()
     };

@@ -9,6 +9,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from diffsim_env import _args as args
 from diffsim_env import _core
 from diffsim_env.problem import ProblemLike, load_problem, with_randomize
 
@@ -24,19 +25,17 @@ def core_settings(
 ) -> dict[str, Any]:
     """Keyword arguments of the Rust env core; ``None`` keeps the core's default (1 or 10
     ticks per step, reward_scale 1, action_penalty 0, collision_penalty 10, lookahead
-    (10, 25, 50), gains within ``[g/4, max(4g, 1)]``), and the core validates every value."""
-
-    def seq(v: Any, conv: Any) -> list[Any] | None:
-        return None if v is None else [conv(x) for x in v]
+    (10, 25, 50), gains within ``[g/4, max(4g, 1)]``). Types are checked here (a
+    ``TypeError`` naming the argument), values by the core (a ``ValueError``)."""
 
     return {
-        "decision_ticks": decision_ticks,
-        "reward_scale": reward_scale,
-        "action_penalty": action_penalty,
-        "collision_penalty": collision_penalty,
-        "lookahead": seq(lookahead, int),
-        "gain_low": seq(gain_low, float),
-        "gain_high": seq(gain_high, float),
+        "decision_ticks": args.optional_integer("decision_ticks", decision_ticks),
+        "reward_scale": args.optional_real("reward_scale", reward_scale),
+        "action_penalty": args.optional_real("action_penalty", action_penalty),
+        "collision_penalty": args.optional_real("collision_penalty", collision_penalty),
+        "lookahead": args.optional_sequence("lookahead", lookahead, args.integer),
+        "gain_low": args.optional_sequence("gain_low", gain_low, args.real, 7),
+        "gain_high": args.optional_sequence("gain_high", gain_high, args.real, 7),
     }
 
 
@@ -75,12 +74,15 @@ class DiffDriveBaseEnv(gym.Env):
         self.metadata["render_fps"] = max(1, round(1.0 / (self.problem.dt * self.decision_ticks)))
         self._renderer = None
         self._trace: list[tuple[float, float]] = []
+        self._closed = False
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         """Start an episode. ``reset(seed=s)`` runs the episode of seed ``s`` (the same as
         ``Simulator(problem, seed=s)``); ``reset()`` continues that seed's sequence."""
+        self._check_open()
+        args.options_dict(options, ())
         super().reset(seed=seed)
         obs = self._core.reset(seed)
         if self.render_mode is not None:
@@ -93,6 +95,8 @@ class DiffDriveBaseEnv(gym.Env):
         return obs, {"episode_seed": np.uint64(self._core.episode_seed)}
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        if self._closed:  # inline: a method call would cost about 10% of a step
+            self._check_open()
         obs, reward, terminated, truncated = self._core.step(action)
         info: dict[str, Any] = {}
         if terminated or truncated:
@@ -132,7 +136,14 @@ class DiffDriveBaseEnv(gym.Env):
         frame = self._renderer.draw(self._core.pose, self._core.estimate, self._trace)
         return frame if self.render_mode == "rgb_array" else None
 
+    def _check_open(self) -> None:
+        if self._closed:
+            raise RuntimeError(f"{type(self).__name__}: used after close(); make a new one")
+
     def close(self) -> None:
+        """Release the renderer; the environment cannot be used afterwards (closing twice is
+        fine)."""
+        self._closed = True
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None

@@ -4,11 +4,13 @@ use std::path::PathBuf;
 use std::sync::Arc;
 
 use numpy::PyArray1;
+use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
-use pyo3::types::PyDict;
+use pyo3::types::{PyBool, PyDict, PyFloat, PyInt, PyList, PyString, PyTuple};
 
 use super::config_err;
 use crate::config::{from_serde_error, ConfigError, Gains, ProblemConfig};
+use crate::limits::{MAX_DOCUMENT_NODES, MAX_NESTING_DEPTH};
 use crate::problem::Problem;
 
 /// A validated problem with its planned reference. Build it with `diffsim_env.load_problem`.
@@ -23,8 +25,43 @@ impl PyProblem {
     }
 }
 
+/// A `TypeError` naming `arg` if `obj` (a number or a sequence of them) holds a bool or a
+/// complex number: Python would turn `True` into 1.0 and numpy `1+0j` into 1.0 silently.
+pub(crate) fn reject_non_real(arg: &str, obj: &Bound<'_, PyAny>) -> PyResult<()> {
+    let bad = |v: &Bound<'_, PyAny>| -> bool {
+        v.is_instance_of::<PyBool>()
+            || v.is_instance_of::<pyo3::types::PyComplex>()
+            || v.getattr("dtype")
+                .and_then(|d| d.getattr("kind"))
+                .and_then(|k| k.extract::<String>())
+                .is_ok_and(|k| !matches!(k.as_str(), "f" | "i" | "u"))
+    };
+    if bad(obj) {
+        return Err(PyTypeError::new_err(format!(
+            "{arg}: expected real numbers, got {}",
+            obj.repr()?
+        )));
+    }
+    if obj.is_instance_of::<PyString>() {
+        return Ok(());
+    }
+    if let Ok(items) = obj.try_iter() {
+        for item in items.take(64) {
+            let item = item?;
+            if bad(&item) {
+                return Err(PyTypeError::new_err(format!(
+                    "{arg}: expected real numbers, got {}",
+                    item.repr()?
+                )));
+            }
+        }
+    }
+    Ok(())
+}
+
 /// `gains` as seven finite numbers.
 pub(crate) fn gains_from(arg: &str, gains: &Bound<'_, PyAny>) -> PyResult<Gains> {
+    reject_non_real(arg, gains)?;
     let v: Vec<f64> = gains.extract().map_err(|_| {
         pyo3::exceptions::PyValueError::new_err(format!("{arg}: expected 7 numbers"))
     })?;
@@ -32,6 +69,87 @@ pub(crate) fn gains_from(arg: &str, gains: &Bound<'_, PyAny>) -> PyResult<Gains>
         .map_err(|m| pyo3::exceptions::PyValueError::new_err(format!("{arg}: {m}")))?;
     g.validate(arg).map_err(config_err)?;
     Ok(g)
+}
+
+/// Refuse, before serde sees it, anything in a problem dict that is not plain data of the
+/// schema's kinds: dicts with string keys, lists or tuples, str, int, float, None. Bools
+/// (`True` is an int to Python, not a number to the schema), complex numbers and other objects
+/// are type errors naming their place; nesting and size are limited ([`MAX_NESTING_DEPTH`],
+/// [`MAX_DOCUMENT_NODES`]).
+fn check_plain(v: &Bound<'_, PyAny>, path: &str, depth: usize, nodes: &mut usize) -> PyResult<()> {
+    let here = || {
+        if path.is_empty() {
+            "(document)".to_string()
+        } else {
+            path.to_string()
+        }
+    };
+    *nodes += 1;
+    if *nodes > MAX_DOCUMENT_NODES {
+        return Err(PyValueError::new_err(format!(
+            "(document): more than {MAX_DOCUMENT_NODES} values, larger than a problem may be"
+        )));
+    }
+    if depth > MAX_NESTING_DEPTH {
+        return Err(PyValueError::new_err(format!(
+            "{}: nested more than {MAX_NESTING_DEPTH} deep",
+            here()
+        )));
+    }
+    if v.is_instance_of::<PyBool>() {
+        return Err(PyTypeError::new_err(format!(
+            "{}: expected a number, got a bool ({})",
+            here(),
+            v.repr()?
+        )));
+    }
+    if v.is_none()
+        || v.is_instance_of::<PyFloat>()
+        || v.is_instance_of::<PyInt>()
+        || v.is_instance_of::<PyString>()
+    {
+        return Ok(());
+    }
+    if let Ok(d) = v.cast::<PyDict>() {
+        for (k, item) in d.iter() {
+            let key: String = k.extract().map_err(|_| {
+                PyTypeError::new_err(format!(
+                    "{}: keys must be strings, got {}",
+                    here(),
+                    k.repr().map(|r| r.to_string()).unwrap_or_default()
+                ))
+            })?;
+            let sub = if path.is_empty() {
+                key
+            } else {
+                format!("{path}.{key}")
+            };
+            check_plain(&item, &sub, depth + 1, nodes)?;
+        }
+        return Ok(());
+    }
+    if v.is_instance_of::<PyList>() || v.is_instance_of::<PyTuple>() {
+        for (i, item) in v.try_iter()?.enumerate() {
+            check_plain(&item?, &format!("{path}[{i}]"), depth + 1, nodes)?;
+        }
+        return Ok(());
+    }
+    // numpy scalars and arrays of real numbers are welcome as numbers and lists.
+    if let Ok(kind) = v
+        .getattr("dtype")
+        .and_then(|d| d.getattr("kind"))
+        .and_then(|k| k.extract::<String>())
+    {
+        if matches!(kind.as_str(), "f" | "i" | "u") {
+            return Ok(());
+        }
+    }
+    Err(PyTypeError::new_err(format!(
+        "{}: expected a number, a string, a list or a dict, got {} ({})",
+        here(),
+        v.get_type().name()?,
+        v.repr().map(|r| r.to_string()).unwrap_or_default()
+    )))
 }
 
 #[pymethods]
@@ -60,14 +178,33 @@ impl PyProblem {
                 format!("expected a dict, got {}", obj.get_type().name()?),
             )));
         }
+        let mut nodes = 0;
+        let plain = match check_plain(obj, "", 0, &mut nodes) {
+            // Too deep or too large: never hand it to serde.
+            Err(e) if !e.is_instance_of::<PyTypeError>(obj.py()) => return Err(e),
+            other => other,
+        };
         let mut de = pythonize::Depythonizer::from_object(obj);
-        let cfg: ProblemConfig = serde_path_to_error::deserialize(&mut de).map_err(|e| {
-            config_err(from_serde_error(
-                &e.path().to_string(),
-                &e.inner().to_string(),
-                None,
-            ))
-        })?;
+        let parsed: Result<ProblemConfig, _> = serde_path_to_error::deserialize(&mut de);
+        let cfg = match (parsed, plain) {
+            // A key the schema does not know is the clearer error (its value's type is moot).
+            (Err(e), Err(_)) if e.inner().to_string().contains("unknown field") => {
+                return Err(config_err(from_serde_error(
+                    &e.path().to_string(),
+                    &e.inner().to_string(),
+                    None,
+                )))
+            }
+            (_, Err(type_error)) => return Err(type_error),
+            (Err(e), Ok(())) => {
+                return Err(config_err(from_serde_error(
+                    &e.path().to_string(),
+                    &e.inner().to_string(),
+                    None,
+                )))
+            }
+            (Ok(cfg), Ok(())) => cfg,
+        };
         Problem::new(cfg).map(Self::new).map_err(config_err)
     }
 
@@ -87,7 +224,7 @@ impl PyProblem {
     fn episode(&self, seed: &Bound<'_, PyAny>) -> PyResult<Self> {
         let seed = super::seed_or_random(Some(seed))?;
         Ok(Self {
-            inner: self.inner.episode(seed),
+            inner: self.inner.try_episode(seed).map_err(config_err)?,
         })
     }
 
