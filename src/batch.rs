@@ -13,7 +13,7 @@ use std::sync::Arc;
 use rayon::prelude::*;
 
 use crate::config::Gains;
-use crate::env::{Env, EnvError, EnvSpec};
+use crate::env::{Env, EnvError, EnvHistory, EnvSpec};
 use crate::metrics::EpisodeMetrics;
 use crate::problem::Problem;
 use crate::sim::Sim;
@@ -96,6 +96,30 @@ impl Batch {
     }
     pub fn envs(&self) -> &[Env] {
         &self.envs
+    }
+    /// Which sub-environments NextStep resets at the next step.
+    pub fn pending(&self) -> &[bool] {
+        &self.pending
+    }
+
+    /// Rebuild every sub-environment from its [`Env::history`] (in parallel) and the
+    /// pending-reset flags: the batch exactly as it was (see [`Env::replay`]).
+    pub fn replay(&mut self, histories: &[EnvHistory], pending: &[bool]) -> Result<(), EnvError> {
+        let n = self.envs.len();
+        if histories.len() != n || pending.len() != n {
+            return Err(EnvError::new(
+                "history",
+                format!("expected {n} sub-environments, got {}", histories.len()),
+            ));
+        }
+        let d = self.spec.obs_dim();
+        self.envs
+            .par_iter_mut()
+            .zip(histories.par_iter())
+            .with_min_len(CHUNK)
+            .try_for_each_init(|| vec![0.0; d], |obs, (env, h)| env.replay(h, obs))?;
+        self.pending.copy_from_slice(pending);
+        Ok(())
     }
 
     /// Reset the environments where `mask` is true (all if `None`): with `seeds[i]` where

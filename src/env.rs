@@ -231,6 +231,27 @@ pub struct Env {
     /// The seed of the last explicit reset and the episodes since (see [`Env::reset_next`]).
     base_seed: u64,
     episode: u64,
+    /// The actions of the current episode, `action_dim` numbers each (see [`Env::history`]).
+    actions: Vec<f32>,
+    /// The step of the current episode at which logging started, if it is on.
+    log_from: Option<usize>,
+}
+
+/// All an [`Env`] needs to be rebuilt exactly where it is (pickling, copying to another
+/// process): the simulation is deterministic, so the seed of the episode and its actions so
+/// far determine every bit of its state. Replaying costs one step per action taken
+/// (about 0.1 us per tick) and avoids serializing the simulator's internals.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct EnvHistory {
+    /// The seed of the last explicit reset.
+    pub base_seed: u64,
+    /// Episodes since that reset (the current episode's seed is
+    /// [`episode_seed`]`(base_seed, episode)`).
+    pub episode: u64,
+    /// The actions of the current episode in order, `action_dim` numbers each.
+    pub actions: Vec<f32>,
+    /// The step at which logging started (`Some(0)`: from the episode's start), or `None`.
+    pub log_from: Option<usize>,
 }
 
 /// The seed of episode `episode` after an explicit reset with `base` (episode 0 is `base`).
@@ -256,6 +277,8 @@ impl Env {
             over: false,
             base_seed: seed,
             episode: 0,
+            actions: Vec::new(),
+            log_from: None,
         })
     }
 
@@ -267,7 +290,71 @@ impl Env {
     }
     /// Record every tick from now on (see [`Sim::log`]); for replays, not for training.
     pub fn enable_log(&mut self) -> Result<(), crate::sim::SimError> {
-        self.sim.enable_log()
+        self.sim.enable_log()?;
+        if self.log_from.is_none() {
+            self.log_from = Some(self.steps());
+        }
+        Ok(())
+    }
+
+    /// Steps taken in the current episode.
+    pub fn steps(&self) -> usize {
+        self.actions.len() / self.spec.action_dim()
+    }
+
+    /// What [`Env::replay`] needs to rebuild this environment exactly as it is now.
+    pub fn history(&self) -> EnvHistory {
+        EnvHistory {
+            base_seed: self.base_seed,
+            episode: self.episode,
+            actions: self.actions.clone(),
+            log_from: self.log_from,
+        }
+    }
+
+    /// Rebuild the state of [`Env::history`]: start its episode and take its actions again
+    /// (bit for bit the same state, observation and log); writes the current observation.
+    pub fn replay(&mut self, h: &EnvHistory, obs: &mut [f32]) -> Result<(), EnvError> {
+        let n = self.spec.action_dim();
+        if h.actions.len() % n != 0 {
+            return Err(EnvError::new(
+                "history",
+                format!(
+                    "expected a multiple of {n} action numbers, got {}",
+                    h.actions.len()
+                ),
+            ));
+        }
+        let steps = h.actions.len() / n;
+        if h.log_from.is_some_and(|s| s > steps) {
+            return Err(EnvError::new(
+                "history",
+                "logging starts after the last step",
+            ));
+        }
+        self.base_seed = h.base_seed;
+        self.episode = h.episode;
+        self.start_episode(episode_seed(h.base_seed, h.episode), obs);
+        for (i, a) in h.actions.chunks_exact(n).enumerate() {
+            if h.log_from == Some(i) {
+                self.enable_log()
+                    .map_err(|e| EnvError::new("history", e.to_string()))?;
+            }
+            self.check_action(a)
+                .map_err(|e| EnvError::new("history", e.message))?;
+            if self.over {
+                return Err(EnvError::new(
+                    "history",
+                    format!("{} actions after the episode's end", steps - i),
+                ));
+            }
+            self.step_unchecked(a, obs);
+        }
+        if h.log_from == Some(steps) {
+            self.enable_log()
+                .map_err(|e| EnvError::new("history", e.to_string()))?;
+        }
+        Ok(())
     }
     /// Whether the episode has ended (terminated or truncated).
     pub fn is_over(&self) -> bool {
@@ -296,6 +383,8 @@ impl Env {
         self.sim.set_gains(g0).ok();
         self.prev_action = [0.0; 7];
         self.over = false;
+        self.actions.clear();
+        self.log_from = self.sim.is_logging().then_some(0);
         self.sim.prepare();
         self.observe(obs);
     }
@@ -368,6 +457,7 @@ impl Env {
             }
         }
         let n = spec.action_dim();
+        self.actions.extend_from_slice(&action[..n]);
         let mut change = 0.0;
         for (prev, &a) in self.prev_action[..n].iter_mut().zip(action) {
             let d = f64::from(a) - f64::from(*prev);
@@ -556,5 +646,53 @@ mod tests {
             "{obs:?}"
         );
         assert!((obs[14] - (1.0 - 50.0 / 501.0)).abs() < 1e-6);
+    }
+
+    #[test]
+    fn replaying_the_history_rebuilds_the_env_bit_for_bit() {
+        let p = problem("random_tracks");
+        for kind in [ActionKind::Wheels, ActionKind::Gains] {
+            let spec = Arc::new(EnvSpec::new(kind, &p));
+            let n = spec.action_dim();
+            let mut env = Env::new(p.clone(), spec.clone(), 0).unwrap();
+            let mut obs = vec![0.0; spec.obs_dim()];
+            env.reset(11, &mut obs);
+            env.reset_next(&mut obs); // a later episode of the sequence
+            let act = |i: usize| -> Vec<f32> {
+                (0..n)
+                    .map(|j| ((i * 7 + j * 3) % 11) as f32 / 5.5 - 1.0)
+                    .collect()
+            };
+            for i in 0..20 {
+                env.step(&act(i), &mut obs).unwrap();
+            }
+            env.enable_log().unwrap();
+            for i in 20..25 {
+                env.step(&act(i), &mut obs).unwrap();
+            }
+            let h = env.history();
+            assert_eq!((h.actions.len(), h.log_from), (25 * n, Some(20)));
+            let mut copy = Env::new(p.clone(), spec.clone(), 0).unwrap();
+            let mut obs2 = vec![0.0; spec.obs_dim()];
+            copy.replay(&h, &mut obs2).unwrap();
+            assert_eq!(obs, obs2);
+            assert_eq!(copy.history(), h);
+            assert_eq!(copy.sim().log().unwrap(), env.sim().log().unwrap());
+            for i in 25..60 {
+                let (a, b) = (env.step(&act(i), &mut obs), copy.step(&act(i), &mut obs2));
+                assert_eq!(a, b);
+                assert_eq!(obs, obs2);
+                if a.is_err() || env.is_over() {
+                    break;
+                }
+            }
+            assert_eq!(env.metrics(), copy.metrics());
+            // A history that cannot be replayed is refused, naming it.
+            let bad = EnvHistory {
+                actions: vec![0.0; n + 1],
+                ..h.clone()
+            };
+            assert_eq!(copy.replay(&bad, &mut obs2).unwrap_err().arg, "history");
+        }
     }
 }

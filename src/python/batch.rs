@@ -10,7 +10,7 @@ use numpy::{
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 
-use super::env::build_spec;
+use super::env::{build_spec, history_from, history_tuple, HistoryFields};
 use super::env_err;
 use super::problem::PyProblem;
 use crate::batch::{metrics_row, rollout, Autoreset, Batch, StepBuffers, METRICS_ROW};
@@ -184,6 +184,21 @@ impl PyBatch {
         };
         let (batch, mode) = (&mut self.batch, self.mode);
         py.detach(|| batch.step(acts, mode, out)).map_err(env_err)
+    }
+
+    /// `(histories, pending)`: each sub-environment's `(base_seed, episode, actions,
+    /// log_from)` and the NextStep reset flags, what `replay` needs (for pickling).
+    fn history(&self) -> (Vec<HistoryFields>, Vec<bool>) {
+        let h = self.batch.envs().iter().map(|e| history_tuple(e.history()));
+        (h.collect(), self.batch.pending().to_vec())
+    }
+
+    /// Rebuild the state of a `history()` by replaying it (deterministic, bit for bit).
+    fn replay(&mut self, py: Python<'_>, state: (Vec<HistoryFields>, Vec<bool>)) -> PyResult<()> {
+        let (h, pending) = state;
+        let h: Vec<_> = h.into_iter().map(history_from).collect();
+        let batch = &mut self.batch;
+        py.detach(|| batch.replay(&h, &pending)).map_err(env_err)
     }
 
     /// The seed of each sub-environment's current episode.

@@ -9,7 +9,7 @@ use pyo3::types::PyDict;
 
 use super::problem::PyProblem;
 use super::{env_err, metrics_dict, seed_or_random};
-use crate::env::{ActionKind, Env, EnvSpec};
+use crate::env::{ActionKind, Env, EnvHistory, EnvSpec};
 
 /// Parse the action kind name.
 pub(crate) fn action_kind(kind: &str) -> PyResult<ActionKind> {
@@ -111,6 +111,23 @@ pub(crate) fn with_action<R>(
     f(&v)
 }
 
+/// An [`EnvHistory`] as Python sees it: `(base_seed, episode, actions, log_from)`.
+pub(crate) type HistoryFields = (u64, u64, Vec<f32>, Option<usize>);
+type HistoryTuple = (bool, HistoryFields);
+
+pub(crate) fn history_tuple(h: EnvHistory) -> HistoryFields {
+    (h.base_seed, h.episode, h.actions, h.log_from)
+}
+
+pub(crate) fn history_from(h: HistoryFields) -> EnvHistory {
+    EnvHistory {
+        base_seed: h.0,
+        episode: h.1,
+        actions: h.2,
+        log_from: h.3,
+    }
+}
+
 #[pyclass(name = "EnvCore", module = "diffsim_env._core")]
 pub struct PyEnvCore {
     env: Env,
@@ -206,6 +223,24 @@ impl PyEnvCore {
     /// Metrics of the episode so far.
     fn metrics<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         metrics_dict(py, &self.env.metrics())
+    }
+
+    /// `(seeded, base_seed, episode, actions, log_from)`: what `replay` needs to rebuild
+    /// this environment exactly (for pickling).
+    fn history(&self) -> HistoryTuple {
+        (self.seeded, history_tuple(self.env.history()))
+    }
+
+    /// Rebuild the state of a `history()` by replaying it (deterministic, bit for bit).
+    fn replay(&mut self, state: HistoryTuple) -> PyResult<()> {
+        let (seeded, h) = state;
+        if seeded {
+            self.env
+                .replay(&history_from(h), &mut self.obs)
+                .map_err(env_err)?;
+        }
+        self.seeded = seeded;
+        Ok(())
     }
 
     /// Record every tick from now on (for replays; slows stepping down).
