@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copyreg
 import os
 from importlib import resources
 from pathlib import Path
@@ -77,3 +78,18 @@ def with_randomize(problem: Problem, randomize: bool | dict[str, Any] | None) ->
             f"randomize: expected None, a bool or a dict, got {type(randomize).__name__}"
         )
     return Problem.from_dict(d)
+
+
+def _problem_from_yaml(text: str) -> Problem:
+    return Problem.from_yaml(text)
+
+
+def _reduce_problem(problem: Problem) -> tuple[Any, tuple[str]]:
+    # A problem is its configuration: YAML keeps every float exactly (shortest round-trip
+    # form), and planning is deterministic, so the copy equals the original bit for bit,
+    # reference included (a randomized episode's problem too: its config describes it).
+    return _problem_from_yaml, (problem.to_yaml(),)
+
+
+# pickle, copy.copy and copy.deepcopy of a Problem (a Rust object) go through its YAML.
+copyreg.pickle(Problem, _reduce_problem)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -29,11 +30,47 @@ class Simulator:
 
     def __init__(self, problem: ProblemLike = "empty", seed: int | None = None, log: bool = True):
         self.base_problem = load_problem(problem)
-        self._sim = _core.Sim(self.base_problem, seed, log)
+        self._log = bool(log)
+        self._sim = _core.Sim(self.base_problem, seed, self._log)
+        self._start_history()
+
+    def _start_history(self) -> None:
+        # Pickling replays the episode: the seed and gains at its start, then every call that
+        # changed it, in order ("t": a tick with its command, "g": new gains, "r": run).
+        # The simulation is deterministic, so the replay is the same state bit for bit.
+        self._history: list[tuple[Any, ...]] = []
+        self._start = (self._sim.seed, list(self._sim.gains))
 
     def reset(self, seed: int | None = None) -> None:
         """Back to tick 0 with a new seed (``None``: random); the gains are kept."""
         self._sim.reset(seed)
+        self._start_history()
+
+    def __getstate__(self) -> dict[str, Any]:
+        """Picklable (and ``copy.deepcopy``-able) mid-episode: the copy continues the same
+        episode bit for bit. Its state is the seed, the gains and the calls since the last
+        reset, replayed on unpickling (about 0.1 us a tick)."""
+        return {
+            "problem": self.base_problem,
+            "log": self._log,
+            "start": self._start,
+            "history": list(self._history),
+        }
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.base_problem = state["problem"]
+        self._log = state["log"]
+        seed, gains = state["start"]
+        self._sim = _core.Sim(self.base_problem, seed, self._log)
+        self._sim.set_gains(gains)
+        self._start_history()
+        for call in state["history"]:
+            if call[0] == "t":
+                self.tick(call[1], call[2])
+            elif call[0] == "g":
+                self.set_gains(call[1])
+            else:
+                self.run()
 
     def tick(
         self, wheel_cmd: Sequence[float] | None = None, residual: bool = False
@@ -43,15 +80,21 @@ class Simulator:
         ``wheel_cmd=(u_r, u_l)`` in rad/s replaces the controller for this tick (clipped to
         ``max_wheel_speed``); with ``residual=True`` it is added to the controller's command.
         """
-        return self._sim.tick(wheel_cmd, residual)
+        rec = self._sim.tick(wheel_cmd, residual)
+        cmd = None if wheel_cmd is None else tuple(float(v) for v in wheel_cmd)
+        self._history.append(("t", cmd, bool(residual)))
+        return rec
 
     def run(self) -> dict[str, float]:
         """Run with the controller to the end; returns :meth:`metrics`."""
-        return self._sim.run()
+        out = self._sim.run()
+        self._history.append(("r",))
+        return out
 
     def set_gains(self, gains: Sequence[float]) -> None:
         """Use ``[kx, ky, ktheta, kp_r, kp_l, ki_r, ki_l]`` from the next tick on."""
         self._sim.set_gains(gains)
+        self._history.append(("g", [float(g) for g in gains]))
 
     def log(self) -> dict[str, np.ndarray]:
         """Every signal of every tick so far: a dict of 1-D float64 arrays."""

@@ -79,9 +79,8 @@ class _Batch:
         if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer):
             raise ValueError(f"num_envs: must be an integer >= 1, got {num_envs!r}")
         self.problem = with_randomize(load_problem(problem), randomize)
-        self.core = _core.BatchCore(
-            self.problem, kind, int(num_envs), autoreset, **core_settings(**settings)
-        )
+        self._args = (kind, int(num_envs), autoreset, core_settings(**settings))
+        self.core = _core.BatchCore(self.problem, *self._args[:3], **self._args[3])
         n, d = self.core.num_envs, self.core.obs_dim
         self.n, self.obs_dim, self.act_dim = n, d, self.core.action_dim
         self.kind = kind
@@ -93,6 +92,21 @@ class _Batch:
         self.final_metrics = np.zeros((n, len(METRICS)), dtype=np.float64)
         self.reset_flags = np.zeros(n, dtype=np.bool_)
         self.seeded = False
+        self.seeds = np.zeros(n, dtype=np.uint64)
+
+    def __getstate__(self) -> dict[str, Any]:
+        # The Rust batch goes as each sub-environment's episode seed and actions so far,
+        # replayed on unpickling (deterministic: the same state bit for bit); the buffers
+        # are numpy arrays.
+        state = self.__dict__.copy()
+        state["core"] = self.core.history()
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        history = state.pop("core")
+        self.__dict__.update(state)
+        self.core = _core.BatchCore(self.problem, *self._args[:3], **self._args[3])
+        self.core.replay(history)
 
     def reset(self, seed: Any = None, mask: np.ndarray | None = None) -> None:
         seeds = _seeds(seed, self.n)
@@ -106,6 +120,7 @@ class _Batch:
                 raise ValueError(f"reset_mask: expected a bool array of shape ({self.n},)")
         self.core.reset(self.obs, seeds, mask)
         self.seeded = True
+        self.seeds = self.core.episode_seeds()
 
     def step(self, actions: Any) -> None:
         a = np.asarray(actions)
@@ -125,6 +140,8 @@ class _Batch:
             self.final_metrics,
             self.reset_flags,
         )
+        if self.reset_flags.any():
+            self.seeds = self.core.episode_seeds()
 
     def ended(self) -> np.ndarray:
         """Mask of the sub-environments whose episode ended in the last step."""
@@ -236,19 +253,16 @@ class DiffDriveVectorEnv(VectorEnv):
         self._b.reset(seed, mask)  # validates the seeds
         # VectorEnv.reset seeds the vector env's own np_random, which takes one int.
         super().reset(seed=seed if isinstance(seed, int) and not isinstance(seed, bool) else None)
-        info = {
-            "episode_seed": self._b.core.episode_seeds(),
-            "_episode_seed": np.ones(self.num_envs, dtype=np.bool_)
-            if mask is None
-            else np.asarray(mask, dtype=np.bool_).copy(),
-        }
-        return self._out(self._b.obs), info
+        return self._out(self._b.obs), {}
 
     def step(
         self, actions: Any
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         b = self._b
         b.step(actions)
+        # Reset's info is empty and a step's holds only the metrics of the episodes that
+        # ended in it (with their masks), so vectorizing wrappers such as torchrl's never
+        # miss a key they saw before; the seeds are in `episode_seeds`.
         infos: dict[str, Any] = {}
         ended = b.ended()
         if ended.any():
@@ -257,14 +271,14 @@ class DiffDriveVectorEnv(VectorEnv):
                 final_obs = np.full(self.num_envs, None, dtype=object)
                 idx = np.flatnonzero(ended)
                 final_obs[idx] = list(b.final_obs[idx].copy())
-                infos = {
-                    "final_obs": final_obs,
-                    "_final_obs": ended,
-                    "final_info": metrics,
-                    "_final_info": ended.copy(),
-                }
+                infos.update(
+                    final_obs=final_obs,
+                    _final_obs=ended,
+                    final_info=metrics,
+                    _final_info=ended.copy(),
+                )
             else:
-                infos = metrics
+                infos.update(metrics)
         return (
             self._out(b.obs),
             self._out(b.rewards),
@@ -272,6 +286,12 @@ class DiffDriveVectorEnv(VectorEnv):
             self._out(b.truncated),
             infos,
         )
+
+    @property
+    def episode_seeds(self) -> np.ndarray:
+        """The seed of each sub-environment's current episode (uint64): the single env reset
+        with it runs the same episode."""
+        return self._b.seeds.copy()
 
     def _out(self, a: np.ndarray) -> np.ndarray:
         return a.copy() if self.copy else a

@@ -24,7 +24,8 @@ def test_make_vec_uses_the_native_vector_env(env_id):
     obs, info = envs.reset(seed=3)
     assert obs.shape == (5, *single.observation_space.shape) and obs.dtype == np.float32
     assert envs.observation_space.contains(obs)
-    assert list(info["episode_seed"]) == [3, 4, 5, 6, 7]
+    assert info == {}  # reset's info has no key a step's lacks (torchrl reads them per step)
+    assert list(envs.unwrapped.episode_seeds) == [3, 4, 5, 6, 7]
     actions = envs.action_space.sample()
     obs, rew, term, trunc, info = envs.step(actions)
     assert obs.shape == (5, single.observation_space.shape[0])

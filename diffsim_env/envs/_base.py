@@ -65,7 +65,8 @@ class DiffDriveBaseEnv(gym.Env):
                 f"got {render_mode!r}"
             )
         self.problem = with_randomize(load_problem(problem), randomize)
-        self._core = _core.EnvCore(self.problem, kind, **core_settings(**settings))
+        self._core_args = (kind, core_settings(**settings))
+        self._core = _core.EnvCore(self.problem, kind, **self._core_args[1])
         n_act = self._core.action_dim
         self.action_space = spaces.Box(-1.0, 1.0, shape=(n_act,), dtype=np.float32)
         self.observation_space = observation_space(self._core)
@@ -90,10 +91,12 @@ class DiffDriveBaseEnv(gym.Env):
             self._trace = [self._core.pose[:2]]
             if self.render_mode == "human":
                 self.render()
-        return obs, {"episode_seed": np.uint64(self._core.episode_seed)}
+        return obs, {}
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         obs, reward, terminated, truncated = self._core.step(action)
+        # Only the last step of an episode has an info (its metrics); reset's is empty, so
+        # that vectorizing wrappers (torchrl's, Gymnasium's) never miss a key they saw before.
         info: dict[str, Any] = {}
         if terminated or truncated:
             info = self._core.metrics()
@@ -103,10 +106,33 @@ class DiffDriveBaseEnv(gym.Env):
                 self.render()
         return obs, reward, terminated, truncated, info
 
+    def __getstate__(self) -> dict[str, Any]:
+        """Picklable and ``copy.deepcopy``-able mid-episode, wrapped or not: the copy continues
+        the same episode bit for bit. The Rust core is saved as its episode's seed and actions
+        so far and rebuilt by replaying them (deterministic); a render window is not copied
+        (the copy opens its own)."""
+        state = self.__dict__.copy()
+        state["_core"] = self._core.history()
+        state["_renderer"] = None
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        history = state.pop("_core")
+        self.__dict__.update(state)
+        kind, settings = self._core_args
+        self._core = _core.EnvCore(self.problem, kind, **settings)
+        self._core.replay(history)
+
     @property
     def gains(self) -> list[float]:
         """The controller gains in use."""
         return list(self._core.gains)
+
+    @property
+    def episode_seed(self) -> int:
+        """The seed of the current episode (``Simulator(problem, seed=env.episode_seed)`` runs
+        it again)."""
+        return self._core.episode_seed
 
     @property
     def episode_problem(self) -> _core.Problem:
