@@ -1,0 +1,112 @@
+"""RL libraries nobody here wrote, used as their documentation says: torchrl's GymEnv
+(batched and single) and rl-zoo3's training and evaluation scripts. (Ray RLlib runs in its
+own virtual environment: tests/rllib.)"""
+
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+IDS = ["diffsim_env:DiffDriveWheels-v0", "diffsim_env:DiffDriveGains-v0"]
+
+
+@pytest.fixture(scope="module")
+def torchrl():
+    torch = pytest.importorskip("torch")
+    torch.set_num_threads(1)
+    return pytest.importorskip("torchrl")
+
+
+def test_torchrl_batched_gym_env_across_episode_ends(torchrl):
+    from torchrl.envs import GymEnv, check_env_specs
+
+    # num_envs=4: torchrl steps a Gymnasium AsyncVectorEnv of 4 worker processes.
+    env = GymEnv(IDS[1], num_envs=4, problem="random_tracks", decision_ticks=10)
+    try:
+        assert tuple(env.batch_size) == (4,)
+        check_env_specs(env)
+        td = env.rollout(150, break_when_any_done=False)
+        assert td.batch_size == (4, 150)
+        done = td["next", "done"].squeeze(-1)
+        # Every sub-environment finished at least one episode (random tracks last 40-110
+        # steps of 10 ticks) and went on into the next one.
+        assert done.any(dim=1).all(), done.sum(dim=1)
+        reward = td["next", "reward"].numpy()
+        assert np.isfinite(reward).all() and (reward <= 0).all()
+        obs = td["next", "observation"].numpy()
+        assert obs.shape == (4, 150, 22) and np.isfinite(obs).all()
+    finally:
+        env.close()
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_torchrl_single_gym_env(torchrl, env_id):
+    from torchrl.envs import GymEnv, check_env_specs
+
+    env = GymEnv(env_id, problem="obstacles", decision_ticks=10)
+    check_env_specs(env)
+    td = env.rollout(120, break_when_any_done=False)
+    assert td["next", "done"].any()  # crossed an episode end (obstacles: 51 steps)
+    env.close()
+
+
+def _zoo(*args: str, cwd: Path) -> str:
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "MPLBACKEND": "Agg"}
+    proc = subprocess.run(
+        [sys.executable, "-m", *args],
+        cwd=cwd,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    return proc.stdout
+
+
+@pytest.mark.parametrize("env_id", ["DiffDriveGains-v0", "DiffDriveWheels-v0"])
+def test_rl_zoo3_trains_and_evaluates_with_the_shipped_hyperparameters(tmp_path, env_id):
+    pytest.importorskip("rl_zoo3")
+    conf = ROOT / "train" / "rl_zoo3" / "ppo.yml"
+    common = ["--algo", "ppo", "--gym-packages", "diffsim_env", "--env", env_id, "-f", "logs"]
+    out = _zoo(
+        "rl_zoo3.train",
+        *common,
+        "--conf-file",
+        str(conf),
+        "--seed",
+        "0",
+        "--device",
+        "cpu",
+        "-n",
+        "4096",
+        "--eval-freq",
+        "-1",
+        cwd=tmp_path,
+    )
+    # It used the file's hyperparameters (16 environments, VecNormalize), not the defaults.
+    assert "Using 'default' hyperparameters" not in out
+    assert "Using 16 environments" in out and "Normalization activated" in out
+    run = tmp_path / "logs" / "ppo" / f"{env_id}_1"
+    assert (run / f"{env_id}.zip").is_file()
+    assert (run / env_id / "vecnormalize.pkl").is_file()
+    assert int(re.search(r"total_timesteps\s*\|\s*(\d+)", out).group(1)) >= 4096
+    out = _zoo(
+        "rl_zoo3.enjoy",
+        *common,
+        "--exp-id",
+        "1",
+        "--no-render",
+        "--deterministic",
+        "-n",
+        "600",
+        cwd=tmp_path,
+    )
+    assert re.search(r"Mean reward: -?\d", out), out[-2000:]
