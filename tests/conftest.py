@@ -2,12 +2,17 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 DATA = Path(__file__).parent / "data"
+
+# tests/rllib needs Ray RLlib, which pins an older gymnasium and lives in a virtualenv of its
+# own (scripts/setup_rllib.sh); scripts/test.sh runs it there with DIFFSIM_RLLIB=1.
+collect_ignore = [] if os.environ.get("DIFFSIM_RLLIB") else ["rllib"]
 
 
 def read_golden(name: str) -> dict[str, np.ndarray]:
