@@ -15,7 +15,14 @@ Quick start::
 """
 
 from diffsim_env._core import Problem, metric_names, signals
-from diffsim_env.problem import bundled_problems, load_problem, problem_path, with_randomize
+from diffsim_env.problem import (
+    bundled_models,
+    bundled_problems,
+    load_problem,
+    model_path,
+    problem_path,
+    with_randomize,
+)
 from diffsim_env.simulator import Simulator
 from diffsim_env.vector import DiffDriveVectorEnv, batch_rollout
 
@@ -24,9 +31,11 @@ __all__ = [
     "Problem",
     "Simulator",
     "batch_rollout",
+    "bundled_models",
     "bundled_problems",
     "load_problem",
     "metric_names",
+    "model_path",
     "problem_path",
     "signals",
     "with_randomize",

@@ -288,7 +288,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--seed, --seed + 1, ...); writes results/eval_NAME.{json,csv}, "
         "visualize/eval_NAME_comparison.pdf and a replay (visualize/eval_NAME_replay.{pdf,html}).",
     )
-    p.add_argument("--model", required=True, help="model.zip of a run (config.yaml beside it)")
+    p.add_argument(
+        "--model",
+        required=True,
+        help="model.zip of a run (config.yaml beside it), or a bundled model: ppo_gains, ...",
+    )
     p.add_argument("--env", help="environment id (must be the one the model was trained on)")
     p.add_argument("--problem", help="problem to evaluate on (default: the training problem)")
     p.add_argument("--episodes", type=int, default=200, help="held-out tasks (default: 200)")

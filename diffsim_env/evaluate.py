@@ -43,7 +43,11 @@ def load_run(model: str | Path) -> tuple[Path, dict[str, Any]]:
     """The model file and the run config beside it (``config.yaml``)."""
     import yaml
 
+    from diffsim_env.problem import bundled_models, model_path
+
     path = Path(model)
+    if not path.exists() and str(model) in bundled_models():
+        path = model_path(str(model))  # a bundled model by name, e.g. "ppo_gains"
     if path.is_dir():
         path = path / "model.zip"
     if not path.is_file():

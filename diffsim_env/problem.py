@@ -32,6 +32,27 @@ def problem_path(name: str) -> Path:
     return path
 
 
+def _models_dir() -> Path:
+    return Path(str(resources.files("diffsim_env") / "models"))
+
+
+def bundled_models() -> list[str]:
+    """Names of the trained models shipped with the package (``diffsim evaluate --model NAME``)."""
+    d = _models_dir()
+    return sorted(p.name for p in d.iterdir() if (p / "model.zip").is_file()) if d.is_dir() else []
+
+
+def model_path(name: str) -> Path:
+    """``model.zip`` of the bundled model ``name`` (its ``config.yaml`` and
+    ``vecnormalize.pkl`` beside it)."""
+    path = _models_dir() / name / "model.zip"
+    if not path.is_file():
+        raise ValueError(
+            f"model: no bundled model {name!r} (bundled: {', '.join(bundled_models())})"
+        )
+    return path
+
+
 def load_problem(src: ProblemLike = "empty") -> Problem:
     """A validated, planned problem.
 

@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Every check and test, set-up included: Rust formatting, lints and tests; Python lints and
 # the pytest suite (environments, CLI outputs, training, tuning with SQLite and PostgreSQL,
-# the MeshCat page in Chromium).
+# the MeshCat page in Chromium, torchrl, rl-zoo3); the abi3 wheel in a clean virtualenv;
+# Ray RLlib in its own virtualenv.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -25,6 +26,7 @@ cargo test --doc
 echo "== ruff"
 ruff check diffsim_env tests train
 ruff format --check diffsim_env tests train
+bash -n scripts/*.sh
 echo "== pytest"
 if [ "$(id -u)" = 0 ] && { ls /usr/lib/postgresql/*/bin/initdb >/dev/null 2>&1 || command -v apt-get >/dev/null; }; then
     # A throwaway PostgreSQL server for the shared-study tuning test.
@@ -32,4 +34,9 @@ if [ "$(id -u)" = 0 ] && { ls /usr/lib/postgresql/*/bin/initdb >/dev/null 2>&1 |
 else
     python -m pytest -q
 fi
+echo "== wheel"
+bash scripts/test_wheel.sh
+echo "== rllib (its own virtualenv: RLlib pins gymnasium 1.2)"
+bash scripts/setup_rllib.sh dist/diffsim_env-*-cp311-abi3-*.whl
+DIFFSIM_RLLIB=1 .venv-rllib/bin/python -m pytest -q -p no:cacheprovider tests/rllib
 echo "all tests passed"

@@ -189,3 +189,18 @@ def test_reference_arrays():
         assert np.max(np.abs(r[name] - golden[name])) < 1e-6, name
     assert np.allclose(r["v"], np.hypot(r["vx"], r["vy"]))
     assert np.allclose(r["omega"], r["kappa"] * r["v"])
+
+
+def test_bundled_models_are_in_the_package():
+    models = diffsim_env.bundled_models()
+    assert models == ["ppo_gains", "ppo_residual", "ppo_wheels", "sac_residual", "sac_wheels"]
+    for name in models:
+        path = diffsim_env.model_path(name)
+        assert path.name == "model.zip" and (path.parent / "config.yaml").is_file()
+    with pytest.raises(ValueError, match="no bundled model 'nope'"):
+        diffsim_env.model_path("nope")
+    # `diffsim evaluate --model NAME` finds a bundled model by its name.
+    from diffsim_env.evaluate import load_run
+
+    path, cfg = load_run("ppo_gains")
+    assert path == diffsim_env.model_path("ppo_gains") and cfg["env_id"] == "DiffDriveGains-v0"
