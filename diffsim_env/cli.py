@@ -60,15 +60,25 @@ def write_log_csv(path: Path, log: dict[str, np.ndarray]) -> None:
 
 
 def _stages(items: Sequence[tuple[str, Callable[[], Any]]], quiet: bool) -> list[Any]:
-    """Run named stages with a progress bar."""
+    """Run named stages with a progress bar on a terminal; written to a file or a CI log, one
+    line at the end instead (a bar there becomes one line per update)."""
+    import time
+
     from tqdm import tqdm
 
+    tty = sys.stderr.isatty()
     results = []
-    with tqdm(total=len(items), disable=quiet, unit="step", leave=False) as bar:
+    t0 = time.perf_counter()
+    with tqdm(total=len(items), disable=quiet or not tty, unit="step", leave=False) as bar:
         for name, fn in items:
             bar.set_description(name)
             results.append(fn())
             bar.update()
+    if not quiet and not tty:
+        names = ", ".join(name for name, _ in items)
+        print(
+            f"  {len(items)} steps in {time.perf_counter() - t0:.1f} s ({names})", file=sys.stderr
+        )
     return results
 
 

@@ -23,6 +23,7 @@ import json
 import math
 import os
 import socket
+import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -202,7 +203,12 @@ def tune(
         return math.log(cost)
 
     if remaining > 0:
-        st.optimize(objective, n_trials=remaining, timeout=timeout, show_progress_bar=progress)
+        st.optimize(
+            objective,
+            n_trials=remaining,
+            timeout=timeout,
+            show_progress_bar=progress and sys.stderr.isatty(),
+        )
     wall = time.perf_counter() - t_start
     best = [float(st.best_params[n]) for n in GAIN_NAMES]
 

@@ -114,7 +114,8 @@ def train(
     model.learn(
         total_timesteps=int(cfg["total_timesteps"]),
         callback=callbacks,
-        progress_bar=progress_bar and not quiet,
+        # On a terminal only: in a file or a CI log every update of the bar is a line.
+        progress_bar=progress_bar and not quiet and sys.stderr.isatty(),
         tb_log_name="run",
     )
     wall = time.perf_counter() - t0

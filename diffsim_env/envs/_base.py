@@ -155,7 +155,13 @@ class DiffDriveBaseEnv(gym.Env):
             self._renderer = TopViewRenderer(
                 self.episode_problem, human=self.render_mode == "human"
             )
-        frame = self._renderer.draw(self._core.pose, self._core.estimate, self._trace)
+        m = self._core.metrics()
+        k = self._core.k
+        status = (
+            f"t = {k * self.problem.dt:5.2f} s   tick {k}\n"
+            f"cost: mean {m['tracking_cost'] if k else 0.0:.3g}, sum {m['tracking_cost'] * k:.3g}"
+        )
+        frame = self._renderer.draw(self._core.pose, self._core.estimate, self._trace, status)
         return frame if self.render_mode == "rgb_array" else None
 
     def close(self) -> None:

@@ -138,6 +138,20 @@ class TopViewRenderer:
             va="bottom",
             zorder=9,
         )
+        self._status = ax.text(
+            0.01,
+            0.99,
+            "",
+            transform=ax.transAxes,
+            fontsize=7,
+            family="monospace",
+            color="0.15",
+            ha="left",
+            va="top",
+            zorder=9,
+            bbox=dict(boxstyle="round,pad=0.3", facecolor="white", edgecolor="0.7", alpha=0.85),
+        )
+        self._status.set_visible(False)
         self._set_view(self._base_view)
         if self.human:
             fig.canvas.draw_idle()
@@ -180,6 +194,7 @@ class TopViewRenderer:
         pose: Sequence[float],
         estimate: Sequence[float] | None = None,
         trace: Sequence[Sequence[float]] = (),
+        status: str | None = None,
     ) -> np.ndarray:
         """Render one frame and return it as an RGB ``uint8`` array of shape (size, size, 3).
 
@@ -189,6 +204,8 @@ class TopViewRenderer:
             estimate: the estimated pose ``(x, y, theta)`` (an orange outline of the robot
                 with a heading tick), or ``None`` to hide it.
             trace: past true positions ``[(x, y), ...]``, drawn as a line.
+            status: a line of text drawn in the top-left corner (the environments give the
+                time and the running tracking cost), or ``None`` for none.
         """
         fig = self._fig
         if fig is None:
@@ -214,6 +231,8 @@ class TopViewRenderer:
         tr = tr[:, :2] if tr.ndim == 2 and tr.shape[1] >= 2 else tr.reshape(-1, 2)
         self._trace.set_data(tr[:, 0], tr[:, 1])
         self._set_view(self._view_for(np.vstack([np.asarray(pts, dtype=float), tr])))
+        self._status.set_visible(status is not None)
+        self._status.set_text(status or "")
 
         canvas = fig.canvas
         canvas.draw()

@@ -108,13 +108,35 @@ def _arr(log: Mapping[str, Any], key: str, n: int) -> np.ndarray:
     return np.full(n, np.nan)
 
 
+def _legend_above_data(ax: Axes) -> None:
+    """A one-row legend in headroom added above the curves, so that it never covers them."""
+    handles = ax.get_legend_handles_labels()[0]
+    if not handles:
+        return
+    lo, hi = ax.get_ylim()
+    if np.isfinite(lo) and np.isfinite(hi) and hi > lo:
+        # The legend row takes about 0.2 in of the axes' height; reserve that plus a margin.
+        height_in = ax.get_position().height * ax.figure.get_figheight()
+        frac = min(0.6, max(0.18, 0.32 / max(height_in, 0.5)))
+        ax.set_ylim(lo, hi + (hi - lo) * frac / (1.0 - frac))
+    ax.legend(
+        loc="upper center",
+        ncol=len(handles),
+        fontsize="small",
+        framealpha=0.9,
+        borderaxespad=0.2,
+        columnspacing=1.2,
+        handlelength=1.8,
+    )
+
+
 def _finish(ax: Axes, ylabel: str, xlabel: str | None = "time t [s]", legend: bool = True) -> None:
     ax.set_ylabel(ylabel)
     if xlabel:
         ax.set_xlabel(xlabel)
     ax.grid(True, alpha=0.35)
-    if legend and ax.get_legend_handles_labels()[0]:
-        ax.legend(loc="best", fontsize="small", framealpha=0.85)
+    if legend:
+        _legend_above_data(ax)
 
 
 def _pose(p: Sequence[float] | None) -> tuple[float, float, float | None] | None:
@@ -321,6 +343,17 @@ def _path_axes(
                 color="0.3",
             )
     draw_environment(ax, pdict)
+    # Equal scales, the view widened along one axis so that it fills the axes' box (the page).
+    pos = ax.get_position()
+    box_aspect = (pos.width * ax.figure.get_figwidth()) / (pos.height * ax.figure.get_figheight())
+    dx, dy = x1 - x0, y1 - y0
+    if dx > 0 and dy > 0:
+        if dx / dy < box_aspect:
+            grow = 0.5 * (dy * box_aspect - dx)
+            x0, x1 = x0 - grow, x1 + grow
+        else:
+            grow = 0.5 * (dx / box_aspect - dy)
+            y0, y1 = y0 - grow, y1 + grow
     ax.set_xlim(x0, x1)
     ax.set_ylim(y0, y1)
     ax.set_aspect("equal", adjustable="box")
@@ -362,8 +395,8 @@ def _problem_lines(pdict: Mapping[str, Any], problem: Any) -> list[str]:
         f"environment    min {list(env.get('min', []))}, max {list(env.get('max', []))},"
         f" {len(env.get('obstacles', []))} obstacles",
         f"robot          wheel_radius {robot.get('wheel_radius', float('nan')):g} m,"
-        f" base_diameter {robot.get('base_diameter', float('nan')):g} m,"
-        f" max_wheel_speed {problem.max_wheel_speed:g} rad/s,"
+        f" base_diameter {robot.get('base_diameter', float('nan')):g} m,\n"
+        f"               max_wheel_speed {problem.max_wheel_speed:g} rad/s,"
         f" radius {problem.robot_radius:g} m",
         f"estimator      {est.get('type', '?')}"
         + (" (extended Kalman filter)" if est.get("type") == "kf" else "")
@@ -383,6 +416,67 @@ def _first_collision(log: Mapping[str, Any], n: int) -> int | None:
 # ---------------------------------------------------------------------------------------------
 
 
+def feasibility(pdict: Mapping[str, Any], problem: Any) -> dict[str, float]:
+    """What the reference asks of the robot against what it can do: the peak reference speed
+    and the robot's top straight-line speed ``wheel_radius * max_wheel_speed`` (m/s), and the
+    peak wheel speed the reference needs, ``(|v| + |omega| L / 2) / r``, against
+    ``max_wheel_speed`` (rad/s)."""
+    ref = problem.reference()
+    robot = pdict.get("robot", {})
+    r = float(robot.get("wheel_radius", float("nan")))
+    half = 0.5 * float(robot.get("base_diameter", float("nan")))
+    v = np.abs(np.asarray(ref["v"], dtype=float))
+    w = np.abs(np.asarray(ref["omega"], dtype=float))
+    umax = float(problem.max_wheel_speed)
+    return {
+        "ref_speed": float(v.max()) if v.size else 0.0,
+        "robot_speed": r * umax,
+        "ref_wheel_speed": float(((v + w * half) / r).max()) if v.size else 0.0,
+        "max_wheel_speed": umax,
+    }
+
+
+def feasibility_warning(f: Mapping[str, float]) -> str | None:
+    """A plain warning when the reference needs faster wheels than the robot has, or None."""
+    if not f["ref_wheel_speed"] > f["max_wheel_speed"] * 1.0001:
+        return None
+    return (
+        f"The robot cannot follow this reference. The reference needs up to "
+        f"{f['ref_speed']:.2f} m/s (wheel speeds up to {f['ref_wheel_speed']:.0f} rad/s), but "
+        f"the robot tops out at {f['robot_speed']:.2f} m/s (max_wheel_speed "
+        f"{f['max_wheel_speed']:g} rad/s): the wheels saturate and the robot falls behind, so "
+        f"a large tracking error is what this problem is set up to show, not a bug. Give "
+        f"the planner more time (planner.time) or the robot faster wheels to follow it "
+        f"(the bundled problem 'feasible' is this path on a robot that can)."
+    )
+
+
+def _problem_paragraph(pdict: Mapping[str, Any], problem: Any) -> str:
+    planner = pdict.get("planner", {})
+    robot = pdict.get("robot", {})
+    est = pdict.get("estimator", {})
+    env = pdict.get("environment", {})
+    kind = {"kf": "an extended Kalman filter", "dr": "dead reckoning"}.get(
+        str(est.get("type")), str(est.get("type", "?"))
+    )
+    n_obst = len(env.get("obstacles", []))
+    return (
+        f"A differential-drive robot (wheel radius {robot.get('wheel_radius', float('nan')):g} m, "
+        f"base {robot.get('base_diameter', float('nan')):g} m, wheels up to "
+        f"{problem.max_wheel_speed:g} rad/s, motor lag {robot.get('time_constant', 0.0):g} s, "
+        f"wheel slip up to {robot.get('slip_r', 0.0):g} / {robot.get('slip_l', 0.0):g}) follows "
+        f"a quintic spline from {list(pdict.get('start', []))} through "
+        f"{len(planner.get('waypoints', []))} waypoints to {list(pdict.get('goal', []))} "
+        f"planned over {planner.get('time', float('nan')):g} s, simulated for "
+        f"{pdict.get('sim_time', float('nan')):g} s in ticks of "
+        f"{pdict.get('time_step', float('nan')):g} s. Its controller sees the pose through "
+        f"{kind}; "
+        + (f"{n_obst} obstacles" if n_obst else "no obstacles")
+        + " stand in the way."
+        + (" The task and robot are drawn at random per seed." if pdict.get("randomize") else "")
+    )
+
+
 def _page_summary(
     title: str,
     pdict: Mapping[str, Any],
@@ -392,23 +486,46 @@ def _page_summary(
     collision: int | None,
     t: np.ndarray,
 ) -> Figure:
+    import textwrap
+
     fig = _new_figure()
     ax = fig.add_subplot()
     ax.set_axis_off()
-    ax.text(0.0, 1.0, title, fontsize=20, weight="bold", va="top", transform=ax.transAxes)
+    ax.text(0.0, 1.02, title, fontsize=20, weight="bold", va="top", transform=ax.transAxes)
+    y = 0.94
+    para = textwrap.fill(_problem_paragraph(pdict, problem), 120)
+    ax.text(0.0, y, para, fontsize=10.5, va="top", transform=ax.transAxes)
+    y -= 0.035 * (para.count("\n") + 1) + 0.03
+    warning = feasibility_warning(feasibility(pdict, problem))
+    if warning is not None:
+        text = "Warning: " + warning
+        wrapped = textwrap.fill(text, 118)
+        ax.text(
+            0.0,
+            y,
+            wrapped,
+            fontsize=10.5,
+            va="top",
+            color="#8b0000",
+            transform=ax.transAxes,
+            bbox=dict(boxstyle="round,pad=0.5", facecolor="#fdecea", edgecolor="#c0392b"),
+        )
+        y -= 0.035 * (wrapped.count("\n") + 1) + 0.05
     lines = ["Episode metrics", "", *_metrics_lines(metrics)]
     lines += ["", f"logged ticks   {n}"]
     if collision is not None:
         lines.append(f"first collision at tick {collision} (t = {t[collision]:.2f} s)")
-    lines += ["", "", "Problem", "", *_problem_lines(pdict, problem)]
-    lines += ["", "", "Pages", ""]
+    lines += ["", "Pages", ""]
     lines += [f"{i}. {p}" for i, p in enumerate(SIMULATION_PAGES, 1)]
     ax.text(
-        0.0,
-        0.9,
-        "\n".join(lines),
+        0.0, y, "\n".join(lines), family="monospace", fontsize=10, va="top", transform=ax.transAxes
+    )
+    ax.text(
+        0.38,
+        y,
+        "\n".join(["Problem", "", *_problem_lines(pdict, problem)]),
         family="monospace",
-        fontsize=10,
+        fontsize=9,
         va="top",
         transform=ax.transAxes,
     )
@@ -454,7 +571,8 @@ def _page_path(
     x, y = _arr(log, "x", n), _arr(log, "y", n)
     ex, ey = _arr(log, "est_x", n), _arr(log, "est_y", n)
     rx, ry = np.asarray(ref["x"], dtype=float), np.asarray(ref["y"], dtype=float)
-    fig = _new_figure(right=0.78)
+    fig = _new_figure(right=0.80)
+    fig.subplots_adjust(left=0.06, bottom=0.07, top=0.94)
     ax = fig.add_subplot()
     arrow = _path_axes(ax, pdict, [(rx, ry), (x, y), (ex, ey)])
     ax.plot(rx, ry, color=_C_REF, linestyle="--", linewidth=1.5, label="reference path")
@@ -630,7 +748,7 @@ def _page_tracking(
             ax.axvline(
                 t[collision], color=_C_ERR, linestyle=":", linewidth=1.2, label="first collision"
             )
-        axes[0].legend(loc="best", fontsize="small")
+        axes[0].legend(loc="upper center", ncol=2, fontsize="small", framealpha=0.9)
     box = fig.add_subplot(gs[:, 1])
     box.set_axis_off()
     box.text(
