@@ -19,9 +19,12 @@ IDS = ["diffsim_env:DiffDriveWheels-v0", "diffsim_env:DiffDriveGains-v0"]
 
 @pytest.fixture(scope="module")
 def torchrl():
-    torch = pytest.importorskip("torch")
+    # Required, not skipped: the dev extra installs torchrl and rl-zoo3.
+    import torch
+    import torchrl
+
     torch.set_num_threads(1)
-    return pytest.importorskip("torchrl")
+    return torchrl
 
 
 def test_torchrl_batched_gym_env_across_episode_ends(torchrl):
@@ -73,7 +76,8 @@ def _zoo(*args: str, cwd: Path) -> str:
 
 @pytest.mark.parametrize("env_id", ["DiffDriveGains-v0", "DiffDriveWheels-v0"])
 def test_rl_zoo3_trains_and_evaluates_with_the_shipped_hyperparameters(tmp_path, env_id):
-    pytest.importorskip("rl_zoo3")
+    import rl_zoo3  # noqa: F401  (required: the dev extra installs it)
+
     conf = ROOT / "train" / "rl_zoo3" / "ppo.yml"
     common = ["--algo", "ppo", "--gym-packages", "diffsim_env", "--env", env_id, "-f", "logs"]
     out = _zoo(

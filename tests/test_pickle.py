@@ -143,7 +143,6 @@ def test_vector_env_round_trip_mid_episode(env_id, mode, rt):
 
 
 def test_sb3_vec_env_round_trip():
-    pytest.importorskip("stable_baselines3")
     from diffsim_env.sb3 import DiffDriveVecEnv
 
     venv = DiffDriveVecEnv("DiffDriveGains-v0", num_envs=4, problem="random_tracks", seed=2)
@@ -215,7 +214,6 @@ def test_async_vector_env_with_shared_memory(env_id, copy_obs):
 
 
 def test_sb3_subproc_vec_env():
-    pytest.importorskip("stable_baselines3")
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
     # Mid-episode envs shipped to the worker processes, and the same in this process.

@@ -109,9 +109,8 @@ def _float(v: Any) -> float | None:
 def iteration_summary(result: dict[str, Any], wall: float) -> dict[str, Any]:
     """Steps, returns and throughput of one ``algo.train()`` result."""
     steps = _get(result, "env_runners", "num_env_steps_sampled", default=0)
-    sampling = _get(result, "env_runners", "sample", default=None)
-    if not isinstance(sampling, int | float):
-        sampling = _get(result, "timers", "env_runner_sampling_timer", default=None)
+    # The driver's wall time for gathering the batch from all env runners (in parallel).
+    sampling = _get(result, "timers", "env_runner_sampling_timer", default=None)
     out = {
         "env_steps": int(steps),
         "env_steps_lifetime": int(
