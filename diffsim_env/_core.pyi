@@ -88,6 +88,9 @@ class Sim:
     @property
     def problem(self) -> Problem: ...
 
+#: ``(base_seed, episode, actions, log_from)`` of an environment (see ``EnvCore.history``).
+History = tuple[int, int, list[float], int | None]
+
 class EnvCore:
     """Actions, observations and rewards of one environment."""
 
@@ -109,6 +112,10 @@ class EnvCore:
     def enable_log(self) -> None: ...
     def log(self) -> dict[str, npt.NDArray[np.float64]]: ...
     def gains_for(self, action: Any) -> list[float]: ...
+    def history(self) -> tuple[bool, History]:
+        """``(seeded, (base_seed, episode, actions, log_from))``: what ``replay`` needs."""
+    def replay(self, state: tuple[bool, History]) -> None:
+        """Rebuild the state of a ``history()`` by replaying it (bit for bit)."""
     @property
     def obs_dim(self) -> int: ...
     @property
@@ -171,6 +178,10 @@ class BatchCore:
         reset: npt.NDArray[np.bool_],
     ) -> None: ...
     def episode_seeds(self) -> npt.NDArray[np.uint64]: ...
+    def history(self) -> tuple[list[History], list[bool]]:
+        """Each sub-environment's history and the NextStep reset flags."""
+    def replay(self, state: tuple[list[History], list[bool]]) -> None:
+        """Rebuild the state of a ``history()`` by replaying it (bit for bit)."""
     @property
     def num_envs(self) -> int: ...
     @property
