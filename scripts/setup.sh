@@ -32,11 +32,12 @@ with_progress() {
     local log
     log=$(mktemp)
     "$@" >"$log" 2>&1 &
-    local pid=$! t=0
+    local pid=$! t0=$SECONDS next=10 t
     while kill -0 "$pid" 2>/dev/null; do
         sleep 1
-        t=$((t + 1))
-        if [ $((t % 10)) -eq 0 ]; then
+        t=$((SECONDS - t0))
+        if [ "$t" -ge "$next" ]; then
+            next=$((t - t % 10 + 10))
             local last
             last=$(grep -aoE '(Collecting|Downloading|Compiling|Building|Installing collected|Successfully built) [^ ]+( v?[0-9][^ ]*)?' "$log" | tail -n 1 || true)
             echo "   ${label}: ${t} s${last:+ (${last})}"
