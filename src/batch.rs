@@ -67,6 +67,14 @@ pub struct Batch {
     /// Sub-environments whose episode has ended and that NextStep resets at the next step.
     pending: Vec<bool>,
     spec: Arc<EnvSpec>,
+    /// The actions of every step since step `first`, `N * action_dim` each (one contiguous
+    /// copy per step; the environments keep none): what [`Batch::history`] needs.
+    actions: Vec<f32>,
+    first: u64,
+    /// Steps taken so far.
+    now: u64,
+    /// The step of each sub-environment's first action in its current episode.
+    start: Vec<u64>,
 }
 
 impl Batch {
@@ -77,11 +85,16 @@ impl Batch {
                 format!("must be in [1, {MAX_ENVS}], got {n}"),
             ));
         }
-        let first = Env::new(problem, spec.clone(), 0)?;
+        let mut first = Env::new(problem, spec.clone(), 0)?;
+        first.set_recording(false);
         Ok(Self {
             envs: vec![first; n],
             pending: vec![false; n],
             spec,
+            actions: Vec::new(),
+            first: 0,
+            now: 0,
+            start: vec![0; n],
         })
     }
 
@@ -102,7 +115,27 @@ impl Batch {
         &self.pending
     }
 
-    /// Rebuild every sub-environment from its [`Env::history`] (in parallel) and the
+    /// Each sub-environment's [`EnvHistory`]: what [`Batch::replay`] needs.
+    pub fn history(&self) -> Vec<EnvHistory> {
+        let a = self.spec.action_dim();
+        let row = self.envs.len() * a;
+        self.envs
+            .iter()
+            .enumerate()
+            .map(|(i, env)| {
+                let mut h = env.history();
+                let from = (self.start[i] - self.first) as usize;
+                let to = (self.now - self.first) as usize;
+                h.actions = (from..to)
+                    .flat_map(|s| &self.actions[s * row + i * a..s * row + (i + 1) * a])
+                    .copied()
+                    .collect();
+                h
+            })
+            .collect()
+    }
+
+    /// Rebuild every sub-environment from its [`EnvHistory`] (in parallel) and the
     /// pending-reset flags: the batch exactly as it was (see [`Env::replay`]).
     pub fn replay(&mut self, histories: &[EnvHistory], pending: &[bool]) -> Result<(), EnvError> {
         let n = self.envs.len();
@@ -112,20 +145,61 @@ impl Batch {
                 format!("expected {n} sub-environments, got {}", histories.len()),
             ));
         }
-        let d = self.spec.obs_dim();
+        let (d, a) = (self.spec.obs_dim(), self.spec.action_dim());
         self.envs
             .par_iter_mut()
             .zip(histories.par_iter())
             .with_min_len(CHUNK)
             .try_for_each_init(|| vec![0.0; d], |obs, (env, h)| env.replay(h, obs))?;
         self.pending.copy_from_slice(pending);
+        // The action record: each history ends at the current step.
+        let steps = histories
+            .iter()
+            .map(|h| h.actions.len() / a)
+            .max()
+            .unwrap_or(0);
+        self.actions = vec![0.0; steps * n * a];
+        (self.first, self.now) = (0, steps as u64);
+        for (i, h) in histories.iter().enumerate() {
+            let len = h.actions.len() / a;
+            self.start[i] = (steps - len) as u64;
+            for (s, act) in h.actions.chunks_exact(a).enumerate() {
+                let at = (steps - len + s) * n * a + i * a;
+                self.actions[at..at + a].copy_from_slice(act);
+            }
+        }
         Ok(())
+    }
+
+    /// Record one step's actions; sub-environments reset by it start their episode at the
+    /// next step. Drops the steps no current episode needs any more (amortized O(1)).
+    fn record(&mut self, actions: &[f32], reset: &[bool]) {
+        self.actions.extend_from_slice(actions);
+        self.now += 1;
+        for (s, &r) in self.start.iter_mut().zip(reset) {
+            if r {
+                *s = self.now;
+            }
+        }
+        if self.now % 64 == 0 {
+            let oldest = self.start.iter().copied().min().unwrap_or(self.now);
+            if (oldest - self.first) * 2 >= self.now - self.first {
+                let row = actions.len();
+                self.actions.drain(..(oldest - self.first) as usize * row);
+                self.first = oldest;
+            }
+        }
     }
 
     /// Reset the environments where `mask` is true (all if `None`): with `seeds[i]` where
     /// given, else the next seed of their sequence. Writes their observations.
     pub fn reset(&mut self, seeds: Option<&[u64]>, mask: Option<&[bool]>, obs: &mut [f32]) {
         let d = self.spec.obs_dim();
+        for (i, s) in self.start.iter_mut().enumerate() {
+            if !mask.is_some_and(|m| !m[i]) {
+                *s = self.now;
+            }
+        }
         let one = |i: usize, env: &mut Env, pending: &mut bool, o: &mut [f32]| {
             if mask.is_some_and(|m| !m[i]) {
                 return;
@@ -239,6 +313,7 @@ impl Batch {
                 );
             }
         }
+        self.record(actions, reset);
         Ok(())
     }
 }

@@ -235,6 +235,9 @@ pub struct Env {
     actions: Vec<f32>,
     /// The step of the current episode at which logging started, if it is on.
     log_from: Option<usize>,
+    /// Whether `actions` records the actions (a [`crate::batch::Batch`] records them for
+    /// all its environments at once instead: one contiguous copy per step).
+    record: bool,
 }
 
 /// All an [`Env`] needs to be rebuilt exactly where it is (pickling, copying to another
@@ -279,6 +282,7 @@ impl Env {
             episode: 0,
             actions: Vec::new(),
             log_from: None,
+            record: true,
         })
     }
 
@@ -297,9 +301,17 @@ impl Env {
         Ok(())
     }
 
-    /// Steps taken in the current episode.
+    /// Steps taken in the current episode (counted only while recording).
     pub fn steps(&self) -> usize {
         self.actions.len() / self.spec.action_dim()
+    }
+
+    /// Stop (or resume) keeping the episode's actions in this environment; [`Env::history`]
+    /// then has no actions, and whoever turned it off keeps them
+    /// ([`crate::batch::Batch::history`]).
+    pub(crate) fn set_recording(&mut self, on: bool) {
+        self.record = on;
+        self.actions.clear();
     }
 
     /// What [`Env::replay`] needs to rebuild this environment exactly as it is now.
@@ -457,7 +469,9 @@ impl Env {
             }
         }
         let n = spec.action_dim();
-        self.actions.extend_from_slice(&action[..n]);
+        if self.record {
+            self.actions.extend_from_slice(&action[..n]);
+        }
         let mut change = 0.0;
         for (prev, &a) in self.prev_action[..n].iter_mut().zip(action) {
             let d = f64::from(a) - f64::from(*prev);

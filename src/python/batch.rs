@@ -189,7 +189,7 @@ impl PyBatch {
     /// `(histories, pending)`: each sub-environment's `(base_seed, episode, actions,
     /// log_from)` and the NextStep reset flags, what `replay` needs (for pickling).
     fn history(&self) -> (Vec<HistoryFields>, Vec<bool>) {
-        let h = self.batch.envs().iter().map(|e| history_tuple(e.history()));
+        let h = self.batch.history().into_iter().map(history_tuple);
         (h.collect(), self.batch.pending().to_vec())
     }
 
