@@ -261,7 +261,12 @@ def _open_study(name: str, storage: str | None, sampler: Any) -> tuple[Any, bool
                 return optuna.load_study(study_name=name, storage=storage, sampler=sampler), False
         except Exception as e:  # SQLAlchemy raises many kinds for a bad or unreachable URL
             last = e
-            if "IntegrityError" not in type(e).__name__ and "locked" not in str(e):
+            # The loser of the race sees a duplicate row, a locked database, or (SQLite) the
+            # other process's "table ... already exists" from the schema creation.
+            racing = "IntegrityError" in type(e).__name__ or any(
+                m in str(e) for m in ("locked", "already exists")
+            )
+            if not racing:
                 break
             time.sleep(0.2 * (attempt + 1))
     raise TuneError(f"--storage: cannot open {storage!r}: {type(last).__name__}: {last}") from last
