@@ -15,6 +15,7 @@ Quick start::
 """
 
 from diffsim_env._core import Problem, metric_names, signals
+from diffsim_env.identify import identify
 from diffsim_env.problem import (
     bundled_models,
     bundled_problems,
@@ -23,6 +24,7 @@ from diffsim_env.problem import (
     problem_path,
     with_randomize,
 )
+from diffsim_env.sensitivity import sensitivities
 from diffsim_env.simulator import Simulator
 from diffsim_env.vector import DiffDriveVectorEnv, batch_rollout
 
@@ -33,10 +35,12 @@ __all__ = [
     "batch_rollout",
     "bundled_models",
     "bundled_problems",
+    "identify",
     "load_problem",
     "metric_names",
     "model_path",
     "problem_path",
+    "sensitivities",
     "signals",
     "with_randomize",
 ]

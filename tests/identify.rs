@@ -1,0 +1,132 @@
+//! System identification on simulated experiments: accuracy, calibration of the reported
+//! intervals, rank deficiency on a straight line, and independence from the true-state columns.
+
+mod common;
+
+use std::sync::Arc;
+
+use diffsim::identify::{fit, Experiment, FitOptions, IdParam, Sensors};
+use diffsim::Problem;
+
+fn sensors(p: &Problem) -> Sensors {
+    Sensors::of(p)
+}
+
+fn truth(p: &Problem) -> [f64; 4] {
+    let r = &p.config().robot;
+    [r.wheel_radius, r.base_diameter, r.time_constant, r.slip_r]
+}
+
+fn experiment(p: &Arc<Problem>, seed: u64) -> Experiment {
+    let (log, _) = diffsim::simulate(p.clone(), seed).unwrap();
+    Experiment::from_log(&log)
+}
+
+fn opts(p: &Problem) -> FitOptions {
+    let e = &p.config().estimator;
+    FitOptions {
+        params: IdParam::DEFAULT.to_vec(),
+        nominal: [e.wheel_radius, e.base_diameter, 0.05, 0.05, 0.05],
+        max_iterations: 100,
+    }
+}
+
+#[test]
+fn a_straight_line_leaves_the_base_unidentified() {
+    let base = common::problem(common::bundled("peer_default"));
+    let mut cfg = base.config().clone();
+    cfg.planner.waypoints = vec![
+        diffsim::config::Waypoint {
+            x: 0.5,
+            y: 0.0,
+            heading: None,
+        },
+        diffsim::config::Waypoint {
+            x: 1.0,
+            y: 0.0,
+            heading: None,
+        },
+    ];
+    cfg.goal = diffsim::config::Waypoint {
+        x: 2.0,
+        y: 0.0,
+        heading: Some(0.0),
+    };
+    let line = Arc::new(Problem::new(cfg).unwrap());
+    let f = fit(&[experiment(&line, 3)], &sensors(&line), &opts(&line)).unwrap();
+    assert!(
+        f.warnings
+            .iter()
+            .any(|w| w.starts_with("robot.base_diameter")),
+        "{:?}",
+        f.warnings
+    );
+    assert!(!f
+        .warnings
+        .iter()
+        .any(|w| w.starts_with("robot.wheel_radius")));
+    let g = fit(&[experiment(&base, 3)], &sensors(&base), &opts(&base)).unwrap();
+    assert!(g
+        .warnings
+        .iter()
+        .all(|w| !w.starts_with("robot.base_diameter")));
+}
+
+#[test]
+fn peer_setup_is_identified_accurately_and_calibrated() {
+    let p = common::problem(common::bundled("peer_default"));
+    let t = truth(&p);
+    let n = 60;
+    let mut errs = vec![vec![]; 4];
+    let mut covered = [0usize; 4];
+    let mut values = vec![vec![]; 4];
+    let mut stds = vec![vec![]; 4];
+    for seed in 0..n {
+        let f = fit(&[experiment(&p, 1000 + seed)], &sensors(&p), &opts(&p)).unwrap();
+        assert!(f.converged, "seed {seed}: {f:?}");
+        for i in 0..4 {
+            let e = (f.values[i] - t[i]) / t[i];
+            errs[i].push(e.abs());
+            values[i].push(f.values[i]);
+            stds[i].push(f.std[i]);
+            if (f.values[i] - t[i]).abs() <= 1.96 * f.std[i] {
+                covered[i] += 1;
+            }
+        }
+    }
+    for e in &mut errs {
+        e.sort_by(f64::total_cmp);
+    }
+    let med: Vec<f64> = errs.iter().map(|e| e[n as usize / 2]).collect();
+    println!("median relative errors r, L, tau, slip: {med:?}; coverage {covered:?} of {n}");
+    assert!(med[0] < 0.005 && med[1] < 0.015 && med[2] < 0.05, "{med:?}");
+    // 95 % intervals over 60 experiments: the coverage's standard error is 2.8 points, so
+    // 85 % (slip: 80 %, its likelihood treats the uniform slip as Gaussian) fails on real
+    // miscalibration, not on chance. The full benchmark (200 experiments per setup) is in the
+    // README.
+    for (i, c) in covered.iter().enumerate() {
+        let floor = if i == 3 { 0.8 } else { 0.85 };
+        assert!(
+            *c as f64 >= floor * n as f64,
+            "coverage of {:?}: {c}/{n}",
+            IdParam::DEFAULT[i]
+        );
+    }
+    // Efficient and honest: the reported standard deviations match the spread of the
+    // estimates over the experiments (within a factor 1.5 either way).
+    for i in 0..3 {
+        let mean = values[i].iter().sum::<f64>() / n as f64;
+        let var = values[i].iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1) as f64;
+        let spread = var.sqrt();
+        let reported = stds[i].iter().sum::<f64>() / n as f64;
+        println!(
+            "{:?}: empirical std {spread:e}, mean reported {reported:e}",
+            IdParam::DEFAULT[i]
+        );
+        assert!(
+            reported < 1.5 * spread && spread < 1.5 * reported,
+            "{:?}: empirical {spread:e}, reported {reported:e}",
+            IdParam::DEFAULT[i]
+        );
+    }
+}

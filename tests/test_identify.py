@@ -1,0 +1,322 @@
+"""Sensitivities, identification and experiment design from Python and the command line."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import diffsim_env as de
+from diffsim_env import design
+from diffsim_env.cli import main, write_log_csv
+from diffsim_env.identify import EXPERIMENT_COLUMNS, identify, read_log
+
+
+def straight_line(base: str = "peer_default") -> de.Problem:
+    d = de.load_problem(base).to_dict()
+    d["planner"]["waypoints"] = [[0.5, 0.0], [1.0, 0.0]]
+    d["goal"] = [2.0, 0.0, 0.0]
+    return de.Problem.from_dict(d)
+
+
+def moved(name: str, section: str, key: str, delta: float) -> de.Problem:
+    d = de.load_problem(name).to_dict()
+    d[section][key] += delta
+    return de.Problem.from_dict(d)
+
+
+def experiment_log(problem, seed: int) -> dict[str, np.ndarray]:
+    sim = de.Simulator(problem, seed=seed)
+    sim.run()
+    return sim.log()
+
+
+@pytest.fixture(scope="module")
+def logs(tmp_path_factory):
+    """Two experiments on the peer's setup, written as diffsim simulate writes them."""
+    d = tmp_path_factory.mktemp("logs")
+    paths = []
+    for seed in (21, 22):
+        path = d / f"exp{seed}.csv"
+        write_log_csv(path, experiment_log("peer_default", seed))
+        paths.append(path)
+    return paths
+
+
+# --- sensitivities ----------------------------------------------------------------------
+
+
+def test_sensitivity_values_are_the_simulators_and_derivatives_match_differences():
+    params = ["kx", "robot.wheel_radius", "estimator.noise_pos"]
+    out = de.sensitivities("feasible", params, [4, 5], trajectories=True)
+    assert out["metrics_jac"].shape == (2, 4, 3)
+    assert out["poses_jac"].shape[0] == 2 and out["poses_jac"].shape[2:] == (3, 3)
+    assert out["estimates_jac"].shape == out["poses_jac"].shape
+    sim = de.Simulator("feasible", seed=4)
+    sim.run()
+    assert np.array_equal(out["estimates"][0, :, 0], sim.log()["est_x"])
+    for i, seed in enumerate((4, 5)):
+        m = de.Simulator("feasible", seed=seed).run()
+        assert out["metrics"][i, 0] == m["tracking_cost"]
+        assert out["metrics"][i, 3] == m["final_error"]
+    # Central difference in the true wheel radius with common random numbers.
+    h = 1e-4 * 0.016
+    plus = de.Simulator(moved("feasible", "robot", "wheel_radius", h), seed=4).run()
+    minus = de.Simulator(moved("feasible", "robot", "wheel_radius", -h), seed=4).run()
+    fd = (plus["tracking_cost"] - minus["tracking_cost"]) / (2 * h)
+    exact = out["metrics_jac"][0, 0, 1]
+    assert abs(fd - exact) <= 1e-6 * abs(exact), (fd, exact)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"params": ["robot.mass"]}, "robot.mass"),
+        ({"params": "kx"}, "params"),
+        ({"params": ["kx"], "seeds": [[1, 2]]}, "seeds"),
+        ({"params": ["kx"], "seeds": [-1]}, "seeds"),
+        ({"params": ["kx"], "gains": [1, 2]}, "gains"),
+        ({"params": ["kx", "kx"]}, "named twice"),
+    ],
+)
+def test_sensitivity_bad_input_names_the_argument(kwargs, match):
+    args = {"params": ["kx"], "seeds": [0], **kwargs}
+    with pytest.raises((ValueError, TypeError), match=match):
+        de.sensitivities("feasible", args["params"], args["seeds"], gains=args.get("gains"))
+
+
+# --- identify ---------------------------------------------------------------------------
+
+
+def test_identify_cli_writes_outputs_near_the_truth(logs, tmp_path, capsys):
+    out = tmp_path / "id"
+    rc = main(
+        [
+            "identify",
+            str(logs[0]),
+            "--problem",
+            "peer_default",
+            "--validate",
+            str(logs[1]),
+            "--output",
+            str(out),
+        ]
+    )
+    assert rc == 0
+    assert {p.name for p in out.iterdir()} == {"identified.yaml", "summary.json", "identify.pdf"}
+    s = json.loads((out / "summary.json").read_text())
+    assert set(s) >= {"estimates", "fim", "loss", "validation_loss", "wall_seconds"}
+    truth = {"robot.wheel_radius": 0.015, "robot.base_diameter": 0.09, "robot.time_constant": 0.1}
+    for name, value in truth.items():
+        e = s["estimates"][name]
+        assert abs(e["value"] - value) < 4 * e["std"], (name, e)
+        assert e["ci95"][0] < e["value"] < e["ci95"][1]
+    assert np.asarray(s["fim"]).shape == (4, 4)
+    for e in s["estimates"].values():
+        assert 0.5 < e["robust_std"] / e["std"] < 2.0
+    assert s["validation_loss"] is not None and s["wall_seconds"] > 0
+    ident = de.load_problem(str(out / "identified.yaml")).to_dict()
+    assert ident["robot"]["wheel_radius"] == pytest.approx(
+        s["estimates"]["robot.wheel_radius"]["value"]
+    )
+    assert ident["estimator"]["base_diameter"] == pytest.approx(
+        s["estimates"]["robot.base_diameter"]["value"]
+    )
+    assert (out / "identify.pdf").read_bytes()[:4] == b"%PDF"
+    assert "robot.wheel_radius" in capsys.readouterr().out
+
+
+def test_true_state_columns_are_never_read(logs, tmp_path):
+    full = read_log(logs[0])
+    only = tmp_path / "recorded.csv"
+    np.savetxt(
+        only,
+        np.column_stack([full[c] for c in EXPERIMENT_COLUMNS]),
+        delimiter=",",
+        header=",".join(EXPERIMENT_COLUMNS),
+        comments="",
+        fmt="%.17g",
+    )
+    # And a copy whose true-state columns are garbage.
+    garbled = dict(full)
+    for c in ("x", "y", "theta", "ur", "ul", "v", "w", "ur_in", "ul_in", "est_x", "hat_post_x"):
+        garbled[c] = np.full_like(full[c], 1e6)
+    a = identify("peer_default", [logs[0]])
+    b = identify("peer_default", [only])
+    c = identify("peer_default", [garbled])
+    assert a["values"] == b["values"] == c["values"]
+    assert a["std"] == b["std"] == c["std"]
+
+
+def test_the_robot_section_is_never_a_start_of_fitted_parameters(logs):
+    """In a simulated experiment the problem's robot section is the hidden truth: garbling it
+    (all but the wheel limit, a known actuator spec) must not change a default fit."""
+    d = de.load_problem("peer_default").to_dict()
+    d["robot"].update(
+        wheel_radius=0.5, base_diameter=3.0, time_constant=2.0, slip_r=0.9, slip_l=0.9
+    )
+    a = identify("peer_default", [logs[0]])
+    b = identify(de.Problem.from_dict(d), [logs[0]])
+    assert a["values"] == b["values"] and a["std"] == b["std"]
+
+
+def test_straight_line_warns_that_the_base_is_not_identifiable(tmp_path, capsys):
+    path = tmp_path / "line.csv"
+    write_log_csv(path, experiment_log(straight_line(), 3))
+    line_yaml = tmp_path / "line.yaml"
+    line_yaml.write_text(straight_line().to_yaml())
+    rc = main(["identify", str(path), "--problem", str(line_yaml), "--output", str(tmp_path / "o")])
+    assert rc == 0
+    assert "warning: robot.base_diameter" in capsys.readouterr().err
+    json.loads((tmp_path / "o" / "summary.json").read_text())
+    res = identify(straight_line(), [experiment_log(straight_line(), 3)])
+    assert any(w.startswith("robot.base_diameter") for w in res["warnings"]), res["warnings"]
+    assert not any(w.startswith("robot.wheel_radius") for w in res["warnings"])
+    full = identify("peer_default", [experiment_log("peer_default", 3)])
+    assert not any(w.startswith("robot.base_diameter") for w in full["warnings"])
+
+
+def _one_line_error(capsys, argv, *needles):
+    rc = main(argv)
+    err = capsys.readouterr().err.strip()
+    assert rc == 2, err
+    assert len(err.splitlines()) == 1, err
+    for n in needles:
+        assert n in err, err
+    return err
+
+
+def test_bad_logs_exit_2_with_one_line(logs, tmp_path, capsys):
+    full = read_log(logs[0])
+    names = list(full)
+
+    def write(name, cols):
+        p = tmp_path / name
+        np.savetxt(
+            p,
+            np.column_stack([cols[n] for n in cols]),
+            delimiter=",",
+            header=",".join(cols),
+            comments="",
+            fmt="%.17g",
+        )
+        return str(p)
+
+    missing = write("missing.csv", {n: full[n] for n in names if n != "ur_hat"})
+    _one_line_error(
+        capsys,
+        ["identify", missing, "--problem", "peer_default", "--output", str(tmp_path / "o1")],
+        "missing column",
+        "ur_hat",
+    )
+    slow = write("dt.csv", {**full, "t": full["t"] * 2})
+    _one_line_error(
+        capsys,
+        ["identify", slow, "--problem", "peer_default", "--output", str(tmp_path / "o2")],
+        "time step",
+        "time_step",
+    )
+    nan = dict(full)
+    nan["meas_y"] = full["meas_y"].copy()
+    nan["meas_y"][10] = np.nan
+    _one_line_error(
+        capsys,
+        [
+            "identify",
+            write("nan.csv", nan),
+            "--problem",
+            "peer_default",
+            "--output",
+            str(tmp_path / "o3"),
+        ],
+        "row 11",
+        "meas_y",
+    )
+    _one_line_error(
+        capsys,
+        [
+            "identify",
+            str(logs[0]),
+            "--problem",
+            "peer_default",
+            "--params",
+            "robot.mass",
+            "--output",
+            str(tmp_path / "o4"),
+        ],
+        "robot.mass",
+    )
+    _one_line_error(
+        capsys,
+        [
+            "identify",
+            str(tmp_path / "nope.csv"),
+            "--problem",
+            "peer_default",
+            "--output",
+            str(tmp_path / "o5"),
+        ],
+        "nope.csv",
+    )
+    for i in range(1, 6):
+        assert not (tmp_path / f"o{i}").exists() or not any((tmp_path / f"o{i}").iterdir())
+
+
+def test_dead_reckoning_logs_are_refused():
+    with pytest.raises(ValueError, match=r"estimator\.type is dr"):
+        identify("dead_reckoning", [experiment_log("dead_reckoning", 0)])
+
+
+def test_problems_without_measurements_or_with_randomization_are_refused():
+    with pytest.raises(ValueError, match="randomize"):
+        identify("random_tracks", [experiment_log("feasible", 0)])
+    with pytest.raises(ValueError, match=r"candidates\[1\].*estimator\.type is dr"):
+        design.rank("peer_default", ["peer_default", "dead_reckoning"])
+    with pytest.raises(ValueError, match="named twice"):
+        design.rank("peer_default", ["peer_default"] * 2, params=["robot.slip", "robot.slip_r"])
+
+
+def test_design_bad_arguments_are_named():
+    with pytest.raises(ValueError, match="realizations"):
+        design.rank("random_tracks", 4, realizations=0)
+    with pytest.raises(ValueError, match="criterion"):
+        design.rank("random_tracks", 4, criterion="Z")
+    with pytest.raises(ValueError, match="candidates"):
+        design.rank("random_tracks", 1)
+
+
+def test_trajectory_size_is_capped():
+    with pytest.raises(ValueError, match="trajectories"):
+        de.sensitivities(
+            "feasible", list(de.sensitivity.PARAMETERS), np.arange(3000), trajectories=True
+        )
+
+
+# --- design -----------------------------------------------------------------------------
+
+
+def test_design_flags_a_straight_line_and_ranks_it_last(tmp_path):
+    res = design.rank("peer_default", [straight_line(), "peer_default"])
+    assert res["order"] == [1, 0]
+    assert any(w.startswith("robot.base_diameter") for w in res["warnings"][0])
+    assert res["warnings"][1] == [] or not any(
+        w.startswith("robot.base_diameter") for w in res["warnings"][1]
+    )
+
+
+def test_design_cli_writes_the_best_track(tmp_path, capsys):
+    out = tmp_path / "design"
+    rc = main(["design", "--problem", "random_tracks", "--candidates", "6", "--output", str(out)])
+    assert rc == 0
+    s = json.loads((out / "summary.json").read_text())
+    scores = [r["score"] for r in s["ranking"]]
+    assert scores == sorted(scores, reverse=True) and len(scores) == 6
+    best = de.load_problem(str(out / "best.yaml"))
+    assert not best.randomized
+    assert best.to_dict()["robot"] == de.load_problem("random_tracks").to_dict()["robot"]
+    _one_line_error(
+        capsys,
+        ["design", "--problem", "peer_default", "--output", str(tmp_path / "d2")],
+        "randomize",
+    )
