@@ -31,20 +31,24 @@ def test_torchrl_batched_gym_env_across_episode_ends(torchrl):
     from torchrl.envs import GymEnv, check_env_specs
 
     # num_envs=4: torchrl steps a Gymnasium AsyncVectorEnv of 4 worker processes.
-    env = GymEnv(IDS[1], num_envs=4, problem="random_tracks", decision_ticks=10)
+    env = GymEnv(IDS[1], num_envs=4, problem="feasible", decision_ticks=10)
     try:
         assert tuple(env.batch_size) == (4,)
         check_env_specs(env)
-        td = env.rollout(150, break_when_any_done=False)
-        assert td.batch_size == (4, 150)
+        env.set_seed(0)
+        td = env.rollout(120, break_when_any_done=False)
+        assert td.batch_size == (4, 120)
         done = td["next", "done"].squeeze(-1)
-        # Every sub-environment finished at least one episode (random tracks last 40-110
-        # steps of 10 ticks) and went on into the next one.
-        assert done.any(dim=1).all(), done.sum(dim=1)
+        # Every episode of `feasible` is 501 ticks, 51 steps of 10: each sub-environment
+        # ends its first two episodes at steps 51 and 102 and goes on into the third.
+        assert done.sum(dim=1).tolist() == [2, 2, 2, 2], done.nonzero()
+        assert done[:, 50].all() and done[:, 101].all()
         reward = td["next", "reward"].numpy()
         assert np.isfinite(reward).all() and (reward <= 0).all()
         obs = td["next", "observation"].numpy()
-        assert obs.shape == (4, 150, 22) and np.isfinite(obs).all()
+        assert obs.shape == (4, 120, 22) and np.isfinite(obs).all()
+        # After an episode end the next observation is a fresh episode's (all time left).
+        assert np.allclose(td["observation"][:, 51, 14].numpy(), 1.0)
     finally:
         env.close()
 
