@@ -53,8 +53,10 @@ def build_config(
     rollout_steps: int = 256,
     seed: int = 0,
     num_epochs: int = 10,
+    env_config: dict[str, Any] | None = None,
 ) -> Any:
-    """The RLlib ``PPOConfig`` (new API stack) for ``env_id``."""
+    """The RLlib ``PPOConfig`` (new API stack) for ``env_id``; ``env_config`` entries
+    override the preset's environment arguments."""
     from ray.rllib.algorithms.ppo import PPOConfig
     from ray.rllib.connectors.env_to_module import MeanStdFilter
     from ray.rllib.core.rl_module.default_model_config import DefaultModelConfig
@@ -68,7 +70,9 @@ def build_config(
     batch = runners * envs_per_runner * rollout_steps
     return (
         PPOConfig()
-        .environment(f"diffsim_env:{name}", env_config=dict(preset["env_config"]))
+        .environment(
+            f"diffsim_env:{name}", env_config={**preset["env_config"], **(env_config or {})}
+        )
         .env_runners(
             num_env_runners=env_runners,
             num_envs_per_env_runner=envs_per_runner,
@@ -138,6 +142,7 @@ def train(
     rollout_steps: int = 256,
     num_epochs: int = 10,
     quiet: bool = False,
+    env_config: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Train for ``iterations`` PPO iterations; returns (and writes) the summary."""
     import ray
@@ -150,7 +155,9 @@ def train(
         else:
             # A local Ray instance, one CPU per env runner plus the driver's learner.
             ray.init(num_cpus=max(2, env_runners + 1), include_dashboard=False)
-    config = build_config(env_id, env_runners, envs_per_runner, rollout_steps, seed, num_epochs)
+    config = build_config(
+        env_id, env_runners, envs_per_runner, rollout_steps, seed, num_epochs, env_config
+    )
     algo = config.build_algo()
     history = []
     try:

@@ -30,11 +30,13 @@ def test_ppo_with_two_env_runners_on_the_native_vector_env(local_ray, tmp_path):
         rollout_steps=64,
         num_epochs=2,
         quiet=True,
+        # Fixed 51-step episodes (501 ticks of 10), so that each sub-environment ends one.
+        env_config={"problem": "feasible"},
     )
     (it,) = summary["iterations"]
-    # 2 runners x 8 sub-environments x 64 steps, and episodes ended (40-110 steps each).
+    # 2 runners x 8 sub-environments x 64 steps, and every sub-environment ended an episode.
     assert it["env_steps"] >= 2 * 8 * 64
-    assert it["episodes"] > 0 and it["episode_return_mean"] < 0
+    assert it["episodes"] >= 16 and it["episode_return_mean"] < 0
     assert it["steps_per_second"] > 0
     assert (tmp_path / "checkpoint" / "rllib_checkpoint.json").is_file()
     assert json.loads((tmp_path / "summary.json").read_text())["env_runners"] == 2
