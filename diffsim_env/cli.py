@@ -72,15 +72,25 @@ def check_finite_log(log: dict[str, np.ndarray], problem: Any) -> None:
 
 
 def _stages(items: Sequence[tuple[str, Callable[[], Any]]], quiet: bool) -> list[Any]:
-    """Run named stages with a progress bar."""
+    """Run named stages with a progress bar on a terminal; written to a file or a CI log, one
+    line at the end instead (a bar there becomes one line per update)."""
+    import time
+
     from tqdm import tqdm
 
+    tty = sys.stderr.isatty()
     results = []
-    with tqdm(total=len(items), disable=quiet, unit="step", leave=False) as bar:
+    t0 = time.perf_counter()
+    with tqdm(total=len(items), disable=quiet or not tty, unit="step", leave=False) as bar:
         for name, fn in items:
             bar.set_description(name)
             results.append(fn())
             bar.update()
+    if not quiet and not tty:
+        names = ", ".join(name for name, _ in items)
+        print(
+            f"  {len(items)} steps in {time.perf_counter() - t0:.1f} s ({names})", file=sys.stderr
+        )
     return results
 
 
@@ -380,7 +390,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--seed, --seed + 1, ...); writes results/eval_NAME.{json,csv}, "
         "visualize/eval_NAME_comparison.pdf and a replay (visualize/eval_NAME_replay.{pdf,html}).",
     )
-    p.add_argument("--model", required=True, help="model.zip of a run (config.yaml beside it)")
+    p.add_argument(
+        "--model",
+        required=True,
+        help="model.zip of a run (config.yaml beside it), or a bundled model: ppo_gains, ...",
+    )
     p.add_argument("--env", help="environment id (must be the one the model was trained on)")
     p.add_argument("--problem", help="problem to evaluate on (default: the training problem)")
     p.add_argument("--episodes", type=int, default=200, help="held-out tasks (default: 200)")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copyreg
 import os
 from importlib import resources
 from pathlib import Path
@@ -27,6 +28,27 @@ def problem_path(name: str) -> Path:
     if not path.is_file():
         raise ValueError(
             f"problem: no bundled problem {name!r} (bundled: {', '.join(bundled_problems())})"
+        )
+    return path
+
+
+def _models_dir() -> Path:
+    return Path(str(resources.files("diffsim_env") / "models"))
+
+
+def bundled_models() -> list[str]:
+    """Names of the trained models shipped with the package (``diffsim evaluate --model NAME``)."""
+    d = _models_dir()
+    return sorted(p.name for p in d.iterdir() if (p / "model.zip").is_file()) if d.is_dir() else []
+
+
+def model_path(name: str) -> Path:
+    """``model.zip`` of the bundled model ``name`` (its ``config.yaml`` and
+    ``vecnormalize.pkl`` beside it)."""
+    path = _models_dir() / name / "model.zip"
+    if not path.is_file():
+        raise ValueError(
+            f"model: no bundled model {name!r} (bundled: {', '.join(bundled_models())})"
         )
     return path
 
@@ -77,3 +99,18 @@ def with_randomize(problem: Problem, randomize: bool | dict[str, Any] | None) ->
             f"randomize: expected None, a bool or a dict, got {type(randomize).__name__}"
         )
     return Problem.from_dict(d)
+
+
+def _problem_from_yaml(text: str) -> Problem:
+    return Problem.from_yaml(text)
+
+
+def _reduce_problem(problem: Problem) -> tuple[Any, tuple[str]]:
+    # A problem is its configuration: YAML keeps every float exactly (shortest round-trip
+    # form), and planning is deterministic, so the copy equals the original bit for bit,
+    # reference included (a randomized episode's problem too: its config describes it).
+    return _problem_from_yaml, (problem.to_yaml(),)
+
+
+# pickle, copy.copy and copy.deepcopy of a Problem (a Rust object) go through its YAML.
+copyreg.pickle(Problem, _reduce_problem)

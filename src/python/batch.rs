@@ -10,7 +10,7 @@ use numpy::{
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 
-use super::env::build_spec;
+use super::env::{build_spec, history_from, history_tuple, HistoryFields};
 use super::problem::PyProblem;
 use super::{env_err, interruptible};
 use crate::batch::{
@@ -218,6 +218,24 @@ impl PyBatch {
             self.ready = false;
         }
         res.map_err(env_err)
+    }
+
+    /// `(histories, pending)`: each sub-environment's `(base_seed, episode, actions,
+    /// log_from)` and the NextStep reset flags, what `replay` needs (for pickling).
+    fn history(&self) -> (Vec<HistoryFields>, Vec<bool>) {
+        let h = self.batch.history().into_iter().map(history_tuple);
+        (h.collect(), self.batch.pending().to_vec())
+    }
+
+    /// Rebuild the state of a `history()` by replaying it (deterministic, bit for bit).
+    fn replay(&mut self, py: Python<'_>, state: (Vec<HistoryFields>, Vec<bool>)) -> PyResult<()> {
+        let (h, pending) = state;
+        let h: Vec<_> = h.into_iter().map(history_from).collect();
+        let batch = &mut self.batch;
+        py.detach(|| batch.replay(&h, &pending)).map_err(env_err)?;
+        // A replayed batch is where the pickled one was: reset and ready to step.
+        self.ready = true;
+        Ok(())
     }
 
     /// The seed of each sub-environment's current episode.
