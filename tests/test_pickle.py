@@ -172,8 +172,13 @@ def test_async_vector_env_with_shared_memory(env_id, copy_obs):
     for act in actions(local.action_space, 12, seed=0):
         local.step(act)
     shipped = [copy.deepcopy(local), copy.deepcopy(local)]
+    # Each factory call returns its own copy: AsyncVectorEnv calls the first factory once in
+    # this process for the spaces and closes what it got, and a closed env stays closed.
     envs = AsyncVectorEnv(
-        [lambda e=e: e for e in shipped], shared_memory=True, copy=copy_obs, context="spawn"
+        [lambda e=e: copy.deepcopy(e) for e in shipped],
+        shared_memory=True,
+        copy=copy_obs,
+        context="spawn",
     )
     try:
         acts = actions(local.action_space, 200, seed=1)

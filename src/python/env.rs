@@ -284,6 +284,8 @@ impl PyEnvCore {
                 .map_err(env_err)?;
         }
         self.seeded = seeded;
+        // A replayed environment is where the pickled one was (reset, if it had been).
+        self.ready = seeded;
         Ok(())
     }
 
