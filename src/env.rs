@@ -697,8 +697,8 @@ mod tests {
             let n = spec.action_dim();
             let mut env = Env::new(p.clone(), spec.clone(), 0).unwrap();
             let mut obs = vec![0.0; spec.obs_dim()];
-            env.reset(11, &mut obs);
-            env.reset_next(&mut obs); // a later episode of the sequence
+            env.reset(11, &mut obs).unwrap();
+            env.reset_next(&mut obs).unwrap(); // a later episode of the sequence
             let act = |i: usize| -> Vec<f32> {
                 (0..n)
                     .map(|j| ((i * 7 + j * 3) % 11) as f32 / 5.5 - 1.0)

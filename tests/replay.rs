@@ -65,14 +65,14 @@ fn a_replayed_batch_continues_bit_for_bit() {
         let mut b = Batch::new(p.clone(), spec.clone(), n).unwrap();
         let mut bufs = Bufs::new(n, d);
         let seeds: Vec<u64> = (10..10 + n as u64).collect();
-        b.reset(Some(&seeds), None, &mut bufs.obs);
+        b.reset(Some(&seeds), None, &mut bufs.obs).unwrap();
         let mut ended = 0;
         // Long enough for several episodes each and for the record to be trimmed.
         for s in 0..700 {
             if s == 333 {
                 // A masked reset of two sub-environments mid-episode.
                 let mask = [true, false, false, true, false, false];
-                b.reset(None, Some(&mask), &mut bufs.obs);
+                b.reset(None, Some(&mask), &mut bufs.obs).unwrap();
             }
             bufs.step(&mut b, &actions(s, n, a), mode);
             ended += bufs.te.iter().chain(&bufs.tr).filter(|&&x| x).count();
