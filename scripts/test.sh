@@ -24,8 +24,8 @@ echo "== cargo test"
 cargo test --all-targets
 cargo test --doc
 echo "== ruff"
-ruff check diffsim_env tests train
-ruff format --check diffsim_env tests train
+ruff check diffsim_env tests train scripts
+ruff format --check diffsim_env tests train scripts
 bash -n scripts/*.sh
 echo "== pytest"
 if [ "$(id -u)" = 0 ] && { ls /usr/lib/postgresql/*/bin/initdb >/dev/null 2>&1 || command -v apt-get >/dev/null; }; then
