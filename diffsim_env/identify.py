@@ -112,6 +112,9 @@ def identify(
     p = load_problem(problem)
     if isinstance(params, str):
         raise TypeError("params: expected a list of parameter names, got a str")
+    for arg, v in (("logs", logs), ("validate", validate)):
+        if isinstance(v, str | Path | dict):
+            raise TypeError(f"{arg}: expected a list of logs (paths or dicts of columns), got one")
 
     def arrays(items: Sequence[Any], what: str) -> list[np.ndarray]:
         out = []

@@ -263,6 +263,11 @@ def test_bad_logs_exit_2_with_one_line(logs, tmp_path, capsys):
         assert not (tmp_path / f"o{i}").exists() or not any((tmp_path / f"o{i}").iterdir())
 
 
+def test_a_single_log_must_come_in_a_list(logs):
+    with pytest.raises(TypeError, match="logs: expected a list"):
+        identify("peer_default", str(logs[0]))
+
+
 def test_dead_reckoning_logs_are_refused():
     with pytest.raises(ValueError, match=r"estimator\.type is dr"):
         identify("dead_reckoning", [experiment_log("dead_reckoning", 0)])
