@@ -53,6 +53,47 @@ pub struct StepBuffers<'a> {
     pub reset: &'a mut [bool],
 }
 
+/// Output buffers a batch step writes into, owned: for Rust callers and tests (Python passes
+/// its own numpy arrays).
+#[derive(Debug, Clone, PartialEq)]
+pub struct OwnedStepBuffers {
+    pub obs: Vec<f32>,
+    pub rewards: Vec<f64>,
+    pub terminated: Vec<bool>,
+    pub truncated: Vec<bool>,
+    pub final_obs: Vec<f32>,
+    pub final_metrics: Vec<f64>,
+    pub reset: Vec<bool>,
+}
+
+impl OwnedStepBuffers {
+    /// Buffers for `n` environments of `obs_dim` observations.
+    pub fn new(n: usize, obs_dim: usize) -> Self {
+        Self {
+            obs: vec![0.0; n * obs_dim],
+            rewards: vec![0.0; n],
+            terminated: vec![false; n],
+            truncated: vec![false; n],
+            final_obs: vec![0.0; n * obs_dim],
+            final_metrics: vec![0.0; n * METRICS_ROW],
+            reset: vec![false; n],
+        }
+    }
+
+    /// The buffers as a step takes them.
+    pub fn view(&mut self) -> StepBuffers<'_> {
+        StepBuffers {
+            obs: &mut self.obs,
+            rewards: &mut self.rewards,
+            terminated: &mut self.terminated,
+            truncated: &mut self.truncated,
+            final_obs: &mut self.final_obs,
+            final_metrics: &mut self.final_metrics,
+            reset: &mut self.reset,
+        }
+    }
+}
+
 /// Columns of a metrics row: the five of [`crate::metrics::METRIC_NAMES`] then `ticks`.
 pub const METRICS_ROW: usize = 6;
 
@@ -585,40 +626,7 @@ mod tests {
         Arc::new(Problem::from_path(path).unwrap())
     }
 
-    struct Bufs {
-        obs: Vec<f32>,
-        rew: Vec<f64>,
-        te: Vec<bool>,
-        tr: Vec<bool>,
-        fo: Vec<f32>,
-        fm: Vec<f64>,
-        rs: Vec<bool>,
-    }
-
-    impl Bufs {
-        fn new(n: usize, d: usize) -> Self {
-            Self {
-                obs: vec![0.0; n * d],
-                rew: vec![0.0; n],
-                te: vec![false; n],
-                tr: vec![false; n],
-                fo: vec![0.0; n * d],
-                fm: vec![0.0; n * METRICS_ROW],
-                rs: vec![false; n],
-            }
-        }
-        fn view(&mut self) -> StepBuffers<'_> {
-            StepBuffers {
-                obs: &mut self.obs,
-                rewards: &mut self.rew,
-                terminated: &mut self.te,
-                truncated: &mut self.tr,
-                final_obs: &mut self.fo,
-                final_metrics: &mut self.fm,
-                reset: &mut self.rs,
-            }
-        }
-    }
+    type Bufs = OwnedStepBuffers;
 
     /// Sub-env i of a batch reset with seed s equals a single env reset with s + i, through
     /// autoresets, serial and parallel.
@@ -649,21 +657,24 @@ mod tests {
                     if mode == Autoreset::NextStep && single_pending[i] {
                         e.reset_next(&mut so).unwrap();
                         single_pending[i] = false;
-                        assert!(b.rs[i] && b.rew[i] == 0.0);
+                        assert!(b.reset[i] && b.rewards[i] == 0.0);
                     } else {
                         let out = e.step(&action[i * 2..i * 2 + 2], &mut so).unwrap();
-                        assert_eq!(out.reward.to_bits(), b.rew[i].to_bits());
-                        assert_eq!((out.terminated, out.truncated), (b.te[i], b.tr[i]));
+                        assert_eq!(out.reward.to_bits(), b.rewards[i].to_bits());
+                        assert_eq!(
+                            (out.terminated, out.truncated),
+                            (b.terminated[i], b.truncated[i])
+                        );
                         if out.truncated {
-                            assert_eq!(b.fm[i * METRICS_ROW], e.metrics().tracking_cost);
+                            assert_eq!(b.final_metrics[i * METRICS_ROW], e.metrics().tracking_cost);
                             if mode == Autoreset::SameStep {
-                                assert_eq!(&so[..], &b.fo[i * d..(i + 1) * d]);
+                                assert_eq!(&so[..], &b.final_obs[i * d..(i + 1) * d]);
                                 e.reset_next(&mut so).unwrap();
                             } else {
                                 single_pending[i] = true;
                             }
                         } else {
-                            assert!(b.fm[i * METRICS_ROW].is_nan());
+                            assert!(b.final_metrics[i * METRICS_ROW].is_nan());
                         }
                     }
                     assert_eq!(&so[..], &b.obs[i * d..(i + 1) * d], "env {i}");

@@ -6,43 +6,13 @@ mod common;
 use std::sync::Arc;
 
 use common::{bundled, problem};
-use diffsim::batch::{Autoreset, Batch, StepBuffers, METRICS_ROW};
+use diffsim::batch::{Autoreset, Batch, OwnedStepBuffers};
 use diffsim::env::{ActionKind, EnvSpec};
 
-struct Bufs {
-    obs: Vec<f32>,
-    rew: Vec<f64>,
-    te: Vec<bool>,
-    tr: Vec<bool>,
-    fo: Vec<f32>,
-    fm: Vec<f64>,
-    rs: Vec<bool>,
-}
+type Bufs = OwnedStepBuffers;
 
-impl Bufs {
-    fn new(n: usize, d: usize) -> Self {
-        Self {
-            obs: vec![0.0; n * d],
-            rew: vec![0.0; n],
-            te: vec![false; n],
-            tr: vec![false; n],
-            fo: vec![0.0; n * d],
-            fm: vec![0.0; n * METRICS_ROW],
-            rs: vec![false; n],
-        }
-    }
-    fn step(&mut self, b: &mut Batch, actions: &[f32], mode: Autoreset) {
-        let out = StepBuffers {
-            obs: &mut self.obs,
-            rewards: &mut self.rew,
-            terminated: &mut self.te,
-            truncated: &mut self.tr,
-            final_obs: &mut self.fo,
-            final_metrics: &mut self.fm,
-            reset: &mut self.rs,
-        };
-        b.step(actions, mode, out).unwrap();
-    }
+fn step(bufs: &mut Bufs, b: &mut Batch, actions: &[f32], mode: Autoreset) {
+    b.step(actions, mode, bufs.view()).unwrap();
 }
 
 fn actions(step: usize, n: usize, a: usize) -> Vec<f32> {
@@ -74,8 +44,13 @@ fn a_replayed_batch_continues_bit_for_bit() {
                 let mask = [true, false, false, true, false, false];
                 b.reset(None, Some(&mask), &mut bufs.obs).unwrap();
             }
-            bufs.step(&mut b, &actions(s, n, a), mode);
-            ended += bufs.te.iter().chain(&bufs.tr).filter(|&&x| x).count();
+            step(&mut bufs, &mut b, &actions(s, n, a), mode);
+            ended += bufs
+                .terminated
+                .iter()
+                .chain(&bufs.truncated)
+                .filter(|&&x| x)
+                .count();
             if s % 97 == 50 {
                 let mut copy = Batch::new(p.clone(), spec.clone(), n).unwrap();
                 copy.replay(&b.history(), b.pending()).unwrap();
@@ -84,13 +59,22 @@ fn a_replayed_batch_continues_bit_for_bit() {
                 let (mut bx, mut by) = (Bufs::new(n, d), Bufs::new(n, d));
                 for t in 0..150 {
                     let act = actions(1000 + t, n, a);
-                    bx.step(&mut x, &act, mode);
-                    by.step(&mut y, &act, mode);
+                    step(&mut bx, &mut x, &act, mode);
+                    step(&mut by, &mut y, &act, mode);
                     assert_eq!(bx.obs, by.obs, "step {s} + {t}");
-                    assert_eq!((&bx.rew, &bx.te, &bx.tr), (&by.rew, &by.te, &by.tr));
                     assert_eq!(
-                        bx.fm.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
-                        by.fm.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
+                        (&bx.rewards, &bx.terminated, &bx.truncated),
+                        (&by.rewards, &by.terminated, &by.truncated)
+                    );
+                    assert_eq!(
+                        bx.final_metrics
+                            .iter()
+                            .map(|v| v.to_bits())
+                            .collect::<Vec<_>>(),
+                        by.final_metrics
+                            .iter()
+                            .map(|v| v.to_bits())
+                            .collect::<Vec<_>>()
                     );
                 }
             }
