@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
 import subprocess
 import sys
 import tempfile
@@ -19,6 +18,7 @@ import numpy as np
 
 import diffsim_env as de
 from diffsim_env import design
+from diffsim_env.bench import machine as bench_machine
 from diffsim_env.cli import write_log_csv
 from diffsim_env.identify import identified_problem, identify
 from diffsim_env.sensitivity import PARAMETERS
@@ -299,7 +299,7 @@ def main() -> None:
     a = ap.parse_args()
     n = 20 if a.quick else 200
     report = {
-        "machine": f"{platform.processor() or platform.machine()}, {platform.node()}",
+        "machine": bench_machine(),
         "python": sys.version.split()[0],
     }
     t = time.perf_counter()

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import platform
 import statistics
 import sys
@@ -26,20 +25,16 @@ import time
 from pathlib import Path
 from typing import Any
 
+from diffsim_env.bench import machine as bench_machine
+
 ENV_ID = "DiffDriveGains-v0"
 ENV_KWARGS = {"problem": "random_tracks", "decision_ticks": 10, "reward_scale": 100.0}
 
 
 def machine() -> str:
-    cpu = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return f"{cpu}, {os.cpu_count()} cores"
+    """The CPU and core count, from the same reading as ``diffsim bench``."""
+    m = bench_machine()
+    return f"{m['cpu']}, {m['cores']} cores"
 
 
 def bench_sb3(runs: int, iterations: int, num_envs: int = 16) -> dict[str, Any]:
