@@ -1,11 +1,20 @@
 //! Tracking metrics, in one place for the simulator, the environments, the batch engine and
 //! the tuner.
 //!
-//! Per tick `k`, with `p_k` the true pose after the robot's step and `p_ref,k` the reference
-//! used at tick `k`: `c_k = |p_k - p_ref,k|^2 + wrap(theta_k - theta_ref,k)^2`.
-//! Per episode of `N` ticks: `tracking_cost = mean c_k`, `rms_pos = sqrt(mean |p_k - p_ref,k|^2)`,
-//! `rms_heading = sqrt(mean wrap(...)^2)`, `final_error = |p_N - goal|`, and `collided` when any
-//! tick collided.
+//! Per tick `k` (time `t_k = k dt`), with `p_k` the true pose after the robot's step, that is
+//! at time `t_{k+1}`, and `r_j` the reference sample of row `j`:
+//!
+//! - **aligned** (the default everywhere): `c_k = |p_k - r_{k+1}|^2 + wrap(theta_k -
+//!   theta_{r,k+1})^2`, with the row `min(k+1, last)`: the pose is compared with the reference
+//!   of its own time;
+//! - **legacy** (`tracking_cost_legacy`): the same against `r_k`, the reference the controller
+//!   used at tick `k`. This is the pairing of the established implementation and of figures
+//!   published with it; it compares the pose with the reference one tick older, so it pays a
+//!   controller for lagging behind the reference.
+//!
+//! Per episode of `N` ticks: `tracking_cost = mean c_k`, `rms_pos = sqrt(mean |p_k - r_{k+1}|^2)`,
+//! `rms_heading = sqrt(mean wrap(...)^2)` (both aligned), `tracking_cost_legacy` the mean of the
+//! legacy `c_k`, `final_error = |p_N - goal|`, and `collided` when any tick collided.
 
 use serde::{Deserialize, Serialize};
 
@@ -44,33 +53,38 @@ impl<T: Real> TickError<T> {
 /// Metrics of a whole episode.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct EpisodeMetrics<T = f64> {
+    /// Mean aligned cost.
     pub tracking_cost: T,
     pub rms_pos: T,
     pub rms_heading: T,
     pub final_error: T,
     pub collided: bool,
+    /// Mean legacy cost (the reference one tick older).
+    pub tracking_cost_legacy: T,
     /// Ticks the metrics cover.
     pub ticks: usize,
 }
 
 /// Names of the episode metrics, in the order of [`EpisodeMetrics::values`].
-pub const METRIC_NAMES: [&str; 5] = [
+pub const METRIC_NAMES: [&str; 6] = [
     "tracking_cost",
     "rms_pos",
     "rms_heading",
     "final_error",
     "collided",
+    "tracking_cost_legacy",
 ];
 
 impl<T: Real> EpisodeMetrics<T> {
     /// The metrics as numbers (collided as 0 or 1), in the order of [`METRIC_NAMES`].
-    pub fn values(&self) -> [T; 5] {
+    pub fn values(&self) -> [T; 6] {
         [
             self.tracking_cost,
             self.rms_pos,
             self.rms_heading,
             self.final_error,
             T::cst(f64::from(u8::from(self.collided))),
+            self.tracking_cost_legacy,
         ]
     }
 }
@@ -81,15 +95,19 @@ pub struct MetricsAccumulator<T = f64> {
     pub ticks: usize,
     pub sum_pos2: T,
     pub sum_heading2: T,
+    /// Sum of the legacy costs.
+    pub sum_legacy: T,
     pub collided: bool,
 }
 
 impl<T: Real> MetricsAccumulator<T> {
+    /// Add a tick: its aligned and its legacy error.
     #[inline]
-    pub fn add(&mut self, err: &TickError<T>, collided: bool) {
+    pub fn add(&mut self, err: &TickError<T>, legacy: &TickError<T>, collided: bool) {
         self.ticks += 1;
         self.sum_pos2 += err.pos2;
         self.sum_heading2 += err.heading2;
+        self.sum_legacy += legacy.cost();
         self.collided |= collided;
     }
 
@@ -102,6 +120,7 @@ impl<T: Real> MetricsAccumulator<T> {
             rms_heading: (self.sum_heading2 / n).sqrt(),
             final_error: (final_pose.x - goal.0).hypot(final_pose.y - goal.1),
             collided: self.collided,
+            tracking_cost_legacy: self.sum_legacy / n,
             ticks: self.ticks,
         }
     }
@@ -127,27 +146,18 @@ mod tests {
         assert!((e.cost() - 0.25 - w * w).abs() < 1e-12);
 
         let mut acc = MetricsAccumulator::default();
-        acc.add(
-            &TickError {
-                pos2: 1.0,
-                heading2: 4.0,
-            },
-            false,
-        );
-        acc.add(
-            &TickError {
-                pos2: 3.0,
-                heading2: 0.0,
-            },
-            true,
-        );
+        let e = |pos2, heading2| TickError { pos2, heading2 };
+        acc.add(&e(1.0, 4.0), &e(0.5, 0.5), false);
+        acc.add(&e(3.0, 0.0), &e(2.0, 1.0), true);
         let m = acc.finish(&Pose::new(3.0, 4.0, 0.0), (0.0, 0.0));
         assert_eq!(m.tracking_cost, 4.0);
+        assert_eq!(m.tracking_cost_legacy, 2.0);
         assert_eq!(m.rms_pos, 2f64.sqrt());
         assert_eq!(m.rms_heading, 2f64.sqrt());
         assert_eq!(m.final_error, 5.0);
         assert!(m.collided);
         assert_eq!(m.ticks, 2);
         assert_eq!(m.values()[4], 1.0);
+        assert_eq!(m.values()[5], 2.0);
     }
 }

@@ -157,9 +157,10 @@ fn episode<const N: usize>(
             &mut rng,
         );
         let p = state.pose;
-        let err = TickError::new(&p, reference);
+        let err = TickError::new(&p, ep.reference().at_tick(k + 1));
+        let legacy = TickError::new(&p, reference);
         let collided = ep.world().collides(p.x.re, p.y.re, radius);
-        acc.add(&err, collided);
+        acc.add(&err, &legacy, collided);
         if req.trajectories {
             poses.push(p.re());
             poses_jac.push(jac(&p));

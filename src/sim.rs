@@ -85,13 +85,17 @@ pub struct TickRecord {
     pub det_s: f64,
     /// Covariance after the tick (NaN for dead reckoning).
     pub p: Matrix3<f64>,
+    /// The pose against the reference of its own time, row `min(k+1, last)` (see
+    /// [`crate::metrics`]).
     pub error: TickError,
+    /// The pose against `reference`, the row of tick `k` (the legacy pairing).
+    pub error_legacy: TickError,
     pub collided: bool,
 }
 
 /// Names of the logged signals, in the order of [`TickRecord::values`] (the golden columns,
 /// then `cost` and `collided`).
-pub const SIGNALS: [&str; 50] = [
+pub const SIGNALS: [&str; 51] = [
     "k",
     "t",
     "ref_idx",
@@ -142,11 +146,12 @@ pub const SIGNALS: [&str; 50] = [
     "P22",
     "cost",
     "collided",
+    "cost_legacy",
 ];
 
 impl TickRecord {
     /// The signals as numbers, in the order of [`SIGNALS`].
-    pub fn values(&self) -> [f64; 50] {
+    pub fn values(&self) -> [f64; 51] {
         let r = &self.reference;
         let p = &self.p;
         [
@@ -200,6 +205,7 @@ impl TickRecord {
             p[(2, 2)],
             self.error.cost(),
             f64::from(u8::from(self.collided)),
+            self.error_legacy.cost(),
         ]
     }
 }
@@ -207,6 +213,7 @@ impl TickRecord {
 /// What every tick reports, recorded or not.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TickOutcome {
+    /// The aligned error (see [`crate::metrics`]).
     pub error: TickError,
     pub collided: bool,
 }
@@ -424,9 +431,10 @@ impl Sim {
         );
         // 5. record
         let pose = self.robot.pose;
-        let error = TickError::new(&pose, reference);
+        let error = TickError::new(&pose, p.reference().at_tick(k + 1));
+        let error_legacy = TickError::new(&pose, reference);
         let collided = p.world().collides(pose.x, pose.y, p.robot_radius());
-        self.metrics.add(&error, collided);
+        self.metrics.add(&error, &error_legacy, collided);
         self.k = k + 1;
         if !RECORD {
             self.last = None;
@@ -451,6 +459,7 @@ impl Sim {
             det_s: out.det_s,
             p: self.est.p.to_matrix(),
             error,
+            error_legacy,
             collided,
         };
         if let Some(log) = &mut self.log {

@@ -45,12 +45,17 @@ fn every_parameter_matches_central_differences() {
     let mut worst_pose: f64 = 0.0;
     for (i, &p) in Param::ALL.iter().enumerate() {
         let v = PhysParams::from_config(base.config()).get(p);
-        // A relative step of 1e-4: truncation error ~1e-8 relative, round-off far below.
-        let h = 1e-4 * v.abs().max(1e-3);
+        // A relative step of 3e-4 (smaller steps meet round-off) and the fourth-order central
+        // difference (8 (f(h) - f(-h)) - (f(2h) - f(-2h))) / 12h, truncation error O(h^4).
+        let h = 3e-4 * v.abs().max(1e-3);
         let (mp, pp) = metrics_and_poses(moved(&base, p, h), seed);
         let (mm, pm) = metrics_and_poses(moved(&base, p, -h), seed);
+        let (mp2, pp2) = metrics_and_poses(moved(&base, p, 2.0 * h), seed);
+        let (mm2, pm2) = metrics_and_poses(moved(&base, p, -2.0 * h), seed);
+        let diff4 =
+            |fp: f64, fm: f64, fp2: f64, fm2: f64| (8.0 * (fp - fm) - (fp2 - fm2)) / (12.0 * h);
         for m in 0..4 {
-            let fd = (mp[m] - mm[m]) / (2.0 * h);
+            let fd = diff4(mp[m], mm[m], mp2[m], mm2[m]);
             let exact = sens.metrics_jac[i][m];
             let scale = exact.abs().max(1e-6);
             let rel = (fd - exact).abs() / scale;
@@ -65,7 +70,7 @@ fn every_parameter_matches_central_differences() {
         // Poses: the last tick's, relative to the largest sensitivity along the run.
         let n = pp.len() - 1;
         for c in 0..3 {
-            let fd = (pp[n][c] - pm[n][c]) / (2.0 * h);
+            let fd = diff4(pp[n][c], pm[n][c], pp2[n][c], pm2[n][c]);
             let exact = sens.poses_jac[n][i][c];
             let scale = sens
                 .poses_jac

@@ -25,14 +25,21 @@ fn seed_problem_statistics_match_the_established_implementation() {
     for seed in 0..seeds {
         sim.reset(seed);
         let mut sat = 0usize;
+        // The established implementation pairs each pose with the reference of its tick (the
+        // legacy pairing, see diffsim::metrics).
+        let (mut pos2, mut head2) = (0.0, 0.0);
         while !sim.done() {
             let rec = sim.tick(diffsim::Command::Controller).unwrap();
             sat += usize::from(rec.cmd.r.abs() >= 40.0) + usize::from(rec.cmd.l.abs() >= 40.0);
+            pos2 += rec.error_legacy.pos2;
+            head2 += rec.error_legacy.heading2;
         }
         let m = sim.metrics();
-        rms_pos.push(m.rms_pos);
+        let n = m.ticks as f64;
+        assert!((m.tracking_cost_legacy - (pos2 + head2) / n).abs() < 1e-12);
+        rms_pos.push((pos2 / n).sqrt());
         fin.push(m.final_error);
-        rms_head.push(m.rms_heading);
+        rms_head.push((head2 / n).sqrt());
         saturated.push(sat as f64);
     }
     for (name, ours) in [

@@ -165,20 +165,15 @@ def test_bad_seeds(seed):
         Simulator("ideal", seed=seed)
 
 
-def test_metrics_match_their_definitions():
+def test_final_error_and_collided_match_their_definitions():
+    # The tracking costs are pinned in test_cost.py.
     sim = Simulator("feasible", seed=2)
     m = sim.run()
     log = sim.log()
-    pos2 = (log["x"] - log["ref_x"]) ** 2 + (log["y"] - log["ref_y"]) ** 2
-    head = np.angle(np.exp(1j * (log["theta"] - log["ref_theta"])))
-    assert math.isclose(m["tracking_cost"], float(np.mean(pos2 + head**2)), rel_tol=1e-9)
-    assert math.isclose(m["rms_pos"], float(np.sqrt(np.mean(pos2))), rel_tol=1e-9)
-    assert math.isclose(m["rms_heading"], float(np.sqrt(np.mean(head**2))), rel_tol=1e-9)
     goal = load_problem("feasible").to_dict()["goal"]
     fe = math.hypot(log["x"][-1] - goal[0], log["y"][-1] - goal[1])
     assert math.isclose(m["final_error"], fe, rel_tol=1e-12)
-    assert np.allclose(log["cost"], pos2 + head**2, rtol=1e-9, atol=1e-15)
-    assert m["collided"] is False
+    assert m["collided"] is False and not log["collided"].any()
 
 
 def test_reference_arrays():

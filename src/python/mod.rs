@@ -96,6 +96,7 @@ pub(crate) fn metrics_dict<'py>(
     d.set_item("rms_heading", m.rms_heading)?;
     d.set_item("final_error", m.final_error)?;
     d.set_item("collided", m.collided)?;
+    d.set_item("tracking_cost_legacy", m.tracking_cost_legacy)?;
     d.set_item("ticks", m.ticks)?;
     Ok(d)
 }

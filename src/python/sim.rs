@@ -55,7 +55,7 @@ fn wheels_from(cmd: &Bound<'_, PyAny>) -> PyResult<Wheels> {
 /// A log as a dict of 1-D float64 arrays, one per signal.
 pub(crate) fn log_dict<'py>(py: Python<'py>, log: &[TickRecord]) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
-    let rows: Vec<[f64; 50]> = log.iter().map(TickRecord::values).collect();
+    let rows: Vec<[f64; crate::sim::SIGNALS.len()]> = log.iter().map(TickRecord::values).collect();
     for (j, name) in SIGNALS.iter().enumerate() {
         let col: Vec<f64> = rows.iter().map(|r| r[j]).collect();
         d.set_item(*name, PyArray1::from_vec(py, col))?;
