@@ -38,6 +38,8 @@ class DiffDriveVecEnv(VecEnv):
         lookahead: Sequence[int] | None = None,
         gain_low: Sequence[float] | None = None,
         gain_high: Sequence[float] | None = None,
+        residual_scale: float | None = None,
+        baseline_reward: bool | None = None,
         randomize: bool | dict[str, Any] | None = None,
         seed: int | None = None,
     ):
@@ -56,6 +58,8 @@ class DiffDriveVecEnv(VecEnv):
                 "lookahead": lookahead,
                 "gain_low": gain_low,
                 "gain_high": gain_high,
+                "residual_scale": residual_scale,
+                "baseline_reward": baseline_reward,
             },
         )
         super().__init__(

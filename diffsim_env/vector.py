@@ -191,7 +191,8 @@ class DiffDriveVectorEnv(VectorEnv):
         copy: return copies of the observation and reward arrays (default); ``False`` returns
             the internal buffers, overwritten by the next step.
         problem, residual, decision_ticks, reward_scale, action_penalty, collision_penalty,
-        lookahead, gain_low, gain_high, randomize: as for the single environment.
+        lookahead, gain_low, gain_high, residual_scale, randomize: as for the single
+        environment.
 
     ``reset(seed=s)`` seeds sub-environment ``i`` with ``s + i`` (or ``seed[i]`` for a list);
     later episodes continue each sub-environment's seed sequence exactly as the single
@@ -218,6 +219,8 @@ class DiffDriveVectorEnv(VectorEnv):
         lookahead: Sequence[int] | None = None,
         gain_low: Sequence[float] | None = None,
         gain_high: Sequence[float] | None = None,
+        residual_scale: float | None = None,
+        baseline_reward: bool | None = None,
         randomize: bool | dict[str, Any] | None = None,
         autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
         copy: bool = True,
@@ -251,6 +254,8 @@ class DiffDriveVectorEnv(VectorEnv):
                 "lookahead": lookahead,
                 "gain_low": gain_low,
                 "gain_high": gain_high,
+                "residual_scale": residual_scale,
+                "baseline_reward": baseline_reward,
             },
         )
         self.num_envs = self._b.n

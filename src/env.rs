@@ -4,9 +4,13 @@
 //!
 //! **Actions** (`a` in `[-1, 1]^n`, clipped):
 //! - [`ActionKind::Wheels`]: `(u_r, u_l) = a * max_wheel_speed`, sent instead of the controller;
-//! - [`ActionKind::Residual`]: the same, added to the controller's command;
-//! - [`ActionKind::Gains`]: seven gains, piecewise linear in each component, `g = g0` at
-//!   `a = 0`, `g = low` at `a = -1`, `g = high` at `a = +1`.
+//! - [`ActionKind::Residual`]: `a * residual_scale * max_wheel_speed`, added to the
+//!   controller's command (a small correction of a working controller, not a second one);
+//! - [`ActionKind::Gains`]: seven gains, each log-linear on either side of `g0`:
+//!   `g = g0 (high / g0)^a` for `a >= 0` and `g = g0 (low / g0)^(-a)` for `a < 0`, so `g = g0`
+//!   exactly at `a = 0`, `low` at `-1`, `high` at `+1`, and equal steps in `a` are equal
+//!   factors (linear instead on a side whose bound or `g0` is 0). Default bounds
+//!   `[g0 / GAIN_SPAN, g0 * GAIN_SPAN]`.
 //!
 //! One step holds the action for `decision_ticks` ticks (fewer if the episode ends).
 //!
@@ -22,12 +26,19 @@
 //! | 6, 7 | encoder wheel speeds `u_hat_r`, `u_hat_l` / `max_wheel_speed` (of the last motor output) |
 //! | 8 .. 8+2L | for each lookahead offset `d`: `r_{k+d} - e` in the estimate's frame (m) |
 //! | 8+2L | fraction of the episode left, `1 - k / N` |
-//! | then (gains only) | the current gains scaled to `[-1, 1]` by their bounds |
+//! | then (gains only) | the current gains as the action that sets them (`[-1, 1]`) |
+//! | then (residual only) | the controller's command for tick `k`, `u_r, u_l / max_wheel_speed`: what the action is added to |
 //!
 //! **Reward** per step: `-reward_scale * sum c_k` over the step's ticks ([`crate::metrics`]),
 //! minus `action_penalty * |a - a_prev|^2`; a step that ends in a collision also pays
 //! `collision_penalty + reward_scale * c_last * (ticks left)`, the ticks it skips charged at
 //! the collision tick's cost, so that crashing is never cheaper than driving on.
+//! With `baseline_reward`, each tick's cost is paid relative to `b_k`, the cost of the same
+//! tick under the problem's own controller on the same task and the same random numbers (the
+//! simulator draws the same numbers whatever the actions): `-reward_scale * sum (c_k - b_k)`.
+//! `b_k` depends on the episode's seed only, not on the actions, so the best policy is the
+//! same; what changes is the variance of the returns, which no longer carry how hard the task
+//! and its noise are, only what the actions changed (a control variate).
 //! **Termination**: a collision with an obstacle or the bounds.
 //! **Truncation**: the end of `sim_time`.
 
@@ -83,18 +94,48 @@ pub struct EnvSpec {
     /// Gain bounds for [`ActionKind::Gains`] (`low <= g0 <= high`).
     pub gain_low: [f64; 7],
     pub gain_high: [f64; 7],
+    /// [`ActionKind::Residual`]: the correction at `|a| = 1`, as a fraction of
+    /// `max_wheel_speed` (in `(0, 1]`).
+    pub residual_scale: f64,
+    /// Pay costs relative to the problem's own controller on the same task and noise.
+    pub baseline_reward: bool,
 }
 
 /// Default lookahead offsets, in ticks.
 pub const DEFAULT_LOOKAHEAD: [usize; 3] = [10, 25, 50];
 
-/// Default gain bounds around `g0`: `[g0 / 4, max(4 g0, 1)]` (at most [`MAX_GAIN`]).
+/// Default range of a gain action, as a factor on either side of `g0`.
+pub const GAIN_SPAN: f64 = 16.0;
+
+/// Default residual scale (a fraction of `max_wheel_speed`), chosen by experiment (README).
+pub const DEFAULT_RESIDUAL_SCALE: f64 = 0.25;
+
+/// Default gain bounds around `g0`: `[g0 / GAIN_SPAN, g0 * GAIN_SPAN]`, or `[0, 1]` for a
+/// gain given as 0 (at most [`MAX_GAIN`]).
 pub fn default_gain_bounds(g0: Gains) -> ([f64; 7], [f64; 7]) {
     let g = g0.to_array();
     (
-        g.map(|v| v / 4.0),
-        g.map(|v| (4.0 * v).clamp(1.0, MAX_GAIN)),
+        g.map(|v| v / GAIN_SPAN),
+        g.map(|v| {
+            if v > 0.0 {
+                (v * GAIN_SPAN).min(MAX_GAIN)
+            } else {
+                1.0
+            }
+        }),
     )
+}
+
+/// Where `g` lies between `g0` (0) and `end` (1) on the action's scale: logarithmic when
+/// both are positive, linear otherwise.
+fn gain_fraction(g: f64, g0: f64, end: f64) -> f64 {
+    if end == g0 {
+        0.0
+    } else if g0 > 0.0 && end > 0.0 && g > 0.0 {
+        (g / g0).ln() / (end / g0).ln()
+    } else {
+        (g - g0) / (end - g0)
+    }
 }
 
 impl EnvSpec {
@@ -110,6 +151,8 @@ impl EnvSpec {
             lookahead: DEFAULT_LOOKAHEAD.to_vec(),
             gain_low,
             gain_high,
+            residual_scale: DEFAULT_RESIDUAL_SCALE,
+            baseline_reward: false,
         }
     }
 
@@ -136,6 +179,13 @@ impl EnvSpec {
                     format!("must be <= {}, got {}", num(MAX_REWARD_WEIGHT), num(v)),
                 ));
             }
+        }
+        let rs = self.residual_scale;
+        if !(rs.is_finite() && rs > 0.0 && rs <= 1.0) {
+            return Err(EnvError::new(
+                "residual_scale",
+                format!("must be in (0, 1] (a fraction of max_wheel_speed), got {rs}"),
+            ));
         }
         if self.decision_ticks > MAX_TICKS {
             return Err(EnvError::new(
@@ -195,11 +245,17 @@ impl EnvSpec {
     }
 
     pub fn obs_dim(&self) -> usize {
-        9 + 2 * self.lookahead.len() + if self.kind == ActionKind::Gains { 7 } else { 0 }
+        9 + 2 * self.lookahead.len()
+            + match self.kind {
+                ActionKind::Gains => 7,
+                ActionKind::Residual => 2,
+                ActionKind::Wheels => 0,
+            }
     }
 
-    /// Per-column bounds of the observation: `[-1, 1]` for the heading error's sine and cosine
-    /// and the scaled gains, `[0, 1]` for the time left, the largest `f32` elsewhere.
+    /// Per-column bounds of the observation: `[-1, 1]` for the heading error's sine and cosine,
+    /// the scaled gains and the controller's scaled command, `[0, 1]` for the time left, the
+    /// largest `f32` elsewhere.
     pub fn obs_bounds(&self) -> (Vec<f32>, Vec<f32>) {
         let n = self.obs_dim();
         let mut low = vec![-f32::MAX; n];
@@ -215,21 +271,38 @@ impl EnvSpec {
         (low, high)
     }
 
-    /// Gains for a gain action (clipped to `[-1, 1]`).
+    /// Gains for a gain action (clipped to `[-1, 1]`); see the module doc.
     pub fn gains_for(&self, g0: Gains, action: &[f32]) -> Gains {
         let g0 = g0.to_array();
         let mut g = [0.0; 7];
         for i in 0..7 {
             let a = f64::from(action[i]).clamp(-1.0, 1.0);
-            // (1 - t) x + t y is exact at t = 0 and t = 1.
             let (t, end) = if a >= 0.0 {
                 (a, self.gain_high[i])
             } else {
                 (-a, self.gain_low[i])
             };
-            g[i] = (1.0 - t) * g0[i] + t * end;
+            g[i] = if t == 0.0 {
+                g0[i]
+            } else if t == 1.0 {
+                end
+            } else if g0[i] > 0.0 && end > 0.0 {
+                (g0[i] * (end / g0[i]).powf(t)).clamp(self.gain_low[i], self.gain_high[i])
+            } else {
+                (1.0 - t) * g0[i] + t * end
+            };
         }
         Gains::from_array(g)
+    }
+
+    /// The action in `[-1, 1]` of gain `i` at `g` (the inverse of [`EnvSpec::gains_for`]).
+    pub fn gain_action(&self, i: usize, g0: f64, g: f64) -> f64 {
+        let a = if g >= g0 {
+            gain_fraction(g, g0, self.gain_high[i])
+        } else {
+            -gain_fraction(g, g0, self.gain_low[i])
+        };
+        a.clamp(-1.0, 1.0)
     }
 }
 
@@ -258,6 +331,9 @@ pub struct Env {
     /// Whether `actions` records the actions (a [`crate::batch::Batch`] records them for
     /// all its environments at once instead: one contiguous copy per step).
     record: bool,
+    /// With [`EnvSpec::baseline_reward`]: the baseline's cumulative cost, `B_k = b_0 + ...
+    /// + b_{k-1}` for `k = 0 ..= N`.
+    baseline: Vec<f64>,
 }
 
 /// All an [`Env`] needs to be rebuilt exactly where it is (pickling, copying to another
@@ -303,6 +379,7 @@ impl Env {
             actions: Vec::new(),
             log_from: None,
             record: true,
+            baseline: Vec::new(),
         })
     }
 
@@ -419,6 +496,9 @@ impl Env {
         }
         // Gains are part of the episode: back to the problem's own.
         self.sim.set_gains(g0).ok();
+        if self.spec.baseline_reward {
+            self.run_baseline();
+        }
         self.prev_action = [0.0; 7];
         self.over = false;
         self.actions.clear();
@@ -426,6 +506,20 @@ impl Env {
         self.sim.prepare();
         self.observe(obs);
         Ok(())
+    }
+
+    /// The cumulative costs of the problem's controller on this episode (a copy of the fresh
+    /// episode run to its end; the same random numbers, since every tick draws the same).
+    fn run_baseline(&mut self) {
+        let mut copy = self.sim.clone();
+        self.baseline.clear();
+        self.baseline.reserve(copy.problem().n_ticks() + 1);
+        let mut total = 0.0;
+        self.baseline.push(total);
+        while !copy.done() {
+            total += copy.advance::<false>(Command::Controller).error.cost();
+            self.baseline.push(total);
+        }
     }
 
     /// Check an action: length and finiteness.
@@ -466,7 +560,8 @@ impl Env {
                 Command::Wheels(Wheels::new(clip(action[0]) * umax, clip(action[1]) * umax))
             }
             ActionKind::Residual => {
-                Command::Residual(Wheels::new(clip(action[0]) * umax, clip(action[1]) * umax))
+                let u = spec.residual_scale * umax;
+                Command::Residual(Wheels::new(clip(action[0]) * u, clip(action[1]) * u))
             }
             ActionKind::Gains => {
                 let g = spec.gains_for(self.sim.problem().gains(), action);
@@ -479,6 +574,7 @@ impl Env {
         let mut last_cost = 0.0;
         let mut collided = false;
         let record = self.sim.is_logging();
+        let k0 = self.sim.k();
         for _ in 0..spec.decision_ticks {
             let t = if record {
                 self.sim.advance::<true>(command)
@@ -506,11 +602,21 @@ impl Env {
             *prev = a;
         }
         let mut reward = -spec.reward_scale * cost - spec.action_penalty * change;
+        let k1 = self.sim.k();
         if collided {
             // Ending early must not be cheaper than going on: charge the ticks left at the
             // collision tick's cost, plus the fixed penalty.
-            let left = (self.sim.problem().n_ticks() - self.sim.k()) as f64;
+            let left = (self.sim.problem().n_ticks() - k1) as f64;
             reward -= spec.collision_penalty + spec.reward_scale * last_cost * left;
+        }
+        if let (Some(b0), Some(b1)) = (self.baseline.get(k0), self.baseline.get(k1)) {
+            // The baseline's cost of the same ticks (of all that are left, at a collision).
+            let b1 = if collided {
+                *self.baseline.last().unwrap_or(b1)
+            } else {
+                *b1
+            };
+            reward += spec.reward_scale * (b1 - b0);
         }
         let terminated = collided;
         let truncated = !terminated && self.sim.done();
@@ -557,15 +663,16 @@ impl Env {
         let n = p.n_ticks();
         obs[i] = (1.0 - k as f64 / n as f64) as f32;
         i += 1;
+        if self.spec.kind == ActionKind::Residual {
+            let c = sim.controller_preview().unwrap_or(Wheels::ZERO);
+            obs[i] = (c.r / umax) as f32;
+            obs[i + 1] = (c.l / umax) as f32;
+        }
         if self.spec.kind == ActionKind::Gains {
             let g = sim.gains().to_array();
+            let g0 = p.gains().to_array();
             for j in 0..7 {
-                let (lo, hi) = (self.spec.gain_low[j], self.spec.gain_high[j]);
-                obs[i + j] = if hi > lo {
-                    (2.0 * (g[j] - lo) / (hi - lo) - 1.0) as f32
-                } else {
-                    0.0
-                };
+                obs[i + j] = self.spec.gain_action(j, g0[j], g[j]) as f32;
             }
         }
     }
@@ -621,6 +728,43 @@ mod tests {
     }
 
     #[test]
+    fn baseline_reward_is_the_cost_relative_to_the_problems_controller() {
+        let p = problem("random_tracks");
+        for kind in [ActionKind::Residual, ActionKind::Wheels] {
+            let mut spec = EnvSpec::new(kind, &p);
+            spec.decision_ticks = 7;
+            let plain = Arc::new(spec.clone());
+            spec.baseline_reward = true;
+            let relative = Arc::new(spec);
+            let (mut a, mut b) = (
+                Env::new(p.clone(), plain, 0).unwrap(),
+                Env::new(p.clone(), relative, 0).unwrap(),
+            );
+            let action = [0.3f32, -0.2];
+            let (ra, _, _) = episode(&mut a, &action, 5);
+            let (rb, _, _) = episode(&mut b, &action, 5);
+            // The difference of the returns is the baseline's own episode cost.
+            let mut sim = Sim::new(p.clone(), 5);
+            let m = sim.run();
+            let base = m.tracking_cost * m.ticks as f64;
+            assert!(
+                (rb - ra - base).abs() < 1e-9 * base.max(1.0),
+                "{kind:?}: {ra} {rb} {base}"
+            );
+        }
+        // Action 0 of a residual policy is the baseline itself: every reward is 0.
+        let mut spec = EnvSpec::new(ActionKind::Residual, &p);
+        spec.baseline_reward = true;
+        let mut env = Env::new(p.clone(), Arc::new(spec), 0).unwrap();
+        let mut obs = vec![0.0; env.spec().obs_dim()];
+        env.reset(8, &mut obs).unwrap();
+        for _ in 0..100 {
+            // (up to the rounding of the baseline's running sum)
+            assert!(env.step(&[0.0, 0.0], &mut obs).unwrap().reward.abs() < 1e-15);
+        }
+    }
+
+    #[test]
     fn gain_mapping_hits_its_bounds() {
         let p = problem("feasible");
         let spec = EnvSpec::new(ActionKind::Gains, &p);
@@ -629,6 +773,15 @@ mod tests {
         assert_eq!(spec.gains_for(g0, &[1.0; 7]).to_array(), spec.gain_high);
         assert_eq!(spec.gains_for(g0, &[-1.0; 7]).to_array(), spec.gain_low);
         assert_eq!(spec.gains_for(g0, &[5.0; 7]).to_array(), spec.gain_high);
+        // Log scale: half the action is the geometric mean, and the inverse gives it back.
+        let half = spec.gains_for(g0, &[0.5; 7]).to_array();
+        for i in 0..7 {
+            let want = (g0.to_array()[i] * spec.gain_high[i]).sqrt();
+            assert!((half[i] - want).abs() < 1e-12 * want, "{i}");
+            let a = spec.gain_action(i, g0.to_array()[i], half[i]);
+            assert!((a - 0.5).abs() < 1e-12, "{i}: {a}");
+            assert_eq!(spec.gain_high[i], g0.to_array()[i] * GAIN_SPAN);
+        }
         let mut bad = spec.clone();
         bad.gain_low[0] = 100.0;
         assert_eq!(bad.validate(&p).unwrap_err().arg, "gain_bounds");
@@ -673,7 +826,7 @@ mod tests {
         let mut env = Env::new(p.clone(), spec.clone(), 0).unwrap();
         let mut obs = vec![0.0; spec.obs_dim()];
         env.reset(0, &mut obs).unwrap();
-        assert_eq!(obs.len(), 15);
+        assert_eq!(obs.len(), 17);
         // At rest on the start of the path: no error, heading aligned, all time left.
         assert!(obs[0].abs() < 1e-6 && obs[1].abs() < 1e-6);
         assert!(obs[2].abs() < 1e-6 && (obs[3] - 1.0).abs() < 1e-6);
@@ -687,6 +840,17 @@ mod tests {
             "{obs:?}"
         );
         assert!((obs[14] - (1.0 - 50.0 / 501.0)).abs() < 1e-6);
+        // The controller's command of the next tick, as the tick then gives it.
+        let (ur, ul) = (obs[15], obs[16]);
+        let umax = p.config().robot.max_wheel_speed;
+        env.enable_log().unwrap();
+        env.step(&[0.0, 0.0], &mut obs).unwrap();
+        let rec = env.sim().log().unwrap()[0];
+        assert_eq!(
+            (ur, ul),
+            ((rec.cmd.r / umax) as f32, (rec.cmd.l / umax) as f32)
+        );
+        assert!(ur > 0.0 && ul > 0.0);
     }
 
     #[test]

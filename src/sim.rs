@@ -535,6 +535,23 @@ impl Sim {
     pub fn seen(&self) -> &Seen {
         &self.seen
     }
+
+    /// The wheel command the controller will give at the next tick (clipped), without
+    /// advancing anything: its integrators are copied. Needs [`Sim::prepare`] to have run
+    /// (`None` otherwise, or when done).
+    pub fn controller_preview(&self) -> Option<Wheels> {
+        let e = self.pending.as_ref()?;
+        let p = &*self.problem;
+        let mut pi = self.pi;
+        Some(p.controller.command(
+            &self.control_gains,
+            &mut pi,
+            &e.out.estimate,
+            e.out.estimate_sin_cos,
+            p.reference().at_tick(self.k),
+            e.out.u_hat,
+        ))
+    }
     /// The reference sample of the next tick.
     pub fn reference(&self) -> &RefSample {
         self.problem.reference().at_tick(self.k)

@@ -198,10 +198,17 @@ def test_observation_columns():
     assert env.observation_space.contains(obs)
     assert abs(obs[0]) < 1e-6 and abs(obs[1]) < 1e-6 and np.isclose(obs[3], 1.0)
     assert obs[14] == 1.0  # all of the episode left
-    # gains at the problem's values, scaled by the default bounds [g/4, max(4g, 1)]
-    g = np.array(env.gains)
+    # The gains as the action that sets them: 0 at the problem's gains ...
+    g0 = np.array(env.gains)
     low, high = map(np.array, env.gain_bounds)
-    assert np.allclose(obs[15:], 2 * (g - low) / (high - low) - 1, atol=1e-6)
+    assert np.allclose(low, g0 / 16) and np.allclose(high, g0 * 16)  # the default bounds
+    assert np.all(obs[15:] == 0.0)
+    # ... and on the log scale after an action: a = 0.5 is the geometric mean of g0 and high.
+    obs, *_ = env.step(np.array([0.5, -0.5, 1.0, -1.0, 0.25, 0.0, 0.75], np.float32))
+    g = np.array(env.gains)
+    assert np.allclose(g[:2], [np.sqrt(g0[0] * high[0]), np.sqrt(g0[1] * low[1])], rtol=1e-12)
+    assert g[2] == high[2] and g[3] == low[3] and g[5] == g0[5]
+    assert np.allclose(obs[15:], [0.5, -0.5, 1.0, -1.0, 0.25, 0.0, 0.75], atol=1e-6)
 
 
 @pytest.mark.parametrize("env_id", IDS)

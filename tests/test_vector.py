@@ -249,6 +249,7 @@ def test_batch_rollout_equals_simulator_one_by_one():
         "rms_heading",
         "final_error",
         "collided",
+        "tracking_cost_legacy",
         "ticks",
     }
     for name, arr in out.items():

@@ -22,10 +22,12 @@ def core_settings(
     lookahead: Sequence[int] | None = None,
     gain_low: Sequence[float] | None = None,
     gain_high: Sequence[float] | None = None,
+    residual_scale: float | None = None,
+    baseline_reward: bool | None = None,
 ) -> dict[str, Any]:
     """Keyword arguments of the Rust env core; ``None`` keeps the core's default (1 or 10
     ticks per step, reward_scale 1, action_penalty 0, collision_penalty 10, lookahead
-    (10, 25, 50), gains within ``[g/4, max(4g, 1)]``). Types are checked here (a
+    (10, 25, 50), gains within ``[g/16, 16 g]``, residual_scale 0.25). Types are checked here (a
     ``TypeError`` naming the argument), values by the core (a ``ValueError``)."""
 
     return {
@@ -36,6 +38,10 @@ def core_settings(
         "lookahead": args.optional_sequence("lookahead", lookahead, args.integer),
         "gain_low": args.optional_sequence("gain_low", gain_low, args.real, 7),
         "gain_high": args.optional_sequence("gain_high", gain_high, args.real, 7),
+        "residual_scale": args.optional_real("residual_scale", residual_scale),
+        "baseline_reward": None
+        if baseline_reward is None
+        else args.boolean("baseline_reward", baseline_reward),
     }
 
 

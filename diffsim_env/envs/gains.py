@@ -20,9 +20,21 @@ class DiffDriveGainsEnv(DiffDriveBaseEnv):
 
     ## Action Space
 
-    ``Box(-1, 1, (7,), float32)``, clipped. Component ``i`` maps piecewise linearly onto gain
-    ``i``: ``-1 -> gain_low[i]``, ``0 -> g0[i]`` (the problem's gain, exactly), ``+1 ->
-    gain_high[i]``. Default bounds: ``gain_low = g0 / 4``, ``gain_high = max(4 g0, 1)``.
+    ``Box(-1, 1, (7,), float32)``, clipped. Component ``i`` maps onto gain ``i`` on a log
+    scale on either side of ``g0[i]`` (the problem's gain):
+
+    | action ``a`` | gain |
+    |---|---|
+    | ``-1`` | ``gain_low[i]`` |
+    | ``-1 < a < 0`` | ``g0 * (gain_low / g0) ** (-a)`` |
+    | ``0`` | ``g0[i]``, exactly |
+    | ``0 < a < 1`` | ``g0 * (gain_high / g0) ** a`` |
+    | ``+1`` | ``gain_high[i]`` |
+
+    so equal steps in ``a`` are equal factors (a side whose bound or ``g0`` is 0 maps
+    linearly). Default bounds: ``gain_low = g0 / 16``, ``gain_high = 16 g0`` (``[0, 1]`` for a
+    gain given as 0): on ``random_tracks`` (``ktheta = 3``) the range reaches 48, beyond the
+    tuner's best 30; on ``random_tracks_tuned`` it is centered on the tuned gains.
 
     ## Observation Space
 
@@ -33,13 +45,14 @@ class DiffDriveGainsEnv(DiffDriveBaseEnv):
 
     | Num | Observation | Unit |
     |-----|-------------|------|
-    | 9 + 2L + i | gain ``i`` scaled to [-1, 1]: ``2 (g - low) / (high - low) - 1`` | - |
+    | 9 + 2L + i | gain ``i`` as the action that sets it (the inverse of the map above) | - |
 
     ## Rewards
 
     ``-reward_scale * sum_k c_k - action_penalty * |a - a_prev|^2`` over the step's ticks,
-    with ``c_k = |p_k - p_ref,k|^2 + wrap(theta_k - theta_ref,k)^2`` the core's per-tick
-    tracking cost. A step that ends in a collision also pays
+    with ``c_k = |p_k - r_{k+1}|^2 + wrap(theta_k - theta_{r,k+1})^2`` the core's per-tick
+    tracking cost (the pose after tick ``k`` against the reference of the same time; see
+    ``DiffDriveWheels-v0``). A step that ends in a collision also pays
     ``collision_penalty + reward_scale * c_last * ticks_left``.
 
     ## Starting State
@@ -50,7 +63,7 @@ class DiffDriveGainsEnv(DiffDriveBaseEnv):
 
     Termination: collision with an obstacle or the bounds. Truncation: ``sim_time`` is over.
     The final ``info`` holds ``tracking_cost``, ``rms_pos``, ``rms_heading``,
-    ``final_error``, ``collided`` and ``ticks``.
+    ``final_error``, ``collided``, ``tracking_cost_legacy`` and ``ticks``.
 
     ## Arguments
 
@@ -89,6 +102,7 @@ class DiffDriveGainsEnv(DiffDriveBaseEnv):
         action_penalty: float | None = None,
         collision_penalty: float | None = None,
         lookahead: Sequence[int] | None = None,
+        baseline_reward: bool | None = None,
         randomize: bool | dict[str, Any] | None = None,
         render_mode: str | None = None,
     ):
@@ -100,6 +114,7 @@ class DiffDriveGainsEnv(DiffDriveBaseEnv):
             action_penalty=action_penalty,
             collision_penalty=collision_penalty,
             lookahead=lookahead,
+            baseline_reward=baseline_reward,
             gain_low=gain_low,
             gain_high=gain_high,
             randomize=randomize,

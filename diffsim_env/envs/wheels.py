@@ -29,13 +29,15 @@ class DiffDriveWheelsEnv(DiffDriveBaseEnv):
     | 0 | right wheel speed / ``max_wheel_speed`` | - |
     | 1 | left wheel speed / ``max_wheel_speed`` | - |
 
-    With ``residual=False`` the scaled action replaces the problem's controller; with
-    ``residual=True`` it is added to the controller's command, so action 0 is exactly the
-    default controller.
+    With ``residual=False`` the scaled action replaces the problem's controller. With
+    ``residual=True`` the action times ``residual_scale * max_wheel_speed`` (default 0.25: a
+    correction, not a second controller) is added to the controller's command, so action 0 is
+    exactly the default controller.
 
     ## Observation Space
 
-    ``Box(float32)`` of 9 + 2 L columns (L lookahead points, 3 by default: 15 columns).
+    ``Box(float32)`` of 9 + 2 L columns (L lookahead points, 3 by default: 15 columns; with
+    ``residual=True`` two more, 17).
     ``e`` is the estimate the controller uses at the next tick (the estimator's update for that
     tick runs before the observation), ``r`` the reference of that tick:
 
@@ -51,12 +53,15 @@ class DiffDriveWheelsEnv(DiffDriveBaseEnv):
     | 7 | left encoder speed / ``max_wheel_speed`` | - |
     | 8 + 2i, 9 + 2i | reference point ``lookahead[i]`` ticks ahead, in the robot frame | m |
     | 8 + 2L | fraction of the episode left | - |
+    | 9 + 2L, 10 + 2L | ``residual=True`` only: the controller's command of this tick, right and left, / ``max_wheel_speed`` (what the action is added to) | - |
 
     ## Rewards
 
     ``-reward_scale * sum_k c_k - action_penalty * |a - a_prev|^2`` over the step's ticks,
-    with ``c_k = |p_k - p_ref,k|^2 + wrap(theta_k - theta_ref,k)^2`` the core's per-tick
-    tracking cost (true pose after the tick against the reference of that tick). A step that
+    with ``c_k = |p_k - r_{k+1}|^2 + wrap(theta_k - theta_{r,k+1})^2`` the core's per-tick
+    tracking cost: the true pose after tick ``k`` (time ``(k+1) dt``) against the reference of
+    the same time, row ``min(k+1, last)`` (``tracking_cost_legacy`` pairs it with row ``k``,
+    one tick older, as the established implementation does). A step that
     ends in a collision also pays ``collision_penalty + reward_scale * c_last * ticks_left``:
     the ticks it skips are charged at the collision tick's cost, so crashing never pays.
 
@@ -70,20 +75,23 @@ class DiffDriveWheelsEnv(DiffDriveBaseEnv):
     Termination: the robot's disc (radius ``base_diameter / 2``) touches an obstacle or
     leaves the bounds. Truncation: ``sim_time`` is over (``round(sim_time / time_step) + 1``
     ticks). The final ``info`` holds the episode metrics ``tracking_cost``, ``rms_pos``,
-    ``rms_heading``, ``final_error``, ``collided`` and ``ticks``.
+    ``rms_heading``, ``final_error``, ``collided``, ``tracking_cost_legacy`` and ``ticks``.
 
     ## Arguments
 
     ```python
     gymnasium.make("diffsim_env:DiffDriveWheels-v0", problem="empty", residual=False,
                    decision_ticks=1, reward_scale=1.0, action_penalty=0.0,
-                   collision_penalty=10.0, lookahead=(10, 25, 50), randomize=None,
+                   collision_penalty=10.0, lookahead=(10, 25, 50), residual_scale=0.25,
+                   randomize=None,
                    render_mode=None)
     ```
 
     - ``problem``: a bundled problem name (``diffsim_env.bundled_problems()``), a YAML path,
       a dict or a ``Problem``.
     - ``residual``: add the action to the controller instead of replacing it.
+    - ``residual_scale``: with ``residual=True``, the correction at ``|a| = 1`` as a fraction
+      of ``max_wheel_speed``, in ``(0, 1]`` (default 0.25).
     - ``decision_ticks``: ticks each action is held for (default 1).
     - ``reward_scale`` (default 1), ``action_penalty`` (0), ``collision_penalty`` (10): see
       Rewards.
@@ -108,6 +116,8 @@ class DiffDriveWheelsEnv(DiffDriveBaseEnv):
         action_penalty: float | None = None,
         collision_penalty: float | None = None,
         lookahead: Sequence[int] | None = None,
+        residual_scale: float | None = None,
+        baseline_reward: bool | None = None,
         randomize: bool | dict[str, Any] | None = None,
         render_mode: str | None = None,
     ):
@@ -120,6 +130,8 @@ class DiffDriveWheelsEnv(DiffDriveBaseEnv):
             action_penalty=action_penalty,
             collision_penalty=collision_penalty,
             lookahead=lookahead,
+            residual_scale=residual_scale,
+            baseline_reward=baseline_reward,
             randomize=randomize,
             render_mode=render_mode,
         )

@@ -77,7 +77,8 @@ impl PyBatch {
     #[new]
     #[pyo3(signature = (problem, kind, num_envs, autoreset_mode="NextStep", decision_ticks=None,
                         reward_scale=None, action_penalty=None, collision_penalty=None,
-                        lookahead=None, gain_low=None, gain_high=None))]
+                        lookahead=None, gain_low=None, gain_high=None,
+                        residual_scale=None, baseline_reward=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         problem: &PyProblem,
@@ -91,6 +92,8 @@ impl PyBatch {
         lookahead: Option<Vec<i128>>,
         gain_low: Option<Vec<f64>>,
         gain_high: Option<Vec<f64>>,
+        residual_scale: Option<f64>,
+        baseline_reward: Option<bool>,
     ) -> PyResult<Self> {
         let mode = autoreset(autoreset_mode)?;
         let spec = build_spec(
@@ -103,6 +106,8 @@ impl PyBatch {
             lookahead,
             gain_low,
             gain_high,
+            residual_scale,
+            baseline_reward,
         )?;
         let n = super::env::count("num_envs", num_envs)?;
         let batch = Batch::new(problem.inner.clone(), Arc::new(spec), n).map_err(env_err)?;

@@ -45,6 +45,8 @@ pub(crate) fn build_spec(
     lookahead: Option<Vec<i128>>,
     gain_low: Option<Vec<f64>>,
     gain_high: Option<Vec<f64>>,
+    residual_scale: Option<f64>,
+    baseline_reward: Option<bool>,
 ) -> PyResult<EnvSpec> {
     let p = &problem.inner;
     let mut spec = EnvSpec::new(action_kind(kind)?, p);
@@ -59,6 +61,17 @@ pub(crate) fn build_spec(
     }
     if let Some(v) = collision_penalty {
         spec.collision_penalty = v;
+    }
+    if let Some(v) = residual_scale {
+        if spec.kind != ActionKind::Residual {
+            return Err(PyValueError::new_err(
+                "residual_scale: only residual actions (residual=True) have a scale",
+            ));
+        }
+        spec.residual_scale = v;
+    }
+    if let Some(v) = baseline_reward {
+        spec.baseline_reward = v;
     }
     if let Some(l) = lookahead {
         spec.lookahead = l
@@ -174,7 +187,8 @@ pub struct PyEnvCore {
 impl PyEnvCore {
     #[new]
     #[pyo3(signature = (problem, kind, decision_ticks=None, reward_scale=None, action_penalty=None,
-                        collision_penalty=None, lookahead=None, gain_low=None, gain_high=None))]
+                        collision_penalty=None, lookahead=None, gain_low=None, gain_high=None,
+                        residual_scale=None, baseline_reward=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         problem: &PyProblem,
@@ -186,6 +200,8 @@ impl PyEnvCore {
         lookahead: Option<Vec<i128>>,
         gain_low: Option<Vec<f64>>,
         gain_high: Option<Vec<f64>>,
+        residual_scale: Option<f64>,
+        baseline_reward: Option<bool>,
     ) -> PyResult<Self> {
         let spec = build_spec(
             problem,
@@ -197,6 +213,8 @@ impl PyEnvCore {
             lookahead,
             gain_low,
             gain_high,
+            residual_scale,
+            baseline_reward,
         )?;
         let n = spec.obs_dim();
         let env = Env::new(problem.inner.clone(), Arc::new(spec), 0).map_err(env_err)?;
