@@ -188,6 +188,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         name=args.name,
         replay_episode=not args.no_replay,
         say=say,
+        baselines=args.baseline,
     )
     print(evaluate.table(res))
     for f in res["files"].values():
@@ -211,9 +212,10 @@ def cmd_tune(args: argparse.Namespace) -> int:
         seed=args.seed,
         storage=args.storage,
         study=args.study,
-        timeout=args.timeout,
+        timeout=args.timeout or None,
         output=args.output,
         heldout_seeds=args.heldout,
+        cost=args.cost,
         progress=not args.quiet,
         say=say,
     )
@@ -346,6 +348,8 @@ def _output_name(text: str) -> str:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``diffsim``."""
+    from diffsim_env import tune as tune_defaults  # the module (no optuna at import)
+
     parser = _Parser(prog="diffsim", description="Differential-drive robot simulator (Rust core).")
     parser.add_argument("--version", action="version", version=f"diffsim {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -385,9 +389,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser(
         "evaluate",
-        help="a trained policy against the default controller on the same held-out tasks",
-        description="Runs the policy and the problem's controller on --episodes tasks (seeds "
-        "--seed, --seed + 1, ...); writes results/eval_NAME.{json,csv}, "
+        help="a trained policy against static controllers on the same held-out tasks",
+        description="Runs the policy, the problem's controller and each --baseline on "
+        "--episodes tasks (seeds --seed, --seed + 1, ...); writes results/eval_NAME.{json,csv}, "
         "visualize/eval_NAME_comparison.pdf and a replay (visualize/eval_NAME_replay.{pdf,html}).",
     )
     p.add_argument(
@@ -397,7 +401,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--env", help="environment id (must be the one the model was trained on)")
     p.add_argument("--problem", help="problem to evaluate on (default: the training problem)")
-    p.add_argument("--episodes", type=int, default=200, help="held-out tasks (default: 200)")
+    p.add_argument("--episodes", type=int, default=1000, help="held-out tasks (default: 1000)")
+    p.add_argument(
+        "--baseline",
+        nargs="+",
+        metavar="NAME_OR_PATH",
+        help="static controllers to compare with: the gains of bundled problems or problem "
+        "files (default: the problem's bundled counterpart, X_tuned for X, X for X_tuned)",
+    )
     p.add_argument("--seed", type=_non_negative_int, default=1_000_000, help="first task seed")
     p.add_argument("--out-dir", default=".", help="directory holding results/ and visualize/")
     p.add_argument("--name", help="base name of the outputs (default: the run name)")
@@ -423,7 +434,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=_non_negative_int, default=0, help="sampler and seed-set seed")
     p.add_argument("--storage", help="Optuna RDB URL, e.g. sqlite:///study.db (shared studies)")
     p.add_argument("--study", help="study name (default: derived from the settings)")
-    p.add_argument("--timeout", type=float, help="stop starting trials after this many seconds")
+    p.add_argument(
+        "--timeout",
+        type=float,
+        default=tune_defaults.DEFAULT_TIMEOUT,
+        help=f"stop starting trials after this many seconds (default: "
+        f"{tune_defaults.DEFAULT_TIMEOUT:g}; 0: no limit)",
+    )
+    p.add_argument(
+        "--cost",
+        default="aligned",
+        choices=["aligned", "legacy"],
+        help="aligned: tracking_cost (default); legacy: tracking_cost_legacy, the pairing of "
+        "the established implementation (pose against the reference one tick older)",
+    )
     p.add_argument("--heldout", type=int, default=1000, help="held-out seeds (default: 1000)")
     p.add_argument("--output", default="results/tune", help="output directory")
     p.add_argument("--quiet", action="store_true", help="no progress")

@@ -1,11 +1,19 @@
-"""Evaluate a trained policy against the default controller on the same held-out tasks.
+"""Evaluate a trained policy against static controllers on the same held-out tasks.
 
 ``diffsim evaluate --model RUN/model.zip --episodes N --seed S`` (or :func:`evaluate`) runs the
 policy on ``N`` episodes with seeds ``S, S+1, ...`` (with a ``randomize:`` problem, ``N``
-different tasks) and the problem's own controller (action 0) on the very same tasks through
-``batch_rollout``, then reports per-metric means with 95% confidence intervals, the paired
-difference of ``tracking_cost``, and writes JSON, CSV, a comparison plot and a replay of one
-episode (the PDF and MeshCat HTML of ``diffsim simulate``).
+different tasks), and on the very same tasks through ``batch_rollout``:
+
+- the problem's own gains (``default``: action 0 of a gain or residual policy);
+- each baseline (``--baseline NAME_OR_PATH``): the gains of another problem, e.g. the bundled
+  ``random_tracks_tuned`` (static gains from ``diffsim tune``) or a ``tuned.yaml`` that
+  ``diffsim tune`` wrote. By default the problem's bundled counterpart: ``X_tuned`` for a
+  problem ``X``, and ``X`` (the untuned gains) for ``X_tuned``.
+
+It reports per-metric means with 95% confidence intervals, and against each controller the
+paired difference of ``tracking_cost`` (mean, 95% interval, relative change, share of tasks
+the policy won), and writes JSON, CSV, a comparison plot and a replay of one episode (the PDF
+and MeshCat HTML of ``diffsim simulate``).
 
 Needs stable-baselines3 (the ``train`` extra).
 """
@@ -84,17 +92,67 @@ def summarize(per_episode: dict[str, np.ndarray]) -> dict[str, Any]:
     }
 
 
+def paired(policy: np.ndarray, other: np.ndarray) -> dict[str, Any]:
+    """The paired difference ``policy - other`` of per-task costs: mean with its 95% CI, the
+    relative change, the share of tasks the policy won, and whether the CI excludes 0."""
+    diff = policy - other
+    dm, dlo, dhi = mean_ci(diff)
+    return {
+        "tracking_cost_policy_minus_default": {"mean": dm, "ci95": [dlo, dhi]},
+        "relative_change": dm / float(np.mean(other)),
+        "policy_better_fraction": float(np.mean(diff < 0)),
+        "significant": bool(dhi < 0 or dlo > 0),
+    }
+
+
+def default_baselines(problem: Any) -> list[str]:
+    """The bundled counterpart of a problem named by its bundled name or file stem:
+    ``X_tuned`` for ``X``, ``X`` for ``X_tuned``; none for other problems."""
+    from diffsim_env.problem import bundled_problems
+
+    if not isinstance(problem, str | Path):
+        return []
+    stem = Path(str(problem)).stem
+    names = bundled_problems()
+    if stem.endswith("_tuned") and stem[: -len("_tuned")] in names:
+        return [stem[: -len("_tuned")]]
+    if f"{stem}_tuned" in names:
+        return [f"{stem}_tuned"]
+    return []
+
+
+def baseline_gains(src: str) -> list[float]:
+    """The gains of a baseline: a bundled problem name or a problem file."""
+    try:
+        return list(load_problem(src).gains)
+    except (ValueError, OSError) as e:
+        raise EvaluationError(f"--baseline: {e}") from e
+
+
+Normalize = Callable[[np.ndarray], np.ndarray]
+
+
+def observation_normalizer(vecnormalize: Path | None) -> Normalize:
+    """The observation normalization of a run's ``vecnormalize.pkl`` (identity without)."""
+    import pickle
+
+    if vecnormalize is None:
+        return lambda o: o
+    with open(vecnormalize, "rb") as f:
+        vn = pickle.load(f)
+    return vn.normalize_obs
+
+
 def run_policy(
     model: Any,
     cfg: dict[str, Any],
     env_kwargs: dict[str, Any],
-    vecnormalize: Path | None,
+    normalize: Normalize,
     episodes: int,
     seed: int,
 ) -> dict[str, np.ndarray]:
-    """The policy's first episode on each of ``episodes`` sub-environments (seeds seed + i)."""
-    from stable_baselines3.common.vec_env import VecNormalize
-
+    """The policy's first episode on each of ``episodes`` sub-environments (seeds seed + i),
+    deterministic, its observations passed through ``normalize``."""
     from diffsim_env.sb3 import DiffDriveVecEnv
 
     venv: Any = DiffDriveVecEnv(cfg["env_id"], num_envs=episodes, seed=seed, **env_kwargs)
@@ -108,16 +166,12 @@ def run_policy(
             f"--model: the model acts with {model.action_space.shape}, "
             f"{cfg['env_id']} takes {venv.action_space.shape}: a model for another env?"
         )
-    if vecnormalize is not None:
-        venv = VecNormalize.load(str(vecnormalize), venv)
-        venv.training = False
-        venv.norm_reward = False
     out = {name: np.full(episodes, np.nan) for name in METRICS}
     done = np.zeros(episodes, dtype=bool)
     obs = venv.reset()
     max_steps = 10_000_000 // episodes + 100_000
     for _ in range(max_steps):
-        action, _ = model.predict(obs, deterministic=True)
+        action, _ = model.predict(normalize(obs), deterministic=True)
         obs, _, dones, infos = venv.step(action)
         for i in np.flatnonzero(dones & ~done):
             for name in METRICS:
@@ -136,12 +190,10 @@ def replay(
     model: Any,
     cfg: dict[str, Any],
     env_kwargs: dict[str, Any],
-    vecnormalize: Path | None,
+    normalize: Normalize,
     seed: int,
 ) -> tuple[dict[str, np.ndarray], Any, dict[str, Any]]:
     """One logged episode of the policy: (log, episode problem, metrics)."""
-    import pickle
-
     from diffsim_env.envs.gains import DiffDriveGainsEnv
     from diffsim_env.envs.wheels import DiffDriveWheelsEnv
 
@@ -149,11 +201,6 @@ def replay(
         DiffDriveGainsEnv if _env_name(cfg["env_id"]) == "DiffDriveGains-v0" else DiffDriveWheelsEnv
     )
     env = cls(**env_kwargs)
-    normalize: Callable[[np.ndarray], np.ndarray] = lambda o: o  # noqa: E731
-    if vecnormalize is not None:
-        with open(vecnormalize, "rb") as f:
-            vn = pickle.load(f)
-        normalize = vn.normalize_obs
     env._core.enable_log()
     obs, _ = env.reset(seed=seed)
     while True:
@@ -168,14 +215,16 @@ def evaluate(
     model_path: str | Path,
     env_id: str | None = None,
     problem: str | None = None,
-    episodes: int = 200,
+    episodes: int = 1000,
     seed: int = 1_000_000,
     out_dir: str | Path = ".",
     name: str | None = None,
     replay_episode: bool = True,
     say: Callable[[str], None] = lambda _m: None,
+    baselines: list[str] | None = None,
 ) -> dict[str, Any]:
-    """Evaluate a policy and the default controller on the same tasks; see the module doc."""
+    """Evaluate a policy, the problem's gains and ``baselines`` (default:
+    :func:`default_baselines`) on the same tasks; see the module doc."""
     import stable_baselines3 as sb3
 
     if episodes < 1:
@@ -199,21 +248,23 @@ def evaluate(
     except Exception as e:  # SB3 raises many kinds for a file that is not its model
         raise EvaluationError(f"--model: cannot load {path} as {cfg['algo']}: {e}") from e
     vn_path = path.parent / "vecnormalize.pkl"
-    vecnormalize = vn_path if vn_path.is_file() else None
+    normalize = observation_normalizer(vn_path if vn_path.is_file() else None)
 
-    # The problem first: a bad --problem is an error before any work.
-    p = with_randomize(
-        load_problem(env_kwargs.get("problem", "empty")), env_kwargs.get("randomize")
-    )
+    # The problem and the baselines first: bad input is an error before any work.
+    problem_src = env_kwargs.get("problem", "empty")
+    p = with_randomize(load_problem(problem_src), env_kwargs.get("randomize"))
+    if baselines is None:
+        baselines = default_baselines(problem_src)
+    others = {b: baseline_gains(b) for b in baselines}
     say(f"policy on {episodes} tasks")
-    policy = run_policy(model, cfg, env_kwargs, vecnormalize, episodes, seed)
-    say("default controller on the same tasks")
+    policy = run_policy(model, cfg, env_kwargs, normalize, episodes, seed)
+    say(f"the problem's gains and {len(others)} baseline(s) on the same tasks")
     seeds = np.arange(seed, seed + episodes, dtype=np.uint64)
-    base = batch_rollout(p, np.array(p.gains), seeds)
+    rows = np.array([list(p.gains), *others.values()])
+    base = batch_rollout(p, rows, seeds)
     default = {k: v[0] for k, v in base.items()}
+    static = {b: {k: v[j + 1] for k, v in base.items()} for j, b in enumerate(others)}
 
-    diff = policy["tracking_cost"] - default["tracking_cost"]
-    dm, dlo, dhi = mean_ci(diff)
     result = {
         "model": str(path),
         "algo": cfg["algo"],
@@ -222,13 +273,17 @@ def evaluate(
         "episodes": episodes,
         "seeds": [seed, seed + episodes - 1],
         "trained": cfg.get("trained", {}),
+        "problem": str(problem_src),
         "policy": summarize(policy),
-        "default": summarize(default),
-        "difference": {
-            "tracking_cost_policy_minus_default": {"mean": dm, "ci95": [dlo, dhi]},
-            "relative_change": dm / float(np.mean(default["tracking_cost"])),
-            "policy_better_fraction": float(np.mean(diff < 0)),
-            "significant": bool(dhi < 0 or dlo > 0),
+        "default": {**summarize(default), "gains": list(p.gains)},
+        "difference": paired(policy["tracking_cost"], default["tracking_cost"]),
+        "baselines": {
+            b: {
+                **summarize(m),
+                "gains": others[b],
+                "difference": paired(policy["tracking_cost"], m["tracking_cost"]),
+            }
+            for b, m in static.items()
         },
     }
     name = name or cfg.get("name") or path.parent.name
@@ -241,11 +296,11 @@ def evaluate(
     if replay_episode:
         rel["replay_pdf"] = f"visualize/eval_{name}_replay.pdf"
         rel["replay_html"] = f"visualize/eval_{name}_replay.html"
-    cols = ["seed"] + [f"policy_{m}" for m in METRICS] + [f"default_{m}" for m in METRICS]
+    controllers = {"policy": policy, "default": default, **static}
+    cols = ["seed"] + [f"{c}_{m}" for c in controllers for m in METRICS]
     table = np.column_stack(
         [seeds.astype(float)]
-        + [np.asarray(policy[m], dtype=float) for m in METRICS]
-        + [np.asarray(default[m], dtype=float) for m in METRICS]
+        + [np.asarray(v[m], dtype=float) for v in controllers.values() for m in METRICS]
     )
     # Every output is staged and moved into place only when all were written.
     with staged_outputs(out, list(rel.values())) as staged:
@@ -259,7 +314,7 @@ def evaluate(
             from diffsim_env.viz.meshcat_html import write_meshcat_html
             from diffsim_env.viz.report import write_simulation_pdf
 
-            log, ep_problem, metrics = replay(model, cfg, env_kwargs, vecnormalize, seed)
+            log, ep_problem, metrics = replay(model, cfg, env_kwargs, normalize, seed)
             title = f"{name} on seed {seed}"
             write_simulation_pdf(paths["replay_pdf"], log, ep_problem, metrics, title=title)
             write_meshcat_html(paths["replay_html"], log, ep_problem, title=title, metrics=metrics)
@@ -302,25 +357,30 @@ def _plot(
 
 
 def table(res: dict[str, Any]) -> str:
-    """The result as a Markdown table."""
+    """The result as a Markdown table: every controller, then the policy against each."""
     rows = [
         "| controller | tracking_cost (mean, 95% CI) | rms_pos [m] | rms_heading [rad] | final_error [m] | collisions |",
         "|---|---|---|---|---|---|",
     ]
-    for label, key in (("policy", "policy"), ("default gains", "default")):
-        s = res[key]
+    default_label = f"{Path(res.get('problem', 'problem')).stem} gains (default)"
+    controllers = [("policy", res["policy"]), (default_label, res["default"])]
+    controllers += [(f"{b} gains", s) for b, s in res.get("baselines", {}).items()]
+    for label, s in controllers:
         tc = s["tracking_cost"]
         rows.append(
-            f"| {label} | {tc['mean']:.5f} [{tc['ci95'][0]:.5f}, {tc['ci95'][1]:.5f}] | "
+            f"| {label} | {tc['mean']:.4g} [{tc['ci95'][0]:.4g}, {tc['ci95'][1]:.4g}] | "
             f"{s['rms_pos']:.4f} | {s['rms_heading']:.4f} | {s['final_error']:.4f} | "
             f"{100 * s['collision_rate']:.1f}% |"
         )
-    d = res["difference"]
-    m = d["tracking_cost_policy_minus_default"]
     rows.append("")
-    rows.append(
-        f"policy - default tracking_cost: {m['mean']:+.5f} [{m['ci95'][0]:+.5f}, {m['ci95'][1]:+.5f}] "
-        f"({100 * d['relative_change']:+.1f}%; policy better on {100 * d['policy_better_fraction']:.0f}% "
-        f"of {res['episodes']} tasks; {'significant' if d['significant'] else 'not significant'} at 95%)"
-    )
+    against = [(default_label, res["difference"])]
+    against += [(f"{b} gains", s["difference"]) for b, s in res.get("baselines", {}).items()]
+    for label, d in against:
+        m = d["tracking_cost_policy_minus_default"]
+        rows.append(
+            f"policy - {label}: {m['mean']:+.3g} [{m['ci95'][0]:+.3g}, {m['ci95'][1]:+.3g}] "
+            f"({100 * d['relative_change']:+.1f}%; policy better on "
+            f"{100 * d['policy_better_fraction']:.0f}% of {res['episodes']} tasks; "
+            f"{'significant' if d['significant'] else 'not significant'} at 95%)"
+        )
     return "\n".join(rows)

@@ -65,6 +65,19 @@ def test_each_script_saves_a_model_that_evaluate_loads(trained, tmp_path):
             assert (d / f).is_file(), (name, f)
         assert (d / "vecnormalize.pkl").is_file()
         assert list((d / "tb").iterdir()), "TensorBoard logs"
+        # The learning curve: a point at the start and one at the end, on validation tasks,
+        # with the static controllers on the same tasks.
+        curve = np.loadtxt(d / "curve.csv", delimiter=",", skiprows=1, ndmin=2)
+        assert curve.shape[0] >= 2 and curve[0, 0] < curve[-1, 0] and (curve[:, 2] > 0).all()
+        assert (d / "curve.png").stat().st_size > 1000
+        import yaml
+
+        trained_cfg = yaml.safe_load((d / "config.yaml").read_text())["trained"]
+        assert set(trained_cfg["validation_baselines"]) == {
+            "random_tracks gains",
+            "random_tracks_tuned gains",
+        }
+        assert trained_cfg["validation_cost"] == pytest.approx(curve[:, 2].min())
         r = run(
             "-m",
             "diffsim_env",
@@ -106,13 +119,25 @@ def test_default_row_equals_batch_rollout_and_zero_actions(trained, tmp_path):
     rows = np.loadtxt(tmp_path / "results" / "eval_ppo_gains.csv", delimiter=",", skiprows=1)
     header = (tmp_path / "results" / "eval_ppo_gains.csv").read_text().splitlines()[0].split(",")
     default_cost = rows[:, header.index("default_tracking_cost")]
-    problem = diffsim_env.load_problem("random_tracks")
-    expect = batch_rollout(problem, problem.gains, np.arange(77, 82))["tracking_cost"][0]
-    assert np.array_equal(default_cost, np.round(expect, 17)) or np.allclose(
-        default_cost, expect, rtol=1e-9
+    # ppo_gains acts on the tuned controller: its default row is the tuned gains, and its
+    # default baseline the untuned gains of random_tracks, on the same tasks.
+    problem = diffsim_env.load_problem("random_tracks_tuned")
+    untuned = diffsim_env.load_problem("random_tracks").gains
+    both = batch_rollout(problem, [problem.gains, untuned], np.arange(77, 82))["tracking_cost"]
+    expect = both[0]
+    assert np.allclose(default_cost, expect, rtol=1e-9)
+    base = res["baselines"]["random_tracks"]
+    assert base["gains"] == untuned
+    assert np.allclose(rows[:, header.index("random_tracks_tracking_cost")], both[1], rtol=1e-9)
+    assert base["tracking_cost"]["mean"] == pytest.approx(float(np.mean(both[1])))
+    policy = rows[:, header.index("policy_tracking_cost")]
+    d = base["difference"]
+    assert d["tracking_cost_policy_minus_default"]["mean"] == pytest.approx(
+        float(np.mean(policy - both[1]))
     )
+    assert d["policy_better_fraction"] == pytest.approx(float(np.mean(policy < both[1])))
     # The same tasks through the gain env with action 0 (the default controller).
-    env = gym.make("diffsim_env:DiffDriveGains-v0", problem="random_tracks")
+    env = gym.make("diffsim_env:DiffDriveGains-v0", problem="random_tracks_tuned")
     for i, s in enumerate(range(77, 82)):
         env.reset(seed=s)
         while True:
@@ -131,6 +156,7 @@ def test_default_row_equals_batch_rollout_and_zero_actions(trained, tmp_path):
         (["--env", "DiffDriveWheels-v0"], "trained on DiffDriveGains-v0, not DiffDriveWheels-v0"),
         (["--episodes", "0"], "--episodes must be >= 1"),
         (["--problem", "nope"], "no bundled problem 'nope'"),
+        (["--baseline", "nope"], "--baseline: no bundled problem 'nope'"),
     ],
 )
 def test_evaluate_bad_arguments(trained, tmp_path, extra, message):
