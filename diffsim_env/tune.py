@@ -4,7 +4,8 @@ Each trial proposes the seven gains in a log-scale search space around the probl
 (:func:`bounds`: ``[g/10, 10 g]``, or ``[1e-3, 10]`` for a gain given as 0), evaluates them with
 :func:`diffsim_env.batch_rollout` on ``R`` training seeds (the same seeds for every trial:
 common random numbers, so the objective is a deterministic function of the gains) and
-minimizes the mean ``tracking_cost`` (the sampler sees its logarithm, which has the same
+minimizes the mean ``tracking_cost`` (``cost="legacy"``: ``tracking_cost_legacy``, the pairing
+of the established implementation; the sampler sees its logarithm, which has the same
 minimizer and a far smoother landscape). The study opens with the problem's own gains (clipped
 into the space) as its first trial and a one-at-a-time screening design (each gain times and
 divided by 4), so the GP starts from the neighbourhood of a working controller instead of
@@ -45,6 +46,11 @@ ZERO_RANGE = (1e-3, 10.0)
 #: Factor of the one-at-a-time screening trials that open every study.
 SCREEN = 4.0
 SAMPLERS = ("gp", "tpe", "cmaes")
+#: The costs a study can minimize: the metric of each (see the README's "Tracking cost").
+COSTS = {"aligned": "tracking_cost", "legacy": "tracking_cost_legacy"}
+#: Default time budget of a study (seconds of trials): with the start-up and the held-out
+#: check, ``diffsim tune`` with its defaults ends within 10 s.
+DEFAULT_TIMEOUT = 6.0
 #: First seed of the held-out evaluation (training seeds start at ``seed * 10**6``).
 HELDOUT_SEED0 = 2**40
 
@@ -103,26 +109,32 @@ def initial_design(
 
 
 def heldout(
-    problem: Any, rows: dict[str, list[float]], n: int, threads: int | None = None
+    problem: Any,
+    rows: dict[str, list[float]],
+    n: int,
+    threads: int | None = None,
+    metric: str = "tracking_cost",
 ) -> dict[str, Any]:
-    """Each gain set on the same ``n`` held-out seeds: means with 95% CIs, and the paired
-    difference of the last row against the first."""
+    """Each gain set on the same ``n`` held-out seeds: means with 95% CIs (of ``metric`` and
+    of the other tracking cost), and the paired difference of ``metric`` of the last row
+    against the first."""
     seeds = np.arange(n, dtype=np.uint64) + np.uint64(HELDOUT_SEED0)
     names = list(rows)
     out = batch_rollout(problem, np.array([rows[k] for k in names]), seeds, threads=threads)
-    res: dict[str, Any] = {"seeds": [int(seeds[0]), int(seeds[-1])], "n": n}
+    res: dict[str, Any] = {"seeds": [int(seeds[0]), int(seeds[-1])], "n": n, "metric": metric}
     for i, k in enumerate(names):
-        m, lo, hi = mean_ci(out["tracking_cost"][i])
-        res[k] = {
-            "gains": rows[k],
-            "tracking_cost": {"mean": m, "ci95": [lo, hi]},
+        res[k] = {"gains": rows[k]}
+        for c in COSTS.values():
+            m, lo, hi = mean_ci(out[c][i])
+            res[k][c] = {"mean": m, "ci95": [lo, hi]}
+        res[k] |= {
             "rms_pos": float(out["rms_pos"][i].mean()),
             "rms_heading": float(out["rms_heading"][i].mean()),
             "final_error": float(out["final_error"][i].mean()),
             "collision_rate": float(out["collided"][i].mean()),
         }
-    dm, dlo, dhi = mean_ci(out["tracking_cost"][-1] - out["tracking_cost"][0])
-    base = float(out["tracking_cost"][0].mean())
+    dm, dlo, dhi = mean_ci(out[metric][-1] - out[metric][0])
+    base = float(out[metric][0].mean())
     res["improvement"] = {
         "relative": -dm / base,
         "difference": {"mean": dm, "ci95": [dlo, dhi]},
@@ -143,8 +155,11 @@ def tune(
     heldout_seeds: int = 1000,
     progress: bool = True,
     say: Callable[[str], None] = lambda _m: None,
+    cost: str = "aligned",
 ) -> dict[str, Any]:
-    """Tune the gains of ``problem``; see the module docstring. Returns the summary."""
+    """Tune the gains of ``problem``; see the module docstring. Returns the summary.
+    ``cost``: ``"aligned"`` (``tracking_cost``) or ``"legacy"`` (``tracking_cost_legacy``,
+    the established implementation's pairing); ``timeout=None``: no time limit."""
     import optuna
 
     if isinstance(trials, bool) or int(trials) < 1:
@@ -157,6 +172,9 @@ def tune(
         raise TuneError(f"--seed must be in [0, 2**32), got {seed}")
     if timeout is not None and not timeout > 0:
         raise TuneError(f"--timeout must be > 0, got {timeout}")
+    if cost not in COSTS:
+        raise TuneError(f"--cost: expected one of {', '.join(COSTS)}, got {cost!r}")
+    metric = COSTS[cost]
     if sampler not in SAMPLERS:
         raise TuneError(f"--sampler: expected one of {', '.join(SAMPLERS)}, got {sampler!r}")
     p = load_problem(problem)
@@ -173,10 +191,10 @@ def tune(
     t_start = time.perf_counter()
 
     def cost_of(g: list[float]) -> float:
-        return float(batch_rollout(p, np.array([g]), seeds)["tracking_cost"].mean())
+        return float(batch_rollout(p, np.array([g]), seeds)[metric].mean())
 
     def attrs(cost: float) -> dict[str, Any]:
-        return {"worker": worker, "wall": time.perf_counter() - t_start, "tracking_cost": cost}
+        return {"worker": worker, "wall": time.perf_counter() - t_start, metric: cost}
 
     say(f"{trials} trials of {realizations} realizations, sampler {sampler}, study {study_name}")
     remaining = int(trials)
@@ -214,13 +232,16 @@ def tune(
 
     say(f"held-out evaluation on {heldout_seeds} seeds")
     t1 = time.perf_counter()
-    ho = heldout(p, {"given": given, "tuned": best}, heldout_seeds)
+    ho = heldout(p, {"given": given, "tuned": best}, heldout_seeds, metric=metric)
     ho_wall = time.perf_counter() - t1
     summary = {
         "problem": str(problem),
         "study": study_name,
         "storage": storage,
         "sampler": sampler,
+        "cost": cost,
+        "metric": metric,
+        "timeout": timeout,
         "seed": seed,
         "trials_this_run": int(trials),
         "trials_in_study": len(st.trials),
@@ -297,7 +318,7 @@ def _write_staged(paths: dict[str, Path], p: Any, st: Any, summary: dict[str, An
     trials = [t for t in st.trials if t.value is not None]
     with open(paths["trials.csv"], "w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(["number", "tracking_cost", *GAIN_NAMES, "worker", "wall_seconds", "design"])
+        w.writerow(["number", summary["metric"], *GAIN_NAMES, "worker", "wall_seconds", "design"])
         for t in trials:
             w.writerow(
                 [
@@ -309,11 +330,11 @@ def _write_staged(paths: dict[str, Path], p: Any, st: Any, summary: dict[str, An
                     t.user_attrs.get("design", ""),
                 ]
             )
-    _plot_convergence(paths["convergence.pdf"], trials)
+    _plot_convergence(paths["convergence.pdf"], trials, summary["metric"])
     paths["summary.json"].write_text(json.dumps(summary, indent=2))
 
 
-def _plot_convergence(path: Path, trials: list[Any]) -> None:
+def _plot_convergence(path: Path, trials: list[Any], metric: str) -> None:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -325,14 +346,14 @@ def _plot_convergence(path: Path, trials: list[Any]) -> None:
     ax1.semilogy(np.arange(len(vals)), vals, ".", alpha=0.4, label="trial")
     ax1.semilogy(np.arange(len(vals)), best, "-", label="best so far")
     ax1.set_xlabel("trial")
-    ax1.set_ylabel("mean tracking_cost (training seeds)")
+    ax1.set_ylabel(f"mean {metric} (training seeds)")
     ax1.legend()
     ax1.grid(True, which="both", alpha=0.3)
     wall = np.array([float(t.user_attrs.get("wall", np.nan)) for t in trials])
     order = np.argsort(wall)
     ax2.semilogy(wall[order], np.minimum.accumulate(vals[order]), "-")
     ax2.set_xlabel("wall time [s] (of the process that ran each trial)")
-    ax2.set_ylabel("best mean tracking_cost")
+    ax2.set_ylabel(f"best mean {metric}")
     ax2.grid(True, which="both", alpha=0.3)
     fig.suptitle("gain tuning: convergence")
     fig.tight_layout()
@@ -342,17 +363,18 @@ def _plot_convergence(path: Path, trials: list[Any]) -> None:
 def table(summary: dict[str, Any]) -> str:
     """The held-out comparison as a Markdown table."""
     ho = summary["heldout"]
+    metric = summary.get("metric", "tracking_cost")
     rows = [
         f"held-out: {ho['n']} fresh seeds; training: {summary['realizations']} seeds, "
         f"{summary['trials_in_study']} trials ({summary['sampler']}) in "
         f"{summary['wall_seconds']['tuning']:.1f} s",
         "",
-        "| gains | kx, ky, ktheta, kp_r, kp_l, ki_r, ki_l | tracking_cost (mean, 95% CI) | rms_pos [m] | rms_heading [rad] |",
+        f"| gains | kx, ky, ktheta, kp_r, kp_l, ki_r, ki_l | {metric} (mean, 95% CI) | rms_pos [m] | rms_heading [rad] |",
         "|---|---|---|---|---|",
     ]
     for k in ("given", "tuned"):
         r = ho[k]
-        tc = r["tracking_cost"]
+        tc = r[metric]
         g = ", ".join(f"{v:.3g}" for v in r["gains"])
         rows.append(
             f"| {k} | {g} | {tc['mean']:.6f} [{tc['ci95'][0]:.6f}, {tc['ci95'][1]:.6f}] | "
@@ -362,7 +384,7 @@ def table(summary: dict[str, Any]) -> str:
     d = imp["difference"]
     rows.append("")
     rows.append(
-        f"tuned vs given on held-out seeds: {100 * imp['relative']:.1f}% lower mean tracking_cost "
+        f"tuned vs given on held-out seeds: {100 * imp['relative']:.1f}% lower mean {metric} "
         f"(paired difference {d['mean']:.6f}, 95% CI [{d['ci95'][0]:.6f}, {d['ci95'][1]:.6f}])"
     )
     return "\n".join(rows)

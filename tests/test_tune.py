@@ -203,7 +203,8 @@ def test_two_processes_share_a_postgresql_study(tmp_path):
         (["--sampler", "annealing"], "--sampler: expected one of gp, tpe, cmaes, got 'annealing'"),
         (["--storage", "postgresql://nobody@127.0.0.1:1/nothing"], "--storage: cannot open"),
         (["--storage", "notadb://x"], "--storage: cannot open"),
-        (["--timeout", "0"], "--timeout must be > 0"),
+        (["--timeout", "-1"], "--timeout must be > 0"),
+        (["--cost", "mean"], "--cost: invalid choice: 'mean'"),
         (["--problem", "nope"], "no bundled problem 'nope'"),
     ],
 )
@@ -230,3 +231,31 @@ def test_heldout_result_of_the_benchmark_beats_the_jax_baseline(tmp_path):
     imp = s["heldout"]["improvement"]
     assert imp["difference"]["ci95"][1] < 0  # significantly better on fresh seeds
     assert np.isfinite(imp["relative"]) and imp["relative"] > 0.05
+
+
+def test_legacy_cost_tunes_and_reports_the_legacy_metric(tmp_path):
+    s = tune(
+        "tune_benchmark",
+        trials=16,
+        realizations=8,
+        seed=3,
+        output=tmp_path,
+        heldout_seeds=50,
+        progress=False,
+        cost="legacy",
+    )
+    assert s["metric"] == "tracking_cost_legacy" and s["cost"] == "legacy"
+    p = load_problem("tune_benchmark")
+    seeds = training_seeds(3, 8)
+    given = batch_rollout(p, [p.gains], seeds)
+    # The study minimized the legacy cost: its given-gains trial has the legacy value.
+    assert s["training_cost"]["given"] == pytest.approx(
+        float(given["tracking_cost_legacy"].mean()), rel=1e-12
+    )
+    assert s["training_cost"]["given"] != pytest.approx(float(given["tracking_cost"].mean()))
+    ho = s["heldout"]
+    assert ho["metric"] == "tracking_cost_legacy"
+    for k in ("given", "tuned"):
+        assert ho[k]["tracking_cost_legacy"]["mean"] > 0 and ho[k]["tracking_cost"]["mean"] > 0
+    header = (tmp_path / "trials.csv").read_text().splitlines()[0]
+    assert header.split(",")[1] == "tracking_cost_legacy"
