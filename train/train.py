@@ -9,7 +9,12 @@ algorithm's hyperparameters and the total timesteps. The run directory (default
 
 - ``model.zip``: the final model; ``vecnormalize.pkl``: the observation/reward statistics;
 - ``config.yaml``: the config as run (with overrides), the command, wall time and versions;
-- ``checkpoints/``: periodic checkpoints; ``tb/``: TensorBoard logs.
+- ``checkpoints/``: periodic checkpoints; ``tb/``: TensorBoard logs;
+- ``curve.csv`` and ``curve.png``: the learning curve, the mean episode ``tracking_cost`` of
+  the deterministic policy on ``eval_episodes`` validation tasks (seeds from ``eval_seed``,
+  far from the training seeds and from the seeds of the published evaluations) every
+  ``eval_every`` steps, with the problem's gains and its tuned counterpart on the same tasks.
+  With ``keep_best`` (default) the model of the best point is the one saved as ``model.zip``.
 
 ``diffsim evaluate --model RUN_DIR/model.zip`` reads ``config.yaml`` and ``vecnormalize.pkl``
 beside the model.
@@ -28,6 +33,10 @@ from typing import Any
 import yaml
 
 ALGOS = ("PPO", "SAC")
+#: First seed of the learning curve's validation tasks. Training episodes draw their seeds
+#: from splitmix64 of the sub-environment seeds (0 .. num_envs - 1); the README's evaluations
+#: use seeds from 7 * 10**9.
+EVAL_SEED0 = 3_000_000_000
 
 
 def load_config(path: str | Path) -> dict[str, Any]:
@@ -47,6 +56,11 @@ def load_config(path: str | Path) -> dict[str, Any]:
     cfg.setdefault("hyperparams", {})
     cfg.setdefault("checkpoint_every", max(1, int(cfg["total_timesteps"]) // 5))
     cfg.setdefault("torch_threads", 1)
+    cfg.setdefault("eval_every", max(1, int(cfg["total_timesteps"]) // 20))
+    cfg.setdefault("eval_episodes", 64)
+    cfg.setdefault("eval_seed", EVAL_SEED0)
+    cfg.setdefault("keep_best", True)
+    cfg.setdefault("zero_init_action", False)
     return cfg
 
 
@@ -62,14 +76,28 @@ def make_venv(cfg: dict[str, Any], num_envs: int | None = None, seed: int | None
     )
 
 
+def schedule(name: str, value: Any) -> Any:
+    """A number, or ``"lin_X"`` (rl-zoo3's notation): from ``X`` at the start down to 0 at
+    the end of training, linear in the progress."""
+    if isinstance(value, str):
+        if not value.startswith("lin_"):
+            raise ValueError(f"hyperparams.{name}: expected a number or 'lin_X', got {value!r}")
+        start = float(value[len("lin_") :])
+        return lambda progress_remaining: progress_remaining * start
+    return value
+
+
 def build_model(cfg: dict[str, Any], venv: Any, tb_dir: str | None) -> Any:
     """The algorithm of ``cfg`` on ``venv``."""
     import stable_baselines3 as sb3
 
     hp = dict(cfg["hyperparams"])
     policy_kwargs = hp.pop("policy_kwargs", None)
+    for key in ("learning_rate", "clip_range"):
+        if key in hp:
+            hp[key] = schedule(key, hp[key])
     algo = getattr(sb3, cfg["algo"])
-    return algo(
+    model = algo(
         "MlpPolicy",
         venv,
         seed=int(cfg["seed"]),
@@ -79,6 +107,103 @@ def build_model(cfg: dict[str, Any], venv: Any, tb_dir: str | None) -> Any:
         device="cpu",
         **hp,
     )
+    if cfg.get("zero_init_action"):
+        # The policy's mean action starts at exactly 0: a gain or residual policy starts as
+        # the controller it refines (residual policy learning's zero initialization).
+        import torch
+
+        layer = model.actor.mu if cfg["algo"] == "SAC" else model.policy.action_net
+        with torch.no_grad():
+            layer.weight.zero_()
+            layer.bias.zero_()
+    return model
+
+
+def curve_callback(cfg: dict[str, Any], out: Path, t0: float) -> Any:
+    """An SB3 callback that evaluates the policy on the validation tasks every
+    ``eval_every`` steps, writes ``curve.csv`` and keeps the best model in ``out/best/``."""
+    import numpy as np
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    from diffsim_env.evaluate import run_policy
+
+    every, episodes, seed = int(cfg["eval_every"]), int(cfg["eval_episodes"]), int(cfg["eval_seed"])
+
+    class Curve(BaseCallback):
+        def __init__(self) -> None:
+            super().__init__()
+            self.rows: list[tuple[int, float, float]] = []
+            self.next = 0
+            self.best = float("inf")
+            self.best_step = -1
+
+        def point(self) -> None:
+            venv = self.model.get_env()
+            normalize = getattr(venv, "normalize_obs", lambda o: o)
+            m = run_policy(self.model, cfg, cfg["env_kwargs"], normalize, episodes, seed)
+            cost = float(np.mean(m["tracking_cost"]))
+            self.rows.append((self.num_timesteps, round(time.perf_counter() - t0, 1), cost))
+            if cost < self.best:
+                self.best, self.best_step = cost, self.num_timesteps
+                self.model.save(out / "best" / "model.zip")
+                if hasattr(venv, "save"):
+                    venv.save(str(out / "best" / "vecnormalize.pkl"))
+            with open(out / "curve.csv", "w") as f:
+                f.write("timesteps,wall_seconds,tracking_cost\n")
+                f.writelines(f"{n},{w},{c:.8g}\n" for n, w, c in self.rows)
+
+        def _on_step(self) -> bool:
+            if self.num_timesteps >= self.next:
+                self.point()
+                self.next = self.num_timesteps + every
+            return True
+
+        def _on_training_end(self) -> None:
+            if not self.rows or self.rows[-1][0] != self.num_timesteps:
+                self.point()
+
+    return Curve()
+
+
+def baseline_costs(cfg: dict[str, Any]) -> dict[str, float]:
+    """Mean tracking_cost of the static controllers of :func:`diffsim_env.evaluate` (the
+    problem's gains and its counterpart) on the learning curve's validation tasks."""
+    import numpy as np
+
+    from diffsim_env.evaluate import default_baselines
+    from diffsim_env.problem import load_problem, with_randomize
+    from diffsim_env.vector import batch_rollout
+
+    kw = cfg["env_kwargs"]
+    src = kw.get("problem", "empty")
+    p = with_randomize(load_problem(src), kw.get("randomize"))
+    names = [f"{Path(str(src)).stem} gains", *(f"{b} gains" for b in default_baselines(src))]
+    rows = [list(p.gains), *(list(load_problem(b).gains) for b in default_baselines(src))]
+    seeds = np.arange(int(cfg["eval_episodes"]), dtype=np.uint64) + np.uint64(cfg["eval_seed"])
+    cost = batch_rollout(p, np.array(rows), seeds)["tracking_cost"].mean(axis=1)
+    return {n: float(c) for n, c in zip(names, cost, strict=True)}
+
+
+def plot_curve(out: Path, title: str, baselines: dict[str, float]) -> None:
+    """``curve.png`` from ``curve.csv``, with the static controllers as horizontal lines."""
+    import numpy as np
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    data = np.loadtxt(out / "curve.csv", delimiter=",", skiprows=1, ndmin=2)
+    fig = Figure(figsize=(7, 4.2))
+    FigureCanvasAgg(fig)
+    ax = fig.subplots()
+    ax.semilogy(data[:, 0], data[:, 2], "o-", ms=3, label="policy (deterministic)")
+    for (name, cost), style in zip(baselines.items(), ("--", ":", "-."), strict=False):
+        ax.axhline(cost, color="k", linestyle=style, linewidth=1, label=f"{name}: {cost:.3g}")
+    ax.set_xlabel("training steps")
+    ax.set_ylabel("mean episode tracking_cost (validation tasks)")
+    ax.set_title(title, fontsize=10)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out / "curve.png", dpi=110)
 
 
 def train(
@@ -111,6 +236,8 @@ def train(
         )
     ]
     t0 = time.perf_counter()
+    curve = curve_callback(cfg, out, t0)
+    callbacks.append(curve)
     model.learn(
         total_timesteps=int(cfg["total_timesteps"]),
         callback=callbacks,
@@ -122,11 +249,22 @@ def train(
     model.save(out / "model.zip")
     if vn:
         venv.save(str(out / "vecnormalize.pkl"))
+    if cfg["keep_best"] and curve.best_step >= 0:
+        import shutil
+
+        for f in ("model.zip", "vecnormalize.pkl"):
+            if (out / "best" / f).is_file():
+                shutil.copyfile(out / "best" / f, out / f)
+    baselines = baseline_costs(cfg)
+    plot_curve(out, f"{cfg.get('name', '')}: {cfg['algo']} on {cfg['env_id']}", baselines)
     summary = {
         **cfg,
         "trained": {
             "timesteps": int(model.num_timesteps),
             "wall_seconds": round(wall, 1),
+            "model_from_step": curve.best_step if cfg["keep_best"] else int(model.num_timesteps),
+            "validation_cost": curve.best if cfg["keep_best"] else curve.rows[-1][2],
+            "validation_baselines": baselines,
             "command": "python -m train.train " + " ".join(shlex.quote(a) for a in sys.argv[1:]),
             "machine": platform.processor() or platform.machine(),
             "versions": {
