@@ -24,7 +24,7 @@ def batch_rollout(
     seeds: npt.NDArray[np.uint64],
     threads: int | None = None,
 ) -> npt.NDArray[np.float64]:
-    """(M, R, 6) metrics of every gain row and seed; use diffsim_env.batch_rollout."""
+    """(M, R, 7) metrics of every gain row and seed; use diffsim_env.batch_rollout."""
 
 class Problem:
     """A validated problem with its planned reference."""
@@ -105,6 +105,8 @@ class EnvCore:
         lookahead: Sequence[int] | None = None,
         gain_low: Sequence[float] | None = None,
         gain_high: Sequence[float] | None = None,
+        residual_scale: float | None = None,
+        baseline_reward: bool | None = None,
     ) -> None: ...
     def reset(self, seed: int | None = None) -> npt.NDArray[np.float32]: ...
     def step(self, action: Any) -> tuple[npt.NDArray[np.float32], float, bool, bool]: ...
@@ -159,6 +161,8 @@ class BatchCore:
         lookahead: Sequence[int] | None = None,
         gain_low: Sequence[float] | None = None,
         gain_high: Sequence[float] | None = None,
+        residual_scale: float | None = None,
+        baseline_reward: bool | None = None,
     ) -> None: ...
     def reset(
         self,

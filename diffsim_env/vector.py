@@ -198,7 +198,7 @@ class DiffDriveVectorEnv(VectorEnv):
     later episodes continue each sub-environment's seed sequence exactly as the single
     environment's ``reset()`` does. The episode metrics arrive in ``infos`` at the end of each
     episode (``tracking_cost``, ``rms_pos``, ``rms_heading``, ``final_error``, ``collided``,
-    ``ticks``, each with its ``_name`` mask).
+    ``tracking_cost_legacy``, ``ticks``, each with its ``_name`` mask).
     """
 
     metadata: ClassVar[dict[str, Any]] = {
@@ -359,7 +359,8 @@ def batch_rollout(
 
     Returns:
         a dict of ``(M, R)`` arrays: ``tracking_cost``, ``rms_pos``, ``rms_heading``,
-        ``final_error`` (float64), ``collided`` (bool) and ``ticks`` (int64). Entry
+        ``final_error``, ``tracking_cost_legacy`` (float64), ``collided`` (bool) and ``ticks``
+        (int64). Entry
         ``[m, r]`` equals ``Simulator(problem.with_gains(gains[m]), seed=seeds[r]).run()``.
     """
     p = load_problem(problem)

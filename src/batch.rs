@@ -47,7 +47,7 @@ pub struct StepBuffers<'a> {
     pub truncated: &'a mut [bool],
     /// `N * obs_dim`: the last observation of each episode that ended this step (SameStep).
     pub final_obs: &'a mut [f32],
-    /// `N * 6`: metrics of each episode that ended this step ([`metrics_row`]), else NaN.
+    /// `N * METRICS_ROW`: metrics of each episode that ended this step ([`metrics_row`]), else NaN.
     pub final_metrics: &'a mut [f64],
     /// Whether the sub-environment was reset by this step (NextStep) or within it (SameStep).
     pub reset: &'a mut [bool],
@@ -147,13 +147,25 @@ impl Batch {
                 format!("must be in [1, {MAX_ENVS}], got {n}"),
             ));
         }
-        let ticks = spec.decision_ticks.min(problem.n_ticks());
+        // A step runs its ticks, and with `baseline_reward` a reset also runs the baseline's
+        // whole episode.
+        let ticks = spec.decision_ticks.min(problem.n_ticks())
+            + if spec.baseline_reward {
+                problem.n_ticks()
+            } else {
+                0
+            };
         if ticks.saturating_mul(n) > MAX_STEP_TICKS {
             return Err(EnvError::new(
                 "num_envs",
                 format!(
-                    "{n} environments x {ticks} ticks per step is more than a step may run \
-                     ({MAX_STEP_TICKS} ticks); lower num_envs or decision_ticks"
+                    "{n} environments x {ticks} ticks per step{} is more than a step may run \
+                     ({MAX_STEP_TICKS} ticks); lower num_envs or decision_ticks",
+                    if spec.baseline_reward {
+                        " (with baseline_reward, a reset runs a whole episode)"
+                    } else {
+                        ""
+                    }
                 ),
             ));
         }
@@ -161,6 +173,11 @@ impl Batch {
         let per_env = std::mem::size_of::<Env>()
             + 2 * spec.obs_dim() * std::mem::size_of::<f32>()
             + 64
+            + if spec.baseline_reward {
+                (problem.n_ticks() + 1) * std::mem::size_of::<f64>()
+            } else {
+                0
+            }
             + if problem.is_randomized() {
                 let sample = std::mem::size_of_val(&problem.reference().samples()[0]);
                 let first = problem

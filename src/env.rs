@@ -32,7 +32,9 @@
 //! **Reward** per step: `-reward_scale * sum c_k` over the step's ticks ([`crate::metrics`]),
 //! minus `action_penalty * |a - a_prev|^2`; a step that ends in a collision also pays
 //! `collision_penalty + reward_scale * c_last * (ticks left)`, the ticks it skips charged at
-//! the collision tick's cost, so that crashing is never cheaper than driving on.
+//! the collision tick's cost, so that crashing is never cheaper than driving on (with
+//! `baseline_reward`, each skipped tick `j` pays `max(c_last, b_j) - b_j >= 0`: never cheaper
+//! than the baseline driving on).
 //! With `baseline_reward`, each tick's cost is paid relative to `b_k`, the cost of the same
 //! tick under the problem's own controller on the same task and the same random numbers (the
 //! simulator draws the same numbers whatever the actions): `-reward_scale * sum (c_k - b_k)`.
@@ -366,6 +368,20 @@ pub fn episode_seed(base: u64, episode: u64) -> u64 {
     z ^ (z >> 31)
 }
 
+/// What the `left` ticks a collision skips are charged, so that ending early is never cheaper
+/// than going on: each at the collision tick's cost `c`; with a baseline (`tail`, its
+/// cumulative costs from the collision on, `B_k1 .. B_N`), each tick `j` at `max(c, b_j) - b_j`,
+/// its cost net of the baseline's, which is never a credit.
+fn skipped_ticks_charge(c: f64, left: usize, tail: Option<&[f64]>) -> f64 {
+    match tail {
+        Some(tail) => tail
+            .windows(2)
+            .map(|w| c.max(w[1] - w[0]) - (w[1] - w[0]))
+            .sum(),
+        None => c * left as f64,
+    }
+}
+
 impl Env {
     pub fn new(problem: Arc<Problem>, spec: Arc<EnvSpec>, seed: u64) -> Result<Self, EnvError> {
         spec.validate(&problem)?;
@@ -603,20 +619,15 @@ impl Env {
         }
         let mut reward = -spec.reward_scale * cost - spec.action_penalty * change;
         let k1 = self.sim.k();
-        if collided {
-            // Ending early must not be cheaper than going on: charge the ticks left at the
-            // collision tick's cost, plus the fixed penalty.
-            let left = (self.sim.problem().n_ticks() - k1) as f64;
-            reward -= spec.collision_penalty + spec.reward_scale * last_cost * left;
-        }
         if let (Some(b0), Some(b1)) = (self.baseline.get(k0), self.baseline.get(k1)) {
-            // The baseline's cost of the same ticks (of all that are left, at a collision).
-            let b1 = if collided {
-                *self.baseline.last().unwrap_or(b1)
-            } else {
-                *b1
-            };
+            // The baseline's cost of the same ticks.
             reward += spec.reward_scale * (b1 - b0);
+        }
+        if collided {
+            let left = self.sim.problem().n_ticks() - k1;
+            let tail = self.baseline.get(k1..).filter(|_| spec.baseline_reward);
+            reward -= spec.collision_penalty
+                + spec.reward_scale * skipped_ticks_charge(last_cost, left, tail);
         }
         let terminated = collided;
         let truncated = !terminated && self.sim.done();
@@ -775,13 +786,24 @@ mod tests {
         assert_eq!(spec.gains_for(g0, &[5.0; 7]).to_array(), spec.gain_high);
         // Log scale: half the action is the geometric mean, and the inverse gives it back.
         let half = spec.gains_for(g0, &[0.5; 7]).to_array();
-        for i in 0..7 {
-            let want = (g0.to_array()[i] * spec.gain_high[i]).sqrt();
-            assert!((half[i] - want).abs() < 1e-12 * want, "{i}");
-            let a = spec.gain_action(i, g0.to_array()[i], half[i]);
+        for (i, (&h, &g)) in half.iter().zip(&g0.to_array()).enumerate() {
+            let want = (g * spec.gain_high[i]).sqrt();
+            assert!((h - want).abs() < 1e-12 * want, "{i}");
+            let a = spec.gain_action(i, g, h);
             assert!((a - 0.5).abs() < 1e-12, "{i}: {a}");
-            assert_eq!(spec.gain_high[i], g0.to_array()[i] * GAIN_SPAN);
+            assert_eq!(spec.gain_high[i], g * GAIN_SPAN);
         }
+        // A gain given as 0 (tune_benchmark's ki): linear on [0, 1], and back.
+        let p0 = problem("tune_benchmark");
+        let spec0 = EnvSpec::new(ActionKind::Gains, &p0);
+        let g0 = p0.gains();
+        assert_eq!(g0.to_array()[5], 0.0);
+        assert_eq!(spec0.gains_for(g0, &[0.0; 7]), g0);
+        let half = spec0.gains_for(g0, &[0.5; 7]).to_array();
+        assert_eq!((spec0.gain_low[5], spec0.gain_high[5]), (0.0, 1.0));
+        assert!((half[5] - 0.5).abs() < 1e-12);
+        assert!((spec0.gain_action(5, 0.0, half[5]) - 0.5).abs() < 1e-12);
+        assert_eq!(spec0.gain_action(5, 0.0, 0.0), 0.0);
         let mut bad = spec.clone();
         bad.gain_low[0] = 100.0;
         assert_eq!(bad.validate(&p).unwrap_err().arg, "gain_bounds");
@@ -817,6 +839,40 @@ mod tests {
         assert!(steps < p.n_ticks());
         assert!(ret < -10.0);
         assert!(env.metrics().collided);
+    }
+
+    #[test]
+    fn skipped_ticks_are_never_a_credit() {
+        // Without a baseline: the collision tick's cost for every tick left.
+        assert_eq!(skipped_ticks_charge(0.5, 4, None), 2.0);
+        // A baseline dearer than the collision tick (it fell behind, the policy crashed while
+        // on the reference): charging c alone would pay the policy 3 x (5 - 1) for crashing;
+        // net of the baseline each of those ticks costs 0, the cheaper one 2 - 0.5.
+        let tail = [10.0, 15.0, 20.0, 25.0, 25.5];
+        assert_eq!(skipped_ticks_charge(2.0, 4, Some(&tail)), 1.5);
+        assert_eq!(skipped_ticks_charge(1.0, 4, Some(&tail)), 0.5);
+        assert_eq!(skipped_ticks_charge(0.5, 4, Some(&tail)), 0.0);
+    }
+
+    #[test]
+    fn crashing_never_beats_the_baseline_driving_on() {
+        let p = problem("obstacles");
+        let mut spec = EnvSpec::new(ActionKind::Wheels, &p);
+        spec.baseline_reward = true;
+        spec.decision_ticks = 3;
+        let mut env = Env::new(p.clone(), Arc::new(spec.clone()), 0).unwrap();
+        let (ret, _, out) = episode(&mut env, &[1.0, 1.0], 0);
+        assert!(out.terminated);
+        let m = env.metrics();
+        assert!(m.ticks < p.n_ticks());
+        // The ticks driven count against the baseline's same ticks, the skipped ones never in
+        // the policy's favour: the return is at most the penalty plus what driving gained.
+        let mut base = Sim::new(p.clone(), 0);
+        let b_driven: f64 = (0..m.ticks)
+            .map(|_| base.advance::<false>(Command::Controller).error.cost())
+            .sum();
+        let bound = -spec.collision_penalty + (b_driven - m.tracking_cost * m.ticks as f64);
+        assert!(ret <= bound + 1e-9, "{ret} > {bound}");
     }
 
     #[test]

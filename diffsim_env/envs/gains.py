@@ -53,7 +53,9 @@ class DiffDriveGainsEnv(DiffDriveBaseEnv):
     with ``c_k = |p_k - r_{k+1}|^2 + wrap(theta_k - theta_{r,k+1})^2`` the core's per-tick
     tracking cost (the pose after tick ``k`` against the reference of the same time; see
     ``DiffDriveWheels-v0``). A step that ends in a collision also pays
-    ``collision_penalty + reward_scale * c_last * ticks_left``.
+    ``collision_penalty + reward_scale * c_last * ticks_left``. With ``baseline_reward=True``
+    each tick pays its cost minus the problem's own controller's on the same task and random
+    numbers (see ``DiffDriveWheels-v0``).
 
     ## Starting State
 
@@ -70,15 +72,15 @@ class DiffDriveGainsEnv(DiffDriveBaseEnv):
     ```python
     gymnasium.make("diffsim_env:DiffDriveGains-v0", problem="empty", decision_ticks=10,
                    gain_low=None, gain_high=None, reward_scale=1.0, action_penalty=0.0,
-                   collision_penalty=10.0, lookahead=(10, 25, 50), randomize=None,
-                   render_mode=None)
+                   collision_penalty=10.0, lookahead=(10, 25, 50), baseline_reward=False,
+                   randomize=None, render_mode=None)
     ```
 
     - ``problem``: a bundled problem name, a YAML path, a dict or a ``Problem``.
     - ``decision_ticks``: ticks per step (default 10; the gains are held between decisions).
     - ``gain_low``, ``gain_high``: seven bounds each; they must contain the problem's gains.
-    - ``reward_scale`` (default 1), ``action_penalty`` (0), ``collision_penalty`` (10): see
-      Rewards.
+    - ``reward_scale`` (default 1), ``action_penalty`` (0), ``collision_penalty`` (10),
+      ``baseline_reward`` (``False``): see Rewards.
     - ``lookahead``: tick offsets of the reference points in the observation (default
       ``(10, 25, 50)``).
     - ``randomize``: override the problem's ``randomize:`` section (task and domain

@@ -64,6 +64,9 @@ class DiffDriveWheelsEnv(DiffDriveBaseEnv):
     one tick older, as the established implementation does). A step that
     ends in a collision also pays ``collision_penalty + reward_scale * c_last * ticks_left``:
     the ticks it skips are charged at the collision tick's cost, so crashing never pays.
+    With ``baseline_reward=True`` each tick pays ``c_k - b_k`` instead of ``c_k``, ``b_k`` the
+    cost of the same tick under the problem's own controller on the same task and the same
+    random numbers (run at reset); a skipped tick pays ``max(c_last, b_k) - b_k``.
 
     ## Starting State
 
@@ -83,8 +86,7 @@ class DiffDriveWheelsEnv(DiffDriveBaseEnv):
     gymnasium.make("diffsim_env:DiffDriveWheels-v0", problem="empty", residual=False,
                    decision_ticks=1, reward_scale=1.0, action_penalty=0.0,
                    collision_penalty=10.0, lookahead=(10, 25, 50), residual_scale=0.25,
-                   randomize=None,
-                   render_mode=None)
+                   baseline_reward=False, randomize=None, render_mode=None)
     ```
 
     - ``problem``: a bundled problem name (``diffsim_env.bundled_problems()``), a YAML path,
@@ -93,8 +95,8 @@ class DiffDriveWheelsEnv(DiffDriveBaseEnv):
     - ``residual_scale``: with ``residual=True``, the correction at ``|a| = 1`` as a fraction
       of ``max_wheel_speed``, in ``(0, 1]`` (default 0.25).
     - ``decision_ticks``: ticks each action is held for (default 1).
-    - ``reward_scale`` (default 1), ``action_penalty`` (0), ``collision_penalty`` (10): see
-      Rewards.
+    - ``reward_scale`` (default 1), ``action_penalty`` (0), ``collision_penalty`` (10),
+      ``baseline_reward`` (``False``): see Rewards.
     - ``lookahead``: tick offsets of the reference points in the observation (default
       ``(10, 25, 50)``).
     - ``randomize``: override the problem's ``randomize:`` section (task and domain
