@@ -21,6 +21,7 @@ import numpy as np
 
 from diffsim_env import __version__, signals
 from diffsim_env._staging import staged_outputs
+from diffsim_env.evaluate import EVAL_SEED0
 from diffsim_env.problem import load_problem
 from diffsim_env.simulator import Simulator
 
@@ -409,7 +410,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="static controllers to compare with: the gains of bundled problems or problem "
         "files (default: the problem's bundled counterpart, X_tuned for X, X for X_tuned)",
     )
-    p.add_argument("--seed", type=_non_negative_int, default=1_000_000, help="first task seed")
+    p.add_argument("--seed", type=_non_negative_int, default=EVAL_SEED0, help="first task seed")
     p.add_argument("--out-dir", default=".", help="directory holding results/ and visualize/")
     p.add_argument("--name", help="base name of the outputs (default: the run name)")
     p.add_argument("--no-replay", action="store_true", help="skip the replay PDF and HTML")

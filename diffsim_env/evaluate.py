@@ -33,6 +33,10 @@ from diffsim_env.stats import mean_ci
 from diffsim_env.vector import _KINDS, METRICS, batch_rollout
 
 ENV_IDS = tuple(_KINDS)
+#: Default first task seed: far from the training episodes (splitmix64 of the sub-environment
+#: seeds), the learning curves' validation tasks (3e9 ..) and the tuner's seeds (< 2**32 and
+#: 2**40 ..), so that neither a policy nor a tuned baseline is scored on its own tasks.
+EVAL_SEED0 = 7_000_000_000
 
 
 class EvaluationError(ValueError):
@@ -92,16 +96,19 @@ def summarize(per_episode: dict[str, np.ndarray]) -> dict[str, Any]:
     }
 
 
-def paired(policy: np.ndarray, other: np.ndarray) -> dict[str, Any]:
+def paired(policy: np.ndarray, other: np.ndarray, lost: np.ndarray | None = None) -> dict[str, Any]:
     """The paired difference ``policy - other`` of per-task costs: mean with its 95% CI, the
-    relative change, the share of tasks the policy won, and whether the CI excludes 0."""
+    relative change, the share of tasks the policy won, and whether the CI excludes 0 (never
+    with one task). ``lost``: tasks the policy lost whatever its cost, the ones where it
+    collided and the other controller did not (its cost is a mean over a shorter episode)."""
     diff = policy - other
     dm, dlo, dhi = mean_ci(diff)
+    won = diff < 0 if lost is None else (diff < 0) & ~lost
     return {
         "tracking_cost_policy_minus_default": {"mean": dm, "ci95": [dlo, dhi]},
         "relative_change": dm / float(np.mean(other)),
-        "policy_better_fraction": float(np.mean(diff < 0)),
-        "significant": bool(dhi < 0 or dlo > 0),
+        "policy_better_fraction": float(np.mean(won)),
+        "significant": bool(diff.size > 1 and (dhi < 0 or dlo > 0)),
     }
 
 
@@ -216,12 +223,12 @@ def evaluate(
     env_id: str | None = None,
     problem: str | None = None,
     episodes: int = 1000,
-    seed: int = 1_000_000,
+    seed: int = EVAL_SEED0,
     out_dir: str | Path = ".",
     name: str | None = None,
     replay_episode: bool = True,
     say: Callable[[str], None] = lambda _m: None,
-    baselines: list[str] | None = None,
+    baselines: list[str] | str | Path | None = None,
 ) -> dict[str, Any]:
     """Evaluate a policy, the problem's gains and ``baselines`` (default:
     :func:`default_baselines`) on the same tasks; see the module doc."""
@@ -255,6 +262,12 @@ def evaluate(
     p = with_randomize(load_problem(problem_src), env_kwargs.get("randomize"))
     if baselines is None:
         baselines = default_baselines(problem_src)
+    elif isinstance(baselines, str | Path):
+        baselines = [baselines]
+    baselines = [str(b) for b in baselines]
+    for b in baselines:
+        if b in ("policy", "default"):
+            raise EvaluationError(f"--baseline: {b!r} is a reserved name (a column of the CSV)")
     others = {b: baseline_gains(b) for b in baselines}
     say(f"policy on {episodes} tasks")
     policy = run_policy(model, cfg, env_kwargs, normalize, episodes, seed)
@@ -263,6 +276,10 @@ def evaluate(
     rows = np.array([list(p.gains), *others.values()])
     base = batch_rollout(p, rows, seeds)
     default = {k: v[0] for k, v in base.items()}
+
+    def lost(other: dict[str, np.ndarray]) -> np.ndarray:
+        return (policy["collided"] > 0) & ~(other["collided"] > 0)
+
     static = {b: {k: v[j + 1] for k, v in base.items()} for j, b in enumerate(others)}
 
     result = {
@@ -276,12 +293,12 @@ def evaluate(
         "problem": str(problem_src),
         "policy": summarize(policy),
         "default": {**summarize(default), "gains": list(p.gains)},
-        "difference": paired(policy["tracking_cost"], default["tracking_cost"]),
+        "difference": paired(policy["tracking_cost"], default["tracking_cost"], lost(default)),
         "baselines": {
             b: {
                 **summarize(m),
                 "gains": others[b],
-                "difference": paired(policy["tracking_cost"], m["tracking_cost"]),
+                "difference": paired(policy["tracking_cost"], m["tracking_cost"], lost(m)),
             }
             for b, m in static.items()
         },

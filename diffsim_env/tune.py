@@ -48,8 +48,9 @@ SCREEN = 4.0
 SAMPLERS = ("gp", "tpe", "cmaes")
 #: The costs a study can minimize: the metric of each (see the README's "Tracking cost").
 COSTS = {"aligned": "tracking_cost", "legacy": "tracking_cost_legacy"}
-#: Default time budget of a study (seconds of trials): with the start-up and the held-out
-#: check, ``diffsim tune`` with its defaults ends within 10 s.
+#: The command line's default time budget of a study (seconds of trials): with the start-up
+#: and the held-out check, ``diffsim tune`` with its defaults ends within 10 s. How many
+#: trials fit in it depends on the machine. (:func:`tune` itself has no limit by default.)
 DEFAULT_TIMEOUT = 6.0
 #: First seed of the held-out evaluation (training seeds start at ``seed * 10**6``).
 HELDOUT_SEED0 = 2**40
@@ -171,7 +172,7 @@ def tune(
     if not 0 <= seed < 2**32:
         raise TuneError(f"--seed must be in [0, 2**32), got {seed}")
     if timeout is not None and not timeout > 0:
-        raise TuneError(f"--timeout must be > 0, got {timeout}")
+        raise TuneError(f"--timeout must be > 0 (0 on the command line: no limit), got {timeout}")
     if cost not in COSTS:
         raise TuneError(f"--cost: expected one of {', '.join(COSTS)}, got {cost!r}")
     metric = COSTS[cost]
@@ -183,7 +184,11 @@ def tune(
     design = initial_design(given, box)
     smp = make_sampler(sampler, seed, len(design))
     seeds = training_seeds(seed, realizations)
-    study_name = study or f"diffsim-{Path(str(problem)).stem}-{sampler}-s{seed}-r{realizations}"
+    # The cost is part of the name: a shared study never mixes the two objectives.
+    study_name = study or (
+        f"diffsim-{Path(str(problem)).stem}-{sampler}-s{seed}-r{realizations}"
+        + ("" if cost == "aligned" else f"-{cost}")
+    )
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     st, created = _open_study(study_name, storage, smp)
     worker = f"{socket.gethostname()}:{os.getpid()}"

@@ -725,10 +725,15 @@ def _page_tracking(
     collision: int | None,
 ) -> Figure:
     t = _arr(log, "t", n)
+    # The errors of the tracking cost: the pose after tick k against the reference of its own
+    # time, row k + 1 (the log's ref_* of row k is the reference the controller used at tick
+    # k). The log ends at its last row, which stands in for row n at the very last tick.
+    nxt = np.minimum(np.arange(n) + 1, max(n - 1, 0))
     pos_err = np.hypot(
-        _arr(log, "x", n) - _arr(log, "ref_x", n), _arr(log, "y", n) - _arr(log, "ref_y", n)
+        _arr(log, "x", n) - _arr(log, "ref_x", n)[nxt],
+        _arr(log, "y", n) - _arr(log, "ref_y", n)[nxt],
     )
-    head_err = wrap_angle(_arr(log, "theta", n) - _arr(log, "ref_theta", n))
+    head_err = wrap_angle(_arr(log, "theta", n) - _arr(log, "ref_theta", n)[nxt])
     cost = _arr(log, "cost", n)
     fig = _new_figure()
     gs = fig.add_gridspec(3, 2, width_ratios=[4.0, 1.0])
@@ -736,7 +741,7 @@ def _page_tracking(
     axes += [fig.add_subplot(gs[i, 0], sharex=axes[0]) for i in (1, 2)]
     for ax in axes[:2]:
         ax.tick_params(labelbottom=False)
-    axes[0].plot(t, pos_err, color=_C_ERR, linewidth=1.3, label="|p - p_ref|")
+    axes[0].plot(t, pos_err, color=_C_ERR, linewidth=1.3, label="|p_k - p_ref(t_k+1)|")
     _finish(axes[0], "position error [m]", xlabel=None)
     axes[1].plot(t, head_err, color=_C_ERR, linewidth=1.3, label="wrap(theta - theta_ref)")
     axes[1].axhline(0.0, color="k", linewidth=0.6)
