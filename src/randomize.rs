@@ -510,6 +510,13 @@ fn draw_track(
         if need_here <= limit {
             break;
         }
+        // The need scales as 1 / T: at T = 1 the samples need `need_here * time`. A peak the
+        // grid missed that is sharper than the turn factor allows is a cusp, which would
+        // stretch the track to hours (seed 7,000,000,306 of random_tracks: 7199 s): draw
+        // another track.
+        if need_here * time > MAX_TURN_FACTOR * 1.875 * length {
+            return None;
+        }
         time = (time * need_here / limit / dt).ceil() * dt;
         if !fits(time) {
             return None;

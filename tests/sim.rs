@@ -198,3 +198,18 @@ fn a_randomized_episode_is_the_problem_its_config_describes() {
         assert_eq!(*ep, replanned, "seed {seed}");
     }
 }
+
+#[test]
+fn random_tracks_have_no_cusps_that_stretch_them_to_hours() {
+    // A sharp peak of the wheel-speed need between the feasibility grid's points used to
+    // stretch the track's time instead of rejecting it: seed 7,000,000,306 ran for 7199 s.
+    let p = problem(bundled("random_tracks"));
+    let ep = p.episode(7_000_000_306);
+    assert!(ep.config().sim_time < 60.0, "{}", ep.config().sim_time);
+    // Every task of a stretch of seeds stays within a few times the median length.
+    let times: Vec<f64> = (7_000_000_000..7_000_001_000u64)
+        .map(|s| p.episode(s).config().sim_time)
+        .collect();
+    let longest = times.iter().cloned().fold(0.0, f64::max);
+    assert!(longest < 40.0, "longest task {longest} s");
+}
