@@ -198,8 +198,8 @@ def tune(
     def cost_of(g: list[float]) -> float:
         return float(batch_rollout(p, np.array([g]), seeds)[metric].mean())
 
-    def attrs(cost: float) -> dict[str, Any]:
-        return {"worker": worker, "wall": time.perf_counter() - t_start, metric: cost}
+    def attrs(c: float) -> dict[str, Any]:
+        return {"worker": worker, "wall": time.perf_counter() - t_start, metric: c}
 
     say(f"{trials} trials of {realizations} realizations, sampler {sampler}, study {study_name}")
     remaining = int(trials)
@@ -207,23 +207,23 @@ def tune(
         # The process that creates the study runs its opening design (the given gains first)
         # and records the trials directly: no waiting queue for concurrent workers to race on.
         for i, params in enumerate(design[:remaining]):
-            cost = cost_of([params[n] for n in GAIN_NAMES])
+            c = cost_of([params[n] for n in GAIN_NAMES])
             st.add_trial(
                 optuna.trial.create_trial(
                     params=params,
                     distributions=dists,
-                    value=math.log(cost),
-                    user_attrs={**attrs(cost), "design": i, "given": i == 0},
+                    value=math.log(c),
+                    user_attrs={**attrs(c), "design": i, "given": i == 0},
                 )
             )
         remaining -= min(len(design), remaining)
 
     def objective(trial: Any) -> float:
         g = [trial.suggest_float(n, *box[n], log=True) for n in GAIN_NAMES]
-        cost = cost_of(g)
-        for k, v in attrs(cost).items():
+        c = cost_of(g)
+        for k, v in attrs(c).items():
             trial.set_user_attr(k, v)
-        return math.log(cost)
+        return math.log(c)
 
     if remaining > 0:
         st.optimize(

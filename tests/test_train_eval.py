@@ -157,6 +157,7 @@ def test_default_row_equals_batch_rollout_and_zero_actions(trained, tmp_path):
         (["--episodes", "0"], "--episodes must be >= 1"),
         (["--problem", "nope"], "no bundled problem 'nope'"),
         (["--baseline", "nope"], "--baseline: no bundled problem 'nope'"),
+        (["--baseline", "default"], "--baseline: 'default' is a reserved name"),
     ],
 )
 def test_evaluate_bad_arguments(trained, tmp_path, extra, message):
@@ -218,3 +219,18 @@ def test_train_script_bad_config(tmp_path):
     bad.write_text("algo: DQN\nenv_id: DiffDriveGains-v0\ntotal_timesteps: 10\n")
     r = run("-m", "train.train", str(bad), "--out", str(tmp_path / "o"))
     assert r.returncode == 2 and "algo must be one of" in r.stderr
+
+
+def test_paired_difference_counts_a_crash_as_a_loss():
+    from diffsim_env.evaluate import paired
+
+    policy = np.array([1.0, 2.0, 0.5, 0.1])
+    other = np.array([2.0, 1.0, 1.0, 1.0])
+    d = paired(policy, other)
+    assert d["policy_better_fraction"] == 0.75
+    assert d["tracking_cost_policy_minus_default"]["mean"] == pytest.approx(-0.35)
+    # The last task's low cost is the mean of a short episode that ended in a crash.
+    lost = np.array([False, False, False, True])
+    assert paired(policy, other, lost)["policy_better_fraction"] == 0.5
+    # One task has no interval: never significant.
+    assert not paired(policy[:1], other[:1])["significant"]

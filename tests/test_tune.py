@@ -245,6 +245,8 @@ def test_legacy_cost_tunes_and_reports_the_legacy_metric(tmp_path):
         cost="legacy",
     )
     assert s["metric"] == "tracking_cost_legacy" and s["cost"] == "legacy"
+    # A shared study never mixes the two objectives: the cost is part of its default name.
+    assert s["study"].endswith("-legacy")
     p = load_problem("tune_benchmark")
     seeds = training_seeds(3, 8)
     given = batch_rollout(p, [p.gains], seeds)
