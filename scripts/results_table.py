@@ -60,7 +60,8 @@ def main() -> int:
         tc = res["policy"]["tracking_cost"]
         g, tu = against(res, GIVEN), against(res, TUNED)
         rows.append(
-            f"| {name} | {Path(res['problem']).stem} | {t.get('timesteps', 0) / 1e6:.1f} M, "
+            f"| {name} | {Path(res['problem']).stem} | "
+            f"{t.get('model_from_step', 0) / 1e6:.2f} M of {t.get('timesteps', 0) / 1e6:.1f} M, "
             f"{t.get('wall_seconds', 0) / 60:.1f} min | {tc['mean']:.6f} | "
             f"{g['tracking_cost']['mean']:.6f} | {cell(g)} | "
             f"{tu['tracking_cost']['mean']:.6f} | {cell(tu)} |"
@@ -71,7 +72,8 @@ def main() -> int:
         "difference; wins: share of tasks where the policy's cost is lower.\n"
     )
     print(
-        "| policy | acts on | training | policy | given gains | vs given | tuned gains | vs tuned |"
+        "| policy | acts on | model from step, of steps, run time | policy | given gains "
+        "| vs given | tuned gains | vs tuned |"
     )
     print("|---|---|---|---|---|---|---|---|")
     print("\n".join(rows))

@@ -16,6 +16,11 @@ algorithm's hyperparameters and the total timesteps. The run directory (default
   ``eval_every`` steps, with the problem's gains and its tuned counterpart on the same tasks.
   With ``keep_best`` (default) the model of the best point is the one saved as ``model.zip``.
 
+``max_minutes: M`` stops training after ``M`` minutes of wall time (the learning curve's
+points included), before ``total_timesteps`` if need be.
+``zero_init_action: true`` zeroes the policy's last layer, so that a gain or residual policy
+starts as exactly the controller it refines (action 0).
+
 ``diffsim evaluate --model RUN_DIR/model.zip`` reads ``config.yaml`` and ``vecnormalize.pkl``
 beside the model.
 """
@@ -61,6 +66,13 @@ def load_config(path: str | Path) -> dict[str, Any]:
     cfg.setdefault("eval_seed", EVAL_SEED0)
     cfg.setdefault("keep_best", True)
     cfg.setdefault("zero_init_action", False)
+    cfg.setdefault("max_minutes", None)
+    m = cfg["max_minutes"]
+    if m is not None and (isinstance(m, bool) or not isinstance(m, int | float) or not m > 0):
+        raise ValueError(f"{path}: max_minutes must be a number > 0, got {m!r}")
+    for key in ("eval_every", "eval_episodes"):
+        if isinstance(cfg[key], bool) or not isinstance(cfg[key], int) or cfg[key] < 1:
+            raise ValueError(f"{path}: {key} must be an integer >= 1, got {cfg[key]!r}")
     return cfg
 
 
@@ -82,7 +94,12 @@ def schedule(name: str, value: Any) -> Any:
     if isinstance(value, str):
         if not value.startswith("lin_"):
             raise ValueError(f"hyperparams.{name}: expected a number or 'lin_X', got {value!r}")
-        start = float(value[len("lin_") :])
+        try:
+            start = float(value[len("lin_") :])
+        except ValueError:
+            raise ValueError(
+                f"hyperparams.{name}: expected a number or 'lin_X', got {value!r}"
+            ) from None
         return lambda progress_remaining: progress_remaining * start
     return value
 
@@ -113,6 +130,8 @@ def build_model(cfg: dict[str, Any], venv: Any, tb_dir: str | None) -> Any:
         import torch
 
         layer = model.actor.mu if cfg["algo"] == "SAC" else model.policy.action_net
+        if not isinstance(layer, torch.nn.Linear):  # SAC with gSDE: Linear, then Hardtanh
+            layer = next(m for m in layer.modules() if isinstance(m, torch.nn.Linear))
         with torch.no_grad():
             layer.weight.zero_()
             layer.bias.zero_()
@@ -128,6 +147,7 @@ def curve_callback(cfg: dict[str, Any], out: Path, t0: float) -> Any:
     from diffsim_env.evaluate import run_policy
 
     every, episodes, seed = int(cfg["eval_every"]), int(cfg["eval_episodes"]), int(cfg["eval_seed"])
+    limit = None if cfg["max_minutes"] is None else 60.0 * float(cfg["max_minutes"])
 
     class Curve(BaseCallback):
         def __init__(self) -> None:
@@ -156,7 +176,8 @@ def curve_callback(cfg: dict[str, Any], out: Path, t0: float) -> Any:
             if self.num_timesteps >= self.next:
                 self.point()
                 self.next = self.num_timesteps + every
-            return True
+            # The time budget: stop (the last point is taken at the end of training).
+            return limit is None or time.perf_counter() - t0 < limit
 
         def _on_training_end(self) -> None:
             if not self.rows or self.rows[-1][0] != self.num_timesteps:

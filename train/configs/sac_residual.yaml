@@ -1,28 +1,33 @@
-# Residual wheel commands with SAC (off-policy, sample-efficient, slower per step).
+# Residual wheel commands with SAC on the tuned controller (corrections up to 0.1
+# max_wheel_speed), starting from action 0 (zero_init_action) with a small entropy target.
+# keep_best is off: no point of the learning curve beat action 0 itself, which would
+# otherwise be kept (see the README's results).
 name: sac_residual
 algo: SAC
 env_id: DiffDriveWheels-v0
-env_kwargs:
-  problem: random_tracks
-  residual: true
-  decision_ticks: 5
-  reward_scale: 100.0
-  action_penalty: 0.01
+env_kwargs: {problem: random_tracks_tuned, residual: true, residual_scale: 0.1, decision_ticks: 5,
+  reward_scale: 10000.0, baseline_reward: true, action_penalty: 0.0}
 num_envs: 4
 seed: 0
-total_timesteps: 100000
+total_timesteps: 600000
+eval_every: 25000
+eval_episodes: 200
 vecnormalize: {norm_obs: true, norm_reward: false, clip_obs: 10.0}
 hyperparams:
   learning_rate: 0.0003
   buffer_size: 200000
-  batch_size: 256
-  learning_starts: 2000
+  batch_size: 512
+  learning_starts: 10000
   train_freq: 1
   gradient_steps: 1
-  gamma: 0.99
+  gamma: 0.95
   tau: 0.005
-  # Start with small residuals and a small entropy bonus: the controller is already good, and
-  # SAC's default exploration (wheel offsets of +-100 rad/s) drowns it.
   ent_coef: auto_0.001
   target_entropy: -6.0
-  policy_kwargs: {net_arch: [64, 64], log_std_init: -3.0}
+  policy_kwargs:
+    net_arch: [64, 64]
+    log_std_init: -3.0
+  n_steps: 3
+zero_init_action: true
+max_minutes: 19.5
+keep_best: false
