@@ -133,7 +133,8 @@ def baseline_gains(src: str) -> list[float]:
     try:
         return list(load_problem(src).gains)
     except (ValueError, OSError) as e:
-        raise EvaluationError(f"--baseline: {e}") from e
+        # load_problem names its argument "problem": here the argument is --baseline.
+        raise EvaluationError(f"--baseline: {str(e).removeprefix('problem: ')}") from e
 
 
 Normalize = Callable[[np.ndarray], np.ndarray]

@@ -129,7 +129,8 @@ def test_problem_schema_named_error_or_finite(d):
     try:
         p = load_problem(d)
     except (ValueError, TypeError) as e:
-        assert_named(e, SECTIONS)
+        # An unknown top-level key with a value of the wrong type is named by itself.
+        assert_named(e, SECTIONS + tuple(str(k) for k in d))
         return
     dr = p.to_dict()["estimator"]["type"] == "dr"
     sim = Simulator(p, seed=1, log=False)
