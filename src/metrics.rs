@@ -19,7 +19,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::math::Pose;
-use crate::planner::RefSample;
+use crate::planner::{RefSample, Reference};
 use crate::real::Real;
 
 /// The error terms of one tick.
@@ -41,6 +41,14 @@ impl<T: Real> TickError<T> {
             pos2: dx * dx + dy * dy,
             heading2: dth * dth,
         }
+    }
+
+    /// The tracking error of tick `k`: `pose`, the pose after the tick (time `(k+1) dt`),
+    /// against the reference of the same time, row `min(k+1, last)`. The one place the
+    /// aligned pairing is written (the plain and the dual-number simulations both use it).
+    #[inline]
+    pub fn after_tick(pose: &Pose<T>, reference: &Reference, k: usize) -> Self {
+        Self::new(pose, reference.at_tick(k + 1))
     }
 
     /// The per-tick cost `c_k`.

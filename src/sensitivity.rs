@@ -157,7 +157,7 @@ fn episode<const N: usize>(
             &mut rng,
         );
         let p = state.pose;
-        let err = TickError::new(&p, ep.reference().at_tick(k + 1));
+        let err = TickError::after_tick(&p, ep.reference(), k);
         let legacy = TickError::new(&p, reference);
         let collided = ep.world().collides(p.x.re, p.y.re, radius);
         acc.add(&err, &legacy, collided);

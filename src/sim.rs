@@ -431,7 +431,7 @@ impl Sim {
         );
         // 5. record
         let pose = self.robot.pose;
-        let error = TickError::new(&pose, p.reference().at_tick(k + 1));
+        let error = TickError::after_tick(&pose, p.reference(), k);
         let error_legacy = TickError::new(&pose, reference);
         let collided = p.world().collides(pose.x, pose.y, p.robot_radius());
         self.metrics.add(&error, &error_legacy, collided);
