@@ -234,3 +234,20 @@ def test_paired_difference_counts_a_crash_as_a_loss():
     assert paired(policy, other, lost)["policy_better_fraction"] == 0.5
     # One task has no interval: never significant.
     assert not paired(policy[:1], other[:1])["significant"]
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        ("eval_episodes: 0\n", "eval_episodes must be an integer >= 1"),
+        ("max_minutes: -1\n", "max_minutes must be a number > 0"),
+        ("hyperparams: {learning_rate: lin_x}\n", "hyperparams.learning_rate: expected a number"),
+    ],
+)
+def test_train_config_values_are_checked(tmp_path, extra, message):
+    from train.train import build_model, load_config
+
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text("algo: PPO\nenv_id: DiffDriveGains-v0\ntotal_timesteps: 10\n" + extra)
+    with pytest.raises(ValueError, match=message):
+        build_model(load_config(cfg), None, None)

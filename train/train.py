@@ -91,17 +91,18 @@ def make_venv(cfg: dict[str, Any], num_envs: int | None = None, seed: int | None
 def schedule(name: str, value: Any) -> Any:
     """A number, or ``"lin_X"`` (rl-zoo3's notation): from ``X`` at the start down to 0 at
     the end of training, linear in the progress."""
-    if isinstance(value, str):
-        if not value.startswith("lin_"):
-            raise ValueError(f"hyperparams.{name}: expected a number or 'lin_X', got {value!r}")
-        try:
-            start = float(value[len("lin_") :])
-        except ValueError:
-            raise ValueError(
-                f"hyperparams.{name}: expected a number or 'lin_X', got {value!r}"
-            ) from None
-        return lambda progress_remaining: progress_remaining * start
-    return value
+    if not isinstance(value, str):
+        return value
+    head, _, x = value.partition("_")
+    try:
+        if head != "lin":
+            raise ValueError
+        start = float(x)
+    except ValueError:
+        raise ValueError(
+            f"hyperparams.{name}: expected a number or 'lin_X', got {value!r}"
+        ) from None
+    return lambda progress_remaining: progress_remaining * start
 
 
 def build_model(cfg: dict[str, Any], venv: Any, tb_dir: str | None) -> Any:
