@@ -137,6 +137,24 @@ def baseline_gains(src: str) -> list[float]:
         raise EvaluationError(f"--baseline: {str(e).removeprefix('problem: ')}") from e
 
 
+def static_controllers(
+    env_kwargs: dict[str, Any], baselines: list[str] | str | Path | None = None
+) -> tuple[Any, dict[str, list[float]]]:
+    """The problem of a run's ``env_kwargs`` (with its ``randomize`` override) and the gains of
+    each baseline (default: :func:`default_baselines`), checked before any work is done."""
+    problem_src = env_kwargs.get("problem", "empty")
+    p = with_randomize(load_problem(problem_src), env_kwargs.get("randomize"))
+    if baselines is None:
+        baselines = default_baselines(problem_src)
+    elif isinstance(baselines, str | Path):
+        baselines = [baselines]
+    names = [str(b) for b in baselines]
+    for b in names:
+        if b in ("policy", "default"):
+            raise EvaluationError(f"--baseline: {b!r} is a reserved name (a column of the CSV)")
+    return p, {b: baseline_gains(b) for b in names}
+
+
 Normalize = Callable[[np.ndarray], np.ndarray]
 
 
@@ -260,16 +278,7 @@ def evaluate(
 
     # The problem and the baselines first: bad input is an error before any work.
     problem_src = env_kwargs.get("problem", "empty")
-    p = with_randomize(load_problem(problem_src), env_kwargs.get("randomize"))
-    if baselines is None:
-        baselines = default_baselines(problem_src)
-    elif isinstance(baselines, str | Path):
-        baselines = [baselines]
-    baselines = [str(b) for b in baselines]
-    for b in baselines:
-        if b in ("policy", "default"):
-            raise EvaluationError(f"--baseline: {b!r} is a reserved name (a column of the CSV)")
-    others = {b: baseline_gains(b) for b in baselines}
+    p, others = static_controllers(env_kwargs, baselines)
     say(f"policy on {episodes} tasks")
     policy = run_policy(model, cfg, env_kwargs, normalize, episodes, seed)
     say(f"the problem's gains and {len(others)} baseline(s) on the same tasks")

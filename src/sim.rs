@@ -94,7 +94,7 @@ pub struct TickRecord {
 }
 
 /// Names of the logged signals, in the order of [`TickRecord::values`] (the golden columns,
-/// then `cost` and `collided`).
+/// then `cost`, `collided` and `cost_legacy`).
 pub const SIGNALS: [&str; 51] = [
     "k",
     "t",

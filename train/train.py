@@ -192,15 +192,13 @@ def baseline_costs(cfg: dict[str, Any]) -> dict[str, float]:
     problem's gains and its counterpart) on the learning curve's validation tasks."""
     import numpy as np
 
-    from diffsim_env.evaluate import default_baselines
-    from diffsim_env.problem import load_problem, with_randomize
+    from diffsim_env.evaluate import static_controllers
     from diffsim_env.vector import batch_rollout
 
-    kw = cfg["env_kwargs"]
-    src = kw.get("problem", "empty")
-    p = with_randomize(load_problem(src), kw.get("randomize"))
-    names = [f"{Path(str(src)).stem} gains", *(f"{b} gains" for b in default_baselines(src))]
-    rows = [list(p.gains), *(list(load_problem(b).gains) for b in default_baselines(src))]
+    p, others = static_controllers(cfg["env_kwargs"])
+    src = cfg["env_kwargs"].get("problem", "empty")
+    names = [f"{Path(str(src)).stem} gains", *(f"{b} gains" for b in others)]
+    rows = [list(p.gains), *others.values()]
     seeds = np.arange(int(cfg["eval_episodes"]), dtype=np.uint64) + np.uint64(cfg["eval_seed"])
     cost = batch_rollout(p, np.array(rows), seeds)["tracking_cost"].mean(axis=1)
     return {n: float(c) for n, c in zip(names, cost, strict=True)}
