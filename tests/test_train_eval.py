@@ -242,6 +242,8 @@ def test_paired_difference_counts_a_crash_as_a_loss():
         ("eval_episodes: 0\n", "eval_episodes must be an integer >= 1"),
         ("max_minutes: -1\n", "max_minutes must be a number > 0"),
         ("hyperparams: {learning_rate: lin_x}\n", "hyperparams.learning_rate: expected a number"),
+        ("actor_warmup_steps: -1\n", "actor_warmup_steps must be an integer >= 0"),
+        ("actor_warmup_steps: 100\n", "actor_warmup_steps is for SAC only"),
     ],
 )
 def test_train_config_values_are_checked(tmp_path, extra, message):
@@ -251,3 +253,34 @@ def test_train_config_values_are_checked(tmp_path, extra, message):
     cfg.write_text("algo: PPO\nenv_id: DiffDriveGains-v0\ntotal_timesteps: 10\n" + extra)
     with pytest.raises(ValueError, match=message):
         build_model(load_config(cfg), None, None)
+
+
+@pytest.mark.parametrize("warmup", [0, 10_000])
+def test_sac_zero_init_and_actor_warmup(tmp_path, warmup):
+    """zero_init_action starts the residual policy at action 0; with actor_warmup_steps the
+    actor stays exactly there while the critics learn, and without it the actor moves."""
+    import torch
+
+    from train.train import build_model, load_config, make_venv
+
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text(
+        "algo: SAC\nenv_id: DiffDriveWheels-v0\ntotal_timesteps: 400\nnum_envs: 2\n"
+        "env_kwargs: {problem: random_tracks_tuned, residual: true, decision_ticks: 5}\n"
+        "hyperparams: {learning_starts: 100, batch_size: 32}\n"
+        f"zero_init_action: true\nactor_warmup_steps: {warmup}\n"
+    )
+    c = load_config(cfg)
+    model = build_model(c, make_venv(c), None)
+    actor0 = [t.detach().clone() for t in model.actor.parameters()]
+    critic0 = [t.detach().clone() for t in model.critic.parameters()]
+    obs = model.env.reset()
+    assert np.all(model.predict(obs, deterministic=True)[0] == 0.0)
+    model.learn(400)
+
+    def unchanged(before, module):
+        return all(torch.equal(a, b) for a, b in zip(before, module.parameters(), strict=True))
+
+    actor_same, critic_same = unchanged(actor0, model.actor), unchanged(critic0, model.critic)
+    assert not critic_same
+    assert actor_same == (warmup > 0)

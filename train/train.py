@@ -20,6 +20,10 @@ algorithm's hyperparameters and the total timesteps. The run directory (default
 points included), before ``total_timesteps`` if need be.
 ``zero_init_action: true`` zeroes the policy's last layer, so that a gain or residual policy
 starts as exactly the controller it refines (action 0).
+``actor_warmup_steps: N`` (SAC only) trains the critics alone for the first ``N`` steps (the
+actor's learning rate is 0): a zero-initialized residual policy then stays the controller it
+refines until the critics can tell a better action from a worse one, instead of following
+the gradient of untrained critics away from it.
 
 ``diffsim evaluate --model RUN_DIR/model.zip`` reads ``config.yaml`` and ``vecnormalize.pkl``
 beside the model.
@@ -67,6 +71,12 @@ def load_config(path: str | Path) -> dict[str, Any]:
     cfg.setdefault("keep_best", True)
     cfg.setdefault("zero_init_action", False)
     cfg.setdefault("max_minutes", None)
+    cfg.setdefault("actor_warmup_steps", 0)
+    w = cfg["actor_warmup_steps"]
+    if isinstance(w, bool) or not isinstance(w, int) or w < 0:
+        raise ValueError(f"{path}: actor_warmup_steps must be an integer >= 0, got {w!r}")
+    if w and cfg["algo"] != "SAC":
+        raise ValueError(f"{path}: actor_warmup_steps is for SAC only, algo is {cfg['algo']!r}")
     m = cfg["max_minutes"]
     if m is not None and (isinstance(m, bool) or not isinstance(m, int | float) or not m > 0):
         raise ValueError(f"{path}: max_minutes must be a number > 0, got {m!r}")
@@ -105,6 +115,20 @@ def schedule(name: str, value: Any) -> Any:
     return lambda progress_remaining: progress_remaining * start
 
 
+def _warmup_sac(base: type, warmup: int) -> type:
+    """``base`` (SB3's SAC) whose actor learns only after ``warmup`` steps. The saved model
+    is a plain SAC model (SB3 stores the policy, not the algorithm class)."""
+
+    class WarmupSAC(base):  # type: ignore[misc, valid-type]
+        def _update_learning_rate(self, optimizers: Any) -> None:
+            super()._update_learning_rate(optimizers)
+            if self.num_timesteps < warmup:
+                for group in self.actor.optimizer.param_groups:
+                    group["lr"] = 0.0
+
+    return WarmupSAC
+
+
 def build_model(cfg: dict[str, Any], venv: Any, tb_dir: str | None) -> Any:
     """The algorithm of ``cfg`` on ``venv``."""
     import stable_baselines3 as sb3
@@ -115,6 +139,8 @@ def build_model(cfg: dict[str, Any], venv: Any, tb_dir: str | None) -> Any:
         if key in hp:
             hp[key] = schedule(key, hp[key])
     algo = getattr(sb3, cfg["algo"])
+    if cfg.get("actor_warmup_steps"):
+        algo = _warmup_sac(sb3.SAC, int(cfg["actor_warmup_steps"]))
     model = algo(
         "MlpPolicy",
         venv,
