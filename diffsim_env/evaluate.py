@@ -21,6 +21,7 @@ Needs stable-baselines3 (the ``train`` extra).
 from __future__ import annotations
 
 import json
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -270,7 +271,11 @@ def evaluate(
     if algo is None:
         raise EvaluationError(f"--model: unknown algorithm {cfg['algo']!r} in config.yaml")
     try:
-        model = algo.load(path, device="cpu")
+        with warnings.catch_warnings():
+            # An SAC model trained with n-step returns saved its replay buffer's class, and
+            # loading it warns that n_steps is ignored: no replay buffer is used here.
+            warnings.filterwarnings("ignore", message="`n_steps=.* is ignored")
+            model = algo.load(path, device="cpu")
     except Exception as e:  # SB3 raises many kinds for a file that is not its model
         raise EvaluationError(f"--model: cannot load {path} as {cfg['algo']}: {e}") from e
     vn_path = path.parent / "vecnormalize.pkl"
