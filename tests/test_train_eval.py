@@ -244,6 +244,8 @@ def test_paired_difference_counts_a_crash_as_a_loss():
         ("hyperparams: {learning_rate: lin_x}\n", "hyperparams.learning_rate: expected a number"),
         ("actor_warmup_steps: -1\n", "actor_warmup_steps must be an integer >= 0"),
         ("actor_warmup_steps: 100\n", "actor_warmup_steps is for SAC only"),
+        ("actor_lr_scale: 0\n", "actor_lr_scale must be a number > 0"),
+        ("actor_lr_scale: 0.5\n", "actor_lr_scale is for SAC only"),
     ],
 )
 def test_train_config_values_are_checked(tmp_path, extra, message):
@@ -255,10 +257,11 @@ def test_train_config_values_are_checked(tmp_path, extra, message):
         build_model(load_config(cfg), None, None)
 
 
-@pytest.mark.parametrize("warmup", [0, 10_000])
-def test_sac_zero_init_and_actor_warmup(tmp_path, warmup):
+@pytest.mark.parametrize(("warmup", "scale"), [(0, 1.0), (10_000, 1.0), (0, 0.1)])
+def test_sac_zero_init_and_actor_learning_rate(tmp_path, warmup, scale):
     """zero_init_action starts the residual policy at action 0; with actor_warmup_steps the
-    actor stays exactly there while the critics learn, and without it the actor moves."""
+    actor stays exactly there while the critics learn, and without it the actor moves, at
+    actor_lr_scale times the critics' learning rate."""
     import torch
 
     from train.train import build_model, load_config, make_venv
@@ -268,7 +271,7 @@ def test_sac_zero_init_and_actor_warmup(tmp_path, warmup):
         "algo: SAC\nenv_id: DiffDriveWheels-v0\ntotal_timesteps: 400\nnum_envs: 2\n"
         "env_kwargs: {problem: random_tracks_tuned, residual: true, decision_ticks: 5}\n"
         "hyperparams: {learning_starts: 100, batch_size: 32}\n"
-        f"zero_init_action: true\nactor_warmup_steps: {warmup}\n"
+        f"zero_init_action: true\nactor_warmup_steps: {warmup}\nactor_lr_scale: {scale}\n"
     )
     c = load_config(cfg)
     model = build_model(c, make_venv(c), None)
@@ -284,3 +287,5 @@ def test_sac_zero_init_and_actor_warmup(tmp_path, warmup):
     actor_same, critic_same = unchanged(actor0, model.actor), unchanged(critic0, model.critic)
     assert not critic_same
     assert actor_same == (warmup > 0)
+    lr = (model.actor.optimizer.param_groups[0]["lr"], model.critic.optimizer.param_groups[0]["lr"])
+    assert lr == pytest.approx(((0.0 if warmup else scale) * lr[1], 3e-4))

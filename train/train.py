@@ -23,7 +23,8 @@ starts as exactly the controller it refines (action 0).
 ``actor_warmup_steps: N`` (SAC only) trains the critics alone for the first ``N`` steps (the
 actor's learning rate is 0): a zero-initialized residual policy then stays the controller it
 refines until the critics can tell a better action from a worse one, instead of following
-the gradient of untrained critics away from it.
+the gradient of untrained critics away from it. ``actor_lr_scale: f`` (SAC only) sets the
+actor's learning rate to ``f`` times the critics'.
 
 ``diffsim evaluate --model RUN_DIR/model.zip`` reads ``config.yaml`` and ``vecnormalize.pkl``
 beside the model.
@@ -72,11 +73,15 @@ def load_config(path: str | Path) -> dict[str, Any]:
     cfg.setdefault("zero_init_action", False)
     cfg.setdefault("max_minutes", None)
     cfg.setdefault("actor_warmup_steps", 0)
-    w = cfg["actor_warmup_steps"]
+    cfg.setdefault("actor_lr_scale", 1.0)
+    w, f = cfg["actor_warmup_steps"], cfg["actor_lr_scale"]
     if isinstance(w, bool) or not isinstance(w, int) or w < 0:
         raise ValueError(f"{path}: actor_warmup_steps must be an integer >= 0, got {w!r}")
-    if w and cfg["algo"] != "SAC":
-        raise ValueError(f"{path}: actor_warmup_steps is for SAC only, algo is {cfg['algo']!r}")
+    if isinstance(f, bool) or not isinstance(f, int | float) or not f > 0:
+        raise ValueError(f"{path}: actor_lr_scale must be a number > 0, got {f!r}")
+    for key, default in (("actor_warmup_steps", 0), ("actor_lr_scale", 1.0)):
+        if cfg[key] != default and cfg["algo"] != "SAC":
+            raise ValueError(f"{path}: {key} is for SAC only, algo is {cfg['algo']!r}")
     m = cfg["max_minutes"]
     if m is not None and (isinstance(m, bool) or not isinstance(m, int | float) or not m > 0):
         raise ValueError(f"{path}: max_minutes must be a number > 0, got {m!r}")
@@ -115,18 +120,19 @@ def schedule(name: str, value: Any) -> Any:
     return lambda progress_remaining: progress_remaining * start
 
 
-def _warmup_sac(base: type, warmup: int) -> type:
-    """``base`` (SB3's SAC) whose actor learns only after ``warmup`` steps. The saved model
-    is a plain SAC model (SB3 stores the policy, not the algorithm class)."""
+def _actor_lr_sac(base: type, warmup: int, scale: float) -> type:
+    """``base`` (SB3's SAC) whose actor learns only after ``warmup`` steps, at ``scale`` times
+    the learning rate. The saved model is a plain SAC model (SB3 stores the policy, not the
+    algorithm class)."""
 
-    class WarmupSAC(base):  # type: ignore[misc, valid-type]
+    class ActorLrSAC(base):  # type: ignore[misc, valid-type]
         def _update_learning_rate(self, optimizers: Any) -> None:
             super()._update_learning_rate(optimizers)
-            if self.num_timesteps < warmup:
-                for group in self.actor.optimizer.param_groups:
-                    group["lr"] = 0.0
+            f = 0.0 if self.num_timesteps < warmup else scale
+            for group in self.actor.optimizer.param_groups:
+                group["lr"] *= f
 
-    return WarmupSAC
+    return ActorLrSAC
 
 
 def build_model(cfg: dict[str, Any], venv: Any, tb_dir: str | None) -> Any:
@@ -139,8 +145,8 @@ def build_model(cfg: dict[str, Any], venv: Any, tb_dir: str | None) -> Any:
         if key in hp:
             hp[key] = schedule(key, hp[key])
     algo = getattr(sb3, cfg["algo"])
-    if cfg.get("actor_warmup_steps"):
-        algo = _warmup_sac(sb3.SAC, int(cfg["actor_warmup_steps"]))
+    if cfg.get("actor_warmup_steps", 0) or cfg.get("actor_lr_scale", 1.0) != 1.0:
+        algo = _actor_lr_sac(sb3.SAC, int(cfg["actor_warmup_steps"]), float(cfg["actor_lr_scale"]))
     model = algo(
         "MlpPolicy",
         venv,
