@@ -1,15 +1,15 @@
 # Residual wheel commands with SAC on the tuned controller (corrections up to 0.1
-# max_wheel_speed), starting from action 0 (zero_init_action) with a small entropy target.
-# keep_best is off: no point of the learning curve beat action 0 itself, which would
-# otherwise be kept (see the README's results).
+# max_wheel_speed) every 5 ticks, starting from action 0 (zero_init_action) with a small
+# entropy target; the critics learn alone for the first 100k steps (actor_warmup_steps).
 name: sac_residual
 algo: SAC
 env_id: DiffDriveWheels-v0
 env_kwargs: {problem: random_tracks_tuned, residual: true, residual_scale: 0.1, decision_ticks: 5,
-  reward_scale: 10000.0, baseline_reward: true, action_penalty: 0.0}
+  reward_scale: 10000.0, baseline_reward: true, action_penalty: 0.0,
+  lookahead: [2, 5, 10, 20, 35, 50]}
 num_envs: 4
 seed: 0
-total_timesteps: 600000
+total_timesteps: 1000000
 eval_every: 25000
 eval_episodes: 200
 vecnormalize: {norm_obs: true, norm_reward: false, clip_obs: 10.0}
@@ -27,7 +27,9 @@ hyperparams:
   policy_kwargs:
     net_arch: [64, 64]
     log_std_init: -3.0
+    use_sde: false
   n_steps: 3
 zero_init_action: true
+actor_warmup_steps: 100000
 max_minutes: 19.5
-keep_best: false
+checkpoint_every: 100000
