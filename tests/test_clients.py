@@ -78,6 +78,37 @@ def _zoo(*args: str, cwd: Path) -> str:
     return proc.stdout
 
 
+@pytest.mark.parametrize(
+    ("env_id", "config"),
+    [("DiffDriveGains-v0", "ppo_gains.yaml"), ("DiffDriveWheels-v0", "ppo_residual.yaml")],
+)
+def test_rl_zoo3_hyperparameters_are_the_shipped_models(env_id, config):
+    """train/rl_zoo3/ppo.yml restates the SB3 run configs in rl-zoo3's format: same values."""
+    import ast
+
+    import yaml
+
+    zoo = yaml.safe_load((ROOT / "train" / "rl_zoo3" / "ppo.yml").read_text())[env_id]
+    cfg = yaml.safe_load((ROOT / "train" / "configs" / config).read_text())
+    assert zoo["env_kwargs"] == cfg["env_kwargs"]
+    assert (zoo["n_envs"], zoo["n_timesteps"]) == (cfg["num_envs"], cfg["total_timesteps"])
+
+    def call_kwargs(text):  # "dict(a=1, ...)" or "{'a': 1, ...}" as rl-zoo3 evaluates it
+        node = ast.parse(text, mode="eval").body
+        if isinstance(node, ast.Call):
+            return {k.arg: ast.literal_eval(k.value) for k in node.keywords}
+        return ast.literal_eval(node)
+
+    assert call_kwargs(zoo["normalize"]) == cfg["vecnormalize"]
+    hp = dict(cfg["hyperparams"])
+    assert call_kwargs(zoo["policy_kwargs"]) == hp.pop("policy_kwargs")
+    lr = hp.pop("learning_rate")
+    assert float(zoo["learning_rate"].removeprefix("lin_")) == float(lr.removeprefix("lin_"))
+    assert zoo["learning_rate"].startswith("lin_") == lr.startswith("lin_")
+    for key, value in hp.items():
+        assert zoo[key] == value, key
+
+
 @pytest.mark.parametrize("env_id", ["DiffDriveGains-v0", "DiffDriveWheels-v0"])
 def test_rl_zoo3_trains_and_evaluates_with_the_shipped_hyperparameters(tmp_path, env_id):
     import rl_zoo3  # noqa: F401  (required: the dev extra installs it)

@@ -8,9 +8,10 @@ Each of the N env runners (Ray actors, on any machine of the cluster) steps one 
 diffsim vector env of ``--envs-per-runner`` sub-environments (``gymnasium.make_vec`` with
 the ``vector_entry_point`` mode: the sub-environments step inside Rust, no per-env Python
 objects), and the learner runs on the driver. The hyperparameters are those of the shipped
-SB3 models (``train/configs/ppo_gains.yaml``, ``ppo_residual.yaml``): the same environment
-settings, learning rate, clipping, GAE, epochs, minibatch, a 64x64 network, and
-observation normalization (RLlib's ``MeanStdFilter`` in place of SB3's VecNormalize).
+SB3 models, read from their run configs (``train/configs/ppo_gains.yaml``,
+``ppo_residual.yaml``): the same environment settings, initial learning rate, clipping, GAE,
+minibatch and network, and observation normalization (RLlib's ``MeanStdFilter`` in place of
+SB3's VecNormalize).
 
 RLlib pins its own gymnasium (1.2 for Ray 2.61), so it lives in a virtual environment of its
 own: ``bash scripts/setup_rllib.sh`` makes ``.venv-rllib``. Writes ``OUT/checkpoint/`` and
@@ -27,23 +28,28 @@ import time
 from pathlib import Path
 from typing import Any
 
-#: The environment settings and PPO hyperparameters of the shipped models, per id.
-PRESETS: dict[str, dict[str, Any]] = {
-    "DiffDriveGains-v0": {
-        "env_config": {"problem": "random_tracks", "decision_ticks": 10, "reward_scale": 100.0},
-        "minibatch_size": 512,
-    },
-    "DiffDriveWheels-v0": {
-        "env_config": {
-            "problem": "random_tracks",
-            "residual": True,
-            "decision_ticks": 5,
-            "reward_scale": 100.0,
-            "action_penalty": 0.01,
-        },
-        "minibatch_size": 1024,
-    },
-}
+#: The SB3 run config each id's settings come from.
+CONFIGS = {"DiffDriveGains-v0": "ppo_gains.yaml", "DiffDriveWheels-v0": "ppo_residual.yaml"}
+
+
+def preset(name: str) -> dict[str, Any]:
+    """The environment settings and PPO hyperparameters of the shipped SB3 model for id
+    ``name``, read from its run config (``train/configs/``), so that the two cannot drift."""
+    import yaml
+
+    cfg = yaml.safe_load((Path(__file__).parent / "configs" / CONFIGS[name]).read_text())
+    hp = cfg["hyperparams"]
+    lr = hp.get("learning_rate", 3e-4)
+    return {
+        "env_config": dict(cfg["env_kwargs"]),
+        # SB3's "lin_X" decays to 0 over the run; RLlib starts at the same X.
+        "lr": float(str(lr).removeprefix("lin_")),
+        "gamma": float(hp.get("gamma", 0.99)),
+        "lambda_": float(hp.get("gae_lambda", 0.95)),
+        "clip_param": float(hp.get("clip_range", 0.2)),
+        "minibatch_size": int(hp.get("batch_size", 64)),
+        "fcnet_hiddens": list(hp.get("policy_kwargs", {}).get("net_arch", [64, 64])),
+    }
 
 
 def build_config(
@@ -62,17 +68,15 @@ def build_config(
     from ray.rllib.core.rl_module.default_model_config import DefaultModelConfig
 
     name = env_id.split(":")[-1]
-    if name not in PRESETS:
-        raise ValueError(f"--env: expected one of {sorted(PRESETS)}, got {env_id!r}")
-    preset = PRESETS[name]
+    if name not in CONFIGS:
+        raise ValueError(f"--env: expected one of {sorted(CONFIGS)}, got {env_id!r}")
+    pre = preset(name)
     # With no remote runner the driver samples; otherwise each runner samples its share.
     runners = max(1, env_runners)
     batch = runners * envs_per_runner * rollout_steps
     return (
         PPOConfig()
-        .environment(
-            f"diffsim_env:{name}", env_config={**preset["env_config"], **(env_config or {})}
-        )
+        .environment(f"diffsim_env:{name}", env_config={**pre["env_config"], **(env_config or {})})
         .env_runners(
             num_env_runners=env_runners,
             num_envs_per_env_runner=envs_per_runner,
@@ -84,16 +88,16 @@ def build_config(
         )
         .learners(num_learners=0)
         .training(
-            lr=3e-4,
-            gamma=0.99,
-            lambda_=0.95,
-            clip_param=0.2,
+            lr=pre["lr"],
+            gamma=pre["gamma"],
+            lambda_=pre["lambda_"],
+            clip_param=pre["clip_param"],
             entropy_coeff=0.0,
             num_epochs=num_epochs,
             train_batch_size_per_learner=batch,
-            minibatch_size=min(preset["minibatch_size"], batch),
+            minibatch_size=min(pre["minibatch_size"], batch),
         )
-        .rl_module(model_config=DefaultModelConfig(fcnet_hiddens=[64, 64]))
+        .rl_module(model_config=DefaultModelConfig(fcnet_hiddens=pre["fcnet_hiddens"]))
         .debugging(seed=seed)
     )
 
