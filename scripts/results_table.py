@@ -61,7 +61,7 @@ def main() -> int:
         g, tu = against(res, GIVEN), against(res, TUNED)
         rows.append(
             f"| {name} | {Path(res['problem']).stem} | "
-            f"{t.get('model_from_step', 0) / 1e6:.2f} M of {t.get('timesteps', 0) / 1e6:.1f} M, "
+            f"{t.get('model_from_step', 0) / 1e6:.2f} M of {t.get('timesteps', 0) / 1e6:.2f} M, "
             f"{t.get('wall_seconds', 0) / 60:.1f} min | {tc['mean']:.6f} | "
             f"{g['tracking_cost']['mean']:.6f} | {cell(g)} | "
             f"{tu['tracking_cost']['mean']:.6f} | {cell(tu)} |"
