@@ -1,6 +1,7 @@
 """Training throughput of RLlib's env runners beside stable-baselines3, same environment and
-PPO settings (``DiffDriveGains-v0`` on ``random_tracks``, the shipped ``ppo_gains``
-hyperparameters, 16 sub-environments per sampler, 256 steps each per iteration).
+PPO settings on both sides (``DiffDriveGains-v0`` on ``random_tracks``, a 64x64 network,
+minibatch 512, 16 sub-environments per sampler, 256 steps each per iteration: the settings
+of the first shipped ``ppo_gains``, kept so that the figures stay comparable).
 
     python -m train.bench_rl sb3 --out results/bench_rl_sb3.json           # in .venv
     python -m train.bench_rl rllib --out results/bench_rl_rllib.json       # in .venv-rllib
@@ -110,6 +111,17 @@ def bench_sb3(runs: int, iterations: int, num_envs: int = 16) -> dict[str, Any]:
     }
 
 
+def same_settings(config: Any) -> Any:
+    """An RLlib ``PPOConfig`` with the environment and PPO settings of ``bench_sb3`` (which
+    may differ from the shipped model's, read by ``build_config``)."""
+    from ray.rllib.core.rl_module.default_model_config import DefaultModelConfig
+
+    config.env_config = dict(ENV_KWARGS)  # .environment() would merge it with the preset's
+    return config.training(
+        lr=3e-4, gamma=0.99, lambda_=0.95, clip_param=0.2, minibatch_size=512
+    ).rl_module(model_config=DefaultModelConfig(fcnet_hiddens=[64, 64]))
+
+
 def bench_rllib(runs: int, iterations: int, env_runners: list[int], num_envs: int = 16):
     import ray
     import torch
@@ -124,8 +136,8 @@ def bench_rllib(runs: int, iterations: int, env_runners: list[int], num_envs: in
         for run in range(runs):
             ray.init(num_cpus=max(2, n + 1), include_dashboard=False, log_to_driver=False)
             try:
-                algo = build_config(
-                    f"diffsim_env:{ENV_ID}", n, num_envs, 256, seed=run
+                algo = same_settings(
+                    build_config(f"diffsim_env:{ENV_ID}", n, num_envs, 256, seed=run)
                 ).build_algo()
                 for i in range(iterations + 1):
                     t0 = time.perf_counter()
