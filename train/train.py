@@ -74,20 +74,22 @@ def load_config(path: str | Path) -> dict[str, Any]:
     cfg.setdefault("max_minutes", None)
     cfg.setdefault("actor_warmup_steps", 0)
     cfg.setdefault("actor_lr_scale", 1.0)
-    w, f = cfg["actor_warmup_steps"], cfg["actor_lr_scale"]
-    if isinstance(w, bool) or not isinstance(w, int) or w < 0:
-        raise ValueError(f"{path}: actor_warmup_steps must be an integer >= 0, got {w!r}")
-    if isinstance(f, bool) or not isinstance(f, int | float) or not f > 0:
-        raise ValueError(f"{path}: actor_lr_scale must be a number > 0, got {f!r}")
+
+    def check(key: str, ok: Any, what: str, integer: bool = False) -> None:
+        v = cfg[key]
+        kinds = int if integer else int | float
+        if isinstance(v, bool) or not isinstance(v, kinds) or not ok(v):
+            raise ValueError(f"{path}: {key} must be {what}, got {v!r}")
+
+    if cfg["max_minutes"] is not None:
+        check("max_minutes", lambda v: v > 0, "a number > 0")
+    for key in ("eval_every", "eval_episodes"):
+        check(key, lambda v: v >= 1, "an integer >= 1", integer=True)
+    check("actor_warmup_steps", lambda v: v >= 0, "an integer >= 0", integer=True)
+    check("actor_lr_scale", lambda v: v > 0, "a number > 0")
     for key, default in (("actor_warmup_steps", 0), ("actor_lr_scale", 1.0)):
         if cfg[key] != default and cfg["algo"] != "SAC":
             raise ValueError(f"{path}: {key} is for SAC only, algo is {cfg['algo']!r}")
-    m = cfg["max_minutes"]
-    if m is not None and (isinstance(m, bool) or not isinstance(m, int | float) or not m > 0):
-        raise ValueError(f"{path}: max_minutes must be a number > 0, got {m!r}")
-    for key in ("eval_every", "eval_episodes"):
-        if isinstance(cfg[key], bool) or not isinstance(cfg[key], int) or cfg[key] < 1:
-            raise ValueError(f"{path}: {key} must be an integer >= 1, got {cfg[key]!r}")
     return cfg
 
 
@@ -145,8 +147,9 @@ def build_model(cfg: dict[str, Any], venv: Any, tb_dir: str | None) -> Any:
         if key in hp:
             hp[key] = schedule(key, hp[key])
     algo = getattr(sb3, cfg["algo"])
-    if cfg.get("actor_warmup_steps", 0) or cfg.get("actor_lr_scale", 1.0) != 1.0:
-        algo = _actor_lr_sac(sb3.SAC, int(cfg["actor_warmup_steps"]), float(cfg["actor_lr_scale"]))
+    warmup, scale = int(cfg["actor_warmup_steps"]), float(cfg["actor_lr_scale"])
+    if warmup or scale != 1.0:
+        algo = _actor_lr_sac(sb3.SAC, warmup, scale)
     model = algo(
         "MlpPolicy",
         venv,

@@ -273,7 +273,7 @@ impl PyBatch {
 const WATCH_MIN_TICKS: usize = 1_000_000;
 
 /// Whole episodes for every row of `gains` (M, 7) and every seed (R,): an (M, R, 7) array of
-/// `tracking_cost, rms_pos, rms_heading, final_error, collided, ticks`. Ctrl-C stops it
+/// `tracking_cost, rms_pos, rms_heading, final_error, collided, tracking_cost_legacy, ticks`. Ctrl-C stops it
 /// within a fraction of a second with `KeyboardInterrupt`.
 #[pyfunction]
 #[pyo3(signature = (problem, gains, seeds, threads=None))]
