@@ -9,6 +9,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
+from stable_baselines3.sac.policies import SACPolicy
 
 from diffsim_env.envs._base import observation_space
 from diffsim_env.problem import ProblemLike
@@ -147,3 +148,30 @@ class DiffDriveVecEnv(VecEnv):
 
     def get_images(self) -> Sequence[np.ndarray | None]:
         return [None] * self.num_envs
+
+
+class LayerNormSACPolicy(SACPolicy):
+    """SB3's SAC ``MlpPolicy`` whose critics (and their targets) normalize every hidden
+    layer (``LayerNorm`` after each hidden ``Linear``, before its activation); the actor is
+    unchanged. Layer-normalized critics keep their action gradients well scaled when the
+    reward differences are small (a residual policy's), as in RLPD and BRO.
+
+    Defined here, in the package, so that a saved model loads wherever ``diffsim_env``
+    is installed (SB3 stores the policy class by reference).
+    """
+
+    def make_critic(self, features_extractor: Any = None) -> Any:
+        import torch.nn as nn
+
+        critic = super().make_critic(features_extractor)
+        for i, q in enumerate(critic.q_networks):
+            layers = list(q)
+            normed: list[nn.Module] = []
+            for j, layer in enumerate(layers):
+                normed.append(layer)
+                if isinstance(layer, nn.Linear) and j < len(layers) - 1:
+                    normed.append(nn.LayerNorm(layer.out_features))
+            net = nn.Sequential(*normed)
+            critic.q_networks[i] = net
+            critic.add_module(f"qf{i}", net)  # replaces the registered module of that name
+        return critic

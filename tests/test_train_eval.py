@@ -246,6 +246,8 @@ def test_paired_difference_counts_a_crash_as_a_loss():
         ("actor_warmup_steps: 100\n", "actor_warmup_steps is for SAC only"),
         ("actor_lr_scale: 0\n", "actor_lr_scale must be a number > 0"),
         ("actor_lr_scale: 0.5\n", "actor_lr_scale is for SAC only"),
+        ("critic_layer_norm: 1\n", "critic_layer_norm must be true or false"),
+        ("critic_layer_norm: true\n", "critic_layer_norm is for SAC only"),
     ],
 )
 def test_train_config_values_are_checked(tmp_path, extra, message):
@@ -289,3 +291,46 @@ def test_sac_zero_init_and_actor_learning_rate(tmp_path, warmup, scale):
     assert actor_same == (warmup > 0)
     lr = (model.actor.optimizer.param_groups[0]["lr"], model.critic.optimizer.param_groups[0]["lr"])
     assert lr == pytest.approx(((0.0 if warmup else scale) * lr[1], 3e-4))
+
+
+def test_sac_layer_norm_critics_train_save_and_load(tmp_path):
+    """critic_layer_norm puts a LayerNorm after each hidden layer of both critics and their
+    targets (not the actor); the norms learn, and the saved model loads with them."""
+    import torch
+    from stable_baselines3 import SAC
+
+    from diffsim_env.sb3 import LayerNormSACPolicy
+    from train.train import build_model, load_config, make_venv
+
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text(
+        "algo: SAC\nenv_id: DiffDriveWheels-v0\ntotal_timesteps: 300\nnum_envs: 2\n"
+        "env_kwargs: {problem: random_tracks, decision_ticks: 5}\n"
+        "hyperparams: {learning_starts: 100, batch_size: 32, policy_kwargs: {net_arch: [16, 8]}}\n"
+        "critic_layer_norm: true\n"
+    )
+    c = load_config(cfg)
+    model = build_model(c, make_venv(c), None)
+    assert isinstance(model.policy, LayerNormSACPolicy)
+
+    def norms(module):
+        return [m for m in module.modules() if isinstance(m, torch.nn.LayerNorm)]
+
+    for critic in (model.critic, model.critic_target):
+        assert [n.normalized_shape for n in norms(critic)] == [(16,), (8,)] * 2
+        for q in critic.q_networks:
+            kinds = [type(m).__name__ for m in q]
+            assert kinds == ["Linear", "LayerNorm", "ReLU"] * 2 + ["Linear"]
+    assert not norms(model.actor)
+    weight0 = norms(model.critic)[0].weight.detach().clone()
+    obs = model.env.reset()
+    model.learn(300)
+    assert not torch.equal(weight0, norms(model.critic)[0].weight)
+    model.save(tmp_path / "m.zip")
+    loaded = SAC.load(tmp_path / "m.zip", device="cpu")
+    assert isinstance(loaded.policy, LayerNormSACPolicy)
+    for a, b in zip(model.critic.parameters(), loaded.critic.parameters(), strict=True):
+        assert torch.equal(a, b)
+    np.testing.assert_array_equal(
+        model.predict(obs, deterministic=True)[0], loaded.predict(obs, deterministic=True)[0]
+    )

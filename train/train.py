@@ -74,6 +74,7 @@ def load_config(path: str | Path) -> dict[str, Any]:
     cfg.setdefault("max_minutes", None)
     cfg.setdefault("actor_warmup_steps", 0)
     cfg.setdefault("actor_lr_scale", 1.0)
+    cfg.setdefault("critic_layer_norm", False)
 
     def check(key: str, ok: Any, what: str, integer: bool = False) -> None:
         v = cfg[key]
@@ -87,7 +88,13 @@ def load_config(path: str | Path) -> dict[str, Any]:
         check(key, lambda v: v >= 1, "an integer >= 1", integer=True)
     check("actor_warmup_steps", lambda v: v >= 0, "an integer >= 0", integer=True)
     check("actor_lr_scale", lambda v: v > 0, "a number > 0")
-    for key, default in (("actor_warmup_steps", 0), ("actor_lr_scale", 1.0)):
+    if not isinstance(cfg["critic_layer_norm"], bool):
+        raise ValueError(f"{path}: critic_layer_norm must be true or false")
+    for key, default in (
+        ("actor_warmup_steps", 0),
+        ("actor_lr_scale", 1.0),
+        ("critic_layer_norm", False),
+    ):
         if cfg[key] != default and cfg["algo"] != "SAC":
             raise ValueError(f"{path}: {key} is for SAC only, algo is {cfg['algo']!r}")
     return cfg
@@ -150,8 +157,13 @@ def build_model(cfg: dict[str, Any], venv: Any, tb_dir: str | None) -> Any:
     warmup, scale = int(cfg["actor_warmup_steps"]), float(cfg["actor_lr_scale"])
     if warmup or scale != 1.0:
         algo = _actor_lr_sac(sb3.SAC, warmup, scale)
+    policy: Any = "MlpPolicy"
+    if cfg["critic_layer_norm"]:
+        from diffsim_env.sb3 import LayerNormSACPolicy
+
+        policy = LayerNormSACPolicy
     model = algo(
-        "MlpPolicy",
+        policy,
         venv,
         seed=int(cfg["seed"]),
         tensorboard_log=tb_dir,

@@ -1,4 +1,5 @@
-# Plain wheel commands with SAC, every 2 ticks, with 3-step returns.
+# Plain wheel commands with SAC, every 2 ticks, with 3-step returns and layer-normalized
+# critics (critic_layer_norm).
 name: sac_wheels
 algo: SAC
 env_id: DiffDriveWheels-v0
@@ -25,3 +26,4 @@ hyperparams:
     optimizer_kwargs: {fused: true}
 max_minutes: 19.5
 checkpoint_every: 100000
+critic_layer_norm: true

@@ -1,4 +1,4 @@
-name: sac_wheels_n3f_s3
+name: sac_wheels
 algo: SAC
 env_id: DiffDriveWheels-v0
 env_kwargs:
@@ -35,6 +35,7 @@ hyperparams:
     use_sde: false
 max_minutes: 19.5
 checkpoint_every: 100000
+critic_layer_norm: true
 torch_threads: 1
 eval_seed: 3000000000
 keep_best: true
@@ -42,15 +43,14 @@ zero_init_action: false
 actor_warmup_steps: 0
 actor_lr_scale: 1.0
 trained:
-  timesteps: 540868
-  wall_seconds: 1170.9
-  model_from_step: 540868
-  validation_cost: 0.0031092729925741858
+  timesteps: 427552
+  wall_seconds: 1171.1
+  model_from_step: 427552
+  validation_cost: 0.0017717749804582134
   validation_baselines:
     random_tracks gains: 0.0026386188978434243
     random_tracks_tuned gains: 0.00021645156495835746
-  command: python -m train.train /tmp/sac_wheels_n3f_s3.yaml --out /tmp/final/sac_wheels_n3f_s3
-    --no-progress
+  command: python -m train.train /tmp/cfg/sw_ln.yaml --out /tmp/final/sw_ln --no-progress
   machine: x86_64
   versions:
     diffsim: 0.1.0
@@ -59,8 +59,8 @@ trained:
     python: 3.11.7
   config_in_repo: 'train/configs/sac_wheels.yaml: the settings above under the name
     sac_wheels'
-  elapsed_wall: 19 min 35 s for the whole command (max_minutes 19.5 stopped it at
-    540868 of 1M steps)
-  selection: 'the best of four 19.5-minute runs by validation cost: seeds 0 (fused
-    Adam off), 1, 2, 3 ended at 0.00326, 0.00343, 0.00606, 0.00311; within the run,
-    the last point, the best'
+  elapsed_wall: 19 min 37 s for the whole command (max_minutes 19.5 stopped it at
+    427552 of 1M steps)
+  selection: 'one run (seed 3, the seed of the previous model, so that the layer-normalized
+    critics are the only change); within the run, the best validation point, which
+    was the last (the curve is noisy: 0.0239 at 400k, 0.00192 at 425k)'
