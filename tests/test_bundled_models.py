@@ -1,5 +1,5 @@
 """The models shipped in the package: each loads into the environment it was trained on as
-the environment is now, and the four with clear margins keep them on fresh tasks.
+the environment is now, and all five keep their margins on fresh tasks.
 
 The README's results table is `scripts/results_table.py` on 1000 tasks from seed 7e9; here
 200 tasks from seed 8e9 (neither training, validation nor the published evaluation used them),
@@ -41,12 +41,13 @@ def test_model_fits_its_environment(name, tmp_path):
     [
         ("ppo_gains", "random_tracks_tuned"),
         ("ppo_residual", "random_tracks_tuned"),
+        ("sac_residual", "random_tracks_tuned"),
         ("ppo_wheels", "random_tracks"),
         ("sac_wheels", "random_tracks"),
     ],
 )
 def test_model_beats_its_problems_gains_on_fresh_tasks(name, problem, tmp_path):
-    # ppo_gains and ppo_residual act on the tuned controller, the wheel policies replace the given one.
+    # The gain and residual policies act on the tuned controller, the wheel policies replace the given one.
     res = evaluate(name, episodes=200, seed=SEED, out_dir=tmp_path, replay_episode=False)
     assert res["problem"] == problem
     diff = res["difference"]["tracking_cost_policy_minus_default"]

@@ -1,10 +1,11 @@
-# Residual wheel commands with SAC on the tuned controller (corrections up to 0.1
+# Residual wheel commands with SAC on the tuned controller (corrections up to 0.03
 # max_wheel_speed) every 5 ticks, starting from action 0 (zero_init_action) with a small
-# entropy target; the critics learn alone for the first 100k steps (actor_warmup_steps).
+# entropy target and layer-normalized critics; the critics learn alone for the first 30k
+# steps (actor_warmup_steps).
 name: sac_residual
 algo: SAC
 env_id: DiffDriveWheels-v0
-env_kwargs: {problem: random_tracks_tuned, residual: true, residual_scale: 0.1, decision_ticks: 5,
+env_kwargs: {problem: random_tracks_tuned, residual: true, residual_scale: 0.03, decision_ticks: 5,
   reward_scale: 10000.0, baseline_reward: true, action_penalty: 0.0,
   lookahead: [2, 5, 10, 20, 35, 50]}
 num_envs: 4
@@ -30,6 +31,7 @@ hyperparams:
     use_sde: false
   n_steps: 3
 zero_init_action: true
-actor_warmup_steps: 100000
+actor_warmup_steps: 30000
 max_minutes: 19.5
 checkpoint_every: 100000
+critic_layer_norm: true
