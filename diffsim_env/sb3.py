@@ -7,6 +7,7 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+import torch.nn as nn
 from gymnasium import spaces
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 from stable_baselines3.sac.policies import SACPolicy
@@ -153,16 +154,15 @@ class DiffDriveVecEnv(VecEnv):
 class LayerNormSACPolicy(SACPolicy):
     """SB3's SAC ``MlpPolicy`` whose critics (and their targets) normalize every hidden
     layer (``LayerNorm`` after each hidden ``Linear``, before its activation); the actor is
-    unchanged. Layer-normalized critics keep their action gradients well scaled when the
-    reward differences are small (a residual policy's), as in RLPD and BRO.
+    unchanged (as in RLPD and BRO). Here they lowered SAC's validation cost in the same
+    19.5 minutes from 0.0031 to 0.0018 on wheel commands, and helped the residual policy
+    (README, Results).
 
     Defined here, in the package, so that a saved model loads wherever ``diffsim_env``
     is installed (SB3 stores the policy class by reference).
     """
 
     def make_critic(self, features_extractor: Any = None) -> Any:
-        import torch.nn as nn
-
         critic = super().make_critic(features_extractor)
         for i, q in enumerate(critic.q_networks):
             layers = list(q)
