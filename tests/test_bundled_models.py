@@ -8,6 +8,8 @@ so that a model retrained, or an environment changed under a shipped model, is c
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -16,6 +18,13 @@ from diffsim_env.evaluate import evaluate, load_run
 
 pytest.importorskip("stable_baselines3")
 SEED = 8_000_000_000
+
+
+@pytest.mark.parametrize("name", diffsim_env.bundled_models())
+def test_train_models_is_the_bundled_models(name):
+    # train/models/NAME/model.zip, the path the training docs use, is the shipped model.
+    root = Path(__file__).resolve().parents[1]
+    assert (root / "train" / "models" / name / "model.zip").resolve() == load_run(name)[0].resolve()
 
 
 @pytest.mark.parametrize("name", diffsim_env.bundled_models())
