@@ -56,7 +56,7 @@ def test_model_fits_its_environment(name, tmp_path):
     ],
 )
 def test_model_beats_its_problems_gains_on_fresh_tasks(name, problem, tmp_path):
-    # The gain and residual policies act on the tuned controller, the wheel policies replace the given one.
+    # Gain and residual policies act on the tuned controller; wheel policies replace the given one.
     res = evaluate(name, episodes=200, seed=SEED, out_dir=tmp_path, replay_episode=False)
     assert res["problem"] == problem
     diff = res["difference"]["tracking_cost_policy_minus_default"]

@@ -27,7 +27,7 @@ hyperparams:
   target_entropy: -6.0
   policy_kwargs:
     net_arch: [64, 64]
-    log_std_init: -3.0
+    log_std_init: -3.0  # as run; SB3's SAC uses it with gSDE only
     use_sde: false
   n_steps: 3
 zero_init_action: true
