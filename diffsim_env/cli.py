@@ -72,33 +72,31 @@ def check_finite_log(log: dict[str, np.ndarray], problem: Any) -> None:
         )
 
 
-def _stages(items: Sequence[tuple[str, Callable[[], Any]]], quiet: bool) -> list[Any]:
-    """Run named stages with a progress bar on a terminal; written to a file or a CI log, one
-    line at the end instead (a bar there becomes one line per update)."""
+def _stages(items: Sequence[tuple[str, Callable[[], Any]]], quiet: bool) -> str | None:
+    """Run named stages with a progress bar on a terminal. Written to a file or a CI log (where
+    a bar becomes one line per update), a one-line summary is returned instead, for the caller
+    to print once the outputs are in place: a run that fails prints its error alone."""
     import time
 
     from tqdm import tqdm
 
     tty = sys.stderr.isatty()
-    results = []
     t0 = time.perf_counter()
     with tqdm(total=len(items), disable=quiet or not tty, unit="step", leave=False) as bar:
         for name, fn in items:
             bar.set_description(name)
-            results.append(fn())
+            fn()
             bar.update()
-    if not quiet and not tty:
-        names = ", ".join(name for name, _ in items)
-        print(
-            f"  {len(items)} steps in {time.perf_counter() - t0:.1f} s ({names})", file=sys.stderr
-        )
-    return results
+    if quiet or tty:
+        return None
+    names = ", ".join(name for name, _ in items)
+    return f"  {len(items)} steps in {time.perf_counter() - t0:.1f} s ({names})"
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
     """Run a whole simulation and write its PDF report, MeshCat HTML, CSV log and JSON."""
     from diffsim_env.viz.meshcat_html import write_meshcat_html
-    from diffsim_env.viz.report import write_simulation_pdf
+    from diffsim_env.viz.report import feasibility, feasibility_warnings, write_simulation_pdf
 
     problem = load_problem(args.problem)
     name = args.output
@@ -125,7 +123,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
             "diffsim_version": __version__,
             "problem_config": problem.to_dict(),
         }
-        _stages(
+        progress = _stages(
             [
                 ("csv", lambda: write_log_csv(paths[targets["csv"]], log)),
                 (
@@ -145,6 +143,10 @@ def cmd_simulate(args: argparse.Namespace) -> int:
             args.quiet,
         )
     elapsed = time.perf_counter() - t0
+    if progress is not None:
+        print(progress, file=sys.stderr)
+    for w in feasibility_warnings(feasibility(sim.problem)):
+        print(f"warning: {w}", file=sys.stderr)
     if not args.quiet:
         print(
             f"{args.problem}: tracking_cost {metrics['tracking_cost']:.4f}, rms_pos "
@@ -159,13 +161,15 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 def cmd_plan(args: argparse.Namespace) -> int:
     """Write the planner debug plot of a problem, without simulating."""
-    from diffsim_env.viz.report import write_plan_pdf
+    from diffsim_env.viz.report import feasibility, feasibility_warnings, write_plan_pdf
 
     problem = load_problem(args.problem)
     target = f"visualize/{args.output}.pdf"
     out_dir = Path(args.out_dir)
     with staged_outputs(out_dir, [target]) as paths:
         pages = write_plan_pdf(paths[target], problem, title=str(args.problem))
+    for w in feasibility_warnings(feasibility(problem)):
+        print(f"warning: {w}", file=sys.stderr)
     if not args.quiet:
         print(f"wrote {out_dir / target} ({pages} pages)")
     return 0

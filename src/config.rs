@@ -342,6 +342,15 @@ pub struct RobotConfig {
     pub slip_l: f64,
 }
 
+impl RobotConfig {
+    /// The fastest turn in place, `2 r u_max / L` (rad/s): both wheels at their limit in
+    /// opposite directions. A reference whose heading changes by more than this times `dt`
+    /// between two samples turns faster than the robot can.
+    pub fn max_turn_rate(&self) -> f64 {
+        2.0 * self.wheel_radius * self.max_wheel_speed / self.base_diameter
+    }
+}
+
 /// Which estimator feeds the controller.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]

@@ -272,38 +272,13 @@ impl Reference {
 
     /// Sample a solved spline; `fallback_heading` is used if the path never has a tangent.
     pub fn sample(spline: &Spline, time: f64, dt: f64, fallback_heading: f64) -> Self {
-        let steps = (time / dt).round().max(1.0) as usize;
-        let big_t = steps as f64 * dt;
+        let (steps, big_t) = Self::steps(time, dt);
         let mut samples = Vec::with_capacity(steps + 1);
         let mut raw_heading = Vec::with_capacity(steps + 1);
         for i in 0..=steps {
-            let tau = (i as f64 * dt / big_t).min(1.0);
-            let (s, ds, dds) = s_curve(tau);
-            let du = ds / big_t;
-            let ddu = dds / (big_t * big_t);
-            let sp = spline.eval(s);
-            let [x1, y1] = sp.d1;
-            let [x2, y2] = sp.d2;
-            let vx = x1 * du;
-            let vy = y1 * du;
-            let v = vx.hypot(vy);
-            let kappa = curvature(sp.d1, sp.d2);
-            let tangent2 = x1 * x1 + y1 * y1;
-            raw_heading.push((tangent2 > HEADING_HOLD_EPS).then(|| y1.atan2(x1)));
-            samples.push(RefSample {
-                x: sp.p[0],
-                y: sp.p[1],
-                theta: 0.0,
-                vx,
-                vy,
-                omega: kappa * v,
-                kappa,
-                ax: x2 * du * du + x1 * ddu,
-                ay: y2 * du * du + y1 * ddu,
-                v,
-                sin_theta: 0.0,
-                cos_theta: 1.0,
-            });
+            let (sample, tangent) = Self::sample_at(spline, i as f64 * dt, big_t);
+            raw_heading.push(tangent);
+            samples.push(sample);
         }
         // Unwrapped heading with holds.
         let first = raw_heading.iter().flatten().next().copied();
@@ -318,9 +293,76 @@ impl Reference {
         Self { samples }
     }
 
+    /// The number of steps and the traversal time `T = round(time/dt) dt` (at least one step).
+    pub fn steps(time: f64, dt: f64) -> (usize, f64) {
+        let steps = (time / dt).round().max(1.0) as usize;
+        (steps, steps as f64 * dt)
+    }
+
+    /// The sample at time `t` of a traversal in `big_t`, without its heading (`theta` 0), and
+    /// the path's tangent direction there if it has one.
+    pub fn sample_at(spline: &Spline, t: f64, big_t: f64) -> (RefSample, Option<f64>) {
+        let tau = (t / big_t).min(1.0);
+        let (s, ds, dds) = s_curve(tau);
+        let du = ds / big_t;
+        let ddu = dds / (big_t * big_t);
+        let sp = spline.eval(s);
+        let [x1, y1] = sp.d1;
+        let [x2, y2] = sp.d2;
+        let vx = x1 * du;
+        let vy = y1 * du;
+        let v = vx.hypot(vy);
+        let kappa = curvature(sp.d1, sp.d2);
+        let tangent2 = x1 * x1 + y1 * y1;
+        let sample = RefSample {
+            x: sp.p[0],
+            y: sp.p[1],
+            theta: 0.0,
+            vx,
+            vy,
+            omega: kappa * v,
+            kappa,
+            ax: x2 * du * du + x1 * ddu,
+            ay: y2 * du * du + y1 * ddu,
+            v,
+            sin_theta: 0.0,
+            cos_theta: 1.0,
+        };
+        (sample, (tangent2 > HEADING_HOLD_EPS).then(|| y1.atan2(x1)))
+    }
+
     /// All samples, `samples()[k]` at `t = k dt`.
     pub fn samples(&self) -> &[RefSample] {
         &self.samples
+    }
+
+    /// The largest change of heading between two consecutive samples (rad) and the index of
+    /// the later one; `(0, 0)` for a single sample. The headings are unwrapped, so a reversal
+    /// (a cusp: the tangent flips between two samples) shows as a step of about `pi`, however
+    /// small the analytic `omega` next to it reads.
+    pub fn max_heading_step(&self) -> (f64, usize) {
+        self.samples
+            .windows(2)
+            .enumerate()
+            .map(|(i, w)| ((w[1].theta - w[0].theta).abs(), i + 1))
+            .fold((0.0, 0), |a, b| if b.0 > a.0 { b } else { a })
+    }
+
+    /// The first sample at which the speed dips below `fraction` of the smaller of its peaks
+    /// before and after (a slowdown towards zero between the start ramp and the final stop),
+    /// or `None`. A ramp up or down never counts: there the speed is its own peak on one side.
+    pub fn speed_dip(&self, fraction: f64) -> Option<usize> {
+        let mut after = vec![0.0f64; self.samples.len()];
+        let mut peak = 0.0f64;
+        for (a, s) in after.iter_mut().zip(&self.samples).rev() {
+            peak = peak.max(s.v);
+            *a = peak;
+        }
+        let mut before = 0.0f64;
+        self.samples.iter().zip(after).position(|(s, after)| {
+            before = before.max(s.v);
+            s.v < fraction * before.min(after)
+        })
     }
 
     /// The sample used at tick `k`: the planner's sample, or the last once `k dt` passes `T`.
@@ -460,6 +502,41 @@ mod tests {
             Spline::fit(&[Waypoint::new(0.0, 0.0)]),
             Err(PlanError::TooFewPoints)
         );
+    }
+
+    #[test]
+    fn heading_steps_and_speed_dips_are_read_off_the_samples() {
+        let sample = |theta: f64, v: f64| RefSample {
+            theta,
+            v,
+            ..RefSample::default()
+        };
+        let r = Reference {
+            samples: [
+                (0.0, 0.0),
+                (0.1, 0.5),
+                (0.2, 1.0),
+                (3.2, 0.01),
+                (3.3, 0.8),
+                (3.3, 0.0),
+            ]
+            .iter()
+            .map(|&(th, v)| sample(th, v))
+            .collect(),
+        };
+        assert_eq!(r.max_heading_step(), (3.2 - 0.2, 3));
+        // 0.01 is 1.25% of the smaller peak on either side (0.8): a dip below 2%, not below 1%.
+        assert_eq!(r.speed_dip(0.02), Some(3));
+        assert_eq!(r.speed_dip(0.01), None);
+        // Ramps up and down alone never count.
+        let ramp = Reference {
+            samples: [0.0, 0.2, 1.0, 0.3, 0.0]
+                .iter()
+                .map(|&v| sample(0.0, v))
+                .collect(),
+        };
+        assert_eq!(ramp.speed_dip(0.99), None);
+        assert_eq!(ramp.max_heading_step(), (0.0, 0));
     }
 
     #[test]

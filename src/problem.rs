@@ -218,6 +218,59 @@ impl Problem {
     }
 }
 
+/// What a problem's reference asks of its robot, against what the robot can do.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Feasibility {
+    /// Peak reference speed (m/s).
+    pub ref_speed: f64,
+    /// The robot's top straight-line speed `r u_max` (m/s).
+    pub robot_speed: f64,
+    /// Peak wheel speed the reference needs, `(|v| + |omega| L / 2) / r` (rad/s).
+    pub ref_wheel_speed: f64,
+    /// `max_wheel_speed` (rad/s).
+    pub max_wheel_speed: f64,
+    /// The largest heading change between two consecutive reference samples (rad) and the
+    /// time of the later one (s).
+    pub heading_step: f64,
+    pub heading_step_time: f64,
+    /// The most the robot can turn in one tick, `2 r u_max / L dt` (rad).
+    pub heading_step_limit: f64,
+}
+
+impl Feasibility {
+    /// The wheels cannot reach the speeds the reference needs.
+    pub fn too_fast(&self) -> bool {
+        self.ref_wheel_speed > self.max_wheel_speed * 1.0001
+    }
+    /// The reference turns faster between two samples than the robot can in a tick (a cusp:
+    /// it reverses, or turns in place faster than the wheels allow).
+    pub fn turns_too_fast(&self) -> bool {
+        self.heading_step > self.heading_step_limit
+    }
+}
+
+impl Problem {
+    /// What the reference asks of the robot (the true robot of this problem).
+    pub fn feasibility(&self) -> Feasibility {
+        let r = &self.config.robot;
+        let half = 0.5 * r.base_diameter;
+        let s = self.reference.samples();
+        let (step, at) = self.reference.max_heading_step();
+        Feasibility {
+            ref_speed: s.iter().map(|s| s.v.abs()).fold(0.0, f64::max),
+            robot_speed: r.wheel_radius * r.max_wheel_speed,
+            ref_wheel_speed: s
+                .iter()
+                .map(|s| (s.v.abs() + s.omega.abs() * half) / r.wheel_radius)
+                .fold(0.0, f64::max),
+            max_wheel_speed: r.max_wheel_speed,
+            heading_step: step,
+            heading_step_time: at as f64 * self.dt(),
+            heading_step_limit: r.max_turn_rate() * self.dt(),
+        }
+    }
+}
+
 /// An error if `sim`'s current episode is a randomized task that could not be drawn (a
 /// randomized problem's drawn episodes are always new problems, so the base problem itself in
 /// their place means the draw failed). Costs one pointer comparison when it was drawn.

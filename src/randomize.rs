@@ -25,11 +25,18 @@
 //! starts at the problem's start; its last point is the goal). The track's planner time `T`
 //! is the shortest (in whole ticks) for which the wheel speed the reference needs,
 //! `v_d (1 + |kappa| L/2) / r`, stays within `speed * max_wheel_speed` (true robot's `r`, `L`),
-//! so every track is feasible; `sim_time = T + settle`. A track that needs more than
-//! [`MAX_TURN_FACTOR`] times the wheel speed of a straight track of its length (a sharp turn),
-//! or whose reference leaves the bounds or hits an obstacle, is drawn again, up to
-//! [`MAX_TRACK_TRIES`] times; then the episode is an error that says so (never a silent
-//! fallback). A problem whose randomization cannot draw the task of seed 0 is refused when it
+//! so every track is feasible; `sim_time = T + settle`. A track is drawn again ([`Reject`]
+//! names why; [`RandomizeConfig::draw_stats`] counts it) when it needs more than
+//! [`MAX_TURN_FACTOR`] times the wheel speed of a straight track of its length (a sharp turn);
+//! when its sampled reference turns faster than the robot can: the heading step between two
+//! consecutive samples must stay within `speed` of the robot's turn limit per tick,
+//! `speed x 2 r u_max / L x dt` (the same fraction the wheel-speed rule uses; 0.6 x 0.5 = 0.3
+//! rad for random_tracks), checked on the samples because at a cusp the tangent flips between
+//! two of them while the analytic `omega` beside it reads small; when its reference speed dips
+//! towards zero between the start ramp and the final stop (below [`MIN_SPEED_FRACTION`] of
+//! the smaller of its peaks before and after); or when its reference leaves the bounds or hits
+//! an obstacle. After [`MAX_TRACK_TRIES`] draws the episode is an error that says so (never a
+//! silent fallback). A problem whose randomization cannot draw the task of seed 0 is refused when it
 //! is loaded; another seed that cannot raises when an episode is reset with it.
 //!
 //! Every range is checked against the physical limits of [`crate::limits`] for the values it
@@ -56,6 +63,12 @@ use crate::world::World;
 pub const MAX_TRACK_TRIES: usize = 100;
 /// A track may need at most this many times the wheel speed of a straight track of its length.
 pub const MAX_TURN_FACTOR: f64 = 2.0;
+/// Between its start ramp and its final stop a track's reference speed stays above this
+/// fraction of the smaller of its peaks before and after (see
+/// [`crate::planner::Reference::speed_dip`]). Of 50,000 random_tracks tasks drawn without this
+/// rule (seeds from 11e9), 55 dipped below it, 53 of them through a cusp that the heading-step
+/// rule rejects too; slowdowns into sharp turns keep more.
+pub const MIN_SPEED_FRACTION: f64 = 0.02;
 
 /// An inclusive range `[min, max]`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -359,6 +372,15 @@ impl RandomizeConfig {
 
     /// The problem of the episode with `seed`.
     pub fn episode(&self, base: &Problem, seed: u64) -> Result<Problem, ConfigError> {
+        self.draw(base, seed, &mut DrawStats::default())
+    }
+
+    fn draw(
+        &self,
+        base: &Problem,
+        seed: u64,
+        stats: &mut DrawStats,
+    ) -> Result<Problem, ConfigError> {
         // A stream of its own, so that the task does not shift the simulation's noise.
         let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed ^ 0x7A5C_0FF1_CE00_D1CE);
         let mut cfg = base.config().clone();
@@ -401,8 +423,12 @@ impl RandomizeConfig {
             let world = World::from_config(&cfg.environment);
             let radius = 0.5 * cfg.robot.base_diameter;
             let v_top = cfg.robot.max_wheel_speed * cfg.robot.wheel_radius;
+            let mut here = DrawStats::default();
             for _ in 0..MAX_TRACK_TRIES {
-                if let Some(track) = draw_track(&cfg, t, &world, radius, v_top, &mut rng) {
+                let drawn = draw_track(&cfg, t, &world, radius, v_top, &mut rng);
+                here.count(&drawn);
+                if let Ok(track) = drawn {
+                    stats.add(&here);
                     cfg.planner.waypoints = track.waypoints;
                     cfg.goal = track.goal;
                     cfg.planner.time = track.time;
@@ -411,17 +437,106 @@ impl RandomizeConfig {
                     return Problem::with_reference(cfg, track.reference);
                 }
             }
+            stats.add(&here);
             return Err(ConfigError::new(
                 "randomize.track",
                 format!(
-                    "no feasible track for seed {seed} in {MAX_TRACK_TRIES} draws (each needed a \
-                     turn sharper than {MAX_TURN_FACTOR} times a straight track, left the \
-                     bounds, hit an obstacle or needed a reference longer than a problem \
-                     may be); loosen waypoints, spread, min_step or speed"
+                    "no feasible track for seed {seed} in {MAX_TRACK_TRIES} draws (rejected: \
+                     {}); loosen waypoints, spread, min_step or speed",
+                    here.reasons()
                 ),
             ));
         }
         Problem::new(cfg)
+    }
+
+    /// How often tracks are redrawn, over the episodes of `seeds` (see [`DrawStats`]).
+    pub fn draw_stats(&self, base: &Problem, seeds: impl IntoIterator<Item = u64>) -> DrawStats {
+        let mut stats = DrawStats::default();
+        for seed in seeds {
+            stats.episodes += 1;
+            if self.draw(base, seed, &mut stats).is_err() {
+                stats.failed += 1;
+            }
+        }
+        stats
+    }
+}
+
+/// Why a drawn track was rejected and drawn again.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Reject {
+    /// Points could not be placed `min_step` apart, or the spline through them failed.
+    Degenerate,
+    /// A wheel-speed need above [`MAX_TURN_FACTOR`] times a straight track's.
+    SharpTurn,
+    /// The reference would need more samples or ticks than a problem may have.
+    TooLong,
+    /// The heading steps between two samples by more than `speed` times the turn limit.
+    HeadingStep,
+    /// The speed dips below [`MIN_SPEED_FRACTION`] of its peak between start and stop.
+    SpeedDip,
+    /// The reference leaves the bounds or hits an obstacle.
+    Collides,
+}
+
+impl Reject {
+    pub const ALL: [Reject; 6] = [
+        Reject::Degenerate,
+        Reject::SharpTurn,
+        Reject::TooLong,
+        Reject::HeadingStep,
+        Reject::SpeedDip,
+        Reject::Collides,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Reject::Degenerate => "degenerate",
+            Reject::SharpTurn => "sharp_turn",
+            Reject::TooLong => "too_long",
+            Reject::HeadingStep => "heading_step",
+            Reject::SpeedDip => "speed_dip",
+            Reject::Collides => "collides",
+        }
+    }
+}
+
+/// Counts of track draws: accepted, rejected by reason, and episodes that found none.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct DrawStats {
+    pub episodes: u64,
+    /// Episodes whose task could not be drawn in [`MAX_TRACK_TRIES`].
+    pub failed: u64,
+    pub draws: u64,
+    /// Rejected draws, indexed as [`Reject::ALL`].
+    pub rejected: [u64; 6],
+}
+
+impl DrawStats {
+    fn count(&mut self, drawn: &Result<Track, Reject>) {
+        self.draws += 1;
+        if let Err(r) = drawn {
+            self.rejected[Reject::ALL.iter().position(|x| x == r).expect("listed")] += 1;
+        }
+    }
+
+    fn add(&mut self, other: &DrawStats) {
+        self.draws += other.draws;
+        for (a, b) in self.rejected.iter_mut().zip(other.rejected) {
+            *a += b;
+        }
+    }
+
+    /// `name count` for every reason that occurred.
+    fn reasons(&self) -> String {
+        Reject::ALL
+            .iter()
+            .zip(self.rejected)
+            .filter(|(_, n)| *n > 0)
+            .map(|(r, n)| format!("{} {n}", r.name()))
+            .collect::<Vec<_>>()
+            .join(", ")
     }
 }
 
@@ -432,7 +547,7 @@ struct Track {
     reference: Reference,
 }
 
-/// One random track, or `None` if it is degenerate or its reference collides.
+/// One random track, or why it was rejected.
 fn draw_track(
     cfg: &ProblemConfig,
     t: &TrackConfig,
@@ -440,7 +555,7 @@ fn draw_track(
     radius: f64,
     v_top: f64,
     rng: &mut Xoshiro256PlusPlus,
-) -> Option<Track> {
+) -> Result<Track, Reject> {
     let env = &cfg.environment;
     let (cx, cy) = (0.5 * (env.min.x + env.max.x), 0.5 * (env.min.y + env.max.y));
     let hw = 0.5 * (env.max.x - env.min.x - 2.0 * t.margin) * t.spread;
@@ -458,12 +573,12 @@ fn draw_track(
                 break;
             }
         }
-        let (x, y) = p?;
+        let (x, y) = p.ok_or(Reject::Degenerate)?;
         let heading = (rng.random::<f64>() < t.heading_prob)
             .then(|| (y - prev.y).atan2(x - prev.x) + 0.5 * (2.0 * rng.random::<f64>() - 1.0));
         points.push(Waypoint { x, y, heading });
     }
-    let spline = Spline::fit(&points).ok()?;
+    let spline = Spline::fit(&points).map_err(|_| Reject::Degenerate)?;
     // The wheel speed the reference needs, v (1 + |kappa| L / 2) / r, scales as 1 / T: find
     // it for T = 1 on a dense grid and pick the T that brings it to `speed` of the limit.
     let half_base = 0.5 * cfg.robot.base_diameter;
@@ -484,8 +599,11 @@ fn draw_track(
     }
     // A straight track needs the S-curve's peak-to-mean ratio 1.875 times its length; a track
     // needing much more turns sharply somewhere (a cusp): draw another.
-    if !(need.is_finite() && length > 0.0) || need > MAX_TURN_FACTOR * 1.875 * length {
-        return None;
+    if !(need.is_finite() && length > 0.0) {
+        return Err(Reject::Degenerate);
+    }
+    if need > MAX_TURN_FACTOR * 1.875 * length {
+        return Err(Reject::SharpTurn);
     }
     let dt = cfg.time_step;
     let limit = t.speed * v_top;
@@ -495,18 +613,23 @@ fn draw_track(
     };
     let mut time = (need / limit / dt).ceil().max(1.0) * dt;
     if !fits(time) {
-        return None;
+        return Err(Reject::TooLong);
     }
-    let fallback = points[0].heading.unwrap_or(0.0);
-    let mut reference = Reference::sample(&spline, time, dt, fallback);
     // The grid can miss a sharp peak between its points: check the samples themselves and
-    // stretch the time until they are within the limit too.
+    // stretch the time until they are within the limit too. Only the need is computed here,
+    // sample by sample: a long track's reference has up to millions of samples, and building
+    // it for every check (with its headings) is what made undrawable tracks cost seconds.
+    let sampled_need = |time: f64| {
+        let (steps, big_t) = Reference::steps(time, dt);
+        (0..=steps)
+            .map(|i| {
+                let (s, _) = Reference::sample_at(&spline, i as f64 * dt, big_t);
+                s.v * (1.0 + s.kappa.abs() * half_base)
+            })
+            .fold(0.0, f64::max)
+    };
     for _ in 0..4 {
-        let need_here = reference
-            .samples()
-            .iter()
-            .map(|s| s.v * (1.0 + s.kappa.abs() * half_base))
-            .fold(0.0, f64::max);
+        let need_here = sampled_need(time);
         if need_here <= limit {
             break;
         }
@@ -515,13 +638,22 @@ fn draw_track(
         // stretch the track to hours (seed 7,000,000,306 of random_tracks: 7199 s): draw
         // another track.
         if need_here * time > MAX_TURN_FACTOR * 1.875 * length {
-            return None;
+            return Err(Reject::SharpTurn);
         }
         time = (time * need_here / limit / dt).ceil() * dt;
         if !fits(time) {
-            return None;
+            return Err(Reject::TooLong);
         }
-        reference = Reference::sample(&spline, time, dt, fallback);
+    }
+    let reference = Reference::sample(&spline, time, dt, points[0].heading.unwrap_or(0.0));
+    // The samples, not only the analytic omega: at a cusp the tangent flips between two
+    // samples while omega next to it reads small (seed 11,000,000,074 of random_tracks before
+    // this rule: 1.20 -> 4.31 rad in one tick at 0.0006 m/s, omega 8.9 rad/s).
+    if reference.max_heading_step().0 > t.speed * cfg.robot.max_turn_rate() * dt {
+        return Err(Reject::HeadingStep);
+    }
+    if reference.speed_dip(MIN_SPEED_FRACTION).is_some() {
+        return Err(Reject::SpeedDip);
     }
     let clear = reference.samples().iter().all(|s| {
         !world.collides(s.x, s.y, radius)
@@ -530,10 +662,10 @@ fn draw_track(
                 .all(|v| v.is_finite())
     });
     if !clear {
-        return None;
+        return Err(Reject::Collides);
     }
     let goal = points.pop().expect("goal");
-    Some(Track {
+    Ok(Track {
         waypoints: points[1..].to_vec(),
         goal,
         time,

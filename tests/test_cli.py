@@ -135,3 +135,30 @@ def test_a_failure_mid_run_leaves_no_half_written_outputs(tmp_path: Path, monkey
     assert "disk full" in capsys.readouterr().err
     leftovers = [p for p in tmp_path.rglob("*") if p.is_file()]
     assert leftovers == []
+
+
+def test_a_blocked_output_path_prints_the_error_alone(tmp_path: Path):
+    # 'visualize' is a file: the outputs cannot be moved into place after every stage ran.
+    (tmp_path / "visualize").write_text("in the way")
+    out = run_cli("simulate", "--problem", "ideal", "--out-dir", str(tmp_path))
+    assert out.returncode == 2
+    lines = [line for line in out.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith("diffsim simulate: error:"), out.stderr
+    assert "steps in" not in out.stderr and out.stdout == ""
+
+
+def test_a_reference_that_turns_faster_than_the_robot_is_warned_about(tmp_path: Path):
+    cusp = str(Path(__file__).parent / "data/cusp.yaml")
+    out = run_cli("simulate", "--problem", cusp, "--output", "cusp", "--out-dir", str(tmp_path))
+    assert out.returncode == 0, out.stderr
+    warnings = [line for line in out.stderr.splitlines() if line.startswith("warning:")]
+    assert len(warnings) == 1, out.stderr
+    assert "turns faster than the robot can" in warnings[0]
+    assert "3.11 rad" in warnings[0] and "t = 1.72 s" in warnings[0] and "0.50 rad" in warnings[0]
+    text = " ".join(pypdf.PdfReader(tmp_path / "visualize/cusp.pdf").pages[0].extract_text().split())
+    assert "Warning: The reference turns faster than the robot can" in text
+    out = run_cli("plan", "--problem", cusp, "--out-dir", str(tmp_path))
+    assert out.returncode == 0 and "turns faster than the robot can" in out.stderr
+    # A problem the robot can follow gets no warning.
+    out = run_cli("simulate", "--problem", "feasible", "--out-dir", str(tmp_path))
+    assert out.returncode == 0 and "warning" not in out.stderr, out.stderr

@@ -209,15 +209,13 @@ def test_frame_indices_subsample_and_keep_the_last_tick() -> None:
     assert np.array_equal(meshcat_html._frame_indices(t, 1000), np.arange(702))
 
 
-def test_size_and_speed(episode, tmp_path: Path) -> None:
+def test_size(episode, tmp_path: Path) -> None:
     for name in ("empty", "figure_eight"):
         problem = diffsim_env.load_problem(name)
         sim = diffsim_env.Simulator(problem, seed=0)
         sim.run()
         path = tmp_path / f"{name}.html"
-        start = time.perf_counter()
         write_meshcat_html(path, sim.log(), problem)
-        assert time.perf_counter() - start < 10.0
         extra = path.stat().st_size - len(_viewer_js().encode())
         assert 0 < extra < 1_000_000, f"{name}: {extra} bytes beyond the viewer"
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -128,3 +129,37 @@ def test_vector_sub_envs_draw_the_single_env_tasks():
         for _ in range(30):
             o, *_ = env.step(a[i])
         assert np.array_equal(o, obs[i])
+
+
+def _turn_limit(p) -> float:
+    """The heading step a random track may take per tick: `speed` of the robot's turn limit."""
+    return RZ["track"]["speed"] * p.feasibility()["heading_step_limit"]
+
+
+def test_no_track_turns_faster_than_its_limit_over_many_seeds():
+    # 20,000 fresh seeds (the rule was drawn up on others); before it, 0.12% to 0.18% of
+    # random_tracks' tasks reversed through a cusp, a heading step of about pi.
+    worst = 0.0
+    for seed in range(20_000_000_000, 20_000_020_000):
+        p = BASE.episode(seed)
+        f = p.feasibility()
+        assert f["heading_step"] <= _turn_limit(p), (seed, f)
+        worst = max(worst, f["heading_step"] / _turn_limit(p))
+    assert 0.3 < worst <= 1.0  # the rule binds near its limit, it is not vacuous
+
+
+def test_the_known_cusp_seeds_now_draw_another_track():
+    table = np.loadtxt(
+        Path(__file__).parent / "data/cusp_seeds.csv", delimiter=",", skiprows=1, dtype=object
+    )
+    assert len(table) == 10
+    for seed, gx, gy in table:
+        p = BASE.episode(int(seed))
+        goal = p.to_dict()["goal"]
+        assert (goal[0], goal[1]) != (float(gx), float(gy)), seed
+        f = p.feasibility()
+        assert f["heading_step"] <= _turn_limit(p) and not f["turns_too_fast"], (seed, f)
+        v = p.reference()["v"]
+        # No dip towards zero between the start ramp and the final stop.
+        before, after = np.maximum.accumulate(v), np.maximum.accumulate(v[::-1])[::-1]
+        assert np.all(v >= 0.02 * np.minimum(before, after)), seed

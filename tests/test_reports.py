@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -18,15 +19,38 @@ pypdf = pytest.importorskip("pypdf")
 
 def test_feasibility_numbers_of_the_default_problem():
     p = diffsim_env.load_problem("empty")
-    f = report.feasibility(p.to_dict(), p)
+    f = report.feasibility(p)
     # The seed's default: the path needs about 2 m/s, the robot tops out at 0.016 * 40 m/s.
     assert f["ref_speed"] == pytest.approx(2.02, abs=0.01)
     assert f["robot_speed"] == pytest.approx(0.64)
     assert f["ref_wheel_speed"] > f["max_wheel_speed"] == 40.0
-    warning = report.feasibility_warning(f)
-    assert "2.02 m/s" in warning and "0.64 m/s" in warning
+    # Its slow wheels cannot turn it as fast as the path does either (0.22 rad in a tick at
+    # t = 1.71 s; 2 x 0.016 x 40 / 0.089 x 0.01 = 0.14 rad at most).
+    assert f["too_fast"] and f["turns_too_fast"]
+    assert f["heading_step"] == pytest.approx(0.216, abs=1e-3)
+    assert f["heading_step_limit"] == pytest.approx(0.144, abs=1e-3)
+    speed, turn = report.feasibility_warnings(f)
+    assert "2.02 m/s" in speed and "0.64 m/s" in speed
+    assert "0.22 rad" in turn and "0.14 rad" in turn
     q = diffsim_env.load_problem("feasible")
-    assert report.feasibility_warning(report.feasibility(q.to_dict(), q)) is None
+    assert report.feasibility_warnings(report.feasibility(q)) == []
+
+
+def test_feasibility_sees_a_heading_step_the_analytic_turn_rate_misses():
+    p = diffsim_env.load_problem(Path(__file__).parent / "data/cusp.yaml")
+    f = p.feasibility()
+    ref = p.reference()
+    k = int(np.argmax(np.abs(np.diff(ref["theta"])))) + 1
+    assert f["heading_step"] == pytest.approx(abs(ref["theta"][k] - ref["theta"][k - 1]))
+    assert f["heading_step_time"] == pytest.approx(ref["t"][k])
+    r = p.to_dict()["robot"]
+    limit = 2 * r["wheel_radius"] * r["max_wheel_speed"] / r["base_diameter"] * p.dt
+    assert f["heading_step_limit"] == pytest.approx(limit)
+    assert f["heading_step"] > 6 * limit and f["turns_too_fast"] and not f["too_fast"]
+    # The analytic omega next to the flip reads far below what the step needs per tick.
+    assert np.abs(ref["omega"][k - 2 : k + 2]).max() * p.dt < f["heading_step"] / 3
+    (warning,) = report.feasibility_warnings(f)
+    assert "turns faster than the robot can" in warning
 
 
 def _summary_text(tmp_path, problem):

@@ -3,6 +3,14 @@
 # most 60 % of their limit), a random start heading, a slightly different true robot (wheel radius
 # and base within 3 % of the estimator's model, slip up to 0.15, motor lag 20-80 ms) and a sensor
 # noise level between half and one and a half times the nominal one.
+# A drawn track is redrawn when its sampled reference turns faster than the robot can: the
+# heading step between two samples must stay within speed x 2 r u_max / L x dt (0.6 x 0.5 = 0.3
+# rad here, the true robot's r and L), and the reference speed must not dip below 2% of its
+# peaks before and after between the start ramp and the final stop. Before this rule 0.12-0.18%
+# of the tasks reversed through a cusp (a heading step of about pi, a cost of ~45 where a whole
+# episode costs 0.0002). Redraws on seeds 11e9 .. +50,000 (cargo run --release --example
+# track_rejections): 45.9% of draws for a sharp turn, 0.063% for a heading step, 0.002% for a
+# speed dip, 0.001% for leaving the arena.
 sim_time: 5.0
 time_step: 0.01
 environment:

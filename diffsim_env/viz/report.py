@@ -416,39 +416,38 @@ def _first_collision(log: Mapping[str, Any], n: int) -> int | None:
 # ---------------------------------------------------------------------------------------------
 
 
-def feasibility(pdict: Mapping[str, Any], problem: Any) -> dict[str, float]:
-    """What the reference asks of the robot against what it can do: the peak reference speed
-    and the robot's top straight-line speed ``wheel_radius * max_wheel_speed`` (m/s), and the
-    peak wheel speed the reference needs, ``(|v| + |omega| L / 2) / r``, against
-    ``max_wheel_speed`` (rad/s)."""
-    ref = problem.reference()
-    robot = pdict.get("robot", {})
-    r = float(robot.get("wheel_radius", float("nan")))
-    half = 0.5 * float(robot.get("base_diameter", float("nan")))
-    v = np.abs(np.asarray(ref["v"], dtype=float))
-    w = np.abs(np.asarray(ref["omega"], dtype=float))
-    umax = float(problem.max_wheel_speed)
-    return {
-        "ref_speed": float(v.max()) if v.size else 0.0,
-        "robot_speed": r * umax,
-        "ref_wheel_speed": float(((v + w * half) / r).max()) if v.size else 0.0,
-        "max_wheel_speed": umax,
-    }
+def feasibility(problem: Any) -> dict[str, Any]:
+    """What the reference asks of the robot against what it can do (``Problem.feasibility``,
+    computed in the core): peak speeds, wheel speeds and the largest heading step between two
+    reference samples, each with the robot's limit."""
+    return problem.feasibility()
 
 
-def feasibility_warning(f: Mapping[str, float]) -> str | None:
-    """A plain warning when the reference needs faster wheels than the robot has, or None."""
-    if not f["ref_wheel_speed"] > f["max_wheel_speed"] * 1.0001:
-        return None
-    return (
-        f"The robot cannot follow this reference. The reference needs up to "
-        f"{f['ref_speed']:.2f} m/s (wheel speeds up to {f['ref_wheel_speed']:.0f} rad/s), but "
-        f"the robot tops out at {f['robot_speed']:.2f} m/s (max_wheel_speed "
-        f"{f['max_wheel_speed']:g} rad/s): the wheels saturate and the robot falls behind, so "
-        f"a large tracking error is what this problem is set up to show, not a bug. Give "
-        f"the planner more time (planner.time) or the robot faster wheels to follow it "
-        f"(the bundled problem 'feasible' is this path on a robot that can)."
-    )
+def feasibility_warnings(f: Mapping[str, Any]) -> list[str]:
+    """Plain warnings for a reference the robot cannot follow: too fast for its wheels, or
+    turning faster between two samples than it can in a tick (a cusp)."""
+    out = []
+    if f["too_fast"]:
+        out.append(
+            f"The robot cannot follow this reference. The reference needs up to "
+            f"{f['ref_speed']:.2f} m/s (wheel speeds up to {f['ref_wheel_speed']:.0f} rad/s), "
+            f"but the robot tops out at {f['robot_speed']:.2f} m/s (max_wheel_speed "
+            f"{f['max_wheel_speed']:g} rad/s): the wheels saturate and the robot falls behind, "
+            f"so a large tracking error is what this problem is set up to show, not a bug. Give "
+            f"the planner more time (planner.time) or the robot faster wheels to follow it "
+            f"(the bundled problem 'feasible' is this path on a robot that can)."
+        )
+    if f["turns_too_fast"]:
+        out.append(
+            f"The reference turns faster than the robot can: its heading changes by "
+            f"{f['heading_step']:.2f} rad between two samples (at t = "
+            f"{f['heading_step_time']:.2f} s), while the robot turns at most "
+            f"{f['heading_step_limit']:.2f} rad in a tick (2 r max_wheel_speed / L x "
+            f"time_step), so no controller can follow it there (a step near pi is a cusp: the "
+            f"path reverses). Give the planner more time, the robot faster wheels, or move the "
+            f"waypoints that make the path turn back."
+        )
+    return out
 
 
 def _problem_paragraph(pdict: Mapping[str, Any], problem: Any) -> str:
@@ -496,10 +495,8 @@ def _page_summary(
     para = textwrap.fill(_problem_paragraph(pdict, problem), 120)
     ax.text(0.0, y, para, fontsize=10.5, va="top", transform=ax.transAxes)
     y -= 0.035 * (para.count("\n") + 1) + 0.03
-    warning = feasibility_warning(feasibility(pdict, problem))
-    if warning is not None:
-        text = "Warning: " + warning
-        wrapped = textwrap.fill(text, 118)
+    for warning in feasibility_warnings(feasibility(problem)):
+        wrapped = textwrap.fill("Warning: " + warning, 118)
         ax.text(
             0.0,
             y,

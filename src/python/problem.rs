@@ -268,6 +268,26 @@ impl PyProblem {
         self.inner.robot_radius()
     }
 
+    /// What the reference asks of the robot against what it can do: a dict of `ref_speed`,
+    /// `robot_speed` (m/s), `ref_wheel_speed`, `max_wheel_speed` (rad/s), `heading_step` (the
+    /// largest heading change between two reference samples, rad), `heading_step_time` (s),
+    /// `heading_step_limit` (`2 r u_max / L dt`, rad), and the verdicts `too_fast`,
+    /// `turns_too_fast`.
+    fn feasibility<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let f = self.inner.feasibility();
+        let d = PyDict::new(py);
+        d.set_item("ref_speed", f.ref_speed)?;
+        d.set_item("robot_speed", f.robot_speed)?;
+        d.set_item("ref_wheel_speed", f.ref_wheel_speed)?;
+        d.set_item("max_wheel_speed", f.max_wheel_speed)?;
+        d.set_item("heading_step", f.heading_step)?;
+        d.set_item("heading_step_time", f.heading_step_time)?;
+        d.set_item("heading_step_limit", f.heading_step_limit)?;
+        d.set_item("too_fast", f.too_fast())?;
+        d.set_item("turns_too_fast", f.turns_too_fast())?;
+        Ok(d)
+    }
+
     /// The planner's samples, one per `t = k dt` up to `planner.time`: a dict of arrays
     /// `t, x, y, theta, vx, vy, v, omega, kappa, ax, ay`.
     fn reference<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {

@@ -1,0 +1,35 @@
+//! How often a randomized problem redraws its tracks, and why:
+//! `cargo run --release --example track_rejections -- [problem.yaml] [first_seed] [seeds]`.
+use diffsim::randomize::Reject;
+use diffsim::Problem;
+
+fn main() {
+    let mut args = std::env::args().skip(1);
+    let path = args
+        .next()
+        .unwrap_or_else(|| "diffsim_env/problems/random_tracks.yaml".into());
+    let first: u64 = args.next().and_then(|s| s.parse().ok()).unwrap_or(0);
+    let n: u64 = args.next().and_then(|s| s.parse().ok()).unwrap_or(10_000);
+    let p = Problem::from_path(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
+    let Some(rz) = &p.config().randomize else {
+        panic!("{path}: no randomize section");
+    };
+    let s = rz.draw_stats(&p, first..first + n);
+    let rejected: u64 = s.rejected.iter().sum();
+    println!(
+        "{path}, seeds {first}..{}: {} episodes, {} draws, {rejected} rejected ({:.2}% of draws), \
+         {} episodes without a task",
+        first + n,
+        s.episodes,
+        s.draws,
+        100.0 * rejected as f64 / s.draws as f64,
+        s.failed
+    );
+    for (r, k) in Reject::ALL.iter().zip(s.rejected) {
+        println!(
+            "  {:<13} {k:>7}  ({:.3}% of draws)",
+            r.name(),
+            100.0 * k as f64 / s.draws as f64
+        );
+    }
+}
