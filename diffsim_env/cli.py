@@ -21,7 +21,7 @@ import numpy as np
 
 from diffsim_env import __version__, signals
 from diffsim_env._staging import staged_outputs
-from diffsim_env.evaluate import EVAL_SEED0
+from diffsim_env.evaluate import EVAL_EPISODES, EVAL_SEED0
 from diffsim_env.problem import load_problem
 from diffsim_env.simulator import Simulator
 
@@ -406,7 +406,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--env", help="environment id (must be the one the model was trained on)")
     p.add_argument("--problem", help="problem to evaluate on (default: the training problem)")
-    p.add_argument("--episodes", type=int, default=1000, help="held-out tasks (default: 1000)")
+    p.add_argument(
+        "--episodes", type=int, default=EVAL_EPISODES, help="held-out tasks (default: 10000)"
+    )
     p.add_argument(
         "--baseline",
         nargs="+",

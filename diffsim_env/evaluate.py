@@ -10,10 +10,13 @@ different tasks), and on the very same tasks through ``batch_rollout``:
   ``diffsim tune`` wrote. By default the problem's bundled counterpart: ``X_tuned`` for a
   problem ``X``, and ``X`` (the untuned gains) for ``X_tuned``.
 
-It reports per-metric means with 95% confidence intervals, and against each controller the
-paired difference of ``tracking_cost`` (mean, 95% interval, relative change, share of tasks
-the policy won), and writes JSON, CSV, a comparison plot and a replay of one episode (the PDF
-and MeshCat HTML of ``diffsim simulate``).
+It reports per-metric means with 95% confidence intervals and the share of the mean cost held
+by the worst 1% of tasks, and against each controller the paired difference of
+``tracking_cost`` (mean, 95% interval, relative change, the median of the per-task relative
+differences, share of tasks the policy won), and writes JSON, CSV (seeds as exact integers), a
+comparison plot that marks the worst tasks, and a replay of one episode (the PDF and MeshCat
+HTML of ``diffsim simulate``). The default is 10,000 tasks: enough that a few hard ones cannot
+swing a mean.
 
 Needs stable-baselines3 (the ``train`` extra).
 """
@@ -35,9 +38,14 @@ from diffsim_env.vector import _KINDS, METRICS, batch_rollout
 
 ENV_IDS = tuple(_KINDS)
 #: Default first task seed: far from the training episodes (splitmix64 of the sub-environment
-#: seeds), the learning curves' validation tasks (3e9 ..) and the tuner's seeds (< 2**32 and
-#: 2**40 ..), so that neither a policy nor a tuned baseline is scored on its own tasks.
-EVAL_SEED0 = 7_000_000_000
+#: seeds), the learning curves' validation tasks (3e9 ..), the tuner's seeds (< 2**32 and
+#: 2**40 ..) and every earlier evaluation (7e9 .., 8e9 .. for the bundled-model tests, 11e9 ..),
+#: so that neither a policy nor a tuned baseline is scored on its own tasks.
+EVAL_SEED0 = 13_000_000_000
+#: Tasks evaluated by default.
+EVAL_EPISODES = 10_000
+#: The tail whose share of the mean cost is reported: the worst 1% of tasks.
+TAIL = 0.01
 
 
 class EvaluationError(ValueError):
@@ -90,6 +98,8 @@ def summarize(per_episode: dict[str, np.ndarray]) -> dict[str, Any]:
     m, lo, hi = mean_ci(per_episode["tracking_cost"])
     return {
         "tracking_cost": {"mean": m, "ci95": [lo, hi]},
+        "median_tracking_cost": float(np.median(per_episode["tracking_cost"])),
+        "worst_1pct_share": tail_share(per_episode["tracking_cost"]),
         "rms_pos": float(np.mean(per_episode["rms_pos"])),
         "rms_heading": float(np.mean(per_episode["rms_heading"])),
         "final_error": float(np.mean(per_episode["final_error"])),
@@ -97,17 +107,34 @@ def summarize(per_episode: dict[str, np.ndarray]) -> dict[str, Any]:
     }
 
 
+def worst_tasks(cost: np.ndarray, tail: float = TAIL) -> np.ndarray:
+    """Indices of the worst ``tail`` of tasks (at least one), worst first."""
+    k = max(1, round(tail * len(cost)))
+    return np.argsort(np.asarray(cost, dtype=float))[::-1][:k]
+
+
+def tail_share(cost: np.ndarray, tail: float = TAIL) -> float:
+    """The share of the mean cost held by the worst ``tail`` of tasks (at least one)."""
+    cost = np.asarray(cost, dtype=float)
+    total = float(cost.sum())
+    return float(cost[worst_tasks(cost, tail)].sum()) / total if total > 0 else 0.0
+
+
 def paired(policy: np.ndarray, other: np.ndarray, lost: np.ndarray | None = None) -> dict[str, Any]:
     """The paired difference ``policy - other`` of per-task costs: mean with its 95% CI, the
-    relative change, the share of tasks the policy won, and whether the CI excludes 0 (never
-    with one task). ``lost``: tasks the policy lost whatever its cost, the ones where it
-    collided and the other controller did not (its cost is a mean over a shorter episode)."""
+    relative change of the means, the median of the per-task relative differences, the share
+    of tasks the policy won, and whether the CI excludes 0 (never with one task). ``lost``:
+    tasks the policy lost whatever its cost, the ones where it collided and the other
+    controller did not (its cost is a mean over a shorter episode)."""
     diff = policy - other
     dm, dlo, dhi = mean_ci(diff)
     won = diff < 0 if lost is None else (diff < 0) & ~lost
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rel = np.where(other > 0, diff / other, 0.0)
     return {
         "tracking_cost_policy_minus_default": {"mean": dm, "ci95": [dlo, dhi]},
         "relative_change": dm / float(np.mean(other)),
+        "median_relative_change": float(np.median(rel)),
         "policy_better_fraction": float(np.mean(won)),
         "significant": bool(diff.size > 1 and (dhi < 0 or dlo > 0)),
     }
@@ -242,7 +269,7 @@ def evaluate(
     model_path: str | Path,
     env_id: str | None = None,
     problem: str | None = None,
-    episodes: int = 1000,
+    episodes: int = EVAL_EPISODES,
     seed: int = EVAL_SEED0,
     out_dir: str | Path = ".",
     name: str | None = None,
@@ -303,7 +330,7 @@ def evaluate(
         "env_id": trained_on,
         "env_kwargs": env_kwargs,
         "episodes": episodes,
-        "seeds": [seed, seed + episodes - 1],
+        "seeds": [int(seed), int(seed) + episodes - 1],
         "trained": cfg.get("trained", {}),
         "problem": str(problem_src),
         "policy": summarize(policy),
@@ -329,18 +356,30 @@ def evaluate(
         rel["replay_pdf"] = f"visualize/eval_{name}_replay.pdf"
         rel["replay_html"] = f"visualize/eval_{name}_replay.html"
     controllers = {"policy": policy, "default": default, **static}
+    # The worst tasks of the strongest static controller (the lowest mean cost) and of the
+    # policy, by seed: the episodes to look at first.
+    ref_name = min(
+        ["default", *static], key=lambda c: float(np.mean(controllers[c]["tracking_cost"]))
+    )
+    ref = controllers[ref_name]["tracking_cost"]
+    result["worst_tasks"] = {
+        "of": ref_name,
+        "seeds": [int(seeds[i]) for i in worst_tasks(ref)],
+        "policy_seeds": [int(seeds[i]) for i in worst_tasks(policy["tracking_cost"])],
+    }
     cols = ["seed"] + [f"{c}_{m}" for c in controllers for m in METRICS]
-    table = np.column_stack(
-        [seeds.astype(float)]
-        + [np.asarray(v[m], dtype=float) for v in controllers.values() for m in METRICS]
+    values = np.column_stack(
+        [np.asarray(v[m], dtype=float) for v in controllers.values() for m in METRICS]
     )
     # Every output is staged and moved into place only when all were written.
     with staged_outputs(out, list(rel.values())) as staged:
         paths = {k: staged[v] for k, v in rel.items()}
-        np.savetxt(
-            paths["csv"], table, delimiter=",", header=",".join(cols), comments="", fmt="%.10g"
-        )
-        _plot(paths["comparison"], policy, default, result)
+        with open(paths["csv"], "w") as f:
+            # Seeds as exact integers (a float format would print 1.1e+10 for 11,000,000,000).
+            f.write(",".join(cols) + "\n")
+            for sd, row in zip(seeds.tolist(), values, strict=True):
+                f.write(f"{sd}," + ",".join(f"{x:.10g}" for x in row) + "\n")
+        _plot(paths["comparison"], policy, controllers[ref_name], ref_name, seeds, result)
         if replay_episode:
             say("replay")
             from diffsim_env.viz.meshcat_html import write_meshcat_html
@@ -356,34 +395,61 @@ def evaluate(
 
 
 def _plot(
-    path: Path, policy: dict[str, np.ndarray], default: dict[str, np.ndarray], res: dict[str, Any]
+    path: Path,
+    policy: dict[str, np.ndarray],
+    other: dict[str, np.ndarray],
+    other_name: str,
+    seeds: np.ndarray,
+    res: dict[str, Any],
 ) -> None:
+    """Per task, the policy's cost against ``other``'s (the worst 1% of either marked, the
+    worst few labelled with their seeds), and the histogram of the relative differences."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(11, 4.5))
+    fig = Figure(figsize=(11, 5))
     FigureCanvasAgg(fig)
     ax1, ax2 = fig.subplots(1, 2)
-    d, p = default["tracking_cost"], policy["tracking_cost"]
-    ax1.loglog(d, p, ".", alpha=0.6)
+    d, p = other["tracking_cost"], policy["tracking_cost"]
+    worst = np.union1d(worst_tasks(d), worst_tasks(p))
+    rest = np.setdiff1d(np.arange(len(d)), worst)
+    ax1.loglog(d[rest], p[rest], ".", alpha=0.5, markersize=3, label="task")
+    ax1.loglog(d[worst], p[worst], "o", color="#c0392b", markersize=4, label="worst 1% of either")
+    for i in worst[np.argsort(-np.maximum(d[worst], p[worst]))][:3]:
+        ax1.annotate(
+            str(int(seeds[i])),
+            (d[i], p[i]),
+            fontsize=7,
+            xytext=(-4, 4),
+            textcoords="offset points",
+            ha="right",
+        )
     lo, hi = float(min(d.min(), p.min())), float(max(d.max(), p.max()))
     ax1.plot([lo, hi], [lo, hi], "k--", linewidth=0.8, label="equal")
-    ax1.set_xlabel("default controller tracking_cost")
+    label = f"{Path(res['problem']).stem} gains" if other_name == "default" else other_name
+    ax1.set_xlabel(f"{label} tracking_cost")
     ax1.set_ylabel("policy tracking_cost")
-    ax1.set_title("per episode (below the line: policy better)")
-    ax1.legend()
+    ax1.set_title("per task (below the line: policy better)", fontsize=10)
+    ax1.legend(fontsize=8)
     ax1.grid(True, which="both", alpha=0.3)
-    rel = (p - d) / d
-    ax2.hist(100 * rel, bins=40)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rel = np.where(d > 0, (p - d) / d, 0.0)
+    ax2.hist(100 * np.clip(rel, -1, 1), bins=50)
     ax2.axvline(0, color="k", linewidth=0.8)
-    m = res["difference"]["tracking_cost_policy_minus_default"]
-    ax2.set_title(
-        f"change in tracking_cost per episode; mean diff {m['mean']:.3g} "
-        f"[{m['ci95'][0]:.3g}, {m['ci95'][1]:.3g}]"
+    diff = (
+        res["difference"] if other_name == "default" else res["baselines"][other_name]["difference"]
     )
-    ax2.set_xlabel("policy vs default [%]")
-    ax2.set_ylabel("episodes")
-    fig.suptitle(f"{res['algo']} on {res['env_id']}: {res['episodes']} held-out tasks")
+    m = diff["tracking_cost_policy_minus_default"]
+    ax2.set_title(
+        f"mean diff {m['mean']:.3g} [{m['ci95'][0]:.3g}, {m['ci95'][1]:.3g}]\n"
+        f"relative {100 * diff['relative_change']:+.1f}%, median "
+        f"{100 * diff['median_relative_change']:+.1f}%, wins "
+        f"{100 * diff['policy_better_fraction']:.0f}%",
+        fontsize=10,
+    )
+    ax2.set_xlabel(f"policy vs {label} per task [%] (clipped to +-100)")
+    ax2.set_ylabel("tasks")
+    fig.suptitle(f"{res['algo']} on {res['env_id']}: {res['episodes']} held-out tasks", fontsize=12)
     fig.tight_layout()
     fig.savefig(path)
 
@@ -391,8 +457,9 @@ def _plot(
 def table(res: dict[str, Any]) -> str:
     """The result as a Markdown table: every controller, then the policy against each."""
     rows = [
-        "| controller | tracking_cost (mean, 95% CI) | rms_pos [m] | rms_heading [rad] | final_error [m] | collisions |",
-        "|---|---|---|---|---|---|",
+        "| controller | tracking_cost (mean, 95% CI) | median | worst 1% share of the mean "
+        "| rms_pos [m] | rms_heading [rad] | final_error [m] | collisions |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     default_label = f"{Path(res.get('problem', 'problem')).stem} gains (default)"
     controllers = [("policy", res["policy"]), (default_label, res["default"])]
@@ -401,6 +468,7 @@ def table(res: dict[str, Any]) -> str:
         tc = s["tracking_cost"]
         rows.append(
             f"| {label} | {tc['mean']:.4g} [{tc['ci95'][0]:.4g}, {tc['ci95'][1]:.4g}] | "
+            f"{s['median_tracking_cost']:.4g} | {100 * s['worst_1pct_share']:.1f}% | "
             f"{s['rms_pos']:.4f} | {s['rms_heading']:.4f} | {s['final_error']:.4f} | "
             f"{100 * s['collision_rate']:.1f}% |"
         )
@@ -411,7 +479,8 @@ def table(res: dict[str, Any]) -> str:
         m = d["tracking_cost_policy_minus_default"]
         rows.append(
             f"policy - {label}: {m['mean']:+.3g} [{m['ci95'][0]:+.3g}, {m['ci95'][1]:+.3g}] "
-            f"({100 * d['relative_change']:+.1f}%; policy better on "
+            f"({100 * d['relative_change']:+.1f}%, median per task "
+            f"{100 * d['median_relative_change']:+.1f}%; policy better on "
             f"{100 * d['policy_better_fraction']:.0f}% of {res['episodes']} tasks; "
             f"{'significant' if d['significant'] else 'not significant'} at 95%)"
         )

@@ -1,11 +1,11 @@
 """The README's results table: every shipped policy against the given (untuned) and the tuned
 static gains on the same held-out tasks, with `diffsim evaluate`.
 
-    python scripts/results_table.py [--episodes 1000] [--seed 7000000000] [--out-dir results/models]
+    python scripts/results_table.py [--episodes 10000] [--seed 13000000000] [--out-dir results/models]
 
 Training episodes draw their seeds from splitmix64 of 0 .. num_envs - 1, the learning curves
-use 3e9 .., the tuner trained on 0 .. 127 and 1e6 .. 1e6 + 255: the default seeds here are far
-from all of them.
+use 3e9 .., the tuner trained on 0 .. 127 and 1e6 .. 1e6 + 255, earlier results used 7e9 ..,
+8e9 .. and 11e9 ..: the default seeds here (13e9 ..) are far from all of them.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from diffsim_env.evaluate import evaluate
+from diffsim_env.evaluate import EVAL_EPISODES, EVAL_SEED0, evaluate
 from diffsim_env.problem import bundled_models
 
 GIVEN, TUNED = "random_tracks", "random_tracks_tuned"
@@ -34,15 +34,21 @@ def cell(d: dict[str, Any]) -> str:
     base = d["tracking_cost"]["mean"]
     lo, hi = (100 * v / base for v in m["ci95"])
     return (
-        f"{100 * diff['relative_change']:+.1f}% [{lo:+.1f}, {hi:+.1f}], "
-        f"wins {100 * diff['policy_better_fraction']:.0f}%"
+        f"{100 * diff['relative_change']:+.1f}% [{lo:+.1f}, {hi:+.1f}], median "
+        f"{100 * diff['median_relative_change']:+.1f}%, wins "
+        f"{100 * diff['policy_better_fraction']:.0f}%"
     )
+
+
+def cost(d: dict[str, Any]) -> str:
+    """Mean cost and the share of it held by the worst 1% of tasks."""
+    return f"{d['tracking_cost']['mean']:.6f} ({100 * d['worst_1pct_share']:.1f}%)"
 
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__)
-    p.add_argument("--episodes", type=int, default=1000)
-    p.add_argument("--seed", type=int, default=7_000_000_000)
+    p.add_argument("--episodes", type=int, default=EVAL_EPISODES)
+    p.add_argument("--seed", type=int, default=EVAL_SEED0)
     p.add_argument("--out-dir", default="results/models")
     a = p.parse_args()
     rows, out = [], {}
@@ -57,19 +63,19 @@ def main() -> int:
         )
         out[name] = res
         t = res["trained"]
-        tc = res["policy"]["tracking_cost"]
         g, tu = against(res, GIVEN), against(res, TUNED)
         rows.append(
             f"| {name} | {Path(res['problem']).stem} | "
             f"{t.get('model_from_step', 0) / 1e6:.2f} M of {t.get('timesteps', 0) / 1e6:.2f} M, "
-            f"{t.get('wall_seconds', 0) / 60:.1f} min | {tc['mean']:.6f} | "
-            f"{g['tracking_cost']['mean']:.6f} | {cell(g)} | "
-            f"{tu['tracking_cost']['mean']:.6f} | {cell(tu)} |"
+            f"{t.get('wall_seconds', 0) / 60:.1f} min | {cost(res['policy'])} | "
+            f"{cost(g)} | {cell(g)} | {cost(tu)} | {cell(tu)} |"
         )
     print(
         f"{a.episodes} held-out tasks (seeds {a.seed} ..), mean tracking_cost; "
         "differences are policy minus static gains, relative, with 95% intervals of the paired "
-        "difference; wins: share of tasks where the policy's cost is lower.\n"
+        "difference, the median of the per-task relative differences; wins: share of tasks "
+        "where the policy's cost is lower; in brackets after a mean cost, the share of it held "
+        "by the worst 1% of tasks.\n"
     )
     print(
         "| policy | acts on | model from step, of steps, run time | policy | given gains "

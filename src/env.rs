@@ -256,12 +256,13 @@ impl EnvSpec {
     }
 
     /// Per-column bounds of the observation: `[-1, 1]` for the heading error's sine and cosine,
-    /// the scaled gains and the controller's scaled command, `[0, 1]` for the time left, the
-    /// largest `f32` elsewhere.
+    /// the scaled gains and the controller's scaled command, `[0, 1]` for the time left,
+    /// unbounded (infinite, as Gymnasium's own environments declare them) elsewhere; every
+    /// observation is finite.
     pub fn obs_bounds(&self) -> (Vec<f32>, Vec<f32>) {
         let n = self.obs_dim();
-        let mut low = vec![-f32::MAX; n];
-        let mut high = vec![f32::MAX; n];
+        let mut low = vec![f32::NEG_INFINITY; n];
+        let mut high = vec![f32::INFINITY; n];
         for i in [2, 3] {
             (low[i], high[i]) = (-1.0, 1.0);
         }

@@ -155,7 +155,9 @@ def test_a_reference_that_turns_faster_than_the_robot_is_warned_about(tmp_path: 
     assert len(warnings) == 1, out.stderr
     assert "turns faster than the robot can" in warnings[0]
     assert "3.11 rad" in warnings[0] and "t = 1.72 s" in warnings[0] and "0.50 rad" in warnings[0]
-    text = " ".join(pypdf.PdfReader(tmp_path / "visualize/cusp.pdf").pages[0].extract_text().split())
+    text = " ".join(
+        pypdf.PdfReader(tmp_path / "visualize/cusp.pdf").pages[0].extract_text().split()
+    )
     assert "Warning: The reference turns faster than the robot can" in text
     out = run_cli("plan", "--problem", cusp, "--out-dir", str(tmp_path))
     assert out.returncode == 0 and "turns faster than the robot can" in out.stderr

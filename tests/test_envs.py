@@ -230,3 +230,22 @@ def test_decision_ticks_span_ticks():
     env.reset(seed=0)
     env.step(np.zeros(2, np.float32))
     assert env._core.k == 7
+
+
+@pytest.mark.parametrize("env_id", ["DiffDriveWheels-v0", "DiffDriveGains-v0"])
+def test_unbounded_observations_are_bounded_by_infinity(env_id):
+    import warnings
+
+    from gymnasium.wrappers import DtypeObservation
+
+    env = gym.make(f"diffsim_env:{env_id}", problem="random_tracks")
+    space = env.observation_space
+    # x_e, y_e are unbounded, sin and cos of the heading error within [-1, 1].
+    assert np.isposinf(space.high[0]) and np.isneginf(space.low[1])
+    assert space.low[2] == -1.0 and space.high[3] == 1.0
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # "overflow encountered in cast" with float32's max
+        wrapped = DtypeObservation(env, np.float64)
+        obs, _ = wrapped.reset(seed=0)
+    assert obs.dtype == np.float64 and wrapped.observation_space.contains(obs)
+    assert np.isposinf(wrapped.observation_space.high[0])

@@ -100,9 +100,34 @@ def test_each_script_saves_a_model_that_evaluate_loads(trained, tmp_path):
         assert res["episodes"] == 3 and res["algo"] in ("PPO", "SAC")
         rows = np.loadtxt(tmp_path / "results" / f"eval_{name}.csv", delimiter=",", skiprows=1)
         assert rows.shape[0] == 3
-        assert "tracking_cost" in r.stdout
+        assert "tracking_cost" in r.stdout and "worst 1% share" in r.stdout
     assert (tmp_path / "visualize" / "eval_ppo_gains_replay.html").is_file()
     assert (tmp_path / "visualize" / "eval_ppo_gains_replay.pdf").is_file()
+
+
+@pytest.mark.slow
+def test_seeds_in_csv_and_json_are_exact_integers(trained, tmp_path):
+    from diffsim_env.evaluate import evaluate
+
+    seed = 11_000_000_074  # '%g' would write 1.1e+10 for every one of these
+    res = evaluate(
+        trained["ppo_gains"] / "model.zip",
+        episodes=3,
+        seed=seed,
+        out_dir=tmp_path,
+        replay_episode=False,
+    )
+    lines = (tmp_path / "results" / "eval_ppo_gains.csv").read_text().splitlines()
+    assert [int(line.split(",")[0]) for line in lines[1:]] == [seed, seed + 1, seed + 2]
+    saved = json.loads((tmp_path / "results" / "eval_ppo_gains.json").read_text())
+    assert saved["seeds"] == [seed, seed + 2] and res["seeds"] == [seed, seed + 2]
+    assert set(saved["worst_tasks"]["seeds"]) <= {seed, seed + 1, seed + 2}
+    # A task's row reproduces: the default controller on that exact seed.
+    p = diffsim_env.load_problem("random_tracks_tuned")
+    header = lines[0].split(",")
+    row = [float(x) for x in lines[2].split(",")]
+    cost = batch_rollout(p, p.gains, [int(lines[2].split(",")[0])])["tracking_cost"][0, 0]
+    assert row[header.index("default_tracking_cost")] == pytest.approx(cost, rel=1e-9)
 
 
 @pytest.mark.slow
@@ -234,6 +259,24 @@ def test_paired_difference_counts_a_crash_as_a_loss():
     assert paired(policy, other, lost)["policy_better_fraction"] == 0.5
     # One task has no interval: never significant.
     assert not paired(policy[:1], other[:1])["significant"]
+    # Per-task relative differences -0.5, +1, -0.5, -0.9: their median is -0.5.
+    assert d["median_relative_change"] == pytest.approx(-0.5)
+
+
+def test_the_tail_share_and_the_worst_tasks():
+    from diffsim_env.evaluate import summarize, tail_share, worst_tasks
+
+    cost = np.ones(1000)
+    cost[[17, 400]] = [500.0, 300.0]
+    # The worst 1% (10 tasks) hold 808 of 1798.
+    assert tail_share(cost) == pytest.approx(808 / 1798)
+    assert list(worst_tasks(cost)[:2]) == [17, 400] and len(worst_tasks(cost)) == 10
+    assert tail_share(np.ones(50)) == pytest.approx(1 / 50)  # at least one task
+    s = summarize(
+        {m: cost for m in ("tracking_cost", "rms_pos", "rms_heading", "final_error")}
+        | {"collided": np.zeros(1000, bool)}
+    )
+    assert s["median_tracking_cost"] == 1.0 and s["worst_1pct_share"] == pytest.approx(808 / 1798)
 
 
 @pytest.mark.parametrize(

@@ -7,6 +7,10 @@
 #   diffsim tune --problem s1/tuned.yaml --trials 300 --realizations 256 --seed 1 --output s2
 # Held-out (1000 seeds from 2**40): mean tracking_cost 0.000283 against 0.002697 for the
 # given gains (-89.5 %).
+# Re-tuned when random tracks stopped drawing cusps (the same two commands with --timeout 0 on
+# the corrected distribution gave [6.62, 21.08, 11.37, 3.79, 3.83, 0.55, 0.031]): on 5000
+# validation tasks (seeds 3e9 ..) those gains cost +0.04% [-0.03, +0.12] against the ones
+# below, no difference, so these stay (the shipped policies act on top of them).
 sim_time: 5.0
 time_step: 0.01
 environment:
