@@ -36,8 +36,8 @@
 //! towards zero between the start ramp and the final stop (below [`MIN_SPEED_FRACTION`] of
 //! the smaller of its peaks before and after); or when its reference leaves the bounds or hits
 //! an obstacle. After [`MAX_TRACK_TRIES`] draws the episode is an error that says so (never a
-//! silent fallback). A problem whose randomization cannot draw the task of seed 0 is refused when it
-//! is loaded; another seed that cannot raises when an episode is reset with it.
+//! silent fallback). A problem whose randomization cannot draw the task of seed 0 is refused
+//! when it is loaded; another seed that cannot raises when an episode is reset with it.
 //!
 //! Every range is checked against the physical limits of [`crate::limits`] for the values it
 //! produces (e.g. `estimator.wheel_radius` times the `wheel_radius` factors), and a track
