@@ -109,7 +109,19 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     out_dir = Path(args.out_dir)
     t0 = time.perf_counter()
     sim = Simulator(problem, seed=args.seed)
-    metrics = sim.run()
+    predictions = []
+    if problem.controller_type == "mpc":
+        # MPC's predicted horizon at four ticks spread over the episode, for the PDF.
+        n = sim.n_ticks
+        at = {int(f * n) for f in (0.1, 0.35, 0.6, 0.85)}
+        while not sim.done:
+            k = sim.k
+            sim.tick()
+            if k in at:
+                predictions.append((k, sim.mpc_prediction))
+        metrics = sim.metrics()
+    else:
+        metrics = sim.run()
     log = sim.log()
     check_finite_log(log, problem)
     title = f"{args.problem} (seed {args.seed})"
@@ -129,7 +141,12 @@ def cmd_simulate(args: argparse.Namespace) -> int:
                 (
                     "pdf",
                     lambda: write_simulation_pdf(
-                        paths[targets["pdf"]], log, problem, metrics, title=title
+                        paths[targets["pdf"]],
+                        log,
+                        sim.problem,
+                        metrics,
+                        title=title,
+                        predictions=predictions,
                     ),
                 ),
                 (

@@ -141,35 +141,70 @@ def paired(policy: np.ndarray, other: np.ndarray, lost: np.ndarray | None = None
 
 
 def default_baselines(problem: Any) -> list[str]:
-    """The bundled counterpart of a problem named by its bundled name or file stem:
-    ``X_tuned`` for ``X``, ``X`` for ``X_tuned``; none for other problems."""
+    """The bundled counterparts of a problem named by its bundled name or file stem: of the
+    family ``X``, ``X_tuned`` (the tuned static gains) and ``X_mpc`` (model-predictive
+    control), every bundled one but the problem itself; none for other problems."""
     from diffsim_env.problem import bundled_problems
 
     if not isinstance(problem, str | Path):
         return []
     stem = Path(str(problem)).stem
     names = bundled_problems()
-    if stem.endswith("_tuned") and stem[: -len("_tuned")] in names:
-        return [stem[: -len("_tuned")]]
-    if f"{stem}_tuned" in names:
-        return [f"{stem}_tuned"]
-    return []
+    base = stem
+    for suffix in ("_tuned", "_mpc"):
+        if stem.endswith(suffix) and stem[: -len(suffix)] in names:
+            base = stem[: -len(suffix)]
+    family = [base, f"{base}_tuned", f"{base}_mpc"]
+    if stem not in family or len([f for f in family if f in names]) < 2:
+        return []
+    return [f for f in family if f in names and f != stem]
 
 
-def baseline_gains(src: str) -> list[float]:
-    """The gains of a baseline: a bundled problem name or a problem file."""
+def baseline_controller(src: str) -> dict[str, Any]:
+    """The ``controller`` section of a baseline: a bundled problem name or a problem file."""
     try:
-        return list(load_problem(src).gains)
+        return load_problem(src).to_dict()["controller"]
     except (ValueError, OSError) as e:
         # load_problem names its argument "problem": here the argument is --baseline.
         raise EvaluationError(f"--baseline: {str(e).removeprefix('problem: ')}") from e
 
 
+def label(name: str, controller: dict[str, Any]) -> str:
+    """How a static controller is called in tables: ``X gains`` or ``X mpc``."""
+    return f"{name} {'mpc' if controller.get('type') == 'mpc' else 'gains'}"
+
+
+def with_controller(p: Any, controller: dict[str, Any]) -> Any:
+    """``p`` (its tasks, robots, noise) driven by another ``controller`` section."""
+    d = p.to_dict()
+    d["controller"] = controller
+    return load_problem(d)
+
+
+def run_static(
+    p: Any, controllers: dict[str, dict[str, Any]], seeds: np.ndarray
+) -> dict[str, dict[str, np.ndarray]]:
+    """Every static controller on ``p``'s tasks of ``seeds``: per name, the metric arrays.
+    The geometric ones run as gain rows of one ``batch_rollout``, each MPC as its own."""
+    geometric = {n: c for n, c in controllers.items() if c.get("type") != "mpc"}
+    out: dict[str, dict[str, np.ndarray]] = {}
+    if geometric:
+        q = with_controller(p, next(iter(geometric.values())))
+        res = batch_rollout(q, np.array([c["gains"] for c in geometric.values()]), seeds)
+        out |= {n: {k: v[j] for k, v in res.items()} for j, n in enumerate(geometric)}
+    for n, c in controllers.items():
+        if n not in geometric:
+            res = batch_rollout(with_controller(p, c), None, seeds)
+            out[n] = {k: v[0] for k, v in res.items()}
+    return {n: out[n] for n in controllers}
+
+
 def static_controllers(
     env_kwargs: dict[str, Any], baselines: list[str] | str | Path | None = None
-) -> tuple[Any, dict[str, list[float]]]:
-    """The problem of a run's ``env_kwargs`` (with its ``randomize`` override) and the gains of
-    each baseline (default: :func:`default_baselines`), checked before any work is done."""
+) -> tuple[Any, dict[str, dict[str, Any]]]:
+    """The problem of a run's ``env_kwargs`` (with its ``randomize`` override) and the
+    controller section of each baseline (default: :func:`default_baselines`), checked before
+    any work is done."""
     problem_src = env_kwargs.get("problem", "empty")
     p = with_randomize(load_problem(problem_src), env_kwargs.get("randomize"))
     if baselines is None:
@@ -180,7 +215,7 @@ def static_controllers(
     for b in names:
         if b in ("policy", "default"):
             raise EvaluationError(f"--baseline: {b!r} is a reserved name (a column of the CSV)")
-    return p, {b: baseline_gains(b) for b in names}
+    return p, {b: baseline_controller(b) for b in names}
 
 
 Normalize = Callable[[np.ndarray], np.ndarray]
@@ -313,16 +348,15 @@ def evaluate(
     p, others = static_controllers(env_kwargs, baselines)
     say(f"policy on {episodes} tasks")
     policy = run_policy(model, cfg, env_kwargs, normalize, episodes, seed)
-    say(f"the problem's gains and {len(others)} baseline(s) on the same tasks")
+    say(f"the problem's controller and {len(others)} baseline(s) on the same tasks")
     seeds = np.arange(seed, seed + episodes, dtype=np.uint64)
-    rows = np.array([list(p.gains), *others.values()])
-    base = batch_rollout(p, rows, seeds)
-    default = {k: v[0] for k, v in base.items()}
+    runs = run_static(p, {"default": p.to_dict()["controller"], **others}, seeds)
+    default = runs.pop("default")
 
     def lost(other: dict[str, np.ndarray]) -> np.ndarray:
         return (policy["collided"] > 0) & ~(other["collided"] > 0)
 
-    static = {b: {k: v[j + 1] for k, v in base.items()} for j, b in enumerate(others)}
+    static = runs
 
     result = {
         "model": str(path),
@@ -334,12 +368,12 @@ def evaluate(
         "trained": cfg.get("trained", {}),
         "problem": str(problem_src),
         "policy": summarize(policy),
-        "default": {**summarize(default), "gains": list(p.gains)},
+        "default": {**summarize(default), "controller": p.to_dict()["controller"]},
         "difference": paired(policy["tracking_cost"], default["tracking_cost"], lost(default)),
         "baselines": {
             b: {
                 **summarize(m),
-                "gains": others[b],
+                "controller": others[b],
                 "difference": paired(policy["tracking_cost"], m["tracking_cost"], lost(m)),
             }
             for b, m in static.items()
@@ -426,8 +460,11 @@ def _plot(
         )
     lo, hi = float(min(d.min(), p.min())), float(max(d.max(), p.max()))
     ax1.plot([lo, hi], [lo, hi], "k--", linewidth=0.8, label="equal")
-    label = f"{Path(res['problem']).stem} gains" if other_name == "default" else other_name
-    ax1.set_xlabel(f"{label} tracking_cost")
+    name = Path(res["problem"]).stem if other_name == "default" else other_name
+    controller = (res["default"] if other_name == "default" else res["baselines"][name])[
+        "controller"
+    ]
+    ax1.set_xlabel(f"{label(name, controller)} tracking_cost")
     ax1.set_ylabel("policy tracking_cost")
     ax1.set_title("per task (below the line: policy better)", fontsize=10)
     ax1.legend(fontsize=8)
@@ -447,7 +484,7 @@ def _plot(
         f"{100 * diff['policy_better_fraction']:.0f}%",
         fontsize=10,
     )
-    ax2.set_xlabel(f"policy vs {label} per task [%] (clipped to +-100)")
+    ax2.set_xlabel(f"policy vs {label(name, controller)} per task [%] (clipped to +-100)")
     ax2.set_ylabel("tasks")
     fig.suptitle(f"{res['algo']} on {res['env_id']}: {res['episodes']} held-out tasks", fontsize=12)
     fig.tight_layout()
@@ -461,24 +498,25 @@ def table(res: dict[str, Any]) -> str:
         "| rms_pos [m] | rms_heading [rad] | final_error [m] | collisions |",
         "|---|---|---|---|---|---|---|---|",
     ]
-    default_label = f"{Path(res.get('problem', 'problem')).stem} gains (default)"
-    controllers = [("policy", res["policy"]), (default_label, res["default"])]
-    controllers += [(f"{b} gains", s) for b, s in res.get("baselines", {}).items()]
-    for label, s in controllers:
+    stem = Path(res.get("problem", "problem")).stem
+    default_label = f"{label(stem, res['default'].get('controller', {}))} (default)"
+    named = [(label(b, s.get("controller", {})), s) for b, s in res.get("baselines", {}).items()]
+    controllers = [("policy", res["policy"]), (default_label, res["default"]), *named]
+    for name, s in controllers:
         tc = s["tracking_cost"]
         rows.append(
-            f"| {label} | {tc['mean']:.4g} [{tc['ci95'][0]:.4g}, {tc['ci95'][1]:.4g}] | "
+            f"| {name} | {tc['mean']:.4g} [{tc['ci95'][0]:.4g}, {tc['ci95'][1]:.4g}] | "
             f"{s['median_tracking_cost']:.4g} | {100 * s['worst_1pct_share']:.1f}% | "
             f"{s['rms_pos']:.4f} | {s['rms_heading']:.4f} | {s['final_error']:.4f} | "
             f"{100 * s['collision_rate']:.1f}% |"
         )
     rows.append("")
     against = [(default_label, res["difference"])]
-    against += [(f"{b} gains", s["difference"]) for b, s in res.get("baselines", {}).items()]
-    for label, d in against:
+    against += [(n, s["difference"]) for n, s in named]
+    for name, d in against:
         m = d["tracking_cost_policy_minus_default"]
         rows.append(
-            f"policy - {label}: {m['mean']:+.3g} [{m['ci95'][0]:+.3g}, {m['ci95'][1]:+.3g}] "
+            f"policy - {name}: {m['mean']:+.3g} [{m['ci95'][0]:+.3g}, {m['ci95'][1]:+.3g}] "
             f"({100 * d['relative_change']:+.1f}%, median per task "
             f"{100 * d['median_relative_change']:+.1f}%; policy better on "
             f"{100 * d['policy_better_fraction']:.0f}% of {res['episodes']} tasks; "

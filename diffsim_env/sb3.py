@@ -14,7 +14,7 @@ from stable_baselines3.sac.policies import SACPolicy
 
 from diffsim_env.envs._base import observation_space
 from diffsim_env.problem import ProblemLike
-from diffsim_env.vector import METRICS, _Batch, _kind
+from diffsim_env.vector import COUNTS, METRICS, _Batch, _kind
 
 
 class DiffDriveVecEnv(VecEnv):
@@ -106,7 +106,7 @@ class DiffDriveVecEnv(VecEnv):
                         bool(m[j] > 0.5)
                         if name == "collided"
                         else int(m[j])
-                        if name == "ticks"
+                        if name in COUNTS
                         else float(m[j])
                     )
                     for j, name in enumerate(METRICS)

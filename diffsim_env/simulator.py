@@ -137,6 +137,12 @@ class Simulator:
         return self._sim.estimate
 
     @property
+    def mpc_prediction(self) -> np.ndarray:
+        """MPC's predicted poses ``(x, y, theta)`` after 1..N ticks, from its last used solve
+        (shape ``(N, 3)``; ``(0, 3)`` with the geometric law and before the first tick)."""
+        return self._sim.mpc_prediction
+
+    @property
     def reference(self) -> dict[str, float]:
         """The reference sample of the next tick."""
         return self._sim.reference

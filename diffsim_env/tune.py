@@ -1,5 +1,9 @@
 """Gain tuning by active learning: Optuna over Monte-Carlo batches of the Rust core.
 
+What is tuned is the problem's controller: the geometric law's seven gains, or, for a problem
+whose controller is MPC (``controller.type: mpc``), MPC's four weights (position, heading,
+effort, rate), in the same log-scale box around the given values.
+
 Each trial proposes the seven gains in a log-scale search space around the problem's gains
 (:func:`bounds`: ``[g/10, 10 g]``, or ``[1e-3, 10]`` for a gain given as 0), evaluates them with
 :func:`diffsim_env.batch_rollout` on ``R`` training seeds (the same seeds for every trial:
@@ -32,12 +36,13 @@ from typing import Any
 
 import numpy as np
 
-from diffsim_env._core import gain_names
+from diffsim_env._core import gain_names, mpc_weight_names
 from diffsim_env.problem import ProblemLike, load_problem
 from diffsim_env.stats import mean_ci
 from diffsim_env.vector import batch_rollout
 
 GAIN_NAMES = tuple(gain_names())
+MPC_WEIGHT_NAMES = tuple(mpc_weight_names())
 
 #: Search range around each given gain ``g`` (log scale): ``[g / SPAN, g * SPAN]``; a gain given
 #: as 0 (a term switched off) searches ``ZERO_RANGE``.
@@ -84,26 +89,50 @@ def training_seeds(seed: int, realizations: int) -> np.ndarray:
     return np.arange(realizations, dtype=np.uint64) + np.uint64(seed * 10**6)
 
 
-def bounds(given: list[float]) -> dict[str, tuple[float, float]]:
-    """The log-scale search range of each gain around the given gains."""
+def knobs(p: Any) -> tuple[tuple[str, ...], list[float], str]:
+    """What a study of ``p`` tunes: names, given values and the summary's key: the seven
+    gains of the geometric law, or MPC's four weights."""
+    if p.controller_type == "mpc":
+        return MPC_WEIGHT_NAMES, list(p.mpc_weights), "mpc_weights"
+    return GAIN_NAMES, list(p.gains), "gains"
+
+
+def with_knobs(p: Any, values: list[float]) -> Any:
+    """``p`` with these values of its :func:`knobs`."""
+    return p.with_mpc_weights(values) if p.controller_type == "mpc" else p.with_gains(values)
+
+
+def rollout_rows(
+    p: Any, rows: list[list[float]], seeds: np.ndarray, threads: int | None = None
+) -> dict[str, np.ndarray]:
+    """``batch_rollout`` of every row of :func:`knobs` values on ``seeds``: ``(M, R)``."""
+    if p.controller_type != "mpc":
+        return batch_rollout(p, np.array(rows), seeds, threads=threads)
+    outs = [batch_rollout(p.with_mpc_weights(r), None, seeds, threads=threads) for r in rows]
+    return {k: np.concatenate([o[k] for o in outs]) for k in outs[0]}
+
+
+def bounds(
+    given: list[float], names: tuple[str, ...] = GAIN_NAMES
+) -> dict[str, tuple[float, float]]:
+    """The log-scale search range of each value around the given ones."""
     return {
-        n: (g / SPAN, g * SPAN) if g > 0 else ZERO_RANGE
-        for n, g in zip(GAIN_NAMES, given, strict=True)
+        n: (g / SPAN, g * SPAN) if g > 0 else ZERO_RANGE for n, g in zip(names, given, strict=True)
     }
 
 
 def initial_design(
-    given: list[float], box: dict[str, tuple[float, float]]
+    given: list[float], box: dict[str, tuple[float, float]], names: tuple[str, ...] = GAIN_NAMES
 ) -> list[dict[str, float]]:
-    """The given gains (clipped into ``box``), then each gain alone times and divided by
+    """The given values (clipped into ``box``), then each alone times and divided by
     :data:`SCREEN`."""
 
     def clip(n: str, v: float) -> float:
         return float(min(max(v, box[n][0]), box[n][1]))
 
-    center = {n: clip(n, g) for n, g in zip(GAIN_NAMES, given, strict=True)}
+    center = {n: clip(n, g) for n, g in zip(names, given, strict=True)}
     design = [center]
-    for n in GAIN_NAMES:
+    for n in names:
         for m in (1.0 / SCREEN, SCREEN):
             design.append({**center, n: clip(n, center[n] * m)})
     return design
@@ -116,15 +145,16 @@ def heldout(
     threads: int | None = None,
     metric: str = "tracking_cost",
 ) -> dict[str, Any]:
-    """Each gain set on the same ``n`` held-out seeds: means with 95% CIs (of ``metric`` and
-    of the other tracking cost), and the paired difference of ``metric`` of the last row
-    against the first."""
+    """Each row of :func:`knobs` values on the same ``n`` held-out seeds: means with 95% CIs
+    (of ``metric`` and of the other tracking cost), and the paired difference of ``metric`` of
+    the last row against the first."""
     seeds = np.arange(n, dtype=np.uint64) + np.uint64(HELDOUT_SEED0)
     names = list(rows)
-    out = batch_rollout(problem, np.array([rows[k] for k in names]), seeds, threads=threads)
+    key = knobs(problem)[2]
+    out = rollout_rows(problem, [rows[k] for k in names], seeds, threads=threads)
     res: dict[str, Any] = {"seeds": [int(seeds[0]), int(seeds[-1])], "n": n, "metric": metric}
     for i, k in enumerate(names):
-        res[k] = {"gains": rows[k]}
+        res[k] = {key: rows[k]}
         for c in COSTS.values():
             m, lo, hi = mean_ci(out[c][i])
             res[k][c] = {"mean": m, "ci95": [lo, hi]}
@@ -179,9 +209,9 @@ def tune(
     if sampler not in SAMPLERS:
         raise TuneError(f"--sampler: expected one of {', '.join(SAMPLERS)}, got {sampler!r}")
     p = load_problem(problem)
-    given = list(p.gains)
-    box = bounds(given)
-    design = initial_design(given, box)
+    names, given, key = knobs(p)
+    box = bounds(given, names)
+    design = initial_design(given, box, names)
     smp = make_sampler(sampler, seed, len(design))
     seeds = training_seeds(seed, realizations)
     # The cost is part of the name: a shared study never mixes the two objectives.
@@ -192,11 +222,11 @@ def tune(
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     st, created = _open_study(study_name, storage, smp)
     worker = f"{socket.gethostname()}:{os.getpid()}"
-    dists = {n: optuna.distributions.FloatDistribution(*box[n], log=True) for n in GAIN_NAMES}
+    dists = {n: optuna.distributions.FloatDistribution(*box[n], log=True) for n in names}
     t_start = time.perf_counter()
 
     def cost_of(g: list[float]) -> float:
-        return float(batch_rollout(p, np.array([g]), seeds)[metric].mean())
+        return float(rollout_rows(p, [g], seeds)[metric].mean())
 
     def attrs(c: float) -> dict[str, Any]:
         return {"worker": worker, "wall": time.perf_counter() - t_start, metric: c}
@@ -207,7 +237,7 @@ def tune(
         # The process that creates the study runs its opening design (the given gains first)
         # and records the trials directly: no waiting queue for concurrent workers to race on.
         for i, params in enumerate(design[:remaining]):
-            c = cost_of([params[n] for n in GAIN_NAMES])
+            c = cost_of([params[n] for n in names])
             st.add_trial(
                 optuna.trial.create_trial(
                     params=params,
@@ -219,7 +249,7 @@ def tune(
         remaining -= min(len(design), remaining)
 
     def objective(trial: Any) -> float:
-        g = [trial.suggest_float(n, *box[n], log=True) for n in GAIN_NAMES]
+        g = [trial.suggest_float(n, *box[n], log=True) for n in names]
         c = cost_of(g)
         for k, v in attrs(c).items():
             trial.set_user_attr(k, v)
@@ -233,7 +263,7 @@ def tune(
             show_progress_bar=progress and sys.stderr.isatty(),
         )
     wall = time.perf_counter() - t_start
-    best = [float(st.best_params[n]) for n in GAIN_NAMES]
+    best = [float(st.best_params[n]) for n in names]
 
     say(f"held-out evaluation on {heldout_seeds} seeds")
     t1 = time.perf_counter()
@@ -252,9 +282,11 @@ def tune(
         "trials_in_study": len(st.trials),
         "realizations": realizations,
         "training_seeds": [int(seeds[0]), int(seeds[-1])],
-        "search_space": {n: {"low": box[n][0], "high": box[n][1], "log": True} for n in GAIN_NAMES},
-        "given_gains": given,
-        "tuned_gains": best,
+        "controller": p.controller_type,
+        "tuned": list(names),
+        "search_space": {n: {"low": box[n][0], "high": box[n][1], "log": True} for n in names},
+        f"given_{key}": given,
+        f"tuned_{key}": best,
         "training_cost": {
             "given": cost_of(given),
             "given_clipped_into_the_space": _given_value(st),
@@ -315,21 +347,22 @@ def _write_outputs(out_dir: Path, p: Any, st: Any, summary: dict[str, Any]) -> N
 
 
 def _write_staged(paths: dict[str, Path], p: Any, st: Any, summary: dict[str, Any]) -> None:
+    names, _, key = knobs(p)
     paths["tuned.yaml"].write_text(
-        "# The problem with the gains found by `diffsim tune` "
+        f"# The problem with the {key.replace('_', ' ')} found by `diffsim tune` "
         f"(study {summary['study']}, {summary['trials_in_study']} trials).\n"
-        + p.with_gains(summary["tuned_gains"]).to_yaml()
+        + with_knobs(p, summary[f"tuned_{key}"]).to_yaml()
     )
     trials = [t for t in st.trials if t.value is not None]
     with open(paths["trials.csv"], "w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(["number", summary["metric"], *GAIN_NAMES, "worker", "wall_seconds", "design"])
+        w.writerow(["number", summary["metric"], *names, "worker", "wall_seconds", "design"])
         for t in trials:
             w.writerow(
                 [
                     t.number,
                     math.exp(t.value),
-                    *[t.params.get(n) for n in GAIN_NAMES],
+                    *[t.params.get(n) for n in names],
                     t.user_attrs.get("worker", ""),
                     t.user_attrs.get("wall", ""),
                     t.user_attrs.get("design", ""),
@@ -369,18 +402,20 @@ def table(summary: dict[str, Any]) -> str:
     """The held-out comparison as a Markdown table."""
     ho = summary["heldout"]
     metric = summary.get("metric", "tracking_cost")
+    key = "mpc_weights" if summary.get("controller") == "mpc" else "gains"
+    names = ", ".join(summary.get("tuned", GAIN_NAMES))
     rows = [
         f"held-out: {ho['n']} fresh seeds; training: {summary['realizations']} seeds, "
         f"{summary['trials_in_study']} trials ({summary['sampler']}) in "
         f"{summary['wall_seconds']['tuning']:.1f} s",
         "",
-        f"| gains | kx, ky, ktheta, kp_r, kp_l, ki_r, ki_l | {metric} (mean, 95% CI) | rms_pos [m] | rms_heading [rad] |",
+        f"| {key} | {names} | {metric} (mean, 95% CI) | rms_pos [m] | rms_heading [rad] |",
         "|---|---|---|---|---|",
     ]
     for k in ("given", "tuned"):
         r = ho[k]
         tc = r[metric]
-        g = ", ".join(f"{v:.3g}" for v in r["gains"])
+        g = ", ".join(f"{v:.3g}" for v in r[key])
         rows.append(
             f"| {k} | {g} | {tc['mean']:.6f} [{tc['ci95'][0]:.6f}, {tc['ci95'][1]:.6f}] | "
             f"{r['rms_pos']:.5f} | {r['rms_heading']:.5f} |"

@@ -29,7 +29,9 @@ from diffsim_env.envs._base import core_settings, observation_space
 from diffsim_env.problem import ProblemLike, load_problem, with_randomize
 
 #: Per-episode metrics reported at the end of an episode, in the batch's column order.
-METRICS = (*metric_names(), "ticks")
+METRICS = (*metric_names(), "ticks", "mpc_fallbacks")
+#: Metrics that count (integers).
+COUNTS = ("ticks", "mpc_fallbacks")
 
 _KINDS = {"DiffDriveWheels-v0": "wheels", "DiffDriveGains-v0": "gains"}
 
@@ -165,7 +167,7 @@ class _Batch:
             col = self.final_metrics[:, j]
             if name == "collided":
                 col = np.nan_to_num(col) > 0.5
-            elif name == "ticks":
+            elif name in COUNTS:
                 col = np.nan_to_num(col).astype(np.int64)
             else:
                 col = np.where(mask, col, 0.0)
@@ -352,19 +354,21 @@ def batch_rollout(
     Args:
         problem: a bundled name, a YAML path, a dict or a ``Problem``.
         gains: array of shape ``(M, 7)`` (or ``(7,)`` for one row):
-            ``[kx, ky, ktheta, kp_r, kp_l, ki_r, ki_l]`` per row, finite and >= 0.
+            ``[kx, ky, ktheta, kp_r, kp_l, ki_r, ki_l]`` per row, finite and >= 0; ``None``:
+            the problem's own controller, whichever its type (one row). With an MPC
+            problem the gains are those of its fallback law.
         seeds: ``R`` non-negative integer seeds (the same for every row: common random
             numbers).
         threads: worker threads (default: all cores).
 
     Returns:
         a dict of ``(M, R)`` arrays: ``tracking_cost``, ``rms_pos``, ``rms_heading``,
-        ``final_error``, ``tracking_cost_legacy`` (float64), ``collided`` (bool) and ``ticks``
-        (int64). Entry
+        ``final_error``, ``tracking_cost_legacy`` (float64), ``collided`` (bool), ``ticks``
+        and ``mpc_fallbacks`` (int64). Entry
         ``[m, r]`` equals ``Simulator(problem.with_gains(gains[m]), seed=seeds[r]).run()``.
     """
     p = load_problem(problem)
-    g = args.real_array("gains", gains)
+    g = args.real_array("gains", p.gains if gains is None else gains)
     if g.ndim == 1:
         g = g[None, :]
     if g.ndim != 2 or g.shape[1] != 7:
@@ -382,5 +386,6 @@ def batch_rollout(
     )
     result = {name: out[:, :, j] for j, name in enumerate(METRICS)}
     result["collided"] = result["collided"] > 0.5
-    result["ticks"] = result["ticks"].astype(np.int64)
+    for name in COUNTS:
+        result[name] = result[name].astype(np.int64)
     return result

@@ -18,11 +18,11 @@ from typing import Any
 from diffsim_env.evaluate import EVAL_EPISODES, EVAL_SEED0, evaluate
 from diffsim_env.problem import bundled_models
 
-GIVEN, TUNED = "random_tracks", "random_tracks_tuned"
+GIVEN, TUNED, MPC = "random_tracks", "random_tracks_tuned", "random_tracks_mpc"
 
 
 def against(res: dict[str, Any], name: str) -> dict[str, Any]:
-    """The policy's paired comparison with the static gains of problem ``name``."""
+    """The policy's paired comparison with the static controller of problem ``name``."""
     if Path(res["problem"]).stem == name:
         return {**res["default"], "difference": res["difference"]}
     return res["baselines"][name]
@@ -63,12 +63,12 @@ def main() -> int:
         )
         out[name] = res
         t = res["trained"]
-        g, tu = against(res, GIVEN), against(res, TUNED)
+        g, tu, mp = against(res, GIVEN), against(res, TUNED), against(res, MPC)
         rows.append(
             f"| {name} | {Path(res['problem']).stem} | "
             f"{t.get('model_from_step', 0) / 1e6:.2f} M of {t.get('timesteps', 0) / 1e6:.2f} M, "
             f"{t.get('wall_seconds', 0) / 60:.1f} min | {cost(res['policy'])} | "
-            f"{cost(g)} | {cell(g)} | {cost(tu)} | {cell(tu)} |"
+            f"{cost(g)} | {cell(g)} | {cost(tu)} | {cell(tu)} | {cost(mp)} | {cell(mp)} |"
         )
     print(
         f"{a.episodes} held-out tasks (seeds {a.seed} ..), mean tracking_cost; "
@@ -79,9 +79,9 @@ def main() -> int:
     )
     print(
         "| policy | acts on | model from step, of steps, run time | policy | given gains "
-        "| vs given | tuned gains | vs tuned |"
+        "| vs given | tuned gains | vs tuned | MPC | vs MPC |"
     )
-    print("|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     print("\n".join(rows))
     path = Path(a.out_dir) / "models.json"
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -94,13 +94,23 @@ impl OwnedStepBuffers {
     }
 }
 
-/// Columns of a metrics row: the six of [`crate::metrics::METRIC_NAMES`] then `ticks`.
-pub const METRICS_ROW: usize = 7;
+/// Columns of a metrics row: the six of [`crate::metrics::METRIC_NAMES`], then `ticks` and
+/// `mpc_fallbacks`.
+pub const METRICS_ROW: usize = 8;
 
 /// One episode's metrics as a row of [`METRICS_ROW`] numbers.
 pub fn metrics_row(m: &EpisodeMetrics) -> [f64; METRICS_ROW] {
     let v = m.values();
-    [v[0], v[1], v[2], v[3], v[4], v[5], m.ticks as f64]
+    [
+        v[0],
+        v[1],
+        v[2],
+        v[3],
+        v[4],
+        v[5],
+        m.ticks as f64,
+        m.mpc_fallbacks as f64,
+    ]
 }
 
 /// `N` environments of one problem and one spec.

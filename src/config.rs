@@ -16,7 +16,9 @@
 //!   waypoints: [[0.5, 0.0, -1.57], [1.0, 0.5]]          # each x, y[, heading]
 //!   time: 4.0              # s, duration of the S-curve time scaling
 //! controller:
+//!   type: geometric        # optional: geometric (default) or mpc
 //!   gains: [5.0, 5.0, 3.0, 0.4, 0.4, 0.2, 0.2]          # kx, ky, ktheta, kp_r, kp_l, ki_r, ki_l
+//!   mpc: {horizon: 20}     # only with type: mpc (every field: crate::mpc::MpcConfig)
 //! robot:
 //!   type: differential_drive   # optional
 //!   wheel_radius: 0.016        # m, > 0
@@ -54,6 +56,7 @@ use crate::limits::{
     MAX_HEADING, MAX_NOISE, MAX_OBSTACLES, MAX_TIME_CONSTANT, MAX_WHEEL_SPEED, TIME_STEP,
     WHEEL_RADIUS,
 };
+use crate::mpc::MpcConfig;
 use crate::randomize::RandomizeConfig;
 
 /// Most waypoints a planner problem may have (the KKT system is dense).
@@ -317,10 +320,43 @@ pub struct PlannerConfig {
     pub time: f64,
 }
 
+/// Which control law drives the wheels.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ControllerKind {
+    /// The geometric pose law with wheel PI loops ([`crate::controller`]), the seven gains.
+    #[default]
+    Geometric,
+    /// Model-predictive control ([`crate::mpc`]); the gains are its fallback.
+    Mpc,
+}
+
+impl ControllerKind {
+    fn is_geometric(&self) -> bool {
+        *self == ControllerKind::Geometric
+    }
+}
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ControllerConfig {
+    #[serde(
+        rename = "type",
+        default,
+        skip_serializing_if = "ControllerKind::is_geometric"
+    )]
+    pub kind: ControllerKind,
     pub gains: Gains,
+    /// MPC's settings (only with `type: mpc`; absent, the defaults of [`MpcConfig`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mpc: Option<MpcConfig>,
+}
+
+impl ControllerConfig {
+    /// MPC's settings when the law is MPC.
+    pub fn mpc(&self) -> Option<MpcConfig> {
+        (self.kind == ControllerKind::Mpc).then(|| self.mpc.unwrap_or_default())
+    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -443,7 +479,7 @@ fn positive_in(field: &str, v: f64, range: (f64, f64), unit: &str) -> Result<(),
 }
 
 /// `field` in `[0, max]`.
-fn up_to(field: &str, v: f64, max: f64, unit: &str) -> Result<(), ConfigError> {
+pub(crate) fn up_to(field: &str, v: f64, max: f64, unit: &str) -> Result<(), ConfigError> {
     non_negative(field, v)?;
     in_range(field, v, (0.0, max), unit)
 }
@@ -575,6 +611,16 @@ impl ProblemConfig {
         }
 
         self.controller.gains.validate("controller.gains")?;
+        match (self.controller.kind, &self.controller.mpc) {
+            (ControllerKind::Geometric, Some(_)) => {
+                return Err(ConfigError::new(
+                    "controller.mpc",
+                    "only with controller.type: mpc (the geometric law has no MPC settings)",
+                ))
+            }
+            (ControllerKind::Mpc, Some(m)) => m.validate()?,
+            _ => {}
+        }
 
         let r = &self.robot;
         positive_in("robot.wheel_radius", r.wheel_radius, WHEEL_RADIUS, "m")?;

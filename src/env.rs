@@ -160,6 +160,14 @@ impl EnvSpec {
 
     /// Check the settings against the problem.
     pub fn validate(&self, problem: &Problem) -> Result<(), EnvError> {
+        if self.kind == ActionKind::Gains && problem.mpc().is_some() {
+            return Err(EnvError::new(
+                "problem",
+                "its controller is MPC (controller.type: mpc), and the gain action sets the \
+                 geometric law's seven gains; act on MPC's commands with DiffDriveWheels-v0 and \
+                 residual=True instead",
+            ));
+        }
         if self.decision_ticks == 0 {
             return Err(EnvError::new("decision_ticks", "must be >= 1, got 0"));
         }

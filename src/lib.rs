@@ -47,6 +47,7 @@ pub mod identify;
 pub mod limits;
 pub mod math;
 pub mod metrics;
+pub mod mpc;
 pub mod params;
 pub mod planner;
 pub mod problem;

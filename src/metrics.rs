@@ -71,6 +71,9 @@ pub struct EpisodeMetrics<T = f64> {
     pub tracking_cost_legacy: T,
     /// Ticks the metrics cover.
     pub ticks: usize,
+    /// Ticks on which MPC's solve did not converge and the geometric law's command was used
+    /// (0 for the geometric law).
+    pub mpc_fallbacks: usize,
 }
 
 /// Names of the episode metrics, in the order of [`EpisodeMetrics::values`].
@@ -106,6 +109,7 @@ pub struct MetricsAccumulator<T = f64> {
     /// Sum of the legacy costs.
     pub sum_legacy: T,
     pub collided: bool,
+    pub mpc_fallbacks: usize,
 }
 
 impl<T: Real> MetricsAccumulator<T> {
@@ -130,6 +134,7 @@ impl<T: Real> MetricsAccumulator<T> {
             collided: self.collided,
             tracking_cost_legacy: self.sum_legacy / n,
             ticks: self.ticks,
+            mpc_fallbacks: self.mpc_fallbacks,
         }
     }
 }

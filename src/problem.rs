@@ -10,6 +10,7 @@ use crate::controller::Controller;
 use crate::estimator::Estimator;
 use crate::limits::{num, MAX_REFERENCE_MAGNITUDE};
 use crate::math::Pose;
+use crate::mpc::Mpc;
 use crate::planner::Reference;
 use crate::robot::Robot;
 use crate::sim::Sim;
@@ -25,6 +26,8 @@ pub struct Problem {
     pub(crate) controller: Controller,
     pub(crate) robot: Robot,
     pub(crate) estimator: Estimator,
+    /// MPC, when it is the controller (the geometric law is then its fallback).
+    pub(crate) mpc: Option<Mpc>,
 }
 
 impl Problem {
@@ -101,6 +104,10 @@ impl Problem {
             controller: Controller::from_config(&config),
             robot: Robot::from_config(&config),
             estimator: Estimator::from_config(&config),
+            mpc: config
+                .controller
+                .mpc()
+                .map(|m| Mpc::from_config(&config, &m)),
             reference,
             n_ticks: config.n_ticks(),
             config,
@@ -183,6 +190,26 @@ impl Problem {
         Ok(p)
     }
 
+    /// The same problem with other MPC weights `[position, heading, effort, rate]` (no
+    /// replanning); an error unless its controller is MPC.
+    pub fn with_mpc_weights(&self, weights: [f64; 4]) -> Result<Self, ConfigError> {
+        let Some(m) = self.config.controller.mpc() else {
+            return Err(ConfigError::new(
+                "mpc_weights",
+                "the problem's controller is not MPC (controller.type: mpc)",
+            ));
+        };
+        let m = m.with_weights(weights);
+        m.validate().map_err(|e| ConfigError {
+            field: e.field.replace("controller.mpc.", "mpc_weights."),
+            ..e
+        })?;
+        let mut p = self.clone();
+        p.config.controller.mpc = Some(m);
+        p.mpc = Some(Mpc::from_config(&p.config, &m));
+        Ok(p)
+    }
+
     pub fn config(&self) -> &ProblemConfig {
         &self.config
     }
@@ -215,6 +242,10 @@ impl Problem {
     /// The robot's collision radius, `base_diameter / 2`.
     pub fn robot_radius(&self) -> f64 {
         0.5 * self.config.robot.base_diameter
+    }
+    /// MPC, when the problem's controller is MPC.
+    pub fn mpc(&self) -> Option<&Mpc> {
+        self.mpc.as_ref()
     }
 }
 

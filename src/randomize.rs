@@ -385,6 +385,11 @@ impl RandomizeConfig {
         let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed ^ 0x7A5C_0FF1_CE00_D1CE);
         let mut cfg = base.config().clone();
         cfg.randomize = None;
+        // MPC's model keeps the nominal motor lag, never the drawn robot's.
+        if let Some(mut m) = cfg.controller.mpc() {
+            m.time_constant.get_or_insert(cfg.robot.time_constant);
+            cfg.controller.mpc = Some(m);
+        }
 
         if let Some(r) = &self.start_heading {
             let th = r.sample(&mut rng);

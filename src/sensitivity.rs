@@ -188,6 +188,15 @@ pub fn sensitivities(
     seeds: &[u64],
 ) -> Result<Vec<EpisodeSensitivity>, ConfigError> {
     req.check()?;
+    if problem.mpc().is_some() {
+        // The dual-number runs differentiate the geometric law; an MPC solve's derivatives
+        // (through its active set) are not built.
+        return Err(ConfigError::new(
+            "problem",
+            "its controller is MPC (controller.type: mpc): sensitivities differentiate the \
+             geometric law only",
+        ));
+    }
     if seeds.len() > MAX_SEEDS {
         return Err(ConfigError::new(
             "seeds",

@@ -26,6 +26,7 @@ use crate::controller::{ControlGains, Controller, PiState};
 use crate::estimator::{EstimatorOutput, EstimatorState};
 use crate::math::{Pose, Wheels};
 use crate::metrics::{EpisodeMetrics, MetricsAccumulator, TickError};
+use crate::mpc::MpcState;
 use crate::planner::RefSample;
 use crate::problem::Problem;
 use crate::real::Real;
@@ -238,6 +239,11 @@ pub struct Sim {
     seen: Seen,
     /// The estimator phase of the next tick, when [`Sim::prepare`] ran it early.
     pending: Option<Estimated>,
+    /// MPC's warm start and scratch (unused by the geometric law).
+    mpc: MpcState,
+    /// MPC's command for the next tick when [`Sim::prepare`] solved it early (`None` inside:
+    /// the solve did not converge).
+    pending_mpc: Option<Option<Wheels>>,
     last: Option<TickRecord>,
     log: Option<Vec<TickRecord>>,
     log_overflow: bool,
@@ -291,6 +297,8 @@ impl Sim {
             metrics: MetricsAccumulator::default(),
             seen: Seen::initial(Pose::default()),
             pending: None,
+            mpc: MpcState::default(),
+            pending_mpc: None,
             last: None,
             log: None,
             log_overflow: false,
@@ -318,6 +326,8 @@ impl Sim {
         self.metrics = MetricsAccumulator::default();
         self.seen = Seen::initial(self.est.pose);
         self.pending = None;
+        self.mpc.reset();
+        self.pending_mpc = None;
         self.last = None;
         if let Some(log) = &mut self.log {
             log.clear();
@@ -394,8 +404,28 @@ impl Sim {
     #[inline]
     pub fn prepare(&mut self) {
         if self.pending.is_none() && !self.done() {
-            self.pending = Some(self.estimate_phase());
+            let e = self.estimate_phase();
+            if self.problem.mpc.is_some() {
+                self.pending_mpc = Some(self.solve_mpc(&e.out));
+            }
+            self.pending = Some(e);
         }
+    }
+
+    /// MPC's command for this tick (the problem's controller must be MPC), `None` if the solve
+    /// did not converge.
+    #[inline]
+    fn solve_mpc(&mut self, out: &EstimatorOutput) -> Option<Wheels> {
+        let p = &*self.problem;
+        let mpc = p.mpc.as_ref().expect("an MPC problem");
+        mpc.solve(
+            &mut self.mpc,
+            p.reference(),
+            self.k,
+            &out.estimate,
+            out.u_hat,
+        )
+        .0
     }
 
     /// One tick without the checks of [`Sim::tick`]; the caller guarantees `!done()` and a
@@ -411,6 +441,35 @@ impl Sim {
         } = match self.pending.take() {
             Some(e) => e,
             None => self.estimate_phase(),
+        };
+        // 3a. MPC, when it is the controller: its command (or, when its solve did not
+        // converge, the geometric law's) takes the controller's place.
+        let mut solved = false;
+        let command = if self.problem.mpc.is_some() && !matches!(command, Command::Wheels(_)) {
+            let c = match self.pending_mpc.take() {
+                Some(c) => c,
+                None => self.solve_mpc(&out),
+            };
+            solved = c.is_some();
+            let base = c.unwrap_or_else(|| {
+                self.metrics.mpc_fallbacks += 1;
+                let p = &*self.problem;
+                p.controller.command(
+                    &self.control_gains,
+                    &mut self.pi,
+                    &out.estimate,
+                    out.estimate_sin_cos,
+                    p.reference().at_tick(self.k),
+                    out.u_hat,
+                )
+            });
+            match command {
+                Command::Residual(w) => Command::Wheels(Wheels::new(base.r + w.r, base.l + w.l)),
+                _ => Command::Wheels(base),
+            }
+        } else {
+            self.pending_mpc = None;
+            command
         };
         let p = &*self.problem;
         let k = self.k;
@@ -429,6 +488,9 @@ impl Sim {
             command,
             &mut self.rng,
         );
+        if let Some(m) = &p.mpc {
+            m.applied(&mut self.mpc, cmd, solved);
+        }
         // 5. record
         let pose = self.robot.pose;
         let error = TickError::after_tick(&pose, p.reference(), k);
@@ -542,6 +604,9 @@ impl Sim {
     pub fn controller_preview(&self) -> Option<Wheels> {
         let e = self.pending.as_ref()?;
         let p = &*self.problem;
+        if let Some(Some(c)) = self.pending_mpc {
+            return Some(c);
+        }
         let mut pi = self.pi;
         Some(p.controller.command(
             &self.control_gains,
@@ -551,6 +616,11 @@ impl Sim {
             p.reference().at_tick(self.k),
             e.out.u_hat,
         ))
+    }
+    /// MPC's prediction from its last used solve: the poses `(x, y, th)` it planned after
+    /// 1..N ticks (empty for the geometric law and before the first solve).
+    pub fn mpc_prediction(&self) -> &[[f64; 3]] {
+        self.mpc.predicted()
     }
     /// The reference sample of the next tick.
     pub fn reference(&self) -> &RefSample {

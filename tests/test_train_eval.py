@@ -76,6 +76,7 @@ def test_each_script_saves_a_model_that_evaluate_loads(trained, tmp_path):
         assert set(trained_cfg["validation_baselines"]) == {
             "random_tracks gains",
             "random_tracks_tuned gains",
+            "random_tracks_mpc mpc",
         }
         assert trained_cfg["validation_cost"] == pytest.approx(curve[:, 2].min())
         r = run(
@@ -152,7 +153,15 @@ def test_default_row_equals_batch_rollout_and_zero_actions(trained, tmp_path):
     expect = both[0]
     assert np.allclose(default_cost, expect, rtol=1e-9)
     base = res["baselines"]["random_tracks"]
-    assert base["gains"] == untuned
+    assert base["controller"]["gains"] == untuned
+    # MPC is a default baseline too, on the same tasks with its own controller.
+    mpc = res["baselines"]["random_tracks_mpc"]
+    assert mpc["controller"]["type"] == "mpc"
+    assert np.allclose(
+        rows[:, header.index("random_tracks_mpc_tracking_cost")],
+        batch_rollout("random_tracks_mpc", None, np.arange(77, 82))["tracking_cost"][0],
+        rtol=1e-9,
+    )
     assert np.allclose(rows[:, header.index("random_tracks_tracking_cost")], both[1], rtol=1e-9)
     assert base["tracking_cost"]["mean"] == pytest.approx(float(np.mean(both[1])))
     policy = rows[:, header.index("policy_tracking_cost")]

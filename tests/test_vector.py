@@ -251,6 +251,7 @@ def test_batch_rollout_equals_simulator_one_by_one():
         "collided",
         "tracking_cost_legacy",
         "ticks",
+        "mpc_fallbacks",
     }
     for name, arr in out.items():
         assert arr.shape == (3, 11), name

@@ -239,16 +239,14 @@ def baseline_costs(cfg: dict[str, Any]) -> dict[str, float]:
     problem's gains and its counterpart) on the learning curve's validation tasks."""
     import numpy as np
 
-    from diffsim_env.evaluate import static_controllers
-    from diffsim_env.vector import batch_rollout
+    from diffsim_env.evaluate import label, run_static, static_controllers
 
     p, others = static_controllers(cfg["env_kwargs"])
-    src = cfg["env_kwargs"].get("problem", "empty")
-    names = [f"{Path(str(src)).stem} gains", *(f"{b} gains" for b in others)]
-    rows = [list(p.gains), *others.values()]
+    src = Path(str(cfg["env_kwargs"].get("problem", "empty"))).stem
+    controllers = {src: p.to_dict()["controller"], **others}
     seeds = np.arange(int(cfg["eval_episodes"]), dtype=np.uint64) + np.uint64(cfg["eval_seed"])
-    cost = batch_rollout(p, np.array(rows), seeds)["tracking_cost"].mean(axis=1)
-    return {n: float(c) for n, c in zip(names, cost, strict=True)}
+    runs = run_static(p, controllers, seeds)
+    return {label(n, controllers[n]): float(r["tracking_cost"].mean()) for n, r in runs.items()}
 
 
 def plot_curve(out: Path, title: str, baselines: dict[str, float]) -> None:

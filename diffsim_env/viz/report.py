@@ -52,6 +52,9 @@ SIMULATION_PAGES: tuple[str, ...] = (
     "tracking error",
 )
 
+#: The page :func:`write_simulation_pdf` adds after the others when given MPC's predictions.
+MPC_PAGE = "MPC's predicted horizon"
+
 #: Titles of the pages of :func:`write_plan_pdf`, in order (always all of them).
 PLAN_PAGES: tuple[str, ...] = (
     "planned path",
@@ -513,7 +516,8 @@ def _page_summary(
     if collision is not None:
         lines.append(f"first collision at tick {collision} (t = {t[collision]:.2f} s)")
     lines += ["", "Pages", ""]
-    lines += [f"{i}. {p}" for i, p in enumerate(SIMULATION_PAGES, 1)]
+    pages = (*SIMULATION_PAGES, MPC_PAGE) if problem.controller_type == "mpc" else SIMULATION_PAGES
+    lines += [f"{i}. {p}" for i, p in enumerate(pages, 1)]
     ax.text(
         0.0, y, "\n".join(lines), family="monospace", fontsize=10, va="top", transform=ax.transAxes
     )
@@ -774,6 +778,7 @@ def write_simulation_pdf(
     problem: ProblemLike,
     metrics: Mapping[str, Any],
     title: str | None = None,
+    predictions: Sequence[tuple[int, np.ndarray]] | None = None,
 ) -> int:
     """Write the report of one simulated episode as a multi-page PDF at ``path``.
 
@@ -786,9 +791,12 @@ def write_simulation_pdf(
             :func:`~diffsim_env.load_problem` accepts).
         metrics: the episode metrics (:meth:`Simulator.run() <diffsim_env.Simulator.run>`).
         title: the report title (default ``"diffsim simulation"``); also the PDF's Title.
+        predictions: for an MPC controller, ``(tick, poses)`` pairs: the ``(N, 3)`` poses
+            its solve at that tick predicted (:attr:`Simulator.mpc_prediction`); drawn on an
+            eighth page, :data:`MPC_PAGE`.
 
     Returns:
-        The number of pages written, always ``len(SIMULATION_PAGES)`` = 7:
+        The number of pages written, ``len(SIMULATION_PAGES)`` = 7 (8 with predictions):
 
         1. summary: the title, the episode metrics and the problem's main parameters;
         2. pose against time: x, y and (unwrapped) theta, true, reference and estimate;
@@ -824,7 +832,52 @@ def write_simulation_pdf(
         lambda: _page_tracking(title, log, metrics, n, collision),
     )
     assert len(builders) == len(SIMULATION_PAGES)
+    if predictions:
+        builders += (lambda: _page_predictions(title, log, prob, n, predictions),)
     return _write_pages(path, builders, title, "diffsim simulation report")
+
+
+def _page_predictions(
+    title: str,
+    log: Mapping[str, Any],
+    problem: Any,
+    n: int,
+    predictions: Sequence[tuple[int, np.ndarray]],
+) -> Figure:
+    """The XY path with MPC's predicted poses over its horizon at a few ticks."""
+    ref = problem.reference()
+    x, y = _arr(log, "x", n), _arr(log, "y", n)
+    ex, ey = _arr(log, "est_x", n), _arr(log, "est_y", n)
+    fig = _new_figure(right=0.80)
+    fig.subplots_adjust(left=0.06, bottom=0.07, top=0.94)
+    ax = fig.add_subplot()
+    ax.plot(ref["x"], ref["y"], color=_C_REF, linestyle="--", linewidth=1.2, label="reference")
+    ax.plot(x, y, color=_C_TRUE, linewidth=1.2, alpha=0.6, label="true path")
+    colors = ("#d62728", "#9467bd", "#ff7f0e", "#17becf", "#8c564b", "#e377c2")
+    for (k, poses), c in zip(predictions, colors * len(predictions), strict=False):
+        poses = np.asarray(poses, dtype=float).reshape(-1, 3)
+        if not poses.size or not 0 <= k < n:
+            continue
+        px = np.concatenate([[ex[k]], poses[:, 0]])
+        py = np.concatenate([[ey[k]], poses[:, 1]])
+        t = _arr(log, "t", n)[k]
+        ax.plot(
+            px,
+            py,
+            "-o",
+            color=c,
+            markersize=2.5,
+            linewidth=1.6,
+            label=f"predicted at t = {t:.2f} s ({len(poses)} ticks)",
+        )
+        ax.plot(ex[k], ey[k], "s", color=c, markersize=6)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small")
+    fig.suptitle(f"{title}: {MPC_PAGE} (squares: the estimate it started from)")
+    return fig
 
 
 # ---------------------------------------------------------------------------------------------

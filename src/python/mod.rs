@@ -98,6 +98,7 @@ pub(crate) fn metrics_dict<'py>(
     d.set_item("collided", m.collided)?;
     d.set_item("tracking_cost_legacy", m.tracking_cost_legacy)?;
     d.set_item("ticks", m.ticks)?;
+    d.set_item("mpc_fallbacks", m.mpc_fallbacks)?;
     Ok(d)
 }
 
@@ -136,6 +137,12 @@ fn gain_names() -> Vec<&'static str> {
     crate::config::GAIN_NAMES.to_vec()
 }
 
+/// Names of MPC's four weights, in list order.
+#[pyfunction]
+fn mpc_weight_names() -> Vec<&'static str> {
+    crate::mpc::WEIGHT_NAMES.to_vec()
+}
+
 /// Names of the episode metrics.
 #[pyfunction]
 fn metric_names() -> Vec<&'static str> {
@@ -157,6 +164,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(signals, m)?)?;
     m.add_function(wrap_pyfunction!(metric_names, m)?)?;
     m.add_function(wrap_pyfunction!(gain_names, m)?)?;
+    m.add_function(wrap_pyfunction!(mpc_weight_names, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

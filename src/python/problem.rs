@@ -9,7 +9,7 @@ use pyo3::prelude::*;
 use pyo3::types::{PyBool, PyDict, PyFloat, PyInt, PyList, PyString, PyTuple};
 
 use super::config_err;
-use crate::config::{from_serde_error, ConfigError, Gains, ProblemConfig};
+use crate::config::{from_serde_error, ConfigError, ControllerKind, Gains, ProblemConfig};
 use crate::limits::{MAX_DOCUMENT_NODES, MAX_NESTING_DEPTH};
 use crate::problem::Problem;
 
@@ -238,6 +238,40 @@ impl PyProblem {
     fn with_gains(&self, gains: &Bound<'_, PyAny>) -> PyResult<Self> {
         let g = gains_from("gains", gains)?;
         self.inner.with_gains(g).map(Self::new).map_err(config_err)
+    }
+
+    /// The same problem with other MPC weights `[position, heading, effort, rate]`; a
+    /// `ValueError` unless its controller is MPC.
+    fn with_mpc_weights(&self, weights: &Bound<'_, PyAny>) -> PyResult<Self> {
+        reject_non_real("mpc_weights", weights)?;
+        let v: Vec<f64> = weights.extract().map_err(|_| {
+            pyo3::exceptions::PyValueError::new_err("mpc_weights: expected 4 numbers")
+        })?;
+        let w: [f64; 4] = v.as_slice().try_into().map_err(|_| {
+            pyo3::exceptions::PyValueError::new_err(format!(
+                "mpc_weights: expected 4 numbers [position, heading, effort, rate], got {}",
+                v.len()
+            ))
+        })?;
+        self.inner
+            .with_mpc_weights(w)
+            .map(Self::new)
+            .map_err(config_err)
+    }
+
+    /// The control law: `"geometric"` or `"mpc"`.
+    #[getter]
+    fn controller_type(&self) -> &'static str {
+        match self.inner.config().controller.kind {
+            ControllerKind::Geometric => "geometric",
+            ControllerKind::Mpc => "mpc",
+        }
+    }
+
+    /// MPC's weights `[position, heading, effort, rate]`, or `None` for the geometric law.
+    #[getter]
+    fn mpc_weights(&self) -> Option<[f64; 4]> {
+        self.inner.config().controller.mpc().map(|m| m.weights())
     }
 
     /// Ticks per episode, `round(sim_time / time_step) + 1`.

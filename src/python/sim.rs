@@ -1,6 +1,6 @@
 //! `Sim`: one simulation stepped from Python.
 
-use numpy::PyArray1;
+use numpy::{PyArray1, PyArray2, PyArrayMethods};
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -209,6 +209,14 @@ impl PySim {
     #[getter]
     fn gains(&self) -> [f64; 7] {
         self.sim.gains().to_array()
+    }
+    /// MPC's predicted poses after 1..N ticks from its last used solve, shape `(N, 3)`
+    /// (`(0, 3)` for the geometric law).
+    #[getter]
+    fn mpc_prediction<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let p = self.sim.mpc_prediction();
+        let flat: Vec<f64> = p.iter().flatten().copied().collect();
+        PyArray1::from_vec(py, flat).reshape([p.len(), 3])
     }
     /// The reference sample of the next tick.
     #[getter]

@@ -1,0 +1,674 @@
+//! Model-predictive control: the second control law (`controller: {type: mpc}`).
+//!
+//! **Model** (the controller's, never the true robot's): the state is the pose and the motor
+//! outputs, `s = (x, y, th, u_r, u_l)`, the input the wheel commands `c = (c_r, c_l)`, bounded
+//! by `+-max_wheel_speed`. One tick is the robot's own sequence ([`crate::robot`]) without slip
+//! (its mean is none): `u <- alpha u + (1 - alpha) c` with `alpha = exp(-dt / tau)`, then
+//! `v = r (u_r + u_l) / 2`, `omega = r (u_r - u_l) / L`, `x += v cos th dt`,
+//! `y += v sin th dt`, `th += omega dt`, with the estimator's `r` and `L` and the MPC
+//! section's `tau` (default: the problem's nominal `robot.time_constant`; for a randomized
+//! problem, the base problem's, never the drawn robot's). The state it starts from each tick is
+//! what the geometric law sees: the estimate of the pose and the encoder speeds.
+//!
+//! **Problem.** Over a horizon of `N` ticks, with `r_j` the reference sample of tick `k + j`
+//! (the pose after `j` ticks is paired with `r_j`, as the tracking cost pairs them), minimise
+//!
+//! `sum_{j=1..N} q_p |p_j - r_j|^2 + q_th wrap(th_j - th_{r,j})^2
+//!  + sum_{j=0..N-1} q_u |(c_j - c*_j) / u_max|^2 + q_d |(c_j - c_{j-1}) / u_max|^2`
+//!
+//! subject to the model and `|c_j| <= u_max`, where `c*_j` is the command that keeps the
+//! model on the reference (the reference's wheel speeds `(v_d +- omega_d L/2) / r` through the
+//! inverse lag) and `c_{-1}` the command applied at the previous tick.
+//!
+//! **Method.** Linear time-varying MPC: the model is linearized around the reference (exactly
+//! affine in the deviations, with the reference's own one-tick residual as the affine term),
+//! which makes the problem a box-constrained QP in `2N` commands. It is solved by box-DDP
+//! (Tassa, Mansard and Todorov, 2014) on the 7-dimensional state (the deviation of `s` and of
+//! the previous command, for the rate term): a Riccati backward pass per iteration whose
+//! per-tick 2-variable box QP is solved exactly, feedback only in the unclamped directions, and
+//! a forward pass with a backtracking step. Without active bounds one iteration solves it;
+//! each tick starts from the previous solution shifted by one tick (warm start). It stops
+//! when no command moves by more than `tolerance x u_max` between iterations; a solve that
+//! has not converged in `max_iterations` (or is not finite) is not used: that tick takes the
+//! geometric law's command and counts as a fallback (`mpc_fallbacks` in the metrics).
+
+use nalgebra::{SMatrix, SVector};
+use serde::{Deserialize, Serialize};
+
+use crate::config::{positive, up_to, ConfigError, ProblemConfig};
+use crate::limits::{in_range, MAX_TIME_CONSTANT};
+use crate::math::{wrap_angle, Pose, Wheels};
+use crate::planner::Reference;
+use crate::robot::lag_alpha;
+
+/// Longest horizon, in ticks.
+pub const MAX_HORIZON: usize = 200;
+/// Most iterations per tick.
+pub const MAX_ITERATIONS: usize = 1000;
+/// Largest weight.
+pub const MAX_WEIGHT: f64 = 1e9;
+
+const NZ: usize = 7;
+type Vz = SVector<f64, NZ>;
+type Mzz = SMatrix<f64, NZ, NZ>;
+type Muz = SMatrix<f64, 2, NZ>;
+type Mzu = SMatrix<f64, NZ, 2>;
+type Muu = SMatrix<f64, 2, 2>;
+type Vu = SVector<f64, 2>;
+
+fn default_horizon() -> usize {
+    20
+}
+fn default_position() -> f64 {
+    1.0
+}
+fn default_heading() -> f64 {
+    1.0
+}
+fn default_effort() -> f64 {
+    1e-3
+}
+fn default_rate() -> f64 {
+    1e-3
+}
+fn default_max_iterations() -> usize {
+    10
+}
+fn default_tolerance() -> f64 {
+    1e-4
+}
+
+/// The `controller.mpc:` section.
+///
+/// ```yaml
+/// controller:
+///   type: mpc
+///   gains: [5, 5, 3, 0.4, 0.4, 0.2, 0.2]   # the geometric law, for the fallback
+///   mpc:                     # every field optional
+///     horizon: 20            # ticks, 1 to 200
+///     position: 1.0          # weight on |p - r|^2 (1/m^2)
+///     heading: 1.0           # weight on the heading error^2 (1/rad^2)
+///     effort: 0.001          # weight on ((c - c*) / u_max)^2
+///     rate: 0.001            # weight on ((c_j - c_{j-1}) / u_max)^2
+///     time_constant: 0.05    # s, the model's motor lag (default: robot.time_constant)
+///     max_iterations: 10     # box-DDP iterations per tick, 1 to 1000
+///     tolerance: 0.0001      # converged when no command moves by more than this x u_max
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MpcConfig {
+    #[serde(default = "default_horizon")]
+    pub horizon: usize,
+    #[serde(default = "default_position")]
+    pub position: f64,
+    #[serde(default = "default_heading")]
+    pub heading: f64,
+    #[serde(default = "default_effort")]
+    pub effort: f64,
+    #[serde(default = "default_rate")]
+    pub rate: f64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub time_constant: Option<f64>,
+    #[serde(default = "default_max_iterations")]
+    pub max_iterations: usize,
+    #[serde(default = "default_tolerance")]
+    pub tolerance: f64,
+}
+
+impl Default for MpcConfig {
+    fn default() -> Self {
+        Self {
+            horizon: default_horizon(),
+            position: default_position(),
+            heading: default_heading(),
+            effort: default_effort(),
+            rate: default_rate(),
+            time_constant: None,
+            max_iterations: default_max_iterations(),
+            tolerance: default_tolerance(),
+        }
+    }
+}
+
+/// Names of the weights, in the order of [`MpcConfig::weights`].
+pub const WEIGHT_NAMES: [&str; 4] = ["position", "heading", "effort", "rate"];
+
+impl MpcConfig {
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let f = |name: &str| format!("controller.mpc.{name}");
+        if !(1..=MAX_HORIZON).contains(&self.horizon) {
+            return Err(ConfigError::new(
+                f("horizon"),
+                format!("must be in [1, {MAX_HORIZON}] ticks, got {}", self.horizon),
+            ));
+        }
+        if !(1..=MAX_ITERATIONS).contains(&self.max_iterations) {
+            return Err(ConfigError::new(
+                f("max_iterations"),
+                format!(
+                    "must be in [1, {MAX_ITERATIONS}], got {}",
+                    self.max_iterations
+                ),
+            ));
+        }
+        for (name, w) in WEIGHT_NAMES.iter().zip(self.weights()) {
+            up_to(&f(name), w, MAX_WEIGHT, "")?;
+        }
+        if self.position + self.heading <= 0.0 {
+            return Err(ConfigError::new(
+                f("position"),
+                "position and heading weights are both 0: nothing to track",
+            ));
+        }
+        if self.effort + self.rate <= 0.0 {
+            return Err(ConfigError::new(
+                f("effort"),
+                "effort and rate weights are both 0: the QP would be singular where no \
+                 command moves the pose within the horizon (give either a weight > 0)",
+            ));
+        }
+        if let Some(tau) = self.time_constant {
+            up_to(&f("time_constant"), tau, MAX_TIME_CONSTANT, "s")?;
+        }
+        positive(&f("tolerance"), self.tolerance)?;
+        in_range(&f("tolerance"), self.tolerance, (0.0, 1.0), "")?;
+        Ok(())
+    }
+
+    /// `[position, heading, effort, rate]`.
+    pub fn weights(&self) -> [f64; 4] {
+        [self.position, self.heading, self.effort, self.rate]
+    }
+
+    /// These weights instead (validated by the caller).
+    pub fn with_weights(mut self, w: [f64; 4]) -> Self {
+        [self.position, self.heading, self.effort, self.rate] = w;
+        self
+    }
+}
+
+/// The controller's fixed model, from a problem.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Mpc {
+    cfg: MpcConfig,
+    r: f64,
+    l: f64,
+    alpha: f64,
+    beta: f64,
+    umax: f64,
+    dt: f64,
+}
+
+/// What one solve did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct SolveInfo {
+    pub iterations: usize,
+    pub converged: bool,
+}
+
+/// The warm start, the last prediction and the scratch of the solver; one per simulation.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct MpcState {
+    /// The last used solution's commands (absolute, rad/s), `N` of them: the warm start.
+    commands: Vec<[f64; 2]>,
+    /// The command applied at the previous tick.
+    prev: [f64; 2],
+    /// The last used solution's predicted poses after 1..N ticks.
+    predicted: Vec<[f64; 3]>,
+    /// The latest solve's commands and prediction, kept only once the robot is given its
+    /// command ([`Mpc::applied`]): a solve whose command is not used changes nothing.
+    candidate: Vec<[f64; 2]>,
+    candidate_predicted: Vec<[f64; 3]>,
+    scratch: Scratch,
+}
+
+#[derive(Debug, Clone, PartialEq, Default)]
+struct Scratch {
+    a: Vec<Mzz>,
+    b: Vec<Mzu>,
+    d: Vec<Vz>,
+    /// Nominal commands `c*_j` and their bounds as deviations.
+    cref: Vec<Vu>,
+    lo: Vec<Vu>,
+    hi: Vec<Vu>,
+    /// Current iterate (deviations) and the candidate.
+    z: Vec<Vz>,
+    u: Vec<Vu>,
+    zn: Vec<Vz>,
+    un: Vec<Vu>,
+    kff: Vec<Vu>,
+    kfb: Vec<Muz>,
+    /// `c*_j - c*_{j-1}` (with the applied previous command for `j = 0`), for the rate term.
+    dc: Vec<Vu>,
+}
+
+impl MpcState {
+    /// Back to the start of an episode (the scratch's allocations are kept).
+    pub fn reset(&mut self) {
+        self.commands.clear();
+        self.predicted.clear();
+        self.candidate.clear();
+        self.candidate_predicted.clear();
+        self.prev = [0.0; 2];
+    }
+
+    /// The predicted poses of the last solve, after 1..N ticks (empty before the first).
+    pub fn predicted(&self) -> &[[f64; 3]] {
+        &self.predicted
+    }
+}
+
+impl Mpc {
+    pub fn from_config(cfg: &ProblemConfig, mpc: &MpcConfig) -> Self {
+        let tau = mpc.time_constant.unwrap_or(cfg.robot.time_constant);
+        let alpha = lag_alpha(cfg.time_step, tau);
+        Self {
+            cfg: *mpc,
+            r: cfg.estimator.wheel_radius,
+            l: cfg.estimator.base_diameter,
+            alpha,
+            beta: 1.0 - alpha,
+            umax: cfg.robot.max_wheel_speed,
+            dt: cfg.time_step,
+        }
+    }
+
+    pub fn config(&self) -> &MpcConfig {
+        &self.cfg
+    }
+
+    /// A fresh state (no warm start, previous command zero: the robot starts at rest).
+    pub fn new_state(&self) -> MpcState {
+        MpcState::default()
+    }
+
+    /// The wheel speeds of body speeds `(v, omega)` in the model.
+    fn wheels_of(&self, v: f64, omega: f64) -> Vu {
+        let h = 0.5 * omega * self.l;
+        Vu::new((v + h) / self.r, (v - h) / self.r)
+    }
+
+    /// The commands for tick `k` from the estimate and the encoder speeds; `None` when the
+    /// solve did not converge (the caller falls back). The solve becomes the warm start only
+    /// through [`Mpc::applied`].
+    pub fn solve(
+        &self,
+        st: &mut MpcState,
+        reference: &Reference,
+        k: usize,
+        estimate: &Pose,
+        u_hat: Wheels,
+    ) -> (Option<Wheels>, SolveInfo) {
+        let n = self.cfg.horizon;
+        let MpcState {
+            commands,
+            prev,
+            candidate,
+            candidate_predicted: predicted,
+            scratch: s,
+            ..
+        } = st;
+        for v in [
+            &mut s.cref,
+            &mut s.lo,
+            &mut s.hi,
+            &mut s.u,
+            &mut s.un,
+            &mut s.kff,
+            &mut s.dc,
+        ] {
+            v.resize(n, Vu::zeros());
+        }
+        s.a.resize(n, Mzz::zeros());
+        s.b.resize(n, Mzu::zeros());
+        s.d.resize(n, Vz::zeros());
+        s.kfb.resize(n, Muz::zeros());
+        s.z.resize(n + 1, Vz::zeros());
+        s.zn.resize(n + 1, Vz::zeros());
+
+        // Linearization around the reference: nominal state j = (r_j, w_j) with w_j the
+        // reference's wheel speeds, nominal command c*_j = (w_{j+1} - alpha w_j) / beta.
+        let (r, dt, al, be) = (self.r, self.dt, self.alpha, self.beta);
+        let rl = r / self.l;
+        let sample = |j: usize| reference.at_tick(k + j);
+        let wheel = |j: usize| {
+            let q = sample(j);
+            self.wheels_of(q.v, q.omega)
+        };
+        let mut w_j = wheel(0);
+        for j in 0..n {
+            let q = sample(j);
+            let w_next = wheel(j + 1);
+            let c = if be > 0.0 {
+                (w_next - w_j * al) / be
+            } else {
+                w_next
+            };
+            s.cref[j] = c;
+            s.lo[j] = Vu::repeat(-self.umax) - c;
+            s.hi[j] = Vu::repeat(self.umax) - c;
+            // The reference's own one-tick residual under the model (the affine term).
+            let vn = r * 0.5 * (w_next[0] + w_next[1]);
+            let wn = rl * (w_next[0] - w_next[1]);
+            let (sn, cs) = (q.sin_theta, q.cos_theta);
+            let nx = sample(j + 1);
+            let mut d = Vz::zeros();
+            d[0] = q.x + vn * cs * dt - nx.x;
+            d[1] = q.y + vn * sn * dt - nx.y;
+            d[2] = q.theta + wn * dt - nx.theta;
+            s.d[j] = d;
+            // Jacobians of one tick in the deviations (pose, motor outputs, previous command).
+            let mut a = Mzz::zeros();
+            a[(0, 0)] = 1.0;
+            a[(1, 1)] = 1.0;
+            a[(2, 2)] = 1.0;
+            a[(0, 2)] = -vn * sn * dt;
+            a[(1, 2)] = vn * cs * dt;
+            let gx = 0.5 * r * cs * dt;
+            let gy = 0.5 * r * sn * dt;
+            let gt = rl * dt;
+            for (col, sign) in [(3usize, 1.0), (4usize, -1.0)] {
+                a[(0, col)] = gx * al;
+                a[(1, col)] = gy * al;
+                a[(2, col)] = sign * gt * al;
+                a[(col, col)] = al;
+            }
+            let mut b = Mzu::zeros();
+            for (i, sign) in [(0usize, 1.0), (1usize, -1.0)] {
+                b[(0, i)] = gx * be;
+                b[(1, i)] = gy * be;
+                b[(2, i)] = sign * gt * be;
+                b[(3 + i, i)] = be;
+                b[(5 + i, i)] = 1.0;
+            }
+            s.a[j] = a;
+            s.b[j] = b;
+            w_j = w_next;
+        }
+        // Rate term: c_j - c_{j-1} = (c*_j - c*_{j-1}) + u_j - z_j[5..7], with c*_{-1} the
+        // command applied at the previous tick.
+        let prev = Vu::new(prev[0], prev[1]);
+        for j in 0..n {
+            let before = if j == 0 { prev } else { s.cref[j - 1] };
+            s.dc[j] = s.cref[j] - before;
+        }
+
+        // The start: the estimate against r_0, the encoders against w_0.
+        let q0 = sample(0);
+        let w0 = wheel(0);
+        let mut z0 = Vz::zeros();
+        z0[0] = estimate.x - q0.x;
+        z0[1] = estimate.y - q0.y;
+        z0[2] = wrap_angle(estimate.theta - q0.theta);
+        z0[3] = u_hat.r - w0[0];
+        z0[4] = u_hat.l - w0[1];
+        s.z[0] = z0;
+        s.zn[0] = z0;
+
+        // Warm start: the last solution shifted by one tick (its last command repeated).
+        for j in 0..n {
+            let c = commands
+                .get(j + 1)
+                .or(commands.last())
+                .map(|c| Vu::new(c[0], c[1]))
+                .unwrap_or(s.cref[j]);
+            s.u[j] = (c - s.cref[j]).sup(&s.lo[j]).inf(&s.hi[j]);
+        }
+        for j in 0..n {
+            s.z[j + 1] = s.a[j] * s.z[j] + s.b[j] * s.u[j] + s.d[j];
+        }
+        let mut cost = self.cost(s, &s.z, &s.u);
+        let mut info = SolveInfo::default();
+        let tol = self.cfg.tolerance * self.umax;
+        while info.iterations < self.cfg.max_iterations {
+            info.iterations += 1;
+            let Some(clamped) = self.backward(s) else {
+                break;
+            };
+            // Forward pass with a backtracking step.
+            let mut step = 1.0;
+            let mut accepted = false;
+            let mut moved = 0.0f64;
+            let mut clipped = true;
+            for _ in 0..6 {
+                (moved, clipped) = self.forward(s, step);
+                let c = self.cost(s, &s.zn, &s.un);
+                if c.is_finite() && c <= cost + 1e-12 * cost.abs().max(1e-300) {
+                    cost = c;
+                    accepted = true;
+                    break;
+                }
+                step *= 0.5;
+            }
+            if !accepted {
+                // No descent even with a short step: the iterate is optimal to within
+                // rounding, or the pass failed.
+                info.converged = cost.is_finite() && moved <= tol.max(1e-9 * self.umax);
+                break;
+            }
+            std::mem::swap(&mut s.z, &mut s.zn);
+            std::mem::swap(&mut s.u, &mut s.un);
+            // A full step with no bound active anywhere (none clamped in the backward pass,
+            // none clipped in the forward pass) is the exact Newton step of the unconstrained
+            // QP, and its solution is feasible: the optimum, without a second pass.
+            if moved <= tol || (step == 1.0 && !clamped && !clipped) {
+                info.converged = true;
+                break;
+            }
+        }
+        if !info.converged || !cost.is_finite() {
+            return (None, info);
+        }
+        candidate.clear();
+        candidate.extend((0..n).map(|j| [s.cref[j][0] + s.u[j][0], s.cref[j][1] + s.u[j][1]]));
+        predicted.clear();
+        predicted.extend((1..=n).map(|j| {
+            let q = sample(j);
+            [q.x + s.z[j][0], q.y + s.z[j][1], q.theta + s.z[j][2]]
+        }));
+        let c0 = candidate[0];
+        (Some(Wheels::new(c0[0], c0[1]).clip(self.umax)), info)
+    }
+
+    /// Record the command the robot was given this tick (the rate term's `c_{-1}` next tick)
+    /// and, if it came from the latest solve (`solved`), keep that solve as the warm start.
+    pub fn applied(&self, st: &mut MpcState, cmd: Wheels, solved: bool) {
+        st.prev = [cmd.r, cmd.l];
+        if solved {
+            std::mem::swap(&mut st.commands, &mut st.candidate);
+            std::mem::swap(&mut st.predicted, &mut st.candidate_predicted);
+        }
+    }
+
+    /// Weights as used in the cost: `(position, heading, effort / u_max^2, rate / u_max^2)`.
+    fn w(&self) -> (f64, f64, f64, f64) {
+        let u2 = self.umax * self.umax;
+        (
+            self.cfg.position,
+            self.cfg.heading,
+            self.cfg.effort / u2,
+            self.cfg.rate / u2,
+        )
+    }
+
+    fn cost(&self, s: &Scratch, z: &[Vz], u: &[Vu]) -> f64 {
+        let (qp, qt, qu, qd) = self.w();
+        let mut c = 0.0;
+        for j in 0..u.len() {
+            let zj = &z[j + 1];
+            c += qp * (zj[0] * zj[0] + zj[1] * zj[1]) + qt * zj[2] * zj[2];
+            let rate = s.dc[j] + u[j] - Vu::new(z[j][5], z[j][6]);
+            c += qu * u[j].norm_squared() + qd * rate.norm_squared();
+        }
+        c
+    }
+
+    /// The Riccati backward pass with per-tick box QPs: whether any input was clamped, or
+    /// `None` if the pass is not finite.
+    fn backward(&self, s: &mut Scratch) -> Option<bool> {
+        let mut clamped = false;
+        let (qp, qt, qu, qd) = self.w();
+        let n = s.u.len();
+        // Terminal: the state cost of z_N.
+        let zn = &s.z[n];
+        let mut vz = Vz::zeros();
+        vz[0] = 2.0 * qp * zn[0];
+        vz[1] = 2.0 * qp * zn[1];
+        vz[2] = 2.0 * qt * zn[2];
+        let mut vzz = Mzz::zeros();
+        vzz[(0, 0)] = 2.0 * qp;
+        vzz[(1, 1)] = 2.0 * qp;
+        vzz[(2, 2)] = 2.0 * qt;
+        for j in (0..n).rev() {
+            let (a, b) = (&s.a[j], &s.b[j]);
+            let z = &s.z[j];
+            let u = &s.u[j];
+            let rate = s.dc[j] + u - Vu::new(z[5], z[6]);
+            // Stage cost of tick j: its input terms, and the state cost of z_j (j >= 1).
+            let mut lz = Vz::zeros();
+            let mut lzz = Mzz::zeros();
+            if j > 0 {
+                lz[0] = 2.0 * qp * z[0];
+                lz[1] = 2.0 * qp * z[1];
+                lz[2] = 2.0 * qt * z[2];
+                lzz[(0, 0)] = 2.0 * qp;
+                lzz[(1, 1)] = 2.0 * qp;
+                lzz[(2, 2)] = 2.0 * qt;
+            }
+            lz[5] = -2.0 * qd * rate[0];
+            lz[6] = -2.0 * qd * rate[1];
+            lzz[(5, 5)] += 2.0 * qd;
+            lzz[(6, 6)] += 2.0 * qd;
+            let lu = u * (2.0 * qu) + rate * (2.0 * qd);
+            let luu = Muu::identity() * (2.0 * (qu + qd));
+            let mut luz = Muz::zeros();
+            luz[(0, 5)] = -2.0 * qd;
+            luz[(1, 6)] = -2.0 * qd;
+
+            let vzz_a = vzz * a;
+            let vzz_b = vzz * b;
+            let qz = lz + a.transpose() * vz;
+            let qu_ = lu + b.transpose() * vz;
+            let qzz = lzz + a.transpose() * vzz_a;
+            let quu = luu + b.transpose() * vzz_b;
+            let quz = luz + b.transpose() * vzz_a;
+
+            let (k, free) = box_qp(&quu, &qu_, &(s.lo[j] - u), &(s.hi[j] - u));
+            clamped |= free != [true, true];
+            let mut kk = Muz::zeros();
+            match free {
+                [true, true] => {
+                    let inv = quu.try_inverse()?;
+                    kk = -(inv * quz);
+                }
+                [true, false] | [false, true] => {
+                    let i = usize::from(free[1]);
+                    let row = -(quz.row(i) / quu[(i, i)]);
+                    kk.set_row(i, &row);
+                }
+                [false, false] => {}
+            }
+            s.kff[j] = k;
+            s.kfb[j] = kk;
+            let kt = kk.transpose();
+            vz = qz + kt * (quu * k) + kt * qu_ + quz.transpose() * k;
+            vzz = qzz + kt * quu * kk + kt * quz + quz.transpose() * kk;
+            vzz = (vzz + vzz.transpose()) * 0.5;
+        }
+        vz.iter().all(|v| v.is_finite()).then_some(clamped)
+    }
+
+    /// The forward pass with `step` on the feedforward; returns the largest command change
+    /// and whether any command was clipped to its bounds.
+    fn forward(&self, s: &mut Scratch, step: f64) -> (f64, bool) {
+        let n = s.u.len();
+        let mut moved = 0.0f64;
+        let mut clipped = false;
+        for j in 0..n {
+            let dz = s.zn[j] - s.z[j];
+            let raw = s.u[j] + s.kff[j] * step + s.kfb[j] * dz;
+            let un = raw.sup(&s.lo[j]).inf(&s.hi[j]);
+            clipped |= un != raw;
+            moved = moved.max((un - s.u[j]).amax());
+            s.un[j] = un;
+            s.zn[j + 1] = s.a[j] * s.zn[j] + s.b[j] * un + s.d[j];
+        }
+        (moved, clipped)
+    }
+}
+
+/// `min 1/2 x' H x + g' x` subject to `lo <= x <= hi` in two variables, exactly: the interior
+/// minimum if feasible, else the best of the four edges (each a clipped 1-D minimum). Returns
+/// the minimizer and which coordinates are free (strictly inside their bounds).
+fn box_qp(h: &Muu, g: &Vu, lo: &Vu, hi: &Vu) -> (Vu, [bool; 2]) {
+    let f = |x: &Vu| 0.5 * (x.transpose() * h * x)[0] + g.dot(x);
+    let det = h[(0, 0)] * h[(1, 1)] - h[(0, 1)] * h[(1, 0)];
+    if det > 0.0 {
+        let x = Vu::new(
+            (-g[0] * h[(1, 1)] + g[1] * h[(0, 1)]) / det,
+            (-g[1] * h[(0, 0)] + g[0] * h[(1, 0)]) / det,
+        );
+        if (0..2).all(|i| lo[i] < x[i] && x[i] < hi[i]) {
+            return (x, [true, true]);
+        }
+    }
+    let mut best = (
+        Vu::new(lo[0].max(0.0).min(hi[0]), lo[1].max(0.0).min(hi[1])),
+        f64::INFINITY,
+    );
+    for fixed in 0..2 {
+        let other = 1 - fixed;
+        for bound in [lo[fixed], hi[fixed]] {
+            let mut x = Vu::zeros();
+            x[fixed] = bound;
+            let hoo = h[(other, other)];
+            let t = if hoo > 0.0 {
+                -(g[other] + h[(other, fixed)] * bound) / hoo
+            } else {
+                0.0
+            };
+            x[other] = t.clamp(lo[other], hi[other]);
+            let v = f(&x);
+            if v < best.1 {
+                best = (x, v);
+            }
+        }
+    }
+    let x = best.0;
+    (
+        x,
+        [lo[0] < x[0] && x[0] < hi[0], lo[1] < x[1] && x[1] < hi[1]],
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_box_qp_is_exact_in_two_variables() {
+        let h = Muu::new(2.0, 0.5, 0.5, 1.0);
+        let g = Vu::new(-2.0, 1.0);
+        // Brute force over a fine grid of the box.
+        for (lo, hi) in [
+            (Vu::new(-10.0, -10.0), Vu::new(10.0, 10.0)),
+            (Vu::new(-0.1, -0.2), Vu::new(0.3, 0.1)),
+            (Vu::new(1.5, -3.0), Vu::new(2.0, -2.0)),
+        ] {
+            let (x, _) = box_qp(&h, &g, &lo, &hi);
+            let f = |x: &Vu| 0.5 * (x.transpose() * h * x)[0] + g.dot(x);
+            let mut best = f64::INFINITY;
+            for i in 0..=400 {
+                for j in 0..=400 {
+                    let y = Vu::new(
+                        lo[0] + (hi[0] - lo[0]) * i as f64 / 400.0,
+                        lo[1] + (hi[1] - lo[1]) * j as f64 / 400.0,
+                    );
+                    best = best.min(f(&y));
+                }
+            }
+            assert!(f(&x) <= best + 1e-9, "{x:?}: {} vs {best}", f(&x));
+            assert!((0..2).all(|i| lo[i] <= x[i] && x[i] <= hi[i]));
+        }
+    }
+}

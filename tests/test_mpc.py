@@ -1,0 +1,250 @@
+"""Model-predictive control from Python: the schema, every place a controller runs, pickling,
+refusals with a clear error, and tuning MPC's weights."""
+
+from __future__ import annotations
+
+import copy
+import pickle
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import diffsim_env
+from diffsim_env import Simulator, batch_rollout, load_problem
+
+MPC = load_problem("random_tracks_mpc")
+
+
+def mpc_problem(name: str = "feasible", **mpc) -> diffsim_env.Problem:
+    d = load_problem(name).to_dict()
+    d["controller"]["type"] = "mpc"
+    if mpc:
+        d["controller"]["mpc"] = mpc
+    return load_problem(d)
+
+
+def test_the_schema_round_trips_and_defaults():
+    p = mpc_problem()
+    assert p.controller_type == "mpc" and p.mpc_weights == [1.0, 1.0, 0.001, 0.001]
+    assert load_problem("feasible").controller_type == "geometric"
+    assert load_problem("feasible").mpc_weights is None
+    # The geometric law writes no type (files of before stay byte for byte the same).
+    assert "type" not in load_problem("feasible").to_dict()["controller"]
+    assert load_problem(p.to_dict()) == p and Problem_from_yaml(p.to_yaml()) == p
+    q = p.with_mpc_weights([2, 0.5, 0.1, 0.01])
+    assert q.mpc_weights == [2, 0.5, 0.1, 0.01] and q != p
+
+
+def Problem_from_yaml(text: str) -> diffsim_env.Problem:  # noqa: N802 - reads as the class
+    return diffsim_env.Problem.from_yaml(text)
+
+
+@pytest.mark.parametrize(
+    ("mpc", "message"),
+    [
+        ({"horizon": 0}, r"controller.mpc.horizon: must be in \[1, 200\] ticks, got 0"),
+        ({"horizon": 1.5}, r"controller.mpc.horizon"),
+        ({"effort": -1}, r"controller.mpc.effort"),
+        ({"effort": 0, "rate": 0}, r"controller.mpc.effort: effort and rate weights are both 0"),
+        ({"max_iterations": 0}, r"controller.mpc.max_iterations"),
+        ({"tolerance": 0}, r"controller.mpc.tolerance"),
+        ({"speed": 1}, r"controller.mpc.*unknown"),
+    ],
+)
+def test_bad_mpc_settings_name_their_field(mpc, message):
+    with pytest.raises((ValueError, TypeError), match=message):
+        mpc_problem(**mpc)
+
+
+def test_mpc_settings_under_the_geometric_law_are_refused():
+    d = load_problem("feasible").to_dict()
+    d["controller"]["mpc"] = {"horizon": 10}
+    with pytest.raises(ValueError, match=r"controller\.mpc: only with controller\.type: mpc"):
+        load_problem(d)
+    with pytest.raises(ValueError, match="mpc_weights: the problem's controller is not MPC"):
+        load_problem("feasible").with_mpc_weights([1, 1, 1, 1])
+    with pytest.raises(ValueError, match="mpc_weights: expected 4 numbers"):
+        MPC.with_mpc_weights([1, 1, 1])
+    with pytest.raises(ValueError, match=r"mpc_weights\.position"):
+        MPC.with_mpc_weights([float("nan"), 1, 1, 1])
+
+
+def test_batch_rollout_runs_the_problems_own_controller_in_parallel():
+    seeds = np.arange(9_100_000_000, 9_100_000_016)
+    out = batch_rollout(MPC, None, seeds)
+    assert out["tracking_cost"].shape == (1, 16) and out["mpc_fallbacks"].dtype == np.int64
+    for j in (0, 7):
+        m = Simulator(MPC, seed=int(seeds[j])).run()
+        assert out["tracking_cost"][0, j] == m["tracking_cost"]
+        assert out["mpc_fallbacks"][0, j] == m["mpc_fallbacks"] == 0
+    geometric = batch_rollout("random_tracks", None, seeds)
+    assert geometric["mpc_fallbacks"].sum() == 0
+    assert out["tracking_cost"].mean() < 0.5 * geometric["tracking_cost"].mean()
+
+
+def test_the_residual_env_adds_its_action_to_mpcs_command():
+    env = gym.make("diffsim_env:DiffDriveWheels-v0", problem=MPC, residual=True)
+    obs, _ = env.reset(seed=11)
+    sim = Simulator(MPC, seed=11)
+    rewards = []
+    while True:
+        obs, r, term, trunc, info = env.step(np.zeros(2, np.float32))
+        rewards.append(r)
+        if term or trunc:
+            break
+    m = sim.run()
+    assert info["tracking_cost"] == m["tracking_cost"] and info["mpc_fallbacks"] == 0
+    # The observation's last two columns are MPC's next command (scaled).
+    env.reset(seed=11)
+    sim = Simulator(MPC, seed=11)
+    rec = sim.tick()
+    obs, *_ = env.step(np.zeros(2, np.float32))
+    nxt = sim.tick()
+    umax = MPC.max_wheel_speed
+    assert obs[-2:] == pytest.approx([nxt["ur_cmd"] / umax, nxt["ul_cmd"] / umax], abs=1e-6)
+    assert rec["k"] == 0
+    # A non-zero action moves the command.
+    env.reset(seed=11)
+    a = env.step(np.full(2, 0.5, np.float32))
+    b_env = gym.make("diffsim_env:DiffDriveWheels-v0", problem=MPC, residual=True)
+    b_env.reset(seed=11)
+    b = b_env.step(np.zeros(2, np.float32))
+    assert a[1] != b[1]
+
+
+def test_the_gains_env_and_sensitivities_refuse_an_mpc_problem():
+    with pytest.raises(ValueError, match=r"its controller is MPC .* DiffDriveWheels-v0"):
+        gym.make("diffsim_env:DiffDriveGains-v0", problem=MPC)
+    with pytest.raises(ValueError, match="its controller is MPC"):
+        diffsim_env.DiffDriveVectorEnv("DiffDriveGains-v0", num_envs=2, problem=MPC)
+    with pytest.raises(ValueError, match="sensitivities differentiate the geometric law only"):
+        diffsim_env.sensitivities(mpc_problem(), ["kx"], seeds=[0])
+
+
+def test_simulator_and_env_pickle_mid_episode_bit_for_bit():
+    sim = Simulator(MPC, seed=5)
+    for _ in range(123):
+        sim.tick()
+    clone = pickle.loads(pickle.dumps(sim))
+    deep = copy.deepcopy(sim)
+    for _ in range(200):
+        a, b, c = sim.tick(), clone.tick(), deep.tick()
+        assert a == b == c
+    env = gym.make("diffsim_env:DiffDriveWheels-v0", problem=MPC, residual=True)
+    env.reset(seed=3)
+    rng = np.random.default_rng(0)
+    for _ in range(40):
+        env.step(rng.uniform(-1, 1, 2).astype(np.float32))
+    twin = pickle.loads(pickle.dumps(env))
+    for _ in range(100):
+        act = rng.uniform(-1, 1, 2).astype(np.float32)
+        o1, r1, *_ = env.step(act)
+        o2, r2, *_ = twin.step(act)
+        assert np.array_equal(o1, o2) and r1 == r2
+
+
+def test_a_starved_solver_falls_back_and_the_metrics_say_so():
+    p = mpc_problem("empty", max_iterations=1, tolerance=1e-12)
+    m = Simulator(p, seed=0).run()
+    assert 0 < m["mpc_fallbacks"] <= m["ticks"]
+    env = gym.make("diffsim_env:DiffDriveWheels-v0", problem=p, residual=True)
+    env.reset(seed=0)
+    info = {}
+    for _ in range(10_000):
+        _, _, term, trunc, info = env.step(np.zeros(2, np.float32))
+        if term or trunc:
+            break
+    assert info["mpc_fallbacks"] == m["mpc_fallbacks"]
+
+
+def test_tune_tunes_mpcs_weights(tmp_path):
+    pytest.importorskip("optuna")
+    from diffsim_env.tune import tune
+
+    s = tune(
+        mpc_problem(),
+        trials=6,
+        realizations=4,
+        heldout_seeds=8,
+        output=tmp_path,
+        progress=False,
+    )
+    assert s["controller"] == "mpc" and s["tuned"] == ["position", "heading", "effort", "rate"]
+    assert len(s["tuned_mpc_weights"]) == 4 and "tuned_gains" not in s
+    tuned = load_problem(tmp_path / "tuned.yaml")
+    assert tuned.controller_type == "mpc"
+    assert tuned.mpc_weights == pytest.approx(s["tuned_mpc_weights"])
+    # The tuned weights are no worse than the given ones on the training seeds (the given
+    # weights are the first trial).
+    assert s["training_cost"]["tuned"] <= s["training_cost"]["given"]
+    header = (tmp_path / "trials.csv").read_text().splitlines()[0]
+    assert "position" in header and "kx" not in header
+
+
+def test_mpc_is_a_default_baseline_of_its_family():
+    from diffsim_env.evaluate import default_baselines, label, run_static
+
+    assert default_baselines("random_tracks") == ["random_tracks_tuned", "random_tracks_mpc"]
+    assert default_baselines("random_tracks_tuned") == ["random_tracks", "random_tracks_mpc"]
+    assert default_baselines("random_tracks_mpc") == ["random_tracks", "random_tracks_tuned"]
+    assert default_baselines("feasible") == []
+    # Each static controller runs on the tasks of the problem it is evaluated on.
+    p = load_problem("random_tracks_tuned")
+    controllers = {
+        "tuned": p.to_dict()["controller"],
+        "mpc": MPC.to_dict()["controller"],
+        "given": load_problem("random_tracks").to_dict()["controller"],
+    }
+    seeds = np.arange(9_200_000_000, 9_200_000_006)
+    runs = run_static(p, controllers, seeds)
+    assert list(runs) == ["tuned", "mpc", "given"]
+    assert np.array_equal(
+        runs["mpc"]["tracking_cost"], batch_rollout(MPC, None, seeds)["tracking_cost"][0]
+    )
+    assert np.array_equal(
+        runs["given"]["tracking_cost"],
+        batch_rollout("random_tracks", None, seeds)["tracking_cost"][0],
+    )
+    assert label("random_tracks_mpc", controllers["mpc"]) == "random_tracks_mpc mpc"
+
+
+def test_simulate_draws_mpcs_predicted_horizon(tmp_path):
+    import subprocess
+    import sys
+
+    pypdf = pytest.importorskip("pypdf")
+    from diffsim_env.viz.report import MPC_PAGE, SIMULATION_PAGES
+
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "diffsim_env",
+            "simulate",
+            "--problem",
+            "random_tracks_mpc",
+            "--seed",
+            "4",
+            "--output",
+            "m",
+            "--out-dir",
+            str(tmp_path),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert out.returncode == 0, out.stderr
+    pages = pypdf.PdfReader(tmp_path / "visualize/m.pdf").pages
+    assert len(pages) == len(SIMULATION_PAGES) + 1
+    assert MPC_PAGE in pages[-1].extract_text() and MPC_PAGE in pages[0].extract_text()
+    # The prediction the page draws: N poses from the estimate forward, near the reference.
+    sim = Simulator(MPC, seed=4)
+    for _ in range(100):
+        sim.tick()
+    pred = sim.mpc_prediction
+    assert pred.shape == (20, 3)
+    ref = MPC.episode(4).reference()
+    assert np.hypot(pred[-1, 0] - ref["x"][120], pred[-1, 1] - ref["y"][120]) < 0.05
+    assert Simulator("feasible", seed=0).mpc_prediction.shape == (0, 3)
