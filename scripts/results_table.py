@@ -15,8 +15,17 @@ import json
 from pathlib import Path
 from typing import Any
 
-from diffsim_env.evaluate import EVAL_EPISODES, EVAL_SEED0, evaluate
-from diffsim_env.problem import bundled_models
+import numpy as np
+
+from diffsim_env.evaluate import (
+    EVAL_EPISODES,
+    EVAL_SEED0,
+    evaluate,
+    paired,
+    run_static,
+    tail_share,
+)
+from diffsim_env.problem import bundled_models, load_problem
 
 GIVEN, TUNED, MPC = "random_tracks", "random_tracks_tuned", "random_tracks_mpc"
 
@@ -52,6 +61,25 @@ def main() -> int:
     p.add_argument("--out-dir", default="results/models")
     a = p.parse_args()
     rows, out = [], {}
+    # The static controllers among themselves: MPC against the given and the tuned gains.
+    seeds = np.arange(a.seed, a.seed + a.episodes, dtype=np.uint64)
+    base = load_problem(GIVEN)
+    runs = run_static(
+        base, {n: load_problem(n).to_dict()["controller"] for n in (GIVEN, TUNED, MPC)}, seeds
+    )
+    print(f"MPC ({MPC}) against the static gains on the same {a.episodes} tasks:\n")
+    print("| controller | mean tracking_cost (worst 1% share) | MPC vs it |")
+    print("|---|---|---|")
+    out["static"] = {}
+    for n in (GIVEN, TUNED, MPC):
+        tc = runs[n]["tracking_cost"]
+        d = {"tracking_cost": {"mean": float(tc.mean())}}
+        d["worst_1pct_share"] = tail_share(tc)
+        if n != MPC:
+            d["difference"] = paired(runs[MPC]["tracking_cost"], tc)
+        out["static"][n] = d
+        print(f"| {n} | {cost(d)} | {cell(d) if n != MPC else '-'} |")
+    print(f"\nMPC fallbacks: {int(runs[MPC]['mpc_fallbacks'].sum())} ticks in all\n")
     for name in bundled_models():
         res = evaluate(
             name,

@@ -81,6 +81,14 @@ pub fn yaml_and_ticks(data: &[u8]) -> FuzzOutcome {
     );
     for kind in [ActionKind::Gains, ActionKind::Residual] {
         let spec = Arc::new(EnvSpec::new(kind, &problem));
+        if kind == ActionKind::Gains && problem.mpc().is_some() {
+            // The gain action has no meaning for MPC: refused by name.
+            let e = Env::new(problem.clone(), spec, seed)
+                .err()
+                .expect("refused");
+            assert_eq!(e.arg, "problem", "{e:?}\n{text}");
+            continue;
+        }
         let mut env = Env::new(problem.clone(), spec.clone(), seed).expect("default spec");
         let mut obs = vec![0.0f32; spec.obs_dim()];
         if env.reset(seed, &mut obs).is_err() {

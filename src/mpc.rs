@@ -277,11 +277,6 @@ impl Mpc {
         &self.cfg
     }
 
-    /// A fresh state (no warm start, previous command zero: the robot starts at rest).
-    pub fn new_state(&self) -> MpcState {
-        MpcState::default()
-    }
-
     /// The wheel speeds of body speeds `(v, omega)` in the model.
     fn wheels_of(&self, v: f64, omega: f64) -> Vu {
         let h = 0.5 * omega * self.l;

@@ -48,10 +48,12 @@ def trained(tmp_path_factory) -> dict[str, Path]:
     return out
 
 
-def test_the_five_default_runs_exist():
+def test_the_six_default_runs_exist():
+    # ppo_residual_mpc: the short MPC training run of the suite (the fixture trains each).
     assert {c.stem for c in CONFIGS} == {
         "ppo_gains",
         "ppo_residual",
+        "ppo_residual_mpc",
         "ppo_wheels",
         "sac_residual",
         "sac_wheels",
