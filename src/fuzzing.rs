@@ -83,9 +83,9 @@ pub fn yaml_and_ticks(data: &[u8]) -> FuzzOutcome {
         let spec = Arc::new(EnvSpec::new(kind, &problem));
         if kind == ActionKind::Gains && problem.mpc().is_some() {
             // The gain action has no meaning for MPC: refused by name.
-            let e = Env::new(problem.clone(), spec, seed)
-                .err()
-                .expect("refused");
+            let Err(e) = Env::new(problem.clone(), spec, seed) else {
+                panic!("the gain env of an MPC problem was not refused\n{text}");
+            };
             assert_eq!(e.arg, "problem", "{e:?}\n{text}");
             continue;
         }
