@@ -2,7 +2,8 @@
 //!
 //! A differential-drive robot simulator, tick by tick: a quintic-spline planner with S-curve
 //! time scaling ([`planner`]), a geometric pose controller with wheel-speed PI loops
-//! ([`controller`]), a robot with saturation, motor lag and slip ([`robot`]), and a
+//! ([`controller`]) or model-predictive control ([`mpc`]), a robot with saturation, motor lag
+//! and slip ([`robot`]), and a
 //! dead-reckoning or EKF estimator ([`estimator`]), configured by one YAML problem
 //! ([`config`]). [`sim::Sim`] runs one episode; [`metrics`] scores it.
 //!

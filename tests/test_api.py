@@ -188,7 +188,14 @@ def test_reference_arrays():
 
 def test_bundled_models_are_in_the_package():
     models = diffsim_env.bundled_models()
-    assert models == ["ppo_gains", "ppo_residual", "ppo_wheels", "sac_residual", "sac_wheels"]
+    assert models == [
+        "ppo_gains",
+        "ppo_residual",
+        "ppo_residual_mpc",
+        "ppo_wheels",
+        "sac_residual",
+        "sac_wheels",
+    ]
     for name in models:
         path = diffsim_env.model_path(name)
         assert path.name == "model.zip" and (path.parent / "config.yaml").is_file()

@@ -1,7 +1,7 @@
 """The models shipped in the package: each loads into the environment it was trained on as
-the environment is now, and all five keep their margins on fresh tasks.
+the environment is now, and all six keep their margins on fresh tasks.
 
-The README's results table is `scripts/results_table.py` on 1000 tasks from seed 7e9; here
+The README's results table is `scripts/results_table.py` on 10,000 tasks from seed 13e9; here
 200 tasks from seed 8e9 (neither training, validation nor the published evaluation used them),
 so that a model retrained, or an environment changed under a shipped model, is caught.
 """
@@ -50,6 +50,7 @@ def test_model_fits_its_environment(name, tmp_path):
     [
         ("ppo_gains", "random_tracks_tuned"),
         ("ppo_residual", "random_tracks_tuned"),
+        ("ppo_residual_mpc", "random_tracks_mpc"),
         ("sac_residual", "random_tracks_tuned"),
         ("ppo_wheels", "random_tracks"),
         ("sac_wheels", "random_tracks"),
