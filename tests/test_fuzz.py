@@ -140,10 +140,16 @@ def test_problem_schema_named_error_or_finite(d):
         assert_finite_record(sim.tick(cmd), dr)
     m = sim.metrics()
     assert all(math.isfinite(float(v)) for v in m.values()), m
-    env = DiffDriveGainsEnv(problem=p)
+    if p.controller_type == "mpc":
+        # The gain action has no meaning for MPC: refused by name; its residual env runs.
+        with pytest.raises(ValueError, match="its controller is MPC"):
+            DiffDriveGainsEnv(problem=p)
+        env, action = DiffDriveWheelsEnv(problem=p, residual=True), np.ones(2, np.float32)
+    else:
+        env, action = DiffDriveGainsEnv(problem=p), np.ones(7, np.float32)
     obs, _ = env.reset(seed=2)
     for _ in range(3):
-        obs, r, term, trunc, _ = env.step(np.ones(7, np.float32))
+        obs, r, term, trunc, _ = env.step(action)
         assert np.isfinite(obs).all() and math.isfinite(r)
         if term or trunc:
             break
@@ -253,8 +259,10 @@ def test_constructor_arguments_named_error_or_finite(kwargs, where):
 @pytest.mark.parametrize("n", [1, 3])
 def test_every_bundled_problem_runs_finite_through_the_vector_env(n):
     for name in bundled_problems():
-        envs = DiffDriveVectorEnv("DiffDriveGains-v0", num_envs=n, problem=name)
+        mpc = load_problem(name).controller_type == "mpc"
+        env_id, dim = ("DiffDriveWheels-v0", 2) if mpc else ("DiffDriveGains-v0", 7)
+        envs = DiffDriveVectorEnv(env_id, num_envs=n, problem=name)
         envs.reset(seed=0)
         for _ in range(60):
-            obs, r, *_ = envs.step(np.ones((n, 7), np.float32))
+            obs, r, *_ = envs.step(np.ones((n, dim), np.float32))
             assert np.isfinite(obs).all() and np.isfinite(r).all(), name
