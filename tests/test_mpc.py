@@ -248,3 +248,32 @@ def test_simulate_draws_mpcs_predicted_horizon(tmp_path):
     ref = MPC.episode(4).reference()
     assert np.hypot(pred[-1, 0] - ref["x"][120], pred[-1, 1] - ref["y"][120]) < 0.05
     assert Simulator("feasible", seed=0).mpc_prediction.shape == (0, 3)
+
+
+def test_identify_then_tune_with_mpc(tmp_path):
+    pytest.importorskip("optuna")
+    from diffsim_env.identify import identified_problem, identify
+    from diffsim_env.tune import tune
+
+    # The experiments run MPC on a robot whose radius is 4% larger than the model's (the
+    # peer's setup: its model and robot sections differ in the other parameters too).
+    d = mpc_problem("peer_default").to_dict()
+    model_r = d["estimator"]["wheel_radius"]
+    d["robot"]["wheel_radius"] = 1.04 * model_r
+    plant = load_problem(d)
+    logs = []
+    for seed in (31, 32):
+        sim = Simulator(plant, seed=seed)
+        sim.run()
+        logs.append(sim.log())
+    res = identify(plant, logs)  # radius, base, motor lag and slip
+    r = res["estimates"]["robot.wheel_radius"]["value"]
+    assert abs(r - 1.04 * model_r) < abs(model_r - 1.04 * model_r) / 4, r
+    # MPC's model is the estimator's: the identified problem predicts with the identified radius.
+    ident = identified_problem(plant, res)
+    assert ident.controller_type == "mpc"
+    assert ident.to_dict()["estimator"]["wheel_radius"] == pytest.approx(r)
+    s = tune(ident, trials=5, realizations=4, heldout_seeds=8, output=tmp_path, progress=False)
+    assert s["controller"] == "mpc" and load_problem(tmp_path / "tuned.yaml").mpc_weights == (
+        pytest.approx(s["tuned_mpc_weights"])
+    )
