@@ -145,7 +145,7 @@ def test_no_track_turns_faster_than_its_limit_over_many_seeds():
         f = p.feasibility()
         assert f["heading_step"] <= _turn_limit(p), (seed, f)
         worst = max(worst, f["heading_step"] / _turn_limit(p))
-    assert 0.3 < worst <= 1.0  # the rule binds near its limit, it is not vacuous
+    assert 0.9 < worst <= 1.0  # the rule binds near its limit (0.999 on these seeds)
 
 
 def test_the_known_cusp_seeds_now_draw_another_track():
