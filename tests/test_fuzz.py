@@ -133,7 +133,13 @@ def test_problem_schema_named_error_or_finite(d):
         assert_named(e, SECTIONS + tuple(str(k) for k in d))
         return
     dr = p.to_dict()["estimator"]["type"] == "dr"
-    sim = Simulator(p, seed=1, log=False)
+    try:
+        sim = Simulator(p, seed=1, log=False)
+    except ValueError as e:
+        # A randomization that draws seed 0's task (checked at load) but not seed 1's: a
+        # named error at reset, as promised (e.g. a 10 km arena of tracks too long to fit).
+        assert p.randomized and str(e).startswith("randomize.track: no feasible track"), e
+        return
     umax = p.max_wheel_speed
     for k in range(min(p.n_ticks, 60)):
         cmd = None if k % 2 == 0 else (umax, -umax)
@@ -147,7 +153,11 @@ def test_problem_schema_named_error_or_finite(d):
         env, action = DiffDriveWheelsEnv(problem=p, residual=True), np.ones(2, np.float32)
     else:
         env, action = DiffDriveGainsEnv(problem=p), np.ones(7, np.float32)
-    obs, _ = env.reset(seed=2)
+    try:
+        obs, _ = env.reset(seed=2)
+    except ValueError as e:
+        assert p.randomized and str(e).startswith("randomize.track: no feasible track"), e
+        return
     for _ in range(3):
         obs, r, term, trunc, _ = env.step(action)
         assert np.isfinite(obs).all() and math.isfinite(r)
