@@ -93,6 +93,14 @@ def _stages(items: Sequence[tuple[str, Callable[[], Any]]], quiet: bool) -> str 
     return f"  {len(items)} steps in {time.perf_counter() - t0:.1f} s ({names})"
 
 
+def _progress(args: argparse.Namespace) -> Callable[[str], None]:
+    """Progress lines (``... msg``) on a terminal; none with ``--quiet`` or in a log or pipe,
+    so that a command that fails there prints its one error line alone."""
+    if args.quiet or not sys.stderr.isatty():
+        return lambda msg: None
+    return lambda msg: print(f"... {msg}", file=sys.stderr)
+
+
 def cmd_simulate(args: argparse.Namespace) -> int:
     """Run a whole simulation and write its PDF report, MeshCat HTML, CSV log and JSON."""
     from diffsim_env.viz.meshcat_html import write_meshcat_html
@@ -199,7 +207,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     except ImportError as e:
         raise CliError(f"needs stable-baselines3 (pip install 'diffsim-env[train]'): {e}") from e
 
-    say = (lambda msg: None) if args.quiet else (lambda msg: print(f"... {msg}", file=sys.stderr))
+    say = _progress(args)
     res = evaluate.evaluate(
         args.model,
         env_id=args.env,
@@ -225,7 +233,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
     except ImportError as e:
         raise CliError(f"needs optuna (pip install 'diffsim-env[train]'): {e}") from e
 
-    say = (lambda msg: None) if args.quiet else (lambda msg: print(f"... {msg}", file=sys.stderr))
+    say = _progress(args)
     summary = tune.tune(
         problem=args.problem,
         trials=args.trials,
@@ -254,7 +262,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
         raise CliError(f"--repeats must be >= 1, got {args.repeats}")
     if args.soak_steps < 0:
         raise CliError(f"--soak-steps must be >= 0, got {args.soak_steps}")
-    say = (lambda msg: None) if args.quiet else (lambda msg: print(f"... {msg}", file=sys.stderr))
+    say = _progress(args)
     res = bench.run(
         repeats=args.repeats, quick=args.quick, soak_steps=args.soak_steps, progress=say
     )

@@ -164,3 +164,15 @@ def test_a_reference_that_turns_faster_than_the_robot_is_warned_about(tmp_path: 
     # A problem the robot can follow gets no warning.
     out = run_cli("simulate", "--problem", "feasible", "--out-dir", str(tmp_path))
     assert out.returncode == 0 and "warning" not in out.stderr, out.stderr
+
+
+def test_a_failing_evaluate_prints_its_error_alone(tmp_path: Path):
+    pytest.importorskip("stable_baselines3")
+    (tmp_path / "results").write_text("in the way")
+    out = run_cli(
+        "evaluate", "--model", "ppo_gains", "--episodes", "3", "--no-replay",
+        "--out-dir", str(tmp_path),
+    )  # fmt: skip
+    assert out.returncode == 2
+    lines = [line for line in out.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith("diffsim evaluate: error:"), out.stderr
