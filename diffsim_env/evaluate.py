@@ -4,11 +4,12 @@
 policy on ``N`` episodes with seeds ``S, S+1, ...`` (with a ``randomize:`` problem, ``N``
 different tasks), and on the very same tasks through ``batch_rollout``:
 
-- the problem's own gains (``default``: action 0 of a gain or residual policy);
+- the problem's own controller (``default``: action 0 of a gain or residual policy);
 - each baseline (``--baseline NAME_OR_PATH``): the gains of another problem, e.g. the bundled
   ``random_tracks_tuned`` (static gains from ``diffsim tune``) or a ``tuned.yaml`` that
-  ``diffsim tune`` wrote. By default the problem's bundled counterpart: ``X_tuned`` for a
-  problem ``X``, and ``X`` (the untuned gains) for ``X_tuned``.
+  ``diffsim tune`` wrote, or an MPC problem (run as its own controller on the same tasks). By
+  default the problem's bundled family (:func:`default_baselines`): of ``X`` (the untuned
+  gains), ``X_tuned`` and ``X_mpc``, every one but the problem itself.
 
 It reports per-metric means with 95% confidence intervals and the share of the mean cost held
 by the worst 1% of tasks, and against each controller the paired difference of
@@ -350,13 +351,11 @@ def evaluate(
     policy = run_policy(model, cfg, env_kwargs, normalize, episodes, seed)
     say(f"the problem's controller and {len(others)} baseline(s) on the same tasks")
     seeds = np.arange(seed, seed + episodes, dtype=np.uint64)
-    runs = run_static(p, {"default": p.to_dict()["controller"], **others}, seeds)
-    default = runs.pop("default")
+    static = run_static(p, {"default": p.to_dict()["controller"], **others}, seeds)
+    default = static.pop("default")
 
     def lost(other: dict[str, np.ndarray]) -> np.ndarray:
         return (policy["collided"] > 0) & ~(other["collided"] > 0)
-
-    static = runs
 
     result = {
         "model": str(path),

@@ -23,7 +23,7 @@ from diffsim_env.evaluate import (
     evaluate,
     paired,
     run_static,
-    tail_share,
+    summarize,
 )
 from diffsim_env.problem import bundled_models, load_problem
 
@@ -72,11 +72,9 @@ def main() -> int:
     print("|---|---|---|")
     out["static"] = {}
     for n in (GIVEN, TUNED, MPC):
-        tc = runs[n]["tracking_cost"]
-        d = {"tracking_cost": {"mean": float(tc.mean())}}
-        d["worst_1pct_share"] = tail_share(tc)
+        d = summarize(runs[n])
         if n != MPC:
-            d["difference"] = paired(runs[MPC]["tracking_cost"], tc)
+            d["difference"] = paired(runs[MPC]["tracking_cost"], runs[n]["tracking_cost"])
         out["static"][n] = d
         print(f"| {n} | {cost(d)} | {cell(d) if n != MPC else '-'} |")
     print(f"\nMPC fallbacks: {int(runs[MPC]['mpc_fallbacks'].sum())} ticks in all\n")

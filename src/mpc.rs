@@ -199,13 +199,6 @@ pub struct Mpc {
     dt: f64,
 }
 
-/// What one solve did.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub struct SolveInfo {
-    pub iterations: usize,
-    pub converged: bool,
-}
-
 /// The warm start, the last prediction and the scratch of the solver; one per simulation.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct MpcState {
@@ -293,7 +286,7 @@ impl Mpc {
         k: usize,
         estimate: &Pose,
         u_hat: Wheels,
-    ) -> (Option<Wheels>, SolveInfo) {
+    ) -> Option<Wheels> {
         let n = self.cfg.horizon;
         let MpcState {
             commands,
@@ -413,10 +406,9 @@ impl Mpc {
             s.z[j + 1] = s.a[j] * s.z[j] + s.b[j] * s.u[j] + s.d[j];
         }
         let mut cost = self.cost(s, &s.z, &s.u);
-        let mut info = SolveInfo::default();
+        let mut converged = false;
         let tol = self.cfg.tolerance * self.umax;
-        while info.iterations < self.cfg.max_iterations {
-            info.iterations += 1;
+        for _ in 0..self.cfg.max_iterations {
             let Some(clamped) = self.backward(s) else {
                 break;
             };
@@ -438,7 +430,7 @@ impl Mpc {
             if !accepted {
                 // No descent even with a short step: the iterate is optimal to within
                 // rounding, or the pass failed.
-                info.converged = cost.is_finite() && moved <= tol.max(1e-9 * self.umax);
+                converged = cost.is_finite() && moved <= tol.max(1e-9 * self.umax);
                 break;
             }
             std::mem::swap(&mut s.z, &mut s.zn);
@@ -447,12 +439,12 @@ impl Mpc {
             // none clipped in the forward pass) is the exact Newton step of the unconstrained
             // QP, and its solution is feasible: the optimum, without a second pass.
             if moved <= tol || (step == 1.0 && !clamped && !clipped) {
-                info.converged = true;
+                converged = true;
                 break;
             }
         }
-        if !info.converged || !cost.is_finite() {
-            return (None, info);
+        if !converged || !cost.is_finite() {
+            return None;
         }
         candidate.clear();
         candidate.extend((0..n).map(|j| [s.cref[j][0] + s.u[j][0], s.cref[j][1] + s.u[j][1]]));
@@ -462,7 +454,7 @@ impl Mpc {
             [q.x + s.z[j][0], q.y + s.z[j][1], q.theta + s.z[j][2]]
         }));
         let c0 = candidate[0];
-        (Some(Wheels::new(c0[0], c0[1]).clip(self.umax)), info)
+        Some(Wheels::new(c0[0], c0[1]).clip(self.umax))
     }
 
     /// Record the command the robot was given this tick (the rate term's `c_{-1}` next tick)

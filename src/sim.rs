@@ -425,7 +425,6 @@ impl Sim {
             &out.estimate,
             out.u_hat,
         )
-        .0
     }
 
     /// One tick without the checks of [`Sim::tick`]; the caller guarantees `!done()` and a
