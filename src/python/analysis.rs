@@ -85,18 +85,19 @@ pub fn sensitivities<'py>(
     )?;
     d.set_item("metric_names", SENS_METRICS.to_vec())?;
     let vals: Vec<f64> = out.iter().flat_map(|e| e.metrics).collect();
-    d.set_item("metrics", PyArray1::from_vec(py, vals).reshape([s, 4])?)?;
-    let mut jac = vec![0.0; s * 4 * np];
+    d.set_item("metrics", PyArray1::from_vec(py, vals).reshape([s, SENS_METRICS.len()])?)?;
+    let nm = SENS_METRICS.len();
+    let mut jac = vec![0.0; s * nm * np];
     for (i, e) in out.iter().enumerate() {
         for (j, col) in e.metrics_jac.iter().enumerate() {
-            for m in 0..4 {
-                jac[(i * 4 + m) * np + j] = col[m];
+            for m in 0..nm {
+                jac[(i * nm + m) * np + j] = col[m];
             }
         }
     }
     d.set_item(
         "metrics_jac",
-        PyArray1::from_vec(py, jac).reshape([s, 4, np])?,
+        PyArray1::from_vec(py, jac).reshape([s, nm, np])?,
     )?;
     d.set_item(
         "collided",
