@@ -22,6 +22,8 @@ def rank(
     criterion: str = "D",
     seed: int = 0,
     realizations: int = 4,
+    prior: Sequence[Sequence[float]] | np.ndarray | None = None,
+    cost_gradient: Sequence[float] | np.ndarray | None = None,
 ) -> dict[str, Any]:
     """Score candidate experiments, best first.
 
@@ -31,9 +33,15 @@ def rank(
             tracks (seeds ``seed .. seed + N - 1``; the robot and sensors stay the problem's).
         candidates: a number of random tracks, or a list of problems.
         params: identified parameters (default: radius, base, time constant, slip).
-        criterion: ``D`` (log det), ``A`` (-trace of the inverse) or ``E`` (smallest
-            eigenvalue), on the information in relative units.
+        criterion: ``D`` (log det), ``A`` (-trace of the inverse), ``E`` (smallest
+            eigenvalue), on the information in relative units, or ``C``: minus the log of
+            the predicted variance ``g^T F^-1 g`` of a quantity with gradient
+            ``cost_gradient`` (the tuned controller's cost, in the active loop).
         realizations: noise realizations averaged per candidate.
+        prior: the Fisher information of the experiments already run (``P x P``, in the
+            parameters' units, as ``identify`` returns it): each candidate is scored by the
+            information after it, ``prior + F``.
+        cost_gradient: ``d cost / d parameter`` (``P``), for ``criterion="C"``.
 
     Returns:
         ``order`` (candidate indices, best first), ``scores``, ``rel_std`` (Cramér-Rao
@@ -50,17 +58,23 @@ def rank(
         raise ValueError(f"realizations: must be an integer in [1, 64], got {realizations!r}")
     if not isinstance(criterion, str):
         raise TypeError(f"criterion: expected 'D', 'A' or 'E', got {criterion!r}")
+    pri = None if prior is None else np.asarray(prior, dtype=float).tolist()
+    grad = None if cost_gradient is None else [float(v) for v in np.ravel(cost_gradient)]
     if isinstance(candidates, bool):
         raise TypeError("candidates: expected a number or a list of problems")
     if isinstance(candidates, int):
         if not 2 <= candidates <= 10_000:
             raise ValueError(f"candidates: must be in [2, 10000], got {candidates}")
         seeds = np.arange(seed, seed + candidates, dtype=np.uint64)
-        res = _core.design_rank(p, params and list(params), seeds, None, criterion, realizations)
+        res = _core.design_rank(
+            p, params and list(params), seeds, None, criterion, realizations, pri, grad
+        )
         res["labels"] = [f"track seed {s}" for s in seeds.tolist()]
     else:
         probs = [load_problem(c) for c in candidates]
-        res = _core.design_rank(p, params and list(params), None, probs, criterion, realizations)
+        res = _core.design_rank(
+            p, params and list(params), None, probs, criterion, realizations, pri, grad
+        )
         res["labels"] = [
             str(c) if isinstance(c, str | Path) else f"candidate {i}"
             for i, c in enumerate(candidates)

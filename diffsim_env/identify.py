@@ -20,11 +20,14 @@ from diffsim_env.problem import ProblemLike, load_problem
 
 #: What a real robot records: the only columns identification reads.
 EXPERIMENT_COLUMNS = ("t", "ur_cmd", "ul_cmd", "ur_hat", "ul_hat", "meas_x", "meas_y", "meas_theta")
-#: Parameters that can be identified (``robot.slip`` is one half-width for both wheels) and the
-#: default set; defined in the core.
+#: Parameters that can be identified (``robot.slip`` is one half-width for both wheels; the
+#: ``sensors.*`` noise levels are the sensors' true standard deviations) and the default set
+#: (the robot's four); defined in the core.
 _ALL, _DEFAULT = _core.identify_parameters()
 PARAMETERS: tuple[str, ...] = tuple(_ALL)
 DEFAULT_PARAMETERS: tuple[str, ...] = tuple(_DEFAULT)
+#: The sensors' three noise levels, identified from the encoder residuals and the innovations.
+NOISE_PARAMETERS: tuple[str, ...] = tuple(n for n in PARAMETERS if n.startswith("sensors."))
 
 
 class LogError(ValueError):
@@ -90,8 +93,9 @@ def identify(
     """Identify the true robot from experiment logs.
 
     Args:
-        problem: the problem the experiments ran: its time step, wheel limit and sensor noise
-            are taken as known, and robot parameters that are not fitted are held at its
+        problem: the problem the experiments ran: its time step and wheel limit are taken as
+            known, its estimator's noise levels too unless ``sensors.*`` are fitted (where they
+            are the start), and robot parameters that are not fitted are held at its
             robot section's values. Fitted ones start from the data (least squares) or generic
             values, never from the robot section, which in a simulated experiment is the
             hidden truth; the estimator's model is the fallback start of r and L.
@@ -106,7 +110,8 @@ def identify(
         does not rely on the Gaussian model of the slip; ``None`` where the data carries no
         information), ``fim``, ``loss`` and ``validation_loss`` (negative
         log-likelihood per measurement), ``warnings``, ``residual_rms``, ``model`` (the full
-        robot), ``traces`` (per log: predicted poses, innovations and their std, motor
+        robot), ``noise`` (encoder angle, position and heading noise: fitted or known),
+        ``traces`` (per log: predicted poses, innovations and their std, motor
         outputs), ``converged``, ``iterations``.
     """
     p = load_problem(problem)
@@ -159,14 +164,20 @@ def identify(
 
 
 def identified_problem(problem: ProblemLike, result: dict[str, Any]) -> Any:
-    """The problem with the identified robot, and the estimator's model set to it."""
+    """The problem with the identified robot, and the estimator's model set to it: its wheel
+    radius and base, and its noise levels to the identified (or known) ones, so that the filter
+    assumes the noise the sensors have (no ``sensors:`` section: they are one)."""
     p = load_problem(problem)
     d = p.to_dict()
     r, base, tau, slip_r, slip_l = result["model"]
+    enc, pos, angle = result["noise"]
     d["robot"].update(
         wheel_radius=r, base_diameter=base, time_constant=tau, slip_r=slip_r, slip_l=slip_l
     )
-    d["estimator"].update(wheel_radius=r, base_diameter=base)
+    d["estimator"].update(
+        wheel_radius=r, base_diameter=base, enc_angle_noise=enc, noise_pos=pos, noise_angle=angle
+    )
+    d.pop("sensors", None)
     return _core.Problem.from_dict(d)
 
 

@@ -37,6 +37,10 @@
 //!   proc_pos_std: 0.7          # EKF process noise std on x and y per tick
 //!   proc_theta_std: 0.7        # EKF process noise std on theta per tick
 //!   start: [0.0, 0.0, 0.0]     # optional, default: the problem's start
+//! sensors:                     # optional: the sensors' TRUE noise, when it is not what the
+//!   noise_pos: 0.0003          # estimator assumes (each field optional; absent: the
+//!   noise_angle: 0.1           # estimator's value, so one set of fields is both)
+//!   enc_angle_noise: 0.02
 //! ```
 //!
 //! Every number has a physical range, listed in [`crate::limits`] (positions within 10 km,
@@ -413,6 +417,38 @@ pub struct EstimatorConfig {
     pub start: Option<Waypoint>,
 }
 
+/// The true noise of the sensors (standard deviations): what the measurements are drawn
+/// with. A field left out is the estimator's own value (`estimator.noise_pos`, ...), so a
+/// problem without this section has sensors exactly as noisy as its filter assumes; with it, a
+/// filter with a wrong noise model can be simulated. Only the simulation reads it: the
+/// estimator, MPC and identification's known noise are the estimator's values.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SensorsConfig {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub noise_pos: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub noise_angle: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub enc_angle_noise: Option<f64>,
+}
+
+impl SensorsConfig {
+    /// Every factor on the true noise (randomize's noise factor).
+    pub fn scale(&mut self, k: f64) {
+        for v in [
+            &mut self.noise_pos,
+            &mut self.noise_angle,
+            &mut self.enc_angle_noise,
+        ]
+        .into_iter()
+        .flatten()
+        {
+            *v *= k;
+        }
+    }
+}
+
 /// A whole problem file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -426,6 +462,9 @@ pub struct ProblemConfig {
     pub controller: ControllerConfig,
     pub robot: RobotConfig,
     pub estimator: EstimatorConfig,
+    /// The sensors' true noise where it differs from the estimator's assumption.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sensors: Option<SensorsConfig>,
     /// Task and domain randomization applied at every reset (see [`crate::randomize`]).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub randomize: Option<RandomizeConfig>,
@@ -663,6 +702,17 @@ impl ProblemConfig {
             MAX_NOISE,
             "rad",
         )?;
+        if let Some(s) = &self.sensors {
+            for (field, v, unit) in [
+                ("sensors.noise_pos", s.noise_pos, "m"),
+                ("sensors.noise_angle", s.noise_angle, "rad"),
+                ("sensors.enc_angle_noise", s.enc_angle_noise, "rad"),
+            ] {
+                if let Some(v) = v {
+                    up_to(field, v, MAX_NOISE, unit)?;
+                }
+            }
+        }
         up_to("estimator.proc_pos_std", e.proc_pos_std, MAX_NOISE, "")?;
         up_to("estimator.proc_theta_std", e.proc_theta_std, MAX_NOISE, "")?;
         if let Some(s) = &e.start {

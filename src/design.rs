@@ -8,6 +8,14 @@
 //! included) is averaged over them. Criteria, on the information in relative units
 //! (`F_ij theta_i theta_j`, so that parameters of different sizes weigh alike): D-optimality
 //! `ln det F`, A-optimality `-tr F^-1`, E-optimality `lambda_min(F)`; larger is better.
+//!
+//! **Sequential design.** With a [`Prior`] (the information of the experiments already run),
+//! a candidate is scored by what the posterior would be after it: `F = F_prior + F_c`. The
+//! criterion `C` (c-optimality) scores the predicted variance of a scalar that depends on
+//! the parameters, `g^T F^-1 g` with `g` its gradient (in the active-learning loop, the
+//! tuned controller's cost: the experiment chosen is the one expected to shrink the
+//! uncertainty of the cost that matters, not of every parameter alike); the score is
+//! `-ln(g^T F^+ g)` in relative units, larger is better.
 
 use std::sync::Arc;
 
@@ -16,8 +24,8 @@ use rayon::prelude::*;
 
 use crate::config::ConfigError;
 use crate::identify::{
-    check_experiment_problem, check_params, covariance, evaluate, reduce, robot_model, selection,
-    Experiment, IdParam, Sensors,
+    check_experiment_problem, check_params, coords, covariance, evaluate, reduce, robot_model,
+    selection, Experiment, IdParam, Sensors,
 };
 use crate::problem::Problem;
 
@@ -27,6 +35,8 @@ pub enum Criterion {
     D,
     A,
     E,
+    /// c-optimality for the [`Prior`]'s `gradient`.
+    C,
 }
 
 impl Criterion {
@@ -35,9 +45,10 @@ impl Criterion {
             "D" => Ok(Self::D),
             "A" => Ok(Self::A),
             "E" => Ok(Self::E),
+            "C" => Ok(Self::C),
             _ => Err(ConfigError::new(
                 "criterion",
-                format!("expected D, A or E, got {s:?}"),
+                format!("expected D, A, E or C, got {s:?}"),
             )),
         }
     }
@@ -56,14 +67,50 @@ pub struct Candidate {
     pub warnings: Vec<String>,
 }
 
-/// The criterion's value of an information matrix in relative units.
-pub fn score(fs: &DMatrix<f64>, criterion: Criterion) -> f64 {
+/// What is known before a candidate runs: the information of the experiments so far, and
+/// for [`Criterion::C`] the gradient of the quantity whose variance is to shrink (both in the
+/// absolute units of the parameters).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Prior {
+    pub fim: Option<DMatrix<f64>>,
+    pub gradient: Option<Vec<f64>>,
+}
+
+/// `c^T F^+ c` through the eigen-decomposition (directions without information count as
+/// unbounded: `1e300`).
+fn predicted_variance(fs: &DMatrix<f64>, c: &[f64]) -> f64 {
+    let eig = SymmetricEigen::new(fs.clone());
+    let max_ev = eig.eigenvalues.iter().fold(0.0f64, |a, &b| a.max(b));
+    let mut v = 0.0;
+    for (k, &ev) in eig.eigenvalues.iter().enumerate() {
+        let proj: f64 = eig
+            .eigenvectors
+            .column(k)
+            .iter()
+            .zip(c)
+            .map(|(a, b)| a * b)
+            .sum();
+        if proj.abs() < 1e-300 {
+            continue;
+        }
+        if ev <= max_ev * 1e-12 || ev <= 0.0 {
+            return 1e300;
+        }
+        v += proj * proj / ev;
+    }
+    v
+}
+
+/// The criterion's value of an information matrix in relative units (`c`: the relative
+/// gradient, for [`Criterion::C`]).
+pub fn score(fs: &DMatrix<f64>, criterion: Criterion, c: Option<&[f64]>) -> f64 {
     let eig = SymmetricEigen::new(fs.clone());
     let ev: Vec<f64> = eig.eigenvalues.iter().map(|&v| v.max(0.0)).collect();
     match criterion {
         Criterion::D => ev.iter().map(|v| v.max(1e-300).ln()).sum(),
         Criterion::A => -ev.iter().map(|v| 1.0 / v.max(1e-300)).sum::<f64>(),
         Criterion::E => ev.iter().copied().fold(f64::INFINITY, f64::min),
+        Criterion::C => -predicted_variance(fs, c.unwrap_or(&[])).max(1e-300).ln(),
     }
 }
 
@@ -73,11 +120,13 @@ pub fn candidate(
     params: &[IdParam],
     noise_seeds: &[u64],
     criterion: Criterion,
+    prior: &Prior,
 ) -> Result<Candidate, ConfigError> {
     if noise_seeds.is_empty() {
         return Err(ConfigError::new("realizations", "must be >= 1"));
     }
     check_params(params)?;
+    check_prior(prior, params.len(), criterion)?;
     check_experiment_problem(problem, "candidate")?;
     let sensors = Sensors::of(problem);
     let model = robot_model(problem);
@@ -90,17 +139,27 @@ pub fn candidate(
         fim += reduce(&ev, &a).1;
     }
     fim /= noise_seeds.len() as f64;
-    let theta: Vec<f64> = params.iter().map(|p| model[p.columns()[0]]).collect();
+    let full = coords(&model, &sensors);
+    let theta: Vec<f64> = params.iter().map(|p| full[p.columns()[0]]).collect();
     let th = nalgebra::DVector::from_vec(theta.clone());
-    let fs = DMatrix::from_fn(fim.nrows(), fim.ncols(), |i, j| {
-        fim[(i, j)] * theta[i].abs().max(1e-9) * theta[j].abs().max(1e-9)
+    let post = match &prior.fim {
+        Some(f) => f + &fim,
+        None => fim.clone(),
+    };
+    let sc = |i: usize| theta[i].abs().max(1e-9);
+    let fs = DMatrix::from_fn(post.nrows(), post.ncols(), |i, j| {
+        post[(i, j)] * sc(i) * sc(j)
     });
-    let (cov, warnings) = covariance(&fim, &th, params);
+    let c_rel: Option<Vec<f64>> = prior
+        .gradient
+        .as_ref()
+        .map(|g| g.iter().enumerate().map(|(i, v)| v * sc(i)).collect());
+    let (cov, warnings) = covariance(&post, &th, params);
     let rel_std = (0..params.len())
         .map(|i| cov[(i, i)].max(0.0).sqrt() / theta[i].abs().max(1e-9))
         .collect();
     Ok(Candidate {
-        score: score(&fs, criterion),
+        score: score(&fs, criterion, c_rel.as_deref()),
         fim,
         rel_std,
         warnings,
@@ -128,6 +187,7 @@ pub fn track_candidate(problem: &Arc<Problem>, seed: u64) -> Result<Arc<Problem>
     cfg.estimator.noise_pos = base.estimator.noise_pos;
     cfg.estimator.noise_angle = base.estimator.noise_angle;
     cfg.estimator.enc_angle_noise = base.estimator.enc_angle_noise;
+    cfg.sensors = base.sensors;
     cfg.randomize = None;
     Ok(Arc::new(Problem::with_reference(
         cfg,
@@ -141,13 +201,48 @@ pub fn rank(
     params: &[IdParam],
     noise_seeds: &[u64],
     criterion: Criterion,
+    prior: &Prior,
 ) -> Result<Vec<Candidate>, ConfigError> {
+    check_prior(prior, params.len(), criterion)?;
     candidates
         .par_iter()
         .enumerate()
         .map(|(i, c)| {
-            candidate(c, params, noise_seeds, criterion)
+            candidate(c, params, noise_seeds, criterion, prior)
                 .map_err(|e| ConfigError::new(format!("candidates[{i}]: {}", e.field), e.message))
         })
         .collect()
+}
+
+/// A prior of the right size, finite, and a gradient where the criterion needs one.
+fn check_prior(prior: &Prior, n: usize, criterion: Criterion) -> Result<(), ConfigError> {
+    if let Some(f) = &prior.fim {
+        if f.nrows() != n || f.ncols() != n {
+            return Err(ConfigError::new(
+                "prior",
+                format!(
+                    "expected a {n} x {n} information matrix (one row per parameter), got {} x {}",
+                    f.nrows(),
+                    f.ncols()
+                ),
+            ));
+        }
+        if !f.iter().all(|v| v.is_finite()) {
+            return Err(ConfigError::new("prior", "must be finite"));
+        }
+    }
+    match &prior.gradient {
+        Some(g) if g.len() != n => Err(ConfigError::new(
+            "cost_gradient",
+            format!("expected {n} entries (one per parameter), got {}", g.len()),
+        )),
+        Some(g) if !g.iter().all(|v| v.is_finite()) => {
+            Err(ConfigError::new("cost_gradient", "must be finite"))
+        }
+        None if criterion == Criterion::C => Err(ConfigError::new(
+            "cost_gradient",
+            "criterion C needs the gradient of the cost with respect to the parameters",
+        )),
+        _ => Ok(()),
+    }
 }

@@ -16,6 +16,10 @@
 //! update), `1e-6 I` is added to `S` first, so the gain is about 0 and the estimate never NaN.
 //! Initial `P = diag(0.05^2, 0.05^2, (5 deg)^2)`.
 //!
+//! **True and assumed noise.** The draws above (encoder and pose measurement) use the sensors'
+//! true noise, a problem's `sensors:` section where it has one; the filter's `R` is always the
+//! estimator's own `noise_pos`, `noise_angle`. Without the section they are the same numbers.
+//!
 //! **Dead reckoning.** The prediction alone; the controller receives it plus the measurement
 //! noise.
 
@@ -210,7 +214,8 @@ pub struct Estimator<T = f64> {
     /// `r / L` of the estimator's model.
     r_over_l: T,
     dt: f64,
-    /// Encoder speed noise std, `enc_angle_noise / dt`.
+    /// The sensors' true noise (what the draws are scaled by): encoder speed noise std
+    /// (`enc_angle_noise / dt`) and the pose measurement's.
     enc_speed_std: T,
     noise_pos: T,
     noise_angle: T,
@@ -263,14 +268,15 @@ impl<T: Real> Estimator<T> {
     pub fn from_params(params: &PhysParams<T>, cfg: &ProblemConfig) -> Self {
         let p = params;
         let dt = cfg.time_step;
+        let [enc, pos, angle] = p.true_noise();
         Self {
             kind: cfg.estimator.kind,
             wheel_radius: p.est_wheel_radius,
             r_over_l: p.est_wheel_radius / p.est_base_diameter,
             dt,
-            enc_speed_std: p.enc_angle_noise / dt,
-            noise_pos: p.noise_pos,
-            noise_angle: p.noise_angle,
+            enc_speed_std: enc / dt,
+            noise_pos: pos,
+            noise_angle: angle,
             q: [
                 p.proc_pos_std * p.proc_pos_std,
                 p.proc_pos_std * p.proc_pos_std,

@@ -18,7 +18,14 @@
 //! so the negative log-likelihood is `sum_k 1/2 (ln det S_k + y_k^T S_k^-1 y_k)` over the
 //! innovations `y_k`, `S_k` (prediction-error decomposition). The filter starts at `z_0` with
 //! covariance `R`. Slip and sensor noise are in the model, so the information is that of the
-//! stochastic experiment, not of a noise-free one.
+//! stochastic experiment, not of a noise-free one. The encoder part is `sum_k ln sigma_e +
+//! (u_hat - w)^2 / (2 sigma_e^2)`.
+//!
+//! **Sensor noise** (`sensors.enc_angle_noise`, `sensors.noise_pos`, `sensors.noise_angle`)
+//! can be fitted too: the innovations' covariance `S_k = P_k^- + R` and the encoder residuals
+//! carry it (the filter's one-step prediction `P^-` grows with the wheel speeds through the
+//! slip, `R` does not, which is what tells slip and pose noise apart). Not fitted, the noise is
+//! the known value given in [`Sensors`] (a problem's estimator section: its data sheet).
 //!
 //! **Estimation.** Levenberg-Marquardt on Fisher scoring: the gradient and the Fisher
 //! information `I_ij = sum_k [dy_i^T S^-1 dy_j + 1/2 tr(S^-1 dS_i S^-1 dS_j)] + sum (dw_i dw_j) /
@@ -38,7 +45,7 @@ use crate::math::{Pose, Wheels};
 use crate::real::{Dual, Real};
 use crate::robot::{kinematics, lag_alpha, motor_lag, MIN_TIME_CONSTANT};
 
-/// The parameters of the true robot that can be identified.
+/// The parameters of the true robot and its sensors that can be identified.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum IdParam {
     WheelRadius,
@@ -48,24 +55,35 @@ pub enum IdParam {
     Slip,
     SlipR,
     SlipL,
+    /// The sensors' true noise (standard deviations): encoder angle per tick, pose position
+    /// and heading measurement.
+    EncNoise,
+    PosNoise,
+    AngleNoise,
 }
 
 impl IdParam {
-    pub const ALL: [IdParam; 6] = [
+    pub const ALL: [IdParam; 9] = [
         IdParam::WheelRadius,
         IdParam::BaseDiameter,
         IdParam::TimeConstant,
         IdParam::Slip,
         IdParam::SlipR,
         IdParam::SlipL,
+        IdParam::EncNoise,
+        IdParam::PosNoise,
+        IdParam::AngleNoise,
     ];
-    pub const NAMES: [&'static str; 6] = [
+    pub const NAMES: [&'static str; 9] = [
         "robot.wheel_radius",
         "robot.base_diameter",
         "robot.time_constant",
         "robot.slip",
         "robot.slip_r",
         "robot.slip_l",
+        "sensors.enc_angle_noise",
+        "sensors.noise_pos",
+        "sensors.noise_angle",
     ];
     /// The default set: radius, base, time constant, one slip.
     pub const DEFAULT: [IdParam; 4] = [
@@ -74,16 +92,19 @@ impl IdParam {
         IdParam::TimeConstant,
         IdParam::Slip,
     ];
+    /// The sensors' three noise levels.
+    pub const NOISE: [IdParam; 3] = [IdParam::EncNoise, IdParam::PosNoise, IdParam::AngleNoise];
 
     pub fn name(self) -> &'static str {
         Self::NAMES[self as usize]
     }
 
     pub fn parse(name: &str) -> Result<Self, ConfigError> {
-        let short = name.strip_prefix("robot.").unwrap_or(name);
+        // Full names, or without their section (`wheel_radius`, `noise_pos`).
+        let short = |n: &'static str| n.split_once('.').map_or(n, |(_, s)| s);
         Self::NAMES
             .iter()
-            .position(|n| n.strip_prefix("robot.") == Some(short))
+            .position(|n| *n == name || short(n) == name)
             .map(|i| Self::ALL[i])
             .ok_or_else(|| {
                 ConfigError::new(
@@ -106,7 +127,8 @@ impl IdParam {
         }
     }
 
-    /// Its column in the full model vector `[r, L, tau, s_r, s_l]`.
+    /// Its column in the likelihood's coordinates `[r, L, tau, s_r, s_l, sigma_enc,
+    /// sigma_pos, sigma_angle]` ([`COORDS`]).
     pub(crate) fn columns(self) -> &'static [usize] {
         match self {
             IdParam::WheelRadius => &[0],
@@ -115,6 +137,9 @@ impl IdParam {
             IdParam::Slip => &[3, 4],
             IdParam::SlipR => &[3],
             IdParam::SlipL => &[4],
+            IdParam::EncNoise => &[5],
+            IdParam::PosNoise => &[6],
+            IdParam::AngleNoise => &[7],
         }
     }
 }
@@ -122,7 +147,8 @@ impl IdParam {
 /// The true robot's model: `[wheel_radius, base_diameter, time_constant, slip_r, slip_l]`.
 pub type Model = [f64; 5];
 
-/// What is known and fixed: the time step, the wheel-speed limit and the sensor noise.
+/// What is known: the time step, the wheel-speed limit and the sensor noise (the noise unless
+/// it is fitted).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Sensors {
     pub dt: f64,
@@ -134,7 +160,8 @@ pub struct Sensors {
 }
 
 impl Sensors {
-    /// The time step, wheel limit and sensor noise of a problem.
+    /// The time step, wheel limit and sensor noise of a problem (the noise its estimator
+    /// assumes: its data sheet, not a `sensors:` section's truth).
     pub fn of(p: &crate::problem::Problem) -> Self {
         let c = p.config();
         Self {
@@ -145,6 +172,52 @@ impl Sensors {
             noise_angle: c.estimator.noise_angle,
         }
     }
+
+    /// The noise as likelihood coordinates `[sigma_enc, sigma_pos, sigma_angle]`.
+    fn noise(&self) -> [f64; 3] {
+        [self.enc_angle_noise, self.noise_pos, self.noise_angle]
+    }
+
+    /// These sensors with another noise.
+    pub fn with_noise(&self, [enc, pos, angle]: [f64; 3]) -> Self {
+        Self {
+            enc_angle_noise: enc,
+            noise_pos: pos,
+            noise_angle: angle,
+            ..*self
+        }
+    }
+
+    /// A problem's true sensors (its `sensors:` section where it has one).
+    pub fn true_of(p: &crate::problem::Problem) -> Self {
+        let c = p.config();
+        let t = c.sensors.unwrap_or_default();
+        let s = Self::of(p);
+        s.with_noise([
+            t.enc_angle_noise.unwrap_or(s.enc_angle_noise),
+            t.noise_pos.unwrap_or(s.noise_pos),
+            t.noise_angle.unwrap_or(s.noise_angle),
+        ])
+    }
+}
+
+/// Number of likelihood coordinates: the five of [`Model`], then the three noise levels.
+pub const COORDS: usize = 8;
+
+/// Likelihood coordinates as a model and sensors (`s` gives the rest of the sensors).
+fn split(c: &[f64; COORDS], s: &Sensors) -> (Model, Sensors) {
+    (
+        [c[0], c[1], c[2], c[3], c[4]],
+        s.with_noise([c[5], c[6], c[7]]),
+    )
+}
+
+/// A model and sensors as likelihood coordinates.
+pub(crate) fn coords(model: &Model, sensors: &Sensors) -> [f64; COORDS] {
+    let n = sensors.noise();
+    [
+        model[0], model[1], model[2], model[3], model[4], n[0], n[1], n[2],
+    ]
 }
 
 /// A problem's true robot as a [`Model`].
@@ -223,51 +296,65 @@ pub struct Trace {
     pub motor: Vec<Wheels>,
 }
 
-/// Negative log-likelihood, its gradient and the Fisher information, in the full model's
-/// five coordinates.
+/// Negative log-likelihood, its gradient and the Fisher information, in the [`COORDS`]
+/// likelihood coordinates.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Evaluation {
     pub nll: f64,
-    pub grad: [f64; 5],
-    pub fim: [[f64; 5]; 5],
+    pub grad: [f64; COORDS],
+    pub fim: [[f64; COORDS]; COORDS],
     /// `sum_k g_k g_k^T` of the per-tick scores `g_k` (the "meat" of the robust sandwich
     /// covariance `I^-1 J I^-1`, which stays right where the Gaussian model of the uniform
     /// slip is not).
-    pub scores: [[f64; 5]; 5],
+    pub scores: [[f64; COORDS]; COORDS],
     /// Scalar measurements used (for per-measurement losses).
     pub count: usize,
 }
 
-type D5 = Dual<5>;
+type D5 = Dual<COORDS>;
 
-/// One experiment's likelihood over dual numbers seeded in all five model coordinates.
+/// `v`, or the constant `min` below it.
+fn floor(v: D5, min: f64) -> D5 {
+    if v.re < min {
+        D5::cst(min)
+    } else {
+        v
+    }
+}
+
+/// One experiment's likelihood over dual numbers seeded in all [`COORDS`] coordinates.
 fn evaluate_one(
     exp: &Experiment,
     sensors: &Sensors,
     model: &Model,
     mut trace: Option<&mut Trace>,
 ) -> Evaluation {
-    let th: [D5; 5] = std::array::from_fn(|i| D5::var(model[i], i));
-    let [r, l, tau, s_r, s_l] = th;
+    let c = coords(model, sensors);
+    let th: [D5; COORDS] = std::array::from_fn(|i| D5::var(c[i], i));
+    let [r, l, tau, s_r, s_l, n_enc, n_pos, n_ang] = th;
     let dt = sensors.dt;
     let alpha = lag_alpha(dt, tau);
     let beta = alpha.sub_from(1.0);
     let r_over_l = r / l;
     let var_r = s_r * s_r / 3.0;
     let var_l = s_l * s_l / 3.0;
-    let sig_e = (sensors.enc_angle_noise / dt).max(MIN_ENC_SPEED_STD);
-    let rp = sensors.noise_pos.max(MIN_POS_STD).powi(2);
-    let ra = sensors.noise_angle.max(MIN_ANGLE_STD).powi(2);
-    let rdiag = [D5::cst(rp), D5::cst(rp), D5::cst(ra)];
+    let sig_e = floor(n_enc / dt, MIN_ENC_SPEED_STD);
+    let ln_sig_e = sig_e.ln();
+    let d_sig_e = sig_e.eps.map(|v| v / sig_e.re);
+    let np = floor(n_pos, MIN_POS_STD);
+    let na = floor(n_ang, MIN_ANGLE_STD);
+    let (rp, ra) = (np * np, na * na);
+    let rdiag = [rp, rp, ra];
+    let zero = D5::cst(0.0);
 
     let mut nll = D5::cst(0.0);
-    let mut fim = [[0.0; 5]; 5];
-    let mut scores = [[0.0; 5]; 5];
+    let mut fim = [[0.0; COORDS]; COORDS];
+    let mut scores = [[0.0; COORDS]; COORDS];
     let mut before = nll;
     let mut add_score = |nll: D5, before: &mut D5| {
         let g = (nll - *before).eps;
-        for i in 0..5 {
-            for j in 0..5 {
+        for i in 0..COORDS {
+            for j in 0..COORDS {
                 scores[i][j] += g[i] * g[j];
             }
         }
@@ -279,7 +366,7 @@ fn evaluate_one(
     let mut w = Wheels::new(D5::cst(0.0), D5::cst(0.0));
     // Filter state: the pose measured at the current tick.
     let mut x = Pose::<D5>::lift(exp.meas[0]);
-    let mut p = Sym3::<D5>::lift(Sym3::diagonal([rp, rp, ra]));
+    let mut p = Sym3([rp, zero, zero, rp, zero, ra]);
     if let Some(t) = trace.as_deref_mut() {
         let nan = f64::NAN;
         t.predicted.push(Pose::new(nan, nan, nan));
@@ -290,13 +377,15 @@ fn evaluate_one(
         if k > 0 {
             add_score(nll, &mut before);
         }
-        // Encoders at tick k read w_{k-1}.
+        // Encoders at tick k read w_{k-1}: N(w, sigma_e^2), whose information is
+        // dw dw^T / sigma_e^2 + 2 dsigma dsigma^T / sigma_e^2.
         for (e, m) in [(exp.enc[k].r, w.r), (exp.enc[k].l, w.l)] {
             let res = (m - e) / sig_e;
-            nll += res * res * 0.5;
-            for i in 0..5 {
-                for j in 0..5 {
-                    fim[i][j] += res.eps[i] * res.eps[j];
+            nll += ln_sig_e + res * res * 0.5;
+            let dm = m.eps.map(|v| v / sig_e.re);
+            for i in 0..COORDS {
+                for j in 0..COORDS {
+                    fim[i][j] += dm[i] * dm[j] + 2.0 * d_sig_e[i] * d_sig_e[j];
                 }
             }
             count += 1;
@@ -339,15 +428,15 @@ fn evaluate_one(
         // Fisher information of this innovation.
         let sre = s.re().to_matrix();
         let sinv = sre.try_inverse().unwrap_or_else(Matrix3::zeros);
-        let dy: [nalgebra::Vector3<f64>; 5] =
+        let dy: [nalgebra::Vector3<f64>; COORDS] =
             std::array::from_fn(|i| nalgebra::Vector3::new(y[0].eps[i], y[1].eps[i], y[2].eps[i]));
-        let ds: [Matrix3<f64>; 5] = std::array::from_fn(|i| {
+        let ds: [Matrix3<f64>; COORDS] = std::array::from_fn(|i| {
             let e = s.0.map(|v| v.eps[i]);
             sinv * Sym3(e).to_matrix()
         });
-        for i in 0..5 {
+        for i in 0..COORDS {
             let sy = sinv * dy[i];
-            for j in i..5 {
+            for j in i..COORDS {
                 let v = dy[j].dot(&sy) + 0.5 * (ds[i] * ds[j]).trace();
                 fim[i][j] += v;
                 if i != j {
@@ -383,9 +472,9 @@ pub fn evaluate(
 ) -> Evaluation {
     let mut total = Evaluation {
         nll: 0.0,
-        grad: [0.0; 5],
-        fim: [[0.0; 5]; 5],
-        scores: [[0.0; 5]; 5],
+        grad: [0.0; COORDS],
+        fim: [[0.0; COORDS]; COORDS],
+        scores: [[0.0; COORDS]; COORDS],
         count: 0,
     };
     let mut local = Vec::new();
@@ -395,9 +484,9 @@ pub fn evaluate(
         let ev = evaluate_one(e, sensors, model, want.then_some(&mut t));
         total.nll += ev.nll;
         total.count += ev.count;
-        for i in 0..5 {
+        for i in 0..COORDS {
             total.grad[i] += ev.grad[i];
-            for j in 0..5 {
+            for j in 0..COORDS {
                 total.fim[i][j] += ev.fim[i][j];
                 total.scores[i][j] += ev.scores[i][j];
             }
@@ -427,6 +516,8 @@ pub struct FitOptions {
 pub struct Fit {
     pub params: Vec<IdParam>,
     pub model: Model,
+    /// The sensors with their noise as fitted (the known values where not fitted).
+    pub sensors: Sensors,
     /// The fitted parameters' values, standard deviations (Cramer-Rao, `sqrt(diag I^-1)`).
     pub values: Vec<f64>,
     pub std: Vec<f64>,
@@ -453,7 +544,7 @@ pub struct Fit {
 
 /// Parameters mapped to the five model coordinates: `A` with `theta_full = A theta_free`.
 pub(crate) fn selection(params: &[IdParam]) -> DMatrix<f64> {
-    let mut a = DMatrix::zeros(5, params.len());
+    let mut a = DMatrix::zeros(COORDS, params.len());
     for (j, p) in params.iter().enumerate() {
         for &c in p.columns() {
             a[(c, j)] = 1.0;
@@ -464,7 +555,7 @@ pub(crate) fn selection(params: &[IdParam]) -> DMatrix<f64> {
 
 pub(crate) fn reduce(ev: &Evaluation, a: &DMatrix<f64>) -> (DVector<f64>, DMatrix<f64>) {
     let g = DVector::from_row_slice(&ev.grad);
-    let f = DMatrix::from_fn(5, 5, |i, j| ev.fim[i][j]);
+    let f = DMatrix::from_fn(COORDS, COORDS, |i, j| ev.fim[i][j]);
     (a.transpose() * g, a.transpose() * f * a)
 }
 
@@ -531,7 +622,18 @@ pub fn initial_guess(exps: &[Experiment], sensors: &Sensors) -> [Option<f64>; 3]
 
 /// The bounds each coordinate is kept in during the fit (a time constant below
 /// [`MIN_TIME_CONSTANT`] is no lag at all, with no derivative: stay above it).
-const LOWER: Model = [1e-5, 1e-4, 2.0 * MIN_TIME_CONSTANT, 1e-4, 1e-4];
+const LOWER: [f64; COORDS] = [
+    1e-5,
+    1e-4,
+    2.0 * MIN_TIME_CONSTANT,
+    1e-4,
+    1e-4,
+    MIN_ENC_STD,
+    MIN_POS_STD,
+    MIN_ANGLE_STD,
+];
+/// The encoder angle noise below which it is floored (in speed, [`MIN_ENC_SPEED_STD`]).
+const MIN_ENC_STD: f64 = 1e-8;
 /// Generic starts of the time constant and slip when the data gives none (never the
 /// problem's own robot section, which in a simulated experiment is the hidden truth).
 const GENERIC_TAU: f64 = 0.05;
@@ -541,7 +643,7 @@ const GENERIC_SLIP: f64 = 0.05;
 pub fn fit(exps: &[Experiment], sensors: &Sensors, opts: &FitOptions) -> Result<Fit, ConfigError> {
     check_inputs(exps, sensors, opts)?;
     let a = selection(&opts.params);
-    let mut model = opts.nominal;
+    let mut model = coords(&opts.nominal, sensors);
     let guess = initial_guess(exps, sensors);
     for (c, g) in guess.iter().enumerate() {
         if let Some(v) = g {
@@ -560,16 +662,22 @@ pub fn fit(exps: &[Experiment], sensors: &Sensors, opts: &FitOptions) -> Result<
             model[c] = GENERIC_SLIP;
         }
     }
-    for c in 0..5 {
-        model[c] = model[c].max(LOWER[c]);
+    for c in 0..COORDS {
+        if c < 5 || fitted(c) {
+            model[c] = model[c].max(LOWER[c]);
+        }
     }
-    let free = |m: &Model| -> DVector<f64> {
+    let eval = |m: &[f64; COORDS], traces: Option<&mut Vec<Trace>>| {
+        let (model, sensors) = split(m, sensors);
+        evaluate(exps, &sensors, &model, traces)
+    };
+    let free = |m: &[f64; COORDS]| -> DVector<f64> {
         DVector::from_iterator(
             opts.params.len(),
             opts.params.iter().map(|p| m[p.columns()[0]]),
         )
     };
-    let set = |m: &Model, th: &DVector<f64>| -> Model {
+    let set = |m: &[f64; COORDS], th: &DVector<f64>| -> [f64; COORDS] {
         let mut out = *m;
         for (j, p) in opts.params.iter().enumerate() {
             for &c in p.columns() {
@@ -578,7 +686,7 @@ pub fn fit(exps: &[Experiment], sensors: &Sensors, opts: &FitOptions) -> Result<
         }
         out
     };
-    let mut ev = evaluate(exps, sensors, &model, None);
+    let mut ev = eval(&model, None);
     if !ev.nll.is_finite() {
         return Err(ConfigError::new(
             "logs",
@@ -603,7 +711,7 @@ pub fn fit(exps: &[Experiment], sensors: &Sensors, opts: &FitOptions) -> Result<
                 continue;
             };
             let cand = set(&model, &(&th + &step));
-            let e2 = evaluate(exps, sensors, &cand, None);
+            let e2 = eval(&cand, None);
             if e2.nll.is_finite() && e2.nll <= ev.nll {
                 let rel = (0..th.len())
                     .map(|j| step[j].abs() / th[j].abs().max(1e-9))
@@ -651,7 +759,7 @@ pub fn fit(exps: &[Experiment], sensors: &Sensors, opts: &FitOptions) -> Result<
             }
         })
         .collect();
-    let j = DMatrix::from_fn(5, 5, |r, c| ev.scores[r][c]);
+    let j = DMatrix::from_fn(COORDS, COORDS, |r, c| ev.scores[r][c]);
     let j = a.transpose() * j * &a;
     let robust_std = (0..values.len())
         .map(|i| {
@@ -664,7 +772,7 @@ pub fn fit(exps: &[Experiment], sensors: &Sensors, opts: &FitOptions) -> Result<
         })
         .collect();
     let mut traces = Vec::new();
-    evaluate(exps, sensors, &model, Some(&mut traces));
+    eval(&model, Some(&mut traces));
     let mut ss = 0.0;
     let mut cnt = 0usize;
     for t in &traces {
@@ -675,9 +783,11 @@ pub fn fit(exps: &[Experiment], sensors: &Sensors, opts: &FitOptions) -> Result<
             }
         }
     }
+    let (model, fitted_sensors) = split(&model, sensors);
     Ok(Fit {
         params: opts.params.clone(),
         model,
+        sensors: fitted_sensors,
         values,
         std,
         robust_std,

@@ -62,7 +62,7 @@ pub mod world;
 #[cfg(feature = "python")]
 mod python;
 
-pub use config::{parse_yaml, ConfigError, Gains, ProblemConfig};
+pub use config::{parse_yaml, ConfigError, Gains, ProblemConfig, SensorsConfig};
 pub use math::{wrap_angle, Pose, Wheels};
 pub use metrics::EpisodeMetrics;
 pub use problem::Problem;

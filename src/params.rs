@@ -6,7 +6,7 @@
 //! Slip half-widths and noise levels enter through reparameterized draws (`eps = s xi`,
 //! `n = sigma z`): with the draws held fixed, the simulation is a smooth function of them.
 
-use crate::config::{ConfigError, ProblemConfig};
+use crate::config::{ConfigError, ProblemConfig, SensorsConfig};
 use crate::controller::ControlGains;
 use crate::real::Real;
 
@@ -29,6 +29,18 @@ pub struct PhysParams<T = f64> {
     pub noise_angle: T,
     pub proc_pos_std: T,
     pub proc_theta_std: T,
+    /// The sensors' true noise `[enc_angle_noise, noise_pos, noise_angle]` where it is not the
+    /// estimator's (a problem's `sensors:` section); `None` entries follow the estimator's
+    /// values, so differentiating by `estimator.noise_pos` moves both when they are one.
+    pub sensors: [Option<T>; 3],
+}
+
+impl<T: Real> PhysParams<T> {
+    /// The noise the measurements are drawn with: `[enc_angle_noise, noise_pos, noise_angle]`.
+    pub fn true_noise(&self) -> [T; 3] {
+        let own = [self.enc_angle_noise, self.noise_pos, self.noise_angle];
+        std::array::from_fn(|i| self.sensors[i].unwrap_or(own[i]))
+    }
 }
 
 /// One named parameter ([`Param::NAMES`] are the names Python and the CLI use: the schema's
@@ -177,6 +189,7 @@ impl<T: Real> PhysParams<T> {
             noise_angle: c(p.noise_angle),
             proc_pos_std: c(p.proc_pos_std),
             proc_theta_std: c(p.proc_theta_std),
+            sensors: p.sensors.map(|v| v.map(c)),
         }
     }
 }
@@ -199,6 +212,10 @@ impl PhysParams {
             noise_angle: e.noise_angle,
             proc_pos_std: e.proc_pos_std,
             proc_theta_std: e.proc_theta_std,
+            sensors: cfg
+                .sensors
+                .map(|s| [s.enc_angle_noise, s.noise_pos, s.noise_angle])
+                .unwrap_or_default(),
         }
     }
 
@@ -225,5 +242,15 @@ impl PhysParams {
         e.noise_angle = self.noise_angle;
         e.proc_pos_std = self.proc_pos_std;
         e.proc_theta_std = self.proc_theta_std;
+        let [enc, pos, angle] = self.sensors;
+        cfg.sensors = self
+            .sensors
+            .iter()
+            .any(Option::is_some)
+            .then_some(SensorsConfig {
+                enc_angle_noise: enc,
+                noise_pos: pos,
+                noise_angle: angle,
+            });
     }
 }

@@ -354,7 +354,18 @@ impl RandomizeConfig {
         if let Some(n) = &self.noise {
             n.non_negative("randomize.noise")?;
             in_range("randomize.noise", n.max, (0.0, MAX_FACTOR), "")?;
-            let largest = e.noise_pos.max(e.noise_angle).max(e.enc_angle_noise);
+            let sensors = cfg.sensors.unwrap_or_default();
+            let largest = [
+                sensors.noise_pos,
+                sensors.noise_angle,
+                sensors.enc_angle_noise,
+            ]
+            .into_iter()
+            .flatten()
+            .fold(
+                e.noise_pos.max(e.noise_angle).max(e.enc_angle_noise),
+                f64::max,
+            );
             if largest * n.max > MAX_NOISE {
                 return Err(ConfigError::new(
                     "randomize.noise",
@@ -423,6 +434,9 @@ impl RandomizeConfig {
             e.noise_pos *= k;
             e.noise_angle *= k;
             e.enc_angle_noise *= k;
+            if let Some(s) = &mut cfg.sensors {
+                s.scale(k);
+            }
         }
         if let Some(t) = &self.track {
             let world = World::from_config(&cfg.environment);

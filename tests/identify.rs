@@ -130,3 +130,60 @@ fn peer_setup_is_identified_accurately_and_calibrated() {
         );
     }
 }
+
+/// Sensors noisier than the estimator's data sheet says (a `sensors:` section): the noise
+/// levels are identified with the robot, their intervals cover the truth, and the robot
+/// estimates stay accurate.
+#[test]
+fn sensor_noise_is_identified_from_the_innovations() {
+    let base = common::problem(common::bundled("peer_default"));
+    let mut cfg = base.config().clone();
+    let e = cfg.estimator.clone();
+    let truth_noise = [
+        2.0 * e.enc_angle_noise,
+        3.0 * e.noise_pos.max(0.003),
+        1.5 * e.noise_angle,
+    ];
+    cfg.sensors = Some(diffsim::SensorsConfig {
+        enc_angle_noise: Some(truth_noise[0]),
+        noise_pos: Some(truth_noise[1]),
+        noise_angle: Some(truth_noise[2]),
+    });
+    let p = Arc::new(Problem::new(cfg).unwrap());
+    assert_eq!(
+        Sensors::true_of(&p).with_noise([0.0; 3]),
+        sensors(&p).with_noise([0.0; 3])
+    );
+    let mut params = IdParam::DEFAULT.to_vec();
+    params.extend(IdParam::NOISE);
+    let o = FitOptions { params, ..opts(&p) };
+    let n = 20;
+    let mut covered = [0usize; 3];
+    for seed in 0..n {
+        let exps = [experiment(&p, 500 + seed), experiment(&p, 900 + seed)];
+        let f = fit(&exps, &sensors(&p), &o).unwrap();
+        assert!(f.converged, "seed {seed}: {f:?}");
+        let fitted = [
+            f.sensors.enc_angle_noise,
+            f.sensors.noise_pos,
+            f.sensors.noise_angle,
+        ];
+        for i in 0..3 {
+            assert_eq!(fitted[i], f.values[4 + i]);
+            let rel = (fitted[i] - truth_noise[i]).abs() / truth_noise[i];
+            assert!(
+                rel < 0.2,
+                "seed {seed} noise {i}: {} vs {}",
+                fitted[i],
+                truth_noise[i]
+            );
+            if (fitted[i] - truth_noise[i]).abs() <= 1.96 * f.std[4 + i] {
+                covered[i] += 1;
+            }
+        }
+        let t = truth(&p);
+        assert!((f.values[0] - t[0]).abs() / t[0] < 0.02, "{f:?}");
+    }
+    println!("noise coverage {covered:?} of {n}");
+    assert!(covered.iter().all(|c| *c >= 16), "{covered:?} of {n}");
+}

@@ -213,3 +213,71 @@ fn random_tracks_have_no_cusps_that_stretch_them_to_hours() {
     let longest = times.iter().cloned().fold(0.0, f64::max);
     assert!(longest < 40.0, "longest task {longest} s");
 }
+
+/// The sensors' true noise (`sensors:`) is what the measurements are drawn with; the filter
+/// keeps its own assumed noise, and a section that repeats the estimator's values changes
+/// nothing.
+#[test]
+fn a_sensors_section_sets_the_true_noise_and_leaves_the_filter_its_own() {
+    let base = problem(bundled("empty"));
+    let with = |sensors: diffsim::SensorsConfig| {
+        let mut c = base.config().clone();
+        c.sensors = Some(sensors);
+        Arc::new(Problem::new(c).unwrap())
+    };
+    let log = |p: &Arc<Problem>| {
+        let mut s = Sim::new(p.clone(), 7);
+        s.enable_log().unwrap();
+        s.run();
+        s.log().unwrap().to_vec()
+    };
+    let e = &base.config().estimator;
+    let same = with(diffsim::SensorsConfig {
+        noise_pos: Some(e.noise_pos),
+        noise_angle: Some(e.noise_angle),
+        enc_angle_noise: Some(e.enc_angle_noise),
+    });
+    let values = |l: &[diffsim::TickRecord]| l.iter().map(|r| r.values()).collect::<Vec<_>>();
+    assert_eq!(values(&log(&base)), values(&log(&same)));
+
+    // Ten times the heading noise, as measured against the true pose the sensor saw (the pose
+    // after the previous tick).
+    let noisy = with(diffsim::SensorsConfig {
+        noise_angle: Some(10.0 * e.noise_angle),
+        ..Default::default()
+    });
+    let heading_noise = |l: &[diffsim::TickRecord]| {
+        let d: Vec<f64> = l
+            .windows(2)
+            .map(|w| {
+                (w[1].meas.theta - w[0].pose.theta + std::f64::consts::PI)
+                    .rem_euclid(std::f64::consts::TAU)
+                    - std::f64::consts::PI
+            })
+            .collect();
+        (d.iter().map(|x| x * x).sum::<f64>() / d.len() as f64).sqrt()
+    };
+    let (a, b) = (heading_noise(&log(&base)), heading_noise(&log(&noisy)));
+    assert!(
+        (a / e.noise_angle - 1.0).abs() < 0.15,
+        "{a} vs {}",
+        e.noise_angle
+    );
+    assert!((b / (10.0 * e.noise_angle) - 1.0).abs() < 0.15, "{b}");
+    // The filter still assumes its own R: its covariance after the first update is the same.
+    assert_eq!(log(&base)[0].p, log(&noisy)[0].p);
+    // Validated by name, and written back out.
+    let mut c = base.config().clone();
+    c.sensors = Some(diffsim::SensorsConfig {
+        noise_pos: Some(-1.0),
+        ..Default::default()
+    });
+    let err = Problem::new(c).unwrap_err();
+    assert_eq!(err.field, "sensors.noise_pos", "{err}");
+    let text = noisy.config().to_yaml();
+    assert!(text.contains("sensors:"), "{text}");
+    assert_eq!(
+        Problem::from_yaml_str(&text).unwrap().config(),
+        noisy.config()
+    );
+}

@@ -11,7 +11,7 @@ use pyo3::types::{PyDict, PyList};
 
 use super::config_err;
 use super::problem::{gains_from, PyProblem};
-use crate::design::{rank, track_candidate, Criterion};
+use crate::design::{rank, track_candidate, Criterion, Prior};
 use crate::identify::{
     check_experiment_problem, check_params, evaluate, fit, robot_model, Experiment, FitOptions,
     IdParam, Sensors,
@@ -85,7 +85,10 @@ pub fn sensitivities<'py>(
     )?;
     d.set_item("metric_names", SENS_METRICS.to_vec())?;
     let vals: Vec<f64> = out.iter().flat_map(|e| e.metrics).collect();
-    d.set_item("metrics", PyArray1::from_vec(py, vals).reshape([s, SENS_METRICS.len()])?)?;
+    d.set_item(
+        "metrics",
+        PyArray1::from_vec(py, vals).reshape([s, SENS_METRICS.len()])?,
+    )?;
     let nm = SENS_METRICS.len();
     let mut jac = vec![0.0; s * nm * np];
     for (i, e) in out.iter().enumerate() {
@@ -248,6 +251,8 @@ pub fn identify<'py>(
     d.set_item("fim", f.fim.clone())?;
     d.set_item("covariance", f.covariance.clone())?;
     d.set_item("model", f.model.to_vec())?;
+    let n = &f.sensors;
+    d.set_item("noise", vec![n.enc_angle_noise, n.noise_pos, n.noise_angle])?;
     d.set_item("loss", f.loss)?;
     d.set_item("validation_loss", val)?;
     d.set_item("iterations", f.iterations)?;
@@ -283,9 +288,12 @@ pub fn identify<'py>(
 }
 
 /// The information each candidate experiment carries about `params`: candidates are the
-/// tracks of `seeds` drawn by `problem`'s `randomize:` section, or the `problems` listed.
+/// tracks of `seeds` drawn by `problem`'s `randomize:` section, or the `problems` listed;
+/// `prior` (the information of the experiments so far) and `cost_gradient` (criterion C)
+/// make the design sequential (see `crate::design`).
 #[pyfunction]
-#[pyo3(signature = (problem, params=None, seeds=None, problems=None, criterion="D", realizations=4))]
+#[pyo3(signature = (problem, params=None, seeds=None, problems=None, criterion="D", realizations=4, prior=None, cost_gradient=None))]
+#[allow(clippy::too_many_arguments)]
 pub fn design_rank<'py>(
     py: Python<'py>,
     problem: &PyProblem,
@@ -294,8 +302,25 @@ pub fn design_rank<'py>(
     problems: Option<Vec<PyRef<'py, PyProblem>>>,
     criterion: &str,
     realizations: usize,
+    prior: Option<Vec<Vec<f64>>>,
+    cost_gradient: Option<Vec<f64>>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let params = id_params(params)?;
+    let prior = Prior {
+        fim: match prior {
+            Some(rows) => {
+                let n = rows.len();
+                if rows.iter().any(|r| r.len() != n) {
+                    return Err(PyValueError::new_err(
+                        "prior: expected a square information matrix (a list of equal rows)",
+                    ));
+                }
+                Some(nalgebra::DMatrix::from_fn(n, n, |i, j| rows[i][j]))
+            }
+            None => None,
+        },
+        gradient: cost_gradient,
+    };
     check_params(&params).map_err(config_err)?;
     let criterion = Criterion::parse(criterion).map_err(config_err)?;
     if !(1..=64).contains(&realizations) {
@@ -328,7 +353,7 @@ pub fn design_rank<'py>(
     };
     let noise: Vec<u64> = (0..realizations as u64).map(|i| 7_000_000 + i).collect();
     let ranked = py
-        .detach(|| rank(&candidates, &params, &noise, criterion))
+        .detach(|| rank(&candidates, &params, &noise, criterion, &prior))
         .map_err(config_err)?;
     let d = PyDict::new(py);
     d.set_item(
