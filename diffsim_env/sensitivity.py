@@ -35,8 +35,9 @@ def sensitivities(
         trajectories: also the true pose after every tick and its Jacobian.
 
     Returns:
-        ``params``, ``metric_names`` (tracking_cost, rms_pos, rms_heading, final_error),
-        ``metrics`` ``(S, 4)``, ``metrics_jac`` ``(S, 4, P)``, ``collided`` ``(S,)``; with
+        ``params``, ``metric_names`` (tracking_cost, rms_pos, rms_heading, final_error,
+        tracking_cost_legacy: the order of the core's ``SENS_METRICS``, new ones appended),
+        ``metrics`` ``(S, 5)``, ``metrics_jac`` ``(S, 5, P)``, ``collided`` ``(S,)``; with
         ``trajectories`` also the true pose after every tick ``poses`` ``(S, T, 3)`` with
         ``poses_jac`` ``(S, T, 3, P)``, the estimate the controller used ``estimates`` with
         ``estimates_jac`` (same shapes), and ``ticks`` ``(S,)`` (rows past an episode's end

@@ -28,8 +28,14 @@ use crate::real::Dual;
 use crate::robot::{Robot, RobotState};
 use crate::sim::{control_and_step, Command};
 
-/// The metrics differentiated, in this order.
-pub const SENS_METRICS: [&str; 4] = ["tracking_cost", "rms_pos", "rms_heading", "final_error"];
+/// The metrics differentiated, in this order (a new one goes at the end: callers index them).
+pub const SENS_METRICS: [&str; 5] = [
+    "tracking_cost",
+    "rms_pos",
+    "rms_heading",
+    "final_error",
+    "tracking_cost_legacy",
+];
 
 /// Numbers of directions compiled in; a request is padded to the next one.
 pub const SUPPORTED_SIZES: [usize; 10] = [1, 2, 3, 4, 6, 8, 10, 12, 16, 19];
@@ -48,9 +54,9 @@ pub const MAX_TRAJECTORY_VALUES: usize = 50_000_000;
 #[derive(Debug, Clone, PartialEq)]
 pub struct EpisodeSensitivity {
     /// [`SENS_METRICS`] values.
-    pub metrics: [f64; 4],
-    /// `d metric / d param`, `[metric][param]`.
-    pub metrics_jac: Vec<[f64; 4]>,
+    pub metrics: [f64; SENS_METRICS.len()],
+    /// `d metric / d param`, `[param][metric]`.
+    pub metrics_jac: Vec<[f64; SENS_METRICS.len()]>,
     /// The true pose after every tick (when asked for).
     pub poses: Vec<Pose>,
     /// `d pose_k / d param`, `[tick][param]` of `[x, y, theta]`.
@@ -169,7 +175,13 @@ fn episode<const N: usize>(
         }
     }
     let m = acc.finish(&state.pose, ep.goal());
-    let vals = [m.tracking_cost, m.rms_pos, m.rms_heading, m.final_error];
+    let vals = [
+        m.tracking_cost,
+        m.rms_pos,
+        m.rms_heading,
+        m.final_error,
+        m.tracking_cost_legacy,
+    ];
     EpisodeSensitivity {
         metrics: vals.map(|v| v.re),
         metrics_jac: (0..np).map(|i| vals.map(|v| v.eps[i])).collect(),
@@ -279,7 +291,13 @@ mod tests {
             let (log, m) = crate::sim::simulate(p.clone(), seed).unwrap();
             assert_eq!(
                 o.metrics,
-                [m.tracking_cost, m.rms_pos, m.rms_heading, m.final_error]
+                [
+                    m.tracking_cost,
+                    m.rms_pos,
+                    m.rms_heading,
+                    m.final_error,
+                    m.tracking_cost_legacy
+                ]
             );
             assert_eq!(o.poses.len(), log.len());
             assert!(o.poses.iter().zip(&log).all(|(a, r)| *a == r.pose));

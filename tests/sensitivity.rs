@@ -7,7 +7,7 @@ mod common;
 use std::sync::Arc;
 
 use diffsim::params::{Param, PhysParams};
-use diffsim::sensitivity::{sensitivities, SensitivityRequest};
+use diffsim::sensitivity::{sensitivities, SensitivityRequest, SENS_METRICS};
 use diffsim::{Problem, Sim};
 
 /// The problem with parameter `p` moved by `delta`.
@@ -26,7 +26,13 @@ fn metrics_and_poses(p: Arc<Problem>, seed: u64) -> (Vec<f64>, Vec<[f64; 3]>) {
         .map(|r| [r.pose.x, r.pose.y, r.pose.theta])
         .collect();
     (
-        vec![m.tracking_cost, m.rms_pos, m.rms_heading, m.final_error],
+        vec![
+            m.tracking_cost,
+            m.rms_pos,
+            m.rms_heading,
+            m.final_error,
+            m.tracking_cost_legacy,
+        ],
         poses,
     )
 }
@@ -54,7 +60,7 @@ fn every_parameter_matches_central_differences() {
         let (mm2, pm2) = metrics_and_poses(moved(&base, p, -2.0 * h), seed);
         let diff4 =
             |fp: f64, fm: f64, fp2: f64, fm2: f64| (8.0 * (fp - fm) - (fp2 - fm2)) / (12.0 * h);
-        for m in 0..4 {
+        for m in 0..SENS_METRICS.len() {
             let fd = diff4(mp[m], mm[m], mp2[m], mm2[m]);
             let exact = sens.metrics_jac[i][m];
             let scale = exact.abs().max(1e-6);
@@ -62,7 +68,7 @@ fn every_parameter_matches_central_differences() {
             assert!(
                 rel < 1e-6,
                 "d {} / d {}: exact {exact:e}, central difference {fd:e} (rel {rel:e})",
-                diffsim::sensitivity::SENS_METRICS[m],
+                SENS_METRICS[m],
                 p.name()
             );
             worst_metric = worst_metric.max(rel);
@@ -114,6 +120,58 @@ fn gains_override_and_seeds_give_the_plain_runs() {
         let m = sim.run();
         assert_eq!(o.metrics[0], m.tracking_cost);
         assert_eq!(o.metrics[3], m.final_error);
+        assert_eq!(o.metrics[4], m.tracking_cost_legacy);
     }
     assert_ne!(out[0].metrics, out[1].metrics);
+}
+
+/// The legacy cost (the tuner's `--cost legacy` objective) in the seven gains, where the tuner
+/// differentiates it: `tune_benchmark` with its gains overridden, against fourth-order central
+/// differences of the plain simulation with the same seed.
+#[test]
+fn legacy_cost_in_the_gains_matches_central_differences() {
+    let base = common::problem(common::bundled("tune_benchmark"));
+    let g = [4.0, 6.0, 3.0, 5.0, 5.0, 0.05, 0.05];
+    let gains = |g: [f64; 7]| diffsim::Gains {
+        kx: g[0],
+        ky: g[1],
+        ktheta: g[2],
+        kp_r: g[3],
+        kp_l: g[4],
+        ki_r: g[5],
+        ki_l: g[6],
+    };
+    let params = Param::ALL[..7].to_vec();
+    let req = SensitivityRequest {
+        params: params.clone(),
+        gains: Some(gains(g)),
+        trajectories: false,
+    };
+    let legacy = SENS_METRICS
+        .iter()
+        .position(|&m| m == "tracking_cost_legacy")
+        .unwrap();
+    for seed in [2, 17] {
+        let sens = &sensitivities(&base, &req, &[seed]).unwrap()[0];
+        let cost = |i: usize, d: f64| {
+            let mut gi = g;
+            gi[i] += d;
+            let mut sim = Sim::new(base.clone(), seed);
+            sim.set_gains(gains(gi)).unwrap();
+            sim.run().tracking_cost_legacy
+        };
+        assert_eq!(sens.metrics[legacy], cost(0, 0.0));
+        for (i, p) in params.iter().enumerate() {
+            let h = 3e-4 * g[i];
+            let fd = (8.0 * (cost(i, h) - cost(i, -h)) - (cost(i, 2.0 * h) - cost(i, -2.0 * h)))
+                / (12.0 * h);
+            let exact = sens.metrics_jac[i][legacy];
+            let rel = (fd - exact).abs() / exact.abs().max(1e-9);
+            assert!(
+                rel < 1e-6,
+                "seed {seed}: d tracking_cost_legacy / d {}: exact {exact:e}, central difference {fd:e} (rel {rel:e})",
+                p.name()
+            );
+        }
+    }
 }
