@@ -50,7 +50,7 @@ def logs(tmp_path_factory):
 def test_sensitivity_values_are_the_simulators_and_derivatives_match_differences():
     params = ["kx", "robot.wheel_radius", "estimator.noise_pos"]
     out = de.sensitivities("feasible", params, [4, 5], trajectories=True)
-    assert out["metrics_jac"].shape == (2, 4, 3)
+    assert out["metrics_jac"].shape == (2, 5, 3)
     assert out["poses_jac"].shape[0] == 2 and out["poses_jac"].shape[2:] == (3, 3)
     assert out["estimates_jac"].shape == out["poses_jac"].shape
     sim = de.Simulator("feasible", seed=4)
