@@ -227,7 +227,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def cmd_tune(args: argparse.Namespace) -> int:
-    """Tune the seven gains with Optuna over Monte-Carlo batches; held-out check."""
+    """Tune the gains (gradient descent or Optuna) over Monte-Carlo batches; held-out check."""
     try:
         from diffsim_env import tune
     except ImportError as e:
@@ -450,27 +450,41 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser(
         "tune",
-        help="tune the controller gains (Optuna: GP, TPE or CMA-ES over batch_rollout)",
+        help="tune the controller gains (gradient descent on exact derivatives, or Optuna: "
+        "GP, TPE or CMA-ES, over batch_rollout)",
         description="Minimizes the mean tracking_cost over --realizations seeds (the same for "
         "every trial) and checks the result on --heldout fresh seeds. Writes DIR/tuned.yaml, "
         "DIR/trials.csv, DIR/convergence.pdf and DIR/summary.json.",
     )
     p.add_argument("--problem", default="tune_benchmark", help="problem (default: tune_benchmark)")
     p.add_argument(
-        "--trials", type=int, default=100, help="trials this process runs (default: 100)"
+        "--trials",
+        type=int,
+        default=100,
+        help="trials this process runs, the opening design included (default: 100; for "
+        "--sampler gradient one trial is one value-and-gradient evaluation)",
     )
     p.add_argument(
         "--realizations", type=int, default=64, help="noise realizations per trial (default: 64)"
     )
-    p.add_argument("--sampler", default="gp", help="gp (default), tpe or cmaes")
+    p.add_argument(
+        "--sampler",
+        default=None,
+        help=f"{', '.join(tune_defaults.SAMPLERS)} (default: {tune_defaults.DEFAULT_SAMPLER}; "
+        f"{tune_defaults.STUDY_SAMPLER} for an MPC problem, which has no derivatives, and "
+        "with --storage)",
+    )
     p.add_argument("--seed", type=_non_negative_int, default=0, help="sampler and seed-set seed")
-    p.add_argument("--storage", help="Optuna RDB URL, e.g. sqlite:///study.db (shared studies)")
+    p.add_argument(
+        "--storage",
+        help="Optuna RDB URL, e.g. sqlite:///study.db (shared studies; gp, tpe, cmaes only)",
+    )
     p.add_argument("--study", help="study name (default: derived from the settings)")
     p.add_argument(
         "--timeout",
         type=float,
         default=tune_defaults.DEFAULT_TIMEOUT,
-        help=f"stop starting trials after this many seconds (default: "
+        help=f"stop starting trials this many seconds after the start (default: "
         f"{tune_defaults.DEFAULT_TIMEOUT:g}; 0: no limit)",
     )
     p.add_argument(

@@ -1,4 +1,5 @@
-"""`diffsim tune`: Optuna over batch_rollout, shared studies, held-out evaluation."""
+"""`diffsim tune`: gradient descent on exact derivatives and Optuna over batch_rollout, shared
+studies, held-out evaluation, and `fit`, the tuning alone."""
 
 from __future__ import annotations
 
@@ -13,8 +14,17 @@ import pytest
 
 optuna = pytest.importorskip("optuna")
 
-from diffsim_env import batch_rollout, load_problem  # noqa: E402
-from diffsim_env.tune import GAIN_NAMES, bounds, initial_design, training_seeds, tune  # noqa: E402
+from diffsim_env import batch_rollout, load_problem, sensitivities  # noqa: E402
+from diffsim_env.tune import (  # noqa: E402
+    GAIN_NAMES,
+    SAMPLERS,
+    TuneError,
+    bounds,
+    fit,
+    initial_design,
+    training_seeds,
+    tune,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -45,7 +55,7 @@ def test_search_space_and_design():
     assert design[1]["kx"] == 1.25 and design[2]["kx"] == 20.0
 
 
-@pytest.mark.parametrize("sampler", ["gp", "tpe", "cmaes"])
+@pytest.mark.parametrize("sampler", ["gradient", "gp", "tpe", "cmaes"])
 def test_short_run_improves_on_its_training_seeds(tmp_path, sampler):
     s = tune(
         "tune_benchmark",
@@ -70,12 +80,13 @@ def test_short_run_improves_on_its_training_seeds(tmp_path, sampler):
     assert tuned_problem.gains == pytest.approx(s["tuned_gains"])
     assert tuned_problem.to_dict()["robot"] == p.to_dict()["robot"]
     rows = trial_rows(tmp_path / "trials.csv")
-    assert len(rows) == 40 and rows[0]["design"] == "0"
+    assert len(rows) == s["trials_in_study"] == 40 and rows[0]["design"] == "0"
+    assert s["sampler"] == sampler
     ho = s["heldout"]
     assert ho["n"] == 50 and ho["seeds"][0] >= 2**40  # disjoint from the training seeds
 
 
-@pytest.mark.parametrize("sampler", ["gp", "tpe"])
+@pytest.mark.parametrize("sampler", ["gradient", "gp", "tpe"])
 def test_same_seed_and_sampler_give_the_same_trials(tmp_path, sampler):
     runs = []
     for k in range(2):
@@ -200,7 +211,18 @@ def test_two_processes_share_a_postgresql_study(tmp_path):
     [
         (["--trials", "0"], "--trials must be >= 1, got 0"),
         (["--realizations", "0"], "--realizations must be >= 1"),
-        (["--sampler", "annealing"], "--sampler: expected one of gp, tpe, cmaes, got 'annealing'"),
+        (
+            ["--sampler", "annealing"],
+            "--sampler: expected one of gradient, gp, tpe, cmaes, got 'annealing'",
+        ),
+        (
+            ["--sampler", "gradient", "--storage", "sqlite:///x.db"],
+            "--storage: the gradient sampler does not use Optuna storage",
+        ),
+        (
+            ["--problem", "random_tracks_mpc", "--sampler", "gradient"],
+            "--sampler gradient: the problem's controller is MPC (controller.type: mpc)",
+        ),
         (["--storage", "postgresql://nobody@127.0.0.1:1/nothing"], "--storage: cannot open"),
         (["--storage", "notadb://x"], "--storage: cannot open"),
         (["--timeout", "-1"], "--timeout must be > 0"),
@@ -216,13 +238,14 @@ def test_bad_arguments_are_one_clear_line(tmp_path, args, message):
     assert not (tmp_path / "out").exists()
 
 
-def test_heldout_result_of_the_benchmark_beats_the_jax_baseline(tmp_path):
-    """The README's figure, at a smaller budget: GP, 64 realizations, 1000 held-out seeds."""
+@pytest.mark.parametrize("sampler", ["gradient", "gp"])
+def test_heldout_result_of_the_benchmark_beats_the_jax_baseline(tmp_path, sampler):
+    """The README's figure, at a smaller budget: 64 realizations, 1000 held-out seeds."""
     s = tune(
         "tune_benchmark",
         trials=60,
         realizations=64,
-        sampler="gp",
+        sampler=sampler,
         seed=0,
         output=tmp_path,
         heldout_seeds=1000,
@@ -261,3 +284,122 @@ def test_legacy_cost_tunes_and_reports_the_legacy_metric(tmp_path):
         assert ho[k]["tracking_cost_legacy"]["mean"] > 0 and ho[k]["tracking_cost"]["mean"] > 0
     header = (tmp_path / "trials.csv").read_text().splitlines()[0]
     assert header.split(",")[1] == "tracking_cost_legacy"
+
+
+# --- the gradient sampler and fit --------------------------------------------------------
+
+
+def test_gradient_lowers_the_training_cost_within_its_trials_inside_the_box():
+    p = load_problem("tune_benchmark")
+    seeds = training_seeds(2, 8)
+    box = bounds(p.gains)
+    r = fit(p, seeds, sampler="gradient", trials=30)
+    assert r["sampler"] == "gradient" and r["evaluations"] == len(r["trials"]) <= 30
+    # 15 design rows, then descents: the best beats the given gains and the best design row.
+    design_best = min(t["cost"] for t in r["trials"] if t["design"] is not None)
+    given = float(batch_rollout(p, p.gains, seeds)["tracking_cost"].mean())
+    assert r["cost"] < design_best < given
+    assert r["cost"] == pytest.approx(
+        float(batch_rollout(p, r["values"], seeds)["tracking_cost"].mean()), rel=1e-12
+    )
+    assert r["descents"] and r["descents"][0]["design"] == int(
+        np.argmin([t["cost"] for t in r["trials"][:15]])
+    )
+    for t in r["trials"]:
+        for n, v in zip(GAIN_NAMES, t["values"], strict=True):
+            assert box[n][0] <= v <= box[n][1], (n, v)
+
+
+def test_gradient_stops_at_its_box_when_the_descent_leaves_it():
+    """From a start at the box's corner the projected descent stays on the box."""
+    p = load_problem("tune_benchmark")
+    box = bounds(p.gains)
+    corner = [box[n][1] * 10 for n in GAIN_NAMES]  # clipped into the box: its upper corner
+    r = fit(p, training_seeds(0, 4), sampler="gradient", trials=25, start=corner)
+    assert r["trials"][0]["values"] == [box[n][1] for n in GAIN_NAMES]
+    for t in r["trials"]:
+        assert all(
+            box[n][0] <= v <= box[n][1] for n, v in zip(GAIN_NAMES, t["values"], strict=True)
+        )
+    assert r["cost"] < r["start_cost"]
+
+
+def test_gradient_tunes_the_legacy_cost():
+    p = load_problem("tune_benchmark")
+    seeds = training_seeds(4, 8)
+    r = fit(p, seeds, cost="legacy", sampler="gradient", trials=30)
+    assert r["metric"] == "tracking_cost_legacy"
+    out = batch_rollout(p, [p.gains, r["values"]], seeds)
+    assert r["cost"] == pytest.approx(float(out["tracking_cost_legacy"][1].mean()), rel=1e-12)
+    assert r["cost"] < float(out["tracking_cost_legacy"][0].mean())
+    assert r["cost"] < min(t["cost"] for t in r["trials"] if t["design"] is not None)
+
+
+def test_legacy_cost_derivative_matches_central_differences():
+    gains = [4.0, 6.0, 3.0, 5.0, 5.0, 0.05, 0.05]
+    seeds = [3, 8]
+    out = sensitivities("tune_benchmark", list(GAIN_NAMES), seeds, gains=gains)
+    m = out["metric_names"].index("tracking_cost_legacy")
+    assert out["metric_names"][:4] == ["tracking_cost", "rms_pos", "rms_heading", "final_error"]
+    p = load_problem("tune_benchmark")
+    plain = batch_rollout(p, gains, seeds)["tracking_cost_legacy"][0]
+    assert np.array_equal(out["metrics"][:, m], plain)
+    for i in range(7):
+        h = 1e-4 * gains[i]
+        rows = np.array([gains, gains])
+        rows[0, i] += h
+        rows[1, i] -= h
+        c = batch_rollout(p, rows, seeds)["tracking_cost_legacy"]
+        fd = (c[0] - c[1]) / (2 * h)
+        exact = out["metrics_jac"][:, m, i]
+        assert np.allclose(fd, exact, rtol=1e-5, atol=1e-12), (GAIN_NAMES[i], fd, exact)
+
+
+def test_mpc_problems_refuse_the_gradient_and_default_to_gp():
+    seeds = training_seeds(0, 2)
+    with pytest.raises(TuneError, match=r"controller is MPC \(controller.type: mpc\)"):
+        fit("random_tracks_mpc", seeds, sampler="gradient", trials=3)
+    r = fit("random_tracks_mpc", seeds, trials=3)
+    assert r["sampler"] == "gp" and r["key"] == "mpc_weights" and r["evaluations"] == 3
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"trials": 0}, "--trials must be >= 1"),
+        ({"trials": 2.5}, "--trials must be >= 1"),
+        ({"timeout": 0}, "--timeout must be > 0"),
+        ({"seed": -1}, "--seed must be in"),
+        ({"cost": "mean"}, "--cost: expected one of aligned, legacy"),
+        ({"sampler": "sgd"}, "--sampler: expected one of gradient, gp, tpe, cmaes"),
+        ({"method": "newton"}, "method: expected one of lbfgs, adam"),
+        ({"seeds": []}, "seeds: expected a non-empty 1-D array"),
+        ({"seeds": [-1, 2]}, "seeds: expected"),
+        ({"seeds": [[1, 2]]}, "seeds: expected"),
+        ({"start": [1.0, 2.0]}, "start: expected 7 finite values"),
+        ({"start": [1.0] * 6 + [float("nan")]}, "start: expected 7 finite values"),
+        ({"storage": "sqlite:///x.db"}, "--storage: the gradient sampler"),
+    ],
+)
+def test_fit_names_the_bad_argument(kwargs, message):
+    args = {"seeds": training_seeds(0, 2), "sampler": "gradient", "trials": 3, **kwargs}
+    with pytest.raises(TuneError) as e:
+        fit("tune_benchmark", **args)
+    assert message in str(e.value)
+
+
+@pytest.mark.parametrize("sampler", SAMPLERS)
+def test_fit_works_for_every_sampler(sampler):
+    p = load_problem("tune_benchmark")
+    seeds = training_seeds(5, 8)
+    start = [4.0, 6.0, 3.0, 5.0, 5.0, 0.1, 0.1]
+    r = fit(p, seeds, cost="aligned", sampler=sampler, trials=22, start=start)
+    assert set(r) >= {"values", "cost", "evaluations", "wall", "names", "sampler", "trials"}
+    assert r["sampler"] == sampler and r["names"] == list(GAIN_NAMES)
+    assert 15 < r["evaluations"] <= 22 and r["wall"] > 0
+    # The design is centred on the start; the result is no worse than it, and exact.
+    assert r["trials"][0]["values"] == pytest.approx(start) and r["trials"][0]["design"] == 0
+    out = batch_rollout(p, [start, r["values"]], seeds)["tracking_cost"].mean(axis=1)
+    assert r["start_cost"] == pytest.approx(out[0], rel=1e-12)
+    assert r["cost"] == pytest.approx(out[1], rel=1e-12) and r["cost"] <= out[0]
+    assert r["cost"] == min(t["cost"] for t in r["trials"])
