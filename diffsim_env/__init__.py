@@ -15,6 +15,7 @@ Quick start::
 """
 
 from diffsim_env._core import Problem, metric_names, signals
+from diffsim_env.active import active_tune
 from diffsim_env.identify import identify
 from diffsim_env.problem import (
     bundled_models,
@@ -32,6 +33,7 @@ __all__ = [
     "DiffDriveVectorEnv",
     "Problem",
     "Simulator",
+    "active_tune",
     "batch_rollout",
     "bundled_models",
     "bundled_problems",

@@ -1,5 +1,5 @@
 """The ``diffsim`` command line: ``simulate``, ``plan``, ``evaluate``, ``tune``, ``identify``,
-``design``, ``bench``
+``design``, ``active``, ``bench``
 (``python -m diffsim_env`` too).
 
 Every command prints one clear line and exits non-zero on bad input, and writes its outputs
@@ -353,6 +353,58 @@ def cmd_design(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_active(args: argparse.Namespace) -> int:
+    """The active-learning loop: experiments on the plant, identification, retuning."""
+    from diffsim_env.active import PlantError, active_tune
+
+    say = _progress(args)
+    try:
+        s = active_tune(
+            args.plant,
+            args.problem,
+            task=args.task,
+            budget=args.budget,
+            seed=args.seed,
+            output=args.output,
+            criterion=args.criterion,
+            candidates=args.candidates,
+            realizations=args.realizations,
+            trials=args.trials,
+            cost=args.cost,
+            stop_below=args.stop_below,
+            plant_timeout=args.plant_timeout,
+            say=say,
+        )
+    except PlantError as e:
+        raise CliError(f"{_one_line(e)} (the rounds before it are in {args.output})") from e
+    if not args.quiet:
+        names = ["wheel_radius", "base_diameter", "time_constant", "slip"]
+        print(
+            f"{'round':>5} {'exp.':>4}  "
+            + " ".join(f"{n:>13}" for n in names)
+            + f" {'noise x/y, th':>17} {'predicted cost':>22} {'true cost':>22}"
+        )
+        for r in s["rounds"]:
+            est = r["estimates"]
+            cells = " ".join(
+                f"{est['robot.' + n]['value']:>13.5g}" if est else f"{'(model)':>13}" for n in names
+            )
+            noise = f"{r['noise'][1]:.3g}, {r['noise'][2]:.3g}" if r["noise"] else "(model)"
+            pc = r["predicted_cost"]
+            pred = f"{pc['mean']:.4g}" + (f" +- {pc['std']:.2g}" if pc["std"] else "")
+            tc = r["true_cost"]
+            true = "-" if tc is None else f"{tc['mean']:.4g}"
+            print(
+                f"{r['round']:>5} {r['experiments']:>4}  {cells} {noise:>17} {pred:>22} {true:>22}"
+            )
+        print(f"stopped: {s['stopped']} ({s['wall_seconds']:.1f} s)")
+        if s["rounds"][-1]["true_cost"] is not None:
+            print("(true cost: the deployed controller on the simulated plant, fresh seeds)")
+        for n in ("tuned.yaml", "summary.json", "rounds.csv", "active.pdf", "experiments/"):
+            print(f"  wrote {Path(args.output) / n}")
+    return 0
+
+
 def _positive_int(text: str) -> int:
     v = _non_negative_int(text)
     if v == 0:
@@ -541,6 +593,59 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--output", default="results/design", help="output directory")
     p.add_argument("--quiet", action="store_true", help="no table")
     p.set_defaults(func=cmd_design)
+
+    p = sub.add_parser(
+        "active",
+        help="active-learning gain tuning: design an experiment, run it, identify, retune",
+        description="Each round chooses the next experiment among candidate tracks, runs it on "
+        "the plant, identifies the robot and sensor noise from every log so far, retunes the "
+        "gains for the task on the identified model and predicts the deployed controller's "
+        "cost. Writes DIR/tuned.yaml (the controller to deploy), DIR/summary.json, "
+        "DIR/rounds.csv, DIR/experiments/ and DIR/active.pdf. A failing plant: one line naming "
+        "the round, exit 2, the finished rounds kept.",
+    )
+    p.add_argument(
+        "--plant",
+        required=True,
+        help="a problem file (a simulated robot) or a command run as 'PLANT EXPERIMENT.yaml' "
+        "that drives the track and prints the path of its log CSV as its last line",
+    )
+    p.add_argument("--problem", required=True, help="the starting belief (the nominal robot)")
+    p.add_argument("--task", help="what the gains are for (default: the problem's own track)")
+    p.add_argument("--budget", type=_positive_int, default=3, help="most experiments (default 3)")
+    p.add_argument("--seed", type=_non_negative_int, default=0, help="the loop's seed")
+    p.add_argument(
+        "--criterion",
+        default="C",
+        choices=["C", "D", "random"],
+        help="C: least predicted uncertainty of the tuned cost (default); D: D-optimal; random",
+    )
+    p.add_argument(
+        "--candidates", type=_positive_int, default=16, help="candidate tracks per round (16)"
+    )
+    p.add_argument(
+        "--realizations", type=_positive_int, default=16, help="tuning realizations (16)"
+    )
+    p.add_argument(
+        "--trials", type=_positive_int, default=40, help="tuner evaluations per round (40)"
+    )
+    p.add_argument("--cost", default="aligned", choices=["aligned", "legacy"], help="the cost")
+    p.add_argument(
+        "--stop-below",
+        type=float,
+        default=None,
+        help="stop when one more experiment is predicted to lower the cost's standard "
+        "deviation by less than this fraction of the cost (default: use the whole budget)",
+    )
+    p.add_argument(
+        "--plant-timeout",
+        type=float,
+        default=600.0,
+        help="seconds a plant command may take per experiment (default 600)",
+    )
+    p.add_argument("--output", default="results/active", help="output directory")
+    p.add_argument("--quiet", action="store_true", help="no table")
+    p.set_defaults(func=cmd_active)
 
     p = sub.add_parser(
         "bench",

@@ -1,0 +1,248 @@
+"""The active-learning loop (``diffsim active``, ``diffsim_env.active_tune``): a simulated plant,
+a command plant in a subprocess, a callable plant, its outputs, its stopping rule, and plants
+that fail (one line naming the round, the finished rounds kept)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import diffsim_env
+from diffsim_env.active import ActiveError, PlantError, SimulatedPlant, active_tune
+from diffsim_env.identify import DEFAULT_PARAMETERS
+
+DATA = Path(__file__).parent / "data"
+MODEL = DATA / "active_model.yaml"
+PLANT = DATA / "active_plant.yaml"
+COMMAND = f"{sys.executable} {DATA / 'plant_command.py'}"
+#: Small settings: the loop's work is bounded by these counts.
+SMALL = dict(
+    candidates=3, realizations=4, trials=6, posterior_draws=3, predict_seeds=2, true_seeds=20
+)
+
+
+def _truth() -> dict[str, float]:
+    r = diffsim_env.load_problem(PLANT).to_dict()["robot"]
+    return {"robot.wheel_radius": r["wheel_radius"], "robot.base_diameter": r["base_diameter"]}
+
+
+def test_a_simulated_plant_is_identified_and_the_outputs_are_written(tmp_path):
+    s = active_tune(PLANT, MODEL, budget=2, seed=3, output=tmp_path, **SMALL)
+    assert [r["round"] for r in s["rounds"]] == [0, 1, 2]
+    assert s["stopped"] == "budget of 2 experiment(s) used"
+    last = s["rounds"][-1]
+    # Wheel radius +8 %, base -10 % against the model: found within 2 % after two tracks, and
+    # the interval is reported with every estimate.
+    for name, true in _truth().items():
+        est = last["estimates"][name]
+        assert abs(est["value"] - true) / true < 0.02, (name, est, true)
+        assert est["ci95"][0] < est["value"] < est["ci95"][1]
+    assert set(last["estimates"]) == set(diffsim_env.active.PARAMETERS)
+    # The deployed controller: the task with the identified robot in robot and estimator, and
+    # the final gains.
+    tuned = diffsim_env.load_problem(tmp_path / "tuned.yaml").to_dict()
+    assert tuned["controller"]["gains"] == pytest.approx(last["gains"])
+    r = last["estimates"]["robot.wheel_radius"]["value"]
+    assert tuned["robot"]["wheel_radius"] == pytest.approx(r)
+    assert tuned["estimator"]["wheel_radius"] == pytest.approx(r)
+    assert tuned["estimator"]["noise_angle"] == pytest.approx(last["noise"][2])
+    assert "sensors" not in tuned
+    # With a simulated plant the true cost is known, and identification beats the model alone.
+    assert all(x["true_cost"]["mean"] > 0 for x in s["rounds"])
+    assert last["true_cost"]["mean"] < s["rounds"][0]["true_cost"]["mean"]
+    assert last["predicted_cost"]["std"] > 0
+    on_disk = json.loads((tmp_path / "summary.json").read_text())
+    assert [r["round"] for r in on_disk["rounds"]] == [0, 1, 2]
+    rows = (tmp_path / "rounds.csv").read_text().splitlines()
+    assert len(rows) == 4 and rows[0].startswith("round,experiments")
+    for k in (1, 2):
+        assert (tmp_path / "experiments" / f"round_{k}.yaml").is_file()
+        assert (tmp_path / "experiments" / f"round_{k}.csv").is_file()
+    assert (tmp_path / "active.pdf").read_bytes()[:4] == b"%PDF"
+
+
+def test_the_loop_is_deterministic_and_its_criteria_choose_differently(tmp_path):
+    a = active_tune(PLANT, MODEL, budget=1, seed=5, output=None, pdf=False, **SMALL)
+    b = active_tune(PLANT, MODEL, budget=1, seed=5, output=None, pdf=False, **SMALL)
+    assert a["rounds"][1]["gains"] == b["rounds"][1]["gains"]
+    assert a["rounds"][1]["experiment"]["label"] == b["rounds"][1]["experiment"]["label"]
+    labels = {
+        c: active_tune(
+            PLANT,
+            MODEL,
+            budget=1,
+            seed=5,
+            output=None,
+            pdf=False,
+            criterion=c,
+            **{**SMALL, "candidates": 8},
+        )["rounds"][1]["experiment"]["label"]
+        for c in ("C", "D")
+    }
+    assert all(label.startswith("track seed") for label in labels.values())
+
+
+def test_stop_below_ends_the_loop_when_one_more_experiment_says_little():
+    s = active_tune(PLANT, MODEL, budget=4, seed=1, output=None, pdf=False, stop_below=1.0, **SMALL)
+    # After the first experiment the predicted gain of a second is below 100 % of the cost.
+    assert len(s["rounds"]) == 2
+    assert s["stopped"].startswith("round 2: one more experiment")
+    assert 0 <= s["rounds"][-1]["predicted_gain"] < 1.0
+
+
+def test_a_command_plant_in_a_subprocess(tmp_path):
+    s = active_tune(COMMAND, MODEL, budget=1, seed=0, output=tmp_path, pdf=False, **SMALL)
+    # Only logs come back from a command: no true cost, but the robot is found all the same.
+    assert s["rounds"][1]["true_cost"] is None
+    est = s["rounds"][1]["estimates"]
+    for name, true in _truth().items():
+        assert abs(est[name]["value"] - true) / true < 0.03, (name, est[name], true)
+    assert (tmp_path / "experiments" / "round_1.csv").is_file()
+
+
+def test_a_callable_plant(tmp_path):
+    hidden = SimulatedPlant(PLANT)
+    calls = []
+
+    def drive(experiment: Path) -> Path:
+        calls.append(experiment)
+        log = tmp_path / f"log_{len(calls)}.csv"
+        return hidden(experiment, log, len(calls))
+
+    s = active_tune(drive, MODEL, budget=2, seed=0, output=tmp_path / "out", pdf=False, **SMALL)
+    assert len(calls) == 2 and len(s["rounds"]) == 3
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        ("--fail-after 1", "round 2: the plant command exited with status 3: motor driver"),
+        ("--drop-column meas_theta", "round 1: "),
+        ("--sleep 120", "round 1: the plant command took longer than 5 s"),
+    ],
+)
+def test_a_failing_plant_is_one_line_naming_the_round_and_keeps_the_rounds(
+    tmp_path, extra, message
+):
+    out = tmp_path / "out"
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "diffsim_env",
+            "active",
+            "--plant",
+            f"{COMMAND} {extra}",
+            "--problem",
+            str(MODEL),
+            "--budget",
+            "2",
+            "--candidates",
+            "3",
+            "--realizations",
+            "4",
+            "--trials",
+            "4",
+            "--plant-timeout",
+            "5" if "sleep" in extra else "600",
+            "--output",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1, r.stderr
+    assert lines[0].startswith("diffsim active: error: "), lines
+    assert message in lines[0], lines[0]
+    if "drop-column" in extra:
+        assert "meas_theta" in lines[0]
+    done = json.loads((out / "summary.json").read_text())["rounds"]
+    assert [x["round"] for x in done] == ([0, 1] if "fail-after" in extra else [0])
+    assert (out / "tuned.yaml").is_file()
+
+
+def test_the_cli_runs_a_simulated_plant(tmp_path):
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "diffsim_env",
+            "active",
+            "--plant",
+            str(PLANT),
+            "--problem",
+            str(MODEL),
+            "--budget",
+            "1",
+            "--candidates",
+            "3",
+            "--realizations",
+            "4",
+            "--trials",
+            "4",
+            "--output",
+            str(tmp_path),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert r.returncode == 0, r.stderr
+    assert "wheel_radius" in r.stdout and "true cost" in r.stdout
+    for name in ("tuned.yaml", "summary.json", "rounds.csv", "active.pdf"):
+        assert (tmp_path / name).is_file(), name
+
+
+@pytest.mark.parametrize(
+    "kwargs, field",
+    [
+        ({"budget": 0}, "budget"),
+        ({"criterion": "X"}, "criterion"),
+        ({"candidates": 1}, "candidates"),
+        ({"stop_below": float("nan")}, "stop_below"),
+        ({"cost": "median"}, "cost"),
+    ],
+)
+def test_bad_arguments_name_themselves(kwargs, field):
+    with pytest.raises(ActiveError, match=field):
+        active_tune(PLANT, MODEL, output=None, **kwargs)
+
+
+def test_bad_problems_are_named(tmp_path):
+    d = diffsim_env.load_problem(MODEL).to_dict()
+    d["estimator"]["type"] = "dr"
+    with pytest.raises(ActiveError, match=r"estimator\.type"):
+        active_tune(PLANT, d, output=None)
+    with pytest.raises(ActiveError, match="randomize"):
+        SimulatedPlant("random_tracks")
+    with pytest.raises(PlantError, match="round 1: the plant returned no log path"):
+        active_tune(lambda _p: None, MODEL, budget=1, output=tmp_path, pdf=False, **SMALL)
+
+
+def test_a_sensors_section_is_the_truth_and_identification_finds_it():
+    """The noisier hidden robot: three times the noise its estimator assumes."""
+    d = diffsim_env.load_problem(MODEL).to_dict()
+    d["sensors"] = {"noise_angle": 0.09}
+    p = diffsim_env.Problem.from_dict(d)
+    assert p.to_dict()["sensors"] == {"noise_angle": 0.09}
+    assert "sensors:" in p.to_yaml()
+    sim = diffsim_env.Simulator(p, seed=1)
+    sim.run()
+    log = sim.log()
+    res = diffsim_env.identify(p, [log], [*DEFAULT_PARAMETERS, "sensors.noise_angle"])
+    est = res["estimates"]["sensors.noise_angle"]
+    assert abs(est["value"] - 0.09) < 3 * est["std"] + 0.01, est
+    assert res["noise"][2] == est["value"]
+    with pytest.raises(ValueError, match=r"sensors\.noise_pos"):
+        diffsim_env.Problem.from_dict({**d, "sensors": {"noise_pos": -1.0}})
+    with pytest.raises(ValueError, match="sensors"):
+        diffsim_env.Problem.from_dict({**d, "sensors": {"noise": 1.0}})
+    assert np.isfinite(log["meas_theta"]).all()
