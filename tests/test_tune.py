@@ -167,6 +167,8 @@ def two_workers(url: str, tmp_path: Path, study: str) -> list[dict[str, str]]:
                 study,
                 "--heldout",
                 "10",
+                "--timeout",
+                "0",  # 20 trials each, however loaded the machine (no time budget)
                 "--quiet",
                 "--output",
                 str(tmp_path / f"w{k}"),
