@@ -16,7 +16,7 @@ has the same minimizer and a far smoother landscape. Every study opens with the 
 
 Samplers (``sampler=``, ``--sampler``):
 
-- ``gradient``: projected L-BFGS-B (``method="adam"``: Adam) in log-gain space on the exact
+- ``gradient`` (the default): projected L-BFGS-B (``method="adam"``: Adam) in log-gain space on the exact
   gradient of the log mean cost, from :func:`diffsim_env.sensitivities` (forward-mode duals of
   the same simulation over all ``R`` seeds in one pass; its values are the plain runs' bit for
   bit). Descents start from the design points, best first, one after another; a descent ends
@@ -33,6 +33,17 @@ Samplers (``sampler=``, ``--sampler``):
   the same box; with ``storage`` (an RDB URL: SQLite for one machine, PostgreSQL or MySQL for
   many) several processes share one study, and the process that creates it runs the opening
   design. Without ``sampler``, an MPC problem or a shared study (``storage``) gets ``gp``.
+
+Why ``gradient`` is the default: ``scripts/bench_tune.py`` ran every sampler with the same
+time budget (2 s and 6 s, no trial limit) on the same 64 realizations, runs alternated, 3
+study seeds, on ``tune_benchmark``, ``random_tracks`` and ``obstacles`` (a problem no tuner
+was run on while they were developed), both costs, and scored each on the same 1000 held-out
+seeds (2-core Xeon, shared with other work). The gradient sampler (L-BFGS-B) had the best
+median held-out improvement of the four samplers in 10 of the 12 blocks (CMA-ES led
+tune_benchmark/aligned/6 s by 0.02 points, TPE random_tracks/legacy/2 s by 3 points); GP, the
+previous default, was last in 11 (for example tune_benchmark, legacy cost, 6 s: gradient
+-10.7%, CMA-ES -10.7%, TPE -10.0%, GP -5.9%), its trials being the slowest. Against TPE and
+CMA-ES the margins are mostly a few tenths of a point.
 
 The result is checked on held-out seeds that training never saw. :func:`fit` is the tuning
 alone (no outputs, no held-out check), for callers that retune often, such as an
@@ -76,11 +87,13 @@ OPTUNA_SAMPLERS = ("gp", "tpe", "cmaes")
 #: Every sampler: descent on the exact gradient, then Optuna's.
 SAMPLERS = ("gradient", *OPTUNA_SAMPLERS)
 #: The sampler of ``sampler=None`` (``diffsim tune`` without ``--sampler``) for the geometric
-#: law; where the gradient sampler cannot run, an MPC problem (no derivatives) or a shared
-#: study (``storage``), the default is :data:`STUDY_SAMPLER`.
-DEFAULT_SAMPLER = "gp"
+#: law, chosen by measurement (see the module docstring); where the gradient sampler cannot
+#: run, an MPC problem (no derivatives) or a shared study (``storage``), the default is
+#: :data:`STUDY_SAMPLER`.
+DEFAULT_SAMPLER = "gradient"
 STUDY_SAMPLER = "gp"
-#: Descent methods of the gradient sampler (in log-gain space, projected onto the box).
+#: Descent methods of the gradient sampler (in log-gain space, projected onto the box);
+#: L-BFGS-B had the better median in 8 of the 12 blocks of the benchmark against Adam.
 GRADIENT_METHODS = ("lbfgs", "adam")
 DEFAULT_METHOD = "lbfgs"
 #: Adam's step in log-gain space (0.1: about 10% of each gain per step).
