@@ -406,7 +406,7 @@ def _gradient(**a: Any) -> dict[str, Any]:
     for i, (r, c) in enumerate(zip(rows, costs, strict=True)):
         record(np.array(r), float(c), i)
 
-    def value_and_grad(x: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+    def value_and_grad(x: np.ndarray) -> tuple[float, np.ndarray]:
         """``log mean cost`` at ``g = exp(x)`` (in the box) and its gradient in ``x``."""
         if len(records) >= trials or (deadline is not None and time.perf_counter() >= deadline):
             raise _BudgetSpentError
@@ -416,7 +416,7 @@ def _gradient(**a: Any) -> dict[str, Any]:
         c = float(out["metrics"][:, m].mean())
         dc = out["metrics_jac"][:, m, :].mean(axis=0)
         record(g, c, None)
-        return math.log(c), dc * g / c, g
+        return math.log(c), dc * g / c
 
     # Starts: the design points, best first (each distinct point once).
     order: list[int] = []
@@ -476,7 +476,7 @@ def _lbfgs(vg: Callable, x0: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> None
     stalled = _Stalled()
 
     def fun(x: np.ndarray) -> tuple[float, np.ndarray]:
-        f, grad, _ = vg(x)
+        f, grad = vg(x)
         stalled(f)
         return f, grad
 
@@ -490,7 +490,7 @@ def _adam(vg: Callable, x0: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> None:
     x, m, v = x0.copy(), np.zeros_like(x0), np.zeros_like(x0)
     stalled = _Stalled()
     for t in range(1, 10_000):
-        f, grad, _ = vg(x)
+        f, grad = vg(x)
         try:
             stalled(f)
         except _StalledError:
