@@ -13,6 +13,7 @@ the same ``--true-seeds`` plant episodes (common random numbers: paired across p
 
     python scripts/bench_active.py --jobs 2 --output results/bench_active   # runs and resumes
     python scripts/bench_active.py --report-only --output results/bench_active
+    python scripts/bench_active.py --timing        # wall time of `diffsim active --budget 3`
 
 Results are appended to ``OUTPUT/runs.jsonl`` as each run ends, so an interrupted benchmark
 resumes where it stopped. The report (``OUTPUT/table.md``, ``OUTPUT/summary.json``,
@@ -288,6 +289,54 @@ def _figure(summary: dict[str, Any], path: Path) -> None:
     plt.close(fig)
 
 
+def timing(repeats: int, out: Path) -> dict[str, Any]:
+    """Wall time of the whole ``diffsim active --budget 3`` command (Python start-up, three
+    rounds, outputs) on each hidden robot and the fixed task, robots alternated, medians."""
+    import statistics
+    import subprocess
+    import tempfile
+
+    from diffsim_env.bench import machine
+
+    walls: dict[str, list[float]] = {r: [] for r in ROBOTS}
+    for _ in range(repeats):
+        for robot in ROBOTS:
+            with tempfile.TemporaryDirectory() as d:
+                t0 = time.perf_counter()
+                r = subprocess.run(
+                    [
+                        sys.executable,
+                        "-m",
+                        "diffsim_env",
+                        "active",
+                        "--plant",
+                        str(HERE / f"robot_{robot}.yaml"),
+                        "--problem",
+                        str(MODEL),
+                        "--budget",
+                        "3",
+                        "--quiet",
+                        "--output",
+                        d,
+                    ],
+                    capture_output=True,
+                    text=True,
+                )
+                walls[robot].append(time.perf_counter() - t0)
+                if r.returncode != 0:
+                    raise RuntimeError(r.stderr)
+    res = {
+        "machine": machine(),
+        "repeats": repeats,
+        "median_seconds": {r: statistics.median(w) for r, w in walls.items()},
+        "all_seconds": walls,
+    }
+    (out / "timing.json").write_text(json.dumps(res, indent=2))
+    for r, m in res["median_seconds"].items():
+        print(f"diffsim active --budget 3, robot {r}: median {m:.1f} s of {repeats}")
+    return res
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seeds", type=int, default=20)
@@ -303,9 +352,14 @@ def main() -> int:
     )
     ap.add_argument("--output", default="results/bench_active")
     ap.add_argument("--report-only", action="store_true")
+    ap.add_argument("--timing", action="store_true", help="time the 3-round command only")
+    ap.add_argument("--repeats", type=int, default=5, help="repeats of --timing")
     args = ap.parse_args()
     out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)
+    if args.timing:
+        timing(args.repeats, out)
+        return 0
     runs_path = out / "runs.jsonl"
     runs = [json.loads(x) for x in runs_path.read_text().splitlines()] if runs_path.exists() else []
     if not args.report_only:
