@@ -47,6 +47,7 @@ import json
 import shlex
 import shutil
 import subprocess
+import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -443,8 +444,6 @@ def active_tune(
     if isinstance(plant_fn, SimulatedPlant):
         plant_fn.seed = seed
 
-    import tempfile
-
     tmp = None
     if output is None:
         tmp = tempfile.TemporaryDirectory()
@@ -555,6 +554,8 @@ def active_tune(
             cand_seed = CANDIDATE_SEED0 + seed * 10_000 + k * 100
             prior = None if fitres is None else np.asarray(fitres["fim"], dtype=float)
             if criterion == "random":
+                # Ranked only for the candidates' information (the predicted gain); the pick
+                # ignores it.
                 ranked = _design.rank(dp, candidates, PARAMETERS, "D", cand_seed, 1, prior)
                 pick = int(rng.integers(candidates))
             else:
@@ -590,17 +591,16 @@ def active_tune(
                 + ranked["candidates"][pick].to_yaml()
             )
             say(f"round {k}: running {exp_path.name} on the plant")
-            log_path = Path(plant_fn(exp_path, exp_dir / f"round_{k}.csv", k))
-            log = _read_plant_log(log_path, k, model.dt)
             kept = exp_dir / f"round_{k}.csv"
+            log_path = Path(plant_fn(exp_path, kept, k))
+            _check_plant_log(log_path, k, model.dt)
             if log_path.resolve() != kept.resolve():
                 shutil.copyfile(log_path, kept)
             logs.append(kept)
-            del log
             say(f"round {k}: identifying from {len(logs)} log(s)")
             try:
                 fitres = identify(nominal, logs, PARAMETERS)
-            except (LogError, ValueError) as e:
+            except ValueError as e:
                 raise PlantError(f"round {k}: the logs cannot be identified: {e}") from e
             belief = identified_problem(nominal, fitres)
             say(f"round {k}: retuning")
@@ -662,18 +662,17 @@ def _predicted_gain(
     return (sd(prior) - sd(after)) / cost if cost > 0 else None
 
 
-def _read_plant_log(path: Path, round_: int, dt: float) -> dict[str, np.ndarray]:
-    """The plant's log, checked: the columns identification reads, the time step."""
+def _check_plant_log(path: Path, round_: int, dt: float) -> None:
+    """The plant's log exists and has what identification reads (columns, time step, finite
+    numbers): a :class:`PlantError` naming the round otherwise."""
     from diffsim_env.identify import experiment_array
 
     if not path.is_file():
         raise PlantError(f"round {round_}: the plant's log {path} does not exist")
     try:
-        log = read_log(path)
-        experiment_array(log, dt, str(path))
+        experiment_array(read_log(path), dt, str(path))
     except LogError as e:
         raise PlantError(f"round {round_}: {e}") from e
-    return log
 
 
 def _write_rounds_csv(path: Path, summary: dict[str, Any]) -> None:
