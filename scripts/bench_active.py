@@ -6,6 +6,7 @@ deployed controller against the number of plant experiments, for
   (c) Optuna (TPE) on the plant directly, one trial = one plant episode of the task;
   (d) the oracle: gains tuned on the true robot with the true model (a larger tuning budget);
   (e) tuning on the nominal model only (the loop's round 0);
+  and, to choose the criterion, the loop with D-optimal experiments (``--procs dopt``);
 
 on three hidden robots (scripts/bench_active/robot_*.yaml) and two tasks (the model's fixed
 track; random tracks), over ``--seeds`` seeds per procedure. Every true cost is the mean over
@@ -74,7 +75,7 @@ def run_job(job: dict[str, Any]) -> dict[str, Any]:
     plant = _plant(robot)
     t0 = time.perf_counter()
     out: dict[str, Any] = {**job}
-    if proc in ("designed", "random"):
+    if proc in ("designed", "random", "dopt"):
         s = active_tune(
             plant,
             MODEL,
@@ -82,7 +83,7 @@ def run_job(job: dict[str, Any]) -> dict[str, Any]:
             budget=BUDGET,
             seed=seed,
             output=None,
-            criterion="C" if proc == "designed" else "random",
+            criterion={"designed": "C", "random": "random", "dopt": "D"}[proc],
             true_seeds=job["true_seeds"],
             pdf=False,
         )
@@ -170,7 +171,7 @@ def report(runs: list[dict[str, Any]], out: Path) -> dict[str, Any]:
             oracle = np.array([r["cost"] for r in rs if r["proc"] == "oracle"])
             if len(oracle):
                 res["oracle"] = _median_ci(oracle, rng)
-            for proc in ("designed", "random", "optuna"):
+            for proc in ("designed", "random", "dopt", "optuna"):
                 by_seed = {r["seed"]: r["curve"] for r in rs if r["proc"] == proc}
                 if not by_seed:
                     continue
@@ -184,14 +185,15 @@ def report(runs: list[dict[str, Any]], out: Path) -> dict[str, Any]:
             if "designed" in res:
                 res["nominal"] = res["designed"].get(0)
             d = {r["seed"]: r["curve"] for r in rs if r["proc"] == "designed"}
-            b = {r["seed"]: r["curve"] for r in rs if r["proc"] == "random"}
-            common = sorted(set(d) & set(b))
-            if common:
-                res["designed_minus_random"] = {
-                    n: _mean_ci(np.array([d[s][str(n)] - b[s][str(n)] for s in common]))
-                    for n in range(1, BUDGET + 1)
-                    if all(str(n) in d[s] and str(n) in b[s] for s in common)
-                }
+            for other in ("random", "dopt"):
+                b = {r["seed"]: r["curve"] for r in rs if r["proc"] == other}
+                common = sorted(set(d) & set(b))
+                if common:
+                    res[f"designed_minus_{other}"] = {
+                        n: _mean_ci(np.array([d[s][str(n)] - b[s][str(n)] for s in common]))
+                        for n in range(1, BUDGET + 1)
+                        if all(str(n) in d[s] and str(n) in b[s] for s in common)
+                    }
             if "oracle" in res:
                 target = 1.05 * res["oracle"][0]
                 for proc in ("designed", "random", "optuna"):
@@ -228,16 +230,38 @@ def report(runs: list[dict[str, Any]], out: Path) -> dict[str, Any]:
     lines.append("")
     lines.append("Costs x 1e4 (tracking_cost), medians over seeds [95 % bootstrap interval].")
     lines.append("")
-    lines.append("(a) - (b), paired by seed, mean x 1e4 [95 % CI] at 1, 2, 3, 5, 10 experiments:")
-    lines.append("")
-    for key, res in summary.items():
-        dm = res.get("designed_minus_random", {})
-        cells = ", ".join(
-            f"{n}: {dm[n][0] * 1e4:+.3f} [{dm[n][1] * 1e4:+.3f}, {dm[n][2] * 1e4:+.3f}]"
-            for n in (1, 2, 3, 5, 10)
-            if n in dm
+    for other, title in (("random", "(b) random"), ("dopt", "D-optimal")):
+        if not any(f"designed_minus_{other}" in r for r in summary.values()):
+            continue
+        lines.append(
+            f"(a) - {title}, paired by seed, mean x 1e4 [95 % CI] at 1, 2, 3, 5, 10 experiments:"
         )
-        lines.append(f"- {key}: {cells}")
+        lines.append("")
+        for key, res in summary.items():
+            dm = res.get(f"designed_minus_{other}", {})
+            cells = ", ".join(
+                f"{n}: {dm[n][0] * 1e4:+.3f} [{dm[n][1] * 1e4:+.3f}, {dm[n][2] * 1e4:+.3f}]"
+                for n in (1, 2, 3, 5, 10)
+                if n in dm
+            )
+            lines.append(f"- {key}: {cells}")
+        lines.append("")
+    above, mean_above, below = [], [], []
+    for key, res in summary.items():
+        for n, (m, lo, hi) in res.get("designed_minus_random", {}).items():
+            where = f"{key} at {n}"
+            if lo > 0:
+                above.append(where)
+            if m > 0:
+                mean_above.append(f"{where} ({m * 1e4:+.4f})")
+            if hi < 0:
+                below.append(where)
+    lines.append(
+        f"Every count 1-{BUDGET}: (a) above (b) with an interval excluding 0: "
+        f"{', '.join(above) or 'nowhere'}; mean of (a) - (b) above 0 (x 1e4): "
+        f"{', '.join(mean_above) or 'nowhere'}; (a) below (b) with an interval excluding 0: "
+        f"{', '.join(below) or 'nowhere'}."
+    )
     (out / "table.md").write_text("\n".join(lines) + "\n")
     _figure(summary, out / "figure.png")
     return summary
@@ -256,6 +280,7 @@ def _figure(summary: dict[str, Any], path: Path) -> None:
     styles = {
         "designed": ("C0", "o-", "(a) loop, designed"),
         "random": ("C1", "s--", "(b) loop, random tracks"),
+        "dopt": ("C4", "d:", "loop, D-optimal"),
         "optuna": ("C2", "^-", "(c) Optuna on the plant"),
     }
     for i, key in enumerate(keys):
@@ -277,6 +302,7 @@ def _figure(summary: dict[str, Any], path: Path) -> None:
         if res.get("nominal"):
             ax.axhline(res["nominal"][0], color="C3", lw=1, ls="-.", label="(e) nominal model")
         ax.set_xscale("log")
+        ax.set_yscale("log")
         ax.set_title(key, fontsize=10)
         ax.set_xlabel("experiments (plant episodes) on the plant")
         ax.set_ylabel("true cost (median over seeds)")
@@ -348,7 +374,7 @@ def main() -> int:
         "--procs",
         nargs="+",
         default=["oracle", "designed", "random", "optuna"],
-        choices=["oracle", "designed", "random", "optuna"],
+        choices=["oracle", "designed", "random", "dopt", "optuna"],
     )
     ap.add_argument("--output", default="results/bench_active")
     ap.add_argument("--report-only", action="store_true")
