@@ -5,7 +5,7 @@ Each round ``k = 1 .. budget``:
 
 1. **Choose** the next experiment among ``candidates`` tracks drawn as ``diffsim design``
    draws them (the model's, else the task's ``randomize.track`` settings, else
-   :data:`DEFAULT_TRACK`), driven by the current belief's controller. Criterion ``C``
+   random_tracks'), driven by the current belief's controller. Criterion ``C``
    (default): the candidate after which the tuned controller's cost is predicted to be least
    uncertain, ``g^T (F_prior + F_c)^-1 g`` with ``g`` the exact gradient of the task's cost
    with respect to the robot's and sensors' parameters (``diffsim_env.sensitivities``) and
@@ -42,10 +42,14 @@ them); its track and start-heading randomization is kept.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
+import math
+import os
 import shlex
 import shutil
+import signal
 import subprocess
 import tempfile
 import time
@@ -73,17 +77,9 @@ from diffsim_env.vector import batch_rollout
 
 #: What the loop identifies: the robot's four and the sensors' three noise levels.
 PARAMETERS: tuple[str, ...] = (*DEFAULT_PARAMETERS, *NOISE_PARAMETERS)
-#: The track randomization candidates are drawn with when neither the model nor the task has
-#: one (random_tracks' settings).
-DEFAULT_TRACK: dict[str, Any] = {
-    "waypoints": [1, 3],
-    "spread": 0.7,
-    "margin": 0.3,
-    "min_step": 0.4,
-    "heading_prob": 0.3,
-    "speed": 0.6,
-    "settle": 1.0,
-}
+#: The bundled problem whose track randomization candidates are drawn with when neither the
+#: model nor the task has one.
+DEFAULT_TRACK_PROBLEM = "random_tracks"
 CRITERIA = ("C", "D", "random")
 #: Seeds: candidate tracks, simulated-plant episodes, posterior prediction, true cost. Far
 #: apart, and far from training (``seed * 10**6 ..``) and evaluation (13e9 ..).
@@ -91,6 +87,10 @@ CANDIDATE_SEED0 = 21_000_000_000
 PLANT_SEED0 = 22_000_000_000
 PREDICT_SEED0 = 23_000_000_000
 TRUE_SEED0 = 24_000_000_000
+#: Most candidates per round and experiments per loop (the seed strides above: candidate
+#: tracks ``seed * 10_000 + round * 100 + i``, plant episodes ``seed * 1000 + round``).
+MAX_CANDIDATES = 100
+MAX_BUDGET = 99
 #: Seconds a plant command may take per experiment.
 PLANT_TIMEOUT = 600.0
 
@@ -169,18 +169,27 @@ class CommandPlant:
 
     def __call__(self, experiment: Path, log: Path, round_: int) -> Path:
         try:
-            r = subprocess.run(
+            # A session of its own, so that a time-out stops the command's children too (a
+            # shell script's robot driver), not only the command.
+            proc = subprocess.Popen(
                 [*self.argv, str(experiment)],
-                capture_output=True,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.PIPE,
                 text=True,
-                timeout=self.timeout,
+                start_new_session=True,
             )
+        except OSError as e:
+            raise PlantError(f"round {round_}: the plant command cannot run: {e}") from None
+        try:
+            stdout, stderr = proc.communicate(timeout=self.timeout)
         except subprocess.TimeoutExpired:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(proc.pid, signal.SIGKILL)
+            proc.communicate()
             raise PlantError(
                 f"round {round_}: the plant command took longer than {self.timeout:g} s"
             ) from None
-        except OSError as e:
-            raise PlantError(f"round {round_}: the plant command cannot run: {e}") from None
+        r = subprocess.CompletedProcess(proc.args, proc.returncode, stdout, stderr)
         if r.returncode != 0:
             last = (r.stderr.strip().splitlines() or ["no output"])[-1]
             raise PlantError(
@@ -287,7 +296,7 @@ def _track_settings(model: Any, task: Any) -> dict[str, Any]:
         t = (p.to_dict().get("randomize") or {}).get("track")
         if t:
             return t
-    return dict(DEFAULT_TRACK)
+    return load_problem(DEFAULT_TRACK_PROBLEM).to_dict()["randomize"]["track"]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -307,44 +316,48 @@ def _posterior(res: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
     return v, cov
 
 
+#: Where each of :data:`PARAMETERS` goes in a problem, and the schema's range it is kept in
+#: (a posterior draw must be a valid robot).
+_SLOTS: dict[str, tuple[str, tuple[str, ...], tuple[float, float]]] = {
+    "robot.wheel_radius": ("robot", ("wheel_radius",), (1e-3, 10.0)),
+    "robot.base_diameter": ("robot", ("base_diameter",), (1e-3, 100.0)),
+    "robot.time_constant": ("robot", ("time_constant",), (0.0, 1e3)),
+    "robot.slip": ("robot", ("slip_r", "slip_l"), (0.0, 0.95)),
+    "sensors.enc_angle_noise": ("sensors", ("enc_angle_noise",), (0.0, 100.0)),
+    "sensors.noise_pos": ("sensors", ("noise_pos",), (0.0, 100.0)),
+    "sensors.noise_angle": ("sensors", ("noise_angle",), (0.0, 100.0)),
+}
+
+
 def _robot_from(values: np.ndarray, belief: Any) -> dict[str, Any]:
-    """A plant (robot and sensors sections) of parameter values in :data:`PARAMETERS` order."""
-    r, base, tau, slip, enc, pos, angle = (float(x) for x in values)
-    d = belief.to_dict()
-    robot = {
-        **d["robot"],
-        "wheel_radius": r,
-        "base_diameter": base,
-        "time_constant": tau,
-        "slip_r": min(slip, 0.95),
-        "slip_l": min(slip, 0.95),
-    }
-    return {
-        "robot": robot,
-        "sensors": {"enc_angle_noise": enc, "noise_pos": pos, "noise_angle": angle},
-    }
+    """A plant (robot and sensors sections) of values of :data:`PARAMETERS`, each clipped into
+    its schema range."""
+    out: dict[str, Any] = {"robot": dict(belief.to_dict()["robot"]), "sensors": {}}
+    for name, v in zip(PARAMETERS, values, strict=True):
+        section, fields, (lo, hi) = _SLOTS[name]
+        for f in fields:
+            out[section][f] = float(min(max(v, lo), hi))
+    return out
 
 
 def _cost_gradient(problem: Any, gains: list[float], seeds: np.ndarray, metric: str) -> np.ndarray:
     """``d cost / d parameter`` of :data:`PARAMETERS` (mean over ``seeds``): the true robot's
-    parameters with the estimator's model held, and the noise levels (tied with the filter's,
-    the one derivative the core has of them)."""
+    parameters with the estimator's model held, and the noise levels. The core differentiates
+    the noise of a problem without a ``sensors:`` section, where the filter's assumed noise
+    and the sensors' are one number: that derivative moves both (an approximation of the
+    derivative by the true noise alone, with the filter held)."""
     from diffsim_env.sensitivity import sensitivities
 
-    names = [
-        "robot.wheel_radius",
-        "robot.base_diameter",
-        "robot.time_constant",
-        "robot.slip_r",
-        "robot.slip_l",
-        "estimator.enc_angle_noise",
-        "estimator.noise_pos",
-        "estimator.noise_angle",
-    ]
+    # Each identified parameter as the sensitivity parameters it moves (slip: both wheels).
+    moves = {
+        name: [f"estimator.{f}" if section == "sensors" else f"robot.{f}" for f in fields]
+        for name, (section, fields, _) in _SLOTS.items()
+    }
+    names = [n for p in PARAMETERS for n in moves[p]]
     s = sensitivities(problem, names, seeds, gains=gains)
     m = list(s["metric_names"]).index(metric)
-    j = np.asarray(s["metrics_jac"])[:, m, :].mean(axis=0)
-    return np.array([j[0], j[1], j[2], j[3] + j[4], j[5], j[6], j[7]])
+    j = dict(zip(names, np.asarray(s["metrics_jac"])[:, m, :].mean(axis=0), strict=True))
+    return np.array([sum(j[n] for n in moves[p]) for p in PARAMETERS])
 
 
 # ---------------------------------------------------------------------------------------------
@@ -411,6 +424,10 @@ def active_tune(
         raise ActiveError(f"seed: must be an integer in [0, 2**32), got {seed!r}")
     if criterion not in CRITERIA:
         raise ActiveError(f"criterion: expected one of {', '.join(CRITERIA)}, got {criterion!r}")
+    if isinstance(budget, int) and budget > MAX_BUDGET:
+        raise ActiveError(f"budget: at most {MAX_BUDGET}, got {budget}")
+    if isinstance(candidates, int) and candidates > MAX_CANDIDATES:
+        raise ActiveError(f"candidates: at most {MAX_CANDIDATES}, got {candidates}")
     for name, v, lo in (
         ("candidates", candidates, 2),
         ("realizations", realizations, 1),
@@ -437,8 +454,21 @@ def active_tune(
         )
     if model.controller_type != "geometric":
         raise ActiveError("problem: the loop tunes the geometric controller's gains")
+    extra = sorted(set(d.get("randomize") or {}) - {"track", "start_heading"})
+    if extra:
+        raise ActiveError(
+            f"problem: randomize.{extra[0]}: the starting belief is one robot (only track and "
+            "start_heading randomization, for candidate experiments, may be given)"
+        )
     nominal = _core.Problem.from_dict({k: v for k, v in d.items() if k != "randomize"})
     task_p = load_problem(task) if task is not None else nominal
+    if task_p.controller_type != "geometric":
+        raise ActiveError("task: the loop tunes the geometric controller's gains (controller.type)")
+    if task_p.dt != nominal.dt:
+        raise ActiveError(
+            f"task: time_step {task_p.dt:g} s is not the problem's {nominal.dt:g} s (the "
+            "identified encoder noise is per tick)"
+        )
     track = _track_settings(model, task_p)
     plant_fn = make_plant(plant, plant_timeout)
     if isinstance(plant_fn, SimulatedPlant):
@@ -514,6 +544,7 @@ def active_tune(
         }
 
     def write_round_files(belief: Any, gains: list[float]) -> None:
+        """The last finished round's controller, summary and table."""
         tuned = task_on(task_p, belief, gains)
         (out / "tuned.yaml").write_text(
             f"# Deployed controller of round {len(summary['rounds']) - 1} of diffsim active "
@@ -544,35 +575,36 @@ def active_tune(
         }
     )
     write_round_files(belief, gains)
+    # The last finished round's (belief, gains): what tuned.yaml holds, whatever fails later.
+    done = (belief, gains)
     logs: list[Path] = []
     fitres: dict[str, Any] | None = None
-    grad: np.ndarray | None = None
     try:
         for k in range(1, budget + 1):
             say(f"round {k}: choosing an experiment")
             dp = _design_problem(belief, track, gains)
             cand_seed = CANDIDATE_SEED0 + seed * 10_000 + k * 100
             prior = None if fitres is None else np.asarray(fitres["fim"], dtype=float)
-            if criterion == "random":
-                # Ranked only for the candidates' information (the predicted gain); the pick
-                # ignores it.
-                ranked = _design.rank(dp, candidates, PARAMETERS, "D", cand_seed, 1, prior)
-                pick = int(rng.integers(candidates))
-            else:
-                if criterion == "C":
-                    grad = _cost_gradient(task_on(task_p, belief), gains, train, metric)
-                ranked = _design.rank(
-                    dp,
-                    candidates,
-                    PARAMETERS,
-                    criterion,
-                    cand_seed,
-                    2,
-                    prior,
-                    grad if criterion == "C" else None,
-                )
-                pick = ranked["order"][0]
-            gain_pred = _predicted_gain(ranked, pick, prior, grad, summary["rounds"][-1])
+            # The cost's gradient: the C criterion's weight, and the stopping rule's.
+            grad = (
+                _cost_gradient(task_on(task_p, belief), gains, train, metric)
+                if criterion == "C" or stop_below is not None
+                else None
+            )
+            ranked = _design.rank(
+                dp,
+                candidates,
+                PARAMETERS,
+                "D" if criterion == "random" else criterion,
+                cand_seed,
+                # random: ranked only to draw the candidates (and, with a gradient, their
+                # predicted variances); the pick ignores the ranking.
+                1 if criterion == "random" else 2,
+                prior,
+                grad,
+            )
+            pick = int(rng.integers(candidates)) if criterion == "random" else ranked["order"][0]
+            gain_pred = _predicted_gain(ranked, pick, prior, summary["rounds"][-1])
             summary["rounds"][-1]["predicted_gain"] = gain_pred
             if (
                 stop_below is not None
@@ -615,6 +647,7 @@ def active_tune(
                         "log": str(kept),
                         "label": ranked["labels"][pick],
                         "score": ranked["scores"][pick],
+                        "best_score": max(ranked["scores"]),
                     },
                     "estimates": fitres["estimates"],
                     "noise": fitres["noise"],
@@ -628,11 +661,12 @@ def active_tune(
                     "wall_seconds": time.perf_counter() - t0,
                 }
             )
-            write_round_files(belief, gains)
+            done = (belief, gains)
+            write_round_files(*done)
         if summary["stopped"] is None:
             summary["stopped"] = f"budget of {budget} experiment(s) used"
     finally:
-        write_round_files(belief, gains)
+        write_round_files(*done)
         if pdf:
             from diffsim_env.viz.active import write_active_pdf
 
@@ -643,23 +677,16 @@ def active_tune(
 
 
 def _predicted_gain(
-    ranked: dict[str, Any],
-    pick: int,
-    prior: np.ndarray | None,
-    grad: np.ndarray | None,
-    last: dict[str, Any],
+    ranked: dict[str, Any], pick: int, prior: np.ndarray | None, last: dict[str, Any]
 ) -> float | None:
-    """The drop of the predicted cost's standard deviation (linearized, ``g^T F^-1 g``) the
-    chosen experiment promises, relative to the predicted cost."""
-    if grad is None or prior is None:
-        return None
-    after = prior + np.asarray(ranked["fim"][pick], dtype=float)
-
-    def sd(f: np.ndarray) -> float:
-        return float(np.sqrt(max(grad @ np.linalg.pinv(f, rcond=1e-12, hermitian=True) @ grad, 0)))
-
+    """The drop of the predicted cost's standard deviation (linearized, ``sqrt(g^T F^-1 g)``
+    before and after the chosen experiment, from the core's design), relative to the
+    predicted cost; ``None`` before the first experiment or without a gradient."""
+    before, after = ranked["variance_before"][pick], ranked["variance_after"][pick]
     cost = last["predicted_cost"]["mean"]
-    return (sd(prior) - sd(after)) / cost if cost > 0 else None
+    if prior is None or before is None or after is None or not cost > 0:
+        return None
+    return (math.sqrt(max(before, 0.0)) - math.sqrt(max(after, 0.0))) / cost
 
 
 def _check_plant_log(path: Path, round_: int, dt: float) -> None:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import time
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -46,9 +47,14 @@ def read_log(path: str | Path) -> dict[str, np.ndarray]:
     if not header or len(set(names)) != len(names):
         raise LogError(f"{path}: the first line must be a header of distinct column names")
     try:
-        data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+        with warnings.catch_warnings():
+            # A header without rows is reported below (too few rows), not as a warning line.
+            warnings.simplefilter("ignore", UserWarning)
+            data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
     except ValueError as e:
         raise LogError(f"{path}: not a numeric CSV: {e}") from e
+    if data.size == 0:
+        raise LogError(f"{path}: has a header but no rows of data")
     if data.shape[1] != len(names):
         raise LogError(f"{path}: {data.shape[1]} columns of data under {len(names)} names")
     return {n: data[:, i] for i, n in enumerate(names)}

@@ -65,6 +65,10 @@ pub struct Candidate {
     pub score: f64,
     /// Parameters the experiment does not pin down.
     pub warnings: Vec<String>,
+    /// With a [`Prior`] gradient `g`: the predicted variance `g^T F^-1 g` of the quantity before
+    /// the candidate (`F = F_prior`) and after it (`F_prior + F_c`), in its own units.
+    pub variance_before: Option<f64>,
+    pub variance_after: Option<f64>,
 }
 
 /// What is known before a candidate runs: the information of the experiments so far, and
@@ -76,11 +80,12 @@ pub struct Prior {
     pub gradient: Option<Vec<f64>>,
 }
 
-/// `c^T F^+ c` through the eigen-decomposition (directions without information count as
-/// unbounded: `1e300`).
-fn predicted_variance(fs: &DMatrix<f64>, c: &[f64]) -> f64 {
+/// `c^T F^+ c` through the eigen-decomposition (a direction without information that `c`
+/// leans on counts as unbounded: `1e300`; round-off projections, below `1e-9 |c|`, do not).
+pub fn predicted_variance(fs: &DMatrix<f64>, c: &[f64]) -> f64 {
     let eig = SymmetricEigen::new(fs.clone());
     let max_ev = eig.eigenvalues.iter().fold(0.0f64, |a, &b| a.max(b));
+    let norm = c.iter().map(|v| v * v).sum::<f64>().sqrt();
     let mut v = 0.0;
     for (k, &ev) in eig.eigenvalues.iter().enumerate() {
         let proj: f64 = eig
@@ -90,7 +95,7 @@ fn predicted_variance(fs: &DMatrix<f64>, c: &[f64]) -> f64 {
             .zip(c)
             .map(|(a, b)| a * b)
             .sum();
-        if proj.abs() < 1e-300 {
+        if proj.abs() <= 1e-9 * norm {
             continue;
         }
         if ev <= max_ev * 1e-12 || ev <= 0.0 {
@@ -128,7 +133,9 @@ pub fn candidate(
     check_params(params)?;
     check_prior(prior, params.len(), criterion)?;
     check_experiment_problem(problem, "candidate")?;
-    let sensors = Sensors::of(problem);
+    // The belief about the truth: its robot and its sensors' noise (a `sensors:` section's, with
+    // which the candidate's logs are drawn).
+    let sensors = Sensors::true_of(problem);
     let model = robot_model(problem);
     let a = selection(params);
     let mut fim = DMatrix::zeros(params.len(), params.len());
@@ -155,6 +162,13 @@ pub fn candidate(
         .as_ref()
         .map(|g| g.iter().enumerate().map(|(i, v)| v * sc(i)).collect());
     let (cov, warnings) = covariance(&post, &th, params);
+    let scaled =
+        |f: &DMatrix<f64>| DMatrix::from_fn(f.nrows(), f.ncols(), |i, j| f[(i, j)] * sc(i) * sc(j));
+    let variance_after = c_rel.as_deref().map(|c| predicted_variance(&fs, c));
+    let variance_before = c_rel.as_deref().map(|c| match &prior.fim {
+        Some(f) => predicted_variance(&scaled(f), c),
+        None => 1e300,
+    });
     let rel_std = (0..params.len())
         .map(|i| cov[(i, i)].max(0.0).sqrt() / theta[i].abs().max(1e-9))
         .collect();
@@ -163,6 +177,8 @@ pub fn candidate(
         fim,
         rel_std,
         warnings,
+        variance_before,
+        variance_after,
     })
 }
 

@@ -581,7 +581,7 @@ pub fn initial_guess(exps: &[Experiment], sensors: &Sensors) -> [Option<f64>; 3]
     let tau = if alpha.is_finite() && alpha > 1e-6 && alpha < 1.0 - 1e-9 {
         Some(-dt / alpha.ln())
     } else if alpha.is_finite() && alpha <= 1e-6 {
-        Some(LOWER[2])
+        Some(LOWER_MODEL[2])
     } else {
         None
     };
@@ -622,18 +622,24 @@ pub fn initial_guess(exps: &[Experiment], sensors: &Sensors) -> [Option<f64>; 3]
 
 /// The bounds each coordinate is kept in during the fit (a time constant below
 /// [`MIN_TIME_CONSTANT`] is no lag at all, with no derivative: stay above it).
-const LOWER: [f64; COORDS] = [
-    1e-5,
-    1e-4,
-    2.0 * MIN_TIME_CONSTANT,
-    1e-4,
-    1e-4,
-    MIN_ENC_STD,
-    MIN_POS_STD,
-    MIN_ANGLE_STD,
-];
-/// The encoder angle noise below which it is floored (in speed, [`MIN_ENC_SPEED_STD`]).
-const MIN_ENC_STD: f64 = 1e-8;
+const LOWER_MODEL: Model = [1e-5, 1e-4, 2.0 * MIN_TIME_CONSTANT, 1e-4, 1e-4];
+
+/// The lower bound of each coordinate; the noise levels' are the likelihood's own floors (the
+/// encoder's is [`MIN_ENC_SPEED_STD`] in speed, so `MIN_ENC_SPEED_STD dt` in angle): below a
+/// floor the likelihood is flat.
+fn lower(dt: f64) -> [f64; COORDS] {
+    let m = LOWER_MODEL;
+    [
+        m[0],
+        m[1],
+        m[2],
+        m[3],
+        m[4],
+        MIN_ENC_SPEED_STD * dt,
+        MIN_POS_STD,
+        MIN_ANGLE_STD,
+    ]
+}
 /// Generic starts of the time constant and slip when the data gives none (never the
 /// problem's own robot section, which in a simulated experiment is the hidden truth).
 const GENERIC_TAU: f64 = 0.05;
@@ -643,6 +649,7 @@ const GENERIC_SLIP: f64 = 0.05;
 pub fn fit(exps: &[Experiment], sensors: &Sensors, opts: &FitOptions) -> Result<Fit, ConfigError> {
     check_inputs(exps, sensors, opts)?;
     let a = selection(&opts.params);
+    let lower = lower(sensors.dt);
     let mut model = coords(&opts.nominal, sensors);
     let guess = initial_guess(exps, sensors);
     for (c, g) in guess.iter().enumerate() {
@@ -664,7 +671,7 @@ pub fn fit(exps: &[Experiment], sensors: &Sensors, opts: &FitOptions) -> Result<
     }
     for c in 0..COORDS {
         if c < 5 || fitted(c) {
-            model[c] = model[c].max(LOWER[c]);
+            model[c] = model[c].max(lower[c]);
         }
     }
     let eval = |m: &[f64; COORDS], traces: Option<&mut Vec<Trace>>| {
@@ -681,7 +688,7 @@ pub fn fit(exps: &[Experiment], sensors: &Sensors, opts: &FitOptions) -> Result<
         let mut out = *m;
         for (j, p) in opts.params.iter().enumerate() {
             for &c in p.columns() {
-                out[c] = th[j].max(LOWER[c]);
+                out[c] = th[j].max(lower[c]);
             }
         }
         out
@@ -740,11 +747,11 @@ pub fn fit(exps: &[Experiment], sensors: &Sensors, opts: &FitOptions) -> Result<
     let (cov, mut warnings) = covariance(&f, &free(&model), &opts.params);
     for p in &opts.params {
         let c = p.columns()[0];
-        if model[c] <= LOWER[c] * (1.0 + 1e-9) {
+        if model[c] <= lower[c] * (1.0 + 1e-9) {
             warnings.push(format!(
                 "{}: at its lower bound {} (the data shows none of it)",
                 p.name(),
-                LOWER[c]
+                lower[c]
             ));
         }
     }

@@ -150,9 +150,16 @@ fn sensor_noise_is_identified_from_the_innovations() {
         noise_angle: Some(truth_noise[2]),
     });
     let p = Arc::new(Problem::new(cfg).unwrap());
+    // The known (data sheet) noise is the estimator's; the truth is the section's.
+    let (known, true_sensors) = (Sensors::of(&p), Sensors::true_of(&p));
+    assert_eq!(known.noise_pos, e.noise_pos);
     assert_eq!(
-        Sensors::true_of(&p).with_noise([0.0; 3]),
-        sensors(&p).with_noise([0.0; 3])
+        [
+            true_sensors.enc_angle_noise,
+            true_sensors.noise_pos,
+            true_sensors.noise_angle
+        ],
+        truth_noise
     );
     let mut params = IdParam::DEFAULT.to_vec();
     params.extend(IdParam::NOISE);
@@ -186,4 +193,61 @@ fn sensor_noise_is_identified_from_the_innovations() {
     }
     println!("noise coverage {covered:?} of {n}");
     assert!(covered.iter().all(|c| *c >= 16), "{covered:?} of {n}");
+}
+
+/// Sequential c-optimal design: a candidate's C-score is `-ln g^T (F_prior + F_c)^-1 g`
+/// (checked against a plain inverse), its variances before and after are the prior's and the
+/// posterior's, and a bad prior or a missing gradient is an error naming it.
+#[test]
+fn c_optimal_design_scores_the_posterior_variance_of_the_cost() {
+    use diffsim::design::{candidate, Criterion, Prior};
+    let p = common::problem(common::bundled("peer_default"));
+    let mut params = IdParam::DEFAULT.to_vec();
+    params.extend(IdParam::NOISE);
+    let n = params.len();
+    let first = candidate(&p, &params, &[1, 2], Criterion::D, &Prior::default()).unwrap();
+    let prior = first.fim.clone();
+    let g: Vec<f64> = (0..n).map(|i| 1.0 + i as f64).collect();
+    let ctx = Prior {
+        fim: Some(prior.clone()),
+        gradient: Some(g.clone()),
+    };
+    let c = candidate(&p, &params, &[3, 4], Criterion::C, &ctx).unwrap();
+    let gv = nalgebra::DVector::from_vec(g.clone());
+    let var = |f: &nalgebra::DMatrix<f64>| {
+        (gv.transpose() * f.clone().try_inverse().unwrap() * &gv)[(0, 0)]
+    };
+    let after = var(&(&prior + &c.fim));
+    let before = var(&prior);
+    assert!(after < before, "{after} {before}");
+    let rel = |a: f64, b: f64| (a - b).abs() / b.abs();
+    assert!(
+        rel(c.score, -after.ln()) < 1e-6,
+        "{} vs {}",
+        c.score,
+        -after.ln()
+    );
+    assert!(rel(c.variance_after.unwrap(), after) < 1e-6);
+    assert!(rel(c.variance_before.unwrap(), before) < 1e-6);
+
+    let no_grad = Prior {
+        fim: Some(prior.clone()),
+        gradient: None,
+    };
+    let e = candidate(&p, &params, &[3], Criterion::C, &no_grad).unwrap_err();
+    assert_eq!(e.field, "cost_gradient", "{e}");
+    let small = Prior {
+        fim: Some(nalgebra::DMatrix::identity(2, 2)),
+        gradient: None,
+    };
+    let e = candidate(&p, &params, &[3], Criterion::D, &small).unwrap_err();
+    assert_eq!(e.field, "prior", "{e}");
+    let mut bad = prior.clone();
+    bad[(0, 0)] = f64::NAN;
+    let nan = Prior {
+        fim: Some(bad),
+        gradient: Some(g),
+    };
+    let e = candidate(&p, &params, &[3], Criterion::C, &nan).unwrap_err();
+    assert_eq!(e.field, "prior", "{e}");
 }

@@ -41,7 +41,9 @@ def test_a_simulated_plant_is_identified_and_the_outputs_are_written(tmp_path):
     for name, true in _truth().items():
         est = last["estimates"][name]
         assert abs(est["value"] - true) / true < 0.02, (name, est, true)
-        assert est["ci95"][0] < est["value"] < est["ci95"][1]
+        # The interval narrows as the experiments add up.
+        first = s["rounds"][1]["estimates"][name]
+        assert 0 < est["std"] < first["std"], (name, est, first)
     assert set(last["estimates"]) == set(diffsim_env.active.PARAMETERS)
     # The deployed controller: the task with the identified robot in robot and estimator, and
     # the final gains.
@@ -53,9 +55,13 @@ def test_a_simulated_plant_is_identified_and_the_outputs_are_written(tmp_path):
     assert tuned["estimator"]["noise_angle"] == pytest.approx(last["noise"][2])
     assert "sensors" not in tuned
     # With a simulated plant the true cost is known, and identification beats the model alone.
-    assert all(x["true_cost"]["mean"] > 0 for x in s["rounds"])
     assert last["true_cost"]["mean"] < s["rounds"][0]["true_cost"]["mean"]
     assert last["predicted_cost"]["std"] > 0
+    # tuned.yaml on the plant is the last round's true cost.
+    plant = SimulatedPlant(PLANT)
+    seeds = np.arange(20, dtype=np.uint64) + np.uint64(diffsim_env.active.TRUE_SEED0)
+    again = diffsim_env.batch_rollout(plant.on(tmp_path / "tuned.yaml"), None, seeds)
+    assert again["tracking_cost"][0].mean() == pytest.approx(last["true_cost"]["mean"], rel=1e-12)
     on_disk = json.loads((tmp_path / "summary.json").read_text())
     assert [r["round"] for r in on_disk["rounds"]] == [0, 1, 2]
     rows = (tmp_path / "rounds.csv").read_text().splitlines()
@@ -66,33 +72,47 @@ def test_a_simulated_plant_is_identified_and_the_outputs_are_written(tmp_path):
     assert (tmp_path / "active.pdf").read_bytes()[:4] == b"%PDF"
 
 
-def test_the_loop_is_deterministic_and_its_criteria_choose_differently(tmp_path):
+def test_the_loop_is_deterministic_and_each_criterion_picks_its_best_candidate():
     a = active_tune(PLANT, MODEL, budget=1, seed=5, output=None, pdf=False, **SMALL)
     b = active_tune(PLANT, MODEL, budget=1, seed=5, output=None, pdf=False, **SMALL)
     assert a["rounds"][1]["gains"] == b["rounds"][1]["gains"]
     assert a["rounds"][1]["experiment"]["label"] == b["rounds"][1]["experiment"]["label"]
-    labels = {
-        c: active_tune(
+    for c in ("C", "D"):
+        s = active_tune(
             PLANT,
             MODEL,
-            budget=1,
+            budget=2,
             seed=5,
             output=None,
             pdf=False,
             criterion=c,
-            **{**SMALL, "candidates": 8},
-        )["rounds"][1]["experiment"]["label"]
-        for c in ("C", "D")
-    }
-    assert all(label.startswith("track seed") for label in labels.values())
+            **{**SMALL, "candidates": 6},
+        )
+        # Round 2 (after a prior): the experiment run is the best-scored candidate.
+        exp = s["rounds"][2]["experiment"]
+        assert exp["score"] == exp["best_score"], (c, exp)
+    r = active_tune(
+        PLANT, MODEL, budget=1, seed=5, output=None, pdf=False, criterion="random", **SMALL
+    )
+    assert r["rounds"][1]["experiment"]["label"].startswith("track seed")
 
 
-def test_stop_below_ends_the_loop_when_one_more_experiment_says_little():
-    s = active_tune(PLANT, MODEL, budget=4, seed=1, output=None, pdf=False, stop_below=1.0, **SMALL)
-    # After the first experiment the predicted gain of a second is below 100 % of the cost.
-    assert len(s["rounds"]) == 2
-    assert s["stopped"].startswith("round 2: one more experiment")
-    assert 0 <= s["rounds"][-1]["predicted_gain"] < 1.0
+def test_stop_below_stops_exactly_when_the_predicted_gain_falls_below_it():
+    kw = dict(budget=2, seed=1, output=None, pdf=False, **SMALL)
+    # The gain one more experiment is predicted to bring after the first (the stop rule's
+    # number, reported whether or not it stops).
+    full = active_tune(PLANT, MODEL, stop_below=0.0, **kw)
+    gain = full["rounds"][1]["predicted_gain"]
+    assert gain is not None and gain > 0
+    assert len(full["rounds"]) == 3
+    stop = active_tune(PLANT, MODEL, stop_below=gain * 1.001, **kw)
+    assert len(stop["rounds"]) == 2
+    assert stop["stopped"].startswith("round 2: one more experiment")
+    go = active_tune(PLANT, MODEL, stop_below=gain * 0.999, **kw)
+    assert len(go["rounds"]) == 3
+    # The rule works with every criterion (the gradient is computed for it).
+    d = active_tune(PLANT, MODEL, stop_below=1.0, criterion="random", **kw)
+    assert len(d["rounds"]) == 2 and d["rounds"][1]["predicted_gain"] is not None
 
 
 def test_a_command_plant_in_a_subprocess(tmp_path):
@@ -103,6 +123,17 @@ def test_a_command_plant_in_a_subprocess(tmp_path):
     for name, true in _truth().items():
         assert abs(est[name]["value"] - true) / true < 0.03, (name, est[name], true)
     assert (tmp_path / "experiments" / "round_1.csv").is_file()
+
+
+def test_sensors_noisier_than_specified_are_identified_and_deployed(tmp_path):
+    s = active_tune(DATA / "active_noisy_plant.yaml", MODEL, budget=1, output=tmp_path, **SMALL)
+    truth = diffsim_env.load_problem(DATA / "active_noisy_plant.yaml").to_dict()["sensors"]
+    enc, pos, angle = s["rounds"][1]["noise"]
+    # Three times the data sheet, found within 10 %; the deployed filter assumes it.
+    for got, name in ((enc, "enc_angle_noise"), (pos, "noise_pos"), (angle, "noise_angle")):
+        assert abs(got / truth[name] - 1) < 0.1, (name, got, truth[name])
+    tuned = diffsim_env.load_problem(tmp_path / "tuned.yaml").to_dict()["estimator"]
+    assert tuned["noise_pos"] == pytest.approx(pos)
 
 
 def test_a_callable_plant(tmp_path):
@@ -124,6 +155,7 @@ def test_a_callable_plant(tmp_path):
         ("--fail-after 1", "round 2: the plant command exited with status 3: motor driver"),
         ("--drop-column meas_theta", "round 1: "),
         ("--sleep 120", "round 1: the plant command took longer than 5 s"),
+        ("--drop-column all", "round 1: "),
     ],
 )
 def test_a_failing_plant_is_one_line_naming_the_round_and_keeps_the_rounds(
@@ -162,8 +194,10 @@ def test_a_failing_plant_is_one_line_naming_the_round_and_keeps_the_rounds(
     assert len(lines) == 1, r.stderr
     assert lines[0].startswith("diffsim active: error: "), lines
     assert message in lines[0], lines[0]
-    if "drop-column" in extra:
+    if "meas_theta" in extra:
         assert "meas_theta" in lines[0]
+    if "all" in extra:
+        assert "no rows of data" in lines[0], lines[0]
     done = json.loads((out / "summary.json").read_text())["rounds"]
     assert [x["round"] for x in done] == ([0, 1] if "fail-after" in extra else [0])
     assert (out / "tuned.yaml").is_file()
@@ -209,6 +243,9 @@ def test_the_cli_runs_a_simulated_plant(tmp_path):
         ({"candidates": 1}, "candidates"),
         ({"stop_below": float("nan")}, "stop_below"),
         ({"cost": "median"}, "cost"),
+        ({"candidates": 101}, "candidates"),
+        ({"budget": 100}, "budget"),
+        ({"plant_timeout": 0}, "plant_timeout"),
     ],
 )
 def test_bad_arguments_name_themselves(kwargs, field):
@@ -223,6 +260,12 @@ def test_bad_problems_are_named(tmp_path):
         active_tune(PLANT, d, output=None)
     with pytest.raises(ActiveError, match="randomize"):
         SimulatedPlant("random_tracks")
+    with pytest.raises(ActiveError, match=r"problem: randomize\.noise"):
+        active_tune(PLANT, "random_tracks", output=None)
+    other = diffsim_env.load_problem(MODEL).to_dict()
+    other["time_step"] = 0.02
+    with pytest.raises(ActiveError, match="time_step"):
+        active_tune(PLANT, MODEL, task=other, output=None)
     with pytest.raises(PlantError, match="round 1: the plant returned no log path"):
         active_tune(lambda _p: None, MODEL, budget=1, output=tmp_path, pdf=False, **SMALL)
 
@@ -245,4 +288,3 @@ def test_a_sensors_section_is_the_truth_and_identification_finds_it():
         diffsim_env.Problem.from_dict({**d, "sensors": {"noise_pos": -1.0}})
     with pytest.raises(ValueError, match="sensors"):
         diffsim_env.Problem.from_dict({**d, "sensors": {"noise": 1.0}})
-    assert np.isfinite(log["meas_theta"]).all()

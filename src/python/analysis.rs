@@ -234,7 +234,7 @@ pub fn identify<'py>(
                 for (i, v) in vals.iter().enumerate() {
                     v.check(&format!("validate[{i}]"))?;
                 }
-                let e = evaluate(&vals, &sensors, &f.model, None);
+                let e = evaluate(&vals, &f.sensors, &f.model, None);
                 Some(e.nll / e.count.max(1) as f64)
             };
             Ok((f, val))
@@ -375,6 +375,14 @@ pub fn design_rank<'py>(
             .iter()
             .map(|c| c.warnings.clone())
             .collect::<Vec<_>>(),
+    )?;
+    d.set_item(
+        "variance_before",
+        ranked.iter().map(|c| c.variance_before).collect::<Vec<_>>(),
+    )?;
+    d.set_item(
+        "variance_after",
+        ranked.iter().map(|c| c.variance_after).collect::<Vec<_>>(),
     )?;
     d.set_item(
         "model",

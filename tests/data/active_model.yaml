@@ -1,5 +1,5 @@
-# The researcher's belief for scripts/bench_active.py: the nominal robot (random_tracks' robot
-# and sensors) on a fixed track, which is also the fixed-track task.
+# The starting belief of tests/test_active.py (a copy of scripts/bench_active/model.yaml, so
+# that the tests read only tests/data): the nominal robot on a fixed track.
 sim_time: 5.0
 time_step: 0.01
 environment:

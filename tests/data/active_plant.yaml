@@ -1,5 +1,5 @@
-# Hidden robot "geometry": wheel radius +8 %, base -10 % against the model; lag, slip and
-# sensors as the model says.
+# The hidden robot of tests/test_active.py (scripts/bench_active/robot_geometry.yaml): wheel
+# radius +8 %, base -10 % against active_model.yaml.
 sim_time: 5.0
 time_step: 0.01
 environment:

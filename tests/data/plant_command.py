@@ -28,7 +28,9 @@ time.sleep(args.sleep)
 plant = SimulatedPlant(Path(__file__).with_name("active_plant.yaml"))
 log = exp.with_name(exp.stem + "_robot.csv")
 plant(exp, log, n)
-if args.drop_column:
+if args.drop_column == "all":
+    log.write_text(log.read_text().splitlines()[0] + "\n")
+elif args.drop_column:
     lines = log.read_text().splitlines()
     names = lines[0].split(",")
     i = names.index(args.drop_column)
