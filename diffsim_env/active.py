@@ -424,10 +424,8 @@ def active_tune(
         raise ActiveError(f"seed: must be an integer in [0, 2**32), got {seed!r}")
     if criterion not in CRITERIA:
         raise ActiveError(f"criterion: expected one of {', '.join(CRITERIA)}, got {criterion!r}")
-    if isinstance(budget, int) and budget > MAX_BUDGET:
+    if budget > MAX_BUDGET:
         raise ActiveError(f"budget: at most {MAX_BUDGET}, got {budget}")
-    if isinstance(candidates, int) and candidates > MAX_CANDIDATES:
-        raise ActiveError(f"candidates: at most {MAX_CANDIDATES}, got {candidates}")
     for name, v, lo in (
         ("candidates", candidates, 2),
         ("realizations", realizations, 1),
@@ -438,6 +436,8 @@ def active_tune(
     ):
         if isinstance(v, bool) or not isinstance(v, int) or v < lo:
             raise ActiveError(f"{name}: must be an integer >= {lo}, got {v!r}")
+    if candidates > MAX_CANDIDATES:
+        raise ActiveError(f"candidates: at most {MAX_CANDIDATES}, got {candidates}")
     if cost not in COSTS:
         raise ActiveError(f"cost: expected one of {', '.join(COSTS)}, got {cost!r}")
     if not (isinstance(plant_timeout, int | float) and plant_timeout > 0):
