@@ -117,13 +117,8 @@ class SimulatedPlant:
             raise ActiveError(
                 "plant: has a randomize: section; a plant is one robot (give its own problem)"
             )
-        d = self.problem.to_dict()
-        est = d["estimator"]
-        sensors = d.get("sensors") or {}
-        self.robot = d["robot"]
-        self.sensors = {
-            k: sensors.get(k, est[k]) for k in ("noise_pos", "noise_angle", "enc_angle_noise")
-        }
+        self.robot = self.problem.to_dict()["robot"]
+        self.sensors = self.problem.sensor_noise
         self.seed = 0
 
     def true_model(self) -> Any:
@@ -316,17 +311,18 @@ def _posterior(res: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
     return v, cov
 
 
-#: Where each of :data:`PARAMETERS` goes in a problem, and the schema's range it is kept in
-#: (a posterior draw must be a valid robot).
-_SLOTS: dict[str, tuple[str, tuple[str, ...], tuple[float, float]]] = {
-    "robot.wheel_radius": ("robot", ("wheel_radius",), (1e-3, 10.0)),
-    "robot.base_diameter": ("robot", ("base_diameter",), (1e-3, 100.0)),
-    "robot.time_constant": ("robot", ("time_constant",), (0.0, 1e3)),
-    "robot.slip": ("robot", ("slip_r", "slip_l"), (0.0, 0.95)),
-    "sensors.enc_angle_noise": ("sensors", ("enc_angle_noise",), (0.0, 100.0)),
-    "sensors.noise_pos": ("sensors", ("noise_pos",), (0.0, 100.0)),
-    "sensors.noise_angle": ("sensors", ("noise_angle",), (0.0, 100.0)),
+#: Where each of :data:`PARAMETERS` goes in a problem: its section and fields.
+_SLOTS: dict[str, tuple[str, tuple[str, ...]]] = {
+    "robot.wheel_radius": ("robot", ("wheel_radius",)),
+    "robot.base_diameter": ("robot", ("base_diameter",)),
+    "robot.time_constant": ("robot", ("time_constant",)),
+    "robot.slip": ("robot", ("slip_r", "slip_l")),
+    "sensors.enc_angle_noise": ("sensors", ("enc_angle_noise",)),
+    "sensors.noise_pos": ("sensors", ("noise_pos",)),
+    "sensors.noise_angle": ("sensors", ("noise_angle",)),
 }
+#: The schema's range of each (a posterior draw must be a valid robot); defined in the core.
+_RANGES: dict[str, tuple[float, float]] = dict(_core.identify_parameter_ranges())
 
 
 def _robot_from(values: np.ndarray, belief: Any) -> dict[str, Any]:
@@ -334,7 +330,8 @@ def _robot_from(values: np.ndarray, belief: Any) -> dict[str, Any]:
     its schema range."""
     out: dict[str, Any] = {"robot": dict(belief.to_dict()["robot"]), "sensors": {}}
     for name, v in zip(PARAMETERS, values, strict=True):
-        section, fields, (lo, hi) = _SLOTS[name]
+        section, fields = _SLOTS[name]
+        lo, hi = _RANGES[name]
         for f in fields:
             out[section][f] = float(min(max(v, lo), hi))
     return out
@@ -351,7 +348,7 @@ def _cost_gradient(problem: Any, gains: list[float], seeds: np.ndarray, metric: 
     # Each identified parameter as the sensitivity parameters it moves (slip: both wheels).
     moves = {
         name: [f"estimator.{f}" if section == "sensors" else f"robot.{f}" for f in fields]
-        for name, (section, fields, _) in _SLOTS.items()
+        for name, (section, fields) in _SLOTS.items()
     }
     names = [n for p in PARAMETERS for n in moves[p]]
     s = sensitivities(problem, names, seeds, gains=gains)

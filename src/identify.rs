@@ -41,6 +41,7 @@ use nalgebra::{DMatrix, DVector, Matrix3, SymmetricEigen};
 
 use crate::config::ConfigError;
 use crate::estimator::Sym3;
+use crate::limits::{BASE_DIAMETER, MAX_NOISE, MAX_TIME_CONSTANT, WHEEL_RADIUS};
 use crate::math::{Pose, Wheels};
 use crate::real::{Dual, Real};
 use crate::robot::{kinematics, lag_alpha, motor_lag, MIN_TIME_CONSTANT};
@@ -115,6 +116,18 @@ impl IdParam {
                     ),
                 )
             })
+    }
+
+    /// The values the problem schema accepts for it ([`crate::limits`]; a slip half-width must
+    /// stay below 1: its largest value here is 0.999).
+    pub fn schema_range(self) -> (f64, f64) {
+        match self {
+            IdParam::WheelRadius => WHEEL_RADIUS,
+            IdParam::BaseDiameter => BASE_DIAMETER,
+            IdParam::TimeConstant => (0.0, MAX_TIME_CONSTANT),
+            IdParam::Slip | IdParam::SlipR | IdParam::SlipL => (0.0, 0.999),
+            IdParam::EncNoise | IdParam::PosNoise | IdParam::AngleNoise => (0.0, MAX_NOISE),
+        }
     }
 
     /// The relative standard deviation above which the data is said to carry almost no

@@ -132,15 +132,7 @@ fn gains_override_and_seeds_give_the_plain_runs() {
 fn legacy_cost_in_the_gains_matches_central_differences() {
     let base = common::problem(common::bundled("tune_benchmark"));
     let g = [4.0, 6.0, 3.0, 5.0, 5.0, 0.05, 0.05];
-    let gains = |g: [f64; 7]| diffsim::Gains {
-        kx: g[0],
-        ky: g[1],
-        ktheta: g[2],
-        kp_r: g[3],
-        kp_l: g[4],
-        ki_r: g[5],
-        ki_l: g[6],
-    };
+    let gains = diffsim::Gains::from_array;
     let params = Param::ALL[..7].to_vec();
     let req = SensitivityRequest {
         params: params.clone(),

@@ -26,6 +26,18 @@ SMALL = dict(
 )
 
 
+def _cli(plant: str, out: Path, *extra: str) -> subprocess.CompletedProcess:
+    """``diffsim active`` in a subprocess on the model with small settings."""
+    cmd = [sys.executable, "-m", "diffsim_env", "active", "--plant", plant, "--problem"]
+    small = ["--candidates", "3", "--realizations", "4", "--trials", "4"]
+    return subprocess.run(
+        [*cmd, str(MODEL), *small, "--output", str(out), *extra],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+
+
 def _truth() -> dict[str, float]:
     r = diffsim_env.load_problem(PLANT).to_dict()["robot"]
     return {"robot.wheel_radius": r["wheel_radius"], "robot.base_diameter": r["base_diameter"]}
@@ -162,33 +174,8 @@ def test_a_failing_plant_is_one_line_naming_the_round_and_keeps_the_rounds(
     tmp_path, extra, message
 ):
     out = tmp_path / "out"
-    r = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "diffsim_env",
-            "active",
-            "--plant",
-            f"{COMMAND} {extra}",
-            "--problem",
-            str(MODEL),
-            "--budget",
-            "2",
-            "--candidates",
-            "3",
-            "--realizations",
-            "4",
-            "--trials",
-            "4",
-            "--plant-timeout",
-            "5" if "sleep" in extra else "600",
-            "--output",
-            str(out),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
+    timeout = "5" if "sleep" in extra else "600"
+    r = _cli(f"{COMMAND} {extra}", out, "--budget", "2", "--plant-timeout", timeout)
     assert r.returncode == 2, r.stderr
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1, r.stderr
@@ -204,31 +191,7 @@ def test_a_failing_plant_is_one_line_naming_the_round_and_keeps_the_rounds(
 
 
 def test_the_cli_runs_a_simulated_plant(tmp_path):
-    r = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "diffsim_env",
-            "active",
-            "--plant",
-            str(PLANT),
-            "--problem",
-            str(MODEL),
-            "--budget",
-            "1",
-            "--candidates",
-            "3",
-            "--realizations",
-            "4",
-            "--trials",
-            "4",
-            "--output",
-            str(tmp_path),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
+    r = _cli(str(PLANT), tmp_path, "--budget", "1")
     assert r.returncode == 0, r.stderr
     assert "wheel_radius" in r.stdout and "true cost" in r.stdout
     for name in ("tuned.yaml", "summary.json", "rounds.csv", "active.pdf"):

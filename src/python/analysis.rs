@@ -36,6 +36,15 @@ pub fn identify_parameters() -> (Vec<&'static str>, Vec<&'static str>) {
     )
 }
 
+/// Each identifiable parameter's range in the problem schema, by name.
+#[pyfunction]
+pub fn identify_parameter_ranges() -> Vec<(&'static str, (f64, f64))> {
+    IdParam::ALL
+        .iter()
+        .map(|p| (p.name(), p.schema_range()))
+        .collect()
+}
+
 fn seeds_vec(seeds: &PyReadonlyArray1<'_, u64>) -> PyResult<Vec<u64>> {
     let s = seeds
         .as_slice()

@@ -160,6 +160,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(analysis::identify, m)?)?;
     m.add_function(wrap_pyfunction!(analysis::design_rank, m)?)?;
     m.add_function(wrap_pyfunction!(analysis::sensitivity_parameters, m)?)?;
+    m.add_function(wrap_pyfunction!(analysis::identify_parameter_ranges, m)?)?;
     m.add_function(wrap_pyfunction!(analysis::identify_parameters, m)?)?;
     m.add_function(wrap_pyfunction!(signals, m)?)?;
     m.add_function(wrap_pyfunction!(metric_names, m)?)?;

@@ -296,6 +296,17 @@ impl PyProblem {
     fn max_wheel_speed(&self) -> f64 {
         self.inner.config().robot.max_wheel_speed
     }
+    /// The sensors' true noise `{noise_pos, noise_angle, enc_angle_noise}`: a `sensors:`
+    /// section's, and the estimator's where it gives none.
+    #[getter]
+    fn sensor_noise<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let s = crate::identify::Sensors::true_of(&self.inner);
+        let d = PyDict::new(py);
+        d.set_item("noise_pos", s.noise_pos)?;
+        d.set_item("noise_angle", s.noise_angle)?;
+        d.set_item("enc_angle_noise", s.enc_angle_noise)?;
+        Ok(d)
+    }
     /// Collision radius of the robot, `base_diameter / 2`.
     #[getter]
     fn robot_radius(&self) -> f64 {
