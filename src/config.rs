@@ -18,7 +18,7 @@
 //! controller:
 //!   type: geometric        # optional: geometric (default) or mpc
 //!   gains: [5.0, 5.0, 3.0, 0.4, 0.4, 0.2, 0.2]          # kx, ky, ktheta, kp_r, kp_l, ki_r, ki_l
-//!   mpc: {horizon: 20}     # only with type: mpc (every field: crate::mpc::MpcConfig)
+//!   mpc: {horizon: 20}     # only with type: mpc (every field: crate::control::mpc::MpcConfig)
 //! robot:
 //!   type: differential_drive   # optional
 //!   wheel_radius: 0.016        # m, > 0
@@ -55,12 +55,12 @@
 use serde::{Deserialize, Serialize};
 use std::fmt;
 
+use crate::control::mpc::MpcConfig;
 use crate::limits::{
     check_document, in_range, magnitude, BASE_DIAMETER, MAX_COORDINATE, MAX_DURATION, MAX_GAIN,
     MAX_HEADING, MAX_NOISE, MAX_OBSTACLES, MAX_TIME_CONSTANT, MAX_WHEEL_SPEED, TIME_STEP,
     WHEEL_RADIUS,
 };
-use crate::mpc::MpcConfig;
 use crate::randomize::RandomizeConfig;
 
 /// Most waypoints a planner problem may have (the KKT system is dense).

@@ -47,7 +47,7 @@
 use std::sync::Arc;
 
 use crate::config::{Gains, GAIN_NAMES, MAX_TICKS};
-use crate::controller::TrackingError;
+use crate::control::geometric::TrackingError;
 use crate::limits::{num, MAX_GAIN, MAX_REWARD_WEIGHT};
 use crate::metrics::EpisodeMetrics;
 use crate::problem::{check_episode, Problem};

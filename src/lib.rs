@@ -38,7 +38,7 @@
 
 pub mod batch;
 pub mod config;
-pub mod controller;
+pub mod control;
 pub mod design;
 pub mod env;
 pub mod estimator;
@@ -48,7 +48,6 @@ pub mod identify;
 pub mod limits;
 pub mod math;
 pub mod metrics;
-pub mod mpc;
 pub mod params;
 pub mod planner;
 pub mod problem;
@@ -61,6 +60,11 @@ pub mod world;
 
 #[cfg(feature = "python")]
 mod python;
+
+/// The geometric law's module under its former path ([`control::geometric`]).
+pub use control::geometric as controller;
+/// MPC's module under its former path ([`control::mpc`]).
+pub use control::mpc;
 
 pub use config::{parse_yaml, ConfigError, Gains, ProblemConfig, SensorsConfig};
 pub use math::{wrap_angle, Pose, Wheels};

@@ -7,7 +7,7 @@
 //! `n = sigma z`): with the draws held fixed, the simulation is a smooth function of them.
 
 use crate::config::{ConfigError, ProblemConfig, SensorsConfig};
-use crate::controller::ControlGains;
+use crate::control::geometric::ControlGains;
 use crate::real::Real;
 
 /// Every differentiable parameter of a problem.

@@ -6,11 +6,10 @@ use std::path::Path;
 use std::sync::Arc;
 
 use crate::config::{parse_yaml, ConfigError, Gains, ProblemConfig, Waypoint};
-use crate::controller::Controller;
+use crate::control::ControlLaw;
 use crate::estimator::Estimator;
 use crate::limits::{num, MAX_REFERENCE_MAGNITUDE};
 use crate::math::Pose;
-use crate::mpc::Mpc;
 use crate::planner::Reference;
 use crate::robot::Robot;
 use crate::sim::Sim;
@@ -23,11 +22,9 @@ pub struct Problem {
     n_ticks: usize,
     reference: Reference,
     world: World,
-    pub(crate) controller: Controller,
+    pub(crate) law: ControlLaw,
     pub(crate) robot: Robot,
     pub(crate) estimator: Estimator,
-    /// MPC, when it is the controller (the geometric law is then its fallback).
-    pub(crate) mpc: Option<Mpc>,
 }
 
 impl Problem {
@@ -101,13 +98,9 @@ impl Problem {
         }
         Ok(Self {
             world: World::from_config(&config.environment),
-            controller: Controller::from_config(&config),
+            law: ControlLaw::from_config(&config),
             robot: Robot::from_config(&config),
             estimator: Estimator::from_config(&config),
-            mpc: config
-                .controller
-                .mpc()
-                .map(|m| Mpc::from_config(&config, &m)),
             reference,
             n_ticks: config.n_ticks(),
             config,
@@ -193,21 +186,28 @@ impl Problem {
     /// The same problem with other MPC weights `[position, heading, effort, rate]` (no
     /// replanning); an error unless its controller is MPC.
     pub fn with_mpc_weights(&self, weights: [f64; 4]) -> Result<Self, ConfigError> {
-        let Some(m) = self.config.controller.mpc() else {
+        if self.law.mpc().is_none() {
             return Err(ConfigError::new(
                 "mpc_weights",
                 "the problem's controller is not MPC (controller.type: mpc)",
             ));
-        };
-        let m = m.with_weights(weights);
-        m.validate().map_err(|e| ConfigError {
-            field: e.field.replace("controller.mpc.", "mpc_weights."),
-            ..e
-        })?;
+        }
+        self.with_knobs(&weights, "mpc_weights")
+    }
+
+    /// The same problem with other values of its law's knobs ([`ControlLaw::knobs`]: the
+    /// gains, or MPC's weights), no replanning; errors name `arg`.
+    pub fn with_knobs(&self, values: &[f64], arg: &str) -> Result<Self, ConfigError> {
+        let config = self.law.with_knobs(&self.config, values, arg)?;
         let mut p = self.clone();
-        p.config.controller.mpc = Some(m);
-        p.mpc = Some(Mpc::from_config(&p.config, &m));
+        p.law = ControlLaw::from_config(&config);
+        p.config = config;
         Ok(p)
+    }
+
+    /// The control law.
+    pub fn law(&self) -> &ControlLaw {
+        &self.law
     }
 
     pub fn config(&self) -> &ProblemConfig {
@@ -244,8 +244,8 @@ impl Problem {
         0.5 * self.config.robot.base_diameter
     }
     /// MPC, when the problem's controller is MPC.
-    pub fn mpc(&self) -> Option<&Mpc> {
-        self.mpc.as_ref()
+    pub fn mpc(&self) -> Option<&crate::control::mpc::Mpc> {
+        self.law.mpc()
     }
 }
 

@@ -64,6 +64,27 @@ pub fn motor_lag<T: Real>(u: Wheels<T>, cmd: Wheels<T>, alpha: T, beta: T) -> Wh
     Wheels::new(alpha * u.r + beta * cmd.r, alpha * u.l + beta * cmd.l)
 }
 
+/// The command that takes the motor outputs from `u` to `u_next` in one tick of
+/// [`motor_lag`]: `(u_next - alpha u) / beta` (`u_next` if `beta` is not positive).
+#[inline]
+pub fn motor_lag_input(u: Wheels, u_next: Wheels, alpha: f64, beta: f64) -> Wheels {
+    if beta <= 0.0 {
+        return u_next;
+    }
+    Wheels::new(
+        (u_next.r - alpha * u.r) / beta,
+        (u_next.l - alpha * u.l) / beta,
+    )
+}
+
+/// The wheel speeds of body speeds `(v, omega)` (the inverse of [`kinematics`]'s body speeds):
+/// `u_r = (v + omega L / 2) / r`, `u_l = (v - omega L / 2) / r`, with `1 / r` and `L` given.
+#[inline(always)]
+pub fn wheel_speeds<T: Real>(v: T, omega: T, inv_wheel_radius: T, base_diameter: T) -> Wheels<T> {
+    let half = omega * 0.5 * base_diameter;
+    Wheels::new((v + half) * inv_wheel_radius, (v - half) * inv_wheel_radius)
+}
+
 /// The diff-drive kinematics of one tick from the wheel speeds after slip: body speeds with
 /// wheel radius `r` and `r / L`, and forward Euler with the heading before the update.
 #[inline(always)]
@@ -121,6 +142,21 @@ impl<T: Real> Robot<T> {
             params.time_constant,
             (params.slip_r, params.slip_l),
             cfg.time_step,
+        )
+    }
+
+    /// One tick of the model without saturation and slip (slip's mean is none): motor lag,
+    /// then kinematics. The prediction of a controller that assumes these parameters (MPC);
+    /// over dual numbers, its per-tick Jacobians.
+    #[inline(always)]
+    pub fn predict(&self, s: &mut RobotState<T>, cmd: Wheels<T>) -> BodySpeed<T> {
+        s.wheels = motor_lag(s.wheels, cmd, self.alpha, self.beta);
+        kinematics(
+            &mut s.pose,
+            s.wheels,
+            self.wheel_radius,
+            self.r_over_l,
+            self.dt,
         )
     }
 

@@ -1,5 +1,5 @@
-//! Exact derivatives of a simulation: the same tick ([`crate::sim::control_and_step`], the
-//! same estimator, robot and metrics code) run over [`Dual<N>`] instead of `f64`.
+//! Exact derivatives of a simulation: the same tick (the same estimator, geometric law, robot
+//! and metrics code as [`crate::sim::Sim`]) run over [`Dual<N>`] instead of `f64`.
 //!
 //! Chosen parameters ([`Param`]) are seeded as the dual directions; everything else stays a
 //! constant. The random draws are held fixed (the same seed gives the same `xi` and `z`), and
@@ -18,7 +18,7 @@ use rand_xoshiro::Xoshiro256PlusPlus;
 use rayon::prelude::*;
 
 use crate::config::{ConfigError, Gains};
-use crate::controller::{Controller, PiState};
+use crate::control::geometric::{Controller, PiState};
 use crate::estimator::Estimator;
 use crate::math::{Pose, Wheels};
 use crate::metrics::{MetricsAccumulator, TickError};
@@ -26,7 +26,6 @@ use crate::params::{Param, PhysParams};
 use crate::problem::Problem;
 use crate::real::Dual;
 use crate::robot::{Robot, RobotState};
-use crate::sim::{control_and_step, Command};
 
 /// The metrics differentiated, in this order (a new one goes at the end: callers index them).
 pub const SENS_METRICS: [&str; 5] = [
@@ -151,17 +150,15 @@ fn episode<const N: usize>(
     for k in 0..n {
         let out = est.update(&mut est_state, state.wheels, &state.pose, &mut rng);
         let reference = ep.reference().at_tick(k);
-        control_and_step(
-            &ctrl,
-            &robot,
+        let cmd = ctrl.command(
             &pd.gains,
             &mut pi,
-            &mut state,
-            &out,
+            &out.estimate,
+            out.estimate_sin_cos,
             reference,
-            Command::Controller,
-            &mut rng,
+            out.u_hat,
         );
+        robot.step(&mut state, cmd, &mut rng);
         let p = state.pose;
         let err = TickError::after_tick(&p, ep.reference(), k);
         let legacy = TickError::new(&p, reference);
@@ -200,7 +197,7 @@ pub fn sensitivities(
     seeds: &[u64],
 ) -> Result<Vec<EpisodeSensitivity>, ConfigError> {
     req.check()?;
-    if problem.mpc().is_some() {
+    if !problem.law().is_differentiable() {
         // The dual-number runs differentiate the geometric law; an MPC solve's derivatives
         // (through its active set) are not built.
         return Err(ConfigError::new(

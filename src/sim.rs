@@ -19,29 +19,16 @@ use nalgebra::Matrix3;
 use rand::SeedableRng;
 use rand_xoshiro::Xoshiro256PlusPlus;
 
-use rand::Rng;
-
 use crate::config::Gains;
-use crate::controller::{ControlGains, Controller, PiState};
+use crate::control::geometric::{ControlGains, PiState};
+use crate::control::{compose, LawState};
+pub use crate::control::{Command, Seen};
 use crate::estimator::{EstimatorOutput, EstimatorState};
 use crate::math::{Pose, Wheels};
 use crate::metrics::{EpisodeMetrics, MetricsAccumulator, TickError};
-use crate::mpc::MpcState;
 use crate::planner::RefSample;
 use crate::problem::Problem;
-use crate::real::Real;
-use crate::robot::{BodySpeed, Robot, RobotState};
-
-/// Who commands the wheels this tick.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Command {
-    /// The problem's controller.
-    Controller,
-    /// These wheel speeds (rad/s) instead of the controller; its integrators do not advance.
-    Wheels(Wheels),
-    /// The controller's command plus this offset (rad/s).
-    Residual(Wheels),
-}
+use crate::robot::{BodySpeed, RobotState};
 
 /// Why a tick could not be taken.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -233,17 +220,13 @@ pub struct Sim {
     k: usize,
     robot: RobotState,
     est: EstimatorState,
-    pi: PiState,
+    /// The control law's state (PI integrators, or MPC's warm start and early solve).
+    law: LawState,
     rng: Xoshiro256PlusPlus,
     metrics: MetricsAccumulator,
     seen: Seen,
     /// The estimator phase of the next tick, when [`Sim::prepare`] ran it early.
     pending: Option<Estimated>,
-    /// MPC's warm start and scratch (unused by the geometric law).
-    mpc: MpcState,
-    /// MPC's command for the next tick when [`Sim::prepare`] solved it early (`None` inside:
-    /// the solve did not converge).
-    pending_mpc: Option<Option<Wheels>>,
     last: Option<TickRecord>,
     log: Option<Vec<TickRecord>>,
     log_overflow: bool,
@@ -255,26 +238,6 @@ struct Estimated {
     out: EstimatorOutput,
     hat_plot: Pose,
     u_in: Wheels,
-}
-
-/// What the controller saw at the last tick: the estimate and the encoder speeds (kept on
-/// every tick, recorded or not, for observations).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Seen {
-    pub estimate: Pose,
-    /// `(sin, cos)` of `estimate.theta`.
-    pub estimate_sin_cos: (f64, f64),
-    pub u_hat: Wheels,
-}
-
-impl Seen {
-    fn initial(estimate: Pose) -> Self {
-        Self {
-            estimate,
-            estimate_sin_cos: crate::math::sin_cos(estimate.theta),
-            u_hat: Wheels::ZERO,
-        }
-    }
 }
 
 impl Sim {
@@ -292,13 +255,11 @@ impl Sim {
             control_gains: gains.into(),
             seed,
             k: 0,
-            pi: PiState::default(),
+            law: LawState::default(),
             rng: Xoshiro256PlusPlus::seed_from_u64(seed),
             metrics: MetricsAccumulator::default(),
             seen: Seen::initial(Pose::default()),
             pending: None,
-            mpc: MpcState::default(),
-            pending_mpc: None,
             last: None,
             log: None,
             log_overflow: false,
@@ -321,13 +282,11 @@ impl Sim {
             wheels: Wheels::ZERO,
         };
         self.est = p.estimator.initial_state(p.estimator_start_pose());
-        self.pi = PiState::default();
+        self.law.reset();
         self.rng = Xoshiro256PlusPlus::seed_from_u64(seed);
         self.metrics = MetricsAccumulator::default();
         self.seen = Seen::initial(self.est.pose);
         self.pending = None;
-        self.mpc.reset();
-        self.pending_mpc = None;
         self.last = None;
         if let Some(log) = &mut self.log {
             log.clear();
@@ -399,32 +358,18 @@ impl Sim {
     }
 
     /// Run step 1 (the estimator) of the next tick now, so that [`Sim::seen`] is exactly what
-    /// the controller will use at that tick; the tick itself then skips it. The random stream
-    /// and every result are the same as without it. No-op when done or already prepared.
+    /// the controller will use at that tick, and whatever the law can run ahead (MPC's solve);
+    /// the tick itself then skips it. The random stream and every result are the same as
+    /// without it. No-op when done or already prepared.
     #[inline]
     pub fn prepare(&mut self) {
         if self.pending.is_none() && !self.done() {
             let e = self.estimate_phase();
-            if self.problem.mpc.is_some() {
-                self.pending_mpc = Some(self.solve_mpc(&e.out));
-            }
+            let p = &*self.problem;
+            p.law
+                .prepare(&mut self.law, &self.seen, p.reference(), self.k);
             self.pending = Some(e);
         }
-    }
-
-    /// MPC's command for this tick (the problem's controller must be MPC), `None` if the solve
-    /// did not converge.
-    #[inline]
-    fn solve_mpc(&mut self, out: &EstimatorOutput) -> Option<Wheels> {
-        let p = &*self.problem;
-        let mpc = p.mpc.as_ref().expect("an MPC problem");
-        mpc.solve(
-            &mut self.mpc,
-            p.reference(),
-            self.k,
-            &out.estimate,
-            out.u_hat,
-        )
     }
 
     /// One tick without the checks of [`Sim::tick`]; the caller guarantees `!done()` and a
@@ -441,55 +386,27 @@ impl Sim {
             Some(e) => e,
             None => self.estimate_phase(),
         };
-        // 3a. MPC, when it is the controller: its command (or, when its solve did not
-        // converge, the geometric law's) takes the controller's place.
-        let mut solved = false;
-        let command = if self.problem.mpc.is_some() && !matches!(command, Command::Wheels(_)) {
-            let c = match self.pending_mpc.take() {
-                Some(c) => c,
-                None => self.solve_mpc(&out),
-            };
-            solved = c.is_some();
-            let base = c.unwrap_or_else(|| {
-                self.metrics.mpc_fallbacks += 1;
-                let p = &*self.problem;
-                p.controller.command(
-                    &self.control_gains,
-                    &mut self.pi,
-                    &out.estimate,
-                    out.estimate_sin_cos,
-                    p.reference().at_tick(self.k),
-                    out.u_hat,
-                )
-            });
-            match command {
-                Command::Residual(w) => Command::Wheels(Wheels::new(base.r + w.r, base.l + w.l)),
-                _ => Command::Wheels(base),
-            }
-        } else {
-            self.pending_mpc = None;
-            command
-        };
         let p = &*self.problem;
         let k = self.k;
         // 2. reference
         let ref_idx = p.reference().index_at_tick(k);
         let reference = &p.reference().samples()[ref_idx];
-        // 3. controller, 4. robot
-        let (cmd, body) = control_and_step(
-            &p.controller,
-            &p.robot,
-            &self.control_gains,
-            &mut self.pi,
-            &mut self.robot,
-            &out,
-            reference,
-            command,
-            &mut self.rng,
-        );
-        if let Some(m) = &p.mpc {
-            m.applied(&mut self.mpc, cmd, solved);
-        }
+        // 3. the law's command (or the caller's, or both), 4. robot
+        let mut fallback = false;
+        let cmd = compose(command, p.law.max_wheel_speed(), || {
+            let c = p.law.command(
+                &mut self.law,
+                &self.control_gains,
+                &self.seen,
+                p.reference(),
+                k,
+            );
+            fallback = c.fallback;
+            c.wheels
+        });
+        p.law.applied(&mut self.law, cmd);
+        self.metrics.mpc_fallbacks += usize::from(fallback);
+        let body = p.robot.step(&mut self.robot, cmd, &mut self.rng);
         // 5. record
         let pose = self.robot.pose;
         let error = TickError::after_tick(&pose, p.reference(), k);
@@ -516,7 +433,7 @@ impl Sim {
             cmd,
             wheels: self.robot.wheels,
             body,
-            pi: self.pi,
+            pi: self.law.pi,
             det_s: out.det_s,
             p: self.est.p.to_matrix(),
             error,
@@ -597,29 +514,24 @@ impl Sim {
         &self.seen
     }
 
-    /// The wheel command the controller will give at the next tick (clipped), without
-    /// advancing anything: its integrators are copied. Needs [`Sim::prepare`] to have run
-    /// (`None` otherwise, or when done).
+    /// The wheel command the law will give at the next tick (clipped), without advancing
+    /// anything: its integrators are copied. Needs [`Sim::prepare`] to have run (`None`
+    /// otherwise, or when done).
     pub fn controller_preview(&self) -> Option<Wheels> {
-        let e = self.pending.as_ref()?;
+        self.pending.as_ref()?;
         let p = &*self.problem;
-        if let Some(Some(c)) = self.pending_mpc {
-            return Some(c);
-        }
-        let mut pi = self.pi;
-        Some(p.controller.command(
+        Some(p.law.preview(
+            &self.law,
             &self.control_gains,
-            &mut pi,
-            &e.out.estimate,
-            e.out.estimate_sin_cos,
-            p.reference().at_tick(self.k),
-            e.out.u_hat,
+            &self.seen,
+            p.reference(),
+            self.k,
         ))
     }
-    /// MPC's prediction from its last used solve: the poses `(x, y, th)` it planned after
-    /// 1..N ticks (empty for the geometric law and before the first solve).
+    /// The law's prediction from its last used solve: the poses `(x, y, th)` it planned after
+    /// 1..N ticks (empty for a law that does not predict, and before the first solve).
     pub fn mpc_prediction(&self) -> &[[f64; 3]] {
-        self.mpc.predicted()
+        self.law.prediction()
     }
     /// The reference sample of the next tick.
     pub fn reference(&self) -> &RefSample {
@@ -630,7 +542,7 @@ impl Sim {
         self.est.p.to_matrix()
     }
     pub fn pi_state(&self) -> PiState {
-        self.pi
+        self.law.pi
     }
     /// The record of the last tick, if it was recorded ([`Sim::tick`] records).
     pub fn last(&self) -> Option<&TickRecord> {
@@ -644,44 +556,6 @@ impl Sim {
         }
         Ok(self.log.as_deref().unwrap_or(&[]))
     }
-}
-
-/// Steps 3 and 4 of a tick, over any scalar: wheel commands from the controller (or the
-/// caller's, or both), then the robot's step. The one definition of that sequence, for the
-/// simulator and for its dual-number runs ([`crate::sensitivity`]).
-#[allow(clippy::too_many_arguments)]
-#[inline(always)]
-pub(crate) fn control_and_step<T: Real, R: Rng + ?Sized>(
-    ctrl: &Controller<T>,
-    robot: &Robot<T>,
-    gains: &ControlGains<T>,
-    pi: &mut PiState<T>,
-    state: &mut RobotState<T>,
-    est: &EstimatorOutput<T>,
-    reference: &RefSample,
-    command: Command,
-    rng: &mut R,
-) -> (Wheels<T>, BodySpeed<T>) {
-    let controller = |pi: &mut PiState<T>| {
-        ctrl.command(
-            gains,
-            pi,
-            &est.estimate,
-            est.estimate_sin_cos,
-            reference,
-            est.u_hat,
-        )
-    };
-    let cmd = match command {
-        Command::Controller => controller(pi),
-        Command::Wheels(w) => Wheels::lift(w).clip(ctrl.max_wheel_speed()),
-        Command::Residual(w) => {
-            let c = controller(pi);
-            Wheels::new(c.r + w.r, c.l + w.l).clip(ctrl.max_wheel_speed())
-        }
-    };
-    let body = robot.step(state, cmd, rng);
-    (cmd, body)
 }
 
 /// Run a whole problem with its controller and return every tick and the metrics.

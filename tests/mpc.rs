@@ -163,3 +163,55 @@ fn bad_mpc_settings_name_their_field() {
     cfg.controller.mpc = Some(MpcConfig::default());
     assert_eq!(Problem::new(cfg).unwrap_err().field, "controller.mpc");
 }
+
+/// MPC predicts with the robot's own functions over dual numbers since the hand-written model
+/// went: its commands match those of the hand-written model (recorded in
+/// `tests/data/mpc_commands.txt` before the change, with the same pattern of early solves and
+/// residual commands) to round-off on 100 episodes.
+#[test]
+fn commands_match_the_hand_written_model_to_round_off() {
+    use diffsim::Wheels;
+    let p = Arc::new(Problem::from_path(bundled("random_tracks_mpc")).unwrap());
+    let text = std::fs::read_to_string(common::data("mpc_commands.txt")).unwrap();
+    let close = |a: f64, b: f64, what: &str| {
+        assert!(
+            (a - b).abs() <= 1e-9 * a.abs().max(1.0),
+            "{what}: {a} now, {b} recorded"
+        );
+    };
+    let mut episodes = 0;
+    for line in text.lines().filter(|l| !l.starts_with('#')) {
+        let f: Vec<f64> = line.split(' ').map(|v| v.parse().unwrap()).collect();
+        let seed = f[0] as u64;
+        let mut sim = Sim::new(p.clone(), seed);
+        let (mut k, mut sr, mut sl, mut sq) = (0usize, 0.0, 0.0, 0.0);
+        let mut samples = vec![];
+        while !sim.done() {
+            let cmd = match k % 7 {
+                3 => {
+                    sim.prepare();
+                    Command::Controller
+                }
+                5 => Command::Residual(Wheels::new(0.5, -0.25)),
+                _ => Command::Controller,
+            };
+            let c = sim.tick(cmd).unwrap().cmd;
+            (sr, sl, sq) = (sr + c.r, sl + c.l, sq + c.r * c.r + c.l * c.l);
+            if k % 25 == 0 {
+                samples.extend([k as f64, c.r, c.l]);
+            }
+            k += 1;
+        }
+        assert_eq!(k, f[1] as usize, "seed {seed}: ticks");
+        assert_eq!(sim.metrics().mpc_fallbacks, f[2] as usize, "seed {seed}");
+        for (i, (now, then)) in [sr, sl, sq].iter().zip(&f[3..6]).enumerate() {
+            close(*now, *then, &format!("seed {seed}: sum {i}"));
+        }
+        assert_eq!(samples.len(), f.len() - 6, "seed {seed}");
+        for (i, (now, then)) in samples.iter().zip(&f[6..]).enumerate() {
+            close(*now, *then, &format!("seed {seed}: sample {i}"));
+        }
+        episodes += 1;
+    }
+    assert_eq!(episodes, 100);
+}

@@ -140,7 +140,7 @@ fn gain_names() -> Vec<&'static str> {
 /// Names of MPC's four weights, in list order.
 #[pyfunction]
 fn mpc_weight_names() -> Vec<&'static str> {
-    crate::mpc::WEIGHT_NAMES.to_vec()
+    crate::control::mpc::WEIGHT_NAMES.to_vec()
 }
 
 /// Names of the episode metrics.

@@ -39,7 +39,8 @@ use crate::config::{positive, up_to, ConfigError, ProblemConfig};
 use crate::limits::{in_range, MAX_TIME_CONSTANT};
 use crate::math::{wrap_angle, Pose, Wheels};
 use crate::planner::Reference;
-use crate::robot::lag_alpha;
+use crate::real::{Dual, Real};
+use crate::robot::{lag_alpha, motor_lag_input, wheel_speeds, Robot, RobotState};
 
 /// Longest horizon, in ticks.
 pub const MAX_HORIZON: usize = 200;
@@ -187,16 +188,23 @@ impl MpcConfig {
     }
 }
 
+/// The dual number of the model's per-tick Jacobians: pose (3), motor outputs (2), command (2).
+type D = Dual<7>;
+
 /// The controller's fixed model, from a problem.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Mpc {
     cfg: MpcConfig,
-    r: f64,
+    /// The robot as the controller models it ([`crate::robot::Robot::predict`]): the
+    /// estimator's wheel radius and base, the MPC section's lag, no slip.
+    model: Robot<D>,
+    /// `1 / r` and `L` of the model, for the reference's wheel speeds.
+    inv_r: f64,
     l: f64,
+    /// The model's lag, `alpha = exp(-dt / tau)` and `1 - alpha`, for the nominal commands.
     alpha: f64,
     beta: f64,
     umax: f64,
-    dt: f64,
 }
 
 /// The warm start, the last prediction and the scratch of the solver; one per simulation.
@@ -254,26 +262,30 @@ impl MpcState {
 impl Mpc {
     pub fn from_config(cfg: &ProblemConfig, mpc: &MpcConfig) -> Self {
         let tau = mpc.time_constant.unwrap_or(cfg.robot.time_constant);
+        let (r, l) = (cfg.estimator.wheel_radius, cfg.estimator.base_diameter);
+        let umax = cfg.robot.max_wheel_speed;
         let alpha = lag_alpha(cfg.time_step, tau);
+        let model = Robot::with(
+            D::cst(r),
+            D::cst(l),
+            umax,
+            D::cst(tau),
+            (D::cst(0.0), D::cst(0.0)),
+            cfg.time_step,
+        );
         Self {
             cfg: *mpc,
-            r: cfg.estimator.wheel_radius,
-            l: cfg.estimator.base_diameter,
+            model,
+            inv_r: 1.0 / r,
+            l,
             alpha,
             beta: 1.0 - alpha,
-            umax: cfg.robot.max_wheel_speed,
-            dt: cfg.time_step,
+            umax,
         }
     }
 
     pub fn config(&self) -> &MpcConfig {
         &self.cfg
-    }
-
-    /// The wheel speeds of body speeds `(v, omega)` in the model.
-    fn wheels_of(&self, v: f64, omega: f64) -> Vu {
-        let h = 0.5 * omega * self.l;
-        Vu::new((v + h) / self.r, (v - h) / self.r)
     }
 
     /// The commands for tick `k` from the estimate and the encoder speeds; `None` when the
@@ -315,60 +327,63 @@ impl Mpc {
         s.zn.resize(n + 1, Vz::zeros());
 
         // Linearization around the reference: nominal state j = (r_j, w_j) with w_j the
-        // reference's wheel speeds, nominal command c*_j = (w_{j+1} - alpha w_j) / beta.
-        let (r, dt, al, be) = (self.r, self.dt, self.alpha, self.beta);
-        let rl = r / self.l;
+        // reference's wheel speeds, nominal command c*_j the one that takes the motors from w_j
+        // to w_{j+1}. One tick of the model at the nominal, over dual numbers, gives the affine
+        // term (its value against r_{j+1}) and the Jacobians A_j, B_j (its derivatives).
         let sample = |j: usize| reference.at_tick(k + j);
         let wheel = |j: usize| {
             let q = sample(j);
-            self.wheels_of(q.v, q.omega)
+            let w = wheel_speeds(q.v, q.omega, self.inv_r, self.l);
+            Vu::new(w.r, w.l)
         };
         let mut w_j = wheel(0);
         for j in 0..n {
             let q = sample(j);
             let w_next = wheel(j + 1);
-            let c = if be > 0.0 {
-                (w_next - w_j * al) / be
-            } else {
-                w_next
-            };
+            let c = motor_lag_input(
+                Wheels::new(w_j[0], w_j[1]),
+                Wheels::new(w_next[0], w_next[1]),
+                self.alpha,
+                self.beta,
+            );
+            let c = Vu::new(c.r, c.l);
             s.cref[j] = c;
             s.lo[j] = Vu::repeat(-self.umax) - c;
             s.hi[j] = Vu::repeat(self.umax) - c;
-            // The reference's own one-tick residual under the model (the affine term).
-            let vn = r * 0.5 * (w_next[0] + w_next[1]);
-            let wn = rl * (w_next[0] - w_next[1]);
-            let (sn, cs) = (q.sin_theta, q.cos_theta);
+            let mut st = RobotState {
+                pose: Pose::new(D::var(q.x, 0), D::var(q.y, 1), D::var(q.theta, 2)),
+                wheels: Wheels::new(D::var(w_j[0], 3), D::var(w_j[1], 4)),
+            };
+            self.model
+                .predict(&mut st, Wheels::new(D::var(c[0], 5), D::var(c[1], 6)));
             let nx = sample(j + 1);
+            let out = [
+                st.pose.x,
+                st.pose.y,
+                st.pose.theta,
+                st.wheels.r,
+                st.wheels.l,
+            ];
             let mut d = Vz::zeros();
-            d[0] = q.x + vn * cs * dt - nx.x;
-            d[1] = q.y + vn * sn * dt - nx.y;
-            d[2] = q.theta + wn * dt - nx.theta;
+            d[0] = out[0].re - nx.x;
+            d[1] = out[1].re - nx.y;
+            d[2] = wrap_angle(out[2].re - nx.theta);
+            d[3] = out[3].re - w_next[0];
+            d[4] = out[4].re - w_next[1];
             s.d[j] = d;
-            // Jacobians of one tick in the deviations (pose, motor outputs, previous command).
+            // The deviations' state is (pose, motor outputs, previous command): the model's
+            // derivatives fill the first five rows; the previous command becomes c_j.
             let mut a = Mzz::zeros();
-            a[(0, 0)] = 1.0;
-            a[(1, 1)] = 1.0;
-            a[(2, 2)] = 1.0;
-            a[(0, 2)] = -vn * sn * dt;
-            a[(1, 2)] = vn * cs * dt;
-            let gx = 0.5 * r * cs * dt;
-            let gy = 0.5 * r * sn * dt;
-            let gt = rl * dt;
-            for (col, sign) in [(3usize, 1.0), (4usize, -1.0)] {
-                a[(0, col)] = gx * al;
-                a[(1, col)] = gy * al;
-                a[(2, col)] = sign * gt * al;
-                a[(col, col)] = al;
-            }
             let mut b = Mzu::zeros();
-            for (i, sign) in [(0usize, 1.0), (1usize, -1.0)] {
-                b[(0, i)] = gx * be;
-                b[(1, i)] = gy * be;
-                b[(2, i)] = sign * gt * be;
-                b[(3 + i, i)] = be;
-                b[(5 + i, i)] = 1.0;
+            for (i, o) in out.iter().enumerate() {
+                for col in 0..5 {
+                    a[(i, col)] = o.eps[col];
+                }
+                b[(i, 0)] = o.eps[5];
+                b[(i, 1)] = o.eps[6];
             }
+            b[(5, 0)] = 1.0;
+            b[(6, 1)] = 1.0;
             s.a[j] = a;
             s.b[j] = b;
             w_j = w_next;

@@ -1,0 +1,345 @@
+//! The control laws: what turns the estimate, the encoder speeds and the reference into wheel
+//! commands.
+//!
+//! [`ControlLaw`] is one enum with a variant per law (static dispatch, no trait object in the
+//! tick): the geometric pose law with wheel PI loops ([`geometric`]) and model-predictive
+//! control ([`mpc`]), whose fallback to the geometric command lives inside its variant. A
+//! simulation keeps one [`LawState`] that holds whatever the active law needs (the PI
+//! integrators; MPC's warm start, scratch and early solve, allocated once and kept across
+//! resets), so [`crate::sim::Sim`], the RL environments, residual actions and the metrics call
+//! the law without asking which one runs.
+//!
+//! Every law returns wheel commands clipped to `+-max_wheel_speed`; [`compose`] is the one rule
+//! that combines them with a caller's command ([`Command`]).
+
+pub mod geometric;
+pub mod mpc;
+
+use serde::Serialize;
+
+use crate::config::{ConfigError, Gains, ProblemConfig, GAIN_NAMES};
+use crate::math::{Pose, Wheels};
+use crate::planner::Reference;
+use crate::real::Real;
+
+use geometric::{ControlGains, Controller, PiState};
+use mpc::{Mpc, MpcState, WEIGHT_NAMES};
+
+/// Who commands the wheels this tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Command {
+    /// The problem's control law.
+    Controller,
+    /// These wheel speeds (rad/s) instead of the law; its state (PI integrators, MPC's warm
+    /// start) does not advance.
+    Wheels(Wheels),
+    /// The law's command plus this offset (rad/s).
+    Residual(Wheels),
+}
+
+/// What the controller sees at a tick: the estimate of the pose, its heading's sine and
+/// cosine, and the encoder speeds.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Seen {
+    pub estimate: Pose,
+    /// `(sin, cos)` of `estimate.theta`.
+    pub estimate_sin_cos: (f64, f64),
+    pub u_hat: Wheels,
+}
+
+impl Seen {
+    /// Before the first tick: the start estimate, no encoder speed.
+    pub fn initial(estimate: Pose) -> Self {
+        Self {
+            estimate,
+            estimate_sin_cos: crate::math::sin_cos(estimate.theta),
+            u_hat: Wheels::ZERO,
+        }
+    }
+}
+
+/// The command the robot is given: the law's own (already clipped), the caller's, or the law's
+/// plus the caller's offset, clipped to `+-max`. The one definition of that rule, over any
+/// scalar (the simulator and its dual-number runs, [`crate::sensitivity`]); `law` is called
+/// only when its command is used.
+#[inline(always)]
+pub fn compose<T: Real>(command: Command, max: f64, law: impl FnOnce() -> Wheels<T>) -> Wheels<T> {
+    match command {
+        Command::Controller => law(),
+        Command::Wheels(w) => Wheels::lift(w).clip(max),
+        Command::Residual(w) => {
+            let c = law();
+            Wheels::new(c.r + w.r, c.l + w.l).clip(max)
+        }
+    }
+}
+
+/// A problem's control law, fixed for its episodes (the knobs a simulation may change, the
+/// gains, are passed in).
+#[derive(Debug, Clone, PartialEq)]
+pub enum ControlLaw {
+    /// The geometric pose law with wheel PI loops.
+    Geometric(Controller),
+    /// Model-predictive control; a solve that does not converge takes `fallback`'s command
+    /// (the geometric law with the problem's gains) and is counted.
+    Mpc { mpc: Mpc, fallback: Controller },
+}
+
+/// The law's state in one simulation.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct LawState {
+    /// The PI integrators of the geometric law (MPC's fallback advances them).
+    pub pi: PiState,
+    /// MPC's warm start and scratch (empty, unallocated, for the geometric law).
+    mpc: MpcState,
+    /// MPC's command for the next tick when [`ControlLaw::prepare`] solved it early (`None`
+    /// inside: the solve did not converge).
+    early: Option<Option<Wheels>>,
+    /// Whether this tick's command came from a converged MPC solve (its warm start is kept
+    /// once the robot is given the command).
+    solved: bool,
+}
+
+impl LawState {
+    /// Back to the start of an episode (allocations are kept).
+    pub fn reset(&mut self) {
+        self.pi = PiState::default();
+        self.mpc.reset();
+        self.early = None;
+        self.solved = false;
+    }
+
+    /// The poses `(x, y, th)` the law predicted after 1..N ticks at its last used solve (empty
+    /// for a law that does not predict, and before the first solve).
+    pub fn prediction(&self) -> &[[f64; 3]] {
+        self.mpc.predicted()
+    }
+}
+
+/// What a law's command did this tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LawCommand {
+    /// The wheel command, clipped to the limit.
+    pub wheels: Wheels,
+    /// Whether it is the geometric fallback of a law whose own solve failed.
+    pub fallback: bool,
+}
+
+/// What a law lets tuning change: its knobs' names and values, and the field of the
+/// schema they come from.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Knobs {
+    /// `"gains"` (the geometric law's seven gains) or `"mpc_weights"` (MPC's four weights).
+    pub key: &'static str,
+    /// The schema's field: `controller.gains` or `controller.mpc`.
+    pub field: &'static str,
+    pub names: Vec<&'static str>,
+    pub values: Vec<f64>,
+}
+
+impl ControlLaw {
+    /// The law `cfg` configures.
+    pub fn from_config(cfg: &ProblemConfig) -> Self {
+        let geometric = Controller::from_config(cfg);
+        match cfg.controller.mpc() {
+            Some(m) => Self::Mpc {
+                mpc: Mpc::from_config(cfg, &m),
+                fallback: geometric,
+            },
+            None => Self::Geometric(geometric),
+        }
+    }
+
+    /// The law's name as the schema spells it (`controller.type`).
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::Geometric(_) => "geometric",
+            Self::Mpc { .. } => "mpc",
+        }
+    }
+
+    /// The geometric law: the law itself, or MPC's fallback.
+    pub fn geometric(&self) -> &Controller {
+        match self {
+            Self::Geometric(c) | Self::Mpc { fallback: c, .. } => c,
+        }
+    }
+
+    /// MPC, when it is the law.
+    pub fn mpc(&self) -> Option<&Mpc> {
+        match self {
+            Self::Mpc { mpc, .. } => Some(mpc),
+            Self::Geometric(_) => None,
+        }
+    }
+
+    /// Whether the law's command is differentiable by the dual-number runs
+    /// ([`crate::sensitivity`]): the geometric law is; an MPC solve's derivatives (through its
+    /// active set) are not built.
+    pub fn is_differentiable(&self) -> bool {
+        matches!(self, Self::Geometric(_))
+    }
+
+    /// Whether the law's command is the seven gains' (an action that sets gains acts on it).
+    pub fn is_set_by_gains(&self) -> bool {
+        matches!(self, Self::Geometric(_))
+    }
+
+    /// The wheel-speed limit every command is clipped to.
+    pub fn max_wheel_speed(&self) -> f64 {
+        self.geometric().max_wheel_speed()
+    }
+
+    /// What tuning may change, with the values of `cfg`.
+    pub fn knobs(&self, cfg: &ProblemConfig) -> Knobs {
+        match self {
+            Self::Geometric(_) => Knobs {
+                key: "gains",
+                field: "controller.gains",
+                names: GAIN_NAMES.to_vec(),
+                values: cfg.controller.gains.to_array().to_vec(),
+            },
+            Self::Mpc { mpc, .. } => Knobs {
+                key: "mpc_weights",
+                field: "controller.mpc",
+                names: WEIGHT_NAMES.to_vec(),
+                values: mpc.config().weights().to_vec(),
+            },
+        }
+    }
+
+    /// `cfg` with these knob values (in the order of [`ControlLaw::knobs`]), validated; errors
+    /// name `arg[i]` / `arg.name`.
+    pub fn with_knobs(
+        &self,
+        cfg: &ProblemConfig,
+        values: &[f64],
+        arg: &str,
+    ) -> Result<ProblemConfig, ConfigError> {
+        let knobs = self.knobs(cfg);
+        if values.len() != knobs.names.len() {
+            return Err(ConfigError::new(
+                arg,
+                format!(
+                    "needs {} values ({}), got {}",
+                    knobs.names.len(),
+                    knobs.names.join(", "),
+                    values.len()
+                ),
+            ));
+        }
+        let mut cfg = cfg.clone();
+        match self {
+            Self::Geometric(_) => {
+                let mut g = [0.0; 7];
+                g.copy_from_slice(values);
+                let gains = Gains::from_array(g);
+                gains.validate(arg)?;
+                cfg.controller.gains = gains;
+            }
+            Self::Mpc { mpc, .. } => {
+                let mut w = [0.0; 4];
+                w.copy_from_slice(values);
+                let m = mpc.config().with_weights(w);
+                m.validate().map_err(|e| ConfigError {
+                    field: e.field.replace("controller.mpc.", &format!("{arg}.")),
+                    ..e
+                })?;
+                cfg.controller.mpc = Some(m);
+            }
+        }
+        Ok(cfg)
+    }
+
+    /// Run ahead what the law can do once the estimator phase of tick `k` is known: MPC solves
+    /// early (the solve is used, or dropped, at the tick; it changes nothing unless used).
+    #[inline]
+    pub fn prepare(&self, st: &mut LawState, seen: &Seen, reference: &Reference, k: usize) {
+        if let Self::Mpc { mpc, .. } = self {
+            st.early = Some(mpc.solve(&mut st.mpc, reference, k, &seen.estimate, seen.u_hat));
+        }
+    }
+
+    /// The law's command for tick `k` (clipped); advances its state. MPC uses its early solve
+    /// if [`ControlLaw::prepare`] ran, else solves now, and falls back to the geometric law
+    /// with `gains` when the solve did not converge.
+    #[inline(always)]
+    pub fn command(
+        &self,
+        st: &mut LawState,
+        gains: &ControlGains,
+        seen: &Seen,
+        reference: &Reference,
+        k: usize,
+    ) -> LawCommand {
+        let geometric = |c: &Controller, pi: &mut PiState| {
+            c.command(
+                gains,
+                pi,
+                &seen.estimate,
+                seen.estimate_sin_cos,
+                reference.at_tick(k),
+                seen.u_hat,
+            )
+        };
+        match self {
+            Self::Geometric(c) => LawCommand {
+                wheels: geometric(c, &mut st.pi),
+                fallback: false,
+            },
+            Self::Mpc { mpc, fallback } => {
+                let solve = match st.early.take() {
+                    Some(s) => s,
+                    None => mpc.solve(&mut st.mpc, reference, k, &seen.estimate, seen.u_hat),
+                };
+                st.solved = solve.is_some();
+                match solve {
+                    Some(w) => LawCommand {
+                        wheels: w,
+                        fallback: false,
+                    },
+                    None => LawCommand {
+                        wheels: geometric(fallback, &mut st.pi),
+                        fallback: true,
+                    },
+                }
+            }
+        }
+    }
+
+    /// The robot was given `cmd` this tick (whoever commanded it): MPC keeps it for its rate
+    /// term and, if it came from this tick's solve, that solve as its warm start; an early
+    /// solve not used is dropped.
+    #[inline]
+    pub fn applied(&self, st: &mut LawState, cmd: Wheels) {
+        if let Self::Mpc { mpc, .. } = self {
+            mpc.applied(&mut st.mpc, cmd, st.solved);
+        }
+        st.early = None;
+        st.solved = false;
+    }
+
+    /// The command the law would give at tick `k` after [`ControlLaw::prepare`], without
+    /// advancing anything (the integrators are copied).
+    pub fn preview(
+        &self,
+        st: &LawState,
+        gains: &ControlGains,
+        seen: &Seen,
+        reference: &Reference,
+        k: usize,
+    ) -> Wheels {
+        if let Some(Some(c)) = st.early {
+            return c;
+        }
+        let mut pi = st.pi;
+        self.geometric().command(
+            gains,
+            &mut pi,
+            &seen.estimate,
+            seen.estimate_sin_cos,
+            reference.at_tick(k),
+            seen.u_hat,
+        )
+    }
+}
