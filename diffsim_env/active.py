@@ -311,18 +311,10 @@ def _posterior(res: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
     return v, cov
 
 
-#: Where each of :data:`PARAMETERS` goes in a problem: its section and fields.
-_SLOTS: dict[str, tuple[str, tuple[str, ...]]] = {
-    "robot.wheel_radius": ("robot", ("wheel_radius",)),
-    "robot.base_diameter": ("robot", ("base_diameter",)),
-    "robot.time_constant": ("robot", ("time_constant",)),
-    "robot.slip": ("robot", ("slip_r", "slip_l")),
-    "sensors.enc_angle_noise": ("sensors", ("enc_angle_noise",)),
-    "sensors.noise_pos": ("sensors", ("noise_pos",)),
-    "sensors.noise_angle": ("sensors", ("noise_angle",)),
-}
-#: The schema's range of each (a posterior draw must be a valid robot); defined in the core.
-_RANGES: dict[str, tuple[float, float]] = dict(_core.identify_parameter_ranges())
+#: The core's parameter registry by name: where each of :data:`PARAMETERS` goes in a problem
+#: (its section and fields), its schema range (a posterior draw must be a valid robot) and the
+#: sensitivity parameters it moves.
+_REGISTRY: dict[str, dict[str, Any]] = {f["name"]: f for f in _core.parameter_registry()}
 
 
 def _robot_from(values: np.ndarray, belief: Any) -> dict[str, Any]:
@@ -330,10 +322,10 @@ def _robot_from(values: np.ndarray, belief: Any) -> dict[str, Any]:
     its schema range."""
     out: dict[str, Any] = {"robot": dict(belief.to_dict()["robot"]), "sensors": {}}
     for name, v in zip(PARAMETERS, values, strict=True):
-        section, fields = _SLOTS[name]
-        lo, hi = _RANGES[name]
-        for f in fields:
-            out[section][f] = float(min(max(v, lo), hi))
+        entry = _REGISTRY[name]
+        lo, hi = entry["range"]
+        for f in entry["fields"]:
+            out[entry["section"]][f] = float(min(max(v, lo), hi))
     return out
 
 
@@ -346,10 +338,7 @@ def _cost_gradient(problem: Any, gains: list[float], seeds: np.ndarray, metric: 
     from diffsim_env.sensitivity import sensitivities
 
     # Each identified parameter as the sensitivity parameters it moves (slip: both wheels).
-    moves = {
-        name: [f"estimator.{f}" if section == "sensors" else f"robot.{f}" for f in fields]
-        for name, (section, fields) in _SLOTS.items()
-    }
+    moves = {p: list(_REGISTRY[p]["moves"]) for p in PARAMETERS}
     names = [n for p in PARAMETERS for n in moves[p]]
     s = sensitivities(problem, names, seeds, gains=gains)
     m = list(s["metric_names"]).index(metric)

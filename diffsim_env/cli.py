@@ -117,19 +117,16 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     out_dir = Path(args.out_dir)
     t0 = time.perf_counter()
     sim = Simulator(problem, seed=args.seed)
+    # The law's predicted horizon (MPC's; none for the geometric law) at four ticks spread
+    # over the episode, for the PDF.
     predictions = []
-    if problem.controller_type == "mpc":
-        # MPC's predicted horizon at four ticks spread over the episode, for the PDF.
-        n = sim.n_ticks
-        at = {int(f * n) for f in (0.1, 0.35, 0.6, 0.85)}
-        while not sim.done:
-            k = sim.k
-            sim.tick()
-            if k in at:
-                predictions.append((k, sim.mpc_prediction))
-        metrics = sim.metrics()
-    else:
-        metrics = sim.run()
+    at = {int(f * sim.n_ticks) for f in (0.1, 0.35, 0.6, 0.85)}
+    while not sim.done:
+        k = sim.k
+        sim.tick()
+        if k in at and len(sim.mpc_prediction):
+            predictions.append((k, sim.mpc_prediction))
+    metrics = sim.metrics()
     log = sim.log()
     check_finite_log(log, problem)
     title = f"{args.problem} (seed {args.seed})"

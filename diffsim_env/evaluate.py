@@ -172,7 +172,7 @@ def baseline_controller(src: str) -> dict[str, Any]:
 
 def label(name: str, controller: dict[str, Any]) -> str:
     """How a static controller is called in tables: ``X gains`` or ``X mpc``."""
-    return f"{name} {'mpc' if controller.get('type') == 'mpc' else 'gains'}"
+    return f"{name} {controller.get('type', 'gains')}"
 
 
 def with_controller(p: Any, controller: dict[str, Any]) -> Any:
@@ -186,16 +186,18 @@ def run_static(
     p: Any, controllers: dict[str, dict[str, Any]], seeds: np.ndarray
 ) -> dict[str, dict[str, np.ndarray]]:
     """Every static controller on ``p``'s tasks of ``seeds``: per name, the metric arrays.
-    The geometric ones run as gain rows of one ``batch_rollout``, each MPC as its own."""
-    geometric = {n: c for n, c in controllers.items() if c.get("type") != "mpc"}
+    Those whose law's knobs are the gains run as gain rows of one ``batch_rollout``, every
+    other law (MPC) as its own."""
+    problems = {n: with_controller(p, c) for n, c in controllers.items()}
+    by_gains = {n: q for n, q in problems.items() if q.knobs["key"] == "gains"}
     out: dict[str, dict[str, np.ndarray]] = {}
-    if geometric:
-        q = with_controller(p, next(iter(geometric.values())))
-        res = batch_rollout(q, np.array([c["gains"] for c in geometric.values()]), seeds)
-        out |= {n: {k: v[j] for k, v in res.items()} for j, n in enumerate(geometric)}
-    for n, c in controllers.items():
-        if n not in geometric:
-            res = batch_rollout(with_controller(p, c), None, seeds)
+    if by_gains:
+        q = next(iter(by_gains.values()))
+        res = batch_rollout(q, np.array([r.gains for r in by_gains.values()]), seeds)
+        out |= {n: {k: v[j] for k, v in res.items()} for j, n in enumerate(by_gains)}
+    for n, q in problems.items():
+        if n not in by_gains:
+            res = batch_rollout(q, None, seeds)
             out[n] = {k: v[0] for k, v in res.items()}
     return {n: out[n] for n in controllers}
 

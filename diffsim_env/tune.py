@@ -141,25 +141,26 @@ def training_seeds(seed: int, realizations: int) -> np.ndarray:
 
 
 def knobs(p: Any) -> tuple[tuple[str, ...], list[float], str]:
-    """What a study of ``p`` tunes: names, given values and the summary's key: the seven
-    gains of the geometric law, or MPC's four weights."""
-    if p.controller_type == "mpc":
-        return MPC_WEIGHT_NAMES, list(p.mpc_weights), "mpc_weights"
-    return GAIN_NAMES, list(p.gains), "gains"
+    """What a study of ``p`` tunes, as its control law states it (``Problem.knobs``): names,
+    given values and the summary's key (the seven gains of the geometric law, or MPC's four
+    weights)."""
+    k = p.knobs
+    return tuple(k["names"]), list(k["values"]), k["key"]
 
 
 def with_knobs(p: Any, values: list[float]) -> Any:
     """``p`` with these values of its :func:`knobs`."""
-    return p.with_mpc_weights(values) if p.controller_type == "mpc" else p.with_gains(values)
+    return p.with_knobs(values, knobs(p)[2])
 
 
 def rollout_rows(
     p: Any, rows: list[list[float]], seeds: np.ndarray, threads: int | None = None
 ) -> dict[str, np.ndarray]:
-    """``batch_rollout`` of every row of :func:`knobs` values on ``seeds``: ``(M, R)``."""
-    if p.controller_type != "mpc":
+    """``batch_rollout`` of every row of :func:`knobs` values on ``seeds``: ``(M, R)``. Gain
+    rows run as one batch (``batch_rollout`` takes gain rows); other knobs one batch a row."""
+    if knobs(p)[2] == "gains":
         return batch_rollout(p, np.array(rows), seeds, threads=threads)
-    outs = [batch_rollout(p.with_mpc_weights(r), None, seeds, threads=threads) for r in rows]
+    outs = [batch_rollout(with_knobs(p, r), None, seeds, threads=threads) for r in rows]
     return {k: np.concatenate([o[k] for o in outs]) for k in outs[0]}
 
 
@@ -355,16 +356,16 @@ def _check_start(start: Any, names: tuple[str, ...]) -> list[float]:
 
 
 def _resolve_sampler(sampler: str | None, p: Any, storage: str | None) -> str:
-    mpc = p.controller_type == "mpc"
     if sampler is None:
-        return STUDY_SAMPLER if mpc or storage is not None else DEFAULT_SAMPLER
+        return STUDY_SAMPLER if not p.differentiable or storage is not None else DEFAULT_SAMPLER
     if sampler not in SAMPLERS:
         raise TuneError(f"--sampler: expected one of {', '.join(SAMPLERS)}, got {sampler!r}")
-    if sampler == "gradient" and mpc:
+    if sampler == "gradient" and not p.differentiable:
         raise TuneError(
-            "--sampler gradient: the problem's controller is MPC (controller.type: mpc), which "
-            "has no derivatives (sensitivities differentiate the geometric law only); use gp, "
-            f"tpe or cmaes, or leave --sampler out (the default is {STUDY_SAMPLER} for MPC)"
+            f"--sampler gradient: the problem's controller (controller.type: "
+            f"{p.controller_type}) has no derivatives (sensitivities differentiate the geometric "
+            "law only); use gp, tpe or cmaes, or leave --sampler out (the default is "
+            f"{STUDY_SAMPLER} for a law without derivatives)"
         )
     return sampler
 

@@ -11,10 +11,9 @@ fn main() {
     let first: u64 = args.next().and_then(|s| s.parse().ok()).unwrap_or(0);
     let n: u64 = args.next().and_then(|s| s.parse().ok()).unwrap_or(10_000);
     let p = Problem::from_path(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
-    let Some(rz) = &p.config().randomize else {
+    let Some(s) = p.draw_stats(first..first + n) else {
         panic!("{path}: no randomize section");
     };
-    let s = rz.draw_stats(&p, first..first + n);
     let rejected: u64 = s.rejected.iter().sum();
     println!(
         "{path}, seeds {first}..{}: {} episodes, {} draws, {rejected} rejected ({:.2}% of draws), \

@@ -7,8 +7,9 @@
 
 use std::sync::Arc;
 
-use crate::env::{ActionKind, Env, EnvSpec};
-use crate::problem::{check_episode, Problem};
+use crate::problem::Problem;
+use crate::rl::env::{ActionKind, Env, EnvSpec};
+use crate::sim::check_episode;
 use crate::sim::{Command, Sim, SIGNALS};
 use crate::Wheels;
 

@@ -36,30 +36,29 @@
 //! assert!(m.final_error < 0.05);
 //! ```
 
-pub mod batch;
+pub mod analysis;
 pub mod config;
 pub mod control;
-pub mod design;
-pub mod env;
-pub mod estimator;
+pub mod error;
 #[doc(hidden)]
 pub mod fuzzing;
-pub mod identify;
 pub mod limits;
 pub mod math;
 pub mod metrics;
-pub mod params;
-pub mod planner;
+pub mod model;
 pub mod problem;
 pub mod randomize;
 pub mod real;
-pub mod robot;
-pub mod sensitivity;
+pub mod rl;
 pub mod sim;
-pub mod world;
 
 #[cfg(feature = "python")]
 mod python;
+
+// The modules under their former paths (the crate's public paths stay).
+pub use analysis::{design, identify, sensitivity};
+pub use model::{estimator, params, planner, robot, world};
+pub use rl::{batch, env};
 
 /// The geometric law's module under its former path ([`control::geometric`]).
 pub use control::geometric as controller;

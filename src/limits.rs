@@ -9,7 +9,7 @@
 //! for all of it) stays far below the largest `f32` of the observations, so no tick can
 //! produce an inf or a NaN. The README's "Limits and bad input" section lists them.
 
-use crate::config::ConfigError;
+use crate::error::ConfigError;
 
 // ---- sizes ----
 
@@ -213,6 +213,55 @@ pub fn check_document(text: &str) -> Result<(), ConfigError> {
         }
     }
     Ok(())
+}
+
+/// `field` must be a finite number.
+pub(crate) fn finite(field: &str, v: f64) -> Result<(), ConfigError> {
+    if v.is_finite() {
+        Ok(())
+    } else {
+        Err(ConfigError::new(
+            field,
+            format!("must be a finite number, got {v}"),
+        ))
+    }
+}
+
+/// `field` must be finite and > 0.
+pub(crate) fn positive(field: &str, v: f64) -> Result<(), ConfigError> {
+    finite(field, v)?;
+    if v > 0.0 {
+        Ok(())
+    } else {
+        Err(ConfigError::new(field, format!("must be > 0, got {v}")))
+    }
+}
+
+/// `field` must be finite and >= 0.
+pub(crate) fn non_negative(field: &str, v: f64) -> Result<(), ConfigError> {
+    finite(field, v)?;
+    if v >= 0.0 {
+        Ok(())
+    } else {
+        Err(ConfigError::new(field, format!("must be >= 0, got {v}")))
+    }
+}
+
+/// `field` > 0 and in `range`.
+pub(crate) fn positive_in(
+    field: &str,
+    v: f64,
+    range: (f64, f64),
+    unit: &str,
+) -> Result<(), ConfigError> {
+    positive(field, v)?;
+    in_range(field, v, range, unit)
+}
+
+/// `field` in `[0, max]`.
+pub(crate) fn up_to(field: &str, v: f64, max: f64, unit: &str) -> Result<(), ConfigError> {
+    non_negative(field, v)?;
+    in_range(field, v, (0.0, max), unit)
 }
 
 #[cfg(test)]

@@ -19,7 +19,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::math::Pose;
-use crate::planner::{RefSample, Reference};
+use crate::model::planner::{RefSample, Reference};
 use crate::real::Real;
 
 /// The error terms of one tick.

@@ -5,15 +5,16 @@ use std::io::Read;
 use std::path::Path;
 use std::sync::Arc;
 
-use crate::config::{parse_yaml, ConfigError, Gains, ProblemConfig, Waypoint};
+use crate::config::{parse_yaml, Gains, ProblemConfig, Waypoint};
 use crate::control::ControlLaw;
-use crate::estimator::Estimator;
+use crate::error::ConfigError;
 use crate::limits::{num, MAX_REFERENCE_MAGNITUDE};
-use crate::math::Pose;
-use crate::planner::Reference;
-use crate::robot::Robot;
-use crate::sim::Sim;
-use crate::world::World;
+use crate::math::{Pose, Wheels};
+use crate::model::estimator::Estimator;
+use crate::model::planner::Reference;
+use crate::model::robot::{wheel_speeds, Robot};
+use crate::model::world::World;
+use crate::randomize::DrawStats;
 
 /// A problem ready to simulate. Immutable; share it with `Arc`.
 #[derive(Debug, Clone, PartialEq)]
@@ -32,11 +33,13 @@ impl Problem {
     /// seed 0, so that a randomization that cannot draw a task is refused here.
     pub fn new(config: ProblemConfig) -> Result<Self, ConfigError> {
         let problem = Self::plan(config)?;
-        if let Some(rz) = &problem.config.randomize {
-            rz.episode(&problem, 0).map_err(|e| ConfigError {
-                message: format!("{} (checked when the problem is loaded)", e.message),
-                ..e
-            })?;
+        if problem.config.randomize.is_some() {
+            problem
+                .draw_episode(0, &mut DrawStats::default())
+                .map_err(|e| ConfigError {
+                    message: format!("{} (checked when the problem is loaded)", e.message),
+                    ..e
+                })?;
         }
         Ok(problem)
     }
@@ -159,11 +162,41 @@ impl Problem {
     pub fn try_episode(self: &Arc<Self>, seed: u64) -> Result<Arc<Problem>, ConfigError> {
         match &self.config.randomize {
             None => Ok(self.clone()),
-            Some(rz) => rz.episode(self, seed).map(Arc::new),
+            Some(_) => self
+                .draw_episode(seed, &mut DrawStats::default())
+                .map(Arc::new),
         }
     }
 
-    /// [`Problem::try_episode`] for callers that cannot fail ([`Sim::reset`]): a seed whose
+    /// The randomized task of `seed`, planned (counting its redrawn tracks in `stats`).
+    fn draw_episode(&self, seed: u64, stats: &mut DrawStats) -> Result<Problem, ConfigError> {
+        let rz = self
+            .config
+            .randomize
+            .as_ref()
+            .expect("a randomized problem");
+        let drawn = rz.draw(&self.config, seed, stats)?;
+        match drawn.reference {
+            Some(reference) => Self::with_reference(drawn.config, reference),
+            None => Self::new(drawn.config),
+        }
+    }
+
+    /// How often tracks are redrawn, over the episodes of `seeds` (see [`DrawStats`]); `None`
+    /// unless the problem is randomized.
+    pub fn draw_stats(&self, seeds: impl IntoIterator<Item = u64>) -> Option<DrawStats> {
+        self.config.randomize.as_ref()?;
+        let mut stats = DrawStats::default();
+        for seed in seeds {
+            stats.episodes += 1;
+            if self.draw_episode(seed, &mut stats).is_err() {
+                stats.failed += 1;
+            }
+        }
+        Some(stats)
+    }
+
+    /// [`Problem::try_episode`] for callers that cannot fail (a simulation's reset): a seed whose
     /// task cannot be drawn gives the problem itself. Every public entry point that resets a
     /// simulation checks for that with [`check_episode`] and raises instead.
     pub fn episode(self: &Arc<Self>, seed: u64) -> Arc<Problem> {
@@ -243,6 +276,18 @@ impl Problem {
     pub fn robot_radius(&self) -> f64 {
         0.5 * self.config.robot.base_diameter
     }
+    /// The wheel speeds each reference sample needs of the true robot (its own wheel radius
+    /// and base diameter), rad/s.
+    pub fn reference_wheel_speeds(&self) -> Vec<Wheels> {
+        let r = &self.config.robot;
+        let (inv_r, l) = (1.0 / r.wheel_radius, r.base_diameter);
+        self.reference
+            .samples()
+            .iter()
+            .map(|s| wheel_speeds(s.v, s.omega, inv_r, l))
+            .collect()
+    }
+
     /// MPC, when the problem's controller is MPC.
     pub fn mpc(&self) -> Option<&crate::control::mpc::Mpc> {
         self.law.mpc()
@@ -250,13 +295,13 @@ impl Problem {
 }
 
 /// What a problem's reference asks of its robot, against what the robot can do.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct Feasibility {
     /// Peak reference speed (m/s).
     pub ref_speed: f64,
     /// The robot's top straight-line speed `r u_max` (m/s).
     pub robot_speed: f64,
-    /// Peak wheel speed the reference needs, `(|v| + |omega| L / 2) / r` (rad/s).
+    /// Peak wheel speed the reference needs, `max |(v +- omega L / 2) / r|` (rad/s).
     pub ref_wheel_speed: f64,
     /// `max_wheel_speed` (rad/s).
     pub max_wheel_speed: f64,
@@ -284,15 +329,15 @@ impl Problem {
     /// What the reference asks of the robot (the true robot of this problem).
     pub fn feasibility(&self) -> Feasibility {
         let r = &self.config.robot;
-        let half = 0.5 * r.base_diameter;
         let s = self.reference.samples();
         let (step, at) = self.reference.max_heading_step();
         Feasibility {
             ref_speed: s.iter().map(|s| s.v.abs()).fold(0.0, f64::max),
             robot_speed: r.wheel_radius * r.max_wheel_speed,
-            ref_wheel_speed: s
+            ref_wheel_speed: self
+                .reference_wheel_speeds()
                 .iter()
-                .map(|s| (s.v.abs() + s.omega.abs() * half) / r.wheel_radius)
+                .map(|w| w.r.abs().max(w.l.abs()))
                 .fold(0.0, f64::max),
             max_wheel_speed: r.max_wheel_speed,
             heading_step: step,
@@ -302,20 +347,6 @@ impl Problem {
     }
 }
 
-/// An error if `sim`'s current episode is a randomized task that could not be drawn (a
-/// randomized problem's drawn episodes are always new problems, so the base problem itself in
-/// their place means the draw failed). Costs one pointer comparison when it was drawn.
-pub fn check_episode(sim: &Sim) -> Result<(), ConfigError> {
-    let base = sim.base_problem();
-    if base.is_randomized() && Arc::ptr_eq(base, sim.problem()) {
-        return Err(base
-            .try_episode(sim.seed())
-            .err()
-            .unwrap_or_else(|| ConfigError::new("randomize", "the episode could not be drawn")));
-    }
-    Ok(())
-}
-
 fn pose(w: Waypoint) -> Pose {
     Pose::new(w.x, w.y, w.heading.unwrap_or(0.0))
 }
@@ -323,7 +354,8 @@ fn pose(w: Waypoint) -> Pose {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::env::{ActionKind, Env, EnvSpec};
+    use crate::rl::env::{ActionKind, Env, EnvSpec};
+    use crate::sim::{check_episode, Sim};
 
     fn random_tracks(speed: f64) -> ProblemConfig {
         let path = concat!(

@@ -2,12 +2,12 @@
 //! advances them one tick at a time in the order of the established implementation:
 //!
 //! 1. estimator: encoder prediction from the previous tick's motor outputs, then the pose
-//!    measurement update ([`crate::estimator`]);
+//!    measurement update ([`crate::model::estimator`]);
 //! 2. reference: the planner's sample at `t = k dt`, or the last one after `planner.time`;
 //! 3. controller: wheel commands from the reference, the estimate and the encoder speeds
 //!    ([`crate::controller`]) — or the caller's commands;
-//! 4. robot: saturation, lag, slip and kinematics ([`crate::robot`]);
-//! 5. record: cost ([`crate::metrics`]), collision ([`crate::world`]) and every signal.
+//! 4. robot: saturation, lag, slip and kinematics ([`crate::model::robot`]);
+//! 5. record: cost ([`crate::metrics`]), collision ([`crate::model::world`]) and every signal.
 //!
 //! The random stream is a xoshiro256++ seeded with `seed_from_u64(seed)`; each tick draws the
 //! same seven numbers (two encoder normals, three measurement normals, two slip uniforms)
@@ -23,12 +23,13 @@ use crate::config::Gains;
 use crate::control::geometric::{ControlGains, PiState};
 use crate::control::{compose, LawState};
 pub use crate::control::{Command, Seen};
-use crate::estimator::{EstimatorOutput, EstimatorState};
-use crate::math::{Pose, Wheels};
+use crate::error::ConfigError;
+use crate::math::{wrap_angle, Pose, Wheels};
 use crate::metrics::{EpisodeMetrics, MetricsAccumulator, TickError};
-use crate::planner::RefSample;
+use crate::model::estimator::{EstimatorOutput, EstimatorState};
+use crate::model::planner::RefSample;
+use crate::model::robot::{BodySpeed, RobotState};
 use crate::problem::Problem;
-use crate::robot::{BodySpeed, RobotState};
 
 /// Why a tick could not be taken.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -79,11 +80,19 @@ pub struct TickRecord {
     /// The pose against `reference`, the row of tick `k` (the legacy pairing).
     pub error_legacy: TickError,
     pub collided: bool,
+    /// The errors of the tracking cost, signed: the distance (m) from the pose to the
+    /// reference of its own time (row `min(k+1, last)`) and the heading error
+    /// `wrap(theta - theta_ref)` (rad).
+    pub err_pos: f64,
+    pub err_heading: f64,
+    /// The estimate minus the true pose it refers to (the pose before this tick's step), the
+    /// heading wrapped.
+    pub est_error: Pose,
 }
 
 /// Names of the logged signals, in the order of [`TickRecord::values`] (the golden columns,
-/// then `cost`, `collided` and `cost_legacy`).
-pub const SIGNALS: [&str; 51] = [
+/// then `cost`, `collided`, `cost_legacy`, the tracking errors and the estimation errors).
+pub const SIGNALS: [&str; 56] = [
     "k",
     "t",
     "ref_idx",
@@ -135,11 +144,16 @@ pub const SIGNALS: [&str; 51] = [
     "cost",
     "collided",
     "cost_legacy",
+    "err_pos",
+    "err_heading",
+    "est_err_x",
+    "est_err_y",
+    "est_err_theta",
 ];
 
 impl TickRecord {
     /// The signals as numbers, in the order of [`SIGNALS`].
-    pub fn values(&self) -> [f64; 51] {
+    pub fn values(&self) -> [f64; 56] {
         let r = &self.reference;
         let p = &self.p;
         [
@@ -194,6 +208,11 @@ impl TickRecord {
             self.error.cost(),
             f64::from(u8::from(self.collided)),
             self.error_legacy.cost(),
+            self.err_pos,
+            self.err_heading,
+            self.est_error.x,
+            self.est_error.y,
+            self.est_error.theta,
         ]
     }
 }
@@ -313,7 +332,7 @@ impl Sim {
     }
 
     /// Use other gains from the next tick on (validated: finite, >= 0).
-    pub fn set_gains(&mut self, gains: Gains) -> Result<(), crate::config::ConfigError> {
+    pub fn set_gains(&mut self, gains: Gains) -> Result<(), crate::error::ConfigError> {
         gains.validate("gains")?;
         self.gains = gains;
         self.control_gains = gains.into();
@@ -406,6 +425,7 @@ impl Sim {
         });
         p.law.applied(&mut self.law, cmd);
         self.metrics.mpc_fallbacks += usize::from(fallback);
+        let before = self.robot.pose;
         let body = p.robot.step(&mut self.robot, cmd, &mut self.rng);
         // 5. record
         let pose = self.robot.pose;
@@ -439,6 +459,13 @@ impl Sim {
             error,
             error_legacy,
             collided,
+            err_pos: error.pos2.sqrt(),
+            err_heading: wrap_angle(pose.theta - p.reference().at_tick(k + 1).theta),
+            est_error: Pose::new(
+                out.estimate.x - before.x,
+                out.estimate.y - before.y,
+                wrap_angle(out.estimate.theta - before.theta),
+            ),
         };
         if let Some(log) = &mut self.log {
             // A randomized episode can be longer than the problem the log was sized for.
@@ -568,4 +595,18 @@ pub fn simulate(
     let metrics = sim.run();
     sim.log()?;
     Ok((sim.log.take().unwrap_or_default(), metrics))
+}
+
+/// An error if `sim`'s current episode is a randomized task that could not be drawn (a
+/// randomized problem's drawn episodes are always new problems, so the base problem itself in
+/// their place means the draw failed). Costs one pointer comparison when it was drawn.
+pub fn check_episode(sim: &Sim) -> Result<(), ConfigError> {
+    let base = sim.base_problem();
+    if base.is_randomized() && Arc::ptr_eq(base, sim.problem()) {
+        return Err(base
+            .try_episode(sim.seed())
+            .err()
+            .unwrap_or_else(|| ConfigError::new("randomize", "the episode could not be drawn")));
+    }
+    Ok(())
 }

@@ -223,7 +223,7 @@ def test_two_processes_share_a_postgresql_study(tmp_path):
         ),
         (
             ["--problem", "random_tracks_mpc", "--sampler", "gradient"],
-            "--sampler gradient: the problem's controller is MPC (controller.type: mpc)",
+            "--sampler gradient: the problem's controller (controller.type: mpc) has no derivatives",
         ),
         (["--storage", "postgresql://nobody@127.0.0.1:1/nothing"], "--storage: cannot open"),
         (["--storage", "notadb://x"], "--storage: cannot open"),
@@ -359,7 +359,7 @@ def test_legacy_cost_derivative_matches_central_differences():
 
 def test_mpc_problems_refuse_the_gradient_and_default_to_gp():
     seeds = training_seeds(0, 2)
-    with pytest.raises(TuneError, match=r"controller is MPC \(controller.type: mpc\)"):
+    with pytest.raises(TuneError, match=r"controller \(controller.type: mpc\) has no derivatives"):
         fit("random_tracks_mpc", seeds, sampler="gradient", trials=3)
     r = fit("random_tracks_mpc", seeds, trials=3)
     assert r["sampler"] == "gp" and r["key"] == "mpc_weights" and r["evaluations"] == 3

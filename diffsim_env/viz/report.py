@@ -29,6 +29,7 @@ from matplotlib.backends.backend_pdf import PdfPages
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Rectangle
 
+from diffsim_env import _core
 from diffsim_env.problem import ProblemLike, load_problem
 
 __all__ = [
@@ -77,8 +78,8 @@ _C_OBST = "0.55"
 
 
 def wrap_angle(a: np.ndarray | float) -> np.ndarray:
-    """Angles wrapped to ``[-pi, pi)`` as the core wraps them (element-wise; NaN stays NaN)."""
-    return (np.asarray(a, dtype=float) + np.pi) % (2 * np.pi) - np.pi
+    """Angles wrapped to ``[-pi, pi)`` by the core (element-wise; NaN stays NaN)."""
+    return _core.wrap_angle(np.asarray(a, dtype=float))
 
 
 def _unwrap_near(theta: np.ndarray, ref0: float | None = None) -> np.ndarray:
@@ -487,6 +488,7 @@ def _page_summary(
     n: int,
     collision: int | None,
     t: np.ndarray,
+    has_predictions: bool,
 ) -> Figure:
     import textwrap
 
@@ -516,7 +518,7 @@ def _page_summary(
     if collision is not None:
         lines.append(f"first collision at tick {collision} (t = {t[collision]:.2f} s)")
     lines += ["", "Pages", ""]
-    pages = (*SIMULATION_PAGES, MPC_PAGE) if problem.controller_type == "mpc" else SIMULATION_PAGES
+    pages = (*SIMULATION_PAGES, MPC_PAGE) if has_predictions else SIMULATION_PAGES
     lines += [f"{i}. {p}" for i, p in enumerate(pages, 1)]
     ax.text(
         0.0, y, "\n".join(lines), family="monospace", fontsize=10, va="top", transform=ax.transAxes
@@ -628,25 +630,21 @@ def _page_wheels(title: str, log: Mapping[str, Any], problem: Any, n: int) -> Fi
     return fig
 
 
-def _page_body(
-    title: str, log: Mapping[str, Any], pdict: Mapping[str, Any], problem: Any, n: int
-) -> Figure:
+def _page_body(title: str, log: Mapping[str, Any], problem: Any, n: int) -> Figure:
     t = _arr(log, "t", n)
     fig = _new_figure()
     axes = fig.subplots(2, 1, sharex=True)
     v_ref = np.hypot(_arr(log, "ref_vx", n), _arr(log, "ref_vy", n))
     axes[0].plot(t, v_ref, color=_C_REF, linestyle="--", linewidth=1.5, label="reference |v|")
     axes[0].plot(t, _arr(log, "v", n), color=_C_TRUE, linewidth=1.5, label="achieved v")
-    r = pdict.get("robot", {}).get("wheel_radius")
-    if r is not None:
-        vmax = float(r) * float(problem.max_wheel_speed)
-        axes[0].axhline(
-            vmax,
-            color="k",
-            linestyle=":",
-            linewidth=1.0,
-            label=f"max straight-line speed {vmax:.3g} m/s",
-        )
+    vmax = float(problem.feasibility()["robot_speed"])
+    axes[0].axhline(
+        vmax,
+        color="k",
+        linestyle=":",
+        linewidth=1.0,
+        label=f"max straight-line speed {vmax:.3g} m/s",
+    )
     _finish(axes[0], "speed v [m/s]", xlabel=None)
     axes[1].plot(
         t,
@@ -662,30 +660,14 @@ def _page_body(
     return fig
 
 
-def _truth_at_estimate(
-    log: Mapping[str, Any], n: int, start: Sequence[float], name: str
-) -> np.ndarray:
-    """The true pose the estimate of tick k refers to: the pose before that tick's robot step
-    (the pose after tick k - 1; the start pose at k = 0)."""
-    after = _arr(log, name, n)
-    first = {"x": start[0], "y": start[1], "theta": start[2] if len(start) > 2 else 0.0}[name]
-    return np.concatenate([[first], after[:-1]]) if n else after
-
-
-def _page_estimation(
-    title: str, log: Mapping[str, Any], n: int, estimator: str, start: Sequence[float]
-) -> Figure:
+def _page_estimation(title: str, log: Mapping[str, Any], n: int, estimator: str) -> Figure:
     t = _arr(log, "t", n)
-    truth = {k: _truth_at_estimate(log, n, start, k) for k in ("x", "y", "theta")}
+    # The core's est_err_*: the estimate minus the true pose it refers to (before the tick's
+    # step), the heading wrapped.
     errs = (
-        ("x", "x error [m]", _arr(log, "est_x", n) - truth["x"], _arr(log, "P00", n)),
-        ("y", "y error [m]", _arr(log, "est_y", n) - truth["y"], _arr(log, "P11", n)),
-        (
-            "theta",
-            "heading error [rad]",
-            wrap_angle(_arr(log, "est_theta", n) - truth["theta"]),
-            _arr(log, "P22", n),
-        ),
+        ("x", "x error [m]", _arr(log, "est_err_x", n), _arr(log, "P00", n)),
+        ("y", "y error [m]", _arr(log, "est_err_y", n), _arr(log, "P11", n)),
+        ("theta", "heading error [rad]", _arr(log, "est_err_theta", n), _arr(log, "P22", n)),
     )
     has_cov = any(np.isfinite(p).any() for *_, p in errs)
     fig = _new_figure()
@@ -726,15 +708,10 @@ def _page_tracking(
     collision: int | None,
 ) -> Figure:
     t = _arr(log, "t", n)
-    # The errors of the tracking cost: the pose after tick k against the reference of its own
-    # time, row k + 1 (the log's ref_* of row k is the reference the controller used at tick
-    # k). The log ends at its last row, which stands in for row n at the very last tick.
-    nxt = np.minimum(np.arange(n) + 1, max(n - 1, 0))
-    pos_err = np.hypot(
-        _arr(log, "x", n) - _arr(log, "ref_x", n)[nxt],
-        _arr(log, "y", n) - _arr(log, "ref_y", n)[nxt],
-    )
-    head_err = wrap_angle(_arr(log, "theta", n) - _arr(log, "ref_theta", n)[nxt])
+    # The errors of the tracking cost as the core pairs them (err_pos, err_heading): the pose
+    # after tick k against the reference of its own time.
+    pos_err = _arr(log, "err_pos", n)
+    head_err = _arr(log, "err_heading", n)
     cost = _arr(log, "cost", n)
     fig = _new_figure()
     gs = fig.add_gridspec(3, 2, width_ratios=[4.0, 1.0])
@@ -817,17 +794,18 @@ def write_simulation_pdf(
     n = int(t_all.size)
     collision = _first_collision(log, n)
     builders = (
-        lambda: _page_summary(title, pdict, prob, metrics, n, collision, _arr(log, "t", n)),
+        lambda: _page_summary(
+            title, pdict, prob, metrics, n, collision, _arr(log, "t", n), bool(predictions)
+        ),
         lambda: _page_pose(title, log, n),
         lambda: _page_path(title, log, pdict, prob, n, collision),
         lambda: _page_wheels(title, log, prob, n),
-        lambda: _page_body(title, log, pdict, prob, n),
+        lambda: _page_body(title, log, prob, n),
         lambda: _page_estimation(
             title,
             log,
             n,
             str(pdict.get("estimator", {}).get("type", "")),
-            list(pdict.get("start", [0.0, 0.0, 0.0])),
         ),
         lambda: _page_tracking(title, log, metrics, n, collision),
     )
@@ -1003,55 +981,38 @@ def _page_plan_curvature(title: str, ref: Mapping[str, np.ndarray]) -> Figure:
     return fig
 
 
-def _page_plan_velocities(
-    title: str, ref: Mapping[str, np.ndarray], pdict: Mapping[str, Any], problem: Any
-) -> Figure:
+def _page_plan_velocities(title: str, ref: Mapping[str, np.ndarray], problem: Any) -> Figure:
     t = np.asarray(ref["t"], dtype=float)
     v = np.asarray(ref["v"], dtype=float)
     om = np.asarray(ref["omega"], dtype=float)
-    robot = pdict.get("robot", {})
-    r, b = robot.get("wheel_radius"), robot.get("base_diameter")
     umax = float(problem.max_wheel_speed)
-    wheels = r is not None and b is not None and float(r) > 0
+    vmax = float(problem.feasibility()["robot_speed"])
     fig = _new_figure()
-    axes = fig.subplots(3 if wheels else 2, 1, sharex=True)
+    axes = fig.subplots(3, 1, sharex=True)
     axes[0].plot(t, ref["vx"], color="tab:blue", linewidth=1.2, label="vx")
     axes[0].plot(t, ref["vy"], color="tab:orange", linewidth=1.2, label="vy")
     axes[0].plot(t, v, color="k", linewidth=1.5, label="v (speed)")
-    if r is not None:
-        vmax = float(r) * umax
-        axes[0].axhline(
-            vmax,
-            color="k",
-            linestyle=":",
-            linewidth=1.0,
-            label=f"max straight-line speed {vmax:.3g} m/s",
-        )
+    axes[0].axhline(
+        vmax,
+        color="k",
+        linestyle=":",
+        linewidth=1.0,
+        label=f"max straight-line speed {vmax:.3g} m/s",
+    )
     _finish(axes[0], "velocity [m/s]", xlabel=None)
     axes[1].plot(t, om, color="tab:green", linewidth=1.5, label="omega")
     axes[1].axhline(0.0, color="k", linewidth=0.6)
     _finish(axes[1], "turn rate omega [rad/s]", xlabel=None)
-    if wheels:
-        rr, bb = float(r), float(b)
-        axes[2].plot(
-            t,
-            (v + 0.5 * bb * om) / rr,
-            color="tab:red",
-            linewidth=1.2,
-            label="right wheel (v + omega b/2) / r",
-        )
-        axes[2].plot(
-            t,
-            (v - 0.5 * bb * om) / rr,
-            color="tab:purple",
-            linewidth=1.2,
-            label="left wheel (v - omega b/2) / r",
-        )
-        axes[2].axhline(
-            umax, color="k", linestyle="--", linewidth=1.0, label=f"±{umax:g} rad/s limit"
-        )
-        axes[2].axhline(-umax, color="k", linestyle="--", linewidth=1.0)
-        _finish(axes[2], "implied wheel speed [rad/s]", xlabel=None)
+    # The wheel speeds the reference needs of the true robot, as the core computes them.
+    axes[2].plot(
+        t, ref["ur"], color="tab:red", linewidth=1.2, label="right wheel (v + omega b/2) / r"
+    )
+    axes[2].plot(
+        t, ref["ul"], color="tab:purple", linewidth=1.2, label="left wheel (v - omega b/2) / r"
+    )
+    axes[2].axhline(umax, color="k", linestyle="--", linewidth=1.0, label=f"±{umax:g} rad/s limit")
+    axes[2].axhline(-umax, color="k", linestyle="--", linewidth=1.0)
+    _finish(axes[2], "implied wheel speed [rad/s]", xlabel=None)
     axes[-1].set_xlabel("time t [s]")
     fig.suptitle(f"{title}: planned velocities against time")
     return fig
@@ -1099,7 +1060,7 @@ def write_plan_pdf(path: str | os.PathLike, problem: ProblemLike, title: str | N
         lambda: _page_plan_path(title, ref, pdict),
         lambda: _page_plan_heading(title, ref, pdict),
         lambda: _page_plan_curvature(title, ref),
-        lambda: _page_plan_velocities(title, ref, pdict, prob),
+        lambda: _page_plan_velocities(title, ref, prob),
         lambda: _page_plan_accelerations(title, ref),
     )
     assert len(builders) == len(PLAN_PAGES)

@@ -13,37 +13,12 @@
 //! loop on the encoder speed `u_hat`: `e = u* - u_hat`, `I += e dt` (before it is used, no
 //! anti-windup), `u = u* + kp e + ki I`, clipped to `+-max_wheel_speed`.
 
-use crate::config::{Gains, ProblemConfig};
+use crate::config::ProblemConfig;
 use crate::math::{Pose, Wheels};
-use crate::params::PhysParams;
-use crate::planner::RefSample;
+pub use crate::model::params::ControlGains;
+use crate::model::params::PhysParams;
+use crate::model::planner::RefSample;
 use crate::real::Real;
-
-/// The seven gains over any scalar (the schema's [`Gains`] is the `f64` form).
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct ControlGains<T = f64> {
-    pub kx: T,
-    pub ky: T,
-    pub ktheta: T,
-    pub kp_r: T,
-    pub kp_l: T,
-    pub ki_r: T,
-    pub ki_l: T,
-}
-
-impl From<Gains> for ControlGains {
-    fn from(g: Gains) -> Self {
-        Self {
-            kx: g.kx,
-            ky: g.ky,
-            ktheta: g.ktheta,
-            kp_r: g.kp_r,
-            kp_l: g.kp_l,
-            ki_r: g.ki_r,
-            ki_l: g.ki_l,
-        }
-    }
-}
 
 /// The controller's fixed parameters.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -180,6 +155,7 @@ impl<T: Real> Controller<T> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::config::Gains;
 
     fn g() -> ControlGains {
         GAINS.into()

@@ -17,9 +17,10 @@ pub mod mpc;
 
 use serde::Serialize;
 
-use crate::config::{ConfigError, Gains, ProblemConfig, GAIN_NAMES};
+use crate::config::{Gains, ProblemConfig, GAIN_NAMES};
+use crate::error::ConfigError;
 use crate::math::{Pose, Wheels};
-use crate::planner::Reference;
+use crate::model::planner::Reference;
 use crate::real::Real;
 
 use geometric::{ControlGains, Controller, PiState};
@@ -60,7 +61,7 @@ impl Seen {
 
 /// The command the robot is given: the law's own (already clipped), the caller's, or the law's
 /// plus the caller's offset, clipped to `+-max`. The one definition of that rule, over any
-/// scalar (the simulator and its dual-number runs, [`crate::sensitivity`]); `law` is called
+/// scalar (the simulator and its dual-number runs, [`crate::analysis::sensitivity`]); `law` is called
 /// only when its command is used.
 #[inline(always)]
 pub fn compose<T: Real>(command: Command, max: f64, law: impl FnOnce() -> Wheels<T>) -> Wheels<T> {
@@ -76,6 +77,9 @@ pub fn compose<T: Real>(command: Command, max: f64, law: impl FnOnce() -> Wheels
 
 /// A problem's control law, fixed for its episodes (the knobs a simulation may change, the
 /// gains, are passed in).
+// One per problem, shared by its simulations: the MPC variant's size (its model over dual
+// numbers) costs nothing per tick, and a box would add an indirection.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, PartialEq)]
 pub enum ControlLaw {
     /// The geometric pose law with wheel PI loops.
@@ -174,7 +178,7 @@ impl ControlLaw {
     }
 
     /// Whether the law's command is differentiable by the dual-number runs
-    /// ([`crate::sensitivity`]): the geometric law is; an MPC solve's derivatives (through its
+    /// ([`crate::analysis::sensitivity`]): the geometric law is; an MPC solve's derivatives (through its
     /// active set) are not built.
     pub fn is_differentiable(&self) -> bool {
         matches!(self, Self::Geometric(_))

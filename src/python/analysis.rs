@@ -1,6 +1,6 @@
 //! Derivatives, identification and experiment design: `sensitivities`, `identify`,
-//! `design_rank` (conversions only; the mathematics is in `crate::sensitivity`,
-//! `crate::identify` and `crate::design`).
+//! `design_rank` (conversions only; the mathematics is in `crate::analysis::sensitivity`,
+//! `crate::analysis::identify` and `crate::analysis::design`).
 
 use std::sync::Arc;
 
@@ -11,15 +11,24 @@ use pyo3::types::{PyDict, PyList};
 
 use super::config_err;
 use super::problem::{gains_from, PyProblem};
-use crate::design::{rank, track_candidate, Criterion, Prior};
-use crate::identify::{
+use crate::analysis::design::{rank, track_candidate, Criterion, Prior};
+use crate::analysis::identify::{
     check_experiment_problem, check_params, evaluate, fit, robot_model, Experiment, FitOptions,
     IdParam, Sensors,
 };
+use crate::analysis::sensitivity::{sensitivities as run_sens, SensitivityRequest, SENS_METRICS};
 use crate::math::{Pose, Wheels};
-use crate::params::Param;
+use crate::model::params::Param;
 use crate::problem::Problem;
-use crate::sensitivity::{sensitivities as run_sens, SensitivityRequest, SENS_METRICS};
+
+/// The parameter registry: every field that can be differentiated or identified, as dicts of
+/// `name`, `section`, `fields` (where it is written), `range` (the schema's) and `moves` (the
+/// sensitivity parameters it moves).
+#[pyfunction]
+pub fn parameter_registry<'py>(py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+    pythonize::pythonize(py, &crate::model::params::FIELDS[..])
+        .map_err(|e| pyo3::exceptions::PyRuntimeError::new_err(e.to_string()))
+}
 
 /// The names `sensitivities` differentiates by.
 #[pyfunction]
@@ -117,7 +126,8 @@ pub fn sensitivities<'py>(
     )?;
     if trajectories {
         let n = out.iter().map(|e| e.poses.len()).max().unwrap_or(0);
-        type Get = fn(&crate::sensitivity::EpisodeSensitivity) -> (&[Pose], &[Vec<[f64; 3]>]);
+        type Get =
+            fn(&crate::analysis::sensitivity::EpisodeSensitivity) -> (&[Pose], &[Vec<[f64; 3]>]);
         let tracks: [(&str, Get); 2] = [
             ("poses", |e| (&e.poses, &e.poses_jac)),
             ("estimates", |e| (&e.estimates, &e.estimates_jac)),
@@ -235,7 +245,7 @@ pub fn identify<'py>(
         max_iterations: 100,
     };
     let (f, val) = py
-        .detach(|| -> Result<_, crate::config::ConfigError> {
+        .detach(|| -> Result<_, crate::error::ConfigError> {
             let f = fit(&exps, &sensors, &opts)?;
             let val = if vals.is_empty() {
                 None
@@ -299,7 +309,7 @@ pub fn identify<'py>(
 /// The information each candidate experiment carries about `params`: candidates are the
 /// tracks of `seeds` drawn by `problem`'s `randomize:` section, or the `problems` listed;
 /// `prior` (the information of the experiments so far) and `cost_gradient` (criterion C)
-/// make the design sequential (see `crate::design`).
+/// make the design sequential (see `crate::analysis::design`).
 #[pyfunction]
 #[pyo3(signature = (problem, params=None, seeds=None, problems=None, criterion="D", realizations=4, prior=None, cost_gradient=None))]
 #[allow(clippy::too_many_arguments)]

@@ -13,13 +13,13 @@ use pyo3::prelude::*;
 use super::env::{build_spec, history_from, history_tuple, HistoryFields};
 use super::problem::PyProblem;
 use super::{env_err, interruptible};
-use crate::batch::{
-    check_rollout, metrics_row, rollout_cancellable, try_vec, Autoreset, Batch, RolloutError,
-    StepBuffers, METRICS_ROW, PARALLEL_MIN_ENVS,
-};
 use crate::config::Gains;
 use crate::limits::MAX_THREADS;
 use crate::metrics::EpisodeMetrics;
+use crate::rl::batch::{
+    check_rollout, metrics_row, rollout_cancellable, try_vec, Autoreset, Batch, RolloutError,
+    StepBuffers, METRICS_ROW, PARALLEL_MIN_ENVS,
+};
 use std::sync::atomic::AtomicBool;
 
 fn autoreset(mode: &str) -> PyResult<Autoreset> {

@@ -11,7 +11,7 @@ use pyo3::types::PyDict;
 
 use super::problem::PyProblem;
 use super::{env_err, metrics_dict, seed_or_random};
-use crate::env::{ActionKind, Env, EnvHistory, EnvSpec};
+use crate::rl::env::{ActionKind, Env, EnvHistory, EnvSpec};
 
 /// Parse the action kind name.
 pub(crate) fn action_kind(kind: &str) -> PyResult<ActionKind> {

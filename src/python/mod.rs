@@ -16,9 +16,9 @@ mod env;
 mod problem;
 mod sim;
 
-use crate::config::ConfigError;
-use crate::env::EnvError;
+use crate::error::ConfigError;
 use crate::metrics::{EpisodeMetrics, METRIC_NAMES};
+use crate::rl::env::EnvError;
 use crate::sim::SimError;
 
 pub(crate) fn config_err(e: ConfigError) -> PyErr {
@@ -85,21 +85,14 @@ pub(crate) fn interruptible<T: Send>(
     })
 }
 
-/// Episode metrics as a dict (`collided` a bool, `ticks` an int).
+/// Episode metrics as a dict, by their serde form (`collided` a bool, `ticks` an int).
 pub(crate) fn metrics_dict<'py>(
     py: Python<'py>,
     m: &EpisodeMetrics,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let d = PyDict::new(py);
-    d.set_item("tracking_cost", m.tracking_cost)?;
-    d.set_item("rms_pos", m.rms_pos)?;
-    d.set_item("rms_heading", m.rms_heading)?;
-    d.set_item("final_error", m.final_error)?;
-    d.set_item("collided", m.collided)?;
-    d.set_item("tracking_cost_legacy", m.tracking_cost_legacy)?;
-    d.set_item("ticks", m.ticks)?;
-    d.set_item("mpc_fallbacks", m.mpc_fallbacks)?;
-    Ok(d)
+    Ok(pythonize::pythonize(py, m)
+        .map_err(|e| pyo3::exceptions::PyRuntimeError::new_err(e.to_string()))?
+        .cast_into::<PyDict>()?)
 }
 
 /// A seed from Python: a non-negative integer below 2**64, or None for a random one.
@@ -143,6 +136,15 @@ fn mpc_weight_names() -> Vec<&'static str> {
     crate::control::mpc::WEIGHT_NAMES.to_vec()
 }
 
+/// Angles wrapped to `[-pi, pi)` as the core wraps them (element-wise; NaN stays NaN).
+#[pyfunction]
+fn wrap_angle<'py>(
+    py: Python<'py>,
+    a: numpy::PyReadonlyArrayDyn<'py, f64>,
+) -> Bound<'py, numpy::PyArrayDyn<f64>> {
+    numpy::PyArrayDyn::from_owned_array(py, a.as_array().mapv(crate::math::wrap_angle))
+}
+
 /// Names of the episode metrics.
 #[pyfunction]
 fn metric_names() -> Vec<&'static str> {
@@ -162,10 +164,12 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(analysis::sensitivity_parameters, m)?)?;
     m.add_function(wrap_pyfunction!(analysis::identify_parameter_ranges, m)?)?;
     m.add_function(wrap_pyfunction!(analysis::identify_parameters, m)?)?;
+    m.add_function(wrap_pyfunction!(analysis::parameter_registry, m)?)?;
     m.add_function(wrap_pyfunction!(signals, m)?)?;
     m.add_function(wrap_pyfunction!(metric_names, m)?)?;
     m.add_function(wrap_pyfunction!(gain_names, m)?)?;
     m.add_function(wrap_pyfunction!(mpc_weight_names, m)?)?;
+    m.add_function(wrap_pyfunction!(wrap_angle, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

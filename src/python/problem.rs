@@ -9,7 +9,8 @@ use pyo3::prelude::*;
 use pyo3::types::{PyBool, PyDict, PyFloat, PyInt, PyList, PyString, PyTuple};
 
 use super::config_err;
-use crate::config::{from_serde_error, ConfigError, ControllerKind, Gains, ProblemConfig};
+use crate::config::{from_serde_error, Gains, ProblemConfig};
+use crate::error::ConfigError;
 use crate::limits::{MAX_DOCUMENT_NODES, MAX_NESTING_DEPTH};
 use crate::problem::Problem;
 
@@ -262,10 +263,36 @@ impl PyProblem {
     /// The control law: `"geometric"` or `"mpc"`.
     #[getter]
     fn controller_type(&self) -> &'static str {
-        match self.inner.config().controller.kind {
-            ControllerKind::Geometric => "geometric",
-            ControllerKind::Mpc => "mpc",
-        }
+        self.inner.law().name()
+    }
+
+    /// What tuning may change, as the law states it: `{"key": "gains" | "mpc_weights",
+    /// "field": the schema's field, "names": [...], "values": [...]}`.
+    #[getter]
+    fn knobs<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        pythonize::pythonize(py, &self.inner.law().knobs(self.inner.config()))
+            .map_err(|e| PyValueError::new_err(e.to_string()))
+    }
+
+    /// The same problem with these values of its [`knobs`](Problem.knobs) (no replanning); a
+    /// `ValueError` naming `arg` (default `"knobs"`) for a wrong count or value.
+    #[pyo3(signature = (values, arg = "knobs"))]
+    fn with_knobs(&self, values: &Bound<'_, PyAny>, arg: &str) -> PyResult<Self> {
+        reject_non_real(arg, values)?;
+        let v: Vec<f64> = values
+            .extract()
+            .map_err(|_| PyValueError::new_err(format!("{arg}: expected a sequence of numbers")))?;
+        self.inner
+            .with_knobs(&v, arg)
+            .map(Self::new)
+            .map_err(config_err)
+    }
+
+    /// Whether the law has exact derivatives (sensitivities, the gradient tuner): the
+    /// geometric law has; MPC has not.
+    #[getter]
+    fn differentiable(&self) -> bool {
+        self.inner.law().is_differentiable()
     }
 
     /// MPC's weights `[position, heading, effort, rate]`, or `None` for the geometric law.
@@ -300,7 +327,7 @@ impl PyProblem {
     /// section's, and the estimator's where it gives none.
     #[getter]
     fn sensor_noise<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        let s = crate::identify::Sensors::true_of(&self.inner);
+        let s = crate::analysis::identify::Sensors::true_of(&self.inner);
         let d = PyDict::new(py);
         d.set_item("noise_pos", s.noise_pos)?;
         d.set_item("noise_angle", s.noise_angle)?;
@@ -320,21 +347,17 @@ impl PyProblem {
     /// `turns_too_fast`.
     fn feasibility<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let f = self.inner.feasibility();
-        let d = PyDict::new(py);
-        d.set_item("ref_speed", f.ref_speed)?;
-        d.set_item("robot_speed", f.robot_speed)?;
-        d.set_item("ref_wheel_speed", f.ref_wheel_speed)?;
-        d.set_item("max_wheel_speed", f.max_wheel_speed)?;
-        d.set_item("heading_step", f.heading_step)?;
-        d.set_item("heading_step_time", f.heading_step_time)?;
-        d.set_item("heading_step_limit", f.heading_step_limit)?;
+        let d = pythonize::pythonize(py, &f)
+            .map_err(|e| pyo3::exceptions::PyRuntimeError::new_err(e.to_string()))?
+            .cast_into::<PyDict>()?;
         d.set_item("too_fast", f.too_fast())?;
         d.set_item("turns_too_fast", f.turns_too_fast())?;
         Ok(d)
     }
 
     /// The planner's samples, one per `t = k dt` up to `planner.time`: a dict of arrays
-    /// `t, x, y, theta, vx, vy, v, omega, kappa, ax, ay`.
+    /// `t, x, y, theta, vx, vy, v, omega, kappa, ax, ay`, and `ur, ul`, the wheel speeds they
+    /// need of the true robot (its wheel radius and base, rad/s).
     fn reference<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let s = self.inner.reference().samples();
         let dt = self.inner.dt();
@@ -351,6 +374,15 @@ impl PyProblem {
         d.set_item("kappa", PyArray1::from_vec(py, col(&|i| s[i].kappa)))?;
         d.set_item("ax", PyArray1::from_vec(py, col(&|i| s[i].ax)))?;
         d.set_item("ay", PyArray1::from_vec(py, col(&|i| s[i].ay)))?;
+        let wheels = self.inner.reference_wheel_speeds();
+        d.set_item(
+            "ur",
+            PyArray1::from_vec(py, wheels.iter().map(|w| w.r).collect()),
+        )?;
+        d.set_item(
+            "ul",
+            PyArray1::from_vec(py, wheels.iter().map(|w| w.l).collect()),
+        )?;
         Ok(d)
     }
 

@@ -8,7 +8,7 @@ use pyo3::types::PyDict;
 use super::problem::{gains_from, PyProblem};
 use super::{config_err, metrics_dict, seed_or_random, sim_err};
 use crate::math::Pose;
-use crate::problem::check_episode;
+use crate::sim::check_episode;
 use crate::sim::{Command, Sim, TickRecord, SIGNALS};
 use crate::Wheels;
 

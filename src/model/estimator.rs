@@ -29,7 +29,7 @@ use rand_distr::StandardNormal;
 
 use crate::config::{EstimatorKind, ProblemConfig};
 use crate::math::{Pose, Wheels};
-use crate::params::PhysParams;
+use crate::model::params::PhysParams;
 use crate::real::Real;
 
 /// `det S` at or below which `S` is treated as singular. A covariance collapsed by a perfect
@@ -128,7 +128,7 @@ impl<T: Real> Sym3<T> {
 }
 
 /// The EKF's measurement update with `H = I`, the one definition for the estimator and for
-/// the identification's likelihood ([`crate::identify`]).
+/// the identification's likelihood ([`crate::analysis::identify`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct MeasurementUpdate<T = f64> {
     /// The posterior pose (heading wrapped) and covariance `P - K P`.
@@ -390,7 +390,7 @@ impl<T: Real> Estimator<T> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::robot::{Robot, RobotState};
+    use crate::model::robot::{Robot, RobotState};
     use rand::SeedableRng;
     use rand_xoshiro::Xoshiro256PlusPlus;
 

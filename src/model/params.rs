@@ -1,14 +1,44 @@
 //! The physical parameters a simulation can be differentiated with respect to, by name.
 //!
 //! [`PhysParams<f64>`] is read from a [`ProblemConfig`]; the robot, controller and estimator
-//! are built from it ([`crate::robot::Robot::from_params`] and the like), so the plain
-//! simulation and a dual-number one ([`crate::sensitivity`]) start from the same numbers.
+//! are built from it ([`crate::model::robot::Robot::from_params`] and the like), so the plain
+//! simulation and a dual-number one ([`crate::analysis::sensitivity`]) start from the same numbers.
 //! Slip half-widths and noise levels enter through reparameterized draws (`eps = s xi`,
 //! `n = sigma z`): with the draws held fixed, the simulation is a smooth function of them.
 
-use crate::config::{ConfigError, ProblemConfig, SensorsConfig};
-use crate::control::geometric::ControlGains;
+use crate::config::Gains;
+use serde::Serialize;
+
+use crate::config::{ProblemConfig, SensorsConfig};
+use crate::error::ConfigError;
+use crate::limits::{BASE_DIAMETER, MAX_GAIN, MAX_NOISE, MAX_TIME_CONSTANT, WHEEL_RADIUS};
 use crate::real::Real;
+
+/// The seven gains over any scalar (the schema's [`Gains`] is the `f64` form).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ControlGains<T = f64> {
+    pub kx: T,
+    pub ky: T,
+    pub ktheta: T,
+    pub kp_r: T,
+    pub kp_l: T,
+    pub ki_r: T,
+    pub ki_l: T,
+}
+
+impl From<Gains> for ControlGains {
+    fn from(g: Gains) -> Self {
+        Self {
+            kx: g.kx,
+            ky: g.ky,
+            ktheta: g.ktheta,
+            kp_r: g.kp_r,
+            kp_l: g.kp_l,
+            ki_r: g.ki_r,
+            ki_l: g.ki_l,
+        }
+    }
+}
 
 /// Every differentiable parameter of a problem.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -43,8 +73,205 @@ impl<T: Real> PhysParams<T> {
     }
 }
 
-/// One named parameter ([`Param::NAMES`] are the names Python and the CLI use: the schema's
-/// paths, gains by their own names).
+/// A field of the schema that a simulation can be differentiated by ([`Param`]) or that can be
+/// identified from logs (`identify::IdParam`): the one list of their names, of where each is
+/// written and of its range in the schema. Identification, sensitivities, experiment design and
+/// the active loop read it (Python through `diffsim_env._core.parameter_registry()`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Field {
+    /// The schema's path (`robot.wheel_radius`); a gain by its own name (`kx`).
+    pub name: &'static str,
+    /// Where it is written: the section and its fields (one slip half-width for both wheels
+    /// is two fields).
+    pub section: &'static str,
+    pub fields: &'static [&'static str],
+    /// The values the schema accepts (a slip half-width must stay below 1: here 0.999).
+    pub range: (f64, f64),
+    /// The [`Param`]s it moves: itself, both wheels' slips for `robot.slip`, and for a
+    /// `sensors.*` noise the `estimator.*` one (one number where the problem has no `sensors:`
+    /// section; the derivative then moves the filter's assumed noise too).
+    pub moves: &'static [&'static str],
+}
+
+const fn field(
+    name: &'static str,
+    section: &'static str,
+    fields: &'static [&'static str],
+    range: (f64, f64),
+    moves: &'static [&'static str],
+) -> Field {
+    Field {
+        name,
+        section,
+        fields,
+        range,
+        moves,
+    }
+}
+
+const GAIN: (f64, f64) = (0.0, MAX_GAIN);
+const SLIP: (f64, f64) = (0.0, 0.999);
+const NOISE: (f64, f64) = (0.0, MAX_NOISE);
+const LAG: (f64, f64) = (0.0, MAX_TIME_CONSTANT);
+
+/// The registry: first the [`Param`]s in their order, then the fields only identification
+/// names (`robot.slip`, the sensors' noise).
+pub const FIELDS: [Field; 23] = [
+    field("kx", "controller.gains", &["kx"], GAIN, &["kx"]),
+    field("ky", "controller.gains", &["ky"], GAIN, &["ky"]),
+    field("ktheta", "controller.gains", &["ktheta"], GAIN, &["ktheta"]),
+    field("kp_r", "controller.gains", &["kp_r"], GAIN, &["kp_r"]),
+    field("kp_l", "controller.gains", &["kp_l"], GAIN, &["kp_l"]),
+    field("ki_r", "controller.gains", &["ki_r"], GAIN, &["ki_r"]),
+    field("ki_l", "controller.gains", &["ki_l"], GAIN, &["ki_l"]),
+    field(
+        "robot.wheel_radius",
+        "robot",
+        &["wheel_radius"],
+        WHEEL_RADIUS,
+        &["robot.wheel_radius"],
+    ),
+    field(
+        "robot.base_diameter",
+        "robot",
+        &["base_diameter"],
+        BASE_DIAMETER,
+        &["robot.base_diameter"],
+    ),
+    field(
+        "robot.time_constant",
+        "robot",
+        &["time_constant"],
+        LAG,
+        &["robot.time_constant"],
+    ),
+    field(
+        "robot.slip_r",
+        "robot",
+        &["slip_r"],
+        SLIP,
+        &["robot.slip_r"],
+    ),
+    field(
+        "robot.slip_l",
+        "robot",
+        &["slip_l"],
+        SLIP,
+        &["robot.slip_l"],
+    ),
+    field(
+        "estimator.wheel_radius",
+        "estimator",
+        &["wheel_radius"],
+        WHEEL_RADIUS,
+        &["estimator.wheel_radius"],
+    ),
+    field(
+        "estimator.base_diameter",
+        "estimator",
+        &["base_diameter"],
+        BASE_DIAMETER,
+        &["estimator.base_diameter"],
+    ),
+    field(
+        "estimator.enc_angle_noise",
+        "estimator",
+        &["enc_angle_noise"],
+        NOISE,
+        &["estimator.enc_angle_noise"],
+    ),
+    field(
+        "estimator.noise_pos",
+        "estimator",
+        &["noise_pos"],
+        NOISE,
+        &["estimator.noise_pos"],
+    ),
+    field(
+        "estimator.noise_angle",
+        "estimator",
+        &["noise_angle"],
+        NOISE,
+        &["estimator.noise_angle"],
+    ),
+    field(
+        "estimator.proc_pos_std",
+        "estimator",
+        &["proc_pos_std"],
+        NOISE,
+        &["estimator.proc_pos_std"],
+    ),
+    field(
+        "estimator.proc_theta_std",
+        "estimator",
+        &["proc_theta_std"],
+        NOISE,
+        &["estimator.proc_theta_std"],
+    ),
+    field(
+        "robot.slip",
+        "robot",
+        &["slip_r", "slip_l"],
+        SLIP,
+        &["robot.slip_r", "robot.slip_l"],
+    ),
+    field(
+        "sensors.enc_angle_noise",
+        "sensors",
+        &["enc_angle_noise"],
+        NOISE,
+        &["estimator.enc_angle_noise"],
+    ),
+    field(
+        "sensors.noise_pos",
+        "sensors",
+        &["noise_pos"],
+        NOISE,
+        &["estimator.noise_pos"],
+    ),
+    field(
+        "sensors.noise_angle",
+        "sensors",
+        &["noise_angle"],
+        NOISE,
+        &["estimator.noise_angle"],
+    ),
+];
+
+/// The registry's entry called `name` (or, with `short`, its name without the section:
+/// `wheel_radius` for `robot.wheel_radius`) among the entries `among` (indices into
+/// [`FIELDS`]); an error naming `arg` and the known names otherwise.
+pub fn lookup(arg: &str, name: &str, among: &[usize], short: bool) -> Result<usize, ConfigError> {
+    let bare = |n: &'static str| n.split_once('.').map_or(n, |(_, s)| s);
+    among
+        .iter()
+        .copied()
+        .find(|&i| FIELDS[i].name == name || (short && bare(FIELDS[i].name) == name))
+        .ok_or_else(|| {
+            let known: Vec<_> = among.iter().map(|&i| FIELDS[i].name).collect();
+            ConfigError::new(
+                arg,
+                format!(
+                    "unknown parameter {name:?} (expected one of {})",
+                    known.join(", ")
+                ),
+            )
+        })
+}
+
+/// The names of the registry's entries `among`, in that order.
+pub const fn names<const N: usize>(among: [usize; N]) -> [&'static str; N] {
+    let mut out = [""; N];
+    let mut i = 0;
+    while i < N {
+        out[i] = FIELDS[among[i]].name;
+        i += 1;
+    }
+    out
+}
+
+/// One named parameter (its name is its [`FIELDS`] entry's: the schema's path, gains by
+/// their own names).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Param {
     Kx,
@@ -90,27 +317,11 @@ impl Param {
         Param::ProcPosStd,
         Param::ProcThetaStd,
     ];
-    pub const NAMES: [&'static str; 19] = [
-        "kx",
-        "ky",
-        "ktheta",
-        "kp_r",
-        "kp_l",
-        "ki_r",
-        "ki_l",
-        "robot.wheel_radius",
-        "robot.base_diameter",
-        "robot.time_constant",
-        "robot.slip_r",
-        "robot.slip_l",
-        "estimator.wheel_radius",
-        "estimator.base_diameter",
-        "estimator.enc_angle_noise",
-        "estimator.noise_pos",
-        "estimator.noise_angle",
-        "estimator.proc_pos_std",
-        "estimator.proc_theta_std",
+    /// Their entries in [`FIELDS`] (the first 19, in order).
+    const FIELD: [usize; 19] = [
+        0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18,
     ];
+    pub const NAMES: [&'static str; 19] = names(Self::FIELD);
 
     pub fn name(self) -> &'static str {
         Self::NAMES[self as usize]
@@ -120,18 +331,13 @@ impl Param {
     /// it and the known names otherwise.
     pub fn parse(name: &str) -> Result<Param, ConfigError> {
         let short = name.strip_prefix("controller.gains.").unwrap_or(name);
-        Self::NAMES
-            .iter()
-            .position(|n| *n == short)
+        lookup("params", short, &Self::FIELD, false)
             .map(|i| Self::ALL[i])
-            .ok_or_else(|| {
-                ConfigError::new(
-                    "params",
-                    format!(
-                        "unknown parameter {name:?} (expected one of {})",
-                        Self::NAMES.join(", ")
-                    ),
-                )
+            .map_err(|e| ConfigError {
+                message: e
+                    .message
+                    .replacen(&format!("{short:?}"), &format!("{name:?}"), 1),
+                ..e
             })
     }
 }

@@ -52,16 +52,20 @@
 //! [`ProblemConfig::validate`] reports values out of range, e.g.
 //! `robot.time_constant: must be >= 0, got -0.1`.
 
+pub use crate::error::ConfigError;
+pub use mpc::MpcConfig;
 use serde::{Deserialize, Serialize};
-use std::fmt;
 
-use crate::control::mpc::MpcConfig;
+pub mod mpc;
+pub mod randomize;
+
+use randomize::RandomizeConfig;
+
 use crate::limits::{
-    check_document, in_range, magnitude, BASE_DIAMETER, MAX_COORDINATE, MAX_DURATION, MAX_GAIN,
-    MAX_HEADING, MAX_NOISE, MAX_OBSTACLES, MAX_TIME_CONSTANT, MAX_WHEEL_SPEED, TIME_STEP,
-    WHEEL_RADIUS,
+    check_document, in_range, magnitude, non_negative, positive, positive_in, up_to, BASE_DIAMETER,
+    MAX_COORDINATE, MAX_DURATION, MAX_GAIN, MAX_HEADING, MAX_NOISE, MAX_OBSTACLES,
+    MAX_TIME_CONSTANT, MAX_WHEEL_SPEED, TIME_STEP, WHEEL_RADIUS,
 };
-use crate::randomize::RandomizeConfig;
 
 /// Most waypoints a planner problem may have (the KKT system is dense).
 pub const MAX_WAYPOINTS: usize = 100;
@@ -69,59 +73,6 @@ pub const MAX_WAYPOINTS: usize = 100;
 pub const MAX_TICKS: usize = 10_000_000;
 /// Most reference samples (`planner.time / time_step`) a problem may ask for (about 200 MB).
 pub const MAX_REFERENCE_SAMPLES: usize = 2_000_000;
-
-/// A problem that cannot be used, with the field it is about.
-#[derive(Debug, Clone, PartialEq)]
-pub struct ConfigError {
-    /// Dotted path of the field, e.g. `robot.time_constant` or `planner.waypoints[1]`;
-    /// `(document)` when the whole document is wrong.
-    pub field: String,
-    /// What is wrong with it.
-    pub message: String,
-    /// 1-based line in the YAML source, where the parser knows it.
-    pub line: Option<usize>,
-}
-
-impl ConfigError {
-    /// An error about `field`.
-    pub fn new(field: impl Into<String>, message: impl Into<String>) -> Self {
-        Self {
-            field: field.into(),
-            message: message.into(),
-            line: None,
-        }
-    }
-}
-
-/// `s` with control characters (newlines in a key, ...) escaped: an error stays one line.
-fn one_line(s: &str) -> std::borrow::Cow<'_, str> {
-    if s.chars().any(char::is_control) {
-        s.chars()
-            .map(|c| {
-                if c.is_control() {
-                    c.escape_default().to_string()
-                } else {
-                    c.to_string()
-                }
-            })
-            .collect::<String>()
-            .into()
-    } else {
-        s.into()
-    }
-}
-
-impl fmt::Display for ConfigError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "{}: {}", one_line(&self.field), one_line(&self.message))?;
-        if let Some(line) = self.line {
-            write!(f, " (line {line})")?;
-        }
-        Ok(())
-    }
-}
-
-impl std::error::Error for ConfigError {}
 
 /// `x, y` and an optional heading: 2 or 3 numbers in YAML.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -470,38 +421,6 @@ pub struct ProblemConfig {
     pub randomize: Option<RandomizeConfig>,
 }
 
-/// `field` must be a finite number.
-pub(crate) fn finite(field: &str, v: f64) -> Result<(), ConfigError> {
-    if v.is_finite() {
-        Ok(())
-    } else {
-        Err(ConfigError::new(
-            field,
-            format!("must be a finite number, got {v}"),
-        ))
-    }
-}
-
-/// `field` must be finite and > 0.
-pub(crate) fn positive(field: &str, v: f64) -> Result<(), ConfigError> {
-    finite(field, v)?;
-    if v > 0.0 {
-        Ok(())
-    } else {
-        Err(ConfigError::new(field, format!("must be > 0, got {v}")))
-    }
-}
-
-/// `field` must be finite and >= 0.
-pub(crate) fn non_negative(field: &str, v: f64) -> Result<(), ConfigError> {
-    finite(field, v)?;
-    if v >= 0.0 {
-        Ok(())
-    } else {
-        Err(ConfigError::new(field, format!("must be >= 0, got {v}")))
-    }
-}
-
 fn waypoint(field: &str, w: &Waypoint) -> Result<(), ConfigError> {
     magnitude(&format!("{field}[0]"), w.x, MAX_COORDINATE, "m")?;
     magnitude(&format!("{field}[1]"), w.y, MAX_COORDINATE, "m")?;
@@ -509,18 +428,6 @@ fn waypoint(field: &str, w: &Waypoint) -> Result<(), ConfigError> {
         magnitude(&format!("{field}[2]"), h, MAX_HEADING, "rad")?;
     }
     Ok(())
-}
-
-/// `field` > 0 and in `range`.
-fn positive_in(field: &str, v: f64, range: (f64, f64), unit: &str) -> Result<(), ConfigError> {
-    positive(field, v)?;
-    in_range(field, v, range, unit)
-}
-
-/// `field` in `[0, max]`.
-pub(crate) fn up_to(field: &str, v: f64, max: f64, unit: &str) -> Result<(), ConfigError> {
-    non_negative(field, v)?;
-    in_range(field, v, (0.0, max), unit)
 }
 
 impl ProblemConfig {

@@ -17,15 +17,16 @@ use rand::SeedableRng;
 use rand_xoshiro::Xoshiro256PlusPlus;
 use rayon::prelude::*;
 
-use crate::config::{ConfigError, Gains};
+use crate::config::Gains;
 use crate::control::geometric::{Controller, PiState};
-use crate::estimator::Estimator;
+use crate::error::ConfigError;
 use crate::math::{Pose, Wheels};
 use crate::metrics::{MetricsAccumulator, TickError};
-use crate::params::{Param, PhysParams};
+use crate::model::estimator::Estimator;
+use crate::model::params::{Param, PhysParams};
+use crate::model::robot::{Robot, RobotState};
 use crate::problem::Problem;
 use crate::real::Dual;
-use crate::robot::{Robot, RobotState};
 
 /// The metrics differentiated, in this order (a new one goes at the end: callers index them).
 pub const SENS_METRICS: [&str; 5] = [

@@ -5,7 +5,7 @@
 //! encoder speeds `u_hat_k` and the pose measurements `z_k` of every tick (and `dt`). True-state
 //! columns are never read.
 //!
-//! **Model** (the simulator's own equations, [`crate::robot`]): the motor outputs follow the
+//! **Model** (the simulator's own equations, [`crate::model::robot`]): the motor outputs follow the
 //! lag `w_k = alpha w_{k-1} + (1 - alpha) clip(c_k)` from `w_{-1} = 0` (deterministic given the
 //! commands and `tau`); the encoders read `u_hat_k = w_{k-1} + N(0, sigma_e^2)`,
 //! `sigma_e = enc_angle_noise / dt`; the pose measured at tick `k` is the pose after tick
@@ -39,12 +39,12 @@
 
 use nalgebra::{DMatrix, DVector, Matrix3, SymmetricEigen};
 
-use crate::config::ConfigError;
-use crate::estimator::Sym3;
-use crate::limits::{BASE_DIAMETER, MAX_NOISE, MAX_TIME_CONSTANT, WHEEL_RADIUS};
+use crate::error::ConfigError;
 use crate::math::{Pose, Wheels};
+use crate::model::estimator::Sym3;
+use crate::model::params::{lookup, names, Field, FIELDS};
+use crate::model::robot::{kinematics, lag_alpha, motor_lag, MIN_TIME_CONSTANT};
 use crate::real::{Dual, Real};
-use crate::robot::{kinematics, lag_alpha, motor_lag, MIN_TIME_CONSTANT};
 
 /// The parameters of the true robot and its sensors that can be identified.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -75,17 +75,9 @@ impl IdParam {
         IdParam::PosNoise,
         IdParam::AngleNoise,
     ];
-    pub const NAMES: [&'static str; 9] = [
-        "robot.wheel_radius",
-        "robot.base_diameter",
-        "robot.time_constant",
-        "robot.slip",
-        "robot.slip_r",
-        "robot.slip_l",
-        "sensors.enc_angle_noise",
-        "sensors.noise_pos",
-        "sensors.noise_angle",
-    ];
+    /// Their entries in the parameter registry ([`FIELDS`]).
+    const FIELD: [usize; 9] = [7, 8, 9, 19, 10, 11, 20, 21, 22];
+    pub const NAMES: [&'static str; 9] = names(Self::FIELD);
     /// The default set: radius, base, time constant, one slip.
     pub const DEFAULT: [IdParam; 4] = [
         IdParam::WheelRadius,
@@ -100,34 +92,24 @@ impl IdParam {
         Self::NAMES[self as usize]
     }
 
+    /// The parameter of this name, or of its name without the section (`wheel_radius`,
+    /// `noise_pos`); an error naming it and the known names otherwise.
     pub fn parse(name: &str) -> Result<Self, ConfigError> {
-        // Full names, or without their section (`wheel_radius`, `noise_pos`).
-        let short = |n: &'static str| n.split_once('.').map_or(n, |(_, s)| s);
-        Self::NAMES
+        let i = lookup("params", name, &Self::FIELD, true)?;
+        Ok(Self::ALL[Self::FIELD
             .iter()
-            .position(|n| *n == name || short(n) == name)
-            .map(|i| Self::ALL[i])
-            .ok_or_else(|| {
-                ConfigError::new(
-                    "params",
-                    format!(
-                        "unknown parameter {name:?} (expected one of {})",
-                        Self::NAMES.join(", ")
-                    ),
-                )
-            })
+            .position(|&f| f == i)
+            .expect("an IdParam field")])
     }
 
-    /// The values the problem schema accepts for it ([`crate::limits`]; a slip half-width must
-    /// stay below 1: its largest value here is 0.999).
+    /// Its entry in the parameter registry: where it is written, its schema range.
+    pub fn field(self) -> &'static Field {
+        &FIELDS[Self::FIELD[self as usize]]
+    }
+
+    /// The values the problem schema accepts for it (its registry entry's range).
     pub fn schema_range(self) -> (f64, f64) {
-        match self {
-            IdParam::WheelRadius => WHEEL_RADIUS,
-            IdParam::BaseDiameter => BASE_DIAMETER,
-            IdParam::TimeConstant => (0.0, MAX_TIME_CONSTANT),
-            IdParam::Slip | IdParam::SlipR | IdParam::SlipL => (0.0, 0.999),
-            IdParam::EncNoise | IdParam::PosNoise | IdParam::AngleNoise => (0.0, MAX_NOISE),
-        }
+        self.field().range
     }
 
     /// The relative standard deviation above which the data is said to carry almost no

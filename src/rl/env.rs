@@ -50,7 +50,8 @@ use crate::config::{Gains, GAIN_NAMES, MAX_TICKS};
 use crate::control::geometric::TrackingError;
 use crate::limits::{num, MAX_GAIN, MAX_REWARD_WEIGHT};
 use crate::metrics::EpisodeMetrics;
-use crate::problem::{check_episode, Problem};
+use crate::problem::Problem;
+use crate::sim::check_episode;
 use crate::sim::{Command, Sim};
 use crate::Wheels;
 
@@ -339,7 +340,7 @@ pub struct Env {
     actions: Vec<f32>,
     /// The step of the current episode at which logging started, if it is on.
     log_from: Option<usize>,
-    /// Whether `actions` records the actions (a [`crate::batch::Batch`] records them for
+    /// Whether `actions` records the actions (a [`crate::rl::batch::Batch`] records them for
     /// all its environments at once instead: one contiguous copy per step).
     record: bool,
     /// With [`EnvSpec::baseline_reward`]: the baseline's cumulative cost, `B_k = b_0 + ...
@@ -430,7 +431,7 @@ impl Env {
 
     /// Stop (or resume) keeping the episode's actions in this environment; [`Env::history`]
     /// then has no actions, and whoever turned it off keeps them
-    /// ([`crate::batch::Batch::history`]).
+    /// ([`crate::rl::batch::Batch::history`]).
     pub(crate) fn set_recording(&mut self, on: bool) {
         self.record = on;
         self.actions.clear();

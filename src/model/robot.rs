@@ -12,7 +12,7 @@ use rand::{Rng, RngExt};
 
 use crate::config::ProblemConfig;
 use crate::math::{Pose, Wheels};
-use crate::params::PhysParams;
+use crate::model::params::PhysParams;
 use crate::real::Real;
 
 /// Time constants below this are treated as no lag.

@@ -14,10 +14,11 @@ use std::sync::{Arc, Mutex};
 use rayon::prelude::*;
 
 use crate::config::Gains;
-use crate::env::{Env, EnvError, EnvHistory, EnvSpec};
 use crate::limits::{MAX_BATCH_BYTES, MAX_ROLLOUT_EPISODES, MAX_STEP_TICKS};
 use crate::metrics::EpisodeMetrics;
-use crate::problem::{check_episode, Problem};
+use crate::problem::Problem;
+use crate::rl::env::{Env, EnvError, EnvHistory, EnvSpec};
+use crate::sim::check_episode;
 use crate::sim::{Command, Sim};
 
 /// Most environments in one batch.
@@ -643,7 +644,7 @@ pub fn rollout_cancellable(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::env::ActionKind;
+    use crate::rl::env::ActionKind;
 
     fn problem(name: &str) -> Arc<Problem> {
         let path = format!(

@@ -4,7 +4,7 @@
 //! For each candidate (a track drawn by the problem's `randomize:` section, or a listed
 //! problem), the experiment is simulated with the problem's robot as the current belief
 //! about the truth (after `diffsim identify`, the identified robot), over a few noise
-//! realizations, and the Fisher information of [`crate::identify`] (slip and sensor noise
+//! realizations, and the Fisher information of [`crate::analysis::identify`] (slip and sensor noise
 //! included) is averaged over them. Criteria, on the information in relative units
 //! (`F_ij theta_i theta_j`, so that parameters of different sizes weigh alike): D-optimality
 //! `ln det F`, A-optimality `-tr F^-1`, E-optimality `lambda_min(F)`; larger is better.
@@ -22,11 +22,11 @@ use std::sync::Arc;
 use nalgebra::{DMatrix, SymmetricEigen};
 use rayon::prelude::*;
 
-use crate::config::ConfigError;
-use crate::identify::{
+use crate::analysis::identify::{
     check_experiment_problem, check_params, coords, covariance, evaluate, reduce, robot_model,
     selection, Experiment, IdParam, Sensors,
 };
+use crate::error::ConfigError;
 use crate::problem::Problem;
 
 /// An optimality criterion.
