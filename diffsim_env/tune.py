@@ -754,7 +754,7 @@ def table(summary: dict[str, Any]) -> str:
     """The held-out comparison as a Markdown table."""
     ho = summary["heldout"]
     metric = summary.get("metric", "tracking_cost")
-    key = "mpc_weights" if summary.get("controller") == "mpc" else "gains"
+    key = summary.get("key", "gains")
     names = ", ".join(summary.get("tuned", GAIN_NAMES))
     rows = [
         f"held-out: {ho['n']} fresh seeds; training: {summary['realizations']} seeds, "

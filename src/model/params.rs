@@ -460,3 +460,63 @@ impl PhysParams {
             });
     }
 }
+
+#[cfg(test)]
+mod registry_tests {
+    use super::*;
+
+    #[test]
+    fn the_registry_names_each_field_once_and_moves_only_known_parameters() {
+        let mut names: Vec<_> = FIELDS.iter().map(|f| f.name).collect();
+        names.sort_unstable();
+        names.dedup();
+        assert_eq!(names.len(), FIELDS.len(), "a name twice");
+        for (i, p) in Param::ALL.iter().enumerate() {
+            assert_eq!(*p as usize, i);
+            assert_eq!(Param::parse(p.name()).unwrap(), *p);
+            assert_eq!(FIELDS[i].moves, &[p.name()]);
+        }
+        for f in &FIELDS {
+            assert!(f.range.0 <= f.range.1, "{}", f.name);
+            assert!(!f.fields.is_empty());
+            for m in f.moves {
+                Param::parse(m).unwrap_or_else(|e| panic!("{}: {e}", f.name));
+            }
+        }
+        let e = Param::parse("controller.gains.kz").unwrap_err();
+        assert!(e.message.contains("\"controller.gains.kz\""), "{e}");
+    }
+
+    #[test]
+    fn a_registry_range_is_what_the_schema_accepts() {
+        // Each field at both ends of its range is a valid problem; just past the top is not.
+        let text = std::fs::read_to_string(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/diffsim_env/problems/empty.yaml"
+        ))
+        .unwrap();
+        let base: serde_norway::Value = serde_norway::from_str(&text).unwrap();
+        for f in FIELDS.iter().filter(|f| f.section != "sensors") {
+            for (v, ok) in [
+                (f.range.0, true),
+                (f.range.1, true),
+                (f.range.1 * 1.01 + 1.0, false),
+            ] {
+                let mut doc = base.clone();
+                let value = serde_norway::Value::from(v);
+                if f.section == "controller.gains" {
+                    // The gains are a list in the schema's order.
+                    let i = crate::config::GAIN_NAMES.iter().position(|g| *g == f.name);
+                    doc["controller"]["gains"][i.unwrap()] = value;
+                } else {
+                    for field in f.fields {
+                        doc[f.section][*field] = value.clone();
+                    }
+                }
+                let yaml = serde_norway::to_string(&doc).unwrap();
+                let cfg = crate::config::parse_yaml(&yaml).and_then(|c| c.validate().map(|_| c));
+                assert_eq!(cfg.is_ok(), ok, "{} = {v}: {:?}", f.name, cfg.err());
+            }
+        }
+    }
+}
