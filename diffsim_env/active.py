@@ -403,8 +403,8 @@ def active_tune(
         cost: ``aligned`` or ``legacy``.
         stop_below: stop when one more experiment is predicted to lower the predicted cost's
             standard deviation by less than this fraction of the cost (``None``: never).
-        posterior_draws, predict_seeds: robots drawn from the posterior, and seeds per robot,
-            of the predicted cost.
+        posterior_draws: robots drawn from the posterior for the predicted cost.
+        predict_seeds: seeds per robot of the predicted cost.
         true_seeds: seeds of the true cost (simulated plants only).
         plant_timeout: seconds a plant command may take.
         pdf: write ``active.pdf``.

@@ -1,5 +1,5 @@
 """The ``diffsim`` command line: ``simulate``, ``plan``, ``evaluate``, ``tune``, ``identify``,
-``design``, ``active``, ``bench``
+``design``, ``active``, ``bench``, ``train``
 (``python -m diffsim_env`` too).
 
 Every command prints one clear line and exits non-zero on bad input, and writes its outputs
@@ -663,14 +663,53 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--output", default="results/bench.json", help="JSON file to write")
     p.add_argument("--quiet", action="store_true", help="no progress")
     p.set_defaults(func=cmd_bench)
+
+    # Listed for --help only: main() hands `diffsim train ...` to diffsim_env.train's parser.
+    sub.add_parser(
+        "train", help="train a stable-baselines3 agent from a run config (the train extra)"
+    )
     return parser
+
+
+# ---- `diffsim train` and missing optional dependencies (one place for both) ----
+#: Optional modules, by import name, and the extra of diffsim-env that installs each.
+OPTIONAL_MODULES = {
+    **dict.fromkeys(
+        ("scipy", "optuna", "cmaes", "stable_baselines3", "torch", "yaml", "tensorboard", "rich"),
+        "train",
+    ),
+    "rl_zoo3": "zoo",
+    "torchrl": "torchrl",
+    "tensordict": "torchrl",
+    "ray": "rllib",
+}
+
+
+def missing_extra(e: BaseException) -> str | None:
+    """For a missing optional module, the one line that names the extra to install."""
+    if not isinstance(e, ModuleNotFoundError):
+        return None
+    name = (e.name or "").partition(".")[0]
+    extra = OPTIONAL_MODULES.get(name)
+    if extra is None:
+        return None
+    return f'{name} is not installed (an optional dependency): pip install "diffsim-env[{extra}]"'
+
+
+def _train(argv: list[str]) -> int:
+    from diffsim_env.train import main as train_main
+
+    return train_main(argv)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``diffsim`` console script."""
     parser = build_parser()
     argv = list(sys.argv[1:] if argv is None else argv)
-    args = parser.parse_args(argv)
+    if argv[:1] == ["train"]:  # its own parser (diffsim_env.train)
+        args = argparse.Namespace(command="train", func=lambda _: _train(argv[1:]))
+    else:
+        args = parser.parse_args(argv)
     args.argv = argv
     try:
         return int(args.func(args) or 0)
@@ -682,6 +721,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"diffsim {args.command}: interrupted", file=sys.stderr)
         return 130
     except Exception as e:  # a bug: still one line, never a traceback
+        if missing := missing_extra(e):
+            print(f"diffsim {args.command}: error: {missing}", file=sys.stderr)
+            return 2
         print(
             f"diffsim {args.command}: internal error: {type(e).__name__}: {_one_line(e)}",
             file=sys.stderr,

@@ -9,6 +9,7 @@ import gymnasium as gym
 import numpy as np
 import torch.nn as nn
 from gymnasium import spaces
+from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 from stable_baselines3.sac.policies import SACPolicy
 
@@ -145,7 +146,9 @@ class DiffDriveVecEnv(VecEnv):
         raise AttributeError(f"DiffDriveVecEnv sub-environments have no method {method_name!r}")
 
     def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: Any = None) -> list[bool]:
-        return [False] * len(self._get_indices(indices))
+        # The episode infos are a Monitor's (``episode``: ``r``, ``l``), so answer as a Monitor
+        # would: SB3's evaluate_policy asks this before it reads them (and warns otherwise).
+        return [wrapper_class is Monitor] * len(self._get_indices(indices))
 
     def get_images(self) -> Sequence[np.ndarray | None]:
         return [None] * self.num_envs

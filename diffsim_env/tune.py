@@ -257,7 +257,8 @@ def fit(
             The opening design is centred on them.
         seed: seed of the Optuna sampler (the gradient sampler is deterministic).
         method: the gradient sampler's descent, ``"lbfgs"`` or ``"adam"``.
-        storage, study: an Optuna RDB URL and study name (Optuna samplers only).
+        storage: an Optuna RDB URL (Optuna samplers only).
+        study: the study's name in ``storage``.
         progress: Optuna's progress bar (on a terminal).
 
     Returns:

@@ -192,9 +192,10 @@ class DiffDriveVectorEnv(VectorEnv):
             ``reset(options={"reset_mask": mask})``).
         copy: return copies of the observation and reward arrays (default); ``False`` returns
             the internal buffers, overwritten by the next step.
-        problem, residual, decision_ticks, reward_scale, action_penalty, collision_penalty,
-        lookahead, gain_low, gain_high, residual_scale, randomize: as for the single
-        environment.
+
+    The other arguments (``problem``, ``residual``, ``decision_ticks``, ``reward_scale``,
+    ``action_penalty``, ``collision_penalty``, ``lookahead``, ``gain_low``, ``gain_high``,
+    ``residual_scale``, ``randomize``) are those of the single environment.
 
     ``reset(seed=s)`` seeds sub-environment ``i`` with ``s + i`` (or ``seed[i]`` for a list);
     later episodes continue each sub-environment's seed sequence exactly as the single
