@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
-# Every check and test, set-up included: Rust formatting, lints and tests; Python lints and
-# the pytest suite (environments, CLI outputs, training, tuning with SQLite and PostgreSQL,
-# the MeshCat page in Chromium, torchrl, rl-zoo3); the abi3 wheel in a clean virtualenv;
+# Every check and test, set-up included: Rust formatting, lints and tests; Python lints; the
+# documentation site (mkdocs, strict); the pytest suite (environments, CLI outputs, training,
+# tuning with SQLite and PostgreSQL, the MeshCat page in Chromium, torchrl, rl-zoo3, every code
+# block of the README and the docs); the abi3 wheel in a clean virtualenv;
 # Ray RLlib in its own virtualenv.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -27,6 +28,8 @@ echo "== ruff"
 ruff check diffsim_env tests train scripts
 ruff format --check diffsim_env tests train scripts
 bash -n scripts/*.sh
+echo "== docs site (warnings and broken internal links or anchors are errors)"
+NO_MKDOCS_2_WARNING=1 mkdocs build --strict --quiet -d site
 echo "== pytest"
 if [ "$(id -u)" = 0 ] && { ls /usr/lib/postgresql/*/bin/initdb >/dev/null 2>&1 || command -v apt-get >/dev/null; }; then
     # A throwaway PostgreSQL server for the shared-study tuning test.

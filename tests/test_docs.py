@@ -43,7 +43,8 @@ def code_blocks(path: Path) -> list[tuple[int, str, str]]:
         body = []
         i += 1
         while i < len(lines) and not lines[i].strip().startswith(fence):
-            body.append(lines[i][indent:] if lines[i][:indent].isspace() else lines[i].lstrip())
+            line = lines[i]
+            body.append(line[indent:] if line[:indent].strip() == "" else line.lstrip())
             i += 1
         blocks.append((start + 1, lang, "\n".join(body) + "\n"))
         i += 1
@@ -101,3 +102,196 @@ def test_every_page_has_runnable_blocks_or_none_by_choice():
     for path in DOC_FILES:
         fences = [ln for ln in path.read_text().splitlines() if FENCE.match(ln)]
         assert len(fences) % 2 == 0, f"{path}: unbalanced code fences"
+
+
+# ---- the schema table of docs/problems.md against the core ----
+
+INTERVAL = re.compile(r"^`([\[(])\s*([-+0-9.e]+)\s*,\s*([-+0-9.e]+)\s*([\])])`$")
+
+
+def schema_rows() -> list[dict[str, str]]:
+    """The rows of the schema table (``field``, ``unit``, ``default``, ``range``, ``meaning``)."""
+    text = (ROOT / "docs" / "problems.md").read_text().split("<!-- schema-table -->", 1)[1]
+    lines = text.strip().splitlines()
+    keys = [c.strip() for c in lines[0].strip("|").split("|")]
+    rows = []
+    for line in lines[2:]:
+        if not line.startswith("|"):
+            break
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        row = dict(zip(keys, cells, strict=True))
+        row["field"] = row["field"].strip("`")
+        rows.append(row)
+    return rows
+
+
+def leaf_paths(d: dict, prefix: str = "") -> set[str]:
+    """Dotted paths of a problem dict's fields (a list of dicts: ``name[i].key``)."""
+    out = set()
+    for k, v in d.items():
+        path = f"{prefix}{k}"
+        if isinstance(v, dict):
+            out |= leaf_paths(v, path + ".")
+        elif isinstance(v, list) and v and all(isinstance(x, dict) for x in v):
+            out.add(path)
+            for x in v:
+                out |= leaf_paths(x, path + "[i].")
+        else:
+            out.add(path)
+    return out
+
+
+def full_problem() -> dict:
+    """A problem with every section and optional field given."""
+    import diffsim_env
+
+    d = diffsim_env.load_problem("random_tracks_mpc").to_dict()
+    d["environment"]["obstacles"] = [
+        {"center": [1.95, 1.95], "size": [0.02, 0.02]},
+        {"center": [-1.95, -1.95], "radius": 0.02},
+    ]
+    d["robot"]["type"] = "differential_drive"
+    d["estimator"]["start"] = [0.0, 0.0, 0.0]
+    d["controller"]["mpc"]["time_constant"] = 0.05
+    d["sensors"] = {"noise_pos": 0.01, "noise_angle": 0.03, "enc_angle_noise": 0.005}
+    return d
+
+
+def base_for(field: str) -> dict:
+    import diffsim_env
+
+    if field.startswith("controller.mpc"):
+        name = "random_tracks_mpc"
+    elif field.startswith("randomize"):
+        name = "random_tracks"
+    else:
+        name = "feasible"
+    return diffsim_env.load_problem(name).to_dict()
+
+
+def get(d: dict, path: str):
+    for k in path.split("."):
+        d = d[k]
+    return d
+
+
+def put(d: dict, path: str, value) -> None:
+    *head, last = path.split(".")
+    for k in head:
+        d = d.setdefault(k, {})
+    d[last] = value
+
+
+def drop(d: dict, path: str) -> None:
+    *head, last = path.split(".")
+    for k in head:
+        d = d.get(k, {})
+    d.pop(last, None)
+
+
+def test_schema_table_lists_every_field():
+    import diffsim_env
+
+    written = leaf_paths(diffsim_env.load_problem(full_problem()).to_dict())
+    documented = {r["field"] for r in schema_rows()}
+    assert written - documented == set(), "fields the core writes that the table lacks"
+    assert documented - written == set(), "rows of the table that are not fields"
+
+
+def test_schema_defaults_are_the_cores():
+    """A field left out and the field given its documented default run the same episode; a
+    required field left out is an error that names it."""
+    import copy
+
+    import yaml
+
+    import diffsim_env
+
+    checked = 0
+    for row in schema_rows():
+        field, default = row["field"], row["default"]
+        if "[i]" in field or not default:
+            continue
+        base = base_for(field)
+        without = copy.deepcopy(base)
+        drop(without, field)
+        if default == "required":
+            with pytest.raises(ValueError, match=re.escape(field.split(".")[-1])):
+                diffsim_env.load_problem(without)
+            checked += 1
+            continue
+        literal = default.strip("`")
+        try:
+            value = get(base, literal)  # the default is another field's value
+        except (KeyError, TypeError):
+            value = yaml.safe_load(literal)
+        given = copy.deepcopy(without)
+        put(given, field, value)
+        a = diffsim_env.Simulator(diffsim_env.load_problem(without), seed=0).run()
+        b = diffsim_env.Simulator(diffsim_env.load_problem(given), seed=0).run()
+        assert a == b, f"{field}: the documented default {default} is not the core's"
+        checked += 1
+    assert checked >= 40
+
+
+def test_schema_ranges_are_the_cores():
+    """A value just outside each documented range is refused, naming the field; a closed end
+    of the range is not refused for the field's own sake."""
+    import copy
+
+    import diffsim_env
+
+    checked = 0
+    for row in schema_rows():
+        field = row["field"]
+        m = INTERVAL.match(row["range"])
+        if m is None or "[i]" in field:
+            continue
+        lo_kind, lo, hi, hi_kind = m[1], float(m[2]), float(m[3]), m[4]
+        base = base_for(field)
+        integer = field.split(".")[-1] in ("horizon", "max_iterations")
+        step = 1 if integer else None
+        below = lo if lo_kind == "(" else lo - (step or max(abs(lo), 1.0) * 1e-6)
+        above = hi if hi_kind == ")" else hi + (step or max(abs(hi), 1.0) * 1e-6)
+        for bad in (below, above):
+            d = copy.deepcopy(base)
+            put(d, field, int(bad) if integer else bad)
+            with pytest.raises(ValueError) as e:
+                diffsim_env.load_problem(d)
+            assert str(e.value).startswith(field), f"{field} = {bad}: {e.value}"
+            checked += 1
+        # A closed end is inside: the core may refuse it for another field's sake, not its own.
+        for end, kind in ((lo, lo_kind), (hi, hi_kind)):
+            if kind not in "[]":
+                continue
+            d = copy.deepcopy(base)
+            put(d, field, int(end) if integer else end)
+            try:
+                diffsim_env.load_problem(d)
+            except ValueError as e:
+                own = str(e).startswith(f"{field}: must be")  # not a rule between fields
+                assert not own, f"{field} = {end} is in the documented range: {e}"
+    assert checked >= 60
+
+
+def test_log_columns_table_names_every_signal():
+    import diffsim_env
+
+    text = (ROOT / "docs" / "problems.md").read_text().split("<!-- log-columns -->", 1)[1]
+    table = text.split("\n\n", 1)[0]
+    named = set(re.findall(r"`([A-Za-z_0-9]+)`", table))
+    named |= {f"P{i}{j}" for i in range(3) for j in range(3)}  # written as P00 ... P22
+    assert set(diffsim_env.signals()) - named == set()
+
+
+def test_cli_page_has_every_command():
+    sys.path.insert(0, str(ROOT / "scripts"))
+    from docs_hooks import generate
+
+    page = generate("<!-- generated: cli -->")
+    from diffsim_env.cli import build_parser
+
+    sub = next(a for a in build_parser()._actions if a.dest == "command")
+    for name in sub.choices:
+        assert f"## `diffsim {name}`" in page
+    assert "--timesteps" in page  # diffsim train's own parser

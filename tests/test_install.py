@@ -1,0 +1,97 @@
+"""The install without traps: training from anywhere, a missing optional dependency named by
+its extra, and stable-baselines3's evaluation on the native VecEnv without a Monitor warning."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import warnings
+
+import pytest
+
+
+def run(*args: str, cwd, code: str | None = None) -> subprocess.CompletedProcess:
+    cmd = [sys.executable, "-c", code] if code else [sys.executable, *args]
+    return subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, timeout=300)
+
+
+HIDE = "import sys\nfor m in {mods!r}: sys.modules[m] = None\n"
+
+
+@pytest.mark.parametrize(
+    ("mods", "command"),
+    [
+        (["scipy", "optuna"], ["tune", "--trials", "2", "--output", "out"]),
+        (["stable_baselines3", "torch"], ["evaluate", "--model", "ppo_gains", "--episodes", "2"]),
+        (["yaml"], ["train", "ppo_gains", "--timesteps", "8"]),
+    ],
+)
+def test_a_missing_optional_dependency_names_its_extra(tmp_path, mods, command):
+    code = HIDE.format(mods=mods) + (
+        f"from diffsim_env.cli import main\nraise SystemExit(main({command!r}))\n"
+    )
+    r = run(cwd=tmp_path, code=code)
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1, r.stderr
+    assert lines[0].startswith(f"diffsim {command[0]}: error: ")
+    assert 'is not installed (an optional dependency): pip install "diffsim-env[train]"' in lines[0]
+    assert not list(tmp_path.iterdir()), "a failed command leaves nothing behind"
+
+
+def test_another_missing_module_is_still_an_internal_error(tmp_path):
+    code = (
+        "import diffsim_env.cli as cli\n"
+        "def boom(args):\n    import not_a_diffsim_dependency  # noqa\n"
+        "p = cli.build_parser\n"
+        "def build():\n"
+        "    parser = p()\n"
+        "    sub = next(a for a in parser._actions if a.dest == 'command')\n"
+        "    sub.choices['plan'].set_defaults(func=boom)\n"
+        "    return parser\n"
+        "cli.build_parser = build\n"
+        "raise SystemExit(cli.main(['plan']))\n"
+    )
+    r = run(cwd=tmp_path, code=code)
+    assert r.returncode == 1 and "internal error: ModuleNotFoundError" in r.stderr, r.stderr
+
+
+def test_train_from_anywhere(tmp_path):
+    r = run("-m", "diffsim_env.train", "--help", cwd=tmp_path)
+    assert r.returncode == 0 and r.stdout.startswith("usage: diffsim train"), r.stderr
+    r = run("-m", "diffsim_env", "train", "--help", cwd=tmp_path)
+    assert r.returncode == 0 and "bundled model" in r.stdout, r.stderr
+    r = run("-m", "diffsim_env", "train", "no_such_config.yaml", cwd=tmp_path)
+    assert r.returncode == 2 and r.stderr.startswith("diffsim train: error: "), r.stderr
+    r = run("-m", "diffsim_env", "--help", cwd=tmp_path)
+    assert "train" in r.stdout
+
+
+def test_a_bundled_models_config_is_a_run_config():
+    from diffsim_env.train import load_config
+
+    cfg = load_config("ppo_gains")
+    assert cfg["algo"] == "PPO" and cfg["env_id"] == "DiffDriveGains-v0"
+    assert "trained" not in cfg
+
+
+def test_evaluate_policy_on_the_native_vecenv_does_not_ask_for_a_monitor():
+    pytest.importorskip("stable_baselines3")
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.evaluation import evaluate_policy
+    from stable_baselines3.common.monitor import Monitor
+
+    from diffsim_env.sb3 import DiffDriveVecEnv
+
+    venv = DiffDriveVecEnv("DiffDriveGains-v0", num_envs=2, problem="ideal", seed=0)
+    assert venv.env_is_wrapped(Monitor) == [True, True]
+    assert venv.env_is_wrapped(type(None)) == [False, False]
+    model = PPO("MlpPolicy", venv, n_steps=8, batch_size=16, seed=0)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        rewards, lengths = evaluate_policy(
+            model, venv, n_eval_episodes=2, return_episode_rewards=True
+        )
+    assert not [w for w in caught if "Monitor" in str(w.message)]
+    assert len(rewards) == 2 and all(n == lengths[0] for n in lengths)
+    venv.close()
