@@ -45,6 +45,7 @@ plugins:
             separate_signature: true
             members_order: source
             heading_level: 2
+            filters: ["!^_"]
 
 markdown_extensions:
   - admonition

@@ -88,15 +88,20 @@ def _env(env_id: str | None) -> str:
 
 
 def _first_comment(path) -> str:
-    """The first sentence of a YAML file's opening comment, as one line."""
+    """The first sentence of a YAML file's opening comment, as one line (shortened at a
+    clause boundary when long)."""
     lines = []
     for line in path.read_text().splitlines():
         if not line.startswith("#"):
             break
         lines.append(line.lstrip("# ").strip())
     text = " ".join(lines)
-    m = re.search(r"[.:;] ", text)
-    return (text[: m.start() + 1] if m else text).replace("|", "\\|")
+    m = re.search(r"\.( |$)", text)
+    text = text[: m.start() + 1] if m else text
+    if len(text) > 220:  # a long first sentence: up to a clause boundary
+        cut = max(text.rfind(sep, 0, 220) for sep in (", ", "; ", ": "))
+        text = text[:cut] + " ..."
+    return text.replace("|", "\\|")
 
 
 def _problems(_: str | None) -> str:
@@ -111,7 +116,8 @@ def _problems(_: str | None) -> str:
         est = p.to_dict()["estimator"]["type"]
         rows.append(
             f"| `{name}` | {p.controller_type} | {est} | {'yes' if p.randomized else 'no'} "
-            f"| {p.n_ticks} | {_first_comment(diffsim_env.problem_path(name))} |"
+            f"| {p.n_ticks}{' (base; each episode its own)' if p.randomized else ''} "
+            f"| {_first_comment(diffsim_env.problem_path(name))} |"
         )
     return "\n".join(rows) + "\n"
 
