@@ -19,7 +19,7 @@ from typing import Any, NoReturn
 
 import numpy as np
 
-from diffsim_env import __version__, signals
+from diffsim_env import __version__, _core, signals
 from diffsim_env._staging import staged_outputs
 from diffsim_env.evaluate import EVAL_EPISODES, EVAL_SEED0
 from diffsim_env.problem import load_problem
@@ -491,7 +491,7 @@ def build_parser() -> argparse.ArgumentParser:
         nargs="+",
         metavar="NAME_OR_PATH",
         help="static controllers to compare with: the gains of bundled problems or problem "
-        "files (default: the problem's bundled counterpart, X_tuned for X, X for X_tuned)",
+        "files (default: the problem's bundled family X, X_tuned, X_mpc, all but the problem's own)",
     )
     p.add_argument("--seed", type=_non_negative_int, default=EVAL_SEED0, help="first task seed")
     p.add_argument("--out-dir", default=".", help="directory holding results/ and visualize/")
@@ -562,11 +562,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("logs", nargs="+", help="experiment CSV logs (as diffsim simulate writes)")
     p.add_argument("--problem", required=True, help="the problem the experiments ran (sensors, dt)")
     p.add_argument("--validate", nargs="*", default=[], help="logs to score the fit on")
+    known, default = _core.identify_parameters()  # the core's parameter registry
+    also = " ".join(n for n in known if n not in default)
     p.add_argument(
-        "--params",
-        nargs="+",
-        help="parameters (default: robot.wheel_radius robot.base_diameter robot.time_constant "
-        "robot.slip; also robot.slip_r, robot.slip_l)",
+        "--params", nargs="+", help=f"parameters (default: {' '.join(default)}; also {also})"
     )
     p.add_argument("--output", default="results/identify", help="output directory")
     p.add_argument("--quiet", action="store_true", help="no table")
