@@ -25,12 +25,12 @@ MARKER = re.compile(r"^<!-- generated: (\w+)(?: ([^ ]+))? -->$", re.MULTILINE)
 
 
 def cli_help_texts() -> list[tuple[str, str]]:
-    """``(command, help text)`` for ``diffsim`` and each of its commands, 100 columns wide."""
+    """``(command, help text)`` for ``diffsim`` and each of its commands, 80 columns wide."""
     from diffsim_env import cli
     from diffsim_env import train as train_module
 
     old = os.environ.get("COLUMNS")
-    os.environ["COLUMNS"] = "100"
+    os.environ["COLUMNS"] = "80"
     try:
         parser = cli.build_parser()
         texts = [("diffsim", parser.format_help())]
