@@ -88,4 +88,5 @@ nav:
       - MPC (2026-12-18): results/2026-12-18-mpc.md
       - Gain tuning (2026-12-18): results/2026-12-18-tuning.md
       - Active learning (2026-12-18): results/2026-12-18-active.md
+  - Development: development.md
   - Changelog: changelog.md

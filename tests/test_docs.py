@@ -97,6 +97,15 @@ def test_code_block_runs(path, line, kind, code, tmp_path):
         )
 
 
+def test_readme_is_a_front_door():
+    """At most about 200 lines, with one picture the package rendered and the two commands."""
+    text = (ROOT / "README.md").read_text()
+    assert len(text.splitlines()) <= 200
+    assert "](docs/assets/random_tracks.png)" in text
+    assert (ROOT / "docs" / "assets" / "random_tracks.png").is_file()
+    assert "bash scripts/main.sh" in text and "bash scripts/test.sh" in text
+
+
 def test_every_page_has_runnable_blocks_or_none_by_choice():
     """The block parser finds the blocks (a page's fences are balanced)."""
     for path in DOC_FILES:
