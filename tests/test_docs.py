@@ -106,8 +106,8 @@ def test_readme_is_a_front_door():
     assert "bash scripts/main.sh" in text and "bash scripts/test.sh" in text
 
 
-def test_every_page_has_runnable_blocks_or_none_by_choice():
-    """The block parser finds the blocks (a page's fences are balanced)."""
+def test_code_fences_are_balanced():
+    """Every opening fence has its closing one, so that the parser finds every block."""
     for path in DOC_FILES:
         fences = [ln for ln in path.read_text().splitlines() if FENCE.match(ln)]
         assert len(fences) % 2 == 0, f"{path}: unbalanced code fences"
