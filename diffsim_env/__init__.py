@@ -14,7 +14,17 @@ Quick start::
     obs, info = env.reset(seed=0)
 """
 
-from diffsim_env._core import Problem, metric_names, signals
+try:
+    from diffsim_env._core import Problem, metric_names, signals
+except ModuleNotFoundError as e:  # a source checkout's folder, imported instead of the install
+    if e.name != "diffsim_env._core":
+        raise
+    raise ModuleNotFoundError(
+        f"No module named 'diffsim_env._core': {__path__[0]} is a source folder without the "
+        "compiled extension (Python found it before the installed package, as it does inside "
+        "a clone); run from another directory, or install editable (pip install -e .)",
+        name=e.name,
+    ) from None
 from diffsim_env.active import active_tune
 from diffsim_env.identify import identify
 from diffsim_env.problem import (

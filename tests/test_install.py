@@ -95,3 +95,20 @@ def test_evaluate_policy_on_the_native_vecenv_does_not_ask_for_a_monitor():
     assert not [w for w in caught if "Monitor" in str(w.message)]
     assert len(rewards) == 2 and all(n == lengths[0] for n in lengths)
     venv.close()
+
+
+def test_a_source_folder_without_the_extension_says_what_to_do(tmp_path):
+    """The clone trap: Python started inside a clone finds its diffsim_env/ folder (no compiled
+    extension) before the installed package."""
+    import shutil
+
+    import diffsim_env
+
+    src = tmp_path / "diffsim_env"
+    src.mkdir()
+    shutil.copy(diffsim_env.__file__, src / "__init__.py")
+    r = run(cwd=tmp_path, code="import diffsim_env")
+    assert r.returncode == 1
+    last = r.stderr.strip().splitlines()[-1]
+    assert last.startswith("ModuleNotFoundError: No module named 'diffsim_env._core': ")
+    assert "pip install -e ." in last and "another directory" in last
