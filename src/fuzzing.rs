@@ -82,7 +82,7 @@ pub fn yaml_and_ticks(data: &[u8]) -> FuzzOutcome {
     );
     for kind in [ActionKind::Gains, ActionKind::Residual] {
         let spec = Arc::new(EnvSpec::new(kind, &problem));
-        if kind == ActionKind::Gains && problem.mpc().is_some() {
+        if kind == ActionKind::Gains && !problem.law().is_set_by_gains() {
             // The gain action has no meaning for MPC: refused by name.
             let Err(e) = Env::new(problem.clone(), spec, seed) else {
                 panic!("the gain env of an MPC problem was not refused\n{text}");

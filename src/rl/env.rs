@@ -161,7 +161,7 @@ impl EnvSpec {
 
     /// Check the settings against the problem.
     pub fn validate(&self, problem: &Problem) -> Result<(), EnvError> {
-        if self.kind == ActionKind::Gains && problem.mpc().is_some() {
+        if self.kind == ActionKind::Gains && !problem.law().is_set_by_gains() {
             return Err(EnvError::new(
                 "problem",
                 "its controller is MPC (controller.type: mpc), and the gain action sets the \
