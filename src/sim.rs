@@ -557,7 +557,7 @@ impl Sim {
     }
     /// The law's prediction from its last used solve: the poses `(x, y, th)` it planned after
     /// 1..N ticks (empty for a law that does not predict, and before the first solve).
-    pub fn mpc_prediction(&self) -> &[[f64; 3]] {
+    pub fn prediction(&self) -> &[[f64; 3]] {
         self.law.prediction()
     }
     /// The reference sample of the next tick.

@@ -214,7 +214,7 @@ impl PySim {
     /// (`(0, 3)` for the geometric law).
     #[getter]
     fn mpc_prediction<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let p = self.sim.mpc_prediction();
+        let p = self.sim.prediction();
         let flat: Vec<f64> = p.iter().flatten().copied().collect();
         PyArray1::from_vec(py, flat).reshape([p.len(), 3])
     }
