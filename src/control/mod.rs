@@ -77,9 +77,6 @@ pub fn compose<T: Real>(command: Command, max: f64, law: impl FnOnce() -> Wheels
 
 /// A problem's control law, fixed for its episodes (the knobs a simulation may change, the
 /// gains, are passed in).
-// One per problem, shared by its simulations: the MPC variant's size (its model over dual
-// numbers) costs nothing per tick, and a box would add an indirection.
-#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, PartialEq)]
 pub enum ControlLaw {
     /// The geometric pose law with wheel PI loops.

@@ -39,7 +39,7 @@ use crate::config::ProblemConfig;
 use crate::math::{wrap_angle, Pose, Wheels};
 use crate::model::planner::Reference;
 use crate::model::robot::{lag_alpha, motor_lag_input, wheel_speeds, Robot, RobotState};
-use crate::real::{Dual, Real};
+use crate::real::Dual;
 
 const NZ: usize = 7;
 type Vz = SVector<f64, NZ>;
@@ -56,9 +56,10 @@ type D = Dual<7>;
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Mpc {
     cfg: MpcConfig,
-    /// The robot as the controller models it ([`crate::model::robot::Robot::predict`]): the
-    /// estimator's wheel radius and base, the MPC section's lag, no slip.
-    model: Robot<D>,
+    /// The robot as the controller models it ([`crate::model::robot::Robot::predict`], run on
+    /// a dual-number state for the Jacobians): the estimator's wheel radius and base, the MPC
+    /// section's lag, no slip.
+    model: Robot,
     /// `1 / r` and `L` of the model, for the reference's wheel speeds.
     inv_r: f64,
     l: f64,
@@ -126,14 +127,7 @@ impl Mpc {
         let (r, l) = (cfg.estimator.wheel_radius, cfg.estimator.base_diameter);
         let umax = cfg.robot.max_wheel_speed;
         let alpha = lag_alpha(cfg.time_step, tau);
-        let model = Robot::with(
-            D::cst(r),
-            D::cst(l),
-            umax,
-            D::cst(tau),
-            (D::cst(0.0), D::cst(0.0)),
-            cfg.time_step,
-        );
+        let model = Robot::new(r, l, umax, tau, (0.0, 0.0), cfg.time_step);
         Self {
             cfg: *mpc,
             model,

@@ -8,6 +8,8 @@
 //! 4. `v = r (u_s,r + u_s,l) / 2`, `omega = r (u_s,r - u_s,l) / L` with the robot's own `r`, `L`;
 //!    `x += v cos th dt`, `y += v sin th dt` (heading before the update), `th <- wrap(th + omega dt)`.
 
+use std::ops::Mul;
+
 use rand::{Rng, RngExt};
 
 use crate::config::ProblemConfig;
@@ -58,10 +60,16 @@ pub fn lag_alpha<T: Real>(dt: f64, tau: T) -> T {
     }
 }
 
-/// One tick of first-order motor lag: `alpha u + (1 - alpha) u_c` (`beta = 1 - alpha`).
+/// One tick of first-order motor lag: `alpha u + (1 - alpha) u_c` (`beta = 1 - alpha`). The
+/// parameters may be of another scalar than the state (constants `f64` for dual-number
+/// states: MPC's Jacobians).
 #[inline(always)]
-pub fn motor_lag<T: Real>(u: Wheels<T>, cmd: Wheels<T>, alpha: T, beta: T) -> Wheels<T> {
-    Wheels::new(alpha * u.r + beta * cmd.r, alpha * u.l + beta * cmd.l)
+pub fn motor_lag<T, P>(u: Wheels<T>, cmd: Wheels<T>, alpha: P, beta: P) -> Wheels<T>
+where
+    T: Real + Mul<P, Output = T>,
+    P: Copy,
+{
+    Wheels::new(u.r * alpha + cmd.r * beta, u.l * alpha + cmd.l * beta)
 }
 
 /// The command that takes the motor outputs from `u` to `u_next` in one tick of
@@ -87,17 +95,22 @@ pub fn wheel_speeds<T: Real>(v: T, omega: T, inv_wheel_radius: T, base_diameter:
 
 /// The diff-drive kinematics of one tick from the wheel speeds after slip: body speeds with
 /// wheel radius `r` and `r / L`, and forward Euler with the heading before the update.
+/// The parameters may be of another scalar than the state, as in [`motor_lag`].
 #[inline(always)]
-pub fn kinematics<T: Real>(
+pub fn kinematics<T, P>(
     pose: &mut Pose<T>,
     u: Wheels<T>,
-    r: T,
-    r_over_l: T,
+    r: P,
+    r_over_l: P,
     dt: f64,
-) -> BodySpeed<T> {
+) -> BodySpeed<T>
+where
+    T: Real + Mul<P, Output = T>,
+    P: Copy,
+{
     let body = BodySpeed {
-        v: r * (u.r + u.l) * 0.5,
-        omega: r_over_l * (u.r - u.l),
+        v: (u.r + u.l) * r * 0.5,
+        omega: (u.r - u.l) * r_over_l,
     };
     let (sin, cos) = pose.theta.sin_cos();
     pose.x += body.v * cos * dt;
@@ -147,9 +160,12 @@ impl<T: Real> Robot<T> {
 
     /// One tick of the model without saturation and slip (slip's mean is none): motor lag,
     /// then kinematics. The prediction of a controller that assumes these parameters (MPC);
-    /// over dual numbers, its per-tick Jacobians.
+    /// with a dual-number state (the parameters constants), its per-tick Jacobians.
     #[inline(always)]
-    pub fn predict(&self, s: &mut RobotState<T>, cmd: Wheels<T>) -> BodySpeed<T> {
+    pub fn predict<S>(&self, s: &mut RobotState<S>, cmd: Wheels<S>) -> BodySpeed<S>
+    where
+        S: Real + Mul<T, Output = S>,
+    {
         s.wheels = motor_lag(s.wheels, cmd, self.alpha, self.beta);
         kinematics(
             &mut s.pose,
