@@ -198,7 +198,7 @@ impl Problem {
 
     /// [`Problem::try_episode`] for callers that cannot fail (a simulation's reset): a seed whose
     /// task cannot be drawn gives the problem itself. Every public entry point that resets a
-    /// simulation checks for that with [`check_episode`] and raises instead.
+    /// simulation checks for that with `sim::check_episode` and raises instead.
     pub fn episode(self: &Arc<Self>, seed: u64) -> Arc<Problem> {
         self.try_episode(seed).unwrap_or_else(|_| self.clone())
     }

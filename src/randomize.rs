@@ -26,7 +26,7 @@
 //! is the shortest (in whole ticks) for which the wheel speed the reference needs,
 //! `v_d (1 + |kappa| L/2) / r`, stays within `speed * max_wheel_speed` (true robot's `r`, `L`),
 //! so every track is feasible; `sim_time = T + settle`. A track is drawn again ([`Reject`]
-//! names why; [`RandomizeConfig::draw_stats`] counts it) when it needs more than
+//! names why; `Problem::draw_stats` counts it) when it needs more than
 //! [`MAX_TURN_FACTOR`] times the wheel speed of a straight track of its length (a sharp turn);
 //! when its sampled reference turns faster than the robot can: the heading step between two
 //! consecutive samples must stay within `speed` of the robot's turn limit per tick,
@@ -41,7 +41,7 @@
 //!
 //! Every range is checked against the physical limits of [`crate::limits`] for the values it
 //! produces (e.g. `estimator.wheel_radius` times the `wheel_radius` factors), and a track
-//! has at most [`MAX_RANDOM_WAYPOINTS`] interior waypoints.
+//! has at most [`crate::limits::MAX_RANDOM_WAYPOINTS`] interior waypoints.
 
 use rand::{RngExt, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
@@ -60,9 +60,9 @@ pub const MAX_TRACK_TRIES: usize = 100;
 pub const MAX_TURN_FACTOR: f64 = 2.0;
 /// Between its start ramp and its final stop a track's reference speed stays above this
 /// fraction of the smaller of its peaks before and after (see
-/// [`crate::model::planner::Reference::speed_dip`]). Of 50,000 random_tracks tasks drawn without this
-/// rule (seeds from 11e9), 55 dipped below it, 53 of them through a cusp that the heading-step
-/// rule rejects too; slowdowns into sharp turns keep more.
+/// [`crate::model::planner::Reference::speed_dip`]). Of 50,000 random_tracks tasks drawn
+/// without this rule (seeds from 11e9), 55 dipped below it, 53 of them through a cusp that the
+/// heading-step rule rejects too; slowdowns into sharp turns keep more.
 pub const MIN_SPEED_FRACTION: f64 = 0.02;
 
 /// The sampler: a problem's task for each episode seed.

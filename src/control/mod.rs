@@ -61,7 +61,7 @@ impl Seen {
 
 /// The command the robot is given: the law's own (already clipped), the caller's, or the law's
 /// plus the caller's offset, clipped to `+-max`. The one definition of that rule, over any
-/// scalar (the simulator and its dual-number runs, [`crate::analysis::sensitivity`]); `law` is called
+/// scalar (the simulator and its dual-number runs, the sensitivity module's); `law` is called
 /// only when its command is used.
 #[inline(always)]
 pub fn compose<T: Real>(command: Command, max: f64, law: impl FnOnce() -> Wheels<T>) -> Wheels<T> {
@@ -175,8 +175,8 @@ impl ControlLaw {
     }
 
     /// Whether the law's command is differentiable by the dual-number runs
-    /// ([`crate::analysis::sensitivity`]): the geometric law is; an MPC solve's derivatives (through its
-    /// active set) are not built.
+    /// (the sensitivity module's): the geometric law is; an MPC solve's derivatives (through
+    /// its active set) are not built.
     pub fn is_differentiable(&self) -> bool {
         matches!(self, Self::Geometric(_))
     }

@@ -2,8 +2,9 @@
 //!
 //! **Model** (the controller's, never the true robot's): the state is the pose and the motor
 //! outputs, `s = (x, y, th, u_r, u_l)`, the input the wheel commands `c = (c_r, c_l)`, bounded
-//! by `+-max_wheel_speed`. One tick is the robot's own sequence ([`crate::model::robot`]) without slip
-//! (its mean is none): `u <- alpha u + (1 - alpha) c` with `alpha = exp(-dt / tau)`, then
+//! by `+-max_wheel_speed`. One tick is the robot's own sequence without slip (its mean is
+//! none), the same functions (`Robot::predict`: [`crate::model::robot::motor_lag`], then
+//! [`crate::model::robot::kinematics`]): `u <- alpha u + (1 - alpha) c` with `alpha = exp(-dt / tau)`, then
 //! `v = r (u_r + u_l) / 2`, `omega = r (u_r - u_l) / L`, `x += v cos th dt`,
 //! `y += v sin th dt`, `th += omega dt`, with the estimator's `r` and `L` and the MPC
 //! section's `tau` (default: the problem's nominal `robot.time_constant`; for a randomized
@@ -21,7 +22,8 @@
 //! inverse lag) and `c_{-1}` the command applied at the previous tick.
 //!
 //! **Method.** Linear time-varying MPC: the model is linearized around the reference (exactly
-//! affine in the deviations, with the reference's own one-tick residual as the affine term),
+//! affine in the deviations, with the reference's own one-tick residual as the affine term;
+//! the model's tick run on a dual-number state gives both the residual and the Jacobians),
 //! which makes the problem a box-constrained QP in `2N` commands. It is solved by box-DDP
 //! (Tassa, Mansard and Todorov, 2014) on the 7-dimensional state (the deviation of `s` and of
 //! the previous command, for the rate term): a Riccati backward pass per iteration whose
