@@ -17,6 +17,7 @@
 //! uncertainty of the cost that matters, not of every parameter alike); the score is
 //! `-ln(g^T F^+ g)` in relative units, larger is better.
 
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
 use nalgebra::{DMatrix, SymmetricEigen};
@@ -219,11 +220,34 @@ pub fn rank(
     criterion: Criterion,
     prior: &Prior,
 ) -> Result<Vec<Candidate>, ConfigError> {
+    rank_cancellable(
+        candidates,
+        params,
+        noise_seeds,
+        criterion,
+        prior,
+        &AtomicBool::new(false),
+    )
+}
+
+/// [`rank`], answering `cancel` between candidates: once it is set, no candidate starts and
+/// the ranking stops with [`crate::identify::interrupted`].
+pub fn rank_cancellable(
+    candidates: &[Arc<Problem>],
+    params: &[IdParam],
+    noise_seeds: &[u64],
+    criterion: Criterion,
+    prior: &Prior,
+    cancel: &AtomicBool,
+) -> Result<Vec<Candidate>, ConfigError> {
     check_prior(prior, params.len(), criterion)?;
     candidates
         .par_iter()
         .enumerate()
         .map(|(i, c)| {
+            if cancel.load(Ordering::Relaxed) {
+                return Err(crate::identify::interrupted());
+            }
             candidate(c, params, noise_seeds, criterion, prior)
                 .map_err(|e| ConfigError::new(format!("candidates[{i}]: {}", e.field), e.message))
         })

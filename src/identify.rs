@@ -37,11 +37,16 @@
 // Index loops over the 5x5 information read as the formulas do.
 #![allow(clippy::needless_range_loop)]
 
+use std::sync::atomic::{AtomicBool, Ordering};
+
 use nalgebra::{DMatrix, DVector, Matrix3, SymmetricEigen};
 
 use crate::config::ConfigError;
 use crate::estimator::Sym3;
-use crate::limits::{BASE_DIAMETER, MAX_NOISE, MAX_TIME_CONSTANT, WHEEL_RADIUS};
+use crate::limits::{
+    BASE_DIAMETER, MAX_EXPERIMENT_TICKS, MAX_IDENTIFY_TICKS, MAX_NOISE, MAX_TIME_CONSTANT,
+    WHEEL_RADIUS,
+};
 use crate::math::{Pose, Wheels};
 use crate::real::{Dual, Real};
 use crate::robot::{kinematics, lag_alpha, motor_lag, MIN_TIME_CONSTANT};
@@ -272,6 +277,12 @@ impl Experiment {
     /// Equal lengths, at least 3 ticks, every number finite.
     pub fn check(&self, name: &str) -> Result<(), ConfigError> {
         let n = self.cmd.len();
+        if n > MAX_EXPERIMENT_TICKS {
+            return Err(ConfigError::new(
+                name,
+                format!("{n} ticks is more than an experiment may have ({MAX_EXPERIMENT_TICKS})"),
+            ));
+        }
         if n < 3 || self.enc.len() != n || self.meas.len() != n {
             return Err(ConfigError::new(
                 name,
@@ -341,6 +352,7 @@ fn evaluate_one(
     sensors: &Sensors,
     model: &Model,
     mut trace: Option<&mut Trace>,
+    cancel: &AtomicBool,
 ) -> Evaluation {
     let c = coords(model, sensors);
     let th: [D5; COORDS] = std::array::from_fn(|i| D5::var(c[i], i));
@@ -387,6 +399,10 @@ fn evaluate_one(
         t.innovation_std.push([nan; 3]);
     }
     for k in 0..n {
+        if k % CANCEL_TICKS == 0 && k > 0 && cancel.load(Ordering::Relaxed) {
+            // Interrupted: the caller sees the flag and discards this evaluation.
+            break;
+        }
         if k > 0 {
             add_score(nll, &mut before);
         }
@@ -476,12 +492,27 @@ fn evaluate_one(
     }
 }
 
+/// Ticks of an experiment between two looks at a cancel flag.
+const CANCEL_TICKS: usize = 4096;
+
 /// The likelihood of several experiments (a sum), with their traces if asked for.
 pub fn evaluate(
     exps: &[Experiment],
     sensors: &Sensors,
     model: &Model,
     traces: Option<&mut Vec<Trace>>,
+) -> Evaluation {
+    evaluate_cancellable(exps, sensors, model, traces, &AtomicBool::new(false))
+}
+
+/// [`evaluate`], stopping early (with a partial sum the caller must discard) once `cancel`
+/// is set: it is looked at every [`CANCEL_TICKS`] ticks.
+pub fn evaluate_cancellable(
+    exps: &[Experiment],
+    sensors: &Sensors,
+    model: &Model,
+    traces: Option<&mut Vec<Trace>>,
+    cancel: &AtomicBool,
 ) -> Evaluation {
     let mut total = Evaluation {
         nll: 0.0,
@@ -494,7 +525,10 @@ pub fn evaluate(
     let want = traces.is_some();
     for e in exps {
         let mut t = Trace::default();
-        let ev = evaluate_one(e, sensors, model, want.then_some(&mut t));
+        if cancel.load(Ordering::Relaxed) {
+            break;
+        }
+        let ev = evaluate_one(e, sensors, model, want.then_some(&mut t), cancel);
         total.nll += ev.nll;
         total.count += ev.count;
         for i in 0..COORDS {
@@ -553,6 +587,10 @@ pub struct Fit {
     /// Root mean square of the normalized innovations and encoder residuals (about 1 when
     /// the model explains the data).
     pub residual_rms: f64,
+    /// Parameters whose estimate is held at a bound of its schema range
+    /// ([`IdParam::schema_range`]): the data asks for a value no valid robot has (also in
+    /// `warnings`).
+    pub at_bound: Vec<IdParam>,
 }
 
 /// Parameters mapped to the five model coordinates: `A` with `theta_full = A theta_free`.
@@ -635,7 +673,35 @@ pub fn initial_guess(exps: &[Experiment], sensors: &Sensors) -> [Option<f64>; 3]
 
 /// The bounds each coordinate is kept in during the fit (a time constant below
 /// [`MIN_TIME_CONSTANT`] is no lag at all, with no derivative: stay above it).
-const LOWER_MODEL: Model = [1e-5, 1e-4, 2.0 * MIN_TIME_CONSTANT, 1e-4, 1e-4];
+const LOWER_MODEL: Model = [
+    WHEEL_RADIUS.0,
+    BASE_DIAMETER.0,
+    2.0 * MIN_TIME_CONSTANT,
+    1e-4,
+    1e-4,
+];
+
+/// The upper bound of each coordinate: its schema range's ([`IdParam::schema_range`]), so an
+/// estimate is always a valid robot (held at the bound, and reported, where the data asks for
+/// more).
+fn upper() -> [f64; COORDS] {
+    let slip = IdParam::Slip.schema_range().1;
+    [
+        WHEEL_RADIUS.1,
+        BASE_DIAMETER.1,
+        MAX_TIME_CONSTANT,
+        slip,
+        slip,
+        MAX_NOISE,
+        MAX_NOISE,
+        MAX_NOISE,
+    ]
+}
+
+/// The error of a fit stopped by its cancel flag.
+pub fn interrupted() -> ConfigError {
+    ConfigError::new("(interrupted)", "the fit was interrupted")
+}
 
 /// The lower bound of each coordinate; the noise levels' are the likelihood's own floors (the
 /// encoder's is [`MIN_ENC_SPEED_STD`] in speed, so `MIN_ENC_SPEED_STD dt` in angle): below a
@@ -660,9 +726,21 @@ const GENERIC_SLIP: f64 = 0.05;
 
 /// Maximum-likelihood fit of `opts.params` to the experiments.
 pub fn fit(exps: &[Experiment], sensors: &Sensors, opts: &FitOptions) -> Result<Fit, ConfigError> {
+    fit_cancellable(exps, sensors, opts, &AtomicBool::new(false))
+}
+
+/// [`fit`], answering `cancel` between likelihood evaluations (and every few thousand ticks
+/// inside one): once it is set, the fit stops with [`interrupted`].
+pub fn fit_cancellable(
+    exps: &[Experiment],
+    sensors: &Sensors,
+    opts: &FitOptions,
+    cancel: &AtomicBool,
+) -> Result<Fit, ConfigError> {
     check_inputs(exps, sensors, opts)?;
     let a = selection(&opts.params);
     let lower = lower(sensors.dt);
+    let upper = upper();
     let mut model = coords(&opts.nominal, sensors);
     let guess = initial_guess(exps, sensors);
     for (c, g) in guess.iter().enumerate() {
@@ -684,12 +762,17 @@ pub fn fit(exps: &[Experiment], sensors: &Sensors, opts: &FitOptions) -> Result<
     }
     for c in 0..COORDS {
         if c < 5 || fitted(c) {
-            model[c] = model[c].max(lower[c]);
+            model[c] = model[c].max(lower[c]).min(upper[c]);
         }
     }
     let eval = |m: &[f64; COORDS], traces: Option<&mut Vec<Trace>>| {
         let (model, sensors) = split(m, sensors);
-        evaluate(exps, &sensors, &model, traces)
+        let ev = evaluate_cancellable(exps, &sensors, &model, traces, cancel);
+        if cancel.load(Ordering::Relaxed) {
+            Err(interrupted())
+        } else {
+            Ok(ev)
+        }
     };
     let free = |m: &[f64; COORDS]| -> DVector<f64> {
         DVector::from_iterator(
@@ -701,12 +784,12 @@ pub fn fit(exps: &[Experiment], sensors: &Sensors, opts: &FitOptions) -> Result<
         let mut out = *m;
         for (j, p) in opts.params.iter().enumerate() {
             for &c in p.columns() {
-                out[c] = th[j].max(lower[c]);
+                out[c] = th[j].max(lower[c]).min(upper[c]);
             }
         }
         out
     };
-    let mut ev = eval(&model, None);
+    let mut ev = eval(&model, None)?;
     if !ev.nll.is_finite() {
         return Err(ConfigError::new(
             "logs",
@@ -731,7 +814,7 @@ pub fn fit(exps: &[Experiment], sensors: &Sensors, opts: &FitOptions) -> Result<
                 continue;
             };
             let cand = set(&model, &(&th + &step));
-            let e2 = eval(&cand, None);
+            let e2 = eval(&cand, None)?;
             if e2.nll.is_finite() && e2.nll <= ev.nll {
                 let rel = (0..th.len())
                     .map(|j| step[j].abs() / th[j].abs().max(1e-9))
@@ -758,9 +841,24 @@ pub fn fit(exps: &[Experiment], sensors: &Sensors, opts: &FitOptions) -> Result<
     }
     let (_, f) = reduce(&ev, &a);
     let (cov, mut warnings) = covariance(&f, &free(&model), &opts.params);
+    let mut at_bound = Vec::new();
     for p in &opts.params {
         let c = p.columns()[0];
-        if model[c] <= lower[c] * (1.0 + 1e-9) {
+        let (lo, hi) = p.schema_range();
+        let held = if model[c] >= upper[c] * (1.0 - 1e-9) {
+            Some(hi)
+        } else if lo > 0.0 && model[c] <= lo * (1.0 + 1e-9) {
+            Some(lo)
+        } else {
+            None
+        };
+        if let Some(b) = held {
+            at_bound.push(*p);
+            warnings.push(format!(
+                "{}: held at {b}, the bound of its range [{lo}, {hi}] (the data asks for a value no valid robot has: a robot unlike the model, e.g. motors weaker than robot.max_wheel_speed, or sensors noisier than assumed; identify the noise levels too)",
+                p.name()
+            ));
+        } else if model[c] <= lower[c] * (1.0 + 1e-9) {
             warnings.push(format!(
                 "{}: at its lower bound {} (the data shows none of it)",
                 p.name(),
@@ -792,7 +890,7 @@ pub fn fit(exps: &[Experiment], sensors: &Sensors, opts: &FitOptions) -> Result<
         })
         .collect();
     let mut traces = Vec::new();
-    eval(&model, Some(&mut traces));
+    eval(&model, Some(&mut traces))?;
     let mut ss = 0.0;
     let mut cnt = 0usize;
     for t in &traces {
@@ -823,6 +921,7 @@ pub fn fit(exps: &[Experiment], sensors: &Sensors, opts: &FitOptions) -> Result<
         converged,
         warnings,
         residual_rms: (ss / cnt.max(1) as f64).sqrt(),
+        at_bound,
     })
 }
 
@@ -951,6 +1050,15 @@ fn check_inputs(
     }
     for (i, e) in exps.iter().enumerate() {
         e.check(&format!("logs[{i}]"))?;
+    }
+    let total: usize = exps.iter().map(|e| e.cmd.len()).sum();
+    if total > MAX_IDENTIFY_TICKS {
+        return Err(ConfigError::new(
+            "logs",
+            format!(
+                "{total} ticks in all is more than one identification reads ({MAX_IDENTIFY_TICKS})"
+            ),
+        ));
     }
     if !(sensors.dt.is_finite() && sensors.dt > 0.0) {
         return Err(ConfigError::new(

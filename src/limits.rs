@@ -66,6 +66,12 @@ pub const MAX_REWARD_WEIGHT: f64 = 1e6;
 /// sharper plan is refused: it names a cusp, not a path a robot can follow).
 pub const MAX_REFERENCE_MAGNITUDE: f64 = 1e8;
 
+/// Most ticks of one experiment log that identification reads (`diffsim identify`, the
+/// active loop): about 2.8 hours of a robot logging at 100 Hz.
+pub const MAX_EXPERIMENT_TICKS: usize = 1_000_000;
+/// Most ticks of all the logs of one identification together.
+pub const MAX_IDENTIFY_TICKS: usize = 10_000_000;
+
 /// `field` must be a finite number in `[lo, hi]` (`unit` for the message, may be empty).
 pub fn in_range(field: &str, v: f64, (lo, hi): (f64, f64), unit: &str) -> Result<(), ConfigError> {
     if v.is_finite() && lo <= v && v <= hi {

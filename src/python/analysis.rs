@@ -9,12 +9,14 @@ use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
 
-use super::config_err;
+use std::sync::atomic::AtomicBool;
+
 use super::problem::{gains_from, PyProblem};
-use crate::design::{rank, track_candidate, Criterion, Prior};
+use super::{config_err, interruptible};
+use crate::design::{rank_cancellable, track_candidate, Criterion, Prior};
 use crate::identify::{
-    check_experiment_problem, check_params, evaluate, fit, robot_model, Experiment, FitOptions,
-    IdParam, Sensors,
+    check_experiment_problem, check_params, evaluate_cancellable, fit_cancellable, robot_model,
+    Experiment, FitOptions, IdParam, Sensors,
 };
 use crate::math::{Pose, Wheels};
 use crate::params::Param;
@@ -234,21 +236,22 @@ pub fn identify<'py>(
         ],
         max_iterations: 100,
     };
-    let (f, val) = py
-        .detach(|| -> Result<_, crate::config::ConfigError> {
-            let f = fit(&exps, &sensors, &opts)?;
-            let val = if vals.is_empty() {
-                None
-            } else {
-                for (i, v) in vals.iter().enumerate() {
-                    v.check(&format!("validate[{i}]"))?;
-                }
-                let e = evaluate(&vals, &f.sensors, &f.model, None);
-                Some(e.nll / e.count.max(1) as f64)
-            };
-            Ok((f, val))
-        })
-        .map_err(config_err)?;
+    // On a thread of its own, answering Ctrl-C between likelihood evaluations.
+    let cancel = AtomicBool::new(false);
+    let (f, val) = interruptible(py, &cancel, || -> Result<_, crate::config::ConfigError> {
+        let f = fit_cancellable(&exps, &sensors, &opts, &cancel)?;
+        let val = if vals.is_empty() {
+            None
+        } else {
+            for (i, v) in vals.iter().enumerate() {
+                v.check(&format!("validate[{i}]"))?;
+            }
+            let e = evaluate_cancellable(&vals, &f.sensors, &f.model, None, &cancel);
+            Some(e.nll / e.count.max(1) as f64)
+        };
+        Ok((f, val))
+    })?
+    .map_err(config_err)?;
     let d = PyDict::new(py);
     d.set_item(
         "params",
@@ -268,6 +271,10 @@ pub fn identify<'py>(
     d.set_item("converged", f.converged)?;
     d.set_item("warnings", f.warnings.clone())?;
     d.set_item("residual_rms", f.residual_rms)?;
+    d.set_item(
+        "at_bound",
+        f.at_bound.iter().map(|p| p.name()).collect::<Vec<_>>(),
+    )?;
     let tl = PyList::empty(py);
     for t in &f.traces {
         let td = PyDict::new(py);
@@ -361,9 +368,11 @@ pub fn design_rank<'py>(
         }
     };
     let noise: Vec<u64> = (0..realizations as u64).map(|i| 7_000_000 + i).collect();
-    let ranked = py
-        .detach(|| rank(&candidates, &params, &noise, criterion, &prior))
-        .map_err(config_err)?;
+    let cancel = AtomicBool::new(false);
+    let ranked = interruptible(py, &cancel, || {
+        rank_cancellable(&candidates, &params, &noise, criterion, &prior, &cancel)
+    })?
+    .map_err(config_err)?;
     let d = PyDict::new(py);
     d.set_item(
         "params",
