@@ -13,7 +13,10 @@ Each round ``k = 1 .. budget``:
    information so far; ``random``: one at random (the benchmark's control).
 2. **Run** it on the plant, which returns a log CSV (the columns ``diffsim identify`` reads).
 3. **Identify** the robot (wheel radius, base, motor lag, slip) and the sensors' noise levels
-   from every log so far (maximum likelihood, ``src/identify.rs``).
+   from every log so far (maximum likelihood, ``src/identify.rs``). A model whose parameters
+   the logs could not pin down (a "not identifiable" warning, or an estimate held at a bound
+   of its schema range) is not deployed: the loop stops with an :class:`UnidentifiedError`
+   naming the round and the parameters, unless ``allow_unidentified``.
 4. **Retune** the gains for the task on the identified model (:func:`diffsim_env.tune.fit`,
    warm-started from the previous round's gains, on common random numbers).
 5. **Predict** the deployed controller's cost with its uncertainty: the task run with the
@@ -25,13 +28,19 @@ budget, or when the predicted gain of one more experiment (the drop of the predi
 standard deviation the best candidate promises, relative to the cost) falls below
 ``stop_below``.
 
-**Plants.** A problem file (a simulated robot: its robot and ``sensors:`` sections are the
-hidden truth, read only to drive experiments and, in the summary, to score the deployed
-controller on fresh seeds), a command (run as ``COMMAND EXPERIMENT.yaml``, it drives the track
-and prints the path of the log it wrote as its last line of output), or a Python callable
-``f(experiment_path) -> log_path``. A plant that fails (exit status, missing log or columns,
-time-out) raises :class:`PlantError` naming the round; the rounds already done stay in the
-output directory.
+**Plants** (:mod:`diffsim_env.plant`). A problem file (a simulated robot: its robot and
+``sensors:`` sections are the hidden truth, read only to drive experiments and, in the
+summary, to score the deployed controller on fresh seeds), a command (run as ``COMMAND
+EXPERIMENT.yaml`` in a process group of its own, it drives the track and prints the path of
+the log it wrote as its last line of output; every way the loop stops stops that group
+first), or a Python callable ``f(experiment_path) -> log_path``. A plant that fails (exit
+status, a missing, irregular, non-text, oversized or malformed log, time-out) raises
+:class:`PlantError` naming the round; the rounds already done stay in the output directory.
+
+**Outputs.** A directory that already holds a run (any of :data:`OUTPUTS`) is refused, or,
+with ``overwrite``, that run is removed whole before the new one starts: runs never mix.
+Every file is replaced whole (written beside, then renamed): an interrupt leaves the last
+finished round's files, never a partial one.
 
 **Task.** What the gains are for: a problem file (default: the model's own track). A task's
 robot and noise randomization is dropped (the plant is one robot: the identified one replaces
@@ -42,15 +51,9 @@ them); its track and start-heading randomization is kept.
 
 from __future__ import annotations
 
-import contextlib
 import csv
-import json
 import math
-import os
-import shlex
 import shutil
-import signal
-import subprocess
 import tempfile
 import time
 from collections.abc import Callable
@@ -61,6 +64,7 @@ import numpy as np
 
 from diffsim_env import _core
 from diffsim_env import design as _design
+from diffsim_env._args import is_int, is_real
 from diffsim_env.identify import (
     DEFAULT_PARAMETERS,
     EXPERIMENT_COLUMNS,
@@ -69,6 +73,19 @@ from diffsim_env.identify import (
     identified_problem,
     identify,
     read_log,
+    unidentified,
+)
+from diffsim_env.logs import replaced_whole, strict_json, write_text_whole
+from diffsim_env.plant import (
+    MAX_PLANT_TIMEOUT,
+    PLANT_SEED0,
+    PLANT_TIMEOUT,
+    ActiveError,
+    CallablePlant,
+    CommandPlant,
+    PlantError,
+    SimulatedPlant,
+    make_plant,
 )
 from diffsim_env.problem import ProblemLike, load_problem
 from diffsim_env.stats import mean_ci
@@ -81,169 +98,34 @@ PARAMETERS: tuple[str, ...] = (*DEFAULT_PARAMETERS, *NOISE_PARAMETERS)
 #: model nor the task has one.
 DEFAULT_TRACK_PROBLEM = "random_tracks"
 CRITERIA = ("C", "D", "random")
-#: Seeds: candidate tracks, simulated-plant episodes, posterior prediction, true cost. Far
-#: apart, and far from training (``seed * 10**6 ..``) and evaluation (13e9 ..).
+#: Seeds: candidate tracks, simulated-plant episodes (:data:`diffsim_env.plant.PLANT_SEED0`),
+#: posterior prediction, true cost. Far apart, and far from training (``seed * 10**6 ..``)
+#: and evaluation (13e9 ..).
 CANDIDATE_SEED0 = 21_000_000_000
-PLANT_SEED0 = 22_000_000_000
 PREDICT_SEED0 = 23_000_000_000
 TRUE_SEED0 = 24_000_000_000
 #: Most candidates per round and experiments per loop (the seed strides above: candidate
 #: tracks ``seed * 10_000 + round * 100 + i``, plant episodes ``seed * 1000 + round``).
 MAX_CANDIDATES = 100
 MAX_BUDGET = 99
-#: Seconds a plant command may take per experiment.
-PLANT_TIMEOUT = 600.0
+#: Most tuning realizations, tuner evaluations per round, posterior robots, seeds per
+#: posterior robot and true-cost seeds (each bounds the work and memory of a round).
+MAX_REALIZATIONS = 1024
+MAX_TRIALS = 1000
+MAX_POSTERIOR_DRAWS = 1000
+MAX_PREDICT_SEEDS = 10_000
+MAX_TRUE_SEEDS = 100_000
+#: What the loop writes into its output directory.
+OUTPUTS = ("tuned.yaml", "summary.json", "rounds.csv", "active.pdf", "experiments")
 
 
-class PlantError(RuntimeError):
-    """A plant that could not run an experiment (names the round)."""
+class UnidentifiedError(RuntimeError):
+    """The logs of a round could not pin down the model's parameters: it is not deployed
+    (names the round and the parameters; ``warnings`` holds the identification's warnings)."""
 
-
-class ActiveError(ValueError):
-    """A bad argument of the loop (names it)."""
-
-
-# ---------------------------------------------------------------------------------------------
-# Plants
-
-
-class SimulatedPlant:
-    """A simulated robot: ``problem``'s robot and ``sensors:`` sections are the truth; the
-    experiment's track, controller and estimator are what the loop sends."""
-
-    def __init__(self, problem: ProblemLike):
-        self.problem = load_problem(problem)
-        if self.problem.randomized:
-            raise ActiveError(
-                "plant: has a randomize: section; a plant is one robot (give its own problem)"
-            )
-        self.robot = self.problem.to_dict()["robot"]
-        self.sensors = self.problem.sensor_noise
-        self.seed = 0
-
-    def true_model(self) -> Any:
-        """The truth as a belief: the robot, the estimator's model set to it, the filter
-        assuming the true noise (what gains tuned "on the true robot with the true model"
-        are tuned on)."""
-        d = self.problem.to_dict()
-        d.pop("sensors", None)
-        d["estimator"] = {
-            **d["estimator"],
-            "wheel_radius": self.robot["wheel_radius"],
-            "base_diameter": self.robot["base_diameter"],
-            **self.sensors,
-        }
-        return _core.Problem.from_dict(d)
-
-    def on(self, problem: Any) -> Any:
-        """``problem`` on this robot: its robot and true sensor noise replaced."""
-        d = load_problem(problem).to_dict()
-        d["robot"] = dict(self.robot)
-        d["sensors"] = dict(self.sensors)
-        return _core.Problem.from_dict(d)
-
-    def __call__(self, experiment: Path, log: Path, round_: int) -> Path:
-        from diffsim_env.cli import write_log_csv
-        from diffsim_env.simulator import Simulator
-
-        sim = Simulator(self.on(experiment), seed=PLANT_SEED0 + self.seed * 1000 + round_)
-        sim.run()
-        write_log_csv(log, sim.log())
-        return log
-
-
-class CommandPlant:
-    """A command that drives a real (or any) robot: run as ``COMMAND EXPERIMENT.yaml``; the
-    last line it prints is the path of the log CSV it wrote."""
-
-    def __init__(self, command: str, timeout: float = PLANT_TIMEOUT):
-        self.argv = shlex.split(command)
-        if not self.argv:
-            raise ActiveError("plant: an empty command")
-        self.timeout = timeout
-
-    def __call__(self, experiment: Path, log: Path, round_: int) -> Path:
-        try:
-            # A session of its own, so that a time-out stops the command's children too (a
-            # shell script's robot driver), not only the command.
-            proc = subprocess.Popen(
-                [*self.argv, str(experiment)],
-                stdout=subprocess.PIPE,
-                stderr=subprocess.PIPE,
-                text=True,
-                start_new_session=True,
-            )
-        except OSError as e:
-            raise PlantError(f"round {round_}: the plant command cannot run: {e}") from None
-        try:
-            stdout, stderr = proc.communicate(timeout=self.timeout)
-        except subprocess.TimeoutExpired:
-            with contextlib.suppress(ProcessLookupError):
-                os.killpg(proc.pid, signal.SIGKILL)
-            proc.communicate()
-            raise PlantError(
-                f"round {round_}: the plant command took longer than {self.timeout:g} s"
-            ) from None
-        r = subprocess.CompletedProcess(proc.args, proc.returncode, stdout, stderr)
-        if r.returncode != 0:
-            last = (r.stderr.strip().splitlines() or ["no output"])[-1]
-            raise PlantError(
-                f"round {round_}: the plant command exited with status {r.returncode}: {last}"
-            )
-        lines = [line.strip() for line in r.stdout.splitlines() if line.strip()]
-        if not lines:
-            raise PlantError(f"round {round_}: the plant command printed no log path")
-        path = Path(lines[-1])
-        if not path.is_absolute():
-            path = experiment.parent / path if not path.exists() else path
-        return path
-
-
-class CallablePlant:
-    """A Python callable ``f(experiment_path) -> log_path``."""
-
-    def __init__(self, fn: Callable[[Path], Any]):
-        self.fn = fn
-
-    def __call__(self, experiment: Path, log: Path, round_: int) -> Path:
-        try:
-            out = self.fn(experiment)
-        except Exception as e:
-            raise PlantError(f"round {round_}: the plant raised {type(e).__name__}: {e}") from e
-        if out is None:
-            raise PlantError(f"round {round_}: the plant returned no log path")
-        return Path(out)
-
-
-def make_plant(plant: Any, timeout: float = PLANT_TIMEOUT) -> Any:
-    """A plant from a problem (file, bundled name, dict or ``Problem``: simulated), a command
-    string, or a callable."""
-    if isinstance(plant, SimulatedPlant | CommandPlant | CallablePlant):
-        return plant
-    if isinstance(plant, _core.Problem | dict):
-        return SimulatedPlant(plant)
-    if isinstance(plant, Path):
-        return SimulatedPlant(plant)
-    if isinstance(plant, str):
-        # One word naming a YAML file or a bundled problem: a simulated robot. Anything else
-        # (words with arguments, an executable) is a command.
-        word = plant.strip()
-        if len(word.split()) == 1 and (
-            Path(word).suffix in (".yaml", ".yml") or (_is_bundled(word) and not shutil.which(word))
-        ):
-            return SimulatedPlant(word)
-        return CommandPlant(plant, timeout)
-    if callable(plant):
-        return CallablePlant(plant)
-    raise ActiveError(
-        f"plant: expected a problem file, a command or a callable, got {type(plant).__name__}"
-    )
-
-
-def _is_bundled(name: str) -> bool:
-    from diffsim_env.problem import bundled_problems
-
-    return name in bundled_problems()
+    def __init__(self, message: str, warnings: list[str]):
+        super().__init__(message)
+        self.warnings = warnings
 
 
 # ---------------------------------------------------------------------------------------------
@@ -361,6 +243,407 @@ def _cost_gradient(problem: Any, gains: list[float], seeds: np.ndarray, metric: 
 # The loop
 
 
+def _count(name: str, v: Any, lo: int, hi: int) -> int:
+    """A count argument (NumPy integers too) in ``[lo, hi]``, as an int."""
+    if not is_int(v):
+        raise ActiveError(name, f"must be an integer in [{lo}, {hi}], got {v!r}")
+    if not lo <= int(v) <= hi:
+        raise ActiveError(name, f"must be in [{lo}, {hi}], got {int(v)}")
+    return int(v)
+
+
+def _check_arguments(a: dict[str, Any]) -> dict[str, Any]:
+    """The loop's arguments checked (types first, then limits) and normalized, before any
+    work and any output: an :class:`ActiveError` naming the first bad one."""
+    out = dict(a)
+    if not is_int(a["seed"]) or not 0 <= int(a["seed"]) < 2**32:
+        raise ActiveError("seed", f"must be an integer in [0, 2**32), got {a['seed']!r}")
+    out["seed"] = int(a["seed"])
+    if a["criterion"] not in CRITERIA:
+        raise ActiveError(
+            "criterion", f"expected one of {', '.join(CRITERIA)}, got {a['criterion']!r}"
+        )
+    if a["cost"] not in COSTS:
+        raise ActiveError("cost", f"expected one of {', '.join(COSTS)}, got {a['cost']!r}")
+    for name, lo, hi in (
+        ("budget", 1, MAX_BUDGET),
+        ("candidates", 2, MAX_CANDIDATES),
+        ("realizations", 1, MAX_REALIZATIONS),
+        ("trials", 1, MAX_TRIALS),
+        ("posterior_draws", 2, MAX_POSTERIOR_DRAWS),
+        ("predict_seeds", 1, MAX_PREDICT_SEEDS),
+        ("true_seeds", 2, MAX_TRUE_SEEDS),
+    ):
+        out[name] = _count(name, a[name], lo, hi)
+    t = a["plant_timeout"]
+    if not (is_real(t) and math.isfinite(t) and 0 < t <= MAX_PLANT_TIMEOUT):
+        raise ActiveError(
+            "plant_timeout", f"must be a number of seconds in (0, {MAX_PLANT_TIMEOUT:g}], got {t!r}"
+        )
+    out["plant_timeout"] = float(t)
+    sb = a["stop_below"]
+    if sb is not None and not (is_real(sb) and math.isfinite(sb) and sb >= 0):
+        raise ActiveError("stop_below", f"must be a finite number >= 0, got {sb!r}")
+    for name in ("pdf", "overwrite", "allow_unidentified"):
+        if not isinstance(a[name], bool | np.bool_):
+            raise ActiveError(name, f"expected True or False, got {a[name]!r}")
+    return out
+
+
+def _load(arg: str, p: Any) -> Any:
+    """A problem argument loaded; its errors name the argument (``problem``, ``task``)."""
+    try:
+        return load_problem(p)
+    except (ValueError, TypeError, OSError) as e:
+        raise ActiveError(arg, str(e)) from None
+
+
+def _problems(problem: ProblemLike, task: ProblemLike | None) -> tuple[Any, Any, Any, Any]:
+    """The starting belief, its robot alone (no randomization), the task and the candidates'
+    track settings, checked."""
+    model = _load("problem", problem)
+    d = model.to_dict()
+    if d["estimator"]["type"] != "kf":
+        raise ActiveError(
+            "problem", "estimator.type must be kf (identification needs pose measurements)"
+        )
+    if model.controller_type != "geometric":
+        raise ActiveError("problem", "the loop tunes the geometric controller's gains")
+    extra = sorted(set(d.get("randomize") or {}) - {"track", "start_heading"})
+    if extra:
+        raise ActiveError(
+            "problem",
+            f"randomize.{extra[0]}: the starting belief is one robot (only track and "
+            "start_heading randomization, for candidate experiments, may be given)",
+        )
+    nominal = _core.Problem.from_dict({k: v for k, v in d.items() if k != "randomize"})
+    task_p = _load("task", task) if task is not None else nominal
+    if task_p.controller_type != "geometric":
+        raise ActiveError(
+            "task", "the loop tunes the geometric controller's gains (controller.type)"
+        )
+    if task_p.dt != nominal.dt:
+        raise ActiveError(
+            "task",
+            f"time_step {task_p.dt:g} s is not the problem's {nominal.dt:g} s (the identified "
+            "encoder noise is per tick)",
+        )
+    return model, nominal, task_p, _track_settings(model, task_p)
+
+
+def _claim_output(output: str | Path | None, overwrite: bool) -> tuple[Path, Any]:
+    """The output directory (a temporary one for ``None``), refused if it holds another run
+    and ``overwrite`` is not given; nothing is created or removed yet."""
+    if output is None:
+        tmp = tempfile.TemporaryDirectory()
+        return Path(tmp.name), tmp
+    out = Path(output)
+    if out.exists() and not out.is_dir():
+        raise ActiveError("output", f"{out} exists and is not a directory")
+    old = [n for n in OUTPUTS if (out / n).exists() or (out / n).is_symlink()]
+    if old and not overwrite:
+        raise ActiveError(
+            "output",
+            f"{out} holds another run ({', '.join(old)}): give a new directory, or overwrite "
+            "(--overwrite) to replace that run whole",
+        )
+    return out, None
+
+
+def _clear_run(out: Path) -> None:
+    """Remove a previous run's outputs from ``out`` (what :data:`OUTPUTS` names, only)."""
+    for name in OUTPUTS:
+        p = out / name
+        if p.is_dir() and not p.is_symlink():
+            shutil.rmtree(p)
+        elif p.exists() or p.is_symlink():
+            p.unlink()
+
+
+class _Loop:
+    """One run of the loop: its settings, its state (belief, gains, the fit so far) and the
+    summary. Each step of a round is a method: :meth:`choose`, :meth:`run`,
+    :meth:`identify`, :meth:`retune`, :meth:`predict`."""
+
+    def __init__(self, a: dict[str, Any], plant_fn: Any, problems: tuple, out: Path, say: Any):
+        self.a = a
+        self.plant_fn = plant_fn
+        self.model, self.nominal, self.task, self.track = problems
+        self.out = out
+        self.exp_dir = out / "experiments"
+        self.say = say
+        self.metric = COSTS[a["cost"]]
+        self.t0 = time.perf_counter()
+        self.train = training_seeds(a["seed"], a["realizations"])
+        self.predict_seeds = np.arange(a["predict_seeds"], dtype=np.uint64) + np.uint64(
+            PREDICT_SEED0
+        )
+        self.truth_seeds = np.arange(a["true_seeds"], dtype=np.uint64) + np.uint64(TRUE_SEED0)
+        self.rng = np.random.default_rng([a["seed"], 0xAC71E])
+        self.belief = self.nominal
+        self.gains: list[float] = []
+        self.fitres: dict[str, Any] | None = None
+        self.logs: list[Path] = []
+        # The last finished round's (belief, gains): what tuned.yaml holds, whatever fails later.
+        self.done: tuple[Any, list[float]] | None = None
+        plant, problem, task = a["plant"], a["problem"], a["task"]
+        self.summary: dict[str, Any] = {
+            "plant": str(plant) if isinstance(plant, str | Path) else type(plant_fn).__name__,
+            "problem": str(problem) if isinstance(problem, str | Path) else "problem",
+            "task": str(task)
+            if isinstance(task, str | Path)
+            else ("problem" if task is None else "task"),
+            "budget": a["budget"],
+            "seed": a["seed"],
+            "criterion": a["criterion"],
+            "candidates": a["candidates"],
+            "parameters": list(PARAMETERS),
+            "metric": self.metric,
+            "rounds": [],
+            "stopped": None,
+        }
+
+    # ---- the numbers of a round
+
+    def tune_on(self, belief: Any, start: list[float] | None) -> dict[str, Any]:
+        """The gains tuned for the task on ``belief`` (warm-started at ``start``)."""
+        a = self.a
+        return fit(
+            task_on(self.task, belief),
+            self.train,
+            cost=a["cost"],
+            sampler=a["sampler"],
+            trials=a["trials"],
+            start=start,
+            seed=a["seed"],
+        )
+
+    def true_cost(self, belief: Any, gains: list[float]) -> dict[str, Any] | None:
+        """The deployed controller's cost on the simulated plant (``None`` for other plants),
+        with how many of its episodes collided."""
+        if not isinstance(self.plant_fn, SimulatedPlant):
+            return None
+        deployed = self.plant_fn.on(task_on(self.task, belief, gains))
+        out = batch_rollout(deployed, None, self.truth_seeds)
+        m, lo, hi = mean_ci(out[self.metric][0])
+        seeds = self.truth_seeds
+        return {
+            "mean": m,
+            "ci95": [lo, hi],
+            "seeds": [int(seeds[0]), int(seeds[-1])],
+            "collisions": int(np.count_nonzero(out["collided"][0])),
+        }
+
+    def predicted_cost(
+        self, belief: Any, gains: list[float], fitres: dict[str, Any] | None
+    ) -> dict[str, Any]:
+        """The deployed controller's cost on robots drawn from the posterior (on the belief
+        alone before any experiment)."""
+        deployed = task_on(self.task, belief, gains)
+        if fitres is None:
+            c = batch_rollout(deployed, None, self.predict_seeds)[self.metric][0]
+            return {"mean": float(c.mean()), "std": None, "ci95": None}
+        v, cov = _posterior(fitres)
+        lo_bound = np.maximum(v * 1e-3, 1e-9)
+        draws = self.rng.multivariate_normal(v, cov, size=self.a["posterior_draws"], method="eigh")
+        draws = np.maximum(draws, lo_bound)
+        base = deployed.to_dict()
+        per = []
+        for x in draws:
+            dd = {**base, **_robot_from(x, deployed)}
+            per.append(float(batch_rollout(dd, None, self.predict_seeds)[self.metric][0].mean()))
+        per_a = np.array(per)
+        return {
+            "mean": float(per_a.mean()),
+            "std": float(per_a.std(ddof=1)),
+            "ci95": [float(np.quantile(per_a, 0.025)), float(np.quantile(per_a, 0.975))],
+        }
+
+    # ---- the steps
+
+    def round_zero(self) -> None:
+        """The controller tuned on the model alone."""
+        self.say("round 0: tuning on the model")
+        tuned = self.tune_on(self.nominal, None)
+        self.gains = list(tuned["values"])
+        self.summary["rounds"].append(
+            {
+                "round": 0,
+                "experiments": 0,
+                "experiment": None,
+                "estimates": None,
+                "noise": None,
+                "gains": self.gains,
+                "training_cost": tuned["cost"],
+                "predicted_cost": self.predicted_cost(self.belief, self.gains, None),
+                "predicted_gain": None,
+                "true_cost": self.true_cost(self.belief, self.gains),
+                "wall_seconds": time.perf_counter() - self.t0,
+            }
+        )
+        self.finish_round()
+
+    def choose(self, k: int) -> dict[str, Any] | None:
+        """Round ``k``'s experiment (the ranked candidates and the pick), or ``None`` when
+        the stopping rule ends the loop (the reason in the summary)."""
+        a = self.a
+        self.say(f"round {k}: choosing an experiment")
+        dp = _design_problem(self.belief, self.track, self.gains)
+        cand_seed = CANDIDATE_SEED0 + a["seed"] * 10_000 + k * 100
+        prior = None if self.fitres is None else np.asarray(self.fitres["fim"], dtype=float)
+        # The cost's gradient: the C criterion's weight, and the stopping rule's.
+        grad = (
+            _cost_gradient(task_on(self.task, self.belief), self.gains, self.train, self.metric)
+            if a["criterion"] == "C" or a["stop_below"] is not None
+            else None
+        )
+        random = a["criterion"] == "random"
+        ranked = _design.rank(
+            dp,
+            a["candidates"],
+            PARAMETERS,
+            "D" if random else a["criterion"],
+            cand_seed,
+            # random: ranked only to draw the candidates (and, with a gradient, their
+            # predicted variances); the pick ignores the ranking.
+            1 if random else 2,
+            prior,
+            grad,
+        )
+        pick = int(self.rng.integers(a["candidates"])) if random else ranked["order"][0]
+        gain_pred = _predicted_gain(ranked, pick, prior, self.summary["rounds"][-1])
+        self.summary["rounds"][-1]["predicted_gain"] = gain_pred
+        sb = a["stop_below"]
+        if sb is not None and gain_pred is not None and gain_pred < sb and prior is not None:
+            self.summary["stopped"] = (
+                f"round {k}: one more experiment is predicted to lower the cost's "
+                f"uncertainty by {100 * gain_pred:.2g} % (< {100 * sb:g} %)"
+            )
+            return None
+        return {"ranked": ranked, "pick": pick}
+
+    def run(self, k: int, choice: dict[str, Any]) -> Path:
+        """Round ``k``'s experiment on the plant; returns its log, checked and kept beside
+        the experiment file."""
+        ranked, pick = choice["ranked"], choice["pick"]
+        self.exp_dir.mkdir(exist_ok=True)
+        exp_path = self.exp_dir / f"round_{k}.yaml"
+        write_text_whole(
+            exp_path,
+            f"# Experiment of round {k} ({ranked['labels'][pick]}, criterion "
+            f"{self.a['criterion']})\n" + ranked["candidates"][pick].to_yaml(),
+        )
+        choice["file"] = exp_path
+        self.say(f"round {k}: running {exp_path.name} on the plant")
+        kept = self.exp_dir / f"round_{k}.csv"
+        log_path = Path(self.plant_fn(exp_path, kept, k))
+        _check_plant_log(log_path, k, self.model.dt)
+        if log_path.resolve() != kept.resolve():
+            with replaced_whole(kept) as tmp:
+                shutil.copyfile(log_path, tmp)
+        self.logs.append(kept)
+        return kept
+
+    def identify(self, k: int) -> dict[str, Any]:
+        """The robot and sensors identified from every log so far; an
+        :class:`UnidentifiedError` when they are not pinned down (unless allowed)."""
+        self.say(f"round {k}: identifying from {len(self.logs)} log(s)")
+        try:
+            fitres = identify(self.nominal, self.logs, PARAMETERS)
+        except ValueError as e:
+            raise PlantError(f"round {k}: the logs cannot be identified: {e}") from e
+        bad = unidentified(fitres)
+        if bad and not self.a["allow_unidentified"]:
+            self.summary["refused"] = {
+                "round": k,
+                "parameters": bad,
+                "warnings": fitres["warnings"],
+                "estimates": fitres["estimates"],
+            }
+            raise UnidentifiedError(
+                f"round {k}: the identified model is not deployed: the logs do not pin down "
+                f"{', '.join(bad)} (tuned.yaml stays round {k - 1}'s; allow_unidentified "
+                "(--allow-unidentified) deploys it anyway)",
+                list(fitres["warnings"]),
+            )
+        return fitres
+
+    def retune(self, k: int, fitres: dict[str, Any]) -> dict[str, Any]:
+        """The gains tuned on the identified model, warm-started at the last round's."""
+        self.fitres = fitres
+        self.belief = identified_problem(self.nominal, fitres)
+        self.say(f"round {k}: retuning")
+        tuned = self.tune_on(self.belief, self.gains)
+        self.gains = list(tuned["values"])
+        return tuned
+
+    def predict(self, k: int, choice: dict[str, Any], log: Path, tuned: dict[str, Any]) -> None:
+        """Round ``k``'s predicted (and, on a simulated plant, true) cost, into the summary."""
+        ranked, pick, fitres = choice["ranked"], choice["pick"], self.fitres
+        assert fitres is not None
+        self.summary["rounds"].append(
+            {
+                "round": k,
+                "experiments": k,
+                "experiment": {
+                    "file": str(choice["file"]),
+                    "log": str(log),
+                    "label": ranked["labels"][pick],
+                    "score": ranked["scores"][pick],
+                    "best_score": max(ranked["scores"]),
+                },
+                "estimates": fitres["estimates"],
+                "noise": fitres["noise"],
+                "converged": fitres["converged"],
+                "warnings": fitres["warnings"],
+                "at_bound": fitres["at_bound"],
+                "gains": self.gains,
+                "training_cost": tuned["cost"],
+                "predicted_cost": self.predicted_cost(self.belief, self.gains, fitres),
+                "predicted_gain": None,
+                "true_cost": self.true_cost(self.belief, self.gains),
+                "wall_seconds": time.perf_counter() - self.t0,
+            }
+        )
+        self.finish_round()
+
+    # ---- outputs
+
+    def finish_round(self) -> None:
+        """The round just finished is the one deployed."""
+        self.done = (self.belief, self.gains)
+        self.write_round_files()
+
+    def write_round_files(self) -> None:
+        """The last finished round's controller, the summary and the table, each replaced
+        whole."""
+        if self.done is None:
+            return
+        notes = getattr(self.plant_fn, "notes", [])
+        if notes:
+            self.summary["plant_notes"] = list(notes)
+        tuned = task_on(self.task, *self.done)
+        last = next(r["round"] for r in reversed(self.summary["rounds"]))
+        write_text_whole(
+            self.out / "tuned.yaml",
+            f"# Deployed controller of round {last} of diffsim active (identified robot and "
+            "model, tuned gains)\n" + tuned.to_yaml(),
+        )
+        self.summary["wall_seconds"] = time.perf_counter() - self.t0
+        write_text_whole(self.out / "summary.json", strict_json(self.summary))
+        with replaced_whole(self.out / "rounds.csv") as tmp:
+            _write_rounds_csv(tmp, self.summary)
+
+    def finish(self, pdf: bool) -> None:
+        """On the way out, finished or not: the last finished round's files and the PDF."""
+        self.write_round_files()
+        if pdf and self.done is not None:
+            from diffsim_env.viz.active import write_active_pdf
+
+            with replaced_whole(self.out / "active.pdf") as tmp:
+                write_active_pdf(tmp, self.summary)
+
+
 def active_tune(
     plant: Any,
     problem: ProblemLike,
@@ -381,296 +664,81 @@ def active_tune(
     plant_timeout: float = PLANT_TIMEOUT,
     pdf: bool = True,
     say: Callable[[str], None] = lambda _m: None,
+    overwrite: bool = False,
+    allow_unidentified: bool = False,
 ) -> dict[str, Any]:
     """Run the active-learning loop (see the module docstring); returns the summary.
+
+    Every argument is checked before any work starts and before any output is created.
 
     Args:
         plant: a problem (simulated robot), a command, or a callable (see :func:`make_plant`).
         problem: the starting belief (the nominal robot): a ``kf`` problem without a
             ``randomize:`` section other than ``track``.
         task: what the gains are for (default: ``problem``'s own track).
-        budget: most experiments on the plant (>= 1).
+        budget: most experiments on the plant, in ``[1, MAX_BUDGET]``.
         seed: the loop's seed (candidate tracks, tuning realizations, plant episodes).
         output: directory for ``tuned.yaml``, ``summary.json``, ``rounds.csv``, the
             experiments and their logs, ``active.pdf``; ``None``: a temporary directory
-            (nothing kept).
+            (nothing kept). One that holds another run is refused (see ``overwrite``).
         criterion: ``C`` (the tuned cost's uncertainty), ``D`` or ``random``.
-        candidates: candidate tracks per round.
-        realizations: the tuning's common random numbers (and the cost gradient's seeds).
-        trials: the tuner's evaluations per round.
+        candidates: candidate tracks per round, in ``[2, MAX_CANDIDATES]``.
+        realizations: the tuning's common random numbers (and the cost gradient's seeds), in
+            ``[1, MAX_REALIZATIONS]``.
+        trials: the tuner's evaluations per round, in ``[1, MAX_TRIALS]``.
         sampler: the tuner (see :func:`diffsim_env.tune.fit`): the gradient sampler by
             default, the one that wins at equal wall time (scripts/bench_tune.py).
         cost: ``aligned`` or ``legacy``.
         stop_below: stop when one more experiment is predicted to lower the predicted cost's
             standard deviation by less than this fraction of the cost (``None``: never).
         posterior_draws, predict_seeds: robots drawn from the posterior, and seeds per robot,
-            of the predicted cost.
-        true_seeds: seeds of the true cost (simulated plants only).
-        plant_timeout: seconds a plant command may take.
+            of the predicted cost (at most ``MAX_POSTERIOR_DRAWS``, ``MAX_PREDICT_SEEDS``).
+        true_seeds: seeds of the true cost (simulated plants only; at most
+            ``MAX_TRUE_SEEDS``).
+        plant_timeout: seconds a plant command may take, finite, at most
+            :data:`diffsim_env.plant.MAX_PLANT_TIMEOUT`.
         pdf: write ``active.pdf``.
+        overwrite: replace a run already in ``output`` (removed whole before this one
+            starts) instead of refusing it.
+        allow_unidentified: deploy a model whose parameters the logs do not pin down instead
+            of stopping with :class:`UnidentifiedError`.
 
     Returns:
         the summary written to ``summary.json``: ``rounds`` (``round``, ``experiments``,
-        ``experiment``, ``estimates`` (value, std, ci95), ``noise``, ``gains``,
-        ``predicted_cost`` (mean, std, ci95), ``predicted_gain``, ``true_cost``),
-        ``stopped`` (why), ``wall_seconds``.
+        ``experiment``, ``estimates`` (value, std, ci95), ``noise``, ``warnings``,
+        ``at_bound``, ``gains``, ``predicted_cost`` (mean, std, ci95), ``predicted_gain``,
+        ``true_cost`` (mean, ci95, seeds, collisions)), ``stopped`` (why), ``wall_seconds``;
+        ``plant_notes`` where a plant command left processes running.
     """
-    if isinstance(budget, bool) or not isinstance(budget, int) or budget < 1:
-        raise ActiveError(f"budget: must be an integer >= 1, got {budget!r}")
-    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**32:
-        raise ActiveError(f"seed: must be an integer in [0, 2**32), got {seed!r}")
-    if criterion not in CRITERIA:
-        raise ActiveError(f"criterion: expected one of {', '.join(CRITERIA)}, got {criterion!r}")
-    if budget > MAX_BUDGET:
-        raise ActiveError(f"budget: at most {MAX_BUDGET}, got {budget}")
-    for name, v, lo in (
-        ("candidates", candidates, 2),
-        ("realizations", realizations, 1),
-        ("trials", trials, 1),
-        ("posterior_draws", posterior_draws, 2),
-        ("predict_seeds", predict_seeds, 1),
-        ("true_seeds", true_seeds, 2),
-    ):
-        if isinstance(v, bool) or not isinstance(v, int) or v < lo:
-            raise ActiveError(f"{name}: must be an integer >= {lo}, got {v!r}")
-    if candidates > MAX_CANDIDATES:
-        raise ActiveError(f"candidates: at most {MAX_CANDIDATES}, got {candidates}")
-    if cost not in COSTS:
-        raise ActiveError(f"cost: expected one of {', '.join(COSTS)}, got {cost!r}")
-    if not (isinstance(plant_timeout, int | float) and plant_timeout > 0):
-        raise ActiveError(f"plant_timeout: must be a number > 0, got {plant_timeout!r}")
-    if stop_below is not None and not (np.isfinite(stop_below) and stop_below >= 0):
-        raise ActiveError(f"stop_below: must be a number >= 0, got {stop_below!r}")
-    metric = COSTS[cost]
-    t0 = time.perf_counter()
-    model = load_problem(problem)
-    d = model.to_dict()
-    if d["estimator"]["type"] != "kf":
-        raise ActiveError(
-            "problem: estimator.type must be kf (identification needs pose measurements)"
-        )
-    if model.controller_type != "geometric":
-        raise ActiveError("problem: the loop tunes the geometric controller's gains")
-    extra = sorted(set(d.get("randomize") or {}) - {"track", "start_heading"})
-    if extra:
-        raise ActiveError(
-            f"problem: randomize.{extra[0]}: the starting belief is one robot (only track and "
-            "start_heading randomization, for candidate experiments, may be given)"
-        )
-    nominal = _core.Problem.from_dict({k: v for k, v in d.items() if k != "randomize"})
-    task_p = load_problem(task) if task is not None else nominal
-    if task_p.controller_type != "geometric":
-        raise ActiveError("task: the loop tunes the geometric controller's gains (controller.type)")
-    if task_p.dt != nominal.dt:
-        raise ActiveError(
-            f"task: time_step {task_p.dt:g} s is not the problem's {nominal.dt:g} s (the "
-            "identified encoder noise is per tick)"
-        )
-    track = _track_settings(model, task_p)
-    plant_fn = make_plant(plant, plant_timeout)
+    a = _check_arguments(dict(locals()))
+    problems = _problems(problem, task)
+    plant_fn = make_plant(plant, a["plant_timeout"])
     if isinstance(plant_fn, SimulatedPlant):
-        plant_fn.seed = seed
-
-    tmp = None
-    if output is None:
-        tmp = tempfile.TemporaryDirectory()
-        out = Path(tmp.name)
-    else:
-        out = Path(output)
-    exp_dir = out / "experiments"
-    exp_dir.mkdir(parents=True, exist_ok=True)
-
-    train = training_seeds(seed, realizations)
-    predict = np.arange(predict_seeds, dtype=np.uint64) + np.uint64(PREDICT_SEED0)
-    truth_seeds = np.arange(true_seeds, dtype=np.uint64) + np.uint64(TRUE_SEED0)
-    rng = np.random.default_rng([seed, 0xAC71E])
-    summary: dict[str, Any] = {
-        "plant": str(plant) if isinstance(plant, str | Path) else type(plant_fn).__name__,
-        "problem": str(problem) if isinstance(problem, str | Path) else "problem",
-        "task": str(task)
-        if isinstance(task, str | Path)
-        else ("problem" if task is None else "task"),
-        "budget": budget,
-        "seed": seed,
-        "criterion": criterion,
-        "candidates": candidates,
-        "parameters": list(PARAMETERS),
-        "metric": metric,
-        "rounds": [],
-        "stopped": None,
-    }
-
-    def tune_on(belief: Any, start: list[float] | None) -> dict[str, Any]:
-        return fit(
-            task_on(task_p, belief),
-            train,
-            cost=cost,
-            sampler=sampler,
-            trials=trials,
-            start=start,
-            seed=seed,
-        )
-
-    def true_cost(belief: Any, gains: list[float]) -> dict[str, Any] | None:
-        if not isinstance(plant_fn, SimulatedPlant):
-            return None
-        deployed = plant_fn.on(task_on(task_p, belief, gains))
-        c = batch_rollout(deployed, None, truth_seeds)[metric][0]
-        m, lo, hi = mean_ci(c)
-        return {"mean": m, "ci95": [lo, hi], "seeds": [int(truth_seeds[0]), int(truth_seeds[-1])]}
-
-    def predicted_cost(belief: Any, gains: list[float], fitres: dict[str, Any] | None):
-        deployed = task_on(task_p, belief, gains)
-        if fitres is None:
-            c = batch_rollout(deployed, None, predict)[metric][0]
-            return {"mean": float(c.mean()), "std": None, "ci95": None}
-        v, cov = _posterior(fitres)
-        lo_bound = np.maximum(v * 1e-3, 1e-9)
-        draws = rng.multivariate_normal(v, cov, size=posterior_draws, method="eigh")
-        draws = np.maximum(draws, lo_bound)
-        base = deployed.to_dict()
-        per = []
-        for x in draws:
-            dd = {**base, **_robot_from(x, deployed)}
-            per.append(float(batch_rollout(dd, None, predict)[metric][0].mean()))
-        per_a = np.array(per)
-        return {
-            "mean": float(per_a.mean()),
-            "std": float(per_a.std(ddof=1)),
-            "ci95": [float(np.quantile(per_a, 0.025)), float(np.quantile(per_a, 0.975))],
-        }
-
-    def write_round_files(belief: Any, gains: list[float]) -> None:
-        """The last finished round's controller, summary and table."""
-        tuned = task_on(task_p, belief, gains)
-        (out / "tuned.yaml").write_text(
-            f"# Deployed controller of round {len(summary['rounds']) - 1} of diffsim active "
-            f"(identified robot and model, tuned gains)\n" + tuned.to_yaml()
-        )
-        summary["wall_seconds"] = time.perf_counter() - t0
-        (out / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False))
-        _write_rounds_csv(out / "rounds.csv", summary)
-
-    # Round 0: the model alone.
-    say("round 0: tuning on the model")
-    tuned = tune_on(nominal, None)
-    gains = list(tuned["values"])
-    belief = nominal
-    summary["rounds"].append(
-        {
-            "round": 0,
-            "experiments": 0,
-            "experiment": None,
-            "estimates": None,
-            "noise": None,
-            "gains": gains,
-            "training_cost": tuned["cost"],
-            "predicted_cost": predicted_cost(belief, gains, None),
-            "predicted_gain": None,
-            "true_cost": true_cost(belief, gains),
-            "wall_seconds": time.perf_counter() - t0,
-        }
-    )
-    write_round_files(belief, gains)
-    # The last finished round's (belief, gains): what tuned.yaml holds, whatever fails later.
-    done = (belief, gains)
-    logs: list[Path] = []
-    fitres: dict[str, Any] | None = None
+        plant_fn.seed = a["seed"]
+    out, tmp = _claim_output(output, a["overwrite"])
+    # Every check passed: from here on, work and outputs.
     try:
-        for k in range(1, budget + 1):
-            say(f"round {k}: choosing an experiment")
-            dp = _design_problem(belief, track, gains)
-            cand_seed = CANDIDATE_SEED0 + seed * 10_000 + k * 100
-            prior = None if fitres is None else np.asarray(fitres["fim"], dtype=float)
-            # The cost's gradient: the C criterion's weight, and the stopping rule's.
-            grad = (
-                _cost_gradient(task_on(task_p, belief), gains, train, metric)
-                if criterion == "C" or stop_below is not None
-                else None
-            )
-            ranked = _design.rank(
-                dp,
-                candidates,
-                PARAMETERS,
-                "D" if criterion == "random" else criterion,
-                cand_seed,
-                # random: ranked only to draw the candidates (and, with a gradient, their
-                # predicted variances); the pick ignores the ranking.
-                1 if criterion == "random" else 2,
-                prior,
-                grad,
-            )
-            pick = int(rng.integers(candidates)) if criterion == "random" else ranked["order"][0]
-            gain_pred = _predicted_gain(ranked, pick, prior, summary["rounds"][-1])
-            summary["rounds"][-1]["predicted_gain"] = gain_pred
-            if (
-                stop_below is not None
-                and gain_pred is not None
-                and gain_pred < stop_below
-                and fitres is not None
-            ):
-                summary["stopped"] = (
-                    f"round {k}: one more experiment is predicted to lower the cost's "
-                    f"uncertainty by {100 * gain_pred:.2g} % (< {100 * stop_below:g} %)"
-                )
-                break
-            exp_path = exp_dir / f"round_{k}.yaml"
-            exp_path.write_text(
-                f"# Experiment of round {k} ({ranked['labels'][pick]}, criterion {criterion})\n"
-                + ranked["candidates"][pick].to_yaml()
-            )
-            say(f"round {k}: running {exp_path.name} on the plant")
-            kept = exp_dir / f"round_{k}.csv"
-            log_path = Path(plant_fn(exp_path, kept, k))
-            _check_plant_log(log_path, k, model.dt)
-            if log_path.resolve() != kept.resolve():
-                shutil.copyfile(log_path, kept)
-            logs.append(kept)
-            say(f"round {k}: identifying from {len(logs)} log(s)")
-            try:
-                fitres = identify(nominal, logs, PARAMETERS)
-            except ValueError as e:
-                raise PlantError(f"round {k}: the logs cannot be identified: {e}") from e
-            belief = identified_problem(nominal, fitres)
-            say(f"round {k}: retuning")
-            tuned = tune_on(belief, gains)
-            gains = list(tuned["values"])
-            summary["rounds"].append(
-                {
-                    "round": k,
-                    "experiments": k,
-                    "experiment": {
-                        "file": str(exp_path),
-                        "log": str(kept),
-                        "label": ranked["labels"][pick],
-                        "score": ranked["scores"][pick],
-                        "best_score": max(ranked["scores"]),
-                    },
-                    "estimates": fitres["estimates"],
-                    "noise": fitres["noise"],
-                    "converged": fitres["converged"],
-                    "warnings": fitres["warnings"],
-                    "gains": gains,
-                    "training_cost": tuned["cost"],
-                    "predicted_cost": predicted_cost(belief, gains, fitres),
-                    "predicted_gain": None,
-                    "true_cost": true_cost(belief, gains),
-                    "wall_seconds": time.perf_counter() - t0,
-                }
-            )
-            done = (belief, gains)
-            write_round_files(*done)
-        if summary["stopped"] is None:
-            summary["stopped"] = f"budget of {budget} experiment(s) used"
+        if tmp is None:
+            _clear_run(out)
+        out.mkdir(parents=True, exist_ok=True)
+        loop = _Loop(a, plant_fn, problems, out, say)
+        loop.round_zero()
+        try:
+            for k in range(1, a["budget"] + 1):
+                choice = loop.choose(k)
+                if choice is None:
+                    break
+                log = loop.run(k, choice)
+                tuned = loop.retune(k, loop.identify(k))
+                loop.predict(k, choice, log, tuned)
+            if loop.summary["stopped"] is None:
+                loop.summary["stopped"] = f"budget of {a['budget']} experiment(s) used"
+        finally:
+            loop.finish(a["pdf"])
     finally:
-        write_round_files(*done)
-        if pdf:
-            from diffsim_env.viz.active import write_active_pdf
-
-            write_active_pdf(out / "active.pdf", summary)
         if tmp is not None:
             tmp.cleanup()
-    return summary
+    return loop.summary
 
 
 def _predicted_gain(
@@ -687,16 +755,15 @@ def _predicted_gain(
 
 
 def _check_plant_log(path: Path, round_: int, dt: float) -> None:
-    """The plant's log exists and has what identification reads (columns, time step, finite
-    numbers): a :class:`PlantError` naming the round otherwise."""
+    """The plant's log is a regular text file within the size limit and has what
+    identification reads (columns, time step, finite numbers): a :class:`PlantError` naming
+    the round otherwise."""
     from diffsim_env.identify import experiment_array
 
-    if not path.is_file():
-        raise PlantError(f"round {round_}: the plant's log {path} does not exist")
     try:
         experiment_array(read_log(path), dt, str(path))
     except LogError as e:
-        raise PlantError(f"round {round_}: {e}") from e
+        raise PlantError(f"round {round_}: the plant's log {e}") from e
 
 
 def _write_rounds_csv(path: Path, summary: dict[str, Any]) -> None:
@@ -744,12 +811,22 @@ def _write_rounds_csv(path: Path, summary: dict[str, Any]) -> None:
 
 __all__ = [
     "EXPERIMENT_COLUMNS",
+    "MAX_BUDGET",
+    "MAX_CANDIDATES",
+    "MAX_POSTERIOR_DRAWS",
+    "MAX_PREDICT_SEEDS",
+    "MAX_REALIZATIONS",
+    "MAX_TRIALS",
+    "MAX_TRUE_SEEDS",
+    "OUTPUTS",
     "PARAMETERS",
+    "PLANT_SEED0",
     "ActiveError",
     "CallablePlant",
     "CommandPlant",
     "PlantError",
     "SimulatedPlant",
+    "UnidentifiedError",
     "active_tune",
     "make_plant",
     "task_on",

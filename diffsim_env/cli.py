@@ -9,19 +9,25 @@ atomically: a failed run leaves no half-written files.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
+import signal
 import sys
+import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any, NoReturn
 
 import numpy as np
 
-from diffsim_env import __version__, signals
+from diffsim_env import __version__
 from diffsim_env._staging import staged_outputs
 from diffsim_env.evaluate import EVAL_EPISODES, EVAL_SEED0
+
+# The log writers live below the commands (diffsim_env.logs); still importable from here.
+from diffsim_env.logs import NO_COVARIANCE, check_finite_log, write_log_csv  # noqa: F401
 from diffsim_env.problem import load_problem
 from diffsim_env.simulator import Simulator
 
@@ -41,35 +47,6 @@ def _one_line(e: BaseException) -> str:
     """An exception as one line of text."""
     text = " ".join(str(e).split())
     return text or type(e).__name__
-
-
-def write_log_csv(path: Path, log: dict[str, np.ndarray]) -> None:
-    """Every logged signal as a CSV column, one row per tick (full float64 precision)."""
-    names = signals()
-    table = np.column_stack([log[n] for n in names])
-    np.savetxt(path, table, delimiter=",", header=",".join(names), comments="", fmt="%.17g")
-
-
-#: Signals that are NaN by definition with dead reckoning (it keeps no covariance).
-NO_COVARIANCE = ("detS", "P00", "P01", "P02", "P10", "P11", "P12", "P20", "P21", "P22")
-
-
-def check_finite_log(log: dict[str, np.ndarray], problem: Any) -> None:
-    """A ``RuntimeError`` naming the first tick and signal that is not finite."""
-    dr = problem.to_dict()["estimator"]["type"] == "dr"
-    first: tuple[int, str] | None = None
-    for name, col in log.items():
-        if dr and name in NO_COVARIANCE:
-            continue
-        bad = np.flatnonzero(~np.isfinite(col))
-        if bad.size and (first is None or bad[0] < first[0]):
-            first = (int(bad[0]), name)
-    if first is not None:
-        k, name = first
-        raise RuntimeError(
-            f"the simulation diverged: {name} is {log[name][k]} at tick {k} "
-            "(lower the gains or the noise?)"
-        )
 
 
 def _stages(items: Sequence[tuple[str, Callable[[], Any]]], quiet: bool) -> str | None:
@@ -299,10 +276,19 @@ def cmd_identify(args: argparse.Namespace) -> int:
                     f"{robust:>11}"
                 )
         val = res["validation_loss"]
+        # What changes the meaning of the table is on the one summary line.
+        caveats = []
+        if res["at_bound"]:
+            caveats.append(f"held at a bound of its range: {', '.join(res['at_bound'])}")
+        if not res["converged"]:
+            caveats.append("not converged")
+        if res["warnings"]:
+            caveats.append(f"{len(res['warnings'])} warning(s) on stderr")
         print(
             f"loss {res['loss']:.4f}/measurement, residual rms {res['residual_rms']:.2f}"
             + (f", validation loss {val:.4f}" if val is not None else "")
             + f" ({res['iterations']} iterations, {res['wall_seconds']:.2f} s)"
+            + ("; " + "; ".join(caveats) if caveats else "")
         )
         for n in names:
             print(f"  wrote {out / n}")
@@ -344,7 +330,11 @@ def cmd_design(args: argparse.Namespace) -> int:
             print(
                 f"{order.index(i) + 1:>4}  {res['labels'][i]:<28} {res['scores'][i]:>10.2f}  {rel}"
             )
-        print("(Cramér-Rao standard deviations relative to the values)")
+        warned = sum(1 for w in res["warnings"] if w)
+        print(
+            "(Cramér-Rao standard deviations relative to the values)"
+            + (f"; {warned} candidate(s) with warnings on stderr" if warned else "")
+        )
         for n in names:
             print(f"  wrote {out / n}")
     for i in res["order"]:
@@ -353,9 +343,28 @@ def cmd_design(args: argparse.Namespace) -> int:
     return 0
 
 
+#: The ``active_tune`` arguments as the command line spells them.
+_ACTIVE_FLAGS = {
+    "plant": "--plant",
+    "problem": "--problem",
+    "task": "--task",
+    "budget": "--budget",
+    "seed": "--seed",
+    "criterion": "--criterion",
+    "candidates": "--candidates",
+    "realizations": "--realizations",
+    "trials": "--trials",
+    "cost": "--cost",
+    "stop_below": "--stop-below",
+    "plant_timeout": "--plant-timeout",
+    "output": "--output",
+    "overwrite": "--overwrite",
+}
+
+
 def cmd_active(args: argparse.Namespace) -> int:
     """The active-learning loop: experiments on the plant, identification, retuning."""
-    from diffsim_env.active import PlantError, active_tune
+    from diffsim_env.active import ActiveError, PlantError, UnidentifiedError, active_tune
 
     say = _progress(args)
     try:
@@ -374,9 +383,22 @@ def cmd_active(args: argparse.Namespace) -> int:
             stop_below=args.stop_below,
             plant_timeout=args.plant_timeout,
             say=say,
+            overwrite=args.overwrite,
+            allow_unidentified=args.allow_unidentified,
         )
+    except ActiveError as e:
+        # The argument in the user's own spelling (--plant-timeout, not plant_timeout).
+        flag = _ACTIVE_FLAGS.get(e.arg, e.arg)
+        raise CliError(_one_line(f"{flag}: {e.message}")) from e
+    except UnidentifiedError as e:
+        for w in e.warnings:
+            print(f"warning: {w}", file=sys.stderr)
+        raise CliError(f"{_one_line(e)} (the rounds before it are in {args.output})") from e
     except PlantError as e:
         raise CliError(f"{_one_line(e)} (the rounds before it are in {args.output})") from e
+    warnings = [
+        f"round {r['round']}: {w}" for r in s["rounds"] for w in (r.get("warnings") or [])
+    ] + list(s.get("plant_notes", []))
     if not args.quiet:
         names = ["wheel_radius", "base_diameter", "time_constant", "slip"]
         print(
@@ -394,14 +416,28 @@ def cmd_active(args: argparse.Namespace) -> int:
             pred = f"{pc['mean']:.4g}" + (f" +- {pc['std']:.2g}" if pc["std"] else "")
             tc = r["true_cost"]
             true = "-" if tc is None else f"{tc['mean']:.4g}"
+            if tc is not None and tc.get("collisions"):
+                true += f" ({tc['collisions']} coll.)"
             print(
                 f"{r['round']:>5} {r['experiments']:>4}  {cells} {noise:>17} {pred:>22} {true:>22}"
             )
-        print(f"stopped: {s['stopped']} ({s['wall_seconds']:.1f} s)")
+        # What changes the meaning of the figures above is on the one summary line.
+        caveats = []
+        if warnings:
+            caveats.append(f"{len(warnings)} warning(s) on stderr")
+        tc = s["rounds"][-1]["true_cost"]
+        if tc is not None and tc.get("collisions"):
+            caveats.append(
+                f"the deployed controller collided in {tc['collisions']} of the true-cost episodes"
+            )
+        extra = "; " + "; ".join(caveats) if caveats else ""
+        print(f"stopped: {s['stopped']} ({s['wall_seconds']:.1f} s){extra}")
         if s["rounds"][-1]["true_cost"] is not None:
             print("(true cost: the deployed controller on the simulated plant, fresh seeds)")
         for n in ("tuned.yaml", "summary.json", "rounds.csv", "active.pdf", "experiments/"):
             print(f"  wrote {Path(args.output) / n}")
+    for w in warnings:
+        print(f"warning: {w}", file=sys.stderr)
     return 0
 
 
@@ -641,9 +677,19 @@ def build_parser() -> argparse.ArgumentParser:
         "--plant-timeout",
         type=float,
         default=600.0,
-        help="seconds a plant command may take per experiment (default 600)",
+        help="seconds a plant command may take per experiment (default 600, at most 86400)",
     )
     p.add_argument("--output", default="results/active", help="output directory")
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace a run already in --output (removed whole first) instead of refusing",
+    )
+    p.add_argument(
+        "--allow-unidentified",
+        action="store_true",
+        help="deploy a model whose parameters the logs do not pin down (default: stop, exit 2)",
+    )
     p.add_argument("--quiet", action="store_true", help="no table")
     p.set_defaults(func=cmd_active)
 
@@ -666,6 +712,45 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class Terminated(BaseException):
+    """SIGTERM or SIGHUP: raised in the main thread, so that every ``finally`` runs (a plant
+    command's process group is stopped, the finished rounds' files are kept) before exit
+    status 128 + the signal's number."""
+
+    def __init__(self, signum: int):
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+def _raise_terminated(signum: int, _frame: Any) -> None:
+    raise Terminated(signum)
+
+
+@contextlib.contextmanager
+def _stop_signals() -> Iterator[None]:
+    """SIGTERM and SIGHUP raise :class:`Terminated` while the command runs (Ctrl-C already
+    raises ``KeyboardInterrupt``); a signal the process was started ignoring (``nohup``) stays
+    ignored, and the previous handlers come back afterwards."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = {}
+    for sig in (signal.SIGTERM, signal.SIGHUP):
+        if signal.getsignal(sig) is not signal.SIG_IGN:
+            old[sig] = signal.signal(sig, _raise_terminated)
+    try:
+        yield
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+
+
+def _notes(e: BaseException) -> str:
+    """An exception's notes (what was stopped on the way out) as a suffix of its line."""
+    notes = [_one_line(Exception(n)) for n in getattr(e, "__notes__", [])]
+    return f" ({'; '.join(notes)})" if notes else ""
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``diffsim`` console script."""
     parser = build_parser()
@@ -673,14 +758,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     args.argv = argv
     try:
-        return int(args.func(args) or 0)
+        with _stop_signals():
+            return int(args.func(args) or 0)
     except (CliError, ValueError, TypeError, OSError, RuntimeError, MemoryError) as e:
         # Bad input, an unwritable output, a diverged run: one line, exit 2.
-        print(f"diffsim {args.command}: error: {_one_line(e)}", file=sys.stderr)
+        print(f"diffsim {args.command}: error: {_one_line(e)}{_notes(e)}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print(f"diffsim {args.command}: interrupted", file=sys.stderr)
+    except KeyboardInterrupt as e:
+        print(f"diffsim {args.command}: interrupted{_notes(e)}", file=sys.stderr)
         return 130
+    except Terminated as e:
+        print(f"diffsim {args.command}: terminated by {e}{_notes(e)}", file=sys.stderr)
+        return 128 + e.signum
     except Exception as e:  # a bug: still one line, never a traceback
         print(
             f"diffsim {args.command}: internal error: {type(e).__name__}: {_one_line(e)}",

@@ -4,7 +4,6 @@ information they carry about the robot's parameters (computed in ``src/design.rs
 from __future__ import annotations
 
 import csv
-import json
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -12,6 +11,8 @@ from typing import Any
 import numpy as np
 
 from diffsim_env import _core
+from diffsim_env._args import is_int
+from diffsim_env.logs import strict_json
 from diffsim_env.problem import ProblemLike, load_problem
 
 
@@ -50,19 +51,20 @@ def rank(
         ``labels``.
     """
     p = load_problem(problem)
-    if (
-        isinstance(realizations, bool)
-        or not isinstance(realizations, int)
-        or not 1 <= realizations <= 64
-    ):
+    if not is_int(realizations) or not 1 <= int(realizations) <= 64:
         raise ValueError(f"realizations: must be an integer in [1, 64], got {realizations!r}")
+    realizations = int(realizations)
+    if not is_int(seed) or not 0 <= int(seed) < 2**64:
+        raise ValueError(f"seed: must be an integer in [0, 2**64), got {seed!r}")
+    seed = int(seed)
     if not isinstance(criterion, str):
         raise TypeError(f"criterion: expected 'D', 'A' or 'E', got {criterion!r}")
     pri = None if prior is None else np.asarray(prior, dtype=float).tolist()
     grad = None if cost_gradient is None else [float(v) for v in np.ravel(cost_gradient)]
-    if isinstance(candidates, bool):
+    if isinstance(candidates, bool | np.bool_):
         raise TypeError("candidates: expected a number or a list of problems")
-    if isinstance(candidates, int):
+    if is_int(candidates):
+        candidates = int(candidates)
         if not 2 <= candidates <= 10_000:
             raise ValueError(f"candidates: must be in [2, 10000], got {candidates}")
         seeds = np.arange(seed, seed + candidates, dtype=np.uint64)
@@ -115,14 +117,11 @@ def write_outputs(out: Path, res: dict[str, Any], command: str) -> dict[str, Pat
             {
                 "candidate": res["labels"][i],
                 "score": res["scores"][i],
-                "rel_std": {
-                    n: (v if np.isfinite(v) else None)
-                    for n, v in zip(res["params"], res["rel_std"][i], strict=True)
-                },
+                "rel_std": dict(zip(res["params"], res["rel_std"][i], strict=True)),
                 "warnings": res["warnings"][i],
             }
             for i in res["order"]
         ],
     }
-    files["json"].write_text(json.dumps(summary, indent=2, allow_nan=False))
+    files["json"].write_text(strict_json(summary))
     return files

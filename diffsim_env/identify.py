@@ -7,7 +7,9 @@ this module reads the logs, checks them, and writes the outputs.
 
 from __future__ import annotations
 
-import json
+import io
+import re
+import stat
 import time
 import warnings
 from collections.abc import Sequence
@@ -17,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from diffsim_env import _core
+from diffsim_env.logs import strict_json
 from diffsim_env.problem import ProblemLike, load_problem
 
 #: What a real robot records: the only columns identification reads.
@@ -31,18 +34,54 @@ DEFAULT_PARAMETERS: tuple[str, ...] = tuple(_DEFAULT)
 NOISE_PARAMETERS: tuple[str, ...] = tuple(n for n in PARAMETERS if n.startswith("sensors."))
 
 
+#: Largest log file identification reads, in bytes (512 MiB: about 600,000 rows of a
+#: ``diffsim simulate`` log, 100 minutes of a robot logging at 100 Hz).
+MAX_LOG_BYTES = 1 << 29
+
+
 class LogError(ValueError):
     """An experiment log that cannot be used (names the file and the problem)."""
 
 
-def read_log(path: str | Path) -> dict[str, np.ndarray]:
-    """The columns of a CSV log written by ``diffsim simulate`` (or any CSV with a header)."""
-    path = Path(path)
+def _log_text(path: Path) -> str:
+    """A log file's text: a regular file, within :data:`MAX_LOG_BYTES`, UTF-8 text."""
     try:
-        with path.open() as f:
-            header = f.readline().strip()
+        st = path.stat()
+    except FileNotFoundError:
+        raise LogError(f"{path}: does not exist") from None
     except OSError as e:
-        raise LogError(f"{path}: cannot read: {e.strerror or e}") from e
+        raise LogError(f"{path}: cannot read: {e.strerror or e}") from None
+    if stat.S_ISDIR(st.st_mode):
+        raise LogError(f"{path}: is a directory, not a log file")
+    if not stat.S_ISREG(st.st_mode):
+        raise LogError(f"{path}: is not a regular file (a FIFO, a device or a socket?)")
+    if st.st_size > MAX_LOG_BYTES:
+        raise LogError(
+            f"{path}: {st.st_size} bytes is larger than a log may be ({MAX_LOG_BYTES} bytes)"
+        )
+    try:
+        with path.open("rb") as f:
+            data = f.read(MAX_LOG_BYTES + 1)
+    except OSError as e:
+        raise LogError(f"{path}: cannot read: {e.strerror or e}") from None
+    if len(data) > MAX_LOG_BYTES:  # it grew since stat
+        raise LogError(f"{path}: is larger than a log may be ({MAX_LOG_BYTES} bytes)")
+    try:
+        if b"\0" in data:
+            raise UnicodeDecodeError("utf-8", data, data.index(b"\0"), data.index(b"\0") + 1, "")
+        return data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise LogError(
+            f"{path}: is not a text file (byte {e.start} is not UTF-8 text: a binary file?)"
+        ) from None
+
+
+def read_log(path: str | Path) -> dict[str, np.ndarray]:
+    """The columns of a CSV log written by ``diffsim simulate`` (or any CSV with a header): a
+    regular UTF-8 text file of at most :data:`MAX_LOG_BYTES` bytes."""
+    path = Path(path)
+    text = _log_text(path)
+    header = text.split("\n", 1)[0].strip()
     names = [h.strip() for h in header.split(",")]
     if not header or len(set(names)) != len(names):
         raise LogError(f"{path}: the first line must be a header of distinct column names")
@@ -50,7 +89,7 @@ def read_log(path: str | Path) -> dict[str, np.ndarray]:
         with warnings.catch_warnings():
             # A header without rows is reported below (too few rows), not as a warning line.
             warnings.simplefilter("ignore", UserWarning)
-            data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+            data = np.loadtxt(io.StringIO(text), delimiter=",", skiprows=1, ndmin=2)
     except ValueError as e:
         raise LogError(f"{path}: not a numeric CSV: {e}") from e
     if data.size == 0:
@@ -139,7 +178,17 @@ def identify(
     if not exps:
         raise LogError("logs: at least one experiment log is needed")
     vals = arrays(validate, "validate")
-    res = _core.identify(p, exps, None if params is None else list(params), vals or None)
+    names = {
+        f"{what}[{i}]": str(x) if isinstance(x, str | Path) else f"{what}[{i}]"
+        for what, items in (("logs", logs), ("validate", validate))
+        for i, x in enumerate(items)
+    }
+    try:
+        res = _core.identify(p, exps, None if params is None else list(params), vals or None)
+    except ValueError as e:
+        # The core names a log by its place (logs[0]); the user's name is its file.
+        text = re.sub(r"^(logs|validate)\[\d+\]", lambda m: names.get(m[0], m[0]), str(e))
+        raise LogError(text) from None
 
     def finite(x: float) -> float | None:
         return float(x) if np.isfinite(x) else None
@@ -167,6 +216,19 @@ def identify(
     ]
     res["experiments"] = exps
     return res
+
+
+def unidentified(result: dict[str, Any]) -> list[str]:
+    """The parameters of an :func:`identify` result that the logs do not pin down: a "not
+    identifiable" warning (no information, or a standard deviation above the parameter's
+    threshold) or an estimate held at a bound of its schema range (``at_bound``)."""
+    bad = [
+        n
+        for n in result["params"]
+        if n in result["at_bound"]
+        or any(w.startswith(f"{n}: not identifiable") for w in result["warnings"])
+    ]
+    return bad
 
 
 def identified_problem(problem: ProblemLike, result: dict[str, Any]) -> Any:
@@ -208,6 +270,6 @@ def write_outputs(
     write_identify_pdf(files["pdf"], result, load_problem(problem).dt)
     summary = {k: v for k, v in result.items() if k not in ("traces", "experiments")}
     summary["wall_seconds"] = time.perf_counter() - t0
-    files["json"].write_text(json.dumps(summary, indent=2, allow_nan=False))
+    files["json"].write_text(strict_json(summary))
     result["wall_seconds"] = summary["wall_seconds"]
     return files

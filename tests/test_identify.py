@@ -9,8 +9,9 @@ import pytest
 
 import diffsim_env as de
 from diffsim_env import design
-from diffsim_env.cli import main, write_log_csv
+from diffsim_env.cli import main
 from diffsim_env.identify import EXPERIMENT_COLUMNS, identify, read_log
+from diffsim_env.logs import write_log_csv
 
 
 def straight_line(base: str = "peer_default") -> de.Problem:

@@ -1,0 +1,314 @@
+"""Plants of the active-learning loop: what runs an experiment and returns its log.
+
+A plant is a robot. Three kinds:
+
+- :class:`SimulatedPlant`: a problem file whose robot and ``sensors:`` sections are the hidden
+  truth (a simulated robot, for benchmarks and tests).
+- :class:`CommandPlant`: a command that drives a real robot, run as ``COMMAND EXPERIMENT.yaml``
+  in a process group of its own (a new session), its standard input closed; the last
+  non-empty line it prints on standard output is the path of the log CSV it wrote (relative
+  paths are relative to the experiment file's directory when they do not exist as given).
+  **The round ends when the command's process exits**, whatever its children do with the
+  output they inherited (standard output and error go to files, not pipes). Whatever it left
+  running in its process group is then stopped. **Every way the loop stops while the command
+  runs** (Ctrl-C, SIGTERM, SIGHUP, an error, the time-out) **stops the command's whole process
+  group first**: SIGTERM, then SIGKILL after :data:`PLANT_STOP_GRACE` seconds (at once on a
+  second Ctrl-C), and the loop waits until no process of the group is left before it goes on
+  or exits, and says so (the error line, or the exception's note).
+- :class:`CallablePlant`: a Python callable ``f(experiment_path) -> log_path``.
+
+A plant that fails raises :class:`PlantError` naming the round.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import shlex
+import shutil
+import signal
+import subprocess
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from diffsim_env import _core
+from diffsim_env.logs import write_log_csv
+from diffsim_env.problem import ProblemLike, load_problem
+
+#: Seconds a plant command may take per experiment (the default of ``--plant-timeout``) and
+#: the most it may be given (a day).
+PLANT_TIMEOUT = 600.0
+MAX_PLANT_TIMEOUT = 86_400.0
+#: Seconds a stopped plant command's process group gets between SIGTERM and SIGKILL.
+PLANT_STOP_GRACE = 5.0
+#: Seed of the simulated plant's episodes (``PLANT_SEED0 + seed * 1000 + round``).
+PLANT_SEED0 = 22_000_000_000
+
+
+class PlantError(RuntimeError):
+    """A plant that could not run an experiment (names the round)."""
+
+
+class ActiveError(ValueError):
+    """A bad argument of the loop: ``arg`` is its name (``plant``, ``budget``, ...), which the
+    command line spells as its flag (``--plant``, ``--budget``)."""
+
+    def __init__(self, arg: str, message: str):
+        super().__init__(f"{arg}: {message}")
+        self.arg = arg
+        self.message = message
+
+
+# ---------------------------------------------------------------------------------------------
+# Process groups
+
+
+def _group_alive(pgid: int) -> bool:
+    """Whether a process of group ``pgid`` is still running (zombies, which no longer run,
+    do not count: an orphan's zombie waits for a reaper that a container may not have)."""
+    try:
+        os.killpg(pgid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    if not os.path.isdir("/proc"):
+        return True
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            with open(f"/proc/{entry}/stat") as f:
+                stat = f.read()
+        except OSError:
+            continue
+        # "pid (comm) state ppid pgrp ...": comm may hold spaces and parentheses.
+        fields = stat[stat.rindex(")") + 2 :].split()
+        if len(fields) > 2 and int(fields[2]) == pgid and fields[0] not in ("Z", "X"):
+            return True
+    return False
+
+
+def stop_group(proc: subprocess.Popen, grace: float = PLANT_STOP_GRACE) -> str:
+    """Stop every process of ``proc``'s group (SIGTERM, SIGKILL after ``grace`` seconds or at
+    a second Ctrl-C), wait until none runs, reap ``proc``; returns what was done, for a message
+    (``""`` when nothing was left running)."""
+    pgid = proc.pid
+    proc.poll()
+    if not _group_alive(pgid):
+        proc.wait()
+        return ""
+    sent = "SIGTERM"
+    with contextlib.suppress(ProcessLookupError, PermissionError):
+        os.killpg(pgid, signal.SIGTERM)
+    deadline = time.monotonic() + grace
+    try:
+        while _group_alive(pgid):
+            if time.monotonic() > deadline:
+                sent = f"SIGTERM, then SIGKILL after {grace:g} s"
+                with contextlib.suppress(ProcessLookupError, PermissionError):
+                    os.killpg(pgid, signal.SIGKILL)
+                deadline = float("inf")
+            time.sleep(0.01)
+            proc.poll()
+    except KeyboardInterrupt:
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.killpg(pgid, signal.SIGKILL)
+        proc.wait()
+        raise
+    proc.wait()
+    return f"stopped the plant command's process group {pgid} ({sent})"
+
+
+# ---------------------------------------------------------------------------------------------
+# Plants
+
+
+class SimulatedPlant:
+    """A simulated robot: ``problem``'s robot and ``sensors:`` sections are the truth; the
+    experiment's track, controller and estimator are what the loop sends."""
+
+    def __init__(self, problem: ProblemLike):
+        try:
+            self.problem = load_problem(problem)
+        except (ValueError, TypeError, OSError) as e:
+            raise ActiveError("plant", str(e)) from None
+        if self.problem.randomized:
+            raise ActiveError(
+                "plant", "has a randomize: section; a plant is one robot (give its own problem)"
+            )
+        self.robot = self.problem.to_dict()["robot"]
+        self.sensors = self.problem.sensor_noise
+        self.seed = 0
+
+    def true_model(self) -> Any:
+        """The truth as a belief: the robot, the estimator's model set to it, the filter
+        assuming the true noise (what gains tuned "on the true robot with the true model"
+        are tuned on)."""
+        d = self.problem.to_dict()
+        d.pop("sensors", None)
+        d["estimator"] = {
+            **d["estimator"],
+            "wheel_radius": self.robot["wheel_radius"],
+            "base_diameter": self.robot["base_diameter"],
+            **self.sensors,
+        }
+        return _core.Problem.from_dict(d)
+
+    def on(self, problem: Any) -> Any:
+        """``problem`` on this robot: its robot and true sensor noise replaced."""
+        d = load_problem(problem).to_dict()
+        d["robot"] = dict(self.robot)
+        d["sensors"] = dict(self.sensors)
+        return _core.Problem.from_dict(d)
+
+    def __call__(self, experiment: Path, log: Path, round_: int) -> Path:
+        from diffsim_env.simulator import Simulator
+
+        sim = Simulator(self.on(experiment), seed=PLANT_SEED0 + self.seed * 1000 + round_)
+        sim.run()
+        write_log_csv(log, sim.log())
+        return log
+
+
+class CommandPlant:
+    """A command that drives a real (or any) robot: run as ``COMMAND EXPERIMENT.yaml`` in a
+    process group of its own; the last line it prints is the path of the log CSV it wrote.
+    See the module docstring for how it is stopped."""
+
+    def __init__(self, command: str, timeout: float = PLANT_TIMEOUT):
+        self.argv = shlex.split(command)
+        if not self.argv:
+            raise ActiveError("plant", "an empty command")
+        exe = self.argv[0]
+        if shutil.which(exe) is None:
+            why = "is not executable" if os.path.exists(exe) else "is not found"
+            raise ActiveError(
+                "plant", f"the command {exe!r} {why} (give a problem file, or a command that runs)"
+            )
+        self.timeout = timeout
+        #: What happened beside the rounds' results (processes left running and stopped).
+        self.notes: list[str] = []
+
+    def __call__(self, experiment: Path, log: Path, round_: int) -> Path:
+        with (
+            tempfile.TemporaryFile("w+", errors="replace") as out,
+            tempfile.TemporaryFile("w+", errors="replace") as err,
+        ):
+            try:
+                proc = subprocess.Popen(
+                    [*self.argv, str(experiment)],
+                    stdin=subprocess.DEVNULL,
+                    stdout=out,
+                    stderr=err,
+                    text=True,
+                    start_new_session=True,
+                )
+            except OSError as e:
+                raise PlantError(f"round {round_}: the plant command cannot run: {e}") from None
+            try:
+                status = proc.wait(timeout=self.timeout)
+            except subprocess.TimeoutExpired:
+                note = stop_group(proc)
+                raise PlantError(
+                    f"round {round_}: the plant command took longer than {self.timeout:g} s "
+                    f"(--plant-timeout); {note}"
+                ) from None
+            except BaseException as e:  # Ctrl-C, SIGTERM, anything: the robot stops first
+                try:
+                    note = stop_group(proc)
+                except BaseException:  # interrupted while stopping: no more grace
+                    with contextlib.suppress(ProcessLookupError, PermissionError):
+                        os.killpg(proc.pid, signal.SIGKILL)
+                    raise
+                if note:
+                    e.add_note(f"round {round_}: {note}")
+                raise
+            left = stop_group(proc)
+            if left:
+                self.notes.append(
+                    f"round {round_}: the plant command exited leaving processes running; {left}"
+                )
+            out.seek(0)
+            err.seek(0)
+            stdout, stderr = out.read(), err.read()
+        if status != 0:
+            last = (stderr.strip().splitlines() or ["no output"])[-1]
+            what = f"signal {-status}" if status < 0 else f"status {status}"
+            raise PlantError(f"round {round_}: the plant command exited with {what}: {last}")
+        lines = [line.strip() for line in stdout.splitlines() if line.strip()]
+        if not lines:
+            raise PlantError(f"round {round_}: the plant command printed no log path")
+        path = Path(lines[-1])
+        if not path.is_absolute() and not path.exists():
+            path = experiment.parent / path
+        return path
+
+
+class CallablePlant:
+    """A Python callable ``f(experiment_path) -> log_path`` (a ``str`` or ``os.PathLike``)."""
+
+    def __init__(self, fn: Callable[[Path], Any]):
+        self.fn = fn
+
+    def __call__(self, experiment: Path, log: Path, round_: int) -> Path:
+        try:
+            out = self.fn(experiment)
+        except Exception as e:
+            raise PlantError(f"round {round_}: the plant raised {type(e).__name__}: {e}") from e
+        if out is None:
+            raise PlantError(f"round {round_}: the plant returned no log path")
+        if not isinstance(out, str | os.PathLike) or isinstance(out, bytes):
+            text = repr(out)
+            text = text if len(text) <= 60 else text[:57] + "..."
+            raise PlantError(
+                f"round {round_}: the plant returned {text} ({type(out).__name__}), not the "
+                "path of a log (a str or a pathlib.Path)"
+            )
+        return Path(out)
+
+
+def make_plant(plant: Any, timeout: float = PLANT_TIMEOUT) -> Any:
+    """A plant from a problem (file, bundled name, dict or ``Problem``: simulated), a command
+    string, or a callable."""
+    if isinstance(plant, SimulatedPlant | CommandPlant | CallablePlant):
+        return plant
+    if isinstance(plant, _core.Problem | dict | Path):
+        return SimulatedPlant(plant)
+    if isinstance(plant, str):
+        # One word naming a YAML file or a bundled problem: a simulated robot. Anything else
+        # (words with arguments, an executable) is a command.
+        word = plant.strip()
+        if len(word.split()) == 1 and (
+            Path(word).suffix in (".yaml", ".yml") or (_is_bundled(word) and not shutil.which(word))
+        ):
+            return SimulatedPlant(word)
+        return CommandPlant(plant, timeout)
+    if callable(plant):
+        return CallablePlant(plant)
+    raise ActiveError(
+        "plant", f"expected a problem file, a command or a callable, got {type(plant).__name__}"
+    )
+
+
+def _is_bundled(name: str) -> bool:
+    from diffsim_env.problem import bundled_problems
+
+    return name in bundled_problems()
+
+
+__all__ = [
+    "MAX_PLANT_TIMEOUT",
+    "PLANT_STOP_GRACE",
+    "PLANT_TIMEOUT",
+    "ActiveError",
+    "CallablePlant",
+    "CommandPlant",
+    "PlantError",
+    "SimulatedPlant",
+    "make_plant",
+    "stop_group",
+]
