@@ -11,7 +11,6 @@ import signal
 import subprocess
 import sys
 import textwrap
-import time
 
 import gymnasium as gym
 import numpy as np
@@ -417,89 +416,164 @@ def test_a_diverged_log_is_named_by_tick_and_signal():
     check_finite_log(sim.log(), load_problem("dead_reckoning"))
 
 
-# ---- 3. Ctrl-C -----------------------------------------------------------------------------
+# ---- 3. Ctrl-C ----------------------------------------------------------------------------
+#
+# Why these tests once failed under load with the child printing nothing at all: a child
+# inherits its signal dispositions, and a test run started in the background by a
+# non-interactive shell (``pytest ... &``, as a loaded CI machine or a harness does) has SIGINT
+# ignored; Python then installs no KeyboardInterrupt handler, so the child ran its minutes of
+# work to the end and printed nothing (the tune test: the tuner's 6 s time-out, then exit 0).
+# Rerun in a foreground shell, they passed. And the signal was sent a fixed delay after a
+# READY printed *before* the call, so on a loaded machine it could land before the call (or
+# before the ``try``). Now every child starts with SIGINT at its default (Python's handler
+# installed), and the signal is sent once the child is inside the call: the child prints
+# READY immediately before calling the core function itself (no Python frame in between, so
+# the only place the interrupt can land is that call or the print before it); an interrupt
+# that lands on the print is reported as EARLY and the child tries again.
 
 
-def interrupt_after_ready(script: str, delay: float = 0.3) -> tuple[str, int]:
-    """Run ``script`` (which prints READY before its long call), send SIGINT ``delay`` s after
-    READY; return its output and exit code. No time is asserted: the long call's work (minutes
-    of episodes, millions of ticks) is what shows it stopped early, whatever the machine."""
-    p = subprocess.Popen(
-        [sys.executable, "-c", textwrap.dedent(script)],
+def _sigint_default() -> None:
+    """In the child, before exec: SIGINT at its default, whatever the test run inherited."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+def spawn(argv: list[str], **kw) -> subprocess.Popen:
+    """A child process with SIGINT at its default disposition."""
+    return subprocess.Popen(
+        argv,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        preexec_fn=_sigint_default,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        **kw,
     )
-    assert p.stdout.readline().strip() == "READY", p.stderr.read()
-    time.sleep(delay)
-    p.send_signal(signal.SIGINT)
-    out, err = p.communicate(timeout=600)
-    return out + err, p.returncode
+
+
+#: Child-side helper: run ``call(*args)`` (a core function that releases the GIL, called with
+#: no Python frame in between) and print READY from a watcher thread once the main thread is
+#: inside it: the flag is set by the instruction just before the call, and no thread switch
+#: can happen between the two (the interpreter only switches at its periodic checks, the next
+#: of which is after the call). An interrupt raised by the call prints INTERRUPTED; one that
+#: landed anywhere else prints EARLY and the line.
+INSIDE = """
+import threading, time
+
+_entering = False
+
+def _watch():
+    while not _entering:
+        time.sleep(0.001)
+    print("READY", flush=True)
+
+def interrupt_inside(call, *args):
+    global _entering
+    threading.Thread(target=_watch, daemon=True).start()
+    try:
+        _entering = True
+        return call(*args)
+    except KeyboardInterrupt as e:
+        tb = e.__traceback__
+        inside = tb.tb_next is None and tb.tb_lineno == CALL_LINE
+        print("INTERRUPTED" if inside else f"EARLY at line {tb.tb_lineno}", flush=True)
+"""
+INSIDE += f"CALL_LINE = {INSIDE.splitlines().index('        return call(*args)') + 1}\n"
+
+
+def interrupt_inside(script: str) -> tuple[str, int]:
+    """Run ``script`` (which calls ``interrupt_inside``), send SIGINT at its READY; return its
+    output and exit code. No time is asserted: the call's work (minutes of episodes,
+    millions of ticks) is what shows it stopped early, whatever the machine."""
+    p = spawn([sys.executable, "-c", INSIDE + textwrap.dedent(script)])
+    out = []
+    for line in p.stdout:
+        out.append(line)
+        if line.strip() == "READY":
+            p.send_signal(signal.SIGINT)
+            break
+    rest, err = p.communicate(timeout=600)
+    return "".join(out) + rest + err, p.returncode
 
 
 def test_ctrl_c_stops_a_long_batch_rollout():
-    out, _ = interrupt_after_ready(
+    out, rc = interrupt_inside(
         """
-        import time, numpy as np, diffsim_env
+        import numpy as np, diffsim_env
+        from diffsim_env import _core
         p = diffsim_env.load_problem("tune_benchmark")
-        gains = np.tile(p.gains, (64, 1))
+        gains = np.ascontiguousarray(np.tile(p.gains, (64, 1)))
         seeds = np.arange(60000, dtype=np.uint64)   # 3.8M episodes, minutes of work
-        print("READY", flush=True)
-        t = time.perf_counter()
-        try:
-            diffsim_env.batch_rollout(p, gains, seeds)
-        except KeyboardInterrupt:
-            print("KeyboardInterrupt after", time.perf_counter() - t)
+        interrupt_inside(_core.batch_rollout, p, gains, seeds, None)
+        print("returned")
         """
     )
-    assert "KeyboardInterrupt after" in out, out
+    assert "INTERRUPTED" in out and rc == 0, out
 
 
 def test_ctrl_c_stops_a_long_run():
-    out, _ = interrupt_after_ready(
+    out, rc = interrupt_inside(
         """
         import diffsim_env
         d = diffsim_env.load_problem("empty").to_dict()
         d["time_step"], d["sim_time"] = 1e-4, 999.0      # 1e7 ticks, seconds of work
         sim = diffsim_env.Simulator(d, seed=0, log=False)
-        print("READY", flush=True)
-        try:
-            sim.run()
-        except KeyboardInterrupt:
-            print("KeyboardInterrupt at tick", sim.k, "of", sim.n_ticks)
-        """,
-        delay=0.1,
+        interrupt_inside(sim._sim.run)
+        print("at tick", sim.k, "of", sim.n_ticks)
+        """
     )
-    assert "KeyboardInterrupt at tick" in out, out
+    assert "INTERRUPTED" in out and rc == 0, out
     k, n = (int(x) for x in out.split("at tick")[1].split("of"))
     assert 0 < k < n
 
 
+#: Child-side: ``diffsim`` with every named core function printing READY (once) on stdout when
+#: it is entered, so a test sends its signal once the command is inside its long work.
+CLI_MARKED = """
+import sys
+from diffsim_env import _core
+from diffsim_env.cli import main
+
+def marked(f):
+    def call(*a, **k):
+        print("READY", flush=True)
+        return f(*a, **k)
+    return call
+
+for name in sys.argv[1].split(","):
+    setattr(_core, name, marked(getattr(_core, name)))
+raise SystemExit(main(sys.argv[2:]))
+"""
+
+
+def run_marked_cli(functions: str, *args: str, sig=signal.SIGINT) -> tuple[str, str, int]:
+    """``diffsim ARGS`` with ``functions`` marked; ``sig`` sent at the first READY."""
+    p = spawn([sys.executable, "-c", CLI_MARKED, functions, *args])
+    for line in p.stdout:
+        if line.strip() == "READY":
+            p.send_signal(sig)
+            break
+    out, err = p.communicate(timeout=600)
+    return out, err, p.returncode
+
+
 def test_ctrl_c_stops_tune_with_one_line(tmp_path):
     pytest.importorskip("optuna")
-    p = subprocess.Popen(
-        [
-            *DIFFSIM,
-            "tune",
-            "--trials",
-            "1000",
-            "--realizations",
-            "100000",
-            "--output",
-            str(tmp_path / "tune"),
-            "--quiet",
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    # 1000 trials of 100,000 episodes would take hours; --timeout 0: no time limit.
+    _, err, rc = run_marked_cli(
+        "batch_rollout,sensitivities",
+        "tune",
+        "--trials",
+        "1000",
+        "--realizations",
+        "100000",
+        "--timeout",
+        "0",
+        "--output",
+        str(tmp_path / "tune"),
+        "--quiet",
     )
-    time.sleep(4.0)  # imports and the start of the first trial's rollout
-    assert p.poll() is None, p.stderr.read()
-    p.send_signal(signal.SIGINT)
-    _, err = p.communicate(timeout=600)  # 1000 trials of 100,000 episodes would take hours
     lines = [x for x in err.splitlines() if x.strip()]
-    assert p.returncode == 130 and lines == ["diffsim tune: interrupted"], err
+    assert rc == 130 and lines == ["diffsim tune: interrupted"], err
     assert not (tmp_path / "tune").exists()
 
 
