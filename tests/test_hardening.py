@@ -454,10 +454,12 @@ def spawn(argv: list[str], **kw) -> subprocess.Popen:
 #: no Python frame in between) and print READY from a watcher thread once the main thread is
 #: inside it: the flag is set by the instruction just before the call, and no thread switch
 #: can happen between the two (the interpreter only switches at its periodic checks, the next
-#: of which is after the call). An interrupt raised by the call prints INTERRUPTED; one that
-#: landed anywhere else prints EARLY and the line.
+#: of which is after the call). Whether the call itself raised the interrupt (it answered
+#: Ctrl-C) or returned and the interpreter raised it after (it did not) is told by the
+#: profiler's event for it (``c_exception`` or ``c_return``), recorded by C code only
+#: (``print`` into a ``StringIO``), so no wall time enters the verdict.
 INSIDE = """
-import threading, time
+import functools, io, sys, threading, time
 
 _entering = False
 
@@ -469,15 +471,19 @@ def _watch():
 def interrupt_inside(call, *args):
     global _entering
     threading.Thread(target=_watch, daemon=True).start()
+    events = io.StringIO()
     try:
+        sys.setprofile(functools.partial(print, file=events))
         _entering = True
         return call(*args)
-    except KeyboardInterrupt as e:
-        tb = e.__traceback__
-        inside = tb.tb_next is None and tb.tb_lineno == CALL_LINE
-        print("INTERRUPTED" if inside else f"EARLY at line {tb.tb_lineno}", flush=True)
+    except KeyboardInterrupt:
+        sys.setprofile(None)
+        mine = [e.split() for e in events.getvalue().splitlines() if e.endswith(repr(call))]
+        raised = any("c_exception" in e for e in mine)
+        print("INTERRUPTED" if raised else "RETURNED, then interrupted", flush=True)
+    finally:
+        sys.setprofile(None)
 """
-INSIDE += f"CALL_LINE = {INSIDE.splitlines().index('        return call(*args)') + 1}\n"
 
 
 def interrupt_inside(script: str) -> tuple[str, int]:
@@ -524,6 +530,42 @@ def test_ctrl_c_stops_a_long_run():
     assert "INTERRUPTED" in out and rc == 0, out
     k, n = (int(x) for x in out.split("at tick")[1].split("of"))
     assert 0 < k < n
+
+
+def test_ctrl_c_stops_a_long_identification():
+    # 50 logs of 20,000 ticks (1e6 ticks, the most of one log): about 10 likelihood
+    # evaluations of 1e6 ticks uninterrupted. The verdict is whether the call raised.
+    out, rc = interrupt_inside(
+        """
+        import numpy as np, diffsim_env
+        from diffsim_env import _core
+        from diffsim_env.identify import experiment_array
+        d = diffsim_env.load_problem("tests/data/active_model.yaml").to_dict()
+        d["sim_time"] = 200.0
+        p = diffsim_env.load_problem(d)
+        sim = diffsim_env.Simulator(p, seed=1)
+        sim.run()
+        a = experiment_array(sim.log(), p.dt)
+        interrupt_inside(_core.identify, p, [a] * 50, None, None)
+        """
+    )
+    assert "INTERRUPTED" in out and rc == 0, out
+
+
+def test_ctrl_c_stops_a_long_design():
+    # 2000 candidate tracks x 16 noise realizations.
+    out, rc = interrupt_inside(
+        """
+        import numpy as np, diffsim_env
+        from diffsim_env import _core
+        p = diffsim_env.load_problem("random_tracks").to_dict()
+        p["randomize"] = {"track": p["randomize"]["track"]}
+        p = diffsim_env.load_problem(p)
+        seeds = np.arange(2000, dtype=np.uint64)
+        interrupt_inside(_core.design_rank, p, None, seeds, None, "D", 16, None, None)
+        """
+    )
+    assert "INTERRUPTED" in out and rc == 0, out
 
 
 #: Child-side: ``diffsim`` with every named core function printing READY (once) on stdout when
