@@ -66,13 +66,16 @@ def drive(experiment: Path, log: Path, robot: Path | None, realtime: bool) -> Pa
             d["sensors"] = hidden["sensors"]
         exp = load_problem(d)
     sim = Simulator(exp, seed=0, log=False)
+    # Lines before the last are ignored by diffsim: say what is happening.
+    print(f"driving {experiment.name}: {sim.n_ticks} ticks", flush=True)
     rows = []
     while not sim.done:
         if stop_requested:
             robot_step(sim, (0.0, 0.0))  # stop the motors, then leave
             print("stopped by SIGTERM: motors at zero", file=sys.stderr)
             sys.exit(143)
-        rows.append([robot_step(sim, None)[c] for c in COLUMNS])
+        row = robot_step(sim, None)
+        rows.append([row[c] for c in COLUMNS])
         if realtime:
             time.sleep(exp.dt)
     np.savetxt(log, np.array(rows), delimiter=",", header=",".join(COLUMNS), comments="")

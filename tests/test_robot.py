@@ -1,0 +1,165 @@
+"""Issue 26: a real robot in the loop. A plant command is stopped with its whole process group
+on every way diffsim stops (Ctrl-C, SIGTERM, the time-out), and a round ends when the command
+exits, whatever its children hold. Signals go to a real ``diffsim active`` subprocess once the
+plant has written its pids (the test waits for that file, never for a delay)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from diffsim_env.active import active_tune
+
+DATA = Path(__file__).parent / "data"
+MODEL = DATA / "active_model.yaml"
+MISBEHAVING = f"{sys.executable} {DATA / 'plant_misbehaving.py'}"
+SMALL = ["--candidates", "3", "--realizations", "4", "--trials", "4", "--budget", "1"]
+SMALL_KW = dict(
+    candidates=3, realizations=4, trials=4, posterior_draws=3, predict_seeds=2, true_seeds=20
+)
+
+
+def _sigint_default() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+def running(pid: int) -> bool:
+    """Whether ``pid`` runs (a zombie does not)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            stat = f.read()
+    except OSError:
+        return False
+    return stat[stat.rindex(")") + 2] not in "ZX"
+
+
+def wait_for_pids(path: Path, proc: subprocess.Popen, deadline: float = 600.0) -> list[int]:
+    """The pids the plant wrote (the file appears whole), polled while ``proc`` runs; the
+    deadline is generous: it only turns a broken run into a failure instead of a hang."""
+    end = time.monotonic() + deadline
+    while not path.exists():
+        if proc.poll() is not None:
+            pytest.fail(f"diffsim exited ({proc.returncode}) first: {proc.stderr.read()}")
+        if time.monotonic() > end:
+            proc.kill()
+            pytest.fail("the plant never started")
+        time.sleep(0.05)
+    return [int(x) for x in path.read_text().split()]
+
+
+def start(tmp_path: Path, plant: str, *extra: str) -> subprocess.Popen:
+    cmd = [sys.executable, "-m", "diffsim_env", "active", "--plant", plant, "--problem"]
+    return subprocess.Popen(
+        [*cmd, str(MODEL), *SMALL, "--output", str(tmp_path / "out"), *extra],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=_sigint_default,
+    )
+
+
+@pytest.mark.parametrize(
+    ("sig", "status", "word"),
+    [(signal.SIGINT, 130, "interrupted"), (signal.SIGTERM, 143, "terminated by SIGTERM")],
+)
+def test_a_signal_to_diffsim_stops_the_plant_group_first(tmp_path, sig, status, word):
+    pids_file = tmp_path / "pids"
+    p = start(tmp_path, f"{MISBEHAVING} --hang {pids_file}")
+    pids = wait_for_pids(pids_file, p)
+    assert all(running(x) for x in pids)
+    p.send_signal(sig)
+    _, err = p.communicate(timeout=600)
+    lines = [x for x in err.splitlines() if x.strip()]
+    assert p.returncode == status, err
+    assert len(lines) == 1 and lines[0].startswith(f"diffsim active: {word} (round 1: "), err
+    assert f"stopped the plant command's process group {pids[0]} (SIGTERM)" in lines[0]
+    # diffsim waited for the whole group: neither the plant nor its child runs.
+    assert not any(running(x) for x in pids), pids
+    # The finished round 0 stays.
+    assert (tmp_path / "out" / "tuned.yaml").is_file()
+
+
+def test_a_plant_that_ignores_sigterm_is_killed(tmp_path):
+    pids_file = tmp_path / "pids"
+    p = start(tmp_path, f"{MISBEHAVING} --hang {pids_file} --ignore-term")
+    pids = wait_for_pids(pids_file, p)
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=600)
+    assert p.returncode == 130, err
+    assert "(SIGTERM, then SIGKILL after 5 s)" in err, err
+    assert not any(running(x) for x in pids), pids
+
+
+def test_a_time_out_stops_the_plant_group(tmp_path):
+    pids_file = tmp_path / "pids"
+    p = start(tmp_path, f"{MISBEHAVING} --hang {pids_file}", "--plant-timeout", "1")
+    _, err = p.communicate(timeout=600)
+    pids = [int(x) for x in pids_file.read_text().split()]
+    lines = [x for x in err.splitlines() if x.strip()]
+    assert p.returncode == 2 and len(lines) == 1, err
+    assert "round 1: the plant command took longer than 1 s (--plant-timeout)" in lines[0]
+    assert f"stopped the plant command's process group {pids[0]}" in lines[0]
+    assert not any(running(x) for x in pids), pids
+
+
+def test_the_round_ends_when_the_plant_exits_whatever_its_children_hold(tmp_path):
+    # The plant writes its log and exits, leaving a child that holds its stdout and stderr.
+    # The round used to wait for those pipes to close: the time-out (300 s here) and a
+    # PlantError. Now it ends at the exit, and the child left behind is stopped.
+    pids_file = tmp_path / "pids"
+    s = active_tune(
+        f"{MISBEHAVING} --leave-child {pids_file}",
+        MODEL,
+        budget=1,
+        output=tmp_path / "out",
+        pdf=False,
+        plant_timeout=300,
+        **SMALL_KW,
+    )
+    assert [r["round"] for r in s["rounds"]] == [0, 1]
+    pids = [int(x) for x in pids_file.read_text().split()]
+    assert not any(running(x) for x in pids), pids
+    (note,) = s["plant_notes"]
+    assert note.startswith("round 1: the plant command exited leaving processes running; ")
+    assert f"process group {pids[0]} (SIGTERM" in note
+
+
+def test_the_example_plant_drives_an_experiment(tmp_path):
+    exp = tmp_path / "round_1.yaml"
+    exp.write_text((MODEL).read_text())
+    r = subprocess.run(
+        [sys.executable, "-m", "diffsim_env.plants.example", str(exp)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert r.returncode == 0, r.stderr
+    log = Path(r.stdout.strip().splitlines()[-1])
+    from diffsim_env.identify import experiment_array, read_log
+
+    assert experiment_array(read_log(log), 0.01).shape == (501, 7)
+
+
+def test_the_example_plant_stops_on_sigterm(tmp_path):
+    exp = tmp_path / "round_1.yaml"
+    d = MODEL.read_text().replace("sim_time: 5.0", "sim_time: 1000.0")
+    exp.write_text(d)
+    p = subprocess.Popen(
+        [sys.executable, "-m", "diffsim_env.plants.example", str(exp), "--realtime"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+    # It ticks at wall-clock speed for 1000 s; it must stop on SIGTERM, motors at zero. Its
+    # "driving" line comes after its SIGTERM handler is set.
+    assert p.stdout.readline().startswith("driving round_1.yaml"), p.stderr.read()
+    os.killpg(p.pid, signal.SIGTERM)
+    _, err = p.communicate(timeout=300)
+    assert p.returncode == 143 and "stopped by SIGTERM: motors at zero" in err, err
