@@ -295,7 +295,7 @@ def _load(arg: str, p: Any) -> Any:
     try:
         return load_problem(p)
     except (ValueError, TypeError, OSError) as e:
-        raise ActiveError(arg, str(e)) from None
+        raise ActiveError(arg, str(e).removeprefix("problem: ")) from None
 
 
 def _problems(problem: ProblemLike, task: ProblemLike | None) -> tuple[Any, Any, Any, Any]:

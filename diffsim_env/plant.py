@@ -135,7 +135,7 @@ class SimulatedPlant:
         try:
             self.problem = load_problem(problem)
         except (ValueError, TypeError, OSError) as e:
-            raise ActiveError("plant", str(e)) from None
+            raise ActiveError("plant", str(e).removeprefix("problem: ")) from None
         if self.problem.randomized:
             raise ActiveError(
                 "plant", "has a randomize: section; a plant is one robot (give its own problem)"

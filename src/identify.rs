@@ -855,7 +855,7 @@ pub fn fit_cancellable(
         if let Some(b) = held {
             at_bound.push(*p);
             warnings.push(format!(
-                "{}: held at {b}, the bound of its range [{lo}, {hi}] (the data asks for a value no valid robot has: a robot unlike the model, e.g. motors weaker than robot.max_wheel_speed, or sensors noisier than assumed; identify the noise levels too)",
+                "{}: held at {b}, the bound of its range [{lo}, {hi}] (the data asks for a value no valid robot has: a robot unlike the model, e.g. motors weaker than their commands, or sensors noisier than assumed: identify the noise levels too)",
                 p.name()
             ));
         } else if model[c] <= lower[c] * (1.0 + 1e-9) {

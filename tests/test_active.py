@@ -14,7 +14,7 @@ import pytest
 
 import diffsim_env
 from diffsim_env.active import ActiveError, PlantError, SimulatedPlant, active_tune
-from diffsim_env.identify import DEFAULT_PARAMETERS
+from diffsim_env.identify import DEFAULT_PARAMETERS, MAX_LOG_BYTES
 
 DATA = Path(__file__).parent / "data"
 MODEL = DATA / "active_model.yaml"
@@ -251,3 +251,168 @@ def test_a_sensors_section_is_the_truth_and_identification_finds_it():
         diffsim_env.Problem.from_dict({**d, "sensors": {"noise_pos": -1.0}})
     with pytest.raises(ValueError, match="sensors"):
         diffsim_env.Problem.from_dict({**d, "sensors": {"noise": 1.0}})
+
+
+# ---- issue 26: arguments, outputs, logs and results that are not what they seem ------------
+
+
+@pytest.mark.parametrize(
+    ("flag", "value", "message"),
+    [
+        ("--plant-timeout", "inf", "--plant-timeout: must be a number of seconds in (0, 86400]"),
+        ("--plant-timeout", "nan", "--plant-timeout: must be a number of seconds"),
+        ("--plant-timeout", "1e9", "--plant-timeout: must be a number of seconds"),
+        ("--realizations", "1000000000", "--realizations: must be in [1, 1024], got 1000000000"),
+        ("--trials", "5000", "--trials: must be in [1, 1000]"),
+        ("--plant", "missing.yaml", "--plant: no such file 'missing.yaml'"),
+        ("--plant", "no-such-robot-driver --go", "--plant: the command 'no-such-robot-driver'"),
+        ("--problem", "missing.yaml", "--problem: no such file 'missing.yaml'"),
+    ],
+)
+def test_bad_cli_arguments_are_named_as_typed_before_any_output(tmp_path, flag, value, message):
+    out = tmp_path / "out"
+    args = {"--plant": str(PLANT), "--problem": str(MODEL), flag: value}
+    cmd = [sys.executable, "-m", "diffsim_env", "active", *[x for kv in args.items() for x in kv]]
+    r = subprocess.run([*cmd, "--output", str(out)], capture_output=True, text=True, timeout=300)
+    lines = r.stderr.strip().splitlines()
+    assert r.returncode == 2 and len(lines) == 1, r.stderr
+    assert lines[0].startswith(f"diffsim active: error: {message}"), lines[0]
+    assert "num_envs" not in lines[0] and "plant_timeout" not in lines[0]
+    assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    "kwargs, field",
+    [
+        ({"plant_timeout": float("inf")}, "plant_timeout"),
+        ({"plant_timeout": float("nan")}, "plant_timeout"),
+        ({"realizations": 10**9}, "realizations"),
+        ({"posterior_draws": 10**6}, "posterior_draws"),
+        ({"true_seeds": 10**7}, "true_seeds"),
+        ({"budget": 1.0}, "budget"),
+        ({"overwrite": "yes"}, "overwrite"),
+    ],
+)
+def test_bounds_of_the_loop_name_the_argument(tmp_path, kwargs, field):
+    with pytest.raises(ActiveError, match=f"^{field}: "):
+        active_tune(PLANT, MODEL, output=tmp_path / "out", **kwargs)
+    assert not (tmp_path / "out").exists()
+
+
+def test_numpy_integers_are_accepted():
+    small = {k: np.int64(v) for k, v in SMALL.items()}
+    s = active_tune(
+        PLANT, MODEL, budget=np.int32(1), seed=np.uint8(3), output=None, pdf=False, **small
+    )
+    assert len(s["rounds"]) == 2 and s["seed"] == 3
+
+
+def _log_of_round(tmp_path):
+    """A valid plant log (the hidden robot driving the model's own track)."""
+    log = tmp_path / "good.csv"
+    SimulatedPlant(PLANT)(MODEL, log, 1)
+    return log
+
+
+@pytest.mark.parametrize("kind", ["directory", "fifo", "binary", "huge", "number"])
+def test_a_log_that_is_no_text_file_is_a_plant_error_naming_the_round(tmp_path, kind):
+    import os
+
+    bad = tmp_path / f"log_{kind}"
+    if kind == "directory":
+        bad.mkdir()
+        expect = "is a directory, not a log file"
+    elif kind == "fifo":
+        os.mkfifo(bad)  # reading it would block forever
+        expect = "is not a regular file"
+    elif kind == "binary":
+        bad.write_bytes(_log_of_round(tmp_path).read_bytes()[:100] + b"\0\x89PNG")
+        expect = "is not a text file"
+    elif kind == "huge":
+        with bad.open("wb") as f:  # sparse: no disk used
+            f.truncate(MAX_LOG_BYTES + 1)
+        expect = f"larger than a log may be ({MAX_LOG_BYTES} bytes)"
+    else:
+        expect = "the plant returned 42 (int), not the path of a log"
+    fn = (lambda _p: 42) if kind == "number" else (lambda _p: bad)
+    with pytest.raises(PlantError, match=r"^round 1: ") as e:
+        active_tune(fn, MODEL, budget=1, output=tmp_path / "out", pdf=False, **SMALL)
+    assert expect in str(e.value), e.value
+
+
+def test_a_run_into_a_directory_holding_another_run_is_refused_or_replaced_whole(tmp_path):
+    out = tmp_path / "out"
+    active_tune(PLANT, MODEL, budget=2, seed=1, output=out, pdf=False, **SMALL)
+    assert (out / "experiments" / "round_2.csv").is_file()
+    before = (out / "summary.json").read_text()
+    with pytest.raises(ActiveError, match=r"^output: .* holds another run \(tuned.yaml, summary"):
+        active_tune(PLANT, MODEL, budget=1, output=out, pdf=False, **SMALL)
+    assert (out / "summary.json").read_text() == before
+    r = _cli(str(PLANT), out, "--budget", "1")
+    assert r.returncode == 2 and "--output: " in r.stderr and "--overwrite" in r.stderr
+    s = active_tune(PLANT, MODEL, budget=1, output=out, pdf=False, overwrite=True, **SMALL)
+    # The old run's second round is gone: the directory holds the new run only.
+    assert len(s["rounds"]) == 2
+    assert sorted(p.name for p in (out / "experiments").iterdir()) == [
+        "round_1.csv",
+        "round_1.yaml",
+    ]
+    assert len(json.loads((out / "summary.json").read_text())["rounds"]) == 2
+
+
+def _still_robot(experiment: Path, tmp_path: Path) -> Path:
+    """A log in which the robot never moved (motors dead: encoders read zero, the pose is
+    the start's plus noise)."""
+    log = _log_of_round(tmp_path)
+    lines = log.read_text().splitlines()
+    names = lines[0].split(",")
+    rows = np.array([[float(v) for v in x.split(",")] for x in lines[1:]])
+    rng = np.random.default_rng(0)
+    for c in ("ur_hat", "ul_hat"):
+        rows[:, names.index(c)] = rng.normal(0, 0.5, len(rows))
+    for c, s in (("meas_x", 0.01), ("meas_y", 0.01), ("meas_theta", 0.03)):
+        rows[:, names.index(c)] = rng.normal(0, s, len(rows))
+    out = tmp_path / "still.csv"
+    np.savetxt(out, rows, delimiter=",", header=",".join(names), comments="", fmt="%.17g")
+    return out
+
+
+def test_a_model_the_logs_do_not_pin_down_is_not_deployed(tmp_path):
+    from diffsim_env.active import UnidentifiedError
+
+    plant = lambda p: _still_robot(p, tmp_path)  # noqa: E731
+    out = tmp_path / "out"
+    with pytest.raises(UnidentifiedError, match=r"^round 1: the identified model is not deployed"):
+        active_tune(plant, MODEL, budget=1, output=out, pdf=False, **SMALL)
+    s = json.loads((out / "summary.json").read_text())
+    assert [r["round"] for r in s["rounds"]] == [0]
+    assert s["refused"]["round"] == 1 and s["refused"]["parameters"]
+    assert "round 0" in (out / "tuned.yaml").read_text().splitlines()[0]
+    # Told to, it deploys (and the warnings stay in the round).
+    s = active_tune(
+        plant, MODEL, budget=1, output=None, pdf=False, allow_unidentified=True, **SMALL
+    )
+    assert s["rounds"][1]["warnings"]
+
+
+def test_the_cli_prints_why_it_refuses_to_deploy(tmp_path):
+    still = _still_robot(MODEL, tmp_path)
+    script = tmp_path / "still_plant.sh"
+    script.write_text(f"#!/bin/sh\necho {still}\n")
+    script.chmod(0o755)
+    r = _cli(str(script), tmp_path / "out", "--budget", "1")
+    lines = r.stderr.strip().splitlines()
+    assert r.returncode == 2, r.stderr
+    assert lines[-1].startswith("diffsim active: error: round 1: the identified model is not")
+    assert "--allow-unidentified" in lines[-1]
+    assert lines[:-1] and all(x.startswith("warning: ") for x in lines[:-1]), lines
+
+
+def test_summaries_are_strict_json(tmp_path):
+    s = active_tune(PLANT, MODEL, budget=1, output=tmp_path, pdf=False, **SMALL)
+
+    def refuse(c):
+        raise ValueError(f"not strict JSON: {c}")
+
+    json.loads((tmp_path / "summary.json").read_text(), parse_constant=refuse)
+    assert s["rounds"][1]["at_bound"] == []

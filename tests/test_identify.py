@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+import diffsim_env
 import diffsim_env as de
 from diffsim_env import design
 from diffsim_env.cli import main
@@ -326,3 +328,61 @@ def test_design_cli_writes_the_best_track(tmp_path, capsys):
         ["design", "--problem", "peer_default", "--output", str(tmp_path / "d2")],
         "randomize",
     )
+
+
+# ---- issue 26: estimates held to the schema's range --------------------------------------
+
+
+DATA = Path(__file__).parent / "data"
+
+
+def _weak_motor_log(seed: int = 1) -> tuple:
+    """The active loop's model, on a robot whose motors deliver a third of what they are
+    commanded (the commands logged are three times what drove it): no slip in [0, 1)
+    explains that."""
+    model = diffsim_env.load_problem(DATA / "active_model.yaml")
+    sim = diffsim_env.Simulator(model, seed=seed)
+    sim.run()
+    log = sim.log()
+    for c in ("ur_cmd", "ul_cmd"):
+        log[c] = 3.0 * log[c]
+    return model, log
+
+
+def test_an_estimate_beyond_the_schema_range_is_held_at_the_bound_and_reported():
+    model, log = _weak_motor_log()
+    res = identify(model, [log])
+    slip = res["estimates"]["robot.slip"]["value"]
+    assert slip <= 0.999 and "robot.slip" in res["at_bound"], (slip, res["at_bound"])
+    assert any(w.startswith("robot.slip: held at 0.999") for w in res["warnings"])
+    for name, e in res["estimates"].items():
+        lo, hi = dict(diffsim_env._core.identify_parameter_ranges())[name]
+        assert lo <= e["value"] <= hi, (name, e)
+    # The identified problem is a valid robot (it used to fail on robot.slip_r).
+    from diffsim_env.identify import identified_problem, unidentified
+
+    identified_problem(model, res)
+    assert "robot.slip" in unidentified(res)
+
+
+def test_the_identify_command_says_on_its_summary_line_what_is_at_a_bound(tmp_path, capsys):
+    _, log = _weak_motor_log()
+    path = tmp_path / "weak.csv"
+    write_log_csv(path, log)
+    out = tmp_path / "out"
+    code = main(
+        ["identify", str(path), "--problem", str(DATA / "active_model.yaml"), "--output", str(out)]
+    )
+    stdout, stderr = capsys.readouterr()
+    assert code == 0
+    summary = next(x for x in stdout.splitlines() if x.startswith("loss "))
+    assert (
+        "held at a bound of its range: robot.slip" in summary and "warning(s) on stderr" in summary
+    )
+    assert "warning: robot.slip: held at 0.999" in stderr
+
+    def refuse(c):
+        raise ValueError(f"not strict JSON: {c}")
+
+    s = json.loads((out / "summary.json").read_text(), parse_constant=refuse)
+    assert s["at_bound"] == ["robot.slip"]
