@@ -568,6 +568,30 @@ def test_ctrl_c_stops_a_long_design():
     assert "INTERRUPTED" in out and rc == 0, out
 
 
+def test_ctrl_c_stops_long_sensitivities():
+    # 4000 seeds of the loop's model over dual numbers (in units of 32 seeds).
+    out, rc = interrupt_inside(
+        """
+        import numpy as np, diffsim_env
+        from diffsim_env import _core
+        p = diffsim_env.load_problem("tests/data/active_model.yaml")
+        seeds = np.arange(4000, dtype=np.uint64)
+        interrupt_inside(_core.sensitivities, p, ["robot.wheel_radius"], seeds, None, False)
+        """
+    )
+    assert "INTERRUPTED" in out and rc == 0, out
+
+
+def test_sensitivities_in_units_are_the_whole_call_bit_for_bit():
+    p = load_problem("random_tracks")
+    seeds = np.arange(70, dtype=np.uint64)  # three units of 32 seeds
+    whole = [diffsim_env.sensitivities(p, ["robot.slip_r"], [s]) for s in seeds[[0, 33, 69]]]
+    units = diffsim_env.sensitivities(p, ["robot.slip_r"], seeds)
+    for row, one in zip((0, 33, 69), whole, strict=True):
+        assert np.array_equal(units["metrics"][row], one["metrics"][0])
+        assert np.array_equal(units["metrics_jac"][row], one["metrics_jac"][0])
+
+
 #: Child-side: ``diffsim`` with every named core function printing READY (once) on stdout when
 #: it is entered, so a test sends its signal once the command is inside its long work.
 CLI_MARKED = """

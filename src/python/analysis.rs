@@ -21,7 +21,75 @@ use crate::identify::{
 use crate::math::{Pose, Wheels};
 use crate::params::Param;
 use crate::problem::Problem;
-use crate::sensitivity::{sensitivities as run_sens, SensitivityRequest, SENS_METRICS};
+use crate::sensitivity::{
+    sensitivities as run_sens, EpisodeSensitivity, SensitivityRequest, MAX_SEEDS,
+    MAX_TRAJECTORY_VALUES, MAX_WORK, SENS_METRICS,
+};
+
+/// Seeds of one bounded unit of a `sensitivities` call: between two units, Ctrl-C is looked
+/// at (each seed's episode is independent, so the units' results are the whole call's).
+const SENS_CHUNK: usize = 32;
+
+/// Whether the whole call is within the core's limits (seeds, work, trajectory values), so
+/// that it may run in units; otherwise it runs in one call, which reports the limit.
+fn within_limits(p: &Arc<Problem>, req: &SensitivityRequest, seeds: &[u64]) -> bool {
+    if seeds.len() > MAX_SEEDS {
+        return false;
+    }
+    let longest = if p.is_randomized() {
+        let mut longest = 0;
+        for &s in seeds {
+            match p.try_episode(s) {
+                Ok(ep) => longest = longest.max(ep.n_ticks()),
+                Err(_) => return false,
+            }
+        }
+        longest
+    } else {
+        p.n_ticks()
+    };
+    let work = seeds.len().saturating_mul(longest);
+    work <= MAX_WORK
+        && !(req.trajectories && work.saturating_mul(3 * req.params.len()) > MAX_TRAJECTORY_VALUES)
+}
+
+/// `run_sens` answering Ctrl-C between units of [`SENS_CHUNK`] seeds.
+fn sensitivities_interruptible(
+    py: Python<'_>,
+    p: &Arc<Problem>,
+    req: &SensitivityRequest,
+    seeds: &[u64],
+) -> PyResult<Vec<EpisodeSensitivity>> {
+    if seeds.len() <= SENS_CHUNK || !within_limits(p, req, seeds) {
+        return py.detach(|| run_sens(p, req, seeds)).map_err(config_err);
+    }
+    let cancel = AtomicBool::new(false);
+    interruptible(py, &cancel, || {
+        let mut out = Vec::with_capacity(seeds.len());
+        for (i, chunk) in seeds.chunks(SENS_CHUNK).enumerate() {
+            if cancel.load(std::sync::atomic::Ordering::Relaxed) {
+                break;
+            }
+            // A unit's errors name its seeds by their place in the whole call.
+            out.extend(run_sens(p, req, chunk).map_err(|e| renumber(e, i * SENS_CHUNK))?);
+        }
+        Ok(out)
+    })?
+    .map_err(config_err)
+}
+
+/// `seeds[j]` of a unit as `seeds[offset + j]` of the whole call.
+fn renumber(e: crate::config::ConfigError, offset: usize) -> crate::config::ConfigError {
+    match e
+        .field
+        .strip_prefix("seeds[")
+        .and_then(|r| r.strip_suffix(']'))
+        .and_then(|j| j.parse::<usize>().ok())
+    {
+        Some(j) => crate::config::ConfigError::new(format!("seeds[{}]", offset + j), e.message),
+        None => e,
+    }
+}
 
 /// The names `sensitivities` differentiates by.
 #[pyfunction]
@@ -85,9 +153,7 @@ pub fn sensitivities<'py>(
         trajectories,
     };
     let p = problem.inner.clone();
-    let out = py
-        .detach(|| run_sens(&p, &req, &seeds))
-        .map_err(config_err)?;
+    let out = sensitivities_interruptible(py, &p, &req, &seeds)?;
     let (s, np) = (seeds.len(), params.len());
     let d = PyDict::new(py);
     d.set_item(
