@@ -163,3 +163,48 @@ def test_the_example_plant_stops_on_sigterm(tmp_path):
     os.killpg(p.pid, signal.SIGTERM)
     _, err = p.communicate(timeout=300)
     assert p.returncode == 143 and "stopped by SIGTERM: motors at zero" in err, err
+
+
+#: ``diffsim active`` whose PDF writer prints READY once its first page is in the file.
+PDF_MARKED = """
+import sys
+from matplotlib.backends import backend_pdf
+from diffsim_env.cli import main
+
+save = backend_pdf.PdfPages.savefig
+
+def savefig(self, *a, **k):
+    save(self, *a, **k)
+    print("READY", flush=True)
+    import time
+    while True:  # the rest of a long report
+        time.sleep(0.01)
+
+backend_pdf.PdfPages.savefig = savefig
+raise SystemExit(main(sys.argv[1:]))
+"""
+
+
+def test_ctrl_c_while_the_report_is_written_leaves_no_partial_file(tmp_path):
+    out = tmp_path / "out"
+    plant = ["--plant", str(DATA / "active_plant.yaml"), "--problem", str(MODEL)]
+    p = subprocess.Popen(
+        [sys.executable, "-c", PDF_MARKED, "active", *plant, *SMALL, "--output", str(out)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=_sigint_default,
+    )
+    for line in p.stdout:
+        if line.strip() == "READY":
+            p.send_signal(signal.SIGINT)
+            break
+    _, err = p.communicate(timeout=600)
+    assert p.returncode == 130, err
+    # The finished rounds stay; the half-written report does not, nor any temporary file.
+    assert sorted(x.name for x in out.iterdir()) == [
+        "experiments",
+        "rounds.csv",
+        "summary.json",
+        "tuned.yaml",
+    ]
