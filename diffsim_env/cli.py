@@ -249,12 +249,27 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+@contextlib.contextmanager
+def _flags(*names: str) -> Iterator[None]:
+    """An error that names one of ``names`` (``realizations: ...``) names its flag instead
+    (``--realizations: ...``): the user's own spelling."""
+    try:
+        yield
+    except (ValueError, TypeError) as e:
+        text = _one_line(e)
+        for n in names:
+            if text.startswith(f"{n}:") or text.startswith(f"{n}["):
+                raise CliError("--" + n.replace("_", "-") + text[len(n) :]) from e
+        raise
+
+
 def cmd_identify(args: argparse.Namespace) -> int:
     """Identify the true robot from experiment logs; write identified.yaml, summary.json, PDF."""
     from diffsim_env.identify import identify, write_outputs
 
     t0 = time.perf_counter()
-    res = identify(args.problem, args.logs, args.params, args.validate)
+    with _flags("params", "problem"):
+        res = identify(args.problem, args.logs, args.params, args.validate)
     out = Path(args.output)
     names = ["identified.yaml", "identify.pdf", "summary.json"]
     command = " ".join(["diffsim", *args.argv])
@@ -307,9 +322,10 @@ def cmd_design(args: argparse.Namespace) -> int:
     from diffsim_env import design
 
     cands: Any = args.candidate_problems or args.candidates
-    res = design.rank(
-        args.problem, cands, args.params, args.criterion, args.seed, args.realizations
-    )
+    with _flags("params", "problem", "realizations", "candidates", "seed", "criterion"):
+        res = design.rank(
+            args.problem, cands, args.params, args.criterion, args.seed, args.realizations
+        )
     out = Path(args.output)
     names = ["best.yaml", "ranking.csv", "summary.json"]
     command = " ".join(["diffsim", *args.argv])

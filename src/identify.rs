@@ -1080,6 +1080,56 @@ fn check_inputs(
 mod tests {
     use super::*;
 
+    fn straight(n: usize) -> Experiment {
+        let w = Wheels::new(10.0, 10.0);
+        Experiment {
+            cmd: vec![w; n],
+            enc: vec![w; n],
+            meas: (0..n)
+                .map(|k| Pose::new(0.0015 * k as f64, 0.0, 0.0))
+                .collect(),
+        }
+    }
+
+    fn sensors() -> Sensors {
+        Sensors {
+            dt: 0.01,
+            max_wheel_speed: 150.0,
+            enc_angle_noise: 0.005,
+            noise_pos: 0.01,
+            noise_angle: 0.03,
+        }
+    }
+
+    #[test]
+    fn a_set_cancel_flag_stops_the_fit_before_its_first_evaluation_ends() {
+        let opts = FitOptions {
+            params: IdParam::DEFAULT.to_vec(),
+            nominal: [0.015, 0.09, 0.05, 0.1, 0.1],
+            max_iterations: 100,
+        };
+        let exps = [straight(10_000)];
+        let e = fit_cancellable(&exps, &sensors(), &opts, &AtomicBool::new(true)).unwrap_err();
+        assert_eq!(e.field, "(interrupted)");
+        // Not set: the same fit runs, and every estimate is inside its schema range.
+        let f = fit(&exps, &sensors(), &opts).unwrap();
+        for (p, v) in f.params.iter().zip(&f.values) {
+            let (lo, hi) = p.schema_range();
+            assert!(*v >= lo.min(1e-4) && *v <= hi, "{} = {v}", p.name());
+        }
+    }
+
+    #[test]
+    fn an_experiment_longer_than_the_limit_is_refused() {
+        let e = straight(MAX_EXPERIMENT_TICKS + 1)
+            .check("logs[0]")
+            .unwrap_err();
+        assert!(
+            e.message.contains("more than an experiment may have"),
+            "{e}"
+        );
+    }
+
     #[test]
     fn parameter_names_parse() {
         assert_eq!(
