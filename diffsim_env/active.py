@@ -89,7 +89,7 @@ from diffsim_env.plant import (
 )
 from diffsim_env.problem import ProblemLike, load_problem
 from diffsim_env.stats import mean_ci
-from diffsim_env.tune import COSTS, fit, training_seeds
+from diffsim_env.tune import COSTS, SAMPLERS, fit, training_seeds
 from diffsim_env.vector import batch_rollout
 
 #: What the loop identifies: the robot's four and the sensors' three noise levels.
@@ -265,6 +265,8 @@ def _check_arguments(a: dict[str, Any]) -> dict[str, Any]:
         )
     if a["cost"] not in COSTS:
         raise ActiveError("cost", f"expected one of {', '.join(COSTS)}, got {a['cost']!r}")
+    if a["sampler"] not in SAMPLERS:
+        raise ActiveError("sampler", f"expected one of {', '.join(SAMPLERS)}, got {a['sampler']!r}")
     for name, lo, hi in (
         ("budget", 1, MAX_BUDGET),
         ("candidates", 2, MAX_CANDIDATES),

@@ -291,6 +291,7 @@ def test_bad_cli_arguments_are_named_as_typed_before_any_output(tmp_path, flag, 
         ({"true_seeds": 10**7}, "true_seeds"),
         ({"budget": 1.0}, "budget"),
         ({"overwrite": "yes"}, "overwrite"),
+        ({"sampler": "annealing"}, "sampler"),
     ],
 )
 def test_bounds_of_the_loop_name_the_argument(tmp_path, kwargs, field):
