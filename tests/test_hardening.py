@@ -20,6 +20,7 @@ import diffsim_env
 from diffsim_env import DiffDriveVectorEnv, Problem, Simulator, batch_rollout, load_problem
 
 DIFFSIM = [sys.executable, "-m", "diffsim_env"]
+DATA_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "data")
 
 
 def edited(name="empty", **changes):
@@ -490,7 +491,9 @@ def interrupt_inside(script: str) -> tuple[str, int]:
     """Run ``script`` (which calls ``interrupt_inside``), send SIGINT at its READY; return its
     output and exit code. No time is asserted: the call's work (minutes of episodes,
     millions of ticks) is what shows it stopped early, whatever the machine."""
-    p = spawn([sys.executable, "-c", INSIDE + textwrap.dedent(script)])
+    # The scripts name test data relative to the repository; the child may run anywhere.
+    script = textwrap.dedent(script).replace('"tests/data/', f'"{DATA_DIR}/')
+    p = spawn([sys.executable, "-c", INSIDE + script])
     out = []
     for line in p.stdout:
         out.append(line)
@@ -696,3 +699,19 @@ def test_an_endless_file_is_an_error_not_a_hang():
     # An endless file would never end: the read stops at the size limit and says so.
     with pytest.raises(ValueError, match="larger than a problem may be"):
         Problem.from_file("/dev/zero")
+
+
+def test_ctrl_c_during_diffsim_identify_is_one_line_and_leaves_no_output(tmp_path):
+    from diffsim_env.logs import write_log_csv
+
+    model = os.path.join(DATA_DIR, "active_model.yaml")
+    sim = Simulator(model, seed=1)
+    sim.run()
+    log = tmp_path / "log.csv"
+    write_log_csv(log, sim.log())
+    out = tmp_path / "identified"
+    args = ["identify", *[str(log)] * 40, "--problem", model]
+    _, err, rc = run_marked_cli("identify", *args, "--output", str(out))
+    lines = [x for x in err.splitlines() if x.strip()]
+    assert rc == 130 and lines == ["diffsim identify: interrupted"], err
+    assert not out.exists()
