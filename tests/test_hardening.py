@@ -458,7 +458,10 @@ def spawn(argv: list[str], **kw) -> subprocess.Popen:
 #: of which is after the call). Whether the call itself raised the interrupt (it answered
 #: Ctrl-C) or returned and the interpreter raised it after (it did not) is told by the
 #: profiler's event for it (``c_exception`` or ``c_return``), recorded by C code only
-#: (``print`` into a ``StringIO``), so no wall time enters the verdict.
+#: (``print`` into a ``StringIO``), so no wall time enters the verdict. Each script calls its
+#: function once with tiny arguments first, so that nothing lazy (Python code) runs inside
+#: the call: under load a watcher once ran inside rust-numpy's first import of NumPy's C API,
+#: and the interrupt there was a panic (the module now makes that import when it loads).
 INSIDE = """
 import functools, io, sys, threading, time
 
@@ -512,6 +515,7 @@ def test_ctrl_c_stops_a_long_batch_rollout():
         p = diffsim_env.load_problem("tune_benchmark")
         gains = np.ascontiguousarray(np.tile(p.gains, (64, 1)))
         seeds = np.arange(60000, dtype=np.uint64)   # 3.8M episodes, minutes of work
+        _core.batch_rollout(p, gains[:1], seeds[:1], None)  # warm-up (see INSIDE)
         interrupt_inside(_core.batch_rollout, p, gains, seeds, None)
         print("returned")
         """
@@ -549,6 +553,7 @@ def test_ctrl_c_stops_a_long_identification():
         sim = diffsim_env.Simulator(p, seed=1)
         sim.run()
         a = experiment_array(sim.log(), p.dt)
+        _core.identify(p, [a[:300]], None, None)  # warm-up (see INSIDE)
         interrupt_inside(_core.identify, p, [a] * 50, None, None)
         """
     )
@@ -565,6 +570,7 @@ def test_ctrl_c_stops_a_long_design():
         p["randomize"] = {"track": p["randomize"]["track"]}
         p = diffsim_env.load_problem(p)
         seeds = np.arange(2000, dtype=np.uint64)
+        _core.design_rank(p, None, seeds[:2], None, "D", 1, None, None)  # warm-up (see INSIDE)
         interrupt_inside(_core.design_rank, p, None, seeds, None, "D", 16, None, None)
         """
     )
@@ -579,6 +585,7 @@ def test_ctrl_c_stops_long_sensitivities():
         from diffsim_env import _core
         p = diffsim_env.load_problem("tests/data/active_model.yaml")
         seeds = np.arange(4000, dtype=np.uint64)
+        _core.sensitivities(p, ["robot.wheel_radius"], seeds[:1], None, False)  # warm-up
         interrupt_inside(_core.sensitivities, p, ["robot.wheel_radius"], seeds, None, False)
         """
     )
