@@ -44,6 +44,8 @@ PLANT_TIMEOUT = 600.0
 MAX_PLANT_TIMEOUT = 86_400.0
 #: Seconds a stopped plant command's process group gets between SIGTERM and SIGKILL.
 PLANT_STOP_GRACE = 5.0
+#: Bytes of a plant command's standard output and error that are read (their ends).
+OUTPUT_TAIL_BYTES = 1 << 20
 #: Seed of the simulated plant's episodes (``PLANT_SEED0 + seed * 1000 + round``).
 PLANT_SEED0 = 22_000_000_000
 
@@ -123,6 +125,14 @@ def stop_group(proc: subprocess.Popen, grace: float = PLANT_STOP_GRACE) -> str:
     return f"stopped the plant command's process group {pgid} ({sent})"
 
 
+def _tail(f: Any, size: int = OUTPUT_TAIL_BYTES) -> str:
+    """The last ``size`` bytes of what a plant command wrote into ``f`` (a chatty driver's
+    output is never read whole: only its last lines matter)."""
+    end = f.seek(0, os.SEEK_END)
+    f.seek(max(0, end - size))
+    return f.read().decode("utf-8", errors="replace")
+
+
 # ---------------------------------------------------------------------------------------------
 # Plants
 
@@ -195,8 +205,8 @@ class CommandPlant:
 
     def __call__(self, experiment: Path, log: Path, round_: int) -> Path:
         with (
-            tempfile.TemporaryFile("w+", errors="replace") as out,
-            tempfile.TemporaryFile("w+", errors="replace") as err,
+            tempfile.TemporaryFile("w+b") as out,
+            tempfile.TemporaryFile("w+b") as err,
         ):
             try:
                 proc = subprocess.Popen(
@@ -204,7 +214,6 @@ class CommandPlant:
                     stdin=subprocess.DEVNULL,
                     stdout=out,
                     stderr=err,
-                    text=True,
                     start_new_session=True,
                 )
             except OSError as e:
@@ -232,9 +241,7 @@ class CommandPlant:
                 self.notes.append(
                     f"round {round_}: the plant command exited leaving processes running; {left}"
                 )
-            out.seek(0)
-            err.seek(0)
-            stdout, stderr = out.read(), err.read()
+            stdout, stderr = _tail(out), _tail(err)
         if status != 0:
             last = (stderr.strip().splitlines() or ["no output"])[-1]
             what = f"signal {-status}" if status < 0 else f"status {status}"

@@ -208,3 +208,15 @@ def test_ctrl_c_while_the_report_is_written_leaves_no_partial_file(tmp_path):
         "summary.json",
         "tuned.yaml",
     ]
+
+
+def test_a_chatty_plant_is_read_by_its_last_lines(tmp_path):
+    # 3 MB of output before the log's path: only the end of the output is read.
+    script = tmp_path / "chatty.sh"
+    script.write_text(
+        "#!/bin/sh\nhead -c 3000000 /dev/zero | tr '\\0' x\necho\n"
+        f'exec {sys.executable} {DATA / "plant_command.py"} "$1"\n'
+    )
+    script.chmod(0o755)
+    s = active_tune(str(script), MODEL, budget=1, output=None, pdf=False, **SMALL_KW)
+    assert [r["round"] for r in s["rounds"]] == [0, 1]
