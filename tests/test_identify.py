@@ -386,3 +386,21 @@ def test_the_identify_command_says_on_its_summary_line_what_is_at_a_bound(tmp_pa
 
     s = json.loads((out / "summary.json").read_text(), parse_constant=refuse)
     assert s["at_bound"] == ["robot.slip"]
+
+
+def test_noisier_sensors_than_assumed_with_the_default_parameters_are_at_a_bound():
+    # The second case: a long clean log of the noisier-sensor robot, identified with
+    # the default four parameters (noise held at the data sheet's): the slip used to come out
+    # at 8.8. It is held at the bound and reported; with the noise fitted it is right.
+    model = diffsim_env.load_problem(DATA / "active_model.yaml")
+    d = diffsim_env.load_problem(DATA / "active_noisy_plant.yaml").to_dict()
+    d["sim_time"] = 100.0
+    sim = diffsim_env.Simulator(d, seed=1)
+    sim.run()
+    res = identify(model, [sim.log()])
+    assert res["at_bound"] == ["robot.slip"]
+    assert res["estimates"]["robot.slip"]["value"] <= 0.999
+    from diffsim_env.identify import DEFAULT_PARAMETERS, NOISE_PARAMETERS
+
+    full = identify(model, [sim.log()], [*DEFAULT_PARAMETERS, *NOISE_PARAMETERS])
+    assert full["at_bound"] == [] and full["estimates"]["robot.slip"]["value"] < 0.5
