@@ -74,6 +74,7 @@ nav:
   - Gain tuning: tuning.md
   - Identification and design: identification.md
   - Active learning: active.md
+  - A real robot (plant): plant.md
   - Other RL libraries: libraries.md
   - Limits and bad input: limits.md
   - Reference:

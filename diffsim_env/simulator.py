@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from diffsim_env import _core
+import diffsim_env._core as _core
 from diffsim_env.problem import ProblemLike, load_problem
 
 

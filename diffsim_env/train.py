@@ -402,8 +402,18 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-if __name__ == "__main__":
-    # Through the CLI, whose handler names the extra to install when a dependency is missing.
-    from diffsim_env.cli import main as cli_main
+def _main_naming_extras(argv: list[str]) -> int:
+    """:func:`main`, with a missing optional dependency named by its extra (exit 2)."""
+    from diffsim_env.extras import missing_extra
 
-    raise SystemExit(cli_main(["train", *sys.argv[1:]]))
+    try:
+        return main(argv)
+    except ModuleNotFoundError as e:
+        if (line := missing_extra(e)) is None:
+            raise
+        print(f"diffsim train: error: {line}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    raise SystemExit(_main_naming_extras(sys.argv[1:]))

@@ -22,8 +22,8 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+import diffsim_env._core as _core
 from diffsim_env import _args as args
-from diffsim_env import _core
 from diffsim_env._core import metric_names
 from diffsim_env.envs._base import core_settings, observation_space
 from diffsim_env.problem import ProblemLike, load_problem, with_randomize

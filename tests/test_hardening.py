@@ -11,7 +11,6 @@ import signal
 import subprocess
 import sys
 import textwrap
-import time
 
 import gymnasium as gym
 import numpy as np
@@ -21,6 +20,7 @@ import diffsim_env
 from diffsim_env import DiffDriveVectorEnv, Problem, Simulator, batch_rollout, load_problem
 
 DIFFSIM = [sys.executable, "-m", "diffsim_env"]
+DATA_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "data")
 
 
 def edited(name="empty", **changes):
@@ -417,89 +417,239 @@ def test_a_diverged_log_is_named_by_tick_and_signal():
     check_finite_log(sim.log(), load_problem("dead_reckoning"))
 
 
-# ---- 3. Ctrl-C -----------------------------------------------------------------------------
+# ---- 3. Ctrl-C ----------------------------------------------------------------------------
+#
+# Why these tests once failed under load with the child printing nothing at all: a child
+# inherits its signal dispositions, and a test run started in the background by a
+# non-interactive shell (``pytest ... &``, as a loaded CI machine or a harness does) has SIGINT
+# ignored; Python then installs no KeyboardInterrupt handler, so the child ran its minutes of
+# work to the end and printed nothing (the tune test: the tuner's 6 s time-out, then exit 0).
+# Rerun in a foreground shell, they passed. And the signal was sent a fixed delay after a
+# READY printed *before* the call, so on a loaded machine it could land before the call (or
+# before the ``try``). Now every child starts with SIGINT at its default (Python's handler
+# installed), and the signal is sent once the child is inside the call: the child prints
+# READY immediately before calling the core function itself (no Python frame in between, so
+# the only place the interrupt can land is that call or the print before it); an interrupt
+# that lands on the print is reported as EARLY and the child tries again.
 
 
-def interrupt_after_ready(script: str, delay: float = 0.3) -> tuple[str, int]:
-    """Run ``script`` (which prints READY before its long call), send SIGINT ``delay`` s after
-    READY; return its output and exit code. No time is asserted: the long call's work (minutes
-    of episodes, millions of ticks) is what shows it stopped early, whatever the machine."""
-    p = subprocess.Popen(
-        [sys.executable, "-c", textwrap.dedent(script)],
+def _sigint_default() -> None:
+    """In the child, before exec: SIGINT at its default, whatever the test run inherited."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+def spawn(argv: list[str], **kw) -> subprocess.Popen:
+    """A child process with SIGINT at its default disposition."""
+    return subprocess.Popen(
+        argv,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        preexec_fn=_sigint_default,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        **kw,
     )
-    assert p.stdout.readline().strip() == "READY", p.stderr.read()
-    time.sleep(delay)
-    p.send_signal(signal.SIGINT)
-    out, err = p.communicate(timeout=600)
-    return out + err, p.returncode
+
+
+#: Child-side helper: run ``call(*args)`` (a core function that releases the GIL, called with
+#: no Python frame in between) and print READY from a watcher thread once the main thread is
+#: inside it: the flag is set by the instruction just before the call, and no thread switch
+#: can happen between the two (the interpreter only switches at its periodic checks, the next
+#: of which is after the call). Whether the call itself raised the interrupt (it answered
+#: Ctrl-C) or returned and the interpreter raised it after (it did not) is told by the
+#: profiler's event for it (``c_exception`` or ``c_return``), recorded by C code only
+#: (``print`` into a ``StringIO``), so no wall time enters the verdict. Each script calls its
+#: function once with tiny arguments first, so that nothing lazy (Python code) runs inside
+#: the call: under load a watcher once ran inside rust-numpy's first import of NumPy's C API,
+#: and the interrupt there was a panic (the module now makes that import when it loads).
+INSIDE = """
+import functools, io, sys, threading, time
+
+_entering = False
+
+def _watch():
+    while not _entering:
+        time.sleep(0.001)
+    print("READY", flush=True)
+
+def interrupt_inside(call, *args):
+    global _entering
+    threading.Thread(target=_watch, daemon=True).start()
+    events = io.StringIO()
+    try:
+        sys.setprofile(functools.partial(print, file=events))
+        _entering = True
+        return call(*args)
+    except KeyboardInterrupt:
+        sys.setprofile(None)
+        mine = [e.split() for e in events.getvalue().splitlines() if e.endswith(repr(call))]
+        raised = any("c_exception" in e for e in mine)
+        print("INTERRUPTED" if raised else "RETURNED, then interrupted", flush=True)
+    finally:
+        sys.setprofile(None)
+"""
+
+
+def interrupt_inside(script: str) -> tuple[str, int]:
+    """Run ``script`` (which calls ``interrupt_inside``), send SIGINT at its READY; return its
+    output and exit code. No time is asserted: the call's work (minutes of episodes,
+    millions of ticks) is what shows it stopped early, whatever the machine."""
+    # The scripts name test data relative to the repository; the child may run anywhere.
+    script = textwrap.dedent(script).replace('"tests/data/', f'"{DATA_DIR}/')
+    p = spawn([sys.executable, "-c", INSIDE + script])
+    out = []
+    for line in p.stdout:
+        out.append(line)
+        if line.strip() == "READY":
+            p.send_signal(signal.SIGINT)
+            break
+    rest, err = p.communicate(timeout=600)
+    return "".join(out) + rest + err, p.returncode
 
 
 def test_ctrl_c_stops_a_long_batch_rollout():
-    out, _ = interrupt_after_ready(
+    out, rc = interrupt_inside(
         """
-        import time, numpy as np, diffsim_env
+        import numpy as np, diffsim_env
+        from diffsim_env import _core
         p = diffsim_env.load_problem("tune_benchmark")
-        gains = np.tile(p.gains, (64, 1))
+        gains = np.ascontiguousarray(np.tile(p.gains, (64, 1)))
         seeds = np.arange(60000, dtype=np.uint64)   # 3.8M episodes, minutes of work
-        print("READY", flush=True)
-        t = time.perf_counter()
-        try:
-            diffsim_env.batch_rollout(p, gains, seeds)
-        except KeyboardInterrupt:
-            print("KeyboardInterrupt after", time.perf_counter() - t)
+        _core.batch_rollout(p, gains[:1], seeds[:1], None)  # warm-up (see INSIDE)
+        interrupt_inside(_core.batch_rollout, p, gains, seeds, None)
+        print("returned")
         """
     )
-    assert "KeyboardInterrupt after" in out, out
+    assert "INTERRUPTED" in out and rc == 0, out
 
 
 def test_ctrl_c_stops_a_long_run():
-    out, _ = interrupt_after_ready(
+    out, rc = interrupt_inside(
         """
         import diffsim_env
         d = diffsim_env.load_problem("empty").to_dict()
         d["time_step"], d["sim_time"] = 1e-4, 999.0      # 1e7 ticks, seconds of work
         sim = diffsim_env.Simulator(d, seed=0, log=False)
-        print("READY", flush=True)
-        try:
-            sim.run()
-        except KeyboardInterrupt:
-            print("KeyboardInterrupt at tick", sim.k, "of", sim.n_ticks)
-        """,
-        delay=0.1,
+        interrupt_inside(sim._sim.run)
+        print("at tick", sim.k, "of", sim.n_ticks)
+        """
     )
-    assert "KeyboardInterrupt at tick" in out, out
+    assert "INTERRUPTED" in out and rc == 0, out
     k, n = (int(x) for x in out.split("at tick")[1].split("of"))
     assert 0 < k < n
 
 
+def test_ctrl_c_stops_a_long_identification():
+    # 50 logs of 20,000 ticks (1e6 ticks, the most of one log): about 10 likelihood
+    # evaluations of 1e6 ticks uninterrupted. The verdict is whether the call raised.
+    out, rc = interrupt_inside(
+        """
+        import numpy as np, diffsim_env
+        from diffsim_env import _core
+        from diffsim_env.identify import experiment_array
+        d = diffsim_env.load_problem("tests/data/active_model.yaml").to_dict()
+        d["sim_time"] = 200.0
+        p = diffsim_env.load_problem(d)
+        sim = diffsim_env.Simulator(p, seed=1)
+        sim.run()
+        a = experiment_array(sim.log(), p.dt)
+        _core.identify(p, [a[:300]], None, None)  # warm-up (see INSIDE)
+        interrupt_inside(_core.identify, p, [a] * 50, None, None)
+        """
+    )
+    assert "INTERRUPTED" in out and rc == 0, out
+
+
+def test_ctrl_c_stops_a_long_design():
+    # 2000 candidate tracks x 16 noise realizations.
+    out, rc = interrupt_inside(
+        """
+        import numpy as np, diffsim_env
+        from diffsim_env import _core
+        p = diffsim_env.load_problem("random_tracks").to_dict()
+        p["randomize"] = {"track": p["randomize"]["track"]}
+        p = diffsim_env.load_problem(p)
+        seeds = np.arange(2000, dtype=np.uint64)
+        _core.design_rank(p, None, seeds[:2], None, "D", 1, None, None)  # warm-up (see INSIDE)
+        interrupt_inside(_core.design_rank, p, None, seeds, None, "D", 16, None, None)
+        """
+    )
+    assert "INTERRUPTED" in out and rc == 0, out
+
+
+def test_ctrl_c_stops_long_sensitivities():
+    # 4000 seeds of the loop's model over dual numbers (in units of 32 seeds).
+    out, rc = interrupt_inside(
+        """
+        import numpy as np, diffsim_env
+        from diffsim_env import _core
+        p = diffsim_env.load_problem("tests/data/active_model.yaml")
+        seeds = np.arange(4000, dtype=np.uint64)
+        _core.sensitivities(p, ["robot.wheel_radius"], seeds[:1], None, False)  # warm-up
+        interrupt_inside(_core.sensitivities, p, ["robot.wheel_radius"], seeds, None, False)
+        """
+    )
+    assert "INTERRUPTED" in out and rc == 0, out
+
+
+def test_sensitivities_in_units_are_the_whole_call_bit_for_bit():
+    p = load_problem("random_tracks")
+    seeds = np.arange(70, dtype=np.uint64)  # three units of 32 seeds
+    whole = [diffsim_env.sensitivities(p, ["robot.slip_r"], [s]) for s in seeds[[0, 33, 69]]]
+    units = diffsim_env.sensitivities(p, ["robot.slip_r"], seeds)
+    for row, one in zip((0, 33, 69), whole, strict=True):
+        assert np.array_equal(units["metrics"][row], one["metrics"][0])
+        assert np.array_equal(units["metrics_jac"][row], one["metrics_jac"][0])
+
+
+#: Child-side: ``diffsim`` with every named core function printing READY (once) on stdout when
+#: it is entered, so a test sends its signal once the command is inside its long work.
+CLI_MARKED = """
+import sys
+from diffsim_env import _core
+from diffsim_env.cli import main
+
+def marked(f):
+    def call(*a, **k):
+        print("READY", flush=True)
+        return f(*a, **k)
+    return call
+
+for name in sys.argv[1].split(","):
+    setattr(_core, name, marked(getattr(_core, name)))
+raise SystemExit(main(sys.argv[2:]))
+"""
+
+
+def run_marked_cli(functions: str, *args: str, sig=signal.SIGINT) -> tuple[str, str, int]:
+    """``diffsim ARGS`` with ``functions`` marked; ``sig`` sent at the first READY."""
+    p = spawn([sys.executable, "-c", CLI_MARKED, functions, *args])
+    for line in p.stdout:
+        if line.strip() == "READY":
+            p.send_signal(sig)
+            break
+    out, err = p.communicate(timeout=600)
+    return out, err, p.returncode
+
+
 def test_ctrl_c_stops_tune_with_one_line(tmp_path):
     pytest.importorskip("optuna")
-    p = subprocess.Popen(
-        [
-            *DIFFSIM,
-            "tune",
-            "--trials",
-            "1000",
-            "--realizations",
-            "100000",
-            "--output",
-            str(tmp_path / "tune"),
-            "--quiet",
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    # 1000 trials of 100,000 episodes would take hours; --timeout 0: no time limit.
+    _, err, rc = run_marked_cli(
+        "batch_rollout,sensitivities",
+        "tune",
+        "--trials",
+        "1000",
+        "--realizations",
+        "100000",
+        "--timeout",
+        "0",
+        "--output",
+        str(tmp_path / "tune"),
+        "--quiet",
     )
-    time.sleep(4.0)  # imports and the start of the first trial's rollout
-    assert p.poll() is None, p.stderr.read()
-    p.send_signal(signal.SIGINT)
-    _, err = p.communicate(timeout=600)  # 1000 trials of 100,000 episodes would take hours
     lines = [x for x in err.splitlines() if x.strip()]
-    assert p.returncode == 130 and lines == ["diffsim tune: interrupted"], err
+    assert rc == 130 and lines == ["diffsim tune: interrupted"], err
     assert not (tmp_path / "tune").exists()
 
 
@@ -556,3 +706,19 @@ def test_an_endless_file_is_an_error_not_a_hang():
     # An endless file would never end: the read stops at the size limit and says so.
     with pytest.raises(ValueError, match="larger than a problem may be"):
         Problem.from_file("/dev/zero")
+
+
+def test_ctrl_c_during_diffsim_identify_is_one_line_and_leaves_no_output(tmp_path):
+    from diffsim_env.logs import write_log_csv
+
+    model = os.path.join(DATA_DIR, "active_model.yaml")
+    sim = Simulator(model, seed=1)
+    sim.run()
+    log = tmp_path / "log.csv"
+    write_log_csv(log, sim.log())
+    out = tmp_path / "identified"
+    args = ["identify", *[str(log)] * 40, "--problem", model]
+    _, err, rc = run_marked_cli("identify", *args, "--output", str(out))
+    lines = [x for x in err.splitlines() if x.strip()]
+    assert rc == 130 and lines == ["diffsim identify: interrupted"], err
+    assert not out.exists()

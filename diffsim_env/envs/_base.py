@@ -9,8 +9,8 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+import diffsim_env._core as _core
 from diffsim_env import _args as args
-from diffsim_env import _core
 from diffsim_env.problem import ProblemLike, load_problem, with_randomize
 
 

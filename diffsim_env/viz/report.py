@@ -29,7 +29,7 @@ from matplotlib.backends.backend_pdf import PdfPages
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Rectangle
 
-from diffsim_env import _core
+import diffsim_env._core as _core
 from diffsim_env.problem import ProblemLike, load_problem
 
 __all__ = [

@@ -37,9 +37,12 @@
 // Index loops over the 5x5 information read as the formulas do.
 #![allow(clippy::needless_range_loop)]
 
+use std::sync::atomic::{AtomicBool, Ordering};
+
 use nalgebra::{DMatrix, DVector, Matrix3, SymmetricEigen};
 
 use crate::error::ConfigError;
+use crate::limits::{MAX_EXPERIMENT_TICKS, MAX_IDENTIFY_TICKS};
 use crate::math::{Pose, Wheels};
 use crate::model::estimator::Sym3;
 use crate::model::params::{lookup, names, Field, FIELDS};
@@ -103,12 +106,12 @@ impl IdParam {
     }
 
     /// Its entry in the parameter registry: where it is written, its schema range.
-    pub fn field(self) -> &'static Field {
+    pub const fn field(self) -> &'static Field {
         &FIELDS[Self::FIELD[self as usize]]
     }
 
     /// The values the problem schema accepts for it (its registry entry's range).
-    pub fn schema_range(self) -> (f64, f64) {
+    pub const fn schema_range(self) -> (f64, f64) {
         self.field().range
     }
 
@@ -254,6 +257,12 @@ impl Experiment {
     /// Equal lengths, at least 3 ticks, every number finite.
     pub fn check(&self, name: &str) -> Result<(), ConfigError> {
         let n = self.cmd.len();
+        if n > MAX_EXPERIMENT_TICKS {
+            return Err(ConfigError::new(
+                name,
+                format!("{n} ticks is more than an experiment may have ({MAX_EXPERIMENT_TICKS})"),
+            ));
+        }
         if n < 3 || self.enc.len() != n || self.meas.len() != n {
             return Err(ConfigError::new(
                 name,
@@ -323,6 +332,7 @@ fn evaluate_one(
     sensors: &Sensors,
     model: &Model,
     mut trace: Option<&mut Trace>,
+    cancel: &AtomicBool,
 ) -> Evaluation {
     let c = coords(model, sensors);
     let th: [D5; COORDS] = std::array::from_fn(|i| D5::var(c[i], i));
@@ -369,6 +379,10 @@ fn evaluate_one(
         t.innovation_std.push([nan; 3]);
     }
     for k in 0..n {
+        if k % CANCEL_TICKS == 0 && k > 0 && cancel.load(Ordering::Relaxed) {
+            // Interrupted: the caller sees the flag and discards this evaluation.
+            break;
+        }
         if k > 0 {
             add_score(nll, &mut before);
         }
@@ -458,12 +472,27 @@ fn evaluate_one(
     }
 }
 
+/// Ticks of an experiment between two looks at a cancel flag.
+const CANCEL_TICKS: usize = 4096;
+
 /// The likelihood of several experiments (a sum), with their traces if asked for.
 pub fn evaluate(
     exps: &[Experiment],
     sensors: &Sensors,
     model: &Model,
     traces: Option<&mut Vec<Trace>>,
+) -> Evaluation {
+    evaluate_cancellable(exps, sensors, model, traces, &AtomicBool::new(false))
+}
+
+/// [`evaluate`], stopping early (with a partial sum the caller must discard) once `cancel`
+/// is set: it is looked at every [`CANCEL_TICKS`] ticks.
+pub fn evaluate_cancellable(
+    exps: &[Experiment],
+    sensors: &Sensors,
+    model: &Model,
+    traces: Option<&mut Vec<Trace>>,
+    cancel: &AtomicBool,
 ) -> Evaluation {
     let mut total = Evaluation {
         nll: 0.0,
@@ -476,7 +505,10 @@ pub fn evaluate(
     let want = traces.is_some();
     for e in exps {
         let mut t = Trace::default();
-        let ev = evaluate_one(e, sensors, model, want.then_some(&mut t));
+        if cancel.load(Ordering::Relaxed) {
+            break;
+        }
+        let ev = evaluate_one(e, sensors, model, want.then_some(&mut t), cancel);
         total.nll += ev.nll;
         total.count += ev.count;
         for i in 0..COORDS {
@@ -535,6 +567,10 @@ pub struct Fit {
     /// Root mean square of the normalized innovations and encoder residuals (about 1 when
     /// the model explains the data).
     pub residual_rms: f64,
+    /// Parameters whose estimate is held at a bound of its schema range
+    /// ([`IdParam::schema_range`]): the data asks for a value no valid robot has (also in
+    /// `warnings`).
+    pub at_bound: Vec<IdParam>,
 }
 
 /// Parameters mapped to the five model coordinates: `A` with `theta_full = A theta_free`.
@@ -617,7 +653,36 @@ pub fn initial_guess(exps: &[Experiment], sensors: &Sensors) -> [Option<f64>; 3]
 
 /// The bounds each coordinate is kept in during the fit (a time constant below
 /// [`MIN_TIME_CONSTANT`] is no lag at all, with no derivative: stay above it).
-const LOWER_MODEL: Model = [1e-5, 1e-4, 2.0 * MIN_TIME_CONSTANT, 1e-4, 1e-4];
+const LOWER_MODEL: Model = [
+    IdParam::WheelRadius.schema_range().0,
+    IdParam::BaseDiameter.schema_range().0,
+    2.0 * MIN_TIME_CONSTANT,
+    1e-4,
+    1e-4,
+];
+
+/// The upper bound of each coordinate: its schema range's ([`IdParam::schema_range`]), so an
+/// estimate is always a valid robot (held at the bound, and reported, where the data asks for
+/// more).
+fn upper() -> [f64; COORDS] {
+    use IdParam::*;
+    [
+        WheelRadius,
+        BaseDiameter,
+        TimeConstant,
+        SlipR,
+        SlipL,
+        EncNoise,
+        PosNoise,
+        AngleNoise,
+    ]
+    .map(|p| p.schema_range().1)
+}
+
+/// The error of a fit stopped by its cancel flag.
+pub fn interrupted() -> ConfigError {
+    ConfigError::new("(interrupted)", "the fit was interrupted")
+}
 
 /// The lower bound of each coordinate; the noise levels' are the likelihood's own floors (the
 /// encoder's is [`MIN_ENC_SPEED_STD`] in speed, so `MIN_ENC_SPEED_STD dt` in angle): below a
@@ -642,9 +707,21 @@ const GENERIC_SLIP: f64 = 0.05;
 
 /// Maximum-likelihood fit of `opts.params` to the experiments.
 pub fn fit(exps: &[Experiment], sensors: &Sensors, opts: &FitOptions) -> Result<Fit, ConfigError> {
+    fit_cancellable(exps, sensors, opts, &AtomicBool::new(false))
+}
+
+/// [`fit`], answering `cancel` between likelihood evaluations (and every few thousand ticks
+/// inside one): once it is set, the fit stops with [`interrupted`].
+pub fn fit_cancellable(
+    exps: &[Experiment],
+    sensors: &Sensors,
+    opts: &FitOptions,
+    cancel: &AtomicBool,
+) -> Result<Fit, ConfigError> {
     check_inputs(exps, sensors, opts)?;
     let a = selection(&opts.params);
     let lower = lower(sensors.dt);
+    let upper = upper();
     let mut model = coords(&opts.nominal, sensors);
     let guess = initial_guess(exps, sensors);
     for (c, g) in guess.iter().enumerate() {
@@ -666,12 +743,17 @@ pub fn fit(exps: &[Experiment], sensors: &Sensors, opts: &FitOptions) -> Result<
     }
     for c in 0..COORDS {
         if c < 5 || fitted(c) {
-            model[c] = model[c].max(lower[c]);
+            model[c] = model[c].max(lower[c]).min(upper[c]);
         }
     }
     let eval = |m: &[f64; COORDS], traces: Option<&mut Vec<Trace>>| {
         let (model, sensors) = split(m, sensors);
-        evaluate(exps, &sensors, &model, traces)
+        let ev = evaluate_cancellable(exps, &sensors, &model, traces, cancel);
+        if cancel.load(Ordering::Relaxed) {
+            Err(interrupted())
+        } else {
+            Ok(ev)
+        }
     };
     let free = |m: &[f64; COORDS]| -> DVector<f64> {
         DVector::from_iterator(
@@ -683,12 +765,12 @@ pub fn fit(exps: &[Experiment], sensors: &Sensors, opts: &FitOptions) -> Result<
         let mut out = *m;
         for (j, p) in opts.params.iter().enumerate() {
             for &c in p.columns() {
-                out[c] = th[j].max(lower[c]);
+                out[c] = th[j].max(lower[c]).min(upper[c]);
             }
         }
         out
     };
-    let mut ev = eval(&model, None);
+    let mut ev = eval(&model, None)?;
     if !ev.nll.is_finite() {
         return Err(ConfigError::new(
             "logs",
@@ -713,7 +795,7 @@ pub fn fit(exps: &[Experiment], sensors: &Sensors, opts: &FitOptions) -> Result<
                 continue;
             };
             let cand = set(&model, &(&th + &step));
-            let e2 = eval(&cand, None);
+            let e2 = eval(&cand, None)?;
             if e2.nll.is_finite() && e2.nll <= ev.nll {
                 let rel = (0..th.len())
                     .map(|j| step[j].abs() / th[j].abs().max(1e-9))
@@ -740,9 +822,24 @@ pub fn fit(exps: &[Experiment], sensors: &Sensors, opts: &FitOptions) -> Result<
     }
     let (_, f) = reduce(&ev, &a);
     let (cov, mut warnings) = covariance(&f, &free(&model), &opts.params);
+    let mut at_bound = Vec::new();
     for p in &opts.params {
         let c = p.columns()[0];
-        if model[c] <= lower[c] * (1.0 + 1e-9) {
+        let (lo, hi) = p.schema_range();
+        let held = if model[c] >= upper[c] * (1.0 - 1e-9) {
+            Some(hi)
+        } else if lo > 0.0 && model[c] <= lo * (1.0 + 1e-9) {
+            Some(lo)
+        } else {
+            None
+        };
+        if let Some(b) = held {
+            at_bound.push(*p);
+            warnings.push(format!(
+                "{}: held at {b}, the bound of its range [{lo}, {hi}] (the data asks for a value no valid robot has: a robot unlike the model, e.g. motors weaker than their commands, or sensors noisier than assumed: identify the noise levels too)",
+                p.name()
+            ));
+        } else if model[c] <= lower[c] * (1.0 + 1e-9) {
             warnings.push(format!(
                 "{}: at its lower bound {} (the data shows none of it)",
                 p.name(),
@@ -774,7 +871,7 @@ pub fn fit(exps: &[Experiment], sensors: &Sensors, opts: &FitOptions) -> Result<
         })
         .collect();
     let mut traces = Vec::new();
-    eval(&model, Some(&mut traces));
+    eval(&model, Some(&mut traces))?;
     let mut ss = 0.0;
     let mut cnt = 0usize;
     for t in &traces {
@@ -805,6 +902,7 @@ pub fn fit(exps: &[Experiment], sensors: &Sensors, opts: &FitOptions) -> Result<
         converged,
         warnings,
         residual_rms: (ss / cnt.max(1) as f64).sqrt(),
+        at_bound,
     })
 }
 
@@ -934,6 +1032,15 @@ fn check_inputs(
     for (i, e) in exps.iter().enumerate() {
         e.check(&format!("logs[{i}]"))?;
     }
+    let total: usize = exps.iter().map(|e| e.cmd.len()).sum();
+    if total > MAX_IDENTIFY_TICKS {
+        return Err(ConfigError::new(
+            "logs",
+            format!(
+                "{total} ticks in all is more than one identification reads ({MAX_IDENTIFY_TICKS})"
+            ),
+        ));
+    }
     if !(sensors.dt.is_finite() && sensors.dt > 0.0) {
         return Err(ConfigError::new(
             "time_step",
@@ -953,6 +1060,56 @@ fn check_inputs(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn straight(n: usize) -> Experiment {
+        let w = Wheels::new(10.0, 10.0);
+        Experiment {
+            cmd: vec![w; n],
+            enc: vec![w; n],
+            meas: (0..n)
+                .map(|k| Pose::new(0.0015 * k as f64, 0.0, 0.0))
+                .collect(),
+        }
+    }
+
+    fn sensors() -> Sensors {
+        Sensors {
+            dt: 0.01,
+            max_wheel_speed: 150.0,
+            enc_angle_noise: 0.005,
+            noise_pos: 0.01,
+            noise_angle: 0.03,
+        }
+    }
+
+    #[test]
+    fn a_set_cancel_flag_stops_the_fit_before_its_first_evaluation_ends() {
+        let opts = FitOptions {
+            params: IdParam::DEFAULT.to_vec(),
+            nominal: [0.015, 0.09, 0.05, 0.1, 0.1],
+            max_iterations: 100,
+        };
+        let exps = [straight(10_000)];
+        let e = fit_cancellable(&exps, &sensors(), &opts, &AtomicBool::new(true)).unwrap_err();
+        assert_eq!(e.field, "(interrupted)");
+        // Not set: the same fit runs, and every estimate is inside its schema range.
+        let f = fit(&exps, &sensors(), &opts).unwrap();
+        for (p, v) in f.params.iter().zip(&f.values) {
+            let (lo, hi) = p.schema_range();
+            assert!(*v >= lo.min(1e-4) && *v <= hi, "{} = {v}", p.name());
+        }
+    }
+
+    #[test]
+    fn an_experiment_longer_than_the_limit_is_refused() {
+        let e = straight(MAX_EXPERIMENT_TICKS + 1)
+            .check("logs[0]")
+            .unwrap_err();
+        assert!(
+            e.message.contains("more than an experiment may have"),
+            "{e}"
+        );
+    }
 
     #[test]
     fn parameter_names_parse() {

@@ -9,17 +9,87 @@ use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
 
-use super::config_err;
+use std::sync::atomic::AtomicBool;
+
 use super::problem::{gains_from, PyProblem};
-use crate::analysis::design::{rank, track_candidate, Criterion, Prior};
+use super::{config_err, interruptible};
+use crate::analysis::design::{rank_cancellable, track_candidate, Criterion, Prior};
 use crate::analysis::identify::{
-    check_experiment_problem, check_params, evaluate, fit, robot_model, Experiment, FitOptions,
-    IdParam, Sensors,
+    check_experiment_problem, check_params, evaluate_cancellable, fit_cancellable, robot_model,
+    Experiment, FitOptions, IdParam, Sensors,
 };
-use crate::analysis::sensitivity::{sensitivities as run_sens, SensitivityRequest, SENS_METRICS};
+use crate::analysis::sensitivity::{
+    sensitivities as run_sens, EpisodeSensitivity, SensitivityRequest, MAX_SEEDS,
+    MAX_TRAJECTORY_VALUES, MAX_WORK, SENS_METRICS,
+};
 use crate::math::{Pose, Wheels};
 use crate::model::params::Param;
 use crate::problem::Problem;
+
+/// Seeds of one bounded unit of a `sensitivities` call: between two units, Ctrl-C is looked
+/// at (each seed's episode is independent, so the units' results are the whole call's).
+const SENS_CHUNK: usize = 32;
+
+/// Whether the whole call is within the core's limits (seeds, work, trajectory values), so
+/// that it may run in units; otherwise it runs in one call, which reports the limit.
+fn within_limits(p: &Arc<Problem>, req: &SensitivityRequest, seeds: &[u64]) -> bool {
+    if seeds.len() > MAX_SEEDS {
+        return false;
+    }
+    let longest = if p.is_randomized() {
+        let mut longest = 0;
+        for &s in seeds {
+            match p.try_episode(s) {
+                Ok(ep) => longest = longest.max(ep.n_ticks()),
+                Err(_) => return false,
+            }
+        }
+        longest
+    } else {
+        p.n_ticks()
+    };
+    let work = seeds.len().saturating_mul(longest);
+    work <= MAX_WORK
+        && !(req.trajectories && work.saturating_mul(3 * req.params.len()) > MAX_TRAJECTORY_VALUES)
+}
+
+/// `run_sens` answering Ctrl-C between units of [`SENS_CHUNK`] seeds.
+fn sensitivities_interruptible(
+    py: Python<'_>,
+    p: &Arc<Problem>,
+    req: &SensitivityRequest,
+    seeds: &[u64],
+) -> PyResult<Vec<EpisodeSensitivity>> {
+    if seeds.len() <= SENS_CHUNK || !within_limits(p, req, seeds) {
+        return py.detach(|| run_sens(p, req, seeds)).map_err(config_err);
+    }
+    let cancel = AtomicBool::new(false);
+    interruptible(py, &cancel, || {
+        let mut out = Vec::with_capacity(seeds.len());
+        for (i, chunk) in seeds.chunks(SENS_CHUNK).enumerate() {
+            if cancel.load(std::sync::atomic::Ordering::Relaxed) {
+                break;
+            }
+            // A unit's errors name its seeds by their place in the whole call.
+            out.extend(run_sens(p, req, chunk).map_err(|e| renumber(e, i * SENS_CHUNK))?);
+        }
+        Ok(out)
+    })?
+    .map_err(config_err)
+}
+
+/// `seeds[j]` of a unit as `seeds[offset + j]` of the whole call.
+fn renumber(e: crate::error::ConfigError, offset: usize) -> crate::error::ConfigError {
+    match e
+        .field
+        .strip_prefix("seeds[")
+        .and_then(|r| r.strip_suffix(']'))
+        .and_then(|j| j.parse::<usize>().ok())
+    {
+        Some(j) => crate::error::ConfigError::new(format!("seeds[{}]", offset + j), e.message),
+        None => e,
+    }
+}
 
 /// The parameter registry: every field that can be differentiated or identified, as dicts of
 /// `name`, `section`, `fields` (where it is written), `range` (the schema's) and `moves` (the
@@ -92,9 +162,7 @@ pub fn sensitivities<'py>(
         trajectories,
     };
     let p = problem.inner.clone();
-    let out = py
-        .detach(|| run_sens(&p, &req, &seeds))
-        .map_err(config_err)?;
+    let out = sensitivities_interruptible(py, &p, &req, &seeds)?;
     let (s, np) = (seeds.len(), params.len());
     let d = PyDict::new(py);
     d.set_item(
@@ -244,21 +312,22 @@ pub fn identify<'py>(
         ],
         max_iterations: 100,
     };
-    let (f, val) = py
-        .detach(|| -> Result<_, crate::error::ConfigError> {
-            let f = fit(&exps, &sensors, &opts)?;
-            let val = if vals.is_empty() {
-                None
-            } else {
-                for (i, v) in vals.iter().enumerate() {
-                    v.check(&format!("validate[{i}]"))?;
-                }
-                let e = evaluate(&vals, &f.sensors, &f.model, None);
-                Some(e.nll / e.count.max(1) as f64)
-            };
-            Ok((f, val))
-        })
-        .map_err(config_err)?;
+    // On a thread of its own, answering Ctrl-C between likelihood evaluations.
+    let cancel = AtomicBool::new(false);
+    let (f, val) = interruptible(py, &cancel, || -> Result<_, crate::error::ConfigError> {
+        let f = fit_cancellable(&exps, &sensors, &opts, &cancel)?;
+        let val = if vals.is_empty() {
+            None
+        } else {
+            for (i, v) in vals.iter().enumerate() {
+                v.check(&format!("validate[{i}]"))?;
+            }
+            let e = evaluate_cancellable(&vals, &f.sensors, &f.model, None, &cancel);
+            Some(e.nll / e.count.max(1) as f64)
+        };
+        Ok((f, val))
+    })?
+    .map_err(config_err)?;
     let d = PyDict::new(py);
     d.set_item(
         "params",
@@ -278,6 +347,10 @@ pub fn identify<'py>(
     d.set_item("converged", f.converged)?;
     d.set_item("warnings", f.warnings.clone())?;
     d.set_item("residual_rms", f.residual_rms)?;
+    d.set_item(
+        "at_bound",
+        f.at_bound.iter().map(|p| p.name()).collect::<Vec<_>>(),
+    )?;
     let tl = PyList::empty(py);
     for t in &f.traces {
         let td = PyDict::new(py);
@@ -371,9 +444,11 @@ pub fn design_rank<'py>(
         }
     };
     let noise: Vec<u64> = (0..realizations as u64).map(|i| 7_000_000 + i).collect();
-    let ranked = py
-        .detach(|| rank(&candidates, &params, &noise, criterion, &prior))
-        .map_err(config_err)?;
+    let cancel = AtomicBool::new(false);
+    let ranked = interruptible(py, &cancel, || {
+        rank_cancellable(&candidates, &params, &noise, criterion, &prior, &cancel)
+    })?
+    .map_err(config_err)?;
     let d = PyDict::new(py);
     d.set_item(
         "params",
