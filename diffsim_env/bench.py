@@ -14,7 +14,6 @@ Measured:
 
 from __future__ import annotations
 
-import json
 import os
 import platform
 import statistics
@@ -27,6 +26,7 @@ import gymnasium as gym
 import numpy as np
 
 import diffsim_env
+from diffsim_env.logs import strict_json
 from diffsim_env.vector import batch_rollout
 
 #: Targets of the benchmark issue, as same-run ratios or absolute rates.
@@ -275,5 +275,5 @@ def write(res: dict[str, Any], path: str | os.PathLike) -> None:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(res, indent=2))
+    tmp.write_text(strict_json(res))
     os.replace(tmp, path)

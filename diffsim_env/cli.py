@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import json
 import os
 import signal
 import sys
@@ -28,7 +27,12 @@ from diffsim_env.evaluate import EVAL_EPISODES, EVAL_SEED0
 from diffsim_env.extras import missing_extra
 
 # The log writers live below the commands (diffsim_env.logs); still importable from here.
-from diffsim_env.logs import NO_COVARIANCE, check_finite_log, write_log_csv  # noqa: F401
+from diffsim_env.logs import (  # noqa: F401
+    NO_COVARIANCE,
+    check_finite_log,
+    strict_json,
+    write_log_csv,
+)
 from diffsim_env.problem import load_problem
 from diffsim_env.simulator import Simulator
 
@@ -138,7 +142,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
                         paths[targets["html"]], log, problem, title=title, metrics=metrics
                     ),
                 ),
-                ("json", lambda: paths[targets["json"]].write_text(json.dumps(summary, indent=2))),
+                ("json", lambda: paths[targets["json"]].write_text(strict_json(summary))),
             ],
             args.quiet,
         )
@@ -151,12 +155,20 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         print(
             f"{args.problem}: tracking_cost {metrics['tracking_cost']:.4f}, rms_pos "
             f"{metrics['rms_pos']:.4f} m, rms_heading {metrics['rms_heading']:.4f} rad, "
-            f"final_error {metrics['final_error']:.4f} m, collided {metrics['collided']} "
-            f"({metrics['ticks']} ticks, {elapsed:.1f} s)"
+            f"final_error {metrics['final_error']:.4f} m, collided {metrics['collided']}"
+            + _fallbacks(metrics)
+            + f" ({metrics['ticks']} ticks, {elapsed:.1f} s)"
         )
         for v in targets.values():
             print(f"  wrote {out_dir / v}")
     return 0
+
+
+def _fallbacks(metrics: dict[str, Any]) -> str:
+    """What changes the meaning of a printed MPC figure: the ticks whose solve did not converge
+    and took the geometric law's command (nothing when there were none)."""
+    n = int(metrics.get("mpc_fallbacks", 0))
+    return f", {n} MPC fallback{'s' if n != 1 else ''} (ticks on the geometric law)" if n else ""
 
 
 def cmd_plan(args: argparse.Namespace) -> int:

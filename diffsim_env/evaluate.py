@@ -24,7 +24,6 @@ Needs stable-baselines3 (the ``train`` extra).
 
 from __future__ import annotations
 
-import json
 import warnings
 from collections.abc import Callable
 from pathlib import Path
@@ -33,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from diffsim_env._staging import staged_outputs
+from diffsim_env.logs import strict_json
 from diffsim_env.problem import load_problem, with_randomize
 from diffsim_env.stats import mean_ci
 from diffsim_env.vector import _KINDS, METRICS, batch_rollout
@@ -425,7 +425,7 @@ def evaluate(
             write_simulation_pdf(paths["replay_pdf"], log, ep_problem, metrics, title=title)
             write_meshcat_html(paths["replay_html"], log, ep_problem, title=title, metrics=metrics)
         result["files"] = {k: str(out / v) for k, v in rel.items()}
-        paths["json"].write_text(json.dumps(result, indent=2))
+        paths["json"].write_text(strict_json(result))
     return result
 
 

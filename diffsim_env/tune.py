@@ -56,7 +56,6 @@ from __future__ import annotations
 
 import contextlib
 import csv
-import json
 import math
 import os
 import socket
@@ -69,6 +68,7 @@ from typing import Any
 import numpy as np
 
 from diffsim_env._core import gain_names, mpc_weight_names
+from diffsim_env.logs import strict_json
 from diffsim_env.problem import ProblemLike, load_problem
 from diffsim_env.stats import mean_ci
 from diffsim_env.vector import batch_rollout
@@ -324,14 +324,32 @@ def fit(
     }
 
 
+#: Most training realizations, held-out seeds and trials of one study (each a batch of whole
+#: episodes: beyond these a call would run for hours or fill the memory).
+MAX_REALIZATIONS = 100_000
+MAX_HELDOUT = 100_000
+MAX_STUDY_TRIALS = 100_000
+
+
+def _check_count(flag: str, v: Any, lo: int, hi: int) -> None:
+    """An integer (numpy's too) in ``[lo, hi]``, named by its flag."""
+    if isinstance(v, bool) or not isinstance(v, int | np.integer) or not lo <= v <= hi:
+        raise TuneError(f"{flag} must be an integer in [{lo}, {hi}], got {v!r}")
+
+
 def _check_counts(**kw: Any) -> None:
     trials, timeout, seed = kw["trials"], kw["timeout"], kw["seed"]
     if isinstance(trials, bool) or not isinstance(trials, int | np.integer) or trials < 1:
         raise TuneError(f"--trials must be >= 1, got {trials}")
+    _check_count("--trials", trials, 1, MAX_STUDY_TRIALS)
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or not 0 <= seed < 2**32:
         raise TuneError(f"--seed must be in [0, 2**32), got {seed}")
-    if timeout is not None and not (isinstance(timeout, int | float) and timeout > 0):
-        raise TuneError(f"--timeout must be > 0 (0 on the command line: no limit), got {timeout}")
+    if timeout is not None and not (
+        isinstance(timeout, int | float) and math.isfinite(timeout) and timeout > 0
+    ):
+        raise TuneError(
+            f"--timeout must be finite and > 0 (0 on the command line: no limit), got {timeout}"
+        )
 
 
 def _check_seeds(seeds: Any) -> np.ndarray:
@@ -600,8 +618,10 @@ def tune(
     _check_counts(trials=trials, timeout=timeout, seed=seed)
     if isinstance(realizations, bool) or int(realizations) < 1:
         raise TuneError(f"--realizations must be >= 1, got {realizations}")
+    _check_count("--realizations", realizations, 1, MAX_REALIZATIONS)
     if heldout_seeds < 2:
         raise TuneError(f"--heldout must be >= 2, got {heldout_seeds}")
+    _check_count("--heldout", heldout_seeds, 2, MAX_HELDOUT)
     if cost not in COSTS:
         raise TuneError(f"--cost: expected one of {', '.join(COSTS)}, got {cost!r}")
     p = load_problem(problem)
@@ -722,7 +742,7 @@ def _write_staged(
             design = "" if t["design"] is None else t["design"]
             w.writerow([t["number"], t["cost"], *t["values"], t["worker"], t["wall"], design])
     _plot_convergence(paths["convergence.pdf"], trials, summary["metric"])
-    paths["summary.json"].write_text(json.dumps(summary, indent=2))
+    paths["summary.json"].write_text(strict_json(summary))
 
 
 def _plot_convergence(path: Path, trials: list[dict[str, Any]], metric: str) -> None:

@@ -81,3 +81,31 @@ def test_one_registry_names_every_identifiable_and_differentiable_field():
     assert reg["sensors.noise_pos"]["moves"] == ["estimator.noise_pos"]
     for f in reg.values():
         assert set(f["moves"]) <= set(_core.sensitivity_parameters())
+
+
+def test_simulate_says_when_mpc_fell_back_and_writes_strict_json(tmp_path):
+    import json
+    import subprocess
+    import sys
+
+    import yaml
+
+    # The seed's default problem under MPC with a starved solver: the wheel bounds are active,
+    # so one iteration does not converge.
+    d = diffsim_env.load_problem("empty").to_dict()
+    d["controller"].update(type="mpc", mpc={"max_iterations": 1, "tolerance": 1e-12})
+    path = tmp_path / "starved.yaml"
+    path.write_text(yaml.safe_dump(d))
+
+    def simulate(*args: str) -> subprocess.CompletedProcess:
+        cmd = [sys.executable, "-m", "diffsim_env", "simulate", "--problem", str(path), *args]
+        r = subprocess.run([*cmd, "--out-dir", str(tmp_path)], capture_output=True, text=True)
+        assert r.returncode == 0, r.stderr
+        return r
+
+    simulate("--output", "s", "--quiet")
+    summary = json.loads((tmp_path / "results" / "s.json").read_text(), parse_constant=float)
+    n = summary["metrics"]["mpc_fallbacks"]
+    assert n > 0
+    r = simulate("--output", "t")
+    assert f", {n} MPC fallbacks (ticks on the geometric law)" in r.stdout.splitlines()[0]

@@ -213,6 +213,9 @@ def test_two_processes_share_a_postgresql_study(tmp_path):
     [
         (["--trials", "0"], "--trials must be >= 1, got 0"),
         (["--realizations", "0"], "--realizations must be >= 1"),
+        (["--realizations", "100000000"], "--realizations must be an integer in [1, 100000]"),
+        (["--heldout", "100000000"], "--heldout must be an integer in [2, 100000]"),
+        (["--timeout", "inf"], "--timeout must be finite and > 0"),
         (
             ["--sampler", "annealing"],
             "--sampler: expected one of gradient, gp, tpe, cmaes, got 'annealing'",
@@ -227,7 +230,7 @@ def test_two_processes_share_a_postgresql_study(tmp_path):
         ),
         (["--storage", "postgresql://nobody@127.0.0.1:1/nothing"], "--storage: cannot open"),
         (["--storage", "notadb://x"], "--storage: cannot open"),
-        (["--timeout", "-1"], "--timeout must be > 0"),
+        (["--timeout", "-1"], "--timeout must be finite and > 0"),
         (["--cost", "mean"], "--cost: invalid choice: 'mean'"),
         (["--problem", "nope"], "no bundled problem 'nope'"),
     ],
@@ -370,7 +373,9 @@ def test_mpc_problems_refuse_the_gradient_and_default_to_gp():
     [
         ({"trials": 0}, "--trials must be >= 1"),
         ({"trials": 2.5}, "--trials must be >= 1"),
-        ({"timeout": 0}, "--timeout must be > 0"),
+        ({"timeout": 0}, "--timeout must be finite and > 0"),
+        ({"timeout": float("inf")}, "--timeout must be finite and > 0"),
+        ({"timeout": float("nan")}, "--timeout must be finite and > 0"),
         ({"seed": -1}, "--seed must be in"),
         ({"cost": "mean"}, "--cost: expected one of aligned, legacy"),
         ({"sampler": "sgd"}, "--sampler: expected one of gradient, gp, tpe, cmaes"),
