@@ -34,6 +34,11 @@ def _grid_step(span: float) -> float:
     return float(10.0 ** (exp + 1))
 
 
+def _corner_text(ax: Any, y: float, va: str, **style: Any) -> Any:
+    """An empty text at the left edge of ``ax``, at height ``y`` of it, above the drawing."""
+    return ax.text(0.01, y, "", transform=ax.transAxes, ha="left", va=va, zorder=9, **style)
+
+
 class TopViewRenderer:
     """Draws top-view frames of one problem: environment, reference, robot, estimate, trace.
 
@@ -127,28 +132,14 @@ class TopViewRenderer:
         )
         ax.add_patch(self._est_body)
         (self._est_heading,) = ax.plot([], [], color="tab:orange", linewidth=1.0, zorder=8)
-        self._scale = ax.text(
-            0.01,
-            0.01,
-            "",
-            transform=ax.transAxes,
-            fontsize=6,
-            color="0.35",
-            ha="left",
-            va="bottom",
-            zorder=9,
-        )
-        self._status = ax.text(
-            0.01,
+        self._scale = _corner_text(ax, 0.01, "bottom", fontsize=6, color="0.35")
+        self._status = _corner_text(
+            ax,
             0.99,
-            "",
-            transform=ax.transAxes,
+            "top",
             fontsize=7,
             family="monospace",
             color="0.15",
-            ha="left",
-            va="top",
-            zorder=9,
             bbox=dict(boxstyle="round,pad=0.3", facecolor="white", edgecolor="0.7", alpha=0.85),
         )
         self._status.set_visible(False)
