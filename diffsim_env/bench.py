@@ -78,36 +78,37 @@ def _median_rate(fn: Callable[[], float], repeats: int) -> tuple[float, list[flo
     return statistics.median(rates), rates
 
 
-def single_env_rate(env_id: str, steps: int, seed: int = 0) -> float:
-    """Steps per second of ``gymnasium.make(env_id)`` with random actions drawn in advance."""
-    env = gym.make(env_id)
+def _seconds_of_random_steps(env: Any, steps: int, seed: int, reset_at_end: bool) -> float:
+    """Seconds ``env`` takes for ``steps`` random actions drawn in advance (seeded by
+    ``seed``), from a reset with ``seed``; then the env is closed. ``reset_at_end``: reset
+    after each episode's end (a single env; a vector env resets its own)."""
     env.action_space.seed(seed)
     actions = [env.action_space.sample() for _ in range(steps)]
     env.reset(seed=seed)
     step = env.step
     t0 = time.perf_counter()
-    for a in actions:
-        _, _, term, trunc, _ = step(a)
-        if term or trunc:
-            env.reset()
+    if reset_at_end:
+        for a in actions:
+            _, _, term, trunc, _ = step(a)
+            if term or trunc:
+                env.reset()
+    else:
+        for a in actions:
+            step(a)
     dt = time.perf_counter() - t0
     env.close()
-    return steps / dt
+    return dt
+
+
+def single_env_rate(env_id: str, steps: int, seed: int = 0) -> float:
+    """Steps per second of ``gymnasium.make(env_id)`` with random actions drawn in advance."""
+    return steps / _seconds_of_random_steps(gym.make(env_id), steps, seed, reset_at_end=True)
 
 
 def vector_env_rate(env_id: str, num_envs: int, steps: int, seed: int = 0, **kwargs: Any) -> float:
     """Sub-environment steps per second of ``gymnasium.make_vec(env_id, num_envs)``."""
     envs = gym.make_vec(env_id, num_envs=num_envs, **kwargs)
-    envs.action_space.seed(seed)
-    actions = [envs.action_space.sample() for _ in range(steps)]
-    envs.reset(seed=seed)
-    step = envs.step
-    t0 = time.perf_counter()
-    for a in actions:
-        step(a)
-    dt = time.perf_counter() - t0
-    envs.close()
-    return num_envs * steps / dt
+    return num_envs * steps / _seconds_of_random_steps(envs, steps, seed, reset_at_end=False)
 
 
 def rollout_rate(problem: Any, rows: int, seeds: int, threads: int | None) -> float:
