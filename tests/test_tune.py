@@ -40,6 +40,11 @@ def cli(*args: str, **kw) -> subprocess.CompletedProcess:
     )
 
 
+def tune_benchmark(output: Path, **kw) -> dict:
+    """A quiet ``tune`` of the bundled tune_benchmark problem into ``output``."""
+    return tune("tune_benchmark", output=output, progress=False, **kw)
+
+
 def trial_rows(path: Path) -> list[dict[str, str]]:
     with open(path) as f:
         return list(csv.DictReader(f))
@@ -57,15 +62,8 @@ def test_search_space_and_design():
 
 @pytest.mark.parametrize("sampler", ["gradient", "gp", "tpe", "cmaes"])
 def test_short_run_improves_on_its_training_seeds(tmp_path, sampler):
-    s = tune(
-        "tune_benchmark",
-        trials=40,
-        realizations=16,
-        sampler=sampler,
-        seed=1,
-        output=tmp_path,
-        heldout_seeds=50,
-        progress=False,
+    s = tune_benchmark(
+        tmp_path, trials=40, realizations=16, sampler=sampler, seed=1, heldout_seeds=50
     )
     p = load_problem("tune_benchmark")
     seeds = training_seeds(1, 16)
@@ -91,16 +89,7 @@ def test_same_seed_and_sampler_give_the_same_trials(tmp_path, sampler):
     runs = []
     for k in range(2):
         out = tmp_path / f"r{k}"
-        tune(
-            "tune_benchmark",
-            trials=22,
-            realizations=8,
-            sampler=sampler,
-            seed=3,
-            output=out,
-            heldout_seeds=10,
-            progress=False,
-        )
+        tune_benchmark(out, trials=22, realizations=8, sampler=sampler, seed=3, heldout_seeds=10)
         runs.append(
             [
                 [r[n] for n in GAIN_NAMES] + [r["tracking_cost"]]
@@ -112,28 +101,9 @@ def test_same_seed_and_sampler_give_the_same_trials(tmp_path, sampler):
 
 def test_resuming_a_study_from_storage_continues_it(tmp_path):
     url = f"sqlite:///{tmp_path / 'study.db'}"
-    a = tune(
-        "tune_benchmark",
-        trials=18,
-        realizations=8,
-        sampler="tpe",
-        storage=url,
-        study="resume",
-        output=tmp_path / "a",
-        heldout_seeds=10,
-        progress=False,
-    )
-    b = tune(
-        "tune_benchmark",
-        trials=7,
-        realizations=8,
-        sampler="tpe",
-        storage=url,
-        study="resume",
-        output=tmp_path / "b",
-        heldout_seeds=10,
-        progress=False,
-    )
+    shared = dict(realizations=8, sampler="tpe", storage=url, study="resume", heldout_seeds=10)
+    a = tune_benchmark(tmp_path / "a", trials=18, **shared)
+    b = tune_benchmark(tmp_path / "b", trials=7, **shared)
     assert a["trials_in_study"] == 18 and b["trials_in_study"] == 25
     rows = trial_rows(tmp_path / "b" / "trials.csv")
     assert [int(r["number"]) for r in rows] == list(range(25))
@@ -243,15 +213,8 @@ def test_bad_arguments_are_one_clear_line(tmp_path, args, message):
 @pytest.mark.parametrize("sampler", ["gradient", "gp"])
 def test_heldout_result_of_the_benchmark_beats_the_jax_baseline(tmp_path, sampler):
     """The README's figure, at a smaller budget: 64 realizations, 1000 held-out seeds."""
-    s = tune(
-        "tune_benchmark",
-        trials=60,
-        realizations=64,
-        sampler=sampler,
-        seed=0,
-        output=tmp_path,
-        heldout_seeds=1000,
-        progress=False,
+    s = tune_benchmark(
+        tmp_path, trials=60, realizations=64, sampler=sampler, seed=0, heldout_seeds=1000
     )
     imp = s["heldout"]["improvement"]
     assert imp["difference"]["ci95"][1] < 0  # significantly better on fresh seeds
@@ -259,16 +222,7 @@ def test_heldout_result_of_the_benchmark_beats_the_jax_baseline(tmp_path, sample
 
 
 def test_legacy_cost_tunes_and_reports_the_legacy_metric(tmp_path):
-    s = tune(
-        "tune_benchmark",
-        trials=16,
-        realizations=8,
-        seed=3,
-        output=tmp_path,
-        heldout_seeds=50,
-        progress=False,
-        cost="legacy",
-    )
+    s = tune_benchmark(tmp_path, trials=16, realizations=8, seed=3, heldout_seeds=50, cost="legacy")
     assert s["metric"] == "tracking_cost_legacy" and s["cost"] == "legacy"
     # A shared study never mixes the two objectives: the cost is part of its default name.
     assert s["study"].endswith("-legacy")
