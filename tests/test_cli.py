@@ -5,22 +5,16 @@ from __future__ import annotations
 import json
 import shutil
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import run_cli
 
 from diffsim_env import Simulator, cli, signals
 from diffsim_env.viz import report
 
 pypdf = pytest.importorskip("pypdf")
-
-
-def run_cli(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "diffsim_env", *args], capture_output=True, text=True, timeout=300
-    )
 
 
 @pytest.mark.parametrize(

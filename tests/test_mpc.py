@@ -9,6 +9,7 @@ import pickle
 import gymnasium as gym
 import numpy as np
 import pytest
+from conftest import run_cli
 
 import diffsim_env
 from diffsim_env import Simulator, batch_rollout, load_problem
@@ -210,31 +211,11 @@ def test_mpc_is_a_default_baseline_of_its_family():
 
 
 def test_simulate_draws_mpcs_predicted_horizon(tmp_path):
-    import subprocess
-    import sys
-
     pypdf = pytest.importorskip("pypdf")
     from diffsim_env.viz.report import MPC_PAGE, SIMULATION_PAGES
 
-    out = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "diffsim_env",
-            "simulate",
-            "--problem",
-            "random_tracks_mpc",
-            "--seed",
-            "4",
-            "--output",
-            "m",
-            "--out-dir",
-            str(tmp_path),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    args = ("--problem", "random_tracks_mpc", "--seed", "4", "--output", "m")
+    out = run_cli("simulate", *args, "--out-dir", str(tmp_path))
     assert out.returncode == 0, out.stderr
     pages = pypdf.PdfReader(tmp_path / "visualize/m.pdf").pages
     assert len(pages) == len(SIMULATION_PAGES) + 1

@@ -3,13 +3,12 @@ and cost, progress output in a log."""
 
 from __future__ import annotations
 
-import subprocess
-import sys
 from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 import pytest
+from conftest import run_cli
 
 import diffsim_env
 from diffsim_env.viz import report
@@ -86,23 +85,7 @@ def test_frames_show_time_and_cost():
 
 
 def test_progress_in_a_log_is_one_line(tmp_path):
-    out = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "diffsim_env",
-            "simulate",
-            "--problem",
-            "ideal",
-            "--output",
-            "p",
-            "--out-dir",
-            str(tmp_path),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    out = run_cli("simulate", "--problem", "ideal", "--output", "p", "--out-dir", str(tmp_path))
     assert out.returncode == 0, out.stderr
     assert "\r" not in out.stderr  # no progress bar redrawn into the log
     assert out.stderr.count("steps in") == 1, out.stderr
