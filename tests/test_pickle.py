@@ -77,6 +77,19 @@ def _continue(a, b, acts):
     return len(acts)
 
 
+def _continue_vector(a, b, acts) -> int:
+    """Step both vector envs with the same actions, their steps the same; returns how many
+    sub-environment episodes ended."""
+    ends = 0
+    for act in acts:
+        ra, rb = a.step(act), b.step(act)
+        for x, y in zip(ra[:4], rb[:4], strict=True):
+            np.testing.assert_array_equal(x, y)
+        assert ra[4].keys() == rb[4].keys()
+        ends += int((ra[2] | ra[3]).sum())
+    return ends
+
+
 @pytest.mark.parametrize("rt", ROUND_TRIPS)
 @pytest.mark.parametrize("wrapped", [True, False], ids=["make", "unwrapped"])
 @pytest.mark.parametrize(
@@ -131,13 +144,7 @@ def test_vector_env_round_trip_mid_episode(env_id, mode, rt):
         envs.step(act)
     copied = ROUND_TRIPS[rt](envs)
     np.testing.assert_array_equal(copied.episode_seeds, envs.episode_seeds)
-    ended = 0
-    for act in actions(envs.action_space, 200, seed=6):
-        ra, rb = envs.step(act), copied.step(act)
-        for x, y in zip(ra[:4], rb[:4], strict=True):
-            np.testing.assert_array_equal(x, y)
-        assert ra[4].keys() == rb[4].keys()
-        ended += int((ra[2] | ra[3]).sum())
+    ended = _continue_vector(envs, copied, actions(envs.action_space, 200, seed=6))
     assert ended > 0  # the copies went across episode ends too
     np.testing.assert_array_equal(copied.episode_seeds, envs.episode_seeds)
 
@@ -203,14 +210,7 @@ def test_async_vector_env_with_shared_memory(env_id, copy_obs):
             o1, _ = fresh.reset(seed=[3, 4])
             o2, _ = ref.reset(seed=[3, 4])
             np.testing.assert_array_equal(o1, o2)
-            ends = 0
-            for act in actions(fresh.action_space, 120, seed=2):
-                r1, r2 = fresh.step(act), ref.step(act)
-                for x, y in zip(r1[:4], r2[:4], strict=True):
-                    np.testing.assert_array_equal(x, y)
-                assert r1[4].keys() == r2[4].keys()
-                ends += int(r1[2].sum() + r1[3].sum())
-            assert ends > 0
+            assert _continue_vector(fresh, ref, actions(fresh.action_space, 120, seed=2)) > 0
         finally:
             fresh.close()
             ref.close()
