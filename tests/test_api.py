@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import DATA, read_golden
+from conftest import DATA, DEFAULT_RUNS, read_golden
 
 import diffsim_env
 from diffsim_env import Problem, Simulator, load_problem
@@ -188,14 +188,7 @@ def test_reference_arrays():
 
 def test_bundled_models_are_in_the_package():
     models = diffsim_env.bundled_models()
-    assert models == [
-        "ppo_gains",
-        "ppo_residual",
-        "ppo_residual_mpc",
-        "ppo_wheels",
-        "sac_residual",
-        "sac_wheels",
-    ]
+    assert models == DEFAULT_RUNS
     for name in models:
         path = diffsim_env.model_path(name)
         assert path.name == "model.zip" and (path.parent / "config.yaml").is_file()

@@ -10,6 +10,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
+from conftest import DEFAULT_RUNS
 
 import diffsim_env
 from diffsim_env import batch_rollout
@@ -50,14 +51,7 @@ def trained(tmp_path_factory) -> dict[str, Path]:
 
 def test_the_six_default_runs_exist():
     # ppo_residual_mpc: the short MPC training run of the suite (the fixture trains each).
-    assert {c.stem for c in CONFIGS} == {
-        "ppo_gains",
-        "ppo_residual",
-        "ppo_residual_mpc",
-        "ppo_wheels",
-        "sac_residual",
-        "sac_wheels",
-    }
+    assert {c.stem for c in CONFIGS} == set(DEFAULT_RUNS)
 
 
 @pytest.mark.slow
