@@ -27,6 +27,7 @@ from __future__ import annotations
 import json
 import warnings
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -235,36 +236,43 @@ def observation_normalizer(vecnormalize: Path | None) -> Normalize:
     return vn.normalize_obs
 
 
-def run_policy(
-    model: Any,
-    cfg: dict[str, Any],
-    env_kwargs: dict[str, Any],
-    normalize: Normalize,
-    episodes: int,
-    seed: int,
-) -> dict[str, np.ndarray]:
-    """The policy's first episode on each of ``episodes`` sub-environments (seeds seed + i),
-    deterministic, its observations passed through ``normalize``."""
+@dataclass(frozen=True)
+class Policy:
+    """A trained model as it acts in the env of its run: deterministic, its observations
+    passed through ``normalize``."""
+
+    model: Any
+    env_id: str
+    env_kwargs: dict[str, Any]
+    normalize: Normalize
+
+    def act(self, obs: Any) -> Any:
+        action, _ = self.model.predict(self.normalize(obs), deterministic=True)
+        return action
+
+
+def run_policy(policy: Policy, episodes: int, seed: int) -> dict[str, np.ndarray]:
+    """The policy's first episode on each of ``episodes`` sub-environments (seeds seed + i)."""
     from diffsim_env.sb3 import DiffDriveVecEnv
 
-    venv: Any = DiffDriveVecEnv(cfg["env_id"], num_envs=episodes, seed=seed, **env_kwargs)
+    model, env_id = policy.model, policy.env_id
+    venv: Any = DiffDriveVecEnv(env_id, num_envs=episodes, seed=seed, **policy.env_kwargs)
     if venv.observation_space.shape != model.observation_space.shape:
         raise EvaluationError(
             f"--model: the model observes {model.observation_space.shape}, "
-            f"{cfg['env_id']} gives {venv.observation_space.shape}: a model for another env?"
+            f"{env_id} gives {venv.observation_space.shape}: a model for another env?"
         )
     if venv.action_space.shape != model.action_space.shape:
         raise EvaluationError(
             f"--model: the model acts with {model.action_space.shape}, "
-            f"{cfg['env_id']} takes {venv.action_space.shape}: a model for another env?"
+            f"{env_id} takes {venv.action_space.shape}: a model for another env?"
         )
     out = {name: np.full(episodes, np.nan) for name in METRICS}
     done = np.zeros(episodes, dtype=bool)
     obs = venv.reset()
     max_steps = 10_000_000 // episodes + 100_000
     for _ in range(max_steps):
-        action, _ = model.predict(normalize(obs), deterministic=True)
-        obs, _, dones, infos = venv.step(action)
+        obs, _, dones, infos = venv.step(policy.act(obs))
         for i in np.flatnonzero(dones & ~done):
             for name in METRICS:
                 out[name][i] = float(infos[i][name])
@@ -278,26 +286,19 @@ def run_policy(
     return out
 
 
-def replay(
-    model: Any,
-    cfg: dict[str, Any],
-    env_kwargs: dict[str, Any],
-    normalize: Normalize,
-    seed: int,
-) -> tuple[dict[str, np.ndarray], Any, dict[str, Any]]:
+def replay(policy: Policy, seed: int) -> tuple[dict[str, np.ndarray], Any, dict[str, Any]]:
     """One logged episode of the policy: (log, episode problem, metrics)."""
     from diffsim_env.envs.gains import DiffDriveGainsEnv
     from diffsim_env.envs.wheels import DiffDriveWheelsEnv
 
     cls = (
-        DiffDriveGainsEnv if _env_name(cfg["env_id"]) == "DiffDriveGains-v0" else DiffDriveWheelsEnv
+        DiffDriveGainsEnv if _env_name(policy.env_id) == "DiffDriveGains-v0" else DiffDriveWheelsEnv
     )
-    env = cls(**env_kwargs)
+    env = cls(**policy.env_kwargs)
     env._core.enable_log()
     obs, _ = env.reset(seed=seed)
     while True:
-        action, _ = model.predict(normalize(obs), deterministic=True)
-        obs, _, term, trunc, info = env.step(action)
+        obs, _, term, trunc, info = env.step(policy.act(obs))
         if term or trunc:
             break
     return env._core.log(), env.episode_problem, info
@@ -344,13 +345,18 @@ def evaluate(
     except Exception as e:  # SB3 raises many kinds for a file that is not its model
         raise EvaluationError(f"--model: cannot load {path} as {cfg['algo']}: {e}") from e
     vn_path = path.parent / "vecnormalize.pkl"
-    normalize = observation_normalizer(vn_path if vn_path.is_file() else None)
+    agent = Policy(
+        model,
+        cfg["env_id"],
+        env_kwargs,
+        observation_normalizer(vn_path if vn_path.is_file() else None),
+    )
 
     # The problem and the baselines first: bad input is an error before any work.
     problem_src = env_kwargs.get("problem", "empty")
     p, others = static_controllers(env_kwargs, baselines)
     say(f"policy on {episodes} tasks")
-    policy = run_policy(model, cfg, env_kwargs, normalize, episodes, seed)
+    policy = run_policy(agent, episodes, seed)
     say(f"the problem's controller and {len(others)} baseline(s) on the same tasks")
     seeds = np.arange(seed, seed + episodes, dtype=np.uint64)
     static = run_static(p, {"default": p.to_dict()["controller"], **others}, seeds)
@@ -420,7 +426,7 @@ def evaluate(
             from diffsim_env.viz.meshcat_html import write_meshcat_html
             from diffsim_env.viz.report import write_simulation_pdf
 
-            log, ep_problem, metrics = replay(model, cfg, env_kwargs, normalize, seed)
+            log, ep_problem, metrics = replay(agent, seed)
             title = f"{name} on seed {seed}"
             write_simulation_pdf(paths["replay_pdf"], log, ep_problem, metrics, title=title)
             write_meshcat_html(paths["replay_html"], log, ep_problem, title=title, metrics=metrics)

@@ -208,7 +208,7 @@ def curve_callback(cfg: dict[str, Any], out: Path, t0: float) -> Any:
     import numpy as np
     from stable_baselines3.common.callbacks import BaseCallback
 
-    from diffsim_env.evaluate import run_policy
+    from diffsim_env.evaluate import Policy, run_policy
 
     every, episodes, seed = int(cfg["eval_every"]), int(cfg["eval_episodes"]), int(cfg["eval_seed"])
     limit = None if cfg["max_minutes"] is None else 60.0 * float(cfg["max_minutes"])
@@ -224,7 +224,8 @@ def curve_callback(cfg: dict[str, Any], out: Path, t0: float) -> Any:
         def point(self) -> None:
             venv = self.model.get_env()
             normalize = getattr(venv, "normalize_obs", lambda o: o)
-            m = run_policy(self.model, cfg, cfg["env_kwargs"], normalize, episodes, seed)
+            policy = Policy(self.model, cfg["env_id"], cfg["env_kwargs"], normalize)
+            m = run_policy(policy, episodes, seed)
             cost = float(np.mean(m["tracking_cost"]))
             self.rows.append((self.num_timesteps, round(time.perf_counter() - t0, 1), cost))
             if cost < self.best:
