@@ -26,6 +26,11 @@ def run(*args: str, cwd: Path = ROOT) -> subprocess.CompletedProcess:
     )
 
 
+def evaluate_cli(model: Path, *args: str) -> subprocess.CompletedProcess:
+    """``diffsim evaluate --model MODEL ARGS``."""
+    return run("-m", "diffsim_env", "evaluate", "--model", str(model), *args)
+
+
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory) -> dict[str, Path]:
     """Every default config trained for a few thousand steps."""
@@ -75,12 +80,8 @@ def test_each_script_saves_a_model_that_evaluate_loads(trained, tmp_path):
             "random_tracks_mpc mpc",
         }
         assert trained_cfg["validation_cost"] == pytest.approx(curve[:, 2].min())
-        r = run(
-            "-m",
-            "diffsim_env",
-            "evaluate",
-            "--model",
-            str(d / "model.zip"),
+        r = evaluate_cli(
+            d / "model.zip",
             "--episodes",
             "3",
             "--seed",
@@ -191,16 +192,7 @@ def test_default_row_equals_batch_rollout_and_zero_actions(trained, tmp_path):
     ],
 )
 def test_evaluate_bad_arguments(trained, tmp_path, extra, message):
-    r = run(
-        "-m",
-        "diffsim_env",
-        "evaluate",
-        "--model",
-        str(trained["ppo_gains"] / "model.zip"),
-        "--out-dir",
-        str(tmp_path),
-        *extra,
-    )
+    r = evaluate_cli(trained["ppo_gains"] / "model.zip", "--out-dir", str(tmp_path), *extra)
     assert r.returncode == 2
     lines = [x for x in r.stderr.splitlines() if x.strip()]
     assert len(lines) == 1 and message in lines[0], r.stderr
@@ -216,19 +208,9 @@ def test_model_for_the_wrong_env_is_refused(trained, tmp_path):
     (d / "config.yaml").write_text(
         cfg.replace("env_id: DiffDriveGains-v0", "env_id: DiffDriveWheels-v0")
     )
-    r = run(
-        "-m",
-        "diffsim_env",
-        "evaluate",
-        "--model",
-        str(d / "model.zip"),
-        "--episodes",
-        "2",
-        "--out-dir",
-        str(tmp_path),
-    )
+    r = evaluate_cli(d / "model.zip", "--episodes", "2", "--out-dir", str(tmp_path))
     assert r.returncode == 2 and "a model for another env" in r.stderr, r.stderr
-    r = run("-m", "diffsim_env", "evaluate", "--model", str(tmp_path / "missing.zip"))
+    r = evaluate_cli(tmp_path / "missing.zip")
     assert r.returncode == 2 and "no such model file" in r.stderr
 
 
