@@ -170,27 +170,20 @@ def identify_then_tune(heldout: int, trials: int, repeats: int) -> dict:
         res = identify(hidden, [log_of(hidden, 1 + rep)])
         ident = identified_problem(hidden, res)
         t_id = time.perf_counter() - t0
+        tuned, tune_seconds = {}, {}
         with tempfile.TemporaryDirectory() as d:
-            t0 = time.perf_counter()
-            gb = tune.tune(
-                nominal,
-                trials=trials,
-                seed=rep,
-                output=Path(d) / "b",
-                heldout_seeds=2,
-                progress=False,
-            )["tuned_gains"]
-            t_b = time.perf_counter() - t0
-            t0 = time.perf_counter()
-            gc = tune.tune(
-                ident,
-                trials=trials,
-                seed=rep,
-                output=Path(d) / "c",
-                heldout_seeds=2,
-                progress=False,
-            )["tuned_gains"]
-            t_c = time.perf_counter() - t0
+            for key, problem in (("b", nominal), ("c", ident)):
+                t0 = time.perf_counter()
+                tuned[key] = tune.tune(
+                    problem,
+                    trials=trials,
+                    seed=rep,
+                    output=Path(d) / key,
+                    heldout_seeds=2,
+                    progress=False,
+                )["tuned_gains"]
+                tune_seconds[key] = time.perf_counter() - t0
+        gb, gc = tuned["b"], tuned["c"]
         # Deployed: the hidden robot, with the estimator's model each controller believes.
         deploy_c = variant(
             "peer_default", {}, {"wheel_radius": res["model"][0], "base_diameter": res["model"][1]}
@@ -211,8 +204,8 @@ def identify_then_tune(heldout: int, trials: int, repeats: int) -> dict:
             "experiment_seed": 1 + rep,
             "tuner_seed": rep,
             "identify_seconds": t_id,
-            "tune_seconds": {"b": t_b, "c": t_c},
-            "gains": {"b": gb, "c": gc},
+            "tune_seconds": tune_seconds,
+            "gains": tuned,
             "identified": dict(zip(res["params"], res["values"], strict=True)),
             "mean_tracking_cost": {k: float(v.mean()) for k, v in cost.items()},
         }
