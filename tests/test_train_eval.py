@@ -10,6 +10,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
+from conftest import DEFAULT_RUNS
 
 import diffsim_env
 from diffsim_env import batch_rollout
@@ -23,6 +24,11 @@ def run(*args: str, cwd: Path = ROOT) -> subprocess.CompletedProcess:
     return subprocess.run(
         [sys.executable, *args], cwd=cwd, capture_output=True, text=True, timeout=900
     )
+
+
+def evaluate_cli(model: Path, *args: str) -> subprocess.CompletedProcess:
+    """``diffsim evaluate --model MODEL ARGS``."""
+    return run("-m", "diffsim_env", "evaluate", "--model", str(model), *args)
 
 
 @pytest.fixture(scope="module")
@@ -50,14 +56,7 @@ def trained(tmp_path_factory) -> dict[str, Path]:
 
 def test_the_six_default_runs_exist():
     # ppo_residual_mpc: the short MPC training run of the suite (the fixture trains each).
-    assert {c.stem for c in CONFIGS} == {
-        "ppo_gains",
-        "ppo_residual",
-        "ppo_residual_mpc",
-        "ppo_wheels",
-        "sac_residual",
-        "sac_wheels",
-    }
+    assert {c.stem for c in CONFIGS} == set(DEFAULT_RUNS)
 
 
 @pytest.mark.slow
@@ -81,12 +80,8 @@ def test_each_script_saves_a_model_that_evaluate_loads(trained, tmp_path):
             "random_tracks_mpc mpc",
         }
         assert trained_cfg["validation_cost"] == pytest.approx(curve[:, 2].min())
-        r = run(
-            "-m",
-            "diffsim_env",
-            "evaluate",
-            "--model",
-            str(d / "model.zip"),
+        r = evaluate_cli(
+            d / "model.zip",
             "--episodes",
             "3",
             "--seed",
@@ -197,16 +192,7 @@ def test_default_row_equals_batch_rollout_and_zero_actions(trained, tmp_path):
     ],
 )
 def test_evaluate_bad_arguments(trained, tmp_path, extra, message):
-    r = run(
-        "-m",
-        "diffsim_env",
-        "evaluate",
-        "--model",
-        str(trained["ppo_gains"] / "model.zip"),
-        "--out-dir",
-        str(tmp_path),
-        *extra,
-    )
+    r = evaluate_cli(trained["ppo_gains"] / "model.zip", "--out-dir", str(tmp_path), *extra)
     assert r.returncode == 2
     lines = [x for x in r.stderr.splitlines() if x.strip()]
     assert len(lines) == 1 and message in lines[0], r.stderr
@@ -222,19 +208,9 @@ def test_model_for_the_wrong_env_is_refused(trained, tmp_path):
     (d / "config.yaml").write_text(
         cfg.replace("env_id: DiffDriveGains-v0", "env_id: DiffDriveWheels-v0")
     )
-    r = run(
-        "-m",
-        "diffsim_env",
-        "evaluate",
-        "--model",
-        str(d / "model.zip"),
-        "--episodes",
-        "2",
-        "--out-dir",
-        str(tmp_path),
-    )
+    r = evaluate_cli(d / "model.zip", "--episodes", "2", "--out-dir", str(tmp_path))
     assert r.returncode == 2 and "a model for another env" in r.stderr, r.stderr
-    r = run("-m", "diffsim_env", "evaluate", "--model", str(tmp_path / "missing.zip"))
+    r = evaluate_cli(tmp_path / "missing.zip")
     assert r.returncode == 2 and "no such model file" in r.stderr
 
 
