@@ -189,10 +189,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
     """A trained policy against the default controller on the same held-out tasks."""
-    try:
-        from diffsim_env import evaluate
-    except ImportError as e:
-        raise CliError(f"needs stable-baselines3 (pip install 'diffsim-env[train]'): {e}") from e
+    from diffsim_env import evaluate  # a missing optional module is named by main()
 
     say = _progress(args)
     res = evaluate.evaluate(
@@ -215,10 +212,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 def cmd_tune(args: argparse.Namespace) -> int:
     """Tune the gains (gradient descent or Optuna) over Monte-Carlo batches; held-out check."""
-    try:
-        from diffsim_env import tune
-    except ImportError as e:
-        raise CliError(f"needs optuna (pip install 'diffsim-env[train]'): {e}") from e
+    from diffsim_env import tune  # a missing optional module is named by main()
 
     say = _progress(args)
     summary = tune.tune(
@@ -490,6 +484,15 @@ def _output_name(text: str) -> str:
     return text
 
 
+def _outputs(
+    p: argparse.ArgumentParser, func: Any, output: str, output_help: str, *, quiet: str
+) -> None:
+    """A command's last arguments, ``--output`` and ``--quiet``, and its function."""
+    p.add_argument("--output", default=output, help=output_help)
+    p.add_argument("--quiet", action="store_true", help=quiet)
+    p.set_defaults(func=func)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``diffsim``."""
     from diffsim_env import tune as tune_defaults  # the module (no optuna at import)
@@ -609,9 +612,7 @@ def build_parser() -> argparse.ArgumentParser:
         "the established implementation (pose against the reference one tick older)",
     )
     p.add_argument("--heldout", type=int, default=1000, help="held-out seeds (default: 1000)")
-    p.add_argument("--output", default="results/tune", help="output directory")
-    p.add_argument("--quiet", action="store_true", help="no progress")
-    p.set_defaults(func=cmd_tune)
+    _outputs(p, cmd_tune, "results/tune", "output directory", quiet="no progress")
 
     p = sub.add_parser(
         "identify",
@@ -629,9 +630,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--params", nargs="+", help=f"parameters (default: {' '.join(default)}; also {also})"
     )
-    p.add_argument("--output", default="results/identify", help="output directory")
-    p.add_argument("--quiet", action="store_true", help="no table")
-    p.set_defaults(func=cmd_identify)
+    _outputs(p, cmd_identify, "results/identify", "output directory", quiet="no table")
 
     p = sub.add_parser(
         "design",
@@ -651,9 +650,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--seed", type=_non_negative_int, default=0, help="first track seed")
     p.add_argument("--realizations", type=_positive_int, default=4, help="noise realizations")
-    p.add_argument("--output", default="results/design", help="output directory")
-    p.add_argument("--quiet", action="store_true", help="no table")
-    p.set_defaults(func=cmd_design)
+    _outputs(p, cmd_design, "results/design", "output directory", quiet="no table")
 
     p = sub.add_parser(
         "active",
@@ -731,9 +728,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="vector-env steps of the memory soak run (default: 10,000,000)",
     )
     p.add_argument("--quick", action="store_true", help="tiny workloads (a smoke test, no figures)")
-    p.add_argument("--output", default="results/bench.json", help="JSON file to write")
-    p.add_argument("--quiet", action="store_true", help="no progress")
-    p.set_defaults(func=cmd_bench)
+    _outputs(p, cmd_bench, "results/bench.json", "JSON file to write", quiet="no progress")
 
     # Listed for --help only: main() hands `diffsim train ...` to diffsim_env.train's parser.
     sub.add_parser(

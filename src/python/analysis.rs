@@ -124,6 +124,16 @@ pub fn identify_parameter_ranges() -> Vec<(&'static str, (f64, f64))> {
         .collect()
 }
 
+/// A result dict that starts with the names of its `params`.
+fn named_result<'py>(
+    py: Python<'py>,
+    params: impl Iterator<Item = &'static str>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("params", params.collect::<Vec<_>>())?;
+    Ok(d)
+}
+
 fn seeds_vec(seeds: &PyReadonlyArray1<'_, u64>) -> PyResult<Vec<u64>> {
     let s = seeds
         .as_slice()
@@ -164,11 +174,7 @@ pub fn sensitivities<'py>(
     let p = problem.inner.clone();
     let out = sensitivities_interruptible(py, &p, &req, &seeds)?;
     let (s, np) = (seeds.len(), params.len());
-    let d = PyDict::new(py);
-    d.set_item(
-        "params",
-        params.iter().map(|p| p.name()).collect::<Vec<_>>(),
-    )?;
+    let d = named_result(py, params.iter().map(|p| p.name()))?;
     d.set_item("metric_names", SENS_METRICS.to_vec())?;
     let vals: Vec<f64> = out.iter().flat_map(|e| e.metrics).collect();
     d.set_item(
@@ -328,11 +334,7 @@ pub fn identify<'py>(
         Ok((f, val))
     })?
     .map_err(config_err)?;
-    let d = PyDict::new(py);
-    d.set_item(
-        "params",
-        params.iter().map(|p| p.name()).collect::<Vec<_>>(),
-    )?;
+    let d = named_result(py, params.iter().map(|p| p.name()))?;
     d.set_item("values", f.values.clone())?;
     d.set_item("std", f.std.clone())?;
     d.set_item("robust_std", f.robust_std.clone())?;
@@ -449,11 +451,7 @@ pub fn design_rank<'py>(
         rank_cancellable(&candidates, &params, &noise, criterion, &prior, &cancel)
     })?
     .map_err(config_err)?;
-    let d = PyDict::new(py);
-    d.set_item(
-        "params",
-        params.iter().map(|p| p.name()).collect::<Vec<_>>(),
-    )?;
+    let d = named_result(py, params.iter().map(|p| p.name()))?;
     d.set_item("scores", ranked.iter().map(|c| c.score).collect::<Vec<_>>())?;
     d.set_item(
         "rel_std",
