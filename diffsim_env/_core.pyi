@@ -107,20 +107,12 @@ History = tuple[int, int, list[float], int | None]
 class EnvCore:
     """Actions, observations and rewards of one environment."""
 
-    def __init__(
-        self,
-        problem: Problem,
-        kind: str,
-        decision_ticks: int | None = None,
-        reward_scale: float = 1.0,
-        action_penalty: float = 0.0,
-        collision_penalty: float = 10.0,
-        lookahead: Sequence[int] | None = None,
-        gain_low: Sequence[float] | None = None,
-        gain_high: Sequence[float] | None = None,
-        residual_scale: float | None = None,
-        baseline_reward: bool | None = None,
-    ) -> None: ...
+    def __init__(self, problem: Problem, kind: str, **settings: Any) -> None:
+        """``settings``: those of ``settings_fields()``; a missing or ``None`` one keeps its
+        default."""
+    @staticmethod
+    def settings_fields() -> list[tuple[str, str]]:
+        """The environment's settings in order, ``(name, kind of value)``."""
     def reset(self, seed: int | None = None) -> npt.NDArray[np.float32]: ...
     def step(self, action: Any) -> tuple[npt.NDArray[np.float32], float, bool, bool]: ...
     def metrics(self) -> dict[str, Any]: ...
@@ -159,7 +151,7 @@ class EnvCore:
     def problem(self) -> Problem: ...
 
 class BatchCore:
-    """N environments stepped together in Rust, writing into caller-owned arrays."""
+    """N environments stepped together in Rust, writing into arrays it allocated once."""
 
     def __init__(
         self,
@@ -167,33 +159,28 @@ class BatchCore:
         kind: str,
         num_envs: int,
         autoreset_mode: str = "NextStep",
-        decision_ticks: int | None = None,
-        reward_scale: float = 1.0,
-        action_penalty: float = 0.0,
-        collision_penalty: float = 10.0,
-        lookahead: Sequence[int] | None = None,
-        gain_low: Sequence[float] | None = None,
-        gain_high: Sequence[float] | None = None,
-        residual_scale: float | None = None,
-        baseline_reward: bool | None = None,
+        **settings: Any,
     ) -> None: ...
+    @property
+    def buffers(
+        self,
+    ) -> tuple[
+        npt.NDArray[np.float32],
+        npt.NDArray[np.float64],
+        npt.NDArray[np.bool_],
+        npt.NDArray[np.bool_],
+        npt.NDArray[np.float32],
+        npt.NDArray[np.float64],
+        npt.NDArray[np.bool_],
+    ]:
+        """``(obs, rewards, terminated, truncated, final_obs, final_metrics, reset)``."""
     def reset(
         self,
-        obs: npt.NDArray[np.float32],
         seeds: npt.NDArray[np.uint64] | None = None,
         mask: npt.NDArray[np.bool_] | None = None,
     ) -> None: ...
-    def step(
-        self,
-        actions: npt.NDArray[np.float32],
-        obs: npt.NDArray[np.float32],
-        rewards: npt.NDArray[np.float64],
-        terminated: npt.NDArray[np.bool_],
-        truncated: npt.NDArray[np.bool_],
-        final_obs: npt.NDArray[np.float32],
-        final_metrics: npt.NDArray[np.float64],
-        reset: npt.NDArray[np.bool_],
-    ) -> None: ...
+    def step(self, actions: npt.NDArray[np.float32]) -> tuple[int, int]:
+        """Step into ``buffers``; ``(episodes ended, sub-environments reset)``."""
     def episode_seeds(self) -> npt.NDArray[np.uint64]: ...
     def history(self) -> tuple[list[History], list[bool]]:
         """Each sub-environment's history and the NextStep reset flags."""

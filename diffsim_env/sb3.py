@@ -33,36 +33,14 @@ class DiffDriveVecEnv(VecEnv):
         num_envs: int = 1,
         problem: ProblemLike = "empty",
         residual: bool = False,
-        decision_ticks: int | None = None,
-        reward_scale: float | None = None,
-        action_penalty: float | None = None,
-        collision_penalty: float | None = None,
-        lookahead: Sequence[int] | None = None,
-        gain_low: Sequence[float] | None = None,
-        gain_high: Sequence[float] | None = None,
-        residual_scale: float | None = None,
-        baseline_reward: bool | None = None,
+        *,
         randomize: bool | dict[str, Any] | None = None,
         seed: int | None = None,
+        **settings: Any,
     ):
         kind = _kind(env_id, residual)
         self._b = _Batch(
-            kind,
-            num_envs,
-            problem,
-            "SameStep",
-            randomize,
-            {
-                "decision_ticks": decision_ticks,
-                "reward_scale": reward_scale,
-                "action_penalty": action_penalty,
-                "collision_penalty": collision_penalty,
-                "lookahead": lookahead,
-                "gain_low": gain_low,
-                "gain_high": gain_high,
-                "residual_scale": residual_scale,
-                "baseline_reward": baseline_reward,
-            },
+            type(self).__name__, kind, num_envs, problem, "SameStep", randomize, settings
         )
         super().__init__(
             self._b.n,
@@ -95,6 +73,15 @@ class DiffDriveVecEnv(VecEnv):
         self._ep_len += 1
         dones = b.terminated | b.truncated
         infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
+        if b.ended:
+            self._end_infos(infos, dones)
+            self._ep_return[dones] = 0.0
+            self._ep_len[dones] = 0
+        return b.obs.copy(), b.rewards.astype(np.float32), dones, infos
+
+    def _end_infos(self, infos: list[dict[str, Any]], dones: np.ndarray) -> None:
+        """The infos of the sub-environments whose episode ended (SB3's conventions)."""
+        b = self._b
         for i in np.flatnonzero(dones):
             m = b.final_metrics[i]
             infos[i] = {
@@ -112,9 +99,6 @@ class DiffDriveVecEnv(VecEnv):
                     for j, name in enumerate(METRICS)
                 },
             }
-        self._ep_return[dones] = 0.0
-        self._ep_len[dones] = 0
-        return b.obs.copy(), b.rewards.astype(np.float32), dones, infos
 
     def seed(self, seed: int | None = None) -> list[int | None]:
         self._next_seed = seed

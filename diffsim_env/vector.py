@@ -25,7 +25,7 @@ from gymnasium.vector.utils import batch_space
 from diffsim_env import _args as args
 from diffsim_env import _core
 from diffsim_env._core import metric_names
-from diffsim_env.envs._base import core_settings, observation_space
+from diffsim_env.envs._base import observation_space, settings
 from diffsim_env.problem import ProblemLike, load_problem, with_randomize
 
 #: Per-episode metrics reported at the end of an episode, in the batch's column order.
@@ -70,48 +70,69 @@ def _seeds(seed: int | Sequence[int] | np.ndarray | None, n: int) -> np.ndarray 
     return arr.astype(np.uint64)
 
 
+#: The names of the output buffers of ``BatchCore.buffers``, in order.
+_BUFFERS = (
+    "obs",
+    "rewards",
+    "terminated",
+    "truncated",
+    "final_obs",
+    "final_metrics",
+    "reset_flags",
+)
+
+
 class _Batch:
     """The Rust batch and its buffers, shared by both adapters."""
 
     def __init__(
         self,
+        owner: str,
         kind: str,
         num_envs: int,
         problem: ProblemLike,
         autoreset: str,
         randomize: bool | dict[str, Any] | None,
-        settings: dict[str, Any],
+        given: dict[str, Any],
     ):
         if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer):
             raise ValueError(f"num_envs: must be an integer >= 1, got {num_envs!r}")
+        core_kwargs = settings(owner, given)
         self.problem = with_randomize(load_problem(problem), randomize)
-        self._args = (kind, int(num_envs), autoreset, core_settings(**settings))
-        self.core = _core.BatchCore(self.problem, *self._args[:3], **self._args[3])
+        self._args = (kind, int(num_envs), autoreset, core_kwargs)
+        self._open_core()
         n, d = self.core.num_envs, self.core.obs_dim
         self.n, self.obs_dim, self.act_dim = n, d, self.core.action_dim
+        self.shape = (n, self.act_dim)
         self.kind = kind
-        self.obs = np.zeros((n, d), dtype=np.float32)
-        self.rewards = np.zeros(n, dtype=np.float64)
-        self.terminated = np.zeros(n, dtype=np.bool_)
-        self.truncated = np.zeros(n, dtype=np.bool_)
-        self.final_obs = np.zeros((n, d), dtype=np.float32)
-        self.final_metrics = np.zeros((n, len(METRICS)), dtype=np.float64)
-        self.reset_flags = np.zeros(n, dtype=np.bool_)
         self.seeded = False
         self.seeds = np.zeros(n, dtype=np.uint64)
+        #: Episodes that ended in the last step.
+        self.ended = 0
+
+    def _open_core(self) -> None:
+        """Make the Rust batch; its output arrays (allocated once, written by every call)
+        become this object's ``obs``, ``rewards``, ... ."""
+        kind, n, autoreset, core_kwargs = self._args
+        self.core = _core.BatchCore(self.problem, kind, n, autoreset, **core_kwargs)
+        for name, buf in zip(_BUFFERS, self.core.buffers, strict=True):
+            setattr(self, name, buf)
 
     def __getstate__(self) -> dict[str, Any]:
         # The Rust batch goes as each sub-environment's episode seed and actions so far,
         # replayed on unpickling (deterministic: the same state bit for bit); the buffers
-        # are numpy arrays.
+        # are numpy arrays, copied into the new batch's own.
         state = self.__dict__.copy()
         state["core"] = self.core.history()
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         history = state.pop("core")
+        saved = {name: state.pop(name) for name in _BUFFERS}
         self.__dict__.update(state)
-        self.core = _core.BatchCore(self.problem, *self._args[:3], **self._args[3])
+        self._open_core()
+        for name, values in saved.items():
+            getattr(self, name)[...] = values
         self.core.replay(history)
 
     def reset(self, seed: Any = None, mask: np.ndarray | None = None) -> None:
@@ -124,11 +145,30 @@ class _Batch:
             mask = np.asarray(mask)
             if mask.shape != (self.n,) or mask.dtype != np.bool_:
                 raise ValueError(f"reset_mask: expected a bool array of shape ({self.n},)")
-        self.core.reset(self.obs, seeds, mask)
+        self.core.reset(seeds, mask)
+        self.ended = 0
         self.seeded = True
         self.seeds = self.core.episode_seeds()
 
-    def step(self, actions: Any) -> None:
+    def step(self, actions: Any) -> int:
+        """Step with ``actions``; returns how many episodes ended in the step."""
+        a = actions
+        # The common case, a C-contiguous float32 array of the right shape, goes as it is.
+        if not (
+            type(a) is np.ndarray
+            and a.dtype == np.float32
+            and a.shape == self.shape
+            and a.flags.c_contiguous
+        ):
+            a = self._actions(a)
+        self.ended, resets = self.core.step(a)
+        if resets:
+            self.seeds = self.core.episode_seeds()
+        return self.ended
+
+    def _actions(self, actions: Any) -> np.ndarray:
+        """``actions`` as a C-contiguous float32 array of shape (N, action_dim), or an error
+        naming them."""
         try:
             a = np.asarray(actions)
         except Exception as e:  # ragged nested lists
@@ -141,22 +181,11 @@ class _Batch:
                 bad = wide[~(np.abs(wide) <= np.finfo(np.float32).max)].flat[0]
                 raise ValueError(f"actions: must be finite float32 values, got {bad}")
             a = wide.astype(np.float32)
-        if a.shape != (self.n, self.act_dim):
+        if a.shape != self.shape:
             raise ValueError(f"actions: expected shape ({self.n}, {self.act_dim}), got {a.shape}")
-        self.core.step(
-            np.ascontiguousarray(a),
-            self.obs,
-            self.rewards,
-            self.terminated,
-            self.truncated,
-            self.final_obs,
-            self.final_metrics,
-            self.reset_flags,
-        )
-        if self.reset_flags.any():
-            self.seeds = self.core.episode_seeds()
+        return np.ascontiguousarray(a)
 
-    def ended(self) -> np.ndarray:
+    def ended_mask(self) -> np.ndarray:
         """Mask of the sub-environments whose episode ended in the last step."""
         return ~np.isnan(self.final_metrics[:, 0])
 
@@ -214,19 +243,12 @@ class DiffDriveVectorEnv(VectorEnv):
         num_envs: int = 1,
         problem: ProblemLike = "empty",
         residual: bool = False,
-        decision_ticks: int | None = None,
-        reward_scale: float | None = None,
-        action_penalty: float | None = None,
-        collision_penalty: float | None = None,
-        lookahead: Sequence[int] | None = None,
-        gain_low: Sequence[float] | None = None,
-        gain_high: Sequence[float] | None = None,
-        residual_scale: float | None = None,
-        baseline_reward: bool | None = None,
+        *,
         randomize: bool | dict[str, Any] | None = None,
         autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
         copy: bool = True,
         render_mode: str | None = None,
+        **settings: Any,
     ):
         if render_mode is not None:
             raise ValueError(
@@ -243,22 +265,7 @@ class DiffDriveVectorEnv(VectorEnv):
         self.copy = args.boolean("copy", copy)
         kind = _kind(env_id, residual)
         self._b = _Batch(
-            kind,
-            num_envs,
-            problem,
-            mode.value,
-            randomize,
-            {
-                "decision_ticks": decision_ticks,
-                "reward_scale": reward_scale,
-                "action_penalty": action_penalty,
-                "collision_penalty": collision_penalty,
-                "lookahead": lookahead,
-                "gain_low": gain_low,
-                "gain_high": gain_high,
-                "residual_scale": residual_scale,
-                "baseline_reward": baseline_reward,
-            },
+            type(self).__name__, kind, num_envs, problem, mode.value, randomize, settings
         )
         self.num_envs = self._b.n
         self.autoreset_mode = mode
@@ -284,14 +291,16 @@ class DiffDriveVectorEnv(VectorEnv):
     def step(
         self, actions: Any
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
-        b = self._open()
-        b.step(actions)
+        b = self._b
+        if b is None:
+            self._open()
         # Reset's info is empty and a step's holds only the metrics of the episodes that
         # ended in it (with their masks), so vectorizing wrappers such as torchrl's never
-        # miss a key they saw before; the seeds are in `episode_seeds`.
+        # miss a key they saw before; the seeds are in `episode_seeds`. The core counts the
+        # ended episodes: a step where none ended looks at no array.
         infos: dict[str, Any] = {}
-        ended = b.ended()
-        if ended.any():
+        if b.step(actions):
+            ended = b.ended_mask()
             metrics = b.metrics_info(ended)
             if self.autoreset_mode == AutoresetMode.SAME_STEP:
                 final_obs = np.full(self.num_envs, None, dtype=object)
@@ -305,13 +314,9 @@ class DiffDriveVectorEnv(VectorEnv):
                 )
             else:
                 infos.update(metrics)
-        return (
-            self._out(b.obs),
-            self._out(b.rewards),
-            self._out(b.terminated),
-            self._out(b.truncated),
-            infos,
-        )
+        if self.copy:
+            return b.obs.copy(), b.rewards.copy(), b.terminated.copy(), b.truncated.copy(), infos
+        return b.obs, b.rewards, b.terminated, b.truncated, infos
 
     @property
     def episode_seeds(self) -> np.ndarray:

@@ -1,8 +1,9 @@
 //! Many environments stepped together, and whole-episode Monte-Carlo rollouts.
 //!
 //! [`Batch`] holds `N` [`Env`]s and steps them in one call, writing observations, rewards
-//! and flags into caller-owned buffers (no allocation per step), in parallel over the cores
-//! once `N` is large enough for that to pay ([`PARALLEL_MIN_ENVS`]). It reuses the single
+//! and flags into caller-owned buffers (no allocation per step), split over the cores when
+//! the work of the call pays for the hand-off (`N` x ticks per step x the measured cost of a
+//! tick, at least [`PARALLEL_MIN_NS`]). It reuses the single
 //! environment's action mapping, observation and reward: there is no second copy.
 //!
 //! [`rollout`] runs whole episodes for every (gain row, seed) pair with the problem's
@@ -22,10 +23,38 @@ use crate::sim::{Command, Sim};
 
 /// Most environments in one batch.
 pub const MAX_ENVS: usize = 1 << 20;
-/// Below this many environments a step runs on the calling thread.
-pub const PARALLEL_MIN_ENVS: usize = 256;
-/// Environments per parallel work item.
+/// Work of one call (in nanoseconds of ticks on one core) from which it is split over the
+/// threads: the pool's hand-off (waking the workers, handing out the parts, joining) costs
+/// tens of microseconds, so a step of a few microseconds runs on the calling thread.
+pub const PARALLEL_MIN_NS: f64 = 100_000.0;
+/// Parts per thread of a parallel call (a few, so that a slow part does not hold the rest).
+const PARTS_PER_THREAD: usize = 4;
+/// Environments per parallel work item of a reset or replay.
 const CHUNK: usize = 64;
+/// The first guess of a tick's cost (ns) before a step measured it.
+const FIRST_TICK_NS: f64 = 200.0;
+/// A reset's cost beyond its ticks, in ticks (a randomized reset draws and plans a task).
+const RESET_TICKS: f64 = 20.0;
+const RANDOMIZED_RESET_TICKS: f64 = 1000.0;
+
+/// Whether a call runs on the thread pool.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Parallel {
+    /// When its work pays for the hand-off ([`PARALLEL_MIN_NS`], from the measured cost of
+    /// a tick): the default.
+    #[default]
+    Auto,
+    Never,
+    Always,
+}
+
+/// What one batch step ended: how many episodes ended in it, and how many
+/// sub-environments it reset. Both 0 on most steps, where the caller has nothing to add.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct StepCounts {
+    pub ended: usize,
+    pub reset: usize,
+}
 
 /// What happens when a sub-environment's episode ends (Gymnasium's `AutoresetMode`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -128,6 +157,12 @@ pub struct Batch {
     now: u64,
     /// The step of each sub-environment's first action in its current episode.
     start: Vec<u64>,
+    /// The measured cost of one tick of one environment (ns), an average over the last calls:
+    /// what decides whether a call is split over the threads.
+    tick_ns: f64,
+    parallel: Parallel,
+    /// Whether the last row of `actions` is the next step's, staged ([`Batch::stage`]).
+    staged: bool,
 }
 
 /// A vector of `n` copies of `value`, or an error naming `arg` instead of an abort when the
@@ -216,7 +251,43 @@ impl Batch {
             first: 0,
             now: 0,
             start: try_vec("num_envs", n, 0)?,
+            tick_ns: FIRST_TICK_NS,
+            parallel: Parallel::Auto,
+            staged: false,
         })
+    }
+
+    /// Choose when calls run on the thread pool ([`Parallel::Auto`] by default); the results
+    /// are the same bit for bit either way.
+    pub fn set_parallel(&mut self, parallel: Parallel) {
+        self.parallel = parallel;
+    }
+
+    /// Whether a call of `ticks` ticks per environment over `n` of them pays for the pool.
+    fn parallel_pays(&self, n: usize, ticks: f64) -> bool {
+        match self.parallel {
+            Parallel::Never => false,
+            Parallel::Always => true,
+            Parallel::Auto => {
+                n > 1
+                    && rayon::current_num_threads() > 1
+                    && n as f64 * ticks * self.tick_ns >= PARALLEL_MIN_NS
+            }
+        }
+    }
+
+    /// Ticks of work per environment of a reset.
+    fn reset_ticks(&self) -> f64 {
+        let problem = self.envs[0].sim().base_problem();
+        let mut t = if problem.is_randomized() {
+            RANDOMIZED_RESET_TICKS
+        } else {
+            RESET_TICKS
+        };
+        if self.spec.baseline_reward {
+            t += problem.n_ticks() as f64;
+        }
+        t
     }
 
     pub fn len(&self) -> usize {
@@ -281,6 +352,7 @@ impl Batch {
             .unwrap_or(0);
         self.actions = vec![0.0; steps * n * a];
         (self.first, self.now) = (0, steps as u64);
+        self.staged = false;
         for (i, h) in histories.iter().enumerate() {
             let len = h.actions.len() / a;
             self.start[i] = (steps - len) as u64;
@@ -292,10 +364,10 @@ impl Batch {
         Ok(())
     }
 
-    /// Record one step's actions; sub-environments reset by it start their episode at the
-    /// next step. Drops the steps no current episode needs any more (amortized O(1)).
-    fn record(&mut self, actions: &[f32], reset: &[bool]) {
-        self.actions.extend_from_slice(actions);
+    /// Close the record of one step (its actions are already in it): sub-environments reset
+    /// by it start their episode at the next step. Drops the steps no current episode needs
+    /// any more (amortized O(1), and no allocation once the record has reached its size).
+    fn record(&mut self, row: usize, reset: &[bool]) {
         self.now += 1;
         for (s, &r) in self.start.iter_mut().zip(reset) {
             if r {
@@ -305,7 +377,6 @@ impl Batch {
         if self.now % 64 == 0 {
             let oldest = self.start.iter().copied().min().unwrap_or(self.now);
             if (oldest - self.first) * 2 >= self.now - self.first {
-                let row = actions.len();
                 self.actions.drain(..(oldest - self.first) as usize * row);
                 self.first = oldest;
             }
@@ -352,7 +423,7 @@ impl Batch {
             }
             .map_err(|e| sub_env_error(i, e))
         };
-        if self.envs.len() >= PARALLEL_MIN_ENVS {
+        if self.parallel_pays(self.envs.len(), self.reset_ticks()) {
             (
                 self.envs.par_iter_mut(),
                 self.pending.par_iter_mut(),
@@ -394,17 +465,47 @@ impl Batch {
         Ok(())
     }
 
-    /// Step every environment (actions already checked with [`Batch::check_actions`]).
+    /// Step every environment (actions already checked with [`Batch::check_actions`]); on
+    /// the calling thread or split over the pool, whichever the work per call pays for.
     pub fn step(
         &mut self,
         actions: &[f32],
         mode: Autoreset,
         out: StepBuffers<'_>,
-    ) -> Result<(), EnvError> {
+    ) -> Result<StepCounts, EnvError> {
+        self.stage(actions);
+        self.step_staged(mode, out)
+    }
+
+    /// Copy the next step's actions (`N * action_dim`, checked) into the batch's record, where
+    /// [`Batch::step_staged`] reads them: the one copy a step makes of its actions (a binding
+    /// makes it while it still holds the caller's array, then lets go of it).
+    pub fn stage(&mut self, actions: &[f32]) {
+        let row = self.envs.len() * self.spec.action_dim();
+        assert_eq!(actions.len(), row, "stage: actions of the wrong length");
+        if self.staged {
+            let at = self.actions.len() - row;
+            self.actions[at..].copy_from_slice(actions);
+        } else {
+            self.actions.extend_from_slice(actions);
+            self.staged = true;
+        }
+    }
+
+    /// [`Batch::step`] with the actions of the last [`Batch::stage`].
+    pub fn step_staged(
+        &mut self,
+        mode: Autoreset,
+        out: StepBuffers<'_>,
+    ) -> Result<StepCounts, EnvError> {
+        assert!(self.staged, "step_staged: no staged actions");
         let d = self.spec.obs_dim();
         let a = self.spec.action_dim();
+        let row0 = self.actions.len() - self.envs.len() * a;
         if mode == Autoreset::Disabled {
             if let Some(i) = self.envs.iter().position(Env::is_over) {
+                self.actions.truncate(row0);
+                self.staged = false;
                 return Err(EnvError::new(
                     "step",
                     format!("sub-environment {i} is over; reset it first (autoreset disabled)"),
@@ -421,27 +522,46 @@ impl Batch {
             reset,
         } = out;
         let n = self.envs.len();
-        if n >= PARALLEL_MIN_ENVS {
+        let ticks = self
+            .spec
+            .decision_ticks
+            .min(self.envs[0].sim().problem().n_ticks());
+        let threads = rayon::current_num_threads();
+        let parallel = self.parallel_pays(n, ticks as f64);
+        self.staged = false;
+        let actions = &self.actions[row0..];
+        let t0 = std::time::Instant::now();
+        if parallel {
+            let parts = (threads * PARTS_PER_THREAD).min(n);
+            let size = n.div_ceil(parts);
             let failed: Mutex<Option<(usize, EnvError)>> = Mutex::new(None);
             (
-                self.envs.par_iter_mut(),
-                self.pending.par_iter_mut(),
-                actions.par_chunks(a),
-                obs.par_chunks_mut(d),
-                rewards.par_iter_mut(),
-                terminated.par_iter_mut(),
-                truncated.par_iter_mut(),
-                final_obs.par_chunks_mut(d),
-                final_metrics.par_chunks_mut(METRICS_ROW),
-                reset.par_iter_mut(),
+                self.envs.par_chunks_mut(size),
+                self.pending.par_chunks_mut(size),
+                actions.par_chunks(size * a),
+                obs.par_chunks_mut(size * d),
+                rewards.par_chunks_mut(size),
+                terminated.par_chunks_mut(size),
+                truncated.par_chunks_mut(size),
+                final_obs.par_chunks_mut(size * d),
+                final_metrics.par_chunks_mut(size * METRICS_ROW),
+                reset.par_chunks_mut(size),
             )
                 .into_par_iter()
                 .enumerate()
-                .with_min_len(CHUNK)
-                .for_each(|(i, (env, pending, act, o, r, te, tr, fo, fm, rs))| {
-                    // Errors are rare (an autoreset whose task cannot be drawn): keep the first
-                    // aside instead of paying try_for_each's check on every step.
-                    if let Err(e) = step_one(env, pending, act, mode, o, r, te, tr, fo, fm, rs) {
+                .for_each(|(p, (envs, pending, act, o, r, te, tr, fo, fm, rs))| {
+                    let part = StepBuffers {
+                        obs: o,
+                        rewards: r,
+                        terminated: te,
+                        truncated: tr,
+                        final_obs: fo,
+                        final_metrics: fm,
+                        reset: rs,
+                    };
+                    // Errors are rare (an autoreset whose task cannot be drawn): keep the first.
+                    if let Err((i, e)) = step_part(envs, pending, act, mode, part) {
+                        let i = p * size + i;
                         let mut first = failed.lock().unwrap_or_else(|p| p.into_inner());
                         if first.as_ref().map_or(true, |(j, _)| i < *j) {
                             *first = Some((i, e));
@@ -449,29 +569,67 @@ impl Batch {
                     }
                 });
             if let Some((i, e)) = failed.into_inner().unwrap_or_else(|p| p.into_inner()) {
+                self.actions.truncate(row0);
                 return Err(sub_env_error(i, e));
             }
         } else {
-            for (i, env) in self.envs.iter_mut().enumerate() {
-                step_one(
-                    env,
-                    &mut self.pending[i],
-                    &actions[i * a..(i + 1) * a],
-                    mode,
-                    &mut obs[i * d..(i + 1) * d],
-                    &mut rewards[i],
-                    &mut terminated[i],
-                    &mut truncated[i],
-                    &mut final_obs[i * d..(i + 1) * d],
-                    &mut final_metrics[i * METRICS_ROW..(i + 1) * METRICS_ROW],
-                    &mut reset[i],
-                )
-                .map_err(|e| sub_env_error(i, e))?;
+            let all = StepBuffers {
+                obs,
+                rewards: &mut *rewards,
+                terminated: &mut *terminated,
+                truncated: &mut *truncated,
+                final_obs,
+                final_metrics,
+                reset: &mut *reset,
+            };
+            if let Err((i, e)) = step_part(&mut self.envs, &mut self.pending, actions, mode, all) {
+                self.actions.truncate(row0);
+                return Err(sub_env_error(i, e));
             }
         }
-        self.record(actions, reset);
-        Ok(())
+        // The cost of a tick, as this call measured it (on one thread's share of the work).
+        let workers = if parallel { threads.min(n) } else { 1 };
+        let measured = t0.elapsed().as_nanos() as f64 * workers as f64 / (n * ticks) as f64;
+        if measured.is_finite() && measured > 0.0 {
+            self.tick_ns = 0.75 * self.tick_ns + 0.25 * measured;
+        }
+        self.record(n * a, reset);
+        let ended = terminated
+            .iter()
+            .zip(truncated.iter())
+            .filter(|(&te, &tr)| te | tr)
+            .count();
+        let reset = reset.iter().filter(|&&r| r).count();
+        Ok(StepCounts { ended, reset })
     }
+}
+
+/// Step the environments of one contiguous part (`out` holds their rows); an error names the
+/// part's row that failed.
+fn step_part(
+    envs: &mut [Env],
+    pending: &mut [bool],
+    actions: &[f32],
+    mode: Autoreset,
+    out: StepBuffers<'_>,
+) -> Result<(), (usize, EnvError)> {
+    let a = actions.len() / envs.len();
+    let d = out.obs.len() / envs.len();
+    let rows = envs
+        .iter_mut()
+        .zip(pending.iter_mut())
+        .zip(actions.chunks_exact(a))
+        .zip(out.obs.chunks_exact_mut(d))
+        .zip(out.final_obs.chunks_exact_mut(d))
+        .zip(out.final_metrics.chunks_exact_mut(METRICS_ROW))
+        .zip(out.rewards.iter_mut())
+        .zip(out.terminated.iter_mut())
+        .zip(out.truncated.iter_mut())
+        .zip(out.reset.iter_mut());
+    for (i, (((((((((env, p), act), o), fo), fm), r), te), tr), rs)) in rows.enumerate() {
+        step_one(env, p, act, mode, o, r, te, tr, fo, fm, rs).map_err(|e| (i, e))?;
+    }
+    Ok(())
 }
 
 /// `e` of sub-environment `i`.
@@ -643,15 +801,8 @@ pub fn rollout_cancellable(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::env::tests::problem;
     use crate::env::ActionKind;
-
-    fn problem(name: &str) -> Arc<Problem> {
-        let path = format!(
-            "{}/diffsim_env/problems/{name}.yaml",
-            env!("CARGO_MANIFEST_DIR")
-        );
-        Arc::new(Problem::from_path(path).unwrap())
-    }
 
     type Bufs = OwnedStepBuffers;
 

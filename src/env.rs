@@ -46,6 +46,8 @@
 
 use std::sync::Arc;
 
+use serde::{Deserialize, Deserializer, Serialize};
+
 use crate::config::{Gains, GAIN_NAMES, MAX_TICKS};
 use crate::controller::TrackingError;
 use crate::limits::{num, MAX_GAIN, MAX_REWARD_WEIGHT};
@@ -101,6 +103,104 @@ pub struct EnvSpec {
     pub residual_scale: f64,
     /// Pay costs relative to the problem's own controller on the same task and noise.
     pub baseline_reward: bool,
+}
+
+/// The environment's settings as the user gives them: every setting of [`EnvSpec`] but the
+/// action kind, each `None` keeping its default ([`EnvSpec::new`]). The one list of them: the
+/// Python bindings deserialize their keyword arguments into it (serde), and the Python package
+/// reads its field names (`EnvCore.settings_fields`); [`EnvSettings::spec`] applies and
+/// validates them, naming the argument of any error.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EnvSettings {
+    /// Ticks per step (default 1, or 10 for gain actions).
+    #[serde(deserialize_with = "opt_count")]
+    pub decision_ticks: Option<usize>,
+    /// Default 1.
+    pub reward_scale: Option<f64>,
+    /// Default 0.
+    pub action_penalty: Option<f64>,
+    /// Default 10.
+    pub collision_penalty: Option<f64>,
+    /// Default [`DEFAULT_LOOKAHEAD`].
+    #[serde(deserialize_with = "opt_counts")]
+    pub lookahead: Option<Vec<usize>>,
+    /// Default [`default_gain_bounds`].
+    #[serde(deserialize_with = "opt_seven")]
+    pub gain_low: Option<[f64; 7]>,
+    #[serde(deserialize_with = "opt_seven")]
+    pub gain_high: Option<[f64; 7]>,
+    /// Residual actions only; default [`DEFAULT_RESIDUAL_SCALE`].
+    pub residual_scale: Option<f64>,
+    /// Default false.
+    pub baseline_reward: Option<bool>,
+}
+
+/// [`EnvSettings`]' fields in order, each with the kind of value it takes (`count`: an
+/// integer >= 0; `counts`: a list of them; `real`; `reals7`: seven numbers; `bool`), for the
+/// bindings to check types before the values are checked here. A test holds it to the struct.
+pub const SETTING_FIELDS: [(&str, &str); 9] = [
+    ("decision_ticks", "count"),
+    ("reward_scale", "real"),
+    ("action_penalty", "real"),
+    ("collision_penalty", "real"),
+    ("lookahead", "counts"),
+    ("gain_low", "reals7"),
+    ("gain_high", "reals7"),
+    ("residual_scale", "real"),
+    ("baseline_reward", "bool"),
+];
+
+/// A count given as any integer: a negative one is refused, naming the value.
+fn count_of<E: serde::de::Error>(v: i128) -> Result<usize, E> {
+    usize::try_from(v).map_err(|_| E::custom(format!("must be a non-negative integer, got {v}")))
+}
+
+fn opt_count<'de, D: Deserializer<'de>>(d: D) -> Result<Option<usize>, D::Error> {
+    Option::<i128>::deserialize(d)?.map(count_of).transpose()
+}
+
+fn opt_counts<'de, D: Deserializer<'de>>(d: D) -> Result<Option<Vec<usize>>, D::Error> {
+    Option::<Vec<i128>>::deserialize(d)?
+        .map(|v| v.into_iter().map(count_of).collect())
+        .transpose()
+}
+
+fn opt_seven<'de, D: Deserializer<'de>>(d: D) -> Result<Option<[f64; 7]>, D::Error> {
+    Option::<Vec<f64>>::deserialize(d)?
+        .map(|v| {
+            <[f64; 7]>::try_from(v.as_slice()).map_err(|_| {
+                serde::de::Error::custom(format!("expected 7 numbers, got {}", v.len()))
+            })
+        })
+        .transpose()
+}
+
+impl EnvSettings {
+    /// The spec of `kind` on `problem` with these settings, validated.
+    pub fn spec(&self, kind: ActionKind, problem: &Problem) -> Result<EnvSpec, EnvError> {
+        let mut spec = EnvSpec::new(kind, problem);
+        if let Some(v) = self.residual_scale {
+            if kind != ActionKind::Residual {
+                return Err(EnvError::new(
+                    "residual_scale",
+                    "only residual actions (residual=True) have a scale",
+                ));
+            }
+            spec.residual_scale = v;
+        }
+        let s = self.clone();
+        spec.decision_ticks = s.decision_ticks.unwrap_or(spec.decision_ticks);
+        spec.reward_scale = s.reward_scale.unwrap_or(spec.reward_scale);
+        spec.action_penalty = s.action_penalty.unwrap_or(spec.action_penalty);
+        spec.collision_penalty = s.collision_penalty.unwrap_or(spec.collision_penalty);
+        spec.lookahead = s.lookahead.unwrap_or(spec.lookahead);
+        spec.gain_low = s.gain_low.unwrap_or(spec.gain_low);
+        spec.gain_high = s.gain_high.unwrap_or(spec.gain_high);
+        spec.baseline_reward = s.baseline_reward.unwrap_or(spec.baseline_reward);
+        spec.validate(problem)?;
+        Ok(spec)
+    }
 }
 
 /// Default lookahead offsets, in ticks.
@@ -704,10 +804,11 @@ impl Env {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
-    fn problem(name: &str) -> Arc<Problem> {
+    /// A bundled problem, by name.
+    pub(crate) fn problem(name: &str) -> Arc<Problem> {
         let path = format!(
             "{}/diffsim_env/problems/{name}.yaml",
             env!("CARGO_MANIFEST_DIR")
@@ -728,6 +829,63 @@ mod tests {
                 return (ret, steps, out);
             }
         }
+    }
+
+    #[test]
+    fn settings_fields_are_the_structs_and_errors_name_them() {
+        let full = EnvSettings {
+            decision_ticks: Some(3),
+            reward_scale: Some(2.0),
+            action_penalty: Some(0.5),
+            collision_penalty: Some(1.0),
+            lookahead: Some(vec![1, 2]),
+            gain_low: Some([0.0; 7]),
+            gain_high: Some([1.0; 7]),
+            residual_scale: Some(0.5),
+            baseline_reward: Some(true),
+        };
+        let yaml = serde_norway::to_string(&full).unwrap();
+        let keys: Vec<&str> = yaml
+            .lines()
+            .filter(|l| !l.starts_with(['-', ' ']))
+            .filter_map(|l| l.split(':').next())
+            .collect();
+        let names: Vec<&str> = SETTING_FIELDS.iter().map(|f| f.0).collect();
+        assert_eq!(keys, names);
+        let back: EnvSettings = serde_norway::from_str(&yaml).unwrap();
+        assert_eq!(back, full);
+        // Nothing given: the defaults of EnvSpec::new.
+        let p = problem("feasible");
+        let none: EnvSettings = serde_norway::from_str("{}").unwrap();
+        assert_eq!(
+            none.spec(ActionKind::Gains, &p).unwrap(),
+            EnvSpec::new(ActionKind::Gains, &p)
+        );
+        // Errors name the argument.
+        let bad = |text: &str| {
+            serde_norway::from_str::<EnvSettings>(text)
+                .unwrap_err()
+                .to_string()
+        };
+        assert!(bad("decision_ticks: -1").contains("must be a non-negative integer, got -1"));
+        assert!(bad("gain_low: [1, 2]").contains("expected 7 numbers, got 2"));
+        assert!(bad("reward_scal: 1").contains("unknown field"));
+        let e = EnvSettings {
+            residual_scale: Some(0.5),
+            ..EnvSettings::default()
+        };
+        assert_eq!(
+            e.spec(ActionKind::Wheels, &p).unwrap_err().arg,
+            "residual_scale"
+        );
+        let e = EnvSettings {
+            reward_scale: Some(0.0),
+            ..EnvSettings::default()
+        };
+        assert_eq!(
+            e.spec(ActionKind::Wheels, &p).unwrap_err().arg,
+            "reward_scale"
+        );
     }
 
     #[test]

@@ -13,36 +13,35 @@ from diffsim_env import _args as args
 from diffsim_env import _core
 from diffsim_env.problem import ProblemLike, load_problem, with_randomize
 
+#: The environment's settings, ``(name, kind of value)`` in order: the core's one list
+#: (``EnvSettings`` in ``src/env.rs``, where their defaults and ranges live). Every
+#: environment class takes them as keyword arguments and checks them with :func:`settings`.
+SETTINGS: tuple[tuple[str, str], ...] = tuple(_core.EnvCore.settings_fields())
 
-def core_settings(
-    decision_ticks: int | None = None,
-    reward_scale: float | None = None,
-    action_penalty: float | None = None,
-    collision_penalty: float | None = None,
-    lookahead: Sequence[int] | None = None,
-    gain_low: Sequence[float] | None = None,
-    gain_high: Sequence[float] | None = None,
-    residual_scale: float | None = None,
-    baseline_reward: bool | None = None,
-) -> dict[str, Any]:
-    """Keyword arguments of the Rust env core; ``None`` keeps the core's default (1 or 10
-    ticks per step, reward_scale 1, action_penalty 0, collision_penalty 10, lookahead
-    (10, 25, 50), gains within ``[g/16, 16 g]``, residual_scale 0.25). Types are checked here (a
+_CHECKS = {
+    "count": args.integer,
+    "real": args.real,
+    "counts": lambda name, v: args.sequence(name, v, args.integer),
+    "reals7": lambda name, v: args.sequence(name, v, args.real, 7),
+    "bool": args.boolean,
+}
+
+
+def settings(owner: str, given: dict[str, Any], exclude: Sequence[str] = ()) -> dict[str, Any]:
+    """The keyword arguments of the Rust env core from an environment's ``**settings``:
+    ``None`` keeps the core's default (1 or 10 ticks per step, reward_scale 1, action_penalty
+    0, collision_penalty 10, lookahead (10, 25, 50), gains within ``[g/16, 16 g]``,
+    residual_scale 0.25). A name that is not a setting of ``owner`` (or is in ``exclude``)
+    is a ``TypeError``, as for any unexpected keyword argument; types are checked here (a
     ``TypeError`` naming the argument), values by the core (a ``ValueError``)."""
-
-    return {
-        "decision_ticks": args.optional_integer("decision_ticks", decision_ticks),
-        "reward_scale": args.optional_real("reward_scale", reward_scale),
-        "action_penalty": args.optional_real("action_penalty", action_penalty),
-        "collision_penalty": args.optional_real("collision_penalty", collision_penalty),
-        "lookahead": args.optional_sequence("lookahead", lookahead, args.integer),
-        "gain_low": args.optional_sequence("gain_low", gain_low, args.real, 7),
-        "gain_high": args.optional_sequence("gain_high", gain_high, args.real, 7),
-        "residual_scale": args.optional_real("residual_scale", residual_scale),
-        "baseline_reward": None
-        if baseline_reward is None
-        else args.boolean("baseline_reward", baseline_reward),
-    }
+    kinds = dict(SETTINGS)
+    out: dict[str, Any] = {}
+    for name, v in given.items():
+        if name not in kinds or name in exclude:
+            raise TypeError(f"{owner}() got an unexpected keyword argument {name!r}")
+        if v is not None:
+            out[name] = _CHECKS[kinds[name]](name, v)
+    return out
 
 
 def observation_space(core: Any) -> spaces.Box:
@@ -64,13 +63,14 @@ class DiffDriveBaseEnv(gym.Env):
         render_mode: str | None = None,
         **settings: Any,
     ):
+        """``settings``: the core's keyword arguments, already checked (:func:`settings`)."""
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
                 f"render_mode: expected one of {self.metadata['render_modes']} or None, "
                 f"got {render_mode!r}"
             )
         self.problem = with_randomize(load_problem(problem), randomize)
-        self._core_args = (kind, core_settings(**settings))
+        self._core_args = (kind, settings)
         self._core = _core.EnvCore(self.problem, kind, **self._core_args[1])
         n_act = self._core.action_dim
         self.action_space = spaces.Box(-1.0, 1.0, shape=(n_act,), dtype=np.float32)

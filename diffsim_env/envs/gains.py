@@ -6,6 +6,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from diffsim_env.envs._base import DiffDriveBaseEnv
+from diffsim_env.envs._base import settings as _settings
 from diffsim_env.problem import ProblemLike
 
 
@@ -97,30 +98,19 @@ class DiffDriveGainsEnv(DiffDriveBaseEnv):
     def __init__(
         self,
         problem: ProblemLike = "empty",
-        decision_ticks: int | None = None,
-        gain_low: Sequence[float] | None = None,
-        gain_high: Sequence[float] | None = None,
-        reward_scale: float | None = None,
-        action_penalty: float | None = None,
-        collision_penalty: float | None = None,
-        lookahead: Sequence[int] | None = None,
-        baseline_reward: bool | None = None,
+        *,
         randomize: bool | dict[str, Any] | None = None,
         render_mode: str | None = None,
+        **settings: Any,
     ):
+        """Arguments as in the class docstring; ``settings`` are those of ``SETTINGS`` but
+        ``residual_scale``."""
         super().__init__(
             "gains",
             problem=problem,
-            decision_ticks=decision_ticks,
-            reward_scale=reward_scale,
-            action_penalty=action_penalty,
-            collision_penalty=collision_penalty,
-            lookahead=lookahead,
-            baseline_reward=baseline_reward,
-            gain_low=gain_low,
-            gain_high=gain_high,
             randomize=randomize,
             render_mode=render_mode,
+            **_settings(type(self).__name__, settings, exclude=("residual_scale",)),
         )
 
     @property

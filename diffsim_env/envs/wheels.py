@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from typing import Any
 
 from diffsim_env._args import boolean
 from diffsim_env.envs._base import DiffDriveBaseEnv
+from diffsim_env.envs._base import settings as _settings
 from diffsim_env.problem import ProblemLike
 
 
@@ -113,27 +113,18 @@ class DiffDriveWheelsEnv(DiffDriveBaseEnv):
         self,
         problem: ProblemLike = "empty",
         residual: bool = False,
-        decision_ticks: int | None = None,
-        reward_scale: float | None = None,
-        action_penalty: float | None = None,
-        collision_penalty: float | None = None,
-        lookahead: Sequence[int] | None = None,
-        residual_scale: float | None = None,
-        baseline_reward: bool | None = None,
+        *,
         randomize: bool | dict[str, Any] | None = None,
         render_mode: str | None = None,
+        **settings: Any,
     ):
+        """Arguments as in the class docstring; ``settings`` are those of ``SETTINGS`` but the
+        gain bounds."""
         self.residual = boolean("residual", residual)
         super().__init__(
             "residual" if self.residual else "wheels",
             problem=problem,
-            decision_ticks=decision_ticks,
-            reward_scale=reward_scale,
-            action_penalty=action_penalty,
-            collision_penalty=collision_penalty,
-            lookahead=lookahead,
-            residual_scale=residual_scale,
-            baseline_reward=baseline_reward,
             randomize=randomize,
             render_mode=render_mode,
+            **_settings(type(self).__name__, settings, exclude=("gain_low", "gain_high")),
         )

@@ -4,18 +4,19 @@
 use std::sync::Arc;
 
 use numpy::{
-    PyArray1, PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyReadwriteArray1,
-    PyReadwriteArray2, PyUntypedArrayMethods,
+    PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2,
+    PyUntypedArrayMethods,
 };
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
+use pyo3::types::PyDict;
 
 use super::env::{build_spec, history_from, history_tuple, HistoryFields};
 use super::problem::PyProblem;
 use super::{env_err, interruptible};
 use crate::batch::{
     check_rollout, metrics_row, rollout_cancellable, try_vec, Autoreset, Batch, RolloutError,
-    StepBuffers, METRICS_ROW, PARALLEL_MIN_ENVS,
+    StepBuffers, METRICS_ROW,
 };
 use crate::config::Gains;
 use crate::limits::MAX_THREADS;
@@ -33,35 +34,46 @@ fn autoreset(mode: &str) -> PyResult<Autoreset> {
     }
 }
 
-fn slice_mut<'a, T: numpy::Element>(
-    name: &str,
-    a: &'a mut PyReadwriteArray1<'_, T>,
-    len: usize,
-) -> PyResult<&'a mut [T]> {
-    if a.len() != len {
-        return Err(PyValueError::new_err(format!(
-            "{name}: expected {len} elements, got {}",
-            a.len()
-        )));
-    }
-    a.as_slice_mut()
-        .map_err(|_| PyValueError::new_err(format!("{name}: must be C-contiguous")))
+/// The output arrays of a batch, allocated once by the batch and handed to Python once
+/// (`BatchCore.buffers`): a step writes into them without extracting or borrow-checking an
+/// argument per call.
+struct Buffers {
+    obs: Py<PyArray2<f32>>,
+    rewards: Py<PyArray1<f64>>,
+    terminated: Py<PyArray1<bool>>,
+    truncated: Py<PyArray1<bool>>,
+    final_obs: Py<PyArray2<f32>>,
+    final_metrics: Py<PyArray2<f64>>,
+    reset: Py<PyArray1<bool>>,
 }
 
-fn slice2_mut<'a, T: numpy::Element>(
-    name: &str,
-    a: &'a mut PyReadwriteArray2<'_, T>,
-    rows: usize,
-    cols: usize,
-) -> PyResult<&'a mut [T]> {
-    if a.shape() != [rows, cols] {
-        return Err(PyValueError::new_err(format!(
-            "{name}: expected shape ({rows}, {cols}), got {:?}",
-            a.shape()
-        )));
-    }
+/// A C-contiguous array the batch allocated, as a slice.
+///
+/// # Safety
+/// The array must be one of the batch's own [`Buffers`] (C-contiguous, never resized: the
+/// batch holds a reference) and no other Rust reference to its data may be alive. Python code
+/// running on another thread while the GIL is released may write to it, as it may to any
+/// array passed to a call that releases the GIL; the values are plain numbers.
+#[allow(clippy::mut_from_ref)] // the contract above: the buffers are the batch's own
+unsafe fn own<'a, T: numpy::Element, D: numpy::ndarray::Dimension>(
+    a: &'a Bound<'_, numpy::PyArray<T, D>>,
+) -> &'a mut [T] {
     a.as_slice_mut()
-        .map_err(|_| PyValueError::new_err(format!("{name}: must be C-contiguous")))
+        .expect("the batch's buffers are C-contiguous")
+}
+
+impl Buffers {
+    fn new(py: Python<'_>, n: usize, d: usize) -> Self {
+        Self {
+            obs: PyArray2::zeros(py, [n, d], false).unbind(),
+            rewards: PyArray1::zeros(py, n, false).unbind(),
+            terminated: PyArray1::zeros(py, n, false).unbind(),
+            truncated: PyArray1::zeros(py, n, false).unbind(),
+            final_obs: PyArray2::zeros(py, [n, d], false).unbind(),
+            final_metrics: PyArray2::zeros(py, [n, METRICS_ROW], false).unbind(),
+            reset: PyArray1::zeros(py, n, false).unbind(),
+        }
+    }
 }
 
 #[pyclass(name = "BatchCore", module = "diffsim_env._core")]
@@ -70,67 +82,77 @@ pub struct PyBatch {
     mode: Autoreset,
     /// False until a reset succeeded, and again after a reset or step that failed part way.
     ready: bool,
+    bufs: Buffers,
 }
+
+/// Resets of a randomized problem from which a reset watches for Ctrl-C (drawing that many
+/// tasks takes a while).
+const WATCH_MIN_RESETS: usize = 256;
 
 #[pymethods]
 impl PyBatch {
     #[new]
-    #[pyo3(signature = (problem, kind, num_envs, autoreset_mode="NextStep", decision_ticks=None,
-                        reward_scale=None, action_penalty=None, collision_penalty=None,
-                        lookahead=None, gain_low=None, gain_high=None,
-                        residual_scale=None, baseline_reward=None))]
-    #[allow(clippy::too_many_arguments)]
+    #[pyo3(signature = (problem, kind, num_envs, autoreset_mode="NextStep", **settings))]
     fn new(
+        py: Python<'_>,
         problem: &PyProblem,
         kind: &str,
         num_envs: i128,
         autoreset_mode: &str,
-        decision_ticks: Option<i128>,
-        reward_scale: Option<f64>,
-        action_penalty: Option<f64>,
-        collision_penalty: Option<f64>,
-        lookahead: Option<Vec<i128>>,
-        gain_low: Option<Vec<f64>>,
-        gain_high: Option<Vec<f64>>,
-        residual_scale: Option<f64>,
-        baseline_reward: Option<bool>,
+        settings: Option<&Bound<'_, PyDict>>,
     ) -> PyResult<Self> {
         let mode = autoreset(autoreset_mode)?;
-        let spec = build_spec(
-            problem,
-            kind,
-            decision_ticks,
-            reward_scale,
-            action_penalty,
-            collision_penalty,
-            lookahead,
-            gain_low,
-            gain_high,
-            residual_scale,
-            baseline_reward,
-        )?;
+        let spec = build_spec(problem, kind, settings)?;
         let n = super::env::count("num_envs", num_envs)?;
         let batch = Batch::new(problem.inner.clone(), Arc::new(spec), n).map_err(env_err)?;
+        let bufs = Buffers::new(py, n, batch.spec().obs_dim());
         Ok(Self {
             batch,
             mode,
             ready: false,
+            bufs,
         })
     }
 
-    /// Reset into `obs` (N, obs_dim): with `seeds` (N,) uint64 if given, else each
+    /// The arrays every call writes into, allocated once: `(obs (N, obs_dim) float32,
+    /// rewards (N,) float64, terminated (N,) bool, truncated (N,) bool, final_obs (N,
+    /// obs_dim) float32, final_metrics (N, 8) float64, reset (N,) bool)`.
+    #[getter]
+    #[allow(clippy::type_complexity)]
+    fn buffers<'py>(
+        &self,
+        py: Python<'py>,
+    ) -> (
+        Bound<'py, PyArray2<f32>>,
+        Bound<'py, PyArray1<f64>>,
+        Bound<'py, PyArray1<bool>>,
+        Bound<'py, PyArray1<bool>>,
+        Bound<'py, PyArray2<f32>>,
+        Bound<'py, PyArray2<f64>>,
+        Bound<'py, PyArray1<bool>>,
+    ) {
+        let b = &self.bufs;
+        (
+            b.obs.bind(py).clone(),
+            b.rewards.bind(py).clone(),
+            b.terminated.bind(py).clone(),
+            b.truncated.bind(py).clone(),
+            b.final_obs.bind(py).clone(),
+            b.final_metrics.bind(py).clone(),
+            b.reset.bind(py).clone(),
+        )
+    }
+
+    /// Reset into `buffers`' observations: with `seeds` (N,) uint64 if given, else each
     /// sub-environment's next seed; only where `mask` (N,) is true if given.
-    #[pyo3(signature = (obs, seeds=None, mask=None))]
+    #[pyo3(signature = (seeds=None, mask=None))]
     fn reset(
         &mut self,
         py: Python<'_>,
-        mut obs: PyReadwriteArray2<'_, f32>,
         seeds: Option<PyReadonlyArray1<'_, u64>>,
         mask: Option<PyReadonlyArray1<'_, bool>>,
     ) -> PyResult<()> {
         let n = self.batch.len();
-        let d = self.batch.spec().obs_dim();
-        let obs = slice2_mut("obs", &mut obs, n, d)?;
         let seeds = match &seeds {
             Some(s) if s.len() != n => {
                 return Err(PyValueError::new_err(format!(
@@ -157,11 +179,13 @@ impl PyBatch {
             None => None,
         };
         self.ready = false;
+        let obs_arr = self.bufs.obs.bind(py);
+        // SAFETY: the batch's own buffer, and the only reference to it in this call.
+        let obs = unsafe { own(obs_arr) };
         let batch = &mut self.batch;
-        let res = if batch.len() >= PARALLEL_MIN_ENVS
+        let res = if batch.len() >= WATCH_MIN_RESETS
             && batch.envs()[0].sim().base_problem().is_randomized()
         {
-            // Drawing many randomized tasks takes a while: stay interruptible.
             let cancel = AtomicBool::new(false);
             interruptible(py, &cancel, || {
                 batch.reset_cancellable(seeds, mask, obs, &cancel)
@@ -174,21 +198,14 @@ impl PyBatch {
         Ok(())
     }
 
-    /// Step every sub-environment with `actions` (N, action_dim) float32, writing into the
-    /// given arrays.
-    #[allow(clippy::too_many_arguments)]
+    /// Step every sub-environment with `actions` (N, action_dim) float32, C-contiguous,
+    /// writing into `buffers`; returns `(ended, reset)`: how many episodes ended in this
+    /// step and how many sub-environments it reset (0 and 0 on most steps).
     fn step(
         &mut self,
         py: Python<'_>,
-        actions: PyReadonlyArray2<'_, f32>,
-        mut obs: PyReadwriteArray2<'_, f32>,
-        mut rewards: PyReadwriteArray1<'_, f64>,
-        mut terminated: PyReadwriteArray1<'_, bool>,
-        mut truncated: PyReadwriteArray1<'_, bool>,
-        mut final_obs: PyReadwriteArray2<'_, f32>,
-        mut final_metrics: PyReadwriteArray2<'_, f64>,
-        mut reset: PyReadwriteArray1<'_, bool>,
-    ) -> PyResult<()> {
+        actions: &Bound<'_, PyArray2<f32>>,
+    ) -> PyResult<(usize, usize)> {
         if !self.ready {
             return Err(PyRuntimeError::new_err(
                 "step: call reset() first (the environments were never reset, or the last \
@@ -196,7 +213,6 @@ impl PyBatch {
             ));
         }
         let n = self.batch.len();
-        let d = self.batch.spec().obs_dim();
         let a = self.batch.spec().action_dim();
         if actions.shape() != [n, a] {
             return Err(PyValueError::new_err(format!(
@@ -204,25 +220,45 @@ impl PyBatch {
                 actions.shape()
             )));
         }
-        let acts = actions
-            .as_slice()
+        // SAFETY: read with the GIL held and copied into the batch's record before the GIL is
+        // released; no Rust reference to it is alive (a read-only borrow would only add the
+        // cost of the borrow check).
+        let acts = unsafe { actions.as_slice() }
             .map_err(|_| PyValueError::new_err("actions: must be C-contiguous"))?;
         self.batch.check_actions(acts).map_err(env_err)?;
-        let out = StepBuffers {
-            obs: slice2_mut("obs", &mut obs, n, d)?,
-            rewards: slice_mut("rewards", &mut rewards, n)?,
-            terminated: slice_mut("terminated", &mut terminated, n)?,
-            truncated: slice_mut("truncated", &mut truncated, n)?,
-            final_obs: slice2_mut("final_obs", &mut final_obs, n, d)?,
-            final_metrics: slice2_mut("final_metrics", &mut final_metrics, n, METRICS_ROW)?,
-            reset: slice_mut("reset", &mut reset, n)?,
+        let b = &self.bufs;
+        let (obs, rewards, terminated, truncated, final_obs, final_metrics, reset) = (
+            b.obs.bind(py),
+            b.rewards.bind(py),
+            b.terminated.bind(py),
+            b.truncated.bind(py),
+            b.final_obs.bind(py),
+            b.final_metrics.bind(py),
+            b.reset.bind(py),
+        );
+        // SAFETY: the batch's own buffers, each referenced once in this call.
+        let out = unsafe {
+            StepBuffers {
+                obs: own(obs),
+                rewards: own(rewards),
+                terminated: own(terminated),
+                truncated: own(truncated),
+                final_obs: own(final_obs),
+                final_metrics: own(final_metrics),
+                reset: own(reset),
+            }
         };
         let (batch, mode) = (&mut self.batch, self.mode);
-        let res = py.detach(|| batch.step(acts, mode, out));
-        if res.is_err() {
-            self.ready = false;
+        // Copied into the batch's record while the caller's array is held, then let go of.
+        batch.stage(acts);
+        let res = py.detach(|| batch.step_staged(mode, out));
+        match res {
+            Ok(c) => Ok((c.ended, c.reset)),
+            Err(e) => {
+                self.ready = false;
+                Err(env_err(e))
+            }
         }
-        res.map_err(env_err)
     }
 
     /// `(histories, pending)`: each sub-environment's `(base_seed, episode, actions,

@@ -11,7 +11,7 @@ use pyo3::types::PyDict;
 
 use super::problem::PyProblem;
 use super::{env_err, metrics_dict, seed_or_random};
-use crate::env::{ActionKind, Env, EnvHistory, EnvSpec};
+use crate::env::{ActionKind, Env, EnvHistory, EnvSettings, EnvSpec, SETTING_FIELDS};
 
 /// Parse the action kind name.
 pub(crate) fn action_kind(kind: &str) -> PyResult<ActionKind> {
@@ -32,65 +32,36 @@ pub(crate) fn count(name: &str, v: i128) -> PyResult<usize> {
     })
 }
 
-/// Build and validate an [`EnvSpec`]; arguments left `None` keep the defaults of
-/// [`EnvSpec::new`].
-#[allow(clippy::too_many_arguments)]
+/// Build and validate an [`EnvSpec`] of `kind` from the keyword arguments `settings`
+/// (an [`EnvSettings`]; names and defaults are its own): an error names the argument.
 pub(crate) fn build_spec(
     problem: &PyProblem,
     kind: &str,
-    decision_ticks: Option<i128>,
-    reward_scale: Option<f64>,
-    action_penalty: Option<f64>,
-    collision_penalty: Option<f64>,
-    lookahead: Option<Vec<i128>>,
-    gain_low: Option<Vec<f64>>,
-    gain_high: Option<Vec<f64>>,
-    residual_scale: Option<f64>,
-    baseline_reward: Option<bool>,
+    settings: Option<&Bound<'_, PyDict>>,
 ) -> PyResult<EnvSpec> {
-    let p = &problem.inner;
-    let mut spec = EnvSpec::new(action_kind(kind)?, p);
-    if let Some(d) = decision_ticks {
-        spec.decision_ticks = count("decision_ticks", d)?;
-    }
-    if let Some(v) = reward_scale {
-        spec.reward_scale = v;
-    }
-    if let Some(v) = action_penalty {
-        spec.action_penalty = v;
-    }
-    if let Some(v) = collision_penalty {
-        spec.collision_penalty = v;
-    }
-    if let Some(v) = residual_scale {
-        if spec.kind != ActionKind::Residual {
-            return Err(PyValueError::new_err(
-                "residual_scale: only residual actions (residual=True) have a scale",
-            ));
+    let kind = action_kind(kind)?;
+    let settings: EnvSettings = match settings {
+        None => EnvSettings::default(),
+        Some(d) => {
+            let mut de = pythonize::Depythonizer::from_object(d.as_any());
+            serde_path_to_error::deserialize(&mut de).map_err(|e| {
+                // The argument, not the item: `lookahead`, not `lookahead[0]`.
+                let path = e.path().to_string();
+                let arg = path
+                    .split(['[', '.'])
+                    .next()
+                    .unwrap_or_default()
+                    .to_string();
+                let msg = e.inner().to_string();
+                if arg.is_empty() || arg == "?" {
+                    PyValueError::new_err(msg)
+                } else {
+                    PyValueError::new_err(format!("{arg}: {msg}"))
+                }
+            })?
         }
-        spec.residual_scale = v;
-    }
-    if let Some(v) = baseline_reward {
-        spec.baseline_reward = v;
-    }
-    if let Some(l) = lookahead {
-        spec.lookahead = l
-            .into_iter()
-            .map(|d| count("lookahead", d))
-            .collect::<PyResult<_>>()?;
-    }
-    for (name, given, slot) in [
-        ("gain_low", gain_low, &mut spec.gain_low),
-        ("gain_high", gain_high, &mut spec.gain_high),
-    ] {
-        if let Some(v) = given {
-            *slot = v.as_slice().try_into().map_err(|_| {
-                PyValueError::new_err(format!("{name}: expected 7 numbers, got {}", v.len()))
-            })?;
-        }
-    }
-    spec.validate(p).map_err(env_err)?;
-    Ok(spec)
+    };
+    settings.spec(kind, &problem.inner).map_err(env_err)
 }
 
 /// An action as f32: a 1-D float32 array without a copy; anything else goes through
@@ -186,36 +157,13 @@ pub struct PyEnvCore {
 #[pymethods]
 impl PyEnvCore {
     #[new]
-    #[pyo3(signature = (problem, kind, decision_ticks=None, reward_scale=None, action_penalty=None,
-                        collision_penalty=None, lookahead=None, gain_low=None, gain_high=None,
-                        residual_scale=None, baseline_reward=None))]
-    #[allow(clippy::too_many_arguments)]
+    #[pyo3(signature = (problem, kind, **settings))]
     fn new(
         problem: &PyProblem,
         kind: &str,
-        decision_ticks: Option<i128>,
-        reward_scale: Option<f64>,
-        action_penalty: Option<f64>,
-        collision_penalty: Option<f64>,
-        lookahead: Option<Vec<i128>>,
-        gain_low: Option<Vec<f64>>,
-        gain_high: Option<Vec<f64>>,
-        residual_scale: Option<f64>,
-        baseline_reward: Option<bool>,
+        settings: Option<&Bound<'_, PyDict>>,
     ) -> PyResult<Self> {
-        let spec = build_spec(
-            problem,
-            kind,
-            decision_ticks,
-            reward_scale,
-            action_penalty,
-            collision_penalty,
-            lookahead,
-            gain_low,
-            gain_high,
-            residual_scale,
-            baseline_reward,
-        )?;
+        let spec = build_spec(problem, kind, settings)?;
         let n = spec.obs_dim();
         let env = Env::new(problem.inner.clone(), Arc::new(spec), 0).map_err(env_err)?;
         Ok(Self {
@@ -327,6 +275,13 @@ impl PyEnvCore {
             }
             Ok(spec.gains_for(g0, a).to_array())
         })
+    }
+
+    /// The environment's settings (the keyword arguments after `kind`) in order, each as
+    /// `(name, kind of value)`: the one list every Python class reads.
+    #[staticmethod]
+    fn settings_fields() -> Vec<(&'static str, &'static str)> {
+        SETTING_FIELDS.to_vec()
     }
 
     #[getter]
