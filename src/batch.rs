@@ -9,8 +9,9 @@
 //! [`rollout`] runs whole episodes for every (gain row, seed) pair with the problem's
 //! controller and returns their metrics: the engine of gain tuning.
 
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
+use std::time::Instant;
 
 use rayon::prelude::*;
 
@@ -276,6 +277,17 @@ impl Batch {
         }
     }
 
+    /// Fold a call's measured work (`ns` of one thread's time for `ticks` ticks) into the
+    /// estimate of a tick's cost; a call that was descheduled or found the cache cold moves
+    /// it by a bounded factor only.
+    fn measured(&mut self, ns: f64, ticks: usize) {
+        let t = ns / ticks.max(1) as f64;
+        if t.is_finite() && t > 0.0 {
+            let t = t.clamp(self.tick_ns / 4.0, self.tick_ns * 4.0);
+            self.tick_ns = (0.75 * self.tick_ns + 0.25 * t).clamp(1.0, 1e9);
+        }
+    }
+
     /// Ticks of work per environment of a reset.
     fn reset_ticks(&self) -> f64 {
         let problem = self.envs[0].sim().base_problem();
@@ -530,11 +542,12 @@ impl Batch {
         let parallel = self.parallel_pays(n, ticks as f64);
         self.staged = false;
         let actions = &self.actions[row0..];
-        let t0 = std::time::Instant::now();
         if parallel {
             let parts = (threads * PARTS_PER_THREAD).min(n);
             let size = n.div_ceil(parts);
             let failed: Mutex<Option<(usize, EnvError)>> = Mutex::new(None);
+            // The parts' own time, without the hand-off: what the work costs on one thread.
+            let busy = AtomicU64::new(0);
             (
                 self.envs.par_chunks_mut(size),
                 self.pending.par_chunks_mut(size),
@@ -550,6 +563,7 @@ impl Batch {
                 .into_par_iter()
                 .enumerate()
                 .for_each(|(p, (envs, pending, act, o, r, te, tr, fo, fm, rs))| {
+                    let t0 = Instant::now();
                     let part = StepBuffers {
                         obs: o,
                         rewards: r,
@@ -560,7 +574,9 @@ impl Batch {
                         reset: rs,
                     };
                     // Errors are rare (an autoreset whose task cannot be drawn): keep the first.
-                    if let Err((i, e)) = step_part(envs, pending, act, mode, part) {
+                    let res = step_part(envs, pending, act, mode, part);
+                    busy.fetch_add(t0.elapsed().as_nanos() as u64, Ordering::Relaxed);
+                    if let Err((i, e)) = res {
                         let i = p * size + i;
                         let mut first = failed.lock().unwrap_or_else(|p| p.into_inner());
                         if first.as_ref().map_or(true, |(j, _)| i < *j) {
@@ -572,7 +588,9 @@ impl Batch {
                 self.actions.truncate(row0);
                 return Err(sub_env_error(i, e));
             }
+            self.measured(busy.into_inner() as f64, n * ticks);
         } else {
+            let t0 = Instant::now();
             let all = StepBuffers {
                 obs,
                 rewards: &mut *rewards,
@@ -586,12 +604,7 @@ impl Batch {
                 self.actions.truncate(row0);
                 return Err(sub_env_error(i, e));
             }
-        }
-        // The cost of a tick, as this call measured it (on one thread's share of the work).
-        let workers = if parallel { threads.min(n) } else { 1 };
-        let measured = t0.elapsed().as_nanos() as f64 * workers as f64 / (n * ticks) as f64;
-        if measured.is_finite() && measured > 0.0 {
-            self.tick_ns = 0.75 * self.tick_ns + 0.25 * measured;
+            self.measured(t0.elapsed().as_nanos() as f64, n * ticks);
         }
         self.record(n * a, reset);
         let ended = terminated
@@ -859,6 +872,48 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// The same steps on the calling thread and split over the pool give the same bits, and
+    /// the counts of a step are what its flags say.
+    #[test]
+    fn parallel_and_serial_steps_agree() {
+        let p = problem("feasible");
+        let spec = Arc::new(EnvSpec::new(ActionKind::Wheels, &p));
+        let (n, d) = (37, spec.obs_dim());
+        let mut batches = [Parallel::Never, Parallel::Always].map(|mode| {
+            let mut b = Batch::new(p.clone(), spec.clone(), n).unwrap();
+            b.set_parallel(mode);
+            let mut bufs = Bufs::new(n, d);
+            let seeds: Vec<u64> = (0..n as u64).collect();
+            b.reset(Some(&seeds), None, &mut bufs.obs).unwrap();
+            (b, bufs)
+        });
+        let mut ended = 0;
+        for k in 0..(p.n_ticks() + 40) {
+            let action: Vec<f32> = (0..n * 2).map(|j| ((j + k) % 5) as f32 * 0.1).collect();
+            let mut counts = Vec::new();
+            for (b, bufs) in batches.iter_mut() {
+                counts.push(b.step(&action, Autoreset::SameStep, bufs.view()).unwrap());
+            }
+            let [(_, s), (_, q)] = &batches;
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(s.obs, q.obs, "step {k}");
+            assert_eq!(s.final_obs, q.final_obs);
+            assert_eq!(bits(&s.rewards), bits(&q.rewards));
+            assert_eq!(bits(&s.final_metrics), bits(&q.final_metrics));
+            assert_eq!((&s.terminated, &s.truncated), (&q.terminated, &q.truncated));
+            assert_eq!(s.reset, q.reset);
+            assert_eq!(counts[0], counts[1]);
+            let flags = (0..n)
+                .filter(|&i| s.terminated[i] || s.truncated[i])
+                .count();
+            assert_eq!(counts[0].ended, flags);
+            assert_eq!(counts[0].reset, flags); // SameStep resets what ended
+            ended += flags;
+        }
+        assert_eq!(ended, n);
+        assert_eq!(batches[0].0.history(), batches[1].0.history());
     }
 
     #[test]

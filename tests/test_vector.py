@@ -184,6 +184,68 @@ def test_copy_false_returns_the_internal_buffers():
     assert o1 is not o2
 
 
+def test_steps_write_into_the_arrays_allocated_once():
+    """The batch owns its output arrays: every step (serial or on the pool) writes into the
+    same ones, and the core's count of ended episodes is what the flags say."""
+    for n in (3, 2048):  # a step on the calling thread, and one split over the pool
+        envs = DiffDriveVectorEnv("DiffDriveWheels-v0", num_envs=n, problem="ideal", copy=False)
+        b = envs.unwrapped._b
+        buffers = [id(x) for x in (b.obs, b.rewards, b.terminated, b.truncated)]
+        obs, _ = envs.reset(seed=0)
+        actions = np.full((n, 2), 0.2, np.float32)
+        ends = 0
+        for _ in range(520):  # past the end of the first episodes (501 ticks)
+            out = envs.step(actions)
+            assert [id(x) for x in out[:4]] == buffers
+            assert b.ended == int((out[2] | out[3]).sum())
+            assert ("tracking_cost" in out[4]) == (b.ended > 0)
+            ends += b.ended
+        assert ends == n  # every sub-environment's first episode ended once
+        assert out[0] is obs
+
+
+def test_every_env_class_reads_the_one_settings_definition():
+    from diffsim_env.envs import DiffDriveGainsEnv, DiffDriveWheelsEnv
+    from diffsim_env.envs._base import SETTINGS
+    from diffsim_env.sb3 import DiffDriveVecEnv
+
+    names = [name for name, _ in SETTINGS]
+    assert names == [
+        "decision_ticks",
+        "reward_scale",
+        "action_penalty",
+        "collision_penalty",
+        "lookahead",
+        "gain_low",
+        "gain_high",
+        "residual_scale",
+        "baseline_reward",
+    ]
+    given = {"decision_ticks": 3, "reward_scale": 2.0, "lookahead": [5]}
+    for make in (
+        lambda **kw: DiffDriveWheelsEnv(**kw),
+        lambda **kw: DiffDriveGainsEnv(**kw),
+        lambda **kw: DiffDriveVectorEnv("DiffDriveWheels-v0", num_envs=2, **kw),
+        lambda **kw: DiffDriveVecEnv("DiffDriveGains-v0", num_envs=2, **kw),
+    ):
+        env = make(**given)
+        core = getattr(env, "_core", None) or env._b.core
+        assert core.obs_dim in (9 + 2, 16 + 2)  # one lookahead point
+        with pytest.raises(TypeError, match="unexpected keyword argument 'reward_scal'"):
+            make(reward_scal=1.0)
+        with pytest.raises(TypeError, match="decision_ticks"):
+            make(decision_ticks=1.5)
+        with pytest.raises(ValueError, match="lookahead: must be a non-negative integer"):
+            make(lookahead=[-1])
+    # Each single environment takes its own settings only, as its signature did.
+    with pytest.raises(TypeError, match="residual_scale"):
+        DiffDriveGainsEnv(residual_scale=0.5)
+    with pytest.raises(TypeError, match="gain_low"):
+        DiffDriveWheelsEnv(gain_low=[1.0] * 7)
+    with pytest.raises(ValueError, match="residual_scale: only residual actions"):
+        DiffDriveVectorEnv("DiffDriveWheels-v0", num_envs=2, residual_scale=0.5)
+
+
 # --- stable-baselines3 adapter ------------------------------------------------------------
 
 sb3 = pytest.importorskip("stable_baselines3")
