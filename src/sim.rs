@@ -644,6 +644,14 @@ impl Sim {
         }
         Ok(self.log.as_deref().unwrap_or(&[]))
     }
+    /// [`Sim::set_gains`] for gains known to be valid (the gain action's, mapped between
+    /// validated bounds on every step): without the check, whose field names are formatted
+    /// strings (seven allocations per call).
+    pub(crate) fn set_valid_gains(&mut self, gains: Gains) {
+        debug_assert!(gains.validate("gains").is_ok());
+        self.gains = gains;
+        self.control_gains = gains.into();
+    }
 }
 
 /// Steps 3 and 4 of a tick, over any scalar: wheel commands from the controller (or the
