@@ -619,8 +619,8 @@ impl Env {
             obs.fill(0.0);
             return Err(EnvError::new(e.field, e.message));
         }
-        // Gains are part of the episode: back to the problem's own.
-        self.sim.set_gains(g0).ok();
+        // Gains are part of the episode: back to the problem's own (validated with it).
+        self.sim.set_valid_gains(g0);
         if self.spec.baseline_reward {
             self.run_baseline();
         }
@@ -690,8 +690,9 @@ impl Env {
             }
             ActionKind::Gains => {
                 let g = spec.gains_for(self.sim.problem().gains(), action);
-                // Bounds are finite and >= 0, so the mapped gains are valid.
-                self.sim.set_gains(g).ok();
+                // Bounds are finite, >= 0 and at most MAX_GAIN (validated), so the mapped
+                // gains are valid: no check (it allocates) on every step.
+                self.sim.set_valid_gains(g);
                 Command::Controller
             }
         };
