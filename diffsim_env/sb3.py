@@ -13,8 +13,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 from stable_baselines3.sac.policies import SACPolicy
 
 from diffsim_env.envs._base import observation_space
-from diffsim_env.problem import ProblemLike
-from diffsim_env.vector import COUNTS, METRICS, _Batch, _kind
+from diffsim_env.vector import COUNTS, METRICS, _Batch
 
 
 class DiffDriveVecEnv(VecEnv):
@@ -31,17 +30,13 @@ class DiffDriveVecEnv(VecEnv):
         self,
         env_id: str = "DiffDriveWheels-v0",
         num_envs: int = 1,
-        problem: ProblemLike = "empty",
-        residual: bool = False,
         *,
-        randomize: bool | dict[str, Any] | None = None,
         seed: int | None = None,
-        **settings: Any,
+        **kwargs: Any,
     ):
-        kind = _kind(env_id, residual)
-        self._b = _Batch(
-            type(self).__name__, kind, num_envs, problem, "SameStep", randomize, settings
-        )
+        """``kwargs``: ``problem``, ``residual``, ``randomize`` and the settings, as for
+        :class:`DiffDriveVectorEnv`."""
+        self._b = _Batch.of(type(self).__name__, env_id, num_envs, "SameStep", **kwargs)
         super().__init__(
             self._b.n,
             observation_space(self._b.core),

@@ -110,6 +110,21 @@ class _Batch:
         #: Episodes that ended in the last step.
         self.ended = 0
 
+    @classmethod
+    def of(
+        cls,
+        owner: str,
+        env_id: str,
+        num_envs: int,
+        autoreset: str,
+        problem: ProblemLike = "empty",
+        residual: bool = False,
+        randomize: bool | dict[str, Any] | None = None,
+        **given: Any,
+    ) -> _Batch:
+        """The batch of an adapter's arguments (``owner``: its name, for errors)."""
+        return cls(owner, _kind(env_id, residual), num_envs, problem, autoreset, randomize, given)
+
     def _open_core(self) -> None:
         """Make the Rust batch; its output arrays (allocated once, written by every call)
         become this object's ``obs``, ``rewards``, ... ."""
@@ -263,9 +278,15 @@ class DiffDriveVectorEnv(VectorEnv):
                 f"got {autoreset_mode!r}"
             ) from None
         self.copy = args.boolean("copy", copy)
-        kind = _kind(env_id, residual)
-        self._b = _Batch(
-            type(self).__name__, kind, num_envs, problem, mode.value, randomize, settings
+        self._b = _Batch.of(
+            type(self).__name__,
+            env_id,
+            num_envs,
+            mode.value,
+            problem=problem,
+            residual=residual,
+            randomize=randomize,
+            **settings,
         )
         self.num_envs = self._b.n
         self.autoreset_mode = mode

@@ -3,7 +3,7 @@ and the environment's share of the time.
 
 - ``sb3``: stable-baselines3 PPO at the shipped configuration ``train/configs/ppo_wheels.yaml``
   (16 environments through ``DiffDriveVecEnv``, ``VecNormalize``, n_steps 512, 10 epochs,
-  torch's default threads); the environment's share is the time inside
+  torch at ``--sb3-threads``, 1 by default); the environment's share is the time inside
   ``DiffDriveVecEnv.step_wait``/``reset``.
 - ``lean``: a minimal PPO loop (MLP 64x64, Gaussian policy, GAE, 4 epochs of 4 minibatches)
   over ``gymnasium.make_vec("diffsim_env:DiffDriveWheels-v0", num_envs=N)`` with ``copy=False``,
@@ -27,13 +27,15 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def bench_sb3(iterations: int) -> dict[str, float]:
-    """SB3 PPO at the shipped config for ``iterations`` rollout+update iterations."""
+def bench_sb3(iterations: int, threads: int) -> dict[str, float]:
+    """SB3 PPO at the shipped config for ``iterations`` rollout+update iterations (torch at
+    ``--sb3-threads``)."""
     sys.path.insert(0, str(ROOT))
     from stable_baselines3.common.vec_env import VecEnvWrapper, VecNormalize
 
     from train.train import build_model, load_config, make_venv
 
+    torch.set_num_threads(threads)
     cfg = load_config(ROOT / "train/configs/ppo_wheels.yaml")
 
     class Timed(VecEnvWrapper):
@@ -171,19 +173,20 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--lean-envs", type=int, default=1024)
     ap.add_argument("--only", choices=["sb3", "lean"])
+    ap.add_argument("--sb3-threads", type=int, default=1)
     a = ap.parse_args()
     print(f"# {os.cpu_count()} CPUs, load average {os.getloadavg()}, torch {torch.__version__}")
     runs: dict[str, list[dict[str, float]]] = {"sb3": [], "lean": []}
     for r in range(a.repeats):
         if a.only != "lean":
-            runs["sb3"].append(bench_sb3(a.iterations))
+            runs["sb3"].append(bench_sb3(a.iterations, a.sb3_threads))
         if a.only != "sb3":
             runs["lean"].append(bench_lean(a.lean_envs, a.iterations))
         print(f"# repeat {r + 1}/{a.repeats}, load average {os.getloadavg()}", flush=True)
     print("\n| loop | steps/s of training | env share | env alone, steps/s |")
     print("|---|---|---|---|")
     names = {
-        "sb3": "SB3 PPO, ppo_wheels.yaml (16 envs)",
+        "sb3": f"SB3 PPO, ppo_wheels.yaml (16 envs), torch {a.sb3_threads} thread(s)",
         "lean": f"lean PPO, {a.lean_envs} envs, torch 1 thread",
     }
     for key, rs in runs.items():

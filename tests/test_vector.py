@@ -209,18 +209,10 @@ def test_every_env_class_reads_the_one_settings_definition():
     from diffsim_env.envs._base import SETTINGS
     from diffsim_env.sb3 import DiffDriveVecEnv
 
-    names = [name for name, _ in SETTINGS]
-    assert names == [
-        "decision_ticks",
-        "reward_scale",
-        "action_penalty",
-        "collision_penalty",
-        "lookahead",
-        "gain_low",
-        "gain_high",
-        "residual_scale",
-        "baseline_reward",
-    ]
+    # The core's list, each with the kind of value it takes.
+    assert tuple(diffsim_env._core.EnvCore.settings_fields()) == SETTINGS
+    kinds = dict(SETTINGS)
+    assert len(kinds) == 9 and kinds["decision_ticks"] == "count" and kinds["gain_low"] == "reals7"
     given = {"decision_ticks": 3, "reward_scale": 2.0, "lookahead": [5]}
     for make in (
         lambda **kw: DiffDriveWheelsEnv(**kw),

@@ -80,15 +80,9 @@ class DiffDriveGainsEnv(DiffDriveBaseEnv):
     - ``problem``: a bundled problem name, a YAML path, a dict or a ``Problem``.
     - ``decision_ticks``: ticks per step (default 10; the gains are held between decisions).
     - ``gain_low``, ``gain_high``: seven bounds each; they must contain the problem's gains.
-    - ``reward_scale`` (default 1), ``action_penalty`` (0), ``collision_penalty`` (10),
-      ``baseline_reward`` (``False``): see Rewards.
-    - ``lookahead``: tick offsets of the reference points in the observation (default
-      ``(10, 25, 50)``).
-    - ``randomize``: override the problem's ``randomize:`` section (task and domain
-      randomization applied at every reset from the episode's seed): ``False`` turns it off,
-      a dict is merged over it (see ``diffsim_env.with_randomize``); e.g.
-      ``problem="random_tracks"`` draws a new track, robot and noise level every episode.
-    - ``render_mode``: ``"rgb_array"`` or ``"human"``.
+    - ``reward_scale``, ``action_penalty``, ``collision_penalty``, ``baseline_reward``
+      (see Rewards), ``lookahead``, ``randomize``, ``render_mode``: as for
+      ``DiffDriveWheels-v0``, with the same defaults.
 
     An action of all zeros reproduces ``diffsim_env.Simulator(problem, seed=s).run()``
     exactly for ``reset(seed=s)`` (up to a collision, where the env ends the episode and the
