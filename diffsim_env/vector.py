@@ -6,8 +6,9 @@
   batch, so that ``PPO("MlpPolicy", DiffDriveVecEnv("DiffDriveWheels-v0", num_envs=16))``
   trains on it.
 
-Both step every sub-environment inside Rust with the GIL released (on all cores for 256
-environments or more), writing into arrays allocated once. Sub-environment ``i`` reset with
+Both step every sub-environment inside Rust with the GIL released (on all cores once the
+work of a call, N x ticks per step x the measured cost of a tick, pays for the hand-off),
+writing into arrays the batch allocated once. Sub-environment ``i`` reset with
 seed ``s`` runs the same episode, bit for bit, as the single environment reset with seed
 ``s + i``.
 """
