@@ -27,7 +27,7 @@ pub const MAX_ENVS: usize = 1 << 20;
 /// Work of one call (in nanoseconds of ticks on one core) from which it is split over the
 /// threads: the pool's hand-off (waking the workers, handing out the parts, joining) costs
 /// tens of microseconds, so a step of a few microseconds runs on the calling thread.
-pub const PARALLEL_MIN_NS: f64 = 100_000.0;
+pub const PARALLEL_MIN_NS: f64 = 40_000.0;
 /// Parts per thread of a parallel call (a few, so that a slow part does not hold the rest).
 const PARTS_PER_THREAD: usize = 4;
 /// Environments per parallel work item of a reset or replay.
