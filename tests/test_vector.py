@@ -297,16 +297,9 @@ def test_batch_rollout_equals_simulator_one_by_one():
     gains = np.stack([g0, g0 * 1.5, g0 * 0.5])
     seeds = np.arange(20, 31)
     out = batch_rollout(problem, gains, seeds)
-    assert set(out) == {
-        "tracking_cost",
-        "rms_pos",
-        "rms_heading",
-        "final_error",
-        "collided",
-        "tracking_cost_legacy",
-        "ticks",
-        "mpc_fallbacks",
-    }
+    # The core's metrics, then its two counts.
+    assert list(out) == [*diffsim_env._core.metric_names(), "ticks", "mpc_fallbacks"]
+    assert {"tracking_cost", "collided", "tracking_cost_legacy"} <= set(out)
     for name, arr in out.items():
         assert arr.shape == (3, 11), name
     assert out["collided"].dtype == np.bool_ and out["ticks"].dtype == np.int64
