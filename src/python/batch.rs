@@ -226,6 +226,9 @@ impl PyBatch {
         let acts = unsafe { actions.as_slice() }
             .map_err(|_| PyValueError::new_err("actions: must be C-contiguous"))?;
         self.batch.check_actions(acts).map_err(env_err)?;
+        // Copied into the batch's record while the caller's array is held, and before any
+        // mutable view of the buffers exists (the actions could be a view of one of them).
+        self.batch.stage(acts);
         let b = &self.bufs;
         let (obs, rewards, terminated, truncated, final_obs, final_metrics, reset) = (
             b.obs.bind(py),
@@ -249,8 +252,6 @@ impl PyBatch {
             }
         };
         let (batch, mode) = (&mut self.batch, self.mode);
-        // Copied into the batch's record while the caller's array is held, then let go of.
-        batch.stage(acts);
         let res = py.detach(|| batch.step_staged(mode, out));
         match res {
             Ok(c) => Ok((c.ended, c.reset)),
