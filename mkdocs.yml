@@ -84,6 +84,7 @@ nav:
   - Benchmarks and results:
       - results/index.md
       - Benchmarks (2026-12-14): results/2026-12-14-benchmarks.md
+      - Vector environment (2026-12-18): benchmarks/vector.md
       - Identification and design (2026-12-14): results/2026-12-14-identification.md
       - Training (2026-12-18): results/2026-12-18-training.md
       - MPC (2026-12-18): results/2026-12-18-mpc.md

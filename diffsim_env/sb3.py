@@ -14,8 +14,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 from stable_baselines3.sac.policies import SACPolicy
 
 from diffsim_env.envs._base import observation_space
-from diffsim_env.problem import ProblemLike
-from diffsim_env.vector import COUNTS, METRICS, _Batch, _kind
+from diffsim_env.vector import COUNTS, METRICS, _Batch
 
 
 class DiffDriveVecEnv(VecEnv):
@@ -32,39 +31,13 @@ class DiffDriveVecEnv(VecEnv):
         self,
         env_id: str = "DiffDriveWheels-v0",
         num_envs: int = 1,
-        problem: ProblemLike = "empty",
-        residual: bool = False,
-        decision_ticks: int | None = None,
-        reward_scale: float | None = None,
-        action_penalty: float | None = None,
-        collision_penalty: float | None = None,
-        lookahead: Sequence[int] | None = None,
-        gain_low: Sequence[float] | None = None,
-        gain_high: Sequence[float] | None = None,
-        residual_scale: float | None = None,
-        baseline_reward: bool | None = None,
-        randomize: bool | dict[str, Any] | None = None,
+        *,
         seed: int | None = None,
+        **kwargs: Any,
     ):
-        kind = _kind(env_id, residual)
-        self._b = _Batch(
-            kind,
-            num_envs,
-            problem,
-            "SameStep",
-            randomize,
-            {
-                "decision_ticks": decision_ticks,
-                "reward_scale": reward_scale,
-                "action_penalty": action_penalty,
-                "collision_penalty": collision_penalty,
-                "lookahead": lookahead,
-                "gain_low": gain_low,
-                "gain_high": gain_high,
-                "residual_scale": residual_scale,
-                "baseline_reward": baseline_reward,
-            },
-        )
+        """``kwargs``: ``problem``, ``residual``, ``randomize`` and the settings, as for
+        :class:`DiffDriveVectorEnv`."""
+        self._b = _Batch.of(type(self).__name__, env_id, num_envs, "SameStep", **kwargs)
         super().__init__(
             self._b.n,
             observation_space(self._b.core),
@@ -96,6 +69,15 @@ class DiffDriveVecEnv(VecEnv):
         self._ep_len += 1
         dones = b.terminated | b.truncated
         infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
+        if b.ended:
+            self._end_infos(infos, dones)
+            self._ep_return[dones] = 0.0
+            self._ep_len[dones] = 0
+        return b.obs.copy(), b.rewards.astype(np.float32), dones, infos
+
+    def _end_infos(self, infos: list[dict[str, Any]], dones: np.ndarray) -> None:
+        """The infos of the sub-environments whose episode ended (SB3's conventions)."""
+        b = self._b
         for i in np.flatnonzero(dones):
             m = b.final_metrics[i]
             infos[i] = {
@@ -113,9 +95,6 @@ class DiffDriveVecEnv(VecEnv):
                     for j, name in enumerate(METRICS)
                 },
             }
-        self._ep_return[dones] = 0.0
-        self._ep_len[dones] = 0
-        return b.obs.copy(), b.rewards.astype(np.float32), dones, infos
 
     def seed(self, seed: int | None = None) -> list[int | None]:
         self._next_seed = seed

@@ -184,6 +184,60 @@ def test_copy_false_returns_the_internal_buffers():
     assert o1 is not o2
 
 
+def test_steps_write_into_the_arrays_allocated_once():
+    """The batch owns its output arrays: every step (serial or on the pool) writes into the
+    same ones, and the core's count of ended episodes is what the flags say."""
+    for n in (3, 2048):  # a step on the calling thread, and one split over the pool
+        envs = DiffDriveVectorEnv("DiffDriveWheels-v0", num_envs=n, problem="ideal", copy=False)
+        b = envs.unwrapped._b
+        buffers = [id(x) for x in (b.obs, b.rewards, b.terminated, b.truncated)]
+        obs, _ = envs.reset(seed=0)
+        actions = np.full((n, 2), 0.2, np.float32)
+        ends = 0
+        for _ in range(520):  # past the end of the first episodes (501 ticks)
+            out = envs.step(actions)
+            assert [id(x) for x in out[:4]] == buffers
+            assert b.ended == int((out[2] | out[3]).sum())
+            assert ("tracking_cost" in out[4]) == (b.ended > 0)
+            ends += b.ended
+        assert ends == n  # every sub-environment's first episode ended once
+        assert out[0] is obs
+
+
+def test_every_env_class_reads_the_one_settings_definition():
+    from diffsim_env.envs import DiffDriveGainsEnv, DiffDriveWheelsEnv
+    from diffsim_env.envs._base import SETTINGS
+    from diffsim_env.sb3 import DiffDriveVecEnv
+
+    # The core's list, each with the kind of value it takes.
+    assert tuple(diffsim_env._core.EnvCore.settings_fields()) == SETTINGS
+    kinds = dict(SETTINGS)
+    assert len(kinds) == 9 and kinds["decision_ticks"] == "count" and kinds["gain_low"] == "reals7"
+    given = {"decision_ticks": 3, "reward_scale": 2.0, "lookahead": [5]}
+    for make in (
+        lambda **kw: DiffDriveWheelsEnv(**kw),
+        lambda **kw: DiffDriveGainsEnv(**kw),
+        lambda **kw: DiffDriveVectorEnv("DiffDriveWheels-v0", num_envs=2, **kw),
+        lambda **kw: DiffDriveVecEnv("DiffDriveGains-v0", num_envs=2, **kw),
+    ):
+        env = make(**given)
+        core = getattr(env, "_core", None) or env._b.core
+        assert core.obs_dim in (9 + 2, 16 + 2)  # one lookahead point
+        with pytest.raises(TypeError, match="unexpected keyword argument 'reward_scal'"):
+            make(reward_scal=1.0)
+        with pytest.raises(TypeError, match="decision_ticks"):
+            make(decision_ticks=1.5)
+        with pytest.raises(ValueError, match="lookahead: must be a non-negative integer"):
+            make(lookahead=[-1])
+    # Each single environment takes its own settings only, as its signature did.
+    with pytest.raises(TypeError, match="residual_scale"):
+        DiffDriveGainsEnv(residual_scale=0.5)
+    with pytest.raises(TypeError, match="gain_low"):
+        DiffDriveWheelsEnv(gain_low=[1.0] * 7)
+    with pytest.raises(ValueError, match="residual_scale: only residual actions"):
+        DiffDriveVectorEnv("DiffDriveWheels-v0", num_envs=2, residual_scale=0.5)
+
+
 # --- stable-baselines3 adapter ------------------------------------------------------------
 
 sb3 = pytest.importorskip("stable_baselines3")
@@ -243,16 +297,9 @@ def test_batch_rollout_equals_simulator_one_by_one():
     gains = np.stack([g0, g0 * 1.5, g0 * 0.5])
     seeds = np.arange(20, 31)
     out = batch_rollout(problem, gains, seeds)
-    assert set(out) == {
-        "tracking_cost",
-        "rms_pos",
-        "rms_heading",
-        "final_error",
-        "collided",
-        "tracking_cost_legacy",
-        "ticks",
-        "mpc_fallbacks",
-    }
+    # The core's metrics, then its two counts.
+    assert list(out) == [*diffsim_env._core.metric_names(), "ticks", "mpc_fallbacks"]
+    assert {"tracking_cost", "collided", "tracking_cost_legacy"} <= set(out)
     for name, arr in out.items():
         assert arr.shape == (3, 11), name
     assert out["collided"].dtype == np.bool_ and out["ticks"].dtype == np.int64
