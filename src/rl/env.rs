@@ -872,22 +872,17 @@ pub(crate) mod tests {
         assert!(bad("decision_ticks: -1").contains("must be a non-negative integer, got -1"));
         assert!(bad("gain_low: [1, 2]").contains("expected 7 numbers, got 2"));
         assert!(bad("reward_scal: 1").contains("unknown field"));
-        let e = EnvSettings {
+        let residual = EnvSettings {
             residual_scale: Some(0.5),
             ..EnvSettings::default()
         };
-        assert_eq!(
-            e.spec(ActionKind::Wheels, &p).unwrap_err().arg,
-            "residual_scale"
-        );
-        let e = EnvSettings {
+        let zero_scale = EnvSettings {
             reward_scale: Some(0.0),
             ..EnvSettings::default()
         };
-        assert_eq!(
-            e.spec(ActionKind::Wheels, &p).unwrap_err().arg,
-            "reward_scale"
-        );
+        for (e, arg) in [(residual, "residual_scale"), (zero_scale, "reward_scale")] {
+            assert_eq!(e.spec(ActionKind::Wheels, &p).unwrap_err().arg, arg);
+        }
     }
 
     #[test]
