@@ -1,13 +1,14 @@
 //! Run a whole problem from Rust and print its metrics:
 //! `cargo run --release --example run -- diffsim_env/problems/empty.yaml [seed]`.
+#[path = "common/args.rs"]
+mod args;
+use args::Args;
 use std::sync::Arc;
 
 fn main() {
-    let mut args = std::env::args().skip(1);
-    let path = args
-        .next()
-        .unwrap_or_else(|| "diffsim_env/problems/empty.yaml".into());
-    let seed: u64 = args.next().and_then(|s| s.parse().ok()).unwrap_or(0);
+    let mut args = Args::new();
+    let path = args.path("diffsim_env/problems/empty.yaml");
+    let seed: u64 = args.num(0);
     let problem = match diffsim::Problem::from_path(&path) {
         Ok(p) => Arc::new(p),
         Err(e) => {

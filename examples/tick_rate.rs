@@ -1,15 +1,16 @@
 //! Ticks per second of whole episodes on one core, median of repeats:
 //! `cargo run --release --example tick_rate -- [problem.yaml] [episodes] [repeats]`.
+#[path = "common/args.rs"]
+mod args;
+use args::Args;
 use std::sync::Arc;
 use std::time::Instant;
 
 fn main() {
-    let mut args = std::env::args().skip(1);
-    let path = args
-        .next()
-        .unwrap_or_else(|| "diffsim_env/problems/empty.yaml".into());
-    let episodes: u64 = args.next().and_then(|s| s.parse().ok()).unwrap_or(2000);
-    let repeats: usize = args.next().and_then(|s| s.parse().ok()).unwrap_or(7);
+    let mut args = Args::new();
+    let path = args.path("diffsim_env/problems/empty.yaml");
+    let episodes: u64 = args.num(2000);
+    let repeats: usize = args.num(7);
     let p = Arc::new(diffsim::Problem::from_path(&path).expect("problem"));
     let n = p.n_ticks() as f64;
     let mut sim = diffsim::Sim::new(p, 0);

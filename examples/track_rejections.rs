@@ -1,15 +1,16 @@
 //! How often a randomized problem redraws its tracks, and why:
 //! `cargo run --release --example track_rejections -- [problem.yaml] [first_seed] [seeds]`.
+#[path = "common/args.rs"]
+mod args;
+use args::Args;
 use diffsim::randomize::Reject;
 use diffsim::Problem;
 
 fn main() {
-    let mut args = std::env::args().skip(1);
-    let path = args
-        .next()
-        .unwrap_or_else(|| "diffsim_env/problems/random_tracks.yaml".into());
-    let first: u64 = args.next().and_then(|s| s.parse().ok()).unwrap_or(0);
-    let n: u64 = args.next().and_then(|s| s.parse().ok()).unwrap_or(10_000);
+    let mut args = Args::new();
+    let path = args.path("diffsim_env/problems/random_tracks.yaml");
+    let first: u64 = args.num(0);
+    let n: u64 = args.num(10_000);
     let p = Problem::from_path(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
     let Some(s) = p.draw_stats(first..first + n) else {
         panic!("{path}: no randomize section");

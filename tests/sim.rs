@@ -70,16 +70,24 @@ fn ticks_end_with_an_error_and_commands_are_checked() {
     assert_eq!(s.k(), 0, "a refused tick does not advance");
 }
 
+/// Two simulations of `p` with `seed`, stepped by `step` until the first is done; returns the
+/// second.
+fn lockstep(p: &Arc<Problem>, seed: u64, mut step: impl FnMut(&mut Sim, &mut Sim)) -> Sim {
+    let (mut a, mut b) = (Sim::new(p.clone(), seed), Sim::new(p.clone(), seed));
+    while !a.done() {
+        step(&mut a, &mut b);
+    }
+    b
+}
+
 #[test]
 fn zero_residual_is_the_controller_and_wheel_commands_replace_it() {
     let p = problem(bundled("feasible"));
-    let mut a = Sim::new(p.clone(), 5);
-    let mut b = Sim::new(p.clone(), 5);
-    while !a.done() {
+    lockstep(&p, 5, |a, b| {
         let ra = *a.tick(Command::Controller).unwrap();
         let rb = *b.tick(Command::Residual(Wheels::ZERO)).unwrap();
         assert_eq!(ra.values().map(f64::to_bits), rb.values().map(f64::to_bits));
-    }
+    });
     // Full wheel commands: clipped to the limit, integrators untouched.
     let mut c = Sim::new(p.clone(), 5);
     let rec = *c.tick(Command::Wheels(Wheels::new(1e9, -1e9))).unwrap();
@@ -156,9 +164,7 @@ fn collisions_are_reported_per_tick() {
 #[test]
 fn preparing_the_estimator_early_changes_nothing() {
     let p = problem(bundled("empty"));
-    let mut a = Sim::new(p.clone(), 9);
-    let mut b = Sim::new(p.clone(), 9);
-    while !a.done() {
+    let mut b = lockstep(&p, 9, |a, b| {
         b.prepare();
         let seen = *b.seen();
         b.prepare(); // idempotent
@@ -168,7 +174,7 @@ fn preparing_the_estimator_early_changes_nothing() {
         // What prepare() showed is what the controller then used.
         assert_eq!(seen.estimate, rb.est);
         assert_eq!(seen.u_hat, rb.u_hat);
-    }
+    });
     b.prepare();
     assert!(b.done());
 }
