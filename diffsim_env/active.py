@@ -298,8 +298,13 @@ def _problems(problem: ProblemLike, task: ProblemLike | None) -> tuple[Any, Any,
         raise ActiveError(
             "problem", "estimator.type must be kf (identification needs pose measurements)"
         )
-    if model.controller_type != "geometric":
-        raise ActiveError("problem", "the loop tunes the geometric controller's gains")
+    # The loop retunes the law's gains on the exact gradient: the law says whether it has one.
+    if not model.differentiable:
+        raise ActiveError(
+            "problem",
+            f"the loop tunes gains on their exact gradient, which controller.type "
+            f"{model.controller_type} does not have (use the geometric controller)",
+        )
     extra = sorted(set(d.get("randomize") or {}) - {"track", "start_heading"})
     if extra:
         raise ActiveError(
@@ -309,9 +314,11 @@ def _problems(problem: ProblemLike, task: ProblemLike | None) -> tuple[Any, Any,
         )
     nominal = _core.Problem.from_dict({k: v for k, v in d.items() if k != "randomize"})
     task_p = _load("task", task) if task is not None else nominal
-    if task_p.controller_type != "geometric":
+    if not task_p.differentiable:
         raise ActiveError(
-            "task", "the loop tunes the geometric controller's gains (controller.type)"
+            "task",
+            f"the loop tunes gains on their exact gradient, which controller.type "
+            f"{task_p.controller_type} does not have (use the geometric controller)",
         )
     if task_p.dt != nominal.dt:
         raise ActiveError(

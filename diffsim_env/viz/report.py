@@ -630,6 +630,18 @@ def _page_wheels(title: str, log: Mapping[str, Any], problem: Any, n: int) -> Fi
     return fig
 
 
+def _top_speed_line(ax: Any, problem: Any) -> None:
+    """The robot's top straight-line speed (the core's feasibility), dotted."""
+    vmax = float(problem.feasibility()["robot_speed"])
+    ax.axhline(
+        vmax,
+        color="k",
+        linestyle=":",
+        linewidth=1.0,
+        label=f"max straight-line speed {vmax:.3g} m/s",
+    )
+
+
 def _page_body(title: str, log: Mapping[str, Any], problem: Any, n: int) -> Figure:
     t = _arr(log, "t", n)
     fig = _new_figure()
@@ -637,14 +649,7 @@ def _page_body(title: str, log: Mapping[str, Any], problem: Any, n: int) -> Figu
     v_ref = np.hypot(_arr(log, "ref_vx", n), _arr(log, "ref_vy", n))
     axes[0].plot(t, v_ref, color=_C_REF, linestyle="--", linewidth=1.5, label="reference |v|")
     axes[0].plot(t, _arr(log, "v", n), color=_C_TRUE, linewidth=1.5, label="achieved v")
-    vmax = float(problem.feasibility()["robot_speed"])
-    axes[0].axhline(
-        vmax,
-        color="k",
-        linestyle=":",
-        linewidth=1.0,
-        label=f"max straight-line speed {vmax:.3g} m/s",
-    )
+    _top_speed_line(axes[0], problem)
     _finish(axes[0], "speed v [m/s]", xlabel=None)
     axes[1].plot(
         t,
@@ -986,19 +991,12 @@ def _page_plan_velocities(title: str, ref: Mapping[str, np.ndarray], problem: An
     v = np.asarray(ref["v"], dtype=float)
     om = np.asarray(ref["omega"], dtype=float)
     umax = float(problem.max_wheel_speed)
-    vmax = float(problem.feasibility()["robot_speed"])
     fig = _new_figure()
     axes = fig.subplots(3, 1, sharex=True)
     axes[0].plot(t, ref["vx"], color="tab:blue", linewidth=1.2, label="vx")
     axes[0].plot(t, ref["vy"], color="tab:orange", linewidth=1.2, label="vy")
     axes[0].plot(t, v, color="k", linewidth=1.5, label="v (speed)")
-    axes[0].axhline(
-        vmax,
-        color="k",
-        linestyle=":",
-        linewidth=1.0,
-        label=f"max straight-line speed {vmax:.3g} m/s",
-    )
+    _top_speed_line(axes[0], problem)
     _finish(axes[0], "velocity [m/s]", xlabel=None)
     axes[1].plot(t, om, color="tab:green", linewidth=1.5, label="omega")
     axes[1].axhline(0.0, color="k", linewidth=0.6)
