@@ -246,7 +246,11 @@ pub struct Sim {
     seen: Seen,
     /// The estimator phase of the next tick, when [`Sim::prepare`] ran it early.
     pending: Option<Estimated>,
-    last: Option<TickRecord>,
+    /// The last tick's record when `has_last`: out of line (half a kilobyte that the fast
+    /// path, which records nothing, would otherwise carry through the cache), allocated at the
+    /// first recorded tick and reused.
+    last: Option<Box<TickRecord>>,
+    has_last: bool,
     log: Option<Vec<TickRecord>>,
     log_overflow: bool,
 }
@@ -280,6 +284,7 @@ impl Sim {
             seen: Seen::initial(Pose::default()),
             pending: None,
             last: None,
+            has_last: false,
             log: None,
             log_overflow: false,
         };
@@ -306,7 +311,7 @@ impl Sim {
         self.metrics = MetricsAccumulator::default();
         self.seen = Seen::initial(self.est.pose);
         self.pending = None;
-        self.last = None;
+        self.has_last = false;
         if let Some(log) = &mut self.log {
             log.clear();
         }
@@ -351,7 +356,7 @@ impl Sim {
             }
         }
         self.advance::<true>(command);
-        Ok(self.last.as_ref().expect("advance records the tick"))
+        Ok(self.last.as_deref().expect("advance records the tick"))
     }
 
     /// Step 1 of a tick: the estimator's update from the previous motor outputs and the
@@ -435,7 +440,7 @@ impl Sim {
         self.metrics.add(&error, &error_legacy, collided);
         self.k = k + 1;
         if !RECORD {
-            self.last = None;
+            self.has_last = false;
             return TickOutcome { error, collided };
         }
         let rec = TickRecord {
@@ -475,7 +480,11 @@ impl Sim {
                 self.log_overflow = true;
             }
         }
-        self.last = Some(rec);
+        match &mut self.last {
+            Some(last) => **last = rec,
+            None => self.last = Some(Box::new(rec)),
+        }
+        self.has_last = true;
         TickOutcome { error, collided }
     }
 
@@ -573,7 +582,7 @@ impl Sim {
     }
     /// The record of the last tick, if it was recorded ([`Sim::tick`] records).
     pub fn last(&self) -> Option<&TickRecord> {
-        self.last.as_ref()
+        self.last.as_deref().filter(|_| self.has_last)
     }
     /// Every tick recorded since [`Sim::enable_log`] (empty if logging is off); an error if the
     /// episode outgrew [`MAX_LOG_TICKS`].

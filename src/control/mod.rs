@@ -91,8 +91,10 @@ pub enum ControlLaw {
 pub struct LawState {
     /// The PI integrators of the geometric law (MPC's fallback advances them).
     pub pi: PiState,
-    /// MPC's warm start and scratch (empty, unallocated, for the geometric law).
-    mpc: MpcState,
+    /// MPC's warm start and scratch, out of line (a few hundred bytes of vector headers that
+    /// the geometric law's ticks would otherwise carry through the cache): allocated at MPC's
+    /// first solve, never for the geometric law.
+    mpc: Option<Box<MpcState>>,
     /// MPC's command for the next tick when [`ControlLaw::prepare`] solved it early (`None`
     /// inside: the solve did not converge).
     early: Option<Option<Wheels>>,
@@ -105,7 +107,9 @@ impl LawState {
     /// Back to the start of an episode (allocations are kept).
     pub fn reset(&mut self) {
         self.pi = PiState::default();
-        self.mpc.reset();
+        if let Some(m) = &mut self.mpc {
+            m.reset();
+        }
         self.early = None;
         self.solved = false;
     }
@@ -113,7 +117,12 @@ impl LawState {
     /// The poses `(x, y, th)` the law predicted after 1..N ticks at its last used solve (empty
     /// for a law that does not predict, and before the first solve).
     pub fn prediction(&self) -> &[[f64; 3]] {
-        self.mpc.predicted()
+        self.mpc.as_deref().map_or(&[], MpcState::predicted)
+    }
+
+    /// MPC's state, allocated at its first use.
+    fn mpc_state(&mut self) -> &mut MpcState {
+        self.mpc.get_or_insert_with(Box::default)
     }
 }
 
@@ -257,7 +266,7 @@ impl ControlLaw {
     #[inline]
     pub fn prepare(&self, st: &mut LawState, seen: &Seen, reference: &Reference, k: usize) {
         if let Self::Mpc { mpc, .. } = self {
-            st.early = Some(mpc.solve(&mut st.mpc, reference, k, &seen.estimate, seen.u_hat));
+            st.early = Some(mpc.solve(st.mpc_state(), reference, k, &seen.estimate, seen.u_hat));
         }
     }
 
@@ -291,7 +300,7 @@ impl ControlLaw {
             Self::Mpc { mpc, fallback } => {
                 let solve = match st.early.take() {
                     Some(s) => s,
-                    None => mpc.solve(&mut st.mpc, reference, k, &seen.estimate, seen.u_hat),
+                    None => mpc.solve(st.mpc_state(), reference, k, &seen.estimate, seen.u_hat),
                 };
                 st.solved = solve.is_some();
                 match solve {
@@ -314,7 +323,8 @@ impl ControlLaw {
     #[inline]
     pub fn applied(&self, st: &mut LawState, cmd: Wheels) {
         if let Self::Mpc { mpc, .. } = self {
-            mpc.applied(&mut st.mpc, cmd, st.solved);
+            let solved = st.solved;
+            mpc.applied(st.mpc_state(), cmd, solved);
         }
         st.early = None;
         st.solved = false;
