@@ -20,6 +20,7 @@ use crate::limits::{MAX_BATCH_BYTES, MAX_ROLLOUT_EPISODES, MAX_STEP_TICKS};
 use crate::metrics::EpisodeMetrics;
 use crate::problem::Problem;
 use crate::rl::env::{Env, EnvError, EnvHistory, EnvSpec};
+use crate::rl::pool;
 use crate::sim::check_episode;
 use crate::sim::{Command, Sim};
 
@@ -28,9 +29,11 @@ pub const MAX_ENVS: usize = 1 << 20;
 /// Work of one call (in nanoseconds of ticks on one core) from which it is split over the
 /// threads: the pool's hand-off (waking the workers, handing out the parts, joining) costs
 /// tens of microseconds, so a step of a few microseconds runs on the calling thread.
-pub const PARALLEL_MIN_NS: f64 = 40_000.0;
+pub const PARALLEL_MIN_NS: f64 = 12_000.0;
 /// Parts per thread of a parallel call (a few, so that a slow part does not hold the rest).
 const PARTS_PER_THREAD: usize = 4;
+/// Most parts of a parallel step.
+const MAX_PARTS: usize = 64;
 /// Environments per parallel work item of a reset or replay.
 const CHUNK: usize = 64;
 /// The first guess of a tick's cost (ns) before a step measured it.
@@ -544,28 +547,32 @@ impl Batch {
         self.staged = false;
         let actions = &self.actions[row0..];
         if parallel {
-            let parts = (threads * PARTS_PER_THREAD).min(n);
+            let parts = (threads * PARTS_PER_THREAD).min(n).min(MAX_PARTS);
             let size = n.div_ceil(parts);
-            let failed: Mutex<Option<(usize, EnvError)>> = Mutex::new(None);
-            // The parts' own time, without the hand-off: what the work costs on one thread.
-            let busy = AtomicU64::new(0);
-            (
-                self.envs.par_chunks_mut(size),
-                self.pending.par_chunks_mut(size),
-                actions.par_chunks(size * a),
-                obs.par_chunks_mut(size * d),
-                rewards.par_chunks_mut(size),
-                terminated.par_chunks_mut(size),
-                truncated.par_chunks_mut(size),
-                final_obs.par_chunks_mut(size * d),
-                final_metrics.par_chunks_mut(size * METRICS_ROW),
-                reset.par_chunks_mut(size),
-            )
-                .into_par_iter()
-                .enumerate()
-                .for_each(|(p, (envs, pending, act, o, r, te, tr, fo, fm, rs))| {
-                    let t0 = Instant::now();
-                    let part = StepBuffers {
+            // The parts' rows, each taken by the thread that runs it (on the stack: no
+            // allocation per call).
+            let mut slots: [Option<Part<'_>>; MAX_PARTS] = std::array::from_fn(|_| None);
+            let rows = self
+                .envs
+                .chunks_mut(size)
+                .zip(self.pending.chunks_mut(size))
+                .zip(actions.chunks(size * a))
+                .zip(obs.chunks_mut(size * d))
+                .zip(rewards.chunks_mut(size))
+                .zip(terminated.chunks_mut(size))
+                .zip(truncated.chunks_mut(size))
+                .zip(final_obs.chunks_mut(size * d))
+                .zip(final_metrics.chunks_mut(size * METRICS_ROW))
+                .zip(reset.chunks_mut(size));
+            let mut used = 0;
+            for (slot, (((((((((envs, pending), act), o), r), te), tr), fo), fm), rs)) in
+                slots.iter_mut().zip(rows)
+            {
+                *slot = Some(Part {
+                    envs,
+                    pending,
+                    actions: act,
+                    out: StepBuffers {
                         obs: o,
                         rewards: r,
                         terminated: te,
@@ -573,18 +580,27 @@ impl Batch {
                         final_obs: fo,
                         final_metrics: fm,
                         reset: rs,
-                    };
-                    // Errors are rare (an autoreset whose task cannot be drawn): keep the first.
-                    let res = step_part(envs, pending, act, mode, part);
-                    busy.fetch_add(t0.elapsed().as_nanos() as u64, Ordering::Relaxed);
-                    if let Err((i, e)) = res {
-                        let i = p * size + i;
-                        let mut first = failed.lock().unwrap_or_else(|p| p.into_inner());
-                        if first.as_ref().map_or(true, |(j, _)| i < *j) {
-                            *first = Some((i, e));
-                        }
-                    }
+                    },
                 });
+                used += 1;
+            }
+            let failed: Mutex<Option<(usize, EnvError)>> = Mutex::new(None);
+            // The parts' own time, without the hand-off: what the work costs on one thread.
+            let busy = AtomicU64::new(0);
+            pool::for_each_mut(threads, &mut slots[..used], |p, slot| {
+                let Some(part) = slot.take() else { return };
+                let t0 = Instant::now();
+                // Errors are rare (an autoreset whose task cannot be drawn): keep the first.
+                let res = step_part(part.envs, part.pending, part.actions, mode, part.out);
+                busy.fetch_add(t0.elapsed().as_nanos() as u64, Ordering::Relaxed);
+                if let Err((i, e)) = res {
+                    let i = p * size + i;
+                    let mut first = failed.lock().unwrap_or_else(|p| p.into_inner());
+                    if first.as_ref().map_or(true, |(j, _)| i < *j) {
+                        *first = Some((i, e));
+                    }
+                }
+            });
             if let Some((i, e)) = failed.into_inner().unwrap_or_else(|p| p.into_inner()) {
                 self.actions.truncate(row0);
                 return Err(sub_env_error(i, e));
@@ -616,6 +632,14 @@ impl Batch {
         let reset = reset.iter().filter(|&&r| r).count();
         Ok(StepCounts { ended, reset })
     }
+}
+
+/// The rows of one part of a parallel step.
+struct Part<'a> {
+    envs: &'a mut [Env],
+    pending: &'a mut [bool],
+    actions: &'a [f32],
+    out: StepBuffers<'a>,
 }
 
 /// Step the environments of one contiguous part (`out` holds their rows); an error names the

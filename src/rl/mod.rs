@@ -4,3 +4,4 @@
 
 pub mod batch;
 pub mod env;
+pub mod pool;
