@@ -19,34 +19,89 @@ use std::time::{Duration, Instant};
 /// How long a helper spins for the next call before it sleeps.
 const SPIN: Duration = Duration::from_micros(100);
 
-/// One call: its parts, handed out by `next`.
+/// Most threads of one call (segments of its parts).
+pub const MAX_THREADS: usize = 64;
+
+/// One call: its parts, in one contiguous segment per thread. A thread takes the parts of
+/// its own segment from the front, then those of the others from the back: when the threads
+/// keep pace, each keeps the same parts from call to call (the same environments stay in
+/// the same core's cache), and a thread that comes late only finds its segment shorter.
 struct Job {
     /// The caller's closure; it outlives the job (the caller waits for every helper in it).
     f: *const (dyn Fn(usize) + Sync),
-    parts: usize,
-    next: AtomicUsize,
-    /// Helpers that joined (at most `helpers`) and helpers still inside.
+    segments: usize,
+    /// Each segment's `(front, back)` part indices, packed (`front << 32 | back`): its
+    /// parts left are `front..back`.
+    ends: [AtomicU64; MAX_THREADS],
+    /// Helpers that joined (at most `segments - 1`; the caller is thread 0) and helpers
+    /// still inside.
     joined: AtomicUsize,
-    helpers: usize,
     inside: AtomicUsize,
     panic: Mutex<Option<Box<dyn Any + Send>>>,
 }
 
 impl Job {
-    /// Take parts until none is left; a panic is kept for the caller and stops this thread.
-    fn work(&self) {
+    fn new(f: *const (dyn Fn(usize) + Sync), threads: usize, parts: usize) -> Self {
+        let segments = threads.min(parts).clamp(1, MAX_THREADS);
+        let ends = std::array::from_fn(|s| {
+            let (a, b) = if s < segments {
+                (s * parts / segments, (s + 1) * parts / segments)
+            } else {
+                (0, 0)
+            };
+            AtomicU64::new(((a as u64) << 32) | b as u64)
+        });
+        Self {
+            f,
+            segments,
+            ends,
+            joined: AtomicUsize::new(0),
+            inside: AtomicUsize::new(0),
+            panic: Mutex::new(None),
+        }
+    }
+
+    /// A part of segment `s`, from its front or its back.
+    fn take(&self, s: usize, front: bool) -> Option<usize> {
+        let e = &self.ends[s];
+        let mut v = e.load(Ordering::Relaxed);
+        loop {
+            let (a, b) = (v >> 32, v & 0xffff_ffff);
+            if a >= b {
+                return None;
+            }
+            let (next, part) = if front {
+                (((a + 1) << 32) | b, a)
+            } else {
+                ((a << 32) | (b - 1), b - 1)
+            };
+            match e.compare_exchange_weak(v, next, Ordering::Relaxed, Ordering::Relaxed) {
+                Ok(_) => return Some(part as usize),
+                Err(now) => v = now,
+            }
+        }
+    }
+
+    /// The next part for thread `me`: its own segment's front, else another's back.
+    fn claim(&self, me: usize) -> Option<usize> {
+        self.take(me, true)
+            .or_else(|| (1..self.segments).find_map(|k| self.take((me + k) % self.segments, false)))
+    }
+
+    /// Take parts until none is left; a panic is kept for the caller and stops the call.
+    fn work(&self, me: usize) {
         // SAFETY: the caller keeps `f` alive until no thread is inside the job.
         let f = unsafe { &*self.f };
-        let run = catch_unwind(AssertUnwindSafe(|| loop {
-            let i = self.next.fetch_add(1, Ordering::Relaxed);
-            if i >= self.parts {
-                break;
+        let run = catch_unwind(AssertUnwindSafe(|| {
+            while let Some(i) = self.claim(me) {
+                f(i);
             }
-            f(i);
         }));
         if let Err(p) = run {
-            // Nobody else takes a part after a panic.
-            self.next.store(self.parts, Ordering::Relaxed);
+            // Nobody takes a part after a panic.
+            for e in &self.ends[..self.segments] {
+                e.store(0, Ordering::Relaxed);
+            }
             lock(&self.panic).get_or_insert(p);
         }
     }
@@ -111,19 +166,20 @@ impl Pool {
             // SAFETY: the job is published, so its caller is waiting for it; entering under
             // the lock means the caller sees this helper before it retracts the job.
             let job = unsafe { &*job };
-            if job.joined.fetch_add(1, Ordering::Relaxed) >= job.helpers {
+            let me = job.joined.fetch_add(1, Ordering::Relaxed) + 1;
+            if me >= job.segments {
                 continue;
             }
             job.inside.fetch_add(1, Ordering::Relaxed);
             drop(st);
-            job.work();
+            job.work(me);
             job.inside.fetch_sub(1, Ordering::Release);
         }
     }
 }
 
 /// Run `f(i)` once for every `i` in `0..parts`, on the calling thread and up to `threads - 1`
-/// helpers; returns when every part is done. A panic in `f` is raised again here, after
+/// helpers (at most [`MAX_THREADS`] in all); returns when every part is done. A panic in `f` is raised again here, after
 /// every part has stopped.
 pub fn run(threads: usize, parts: usize, f: &(dyn Fn(usize) + Sync)) {
     if threads <= 1 || parts <= 1 {
@@ -134,15 +190,7 @@ pub fn run(threads: usize, parts: usize, f: &(dyn Fn(usize) + Sync)) {
     // SAFETY: only the lifetime is erased; the job (and so `f`) is not used after this
     // function returns, which it does only once no helper is inside the job.
     let erased: *const (dyn Fn(usize) + Sync + 'static) = unsafe { std::mem::transmute(f) };
-    let job = Job {
-        f: erased,
-        parts,
-        next: AtomicUsize::new(0),
-        joined: AtomicUsize::new(0),
-        helpers: threads - 1,
-        inside: AtomicUsize::new(0),
-        panic: Mutex::new(None),
-    };
+    let job = Job::new(erased, threads, parts);
     {
         let mut st = lock(&pool.state);
         if st.job.is_some() {
@@ -153,7 +201,7 @@ pub fn run(threads: usize, parts: usize, f: &(dyn Fn(usize) + Sync)) {
         }
         // Start the helpers this call may use (a failure to start one leaves fewer: the
         // parts are done all the same).
-        while st.helpers < threads - 1 {
+        while st.helpers < job.segments - 1 {
             let seen = st.epoch;
             let started = std::thread::Builder::new()
                 .name("diffsim-step".into())
@@ -170,7 +218,7 @@ pub fn run(threads: usize, parts: usize, f: &(dyn Fn(usize) + Sync)) {
             pool.wake.notify_all();
         }
     }
-    job.work();
+    job.work(0);
     lock(&pool.state).job = None;
     let mut spins = 0u32;
     while job.inside.load(Ordering::Acquire) != 0 {
