@@ -26,7 +26,7 @@ pub use crate::control::{Command, Seen};
 use crate::error::ConfigError;
 use crate::math::{wrap_angle, Pose, Wheels};
 use crate::metrics::{EpisodeMetrics, MetricsAccumulator, TickError};
-use crate::model::estimator::{EstimatorOutput, EstimatorState};
+use crate::model::estimator::EstimatorState;
 use crate::model::planner::RefSample;
 use crate::model::robot::{BodySpeed, RobotState};
 use crate::problem::Problem;
@@ -255,10 +255,12 @@ pub struct Sim {
     log_overflow: bool,
 }
 
-/// The result of a tick's estimator phase.
+/// What a tick's estimator phase leaves for its record beyond [`Sim::seen`] (which holds the
+/// estimate, its sine and cosine, and the encoder speeds).
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct Estimated {
-    out: EstimatorOutput,
+    meas: Pose,
+    det_s: f64,
     hat_plot: Pose,
     u_in: Wheels,
 }
@@ -375,7 +377,8 @@ impl Sim {
             u_hat: out.u_hat,
         };
         Estimated {
-            out,
+            meas: out.meas,
+            det_s: out.det_s,
             hat_plot,
             u_in,
         }
@@ -403,7 +406,8 @@ impl Sim {
     pub(crate) fn advance<const RECORD: bool>(&mut self, command: Command) -> TickOutcome {
         // 1. estimator (unless `prepare` already ran it for this tick)
         let Estimated {
-            out,
+            meas,
+            det_s,
             hat_plot,
             u_in,
         } = match self.pending.take() {
@@ -443,23 +447,24 @@ impl Sim {
             self.has_last = false;
             return TickOutcome { error, collided };
         }
+        let seen = &self.seen;
         let rec = TickRecord {
             k,
             t: k as f64 * p.dt(),
             ref_idx,
             pose,
-            est: out.estimate,
+            est: seen.estimate,
             hat_post: self.est.pose,
             hat_plot,
-            meas: out.meas,
+            meas,
             u_in,
-            u_hat: out.u_hat,
+            u_hat: seen.u_hat,
             reference: *reference,
             cmd,
             wheels: self.robot.wheels,
             body,
             pi: self.law.pi,
-            det_s: out.det_s,
+            det_s,
             p: self.est.p.to_matrix(),
             error,
             error_legacy,
@@ -467,9 +472,9 @@ impl Sim {
             err_pos: error.pos2.sqrt(),
             err_heading: wrap_angle(pose.theta - p.reference().at_tick(k + 1).theta),
             est_error: Pose::new(
-                out.estimate.x - before.x,
-                out.estimate.y - before.y,
-                wrap_angle(out.estimate.theta - before.theta),
+                seen.estimate.x - before.x,
+                seen.estimate.y - before.y,
+                wrap_angle(seen.estimate.theta - before.theta),
             ),
         };
         if let Some(log) = &mut self.log {

@@ -156,10 +156,6 @@ pub struct Batch {
     envs: Vec<Env>,
     /// Sub-environments whose episode has ended and that NextStep resets at the next step.
     pending: Vec<bool>,
-    /// Rows of `final_metrics` that may hold a number (written by an ending step, or not
-    /// yet cleared since a reset): the next step sets them back to NaN, and leaves the rest
-    /// (almost every row) untouched.
-    final_set: Vec<bool>,
     spec: Arc<EnvSpec>,
     /// The actions of every step since step `first`, `N * action_dim` each (one contiguous
     /// copy per step; the environments keep none): what [`Batch::history`] needs.
@@ -258,7 +254,6 @@ impl Batch {
         Ok(Self {
             envs: try_vec("num_envs", n, first)?,
             pending: try_vec("num_envs", n, false)?,
-            final_set: try_vec("num_envs", n, true)?,
             spec,
             actions: Vec::new(),
             first: 0,
@@ -368,7 +363,6 @@ impl Batch {
             .with_min_len(CHUNK)
             .try_for_each_init(|| vec![0.0; d], |obs, (env, h)| env.replay(h, obs))?;
         self.pending.copy_from_slice(pending);
-        self.final_set.fill(true);
         // The action record: each history ends at the current step.
         let steps = histories
             .iter()
@@ -434,8 +428,6 @@ impl Batch {
                 *s = self.now;
             }
         }
-        // The caller's buffers may be new: the next step clears every row.
-        self.final_set.fill(true);
         let one = |i: usize, env: &mut Env, pending: &mut bool, o: &mut [f32]| {
             if mask.is_some_and(|m| !m[i]) {
                 return Ok(());
@@ -567,7 +559,6 @@ impl Batch {
                 .envs
                 .chunks_mut(size)
                 .zip(self.pending.chunks_mut(size))
-                .zip(self.final_set.chunks_mut(size))
                 .zip(actions.chunks(size * a))
                 .zip(obs.chunks_mut(size * d))
                 .zip(rewards.chunks_mut(size))
@@ -577,13 +568,12 @@ impl Batch {
                 .zip(final_metrics.chunks_mut(size * METRICS_ROW))
                 .zip(reset.chunks_mut(size));
             let mut used = 0;
-            for (slot, ((((((((((envs, pending), set), act), o), r), te), tr), fo), fm), rs)) in
+            for (slot, (((((((((envs, pending), act), o), r), te), tr), fo), fm), rs)) in
                 slots.iter_mut().zip(rows)
             {
                 *slot = Some(Part {
                     envs,
                     pending,
-                    final_set: set,
                     actions: act,
                     out: StepBuffers {
                         obs: o,
@@ -604,14 +594,7 @@ impl Batch {
                 let Some(part) = slot.take() else { return };
                 let t0 = Instant::now();
                 // Errors are rare (an autoreset whose task cannot be drawn): keep the first.
-                let res = step_part(
-                    part.envs,
-                    part.pending,
-                    part.final_set,
-                    part.actions,
-                    mode,
-                    part.out,
-                );
+                let res = step_part(part.envs, part.pending, part.actions, mode, part.out);
                 busy.fetch_add(t0.elapsed().as_nanos() as u64, Ordering::Relaxed);
                 if let Err((i, e)) = res {
                     let i = p * size + i;
@@ -637,14 +620,7 @@ impl Batch {
                 final_metrics,
                 reset: &mut *reset,
             };
-            let res = step_part(
-                &mut self.envs,
-                &mut self.pending,
-                &mut self.final_set,
-                actions,
-                mode,
-                all,
-            );
+            let res = step_part(&mut self.envs, &mut self.pending, actions, mode, all);
             if let Err((i, e)) = res {
                 self.actions.truncate(row0);
                 return Err(sub_env_error(i, e));
@@ -666,7 +642,6 @@ impl Batch {
 struct Part<'a> {
     envs: &'a mut [Env],
     pending: &'a mut [bool],
-    final_set: &'a mut [bool],
     actions: &'a [f32],
     out: StepBuffers<'a>,
 }
@@ -676,7 +651,6 @@ struct Part<'a> {
 fn step_part(
     envs: &mut [Env],
     pending: &mut [bool],
-    final_set: &mut [bool],
     actions: &[f32],
     mode: Autoreset,
     out: StepBuffers<'_>,
@@ -685,7 +659,7 @@ fn step_part(
     let d = out.obs.len() / envs.len();
     let rows = envs
         .iter_mut()
-        .zip(pending.iter_mut().zip(final_set.iter_mut()))
+        .zip(pending.iter_mut())
         .zip(actions.chunks_exact(a))
         .zip(out.obs.chunks_exact_mut(d))
         .zip(out.final_obs.chunks_exact_mut(d))
@@ -694,9 +668,8 @@ fn step_part(
         .zip(out.terminated.iter_mut())
         .zip(out.truncated.iter_mut())
         .zip(out.reset.iter_mut());
-    for (i, (((((((((env, (p, set)), act), o), fo), fm), r), te), tr), rs)) in rows.enumerate() {
-        let row = FinalRow { set, metrics: fm };
-        step_one(env, p, act, mode, o, r, te, tr, fo, row, rs).map_err(|e| (i, e))?;
+    for (i, (((((((((env, p), act), o), fo), fm), r), te), tr), rs)) in rows.enumerate() {
+        step_one(env, p, act, mode, o, r, te, tr, fo, fm, rs).map_err(|e| (i, e))?;
     }
     Ok(())
 }
@@ -704,12 +677,6 @@ fn step_part(
 /// `e` of sub-environment `i`.
 fn sub_env_error(i: usize, e: EnvError) -> EnvError {
     EnvError::new(e.arg, format!("{} (sub-environment {i})", e.message))
-}
-
-/// One sub-environment's row of `final_metrics` and whether it holds a number.
-struct FinalRow<'a> {
-    set: &'a mut bool,
-    metrics: &'a mut [f64],
 }
 
 /// One sub-environment's step with autoreset.
@@ -725,13 +692,10 @@ fn step_one(
     terminated: &mut bool,
     truncated: &mut bool,
     final_obs: &mut [f32],
-    final_metrics: FinalRow<'_>,
+    final_metrics: &mut [f64],
     reset: &mut bool,
 ) -> Result<(), EnvError> {
-    if *final_metrics.set {
-        final_metrics.metrics.fill(f64::NAN);
-        *final_metrics.set = false;
-    }
+    final_metrics.fill(f64::NAN);
     if mode == Autoreset::NextStep && *pending {
         *pending = false;
         *reward = 0.0;
@@ -746,10 +710,7 @@ fn step_one(
     *terminated = out.terminated;
     *truncated = out.truncated;
     if out.terminated || out.truncated {
-        final_metrics
-            .metrics
-            .copy_from_slice(&metrics_row(&env.metrics()));
-        *final_metrics.set = true;
+        final_metrics.copy_from_slice(&metrics_row(&env.metrics()));
         match mode {
             Autoreset::NextStep => *pending = true,
             Autoreset::SameStep => {
