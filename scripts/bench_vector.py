@@ -15,6 +15,10 @@ compared runs, medians of ``--repeats`` runs:
 - CartPole: ``gymnasium.make_vec("CartPole-v1", vectorization_mode="vector_entry_point")``.
 
     python scripts/bench_vector.py --repeats 5
+
+``--against DIR`` compares with another build installed into DIR (``pip install --no-deps
+--target DIR OTHER.whl``): every measurement runs in a fresh process, once with each build,
+the order alternating between repeats, and the table gives both side by side.
 """
 
 from __future__ import annotations
@@ -23,6 +27,8 @@ import argparse
 import json
 import os
 import statistics
+import subprocess
+import sys
 import time
 
 import gymnasium as gym
@@ -108,7 +114,18 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=0.5)
     ap.add_argument("--json", help="also write the medians to this file")
     ap.add_argument("--table", help="only print the table of a file written by --json")
+    ap.add_argument("--against", metavar="DIR", help="compare with the build installed in DIR")
+    ap.add_argument("--one", nargs=2, metavar=("CASE", "N"), help=argparse.SUPPRESS)
     a = ap.parse_args()
+    if a.one:
+        case, n = a.one[0], int(a.one[1])
+        env = max(env_rate(case, n, a.seconds), env_rate(case, n, a.seconds))
+        roll = rollout_rate(case, n, a.seconds)
+        print(json.dumps({"env": env, "roll": roll, "cart": cartpole_rate(n, a.seconds)}))
+        return
+    if a.against:
+        compare(a)
+        return
     if a.table:
         with open(a.table) as f:
             saved = json.load(f)["runs"]
@@ -172,6 +189,52 @@ def table(runs: dict[tuple[str, str, int], list[float]], cases, sizes) -> list[d
                 f"| {cart / 1e6:.3f} M | {steps / cart:.2f} |"
             )
     return rows
+
+
+def compare(a: argparse.Namespace) -> None:
+    """Each measurement in a fresh process with this build and with the one in
+    ``a.against``, alternating; prints the medians side by side."""
+    builds = {"before": a.against, "after": None}
+    runs: dict[tuple[str, str, int], list[dict]] = {}
+    print(f"# {os.cpu_count()} CPUs, load average {os.getloadavg()}")
+    for r in range(a.repeats):
+        order = list(builds) if r % 2 == 0 else list(builds)[::-1]
+        for case in a.cases:
+            for n in a.sizes:
+                for who in order:
+                    env = dict(os.environ)
+                    if builds[who]:
+                        env["PYTHONPATH"] = builds[who]
+                    cmd = [sys.executable, os.path.abspath(__file__), "--one", case, str(n)]
+                    cmd += ["--seconds", str(a.seconds)]
+                    # From a neutral directory, so that a clone's diffsim_env/ is not imported.
+                    out = subprocess.run(
+                        cmd, capture_output=True, text=True, env=env, cwd="/", check=True
+                    )
+                    runs.setdefault((who, case, n), []).append(json.loads(out.stdout))
+        print(f"# repeat {r + 1}/{a.repeats} done, load average {os.getloadavg()}", flush=True)
+    med = statistics.median
+    print()
+    print(
+        "| case | N | env steps/s before | after | ratio to batch_rollout before | after "
+        "| fixed us/call before | after | env / CartPole before | after |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for case in a.cases:
+        d = CASES[case][2]
+        for n in a.sizes:
+            cols = []
+            for who in builds:
+                xs = runs[(who, case, n)]
+                steps, roll = med(x["env"] for x in xs), med(x["roll"] for x in xs)
+                cart = med(x["cart"] for x in xs)
+                ratio = med(x["env"] * d / x["roll"] for x in xs)
+                cols.append((steps, ratio, n / steps * 1e6 - n * d / roll * 1e6, steps / cart))
+            (s0, r0, f0, c0), (s1, r1, f1, c1) = cols
+            print(
+                f"| {case} | {n} | {s0 / 1e6:.3f} M | {s1 / 1e6:.3f} M | {r0:.2f} | **{r1:.2f}** "
+                f"| {f0:.1f} | {f1:.1f} | {c0:.2f} | {c1:.2f} |"
+            )
 
 
 if __name__ == "__main__":
