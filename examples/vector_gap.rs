@@ -1,11 +1,14 @@
-//! Where a vector step's time goes beyond its ticks, on one thread, medians of repeats:
-//! `cargo run --release --example vector_gap -- [problem.yaml] [wheels|gains] [repeats]`.
+//! Where a vector step's time goes beyond its ticks, in ns per tick, medians of repeats:
+//! `cargo run --release --example vector_gap -- [problem.yaml] [wheels|gains] [repeats]
+//! [all|rollout|one|batch]` (the last picks one part, for a profiler).
 //!
-//! - `rollout`: whole episodes of `Sim::run` (the bare tick; one `Sim`, hot in the cache);
+//! - `rollout`: whole episodes of `Sim::run` on one thread (the bare tick; one `Sim`, hot in
+//!   the cache); `rollout pool`: `batch::rollout` on every thread;
 //! - `one env`: one `Env` stepped through whole episodes (the environment's own work per step:
 //!   action, observation, reward; still hot in the cache);
-//! - `batch N`: a `Batch` of N environments on the calling thread (the same work, each `Env`
-//!   touched once per step: the difference from `one env` is memory traffic).
+//! - `batch N Never`: a `Batch` of N environments on the calling thread (the same work, each
+//!   `Env` touched once per step: the difference from `one env` is memory traffic);
+//!   `Always` / `Auto`: split over the threads always / when the work pays (the hand-off).
 #[path = "common/args.rs"]
 mod args;
 use args::Args;

@@ -231,11 +231,12 @@ pub fn default_gain_bounds(g0: Gains) -> ([f64; 7], [f64; 7]) {
 
 /// Where `g` lies between `g0` (0) and `end` (1) on the action's scale: logarithmic when
 /// both are positive, linear otherwise.
-fn gain_fraction(g: f64, g0: f64, end: f64) -> f64 {
+/// `ln_end` is `ln(end / g0)`, which an environment computes once per episode.
+fn gain_fraction(g: f64, g0: f64, end: f64, ln_end: f64) -> f64 {
     if end == g0 {
         0.0
     } else if g0 > 0.0 && end > 0.0 && g > 0.0 {
-        (g / g0).ln() / (end / g0).ln()
+        (g / g0).ln() / ln_end
     } else {
         (g - g0) / (end - g0)
     }
@@ -409,12 +410,32 @@ impl EnvSpec {
 
     /// The action in `[-1, 1]` of gain `i` at `g` (the inverse of [`EnvSpec::gains_for`]).
     pub fn gain_action(&self, i: usize, g0: f64, g: f64) -> f64 {
+        self.gain_action_logs(i, g0, g, self.gain_logs_of(i, g0))
+    }
+
+    /// `ln(low / g0)` and `ln(high / g0)` of gain `i` (used only where both are positive).
+    fn gain_logs_of(&self, i: usize, g0: f64) -> [f64; 2] {
+        [(self.gain_low[i] / g0).ln(), (self.gain_high[i] / g0).ln()]
+    }
+
+    /// [`EnvSpec::gain_action`] with [`EnvSpec::gain_logs_of`] given.
+    fn gain_action_logs(&self, i: usize, g0: f64, g: f64, logs: [f64; 2]) -> f64 {
         let a = if g >= g0 {
-            gain_fraction(g, g0, self.gain_high[i])
+            gain_fraction(g, g0, self.gain_high[i], logs[1])
         } else {
-            -gain_fraction(g, g0, self.gain_low[i])
+            -gain_fraction(g, g0, self.gain_low[i], logs[0])
         };
         a.clamp(-1.0, 1.0)
+    }
+
+    /// [`EnvSpec::gain_logs_of`] of every gain at the problem's gains `g0` (zeros, unused, for
+    /// the other action kinds).
+    fn gain_logs(&self, g0: Gains) -> [[f64; 2]; 7] {
+        if self.kind != ActionKind::Gains {
+            return [[0.0; 2]; 7];
+        }
+        let g0 = g0.to_array();
+        std::array::from_fn(|i| self.gain_logs_of(i, g0[i]))
     }
 }
 
@@ -446,6 +467,9 @@ pub struct Env {
     /// With [`EnvSpec::baseline_reward`]: the baseline's cumulative cost, `B_k = b_0 + ...
     /// + b_{k-1}` for `k = 0 ..= N`.
     baseline: Vec<f64>,
+    /// The gain observation's logarithms of the bounds at the episode's gains (computed once
+    /// per episode instead of on every step: the same numbers).
+    gain_logs: [[f64; 2]; 7],
 }
 
 /// All an [`Env`] needs to be rebuilt exactly where it is (pickling, copying to another
@@ -496,6 +520,7 @@ impl Env {
     pub fn new(problem: Arc<Problem>, spec: Arc<EnvSpec>, seed: u64) -> Result<Self, EnvError> {
         spec.validate(&problem)?;
         Ok(Self {
+            gain_logs: spec.gain_logs(problem.gains()),
             sim: Sim::new(problem, seed),
             spec,
             prev_action: [0.0; 7],
@@ -622,6 +647,7 @@ impl Env {
         }
         // Gains are part of the episode: back to the problem's own (validated with it).
         self.sim.set_valid_gains(g0);
+        self.gain_logs = self.spec.gain_logs(self.sim.problem().gains());
         if self.spec.baseline_reward {
             self.run_baseline();
         }
@@ -794,7 +820,10 @@ impl Env {
             let g = sim.gains().to_array();
             let g0 = p.gains().to_array();
             for j in 0..7 {
-                obs[i + j] = self.spec.gain_action(j, g0[j], g[j]) as f32;
+                obs[i + j] = self
+                    .spec
+                    .gain_action_logs(j, g0[j], g[j], self.gain_logs[j])
+                    as f32;
             }
         }
     }
@@ -936,6 +965,32 @@ pub(crate) mod tests {
         for _ in 0..100 {
             // (up to the rounding of the baseline's running sum)
             assert!(env.step(&[0.0, 0.0], &mut obs).unwrap().reward.abs() < 1e-15);
+        }
+    }
+
+    #[test]
+    fn the_gain_observation_is_the_inverse_map_bit_for_bit() {
+        // The observation reads the bounds' logarithms computed once per episode: the same
+        // numbers as `gain_action`, on both problems (with a gain given as 0, linear).
+        for name in ["feasible", "tune_benchmark"] {
+            let p = problem(name);
+            let spec = Arc::new(EnvSpec::new(ActionKind::Gains, &p));
+            let mut env = Env::new(p.clone(), spec.clone(), 0).unwrap();
+            let d = spec.obs_dim();
+            let mut obs = vec![0.0f32; d];
+            env.reset(3, &mut obs).unwrap();
+            let g0 = p.gains().to_array();
+            for s in 0..20 {
+                let a: Vec<f32> = (0..7)
+                    .map(|j| ((s * 7 + j) % 9) as f32 / 4.0 - 1.0)
+                    .collect();
+                env.step(&a, &mut obs).unwrap();
+                let g = env.sim().gains().to_array();
+                for j in 0..7 {
+                    let want = spec.gain_action(j, g0[j], g[j]) as f32;
+                    assert_eq!(obs[d - 7 + j].to_bits(), want.to_bits(), "{name} {s} {j}");
+                }
+            }
         }
     }
 

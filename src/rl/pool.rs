@@ -1,14 +1,15 @@
 //! A fork-join for short, repeated calls: the calling thread works on the parts itself while
-//! helper threads join it, each part taken by whichever thread is free first.
+//! helper threads join it.
 //!
 //! A vector step of a thousand environments is about a hundred microseconds, called back to
 //! back. Handing it to rayon from a thread outside its pool (Python's) injects a job, wakes
 //! the workers, and puts the caller to sleep until they are done, then wakes it: tens of
 //! microseconds per call, a fifth of the work. Here the caller publishes the call and starts
 //! on its parts at once; helpers spin for a short while after each call (so back-to-back
-//! calls find them awake) and then sleep; a helper that wakes late finds fewer parts left
-//! instead of holding up the end. A second call made while one is running (another thread)
-//! runs its parts on its own thread.
+//! calls find them awake) and then sleep. The parts are split into one segment per thread
+//! (`Job`): each thread keeps its own from call to call, and a helper that comes late finds
+//! its segment shorter instead of holding up the end. A second call made while one is
+//! running (from another thread) runs its parts on its own thread.
 
 use std::any::Any;
 use std::panic::{catch_unwind, resume_unwind, AssertUnwindSafe};
@@ -179,8 +180,8 @@ impl Pool {
 }
 
 /// Run `f(i)` once for every `i` in `0..parts`, on the calling thread and up to `threads - 1`
-/// helpers (at most [`MAX_THREADS`] in all); returns when every part is done. A panic in `f` is raised again here, after
-/// every part has stopped.
+/// helpers (at most [`MAX_THREADS`] in all); returns when every part is done. A panic in `f`
+/// is raised again here, after every part has stopped.
 pub fn run(threads: usize, parts: usize, f: &(dyn Fn(usize) + Sync)) {
     if threads <= 1 || parts <= 1 {
         (0..parts).for_each(f);
