@@ -30,8 +30,11 @@ pub const MAX_ENVS: usize = 1 << 20;
 /// threads: the hand-off ([`crate::rl::pool`]: publishing the call, a helper joining, the
 /// last part's wait) costs a few microseconds when the helpers are awake and more when they
 /// sleep (measured from Python: 64 wheel environments, about 10 us of ticks, ran 8% slower
-/// split than on the calling thread; 16 gain environments, 25 us, 1.6x faster).
+/// split than on the calling thread; 16 gain environments, 25 us, 1.5x faster).
 pub const PARALLEL_MIN_NS: f64 = 20_000.0;
+/// [`PARALLEL_MIN_NS`] of a reset, which goes to rayon's pool (rare calls: a hand-off of
+/// tens of microseconds).
+const RESET_PARALLEL_MIN_NS: f64 = 40_000.0;
 /// Parts per thread of a parallel call (several, so that a slow or late thread does not hold
 /// the rest; each thread keeps its own parts from call to call when it keeps pace).
 const PARTS_PER_THREAD: usize = 8;
@@ -272,14 +275,14 @@ impl Batch {
     }
 
     /// Whether a call of `ticks` ticks per environment over `n` of them pays for the pool.
-    fn parallel_pays(&self, n: usize, ticks: f64) -> bool {
+    fn parallel_pays(&self, n: usize, ticks: f64, min_ns: f64) -> bool {
         match self.parallel {
             Parallel::Never => false,
             Parallel::Always => true,
             Parallel::Auto => {
                 n > 1
                     && rayon::current_num_threads() > 1
-                    && n as f64 * ticks * self.tick_ns >= PARALLEL_MIN_NS
+                    && n as f64 * ticks * self.tick_ns >= min_ns
             }
         }
     }
@@ -442,7 +445,7 @@ impl Batch {
             }
             .map_err(|e| sub_env_error(i, e))
         };
-        if self.parallel_pays(self.envs.len(), self.reset_ticks()) {
+        if self.parallel_pays(self.envs.len(), self.reset_ticks(), RESET_PARALLEL_MIN_NS) {
             (
                 self.envs.par_iter_mut(),
                 self.pending.par_iter_mut(),
@@ -546,7 +549,7 @@ impl Batch {
             .decision_ticks
             .min(self.envs[0].sim().problem().n_ticks());
         let threads = rayon::current_num_threads();
-        let parallel = self.parallel_pays(n, ticks as f64);
+        let parallel = self.parallel_pays(n, ticks as f64, PARALLEL_MIN_NS);
         self.staged = false;
         let actions = &self.actions[row0..];
         if parallel {
@@ -620,8 +623,7 @@ impl Batch {
                 final_metrics,
                 reset: &mut *reset,
             };
-            let res = step_part(&mut self.envs, &mut self.pending, actions, mode, all);
-            if let Err((i, e)) = res {
+            if let Err((i, e)) = step_part(&mut self.envs, &mut self.pending, actions, mode, all) {
                 self.actions.truncate(row0);
                 return Err(sub_env_error(i, e));
             }
