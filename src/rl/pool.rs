@@ -9,7 +9,8 @@
 //! calls find them awake) and then sleep. The parts are split into one segment per thread
 //! (`Job`): each thread keeps its own from call to call, and a helper that comes late finds
 //! its segment shorter instead of holding up the end. A second call made while one is
-//! running (from another thread) runs its parts on its own thread.
+//! running (from another thread) runs its parts on its own thread, and so does every call in
+//! a child process forked after the helpers started (it has none).
 
 use std::any::Any;
 use std::panic::{catch_unwind, resume_unwind, AssertUnwindSafe};
