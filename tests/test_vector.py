@@ -204,6 +204,36 @@ def test_steps_write_into_the_arrays_allocated_once():
         assert out[0] is obs
 
 
+def _step_in_child(envs, actions, steps, out):
+    for _ in range(steps):
+        obs = envs.step(actions)[0]
+    np.save(out, obs)
+
+
+def test_a_forked_child_steps_without_the_parents_helper_threads(tmp_path):
+    """A child forked after the parent's steps ran on both cores has no helper threads: its
+    steps run on its own thread and give the parent's observations."""
+    import multiprocessing as mp
+
+    n = 2048  # enough work per step to be split over the threads
+    envs = DiffDriveVectorEnv("DiffDriveWheels-v0", num_envs=n, problem="empty")
+    envs.reset(seed=0)
+    actions = np.full((n, 2), 0.3, np.float32)
+    for _ in range(20):
+        envs.step(actions)
+    child = mp.get_context("fork").Process(
+        target=_step_in_child, args=(envs, actions, 30, tmp_path / "child.npy")
+    )
+    child.start()
+    child.join(timeout=600)  # a hang guard only: the child's work is 30 steps
+    if child.is_alive():
+        child.kill()
+    assert child.exitcode == 0
+    for _ in range(30):
+        obs = envs.step(actions)[0]
+    np.testing.assert_array_equal(np.load(tmp_path / "child.npy"), obs)
+
+
 def test_every_env_class_reads_the_one_settings_definition():
     from diffsim_env.envs import DiffDriveGainsEnv, DiffDriveWheelsEnv
     from diffsim_env.envs._base import SETTINGS
