@@ -10,7 +10,8 @@
 //! (`Job`): each thread keeps its own from call to call, and a helper that comes late finds
 //! its segment shorter instead of holding up the end. A second call made while one is
 //! running (from another thread) runs its parts on its own thread, and so does every call in
-//! a child process forked after the helpers started (it has none).
+//! a child process forked after the pool started (it has no helpers, and it never takes the
+//! pool's lock, which a helper of the parent may have held at the fork).
 
 use std::any::Any;
 use std::panic::{catch_unwind, resume_unwind, AssertUnwindSafe};
@@ -121,6 +122,8 @@ struct State {
 unsafe impl Send for State {}
 
 struct Pool {
+    /// The process that started the pool (a forked child's calls do not use it).
+    pid: u32,
     state: Mutex<State>,
     wake: Condvar,
     /// `state.epoch`, read without the lock by spinning helpers.
@@ -134,6 +137,7 @@ fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
 fn pool() -> &'static Pool {
     static POOL: OnceLock<Pool> = OnceLock::new();
     POOL.get_or_init(|| Pool {
+        pid: std::process::id(),
         state: Mutex::new(State {
             epoch: 0,
             job: None,
@@ -189,6 +193,10 @@ pub fn run(threads: usize, parts: usize, f: &(dyn Fn(usize) + Sync)) {
         return;
     }
     let pool = pool();
+    if std::process::id() != pool.pid {
+        (0..parts).for_each(f);
+        return;
+    }
     // SAFETY: only the lifetime is erased; the job (and so `f`) is not used after this
     // function returns, which it does only once no helper is inside the job.
     let erased: *const (dyn Fn(usize) + Sync + 'static) = unsafe { std::mem::transmute(f) };
