@@ -27,7 +27,7 @@ use crate::sim::{Command, Sim};
 /// Most environments in one batch.
 pub const MAX_ENVS: usize = 1 << 20;
 /// Work of one call (in nanoseconds of ticks on one core) from which it is split over the
-/// threads: the hand-off ([`crate::rl::pool`]: publishing the call, a helper joining, the
+/// threads: the hand-off (`rl::pool`: publishing the call, a helper joining, the
 /// last part's wait) costs a few microseconds when the helpers are awake and more when they
 /// sleep (measured from Python: 64 wheel environments, about 10 us of ticks, ran 8% slower
 /// split than on the calling thread; 16 gain environments, 25 us, 1.5x faster).

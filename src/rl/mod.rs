@@ -4,4 +4,4 @@
 
 pub mod batch;
 pub mod env;
-pub mod pool;
+pub(crate) mod pool;

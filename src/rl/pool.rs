@@ -23,7 +23,7 @@ use std::time::{Duration, Instant};
 const SPIN: Duration = Duration::from_micros(100);
 
 /// Most threads of one call (segments of its parts).
-pub const MAX_THREADS: usize = 64;
+pub(crate) const MAX_THREADS: usize = 64;
 
 /// One call: its parts, in one contiguous segment per thread. A thread takes the parts of
 /// its own segment from the front, then those of the others from the back: when the threads
@@ -45,6 +45,8 @@ struct Job {
 
 impl Job {
     fn new(f: *const (dyn Fn(usize) + Sync), threads: usize, parts: usize) -> Self {
+        // A segment's two ends are packed in 32 bits each.
+        assert!(parts <= u32::MAX as usize, "pool: {parts} parts");
         let segments = threads.min(parts).clamp(1, MAX_THREADS);
         let ends = std::array::from_fn(|s| {
             let (a, b) = if s < segments {
