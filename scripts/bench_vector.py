@@ -18,7 +18,9 @@ compared runs, medians of ``--repeats`` runs:
 
 ``--against DIR`` compares with another build installed into DIR (``pip install --no-deps
 --target DIR OTHER.whl``): every measurement runs in a fresh process, once with each build,
-the order alternating between repeats, and the table gives both side by side.
+the order alternating between repeats, and the table gives both side by side. There, a
+measurement's env steps/s is the better of two back to back in its fresh process (the first
+also warms it up), against one rollout measurement.
 """
 
 from __future__ import annotations
