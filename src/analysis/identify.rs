@@ -486,7 +486,7 @@ pub fn evaluate(
 }
 
 /// [`evaluate`], stopping early (with a partial sum the caller must discard) once `cancel`
-/// is set: it is looked at every [`CANCEL_TICKS`] ticks.
+/// is set: it is looked at every 4096 ticks (`CANCEL_TICKS`).
 pub fn evaluate_cancellable(
     exps: &[Experiment],
     sensors: &Sensors,
