@@ -689,8 +689,10 @@ def active_tune(
         cost: ``aligned`` or ``legacy``.
         stop_below: stop when one more experiment is predicted to lower the predicted cost's
             standard deviation by less than this fraction of the cost (``None``: never).
-        posterior_draws, predict_seeds: robots drawn from the posterior, and seeds per robot,
-            of the predicted cost (at most ``MAX_POSTERIOR_DRAWS``, ``MAX_PREDICT_SEEDS``).
+        posterior_draws: robots drawn from the posterior for the predicted cost (at most
+            ``MAX_POSTERIOR_DRAWS``).
+        predict_seeds: seeds per drawn robot of the predicted cost (at most
+            ``MAX_PREDICT_SEEDS``).
         true_seeds: seeds of the true cost (simulated plants only; at most
             ``MAX_TRUE_SEEDS``).
         plant_timeout: seconds a plant command may take, finite, at most
