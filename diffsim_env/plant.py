@@ -13,7 +13,7 @@ A plant is a robot. Three kinds:
   running in its process group is then stopped. **Every way the loop stops while the command
   runs** (Ctrl-C, SIGTERM, SIGHUP, an error, the time-out) **stops the command's whole process
   group first**: SIGTERM, then SIGKILL after :data:`PLANT_STOP_GRACE` seconds (at once on a
-  second Ctrl-C), and the loop waits until no process of the group is left before it goes on
+  second signal), and the loop waits until no process of the group is left before it goes on
   or exits, and says so (the error line, or the exception's note).
 - :class:`CallablePlant`: a Python callable ``f(experiment_path) -> log_path``.
 
@@ -94,32 +94,59 @@ def _group_alive(pgid: int) -> bool:
     return False
 
 
-def stop_group(proc: subprocess.Popen, grace: float = PLANT_STOP_GRACE) -> str:
-    """Stop every process of ``proc``'s group (SIGTERM, SIGKILL after ``grace`` seconds or at
-    a second Ctrl-C), wait until none runs, reap ``proc``; returns what was done, for a message
-    (``""`` when nothing was left running)."""
+def _kill(pgid: int, sig: int) -> None:
+    with contextlib.suppress(ProcessLookupError, PermissionError):
+        os.killpg(pgid, sig)
+
+
+def _wait_gone(proc: subprocess.Popen, pgid: int, seconds: float) -> bool:
+    """Wait up to ``seconds`` until no process of group ``pgid`` runs; whether none does."""
+    deadline = time.monotonic() + seconds
+    while _group_alive(pgid):
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.01)
+        proc.poll()
+    return True
+
+
+def stop_group(proc: subprocess.Popen, grace: float = PLANT_STOP_GRACE, label: str = "") -> str:
+    """Stop every process of ``proc``'s group (SIGTERM, SIGKILL after ``grace`` seconds), wait
+    until none runs, reap ``proc``; returns what was done, for a message (``""`` when nothing
+    was left running).
+
+    A second signal while it waits (Ctrl-C, SIGTERM, SIGHUP: any exception) gives no more
+    grace: the group gets SIGKILL, the wait goes on until none of it runs (further signals do
+    not cut it short), and the exception goes on with a note of what was stopped, prefixed by
+    ``label`` (``"round 2"``)."""
     pgid = proc.pid
     proc.poll()
     if not _group_alive(pgid):
         proc.wait()
         return ""
+    _kill(pgid, signal.SIGTERM)
     sent = "SIGTERM"
-    with contextlib.suppress(ProcessLookupError, PermissionError):
-        os.killpg(pgid, signal.SIGTERM)
-    deadline = time.monotonic() + grace
     try:
-        while _group_alive(pgid):
-            if time.monotonic() > deadline:
-                sent = f"SIGTERM, then SIGKILL after {grace:g} s"
-                with contextlib.suppress(ProcessLookupError, PermissionError):
-                    os.killpg(pgid, signal.SIGKILL)
-                deadline = float("inf")
-            time.sleep(0.01)
-            proc.poll()
-    except KeyboardInterrupt:
-        with contextlib.suppress(ProcessLookupError, PermissionError):
-            os.killpg(pgid, signal.SIGKILL)
-        proc.wait()
+        if not _wait_gone(proc, pgid, grace):
+            sent = f"SIGTERM, then SIGKILL after {grace:g} s"
+            _kill(pgid, signal.SIGKILL)
+            _wait_gone(proc, pgid, float("inf"))
+    except BaseException as e:
+        _kill(pgid, signal.SIGKILL)
+        while True:
+            try:
+                # SIGKILL cannot be caught: bounded unless a process is stuck in the kernel.
+                _wait_gone(proc, pgid, 10 * grace)
+                break
+            except BaseException:  # a third signal: keep waiting for the group
+                continue
+        with contextlib.suppress(BaseException):
+            proc.wait(timeout=grace)
+        prefix = f"{label}: " if label else ""
+        e.add_note(
+            f"{prefix}stopped the plant command's process group {pgid} "
+            "(SIGTERM, then SIGKILL at a second signal)"
+        )
         raise
     proc.wait()
     return f"stopped the plant command's process group {pgid} ({sent})"
@@ -190,7 +217,10 @@ class CommandPlant:
     See the module docstring for how it is stopped."""
 
     def __init__(self, command: str, timeout: float = PLANT_TIMEOUT):
-        self.argv = shlex.split(command)
+        try:
+            self.argv = shlex.split(command)
+        except ValueError as e:  # an unclosed quotation
+            raise ActiveError("plant", f"cannot split the command {command!r}: {e}") from None
         if not self.argv:
             raise ActiveError("plant", "an empty command")
         exe = self.argv[0]
@@ -218,37 +248,32 @@ class CommandPlant:
                 )
             except OSError as e:
                 raise PlantError(f"round {round_}: the plant command cannot run: {e}") from None
+            label = f"round {round_}"
             try:
                 status = proc.wait(timeout=self.timeout)
             except subprocess.TimeoutExpired:
-                note = stop_group(proc)
+                note = stop_group(proc, label=label)
                 raise PlantError(
-                    f"round {round_}: the plant command took longer than {self.timeout:g} s "
+                    f"{label}: the plant command took longer than {self.timeout:g} s "
                     f"(--plant-timeout); {note}"
                 ) from None
             except BaseException as e:  # Ctrl-C, SIGTERM, anything: the robot stops first
-                try:
-                    note = stop_group(proc)
-                except BaseException:  # interrupted while stopping: no more grace
-                    with contextlib.suppress(ProcessLookupError, PermissionError):
-                        os.killpg(proc.pid, signal.SIGKILL)
-                    raise
-                if note:
-                    e.add_note(f"round {round_}: {note}")
+                if note := stop_group(proc, label=label):
+                    e.add_note(f"{label}: {note}")
                 raise
-            left = stop_group(proc)
-            if left:
-                self.notes.append(
-                    f"round {round_}: the plant command exited leaving processes running; {left}"
-                )
+            # The command exited: whatever it left running in its group is stopped too.
+            if left := stop_group(proc, label=label):
+                left = f"the plant command exited leaving processes running; {left}"
+                self.notes.append(f"{label}: {left}")
             stdout, stderr = _tail(out), _tail(err)
+        also = f"; {left}" if left else ""
         if status != 0:
             last = (stderr.strip().splitlines() or ["no output"])[-1]
             what = f"signal {-status}" if status < 0 else f"status {status}"
-            raise PlantError(f"round {round_}: the plant command exited with {what}: {last}")
+            raise PlantError(f"{label}: the plant command exited with {what}: {last}{also}")
         lines = [line.strip() for line in stdout.splitlines() if line.strip()]
         if not lines:
-            raise PlantError(f"round {round_}: the plant command printed no log path")
+            raise PlantError(f"{label}: the plant command printed no log path{also}")
         path = Path(lines[-1])
         if not path.is_absolute() and not path.exists():
             path = experiment.parent / path
@@ -275,7 +300,13 @@ class CallablePlant:
                 f"round {round_}: the plant returned {text} ({type(out).__name__}), not the "
                 "path of a log (a str or a pathlib.Path)"
             )
-        return Path(out)
+        try:
+            return Path(out)
+        except Exception as e:  # an os.PathLike whose __fspath__ fails or returns bytes
+            raise PlantError(
+                f"round {round_}: the plant returned a path-like {type(out).__name__} that is "
+                f"not a path ({type(e).__name__}: {e})"
+            ) from None
 
 
 def make_plant(plant: Any, timeout: float = PLANT_TIMEOUT) -> Any:

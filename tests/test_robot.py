@@ -6,6 +6,7 @@ plant has written its pids (the test waits for that file, never for a delay)."""
 from __future__ import annotations
 
 import os
+import shlex
 import signal
 import subprocess
 import sys
@@ -14,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from diffsim_env.active import active_tune
+from diffsim_env.active import ActiveError, PlantError, active_tune
 
 DATA = Path(__file__).parent / "data"
 MODEL = DATA / "active_model.yaml"
@@ -96,16 +97,99 @@ def test_a_plant_that_ignores_sigterm_is_killed(tmp_path):
     assert not any(running(x) for x in pids), pids
 
 
+def _sh_plant(script: str) -> str:
+    """A plant command that is a shell script (``$1``: the experiment): it starts in
+    milliseconds, so a short time-out is not spent before it has started its child."""
+    return f"sh -c {shlex.quote(script)} plant"
+
+
 def test_a_time_out_stops_the_plant_group(tmp_path):
+    # The plant writes its pids (its own, its child's) and hangs. A time-out that fires before
+    # the pids are written is retried with a longer one (bounded tries, no assumption about
+    # how fast a loaded machine starts a process).
     pids_file = tmp_path / "pids"
-    p = start(tmp_path, f"{MISBEHAVING} --hang {pids_file}", "--plant-timeout", "1")
-    _, err = p.communicate(timeout=600)
+    hang = f"sleep 100000 & echo $$ $! > {pids_file}.tmp && mv {pids_file}.tmp {pids_file}; wait"
+    for timeout in ("1", "8", "60"):
+        p = start(tmp_path, _sh_plant(hang), "--plant-timeout", timeout, "--overwrite")
+        _, err = p.communicate(timeout=600)
+        if pids_file.exists():
+            break
     pids = [int(x) for x in pids_file.read_text().split()]
     lines = [x for x in err.splitlines() if x.strip()]
     assert p.returncode == 2 and len(lines) == 1, err
-    assert "round 1: the plant command took longer than 1 s (--plant-timeout)" in lines[0]
+    assert f"round 1: the plant command took longer than {timeout} s (--plant-timeout)" in lines[0]
     assert f"stopped the plant command's process group {pids[0]}" in lines[0]
     assert not any(running(x) for x in pids), pids
+
+
+def _leave(pids_file: Path) -> subprocess.Popen:
+    """A process group whose leader starts a child that ignores SIGTERM, writes both pids and
+    exits; returned once the leader has exited (the child runs)."""
+    script = (
+        f"trap '' TERM; sleep 100000 & echo $$ $! > {pids_file}.tmp && "
+        f"mv {pids_file}.tmp {pids_file}"
+    )
+    proc = subprocess.Popen(["sh", "-c", script], start_new_session=True)
+    proc.wait(timeout=600)
+    return proc
+
+
+def test_a_signal_while_a_left_child_is_stopped_kills_the_group_and_says_so(tmp_path, monkeypatch):
+    # The plant exited and left a child that ignores SIGTERM: diffsim is in the grace before
+    # SIGKILL when a second signal comes (injected at the wait's first pause, so that no
+    # timing is assumed). The group gets SIGKILL at once, the wait goes on until none of it
+    # runs, and the exception carries what was stopped.
+    import diffsim_env.plant as plant_mod
+
+    pids_file = tmp_path / "pids"
+    proc = _leave(pids_file)
+    pids = [int(x) for x in pids_file.read_text().split()]
+    assert running(pids[1])
+    real_sleep, calls = time.sleep, []
+
+    def interrupted_sleep(seconds):
+        calls.append(seconds)
+        if len(calls) in (1, 2):  # the second signal, then a third during the SIGKILL wait
+            raise KeyboardInterrupt
+        real_sleep(seconds)
+
+    monkeypatch.setattr(plant_mod.time, "sleep", interrupted_sleep)
+    with pytest.raises(KeyboardInterrupt) as e:
+        plant_mod.stop_group(proc, grace=600, label="round 2")
+    monkeypatch.undo()
+    assert e.value.__notes__ == [
+        f"round 2: stopped the plant command's process group {pids[0]} "
+        "(SIGTERM, then SIGKILL at a second signal)"
+    ]
+    assert not running(pids[1])
+
+
+def test_a_failing_plant_that_leaves_a_child_says_it_was_stopped(tmp_path):
+    pids_file = tmp_path / "pids"
+    script = (
+        f"sleep 100000 & echo $$ $! > {pids_file}.tmp && mv {pids_file}.tmp {pids_file}; exit 3"
+    )
+    with pytest.raises(PlantError) as e:
+        active_tune(_sh_plant(script), MODEL, budget=1, output=None, pdf=False, **SMALL_KW)
+    pids = [int(x) for x in pids_file.read_text().split()]
+    assert str(e.value).startswith("round 1: the plant command exited with status 3: "), e.value
+    assert f"; stopped the plant command's process group {pids[0]} (SIGTERM)" in str(e.value)
+    assert not any(running(x) for x in pids), pids
+
+
+def test_a_callable_plant_returning_a_broken_path_like_is_a_plant_error(tmp_path):
+    class Broken:
+        def __fspath__(self):
+            return b"/tmp/log.csv"  # bytes: not a path pathlib takes
+
+    with pytest.raises(PlantError, match=r"^round 1: the plant returned a path-like Broken "):
+        active_tune(lambda _: Broken(), MODEL, budget=1, output=None, pdf=False, **SMALL_KW)
+
+
+def test_a_plant_command_that_cannot_be_split_is_named(tmp_path):
+    with pytest.raises(ActiveError, match=r"^plant: cannot split the command .*No closing quot"):
+        active_tune("python -m 'x", MODEL, budget=1, output=tmp_path / "out", pdf=False)
+    assert not (tmp_path / "out").exists()
 
 
 def test_the_round_ends_when_the_plant_exits_whatever_its_children_hold(tmp_path):
