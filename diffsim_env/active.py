@@ -15,8 +15,9 @@ Each round ``k = 1 .. budget``:
 3. **Identify** the robot (wheel radius, base, motor lag, slip) and the sensors' noise levels
    from every log so far (maximum likelihood, ``src/identify.rs``). A model whose parameters
    the logs could not pin down (a "not identifiable" warning, or an estimate held at a bound
-   of its schema range) is not deployed: the loop stops with an :class:`UnidentifiedError`
-   naming the round and the parameters, unless ``allow_unidentified``.
+   of its schema range) or whose fit did not converge is not deployed: the loop stops with
+   an :class:`UnidentifiedError` naming the round and the parameters, unless
+   ``allow_unidentified``.
 4. **Retune** the gains for the task on the identified model (:func:`diffsim_env.tune.fit`,
    warm-started from the previous round's gains, on common random numbers).
 5. **Predict** the deployed controller's cost with its uncertainty: the task run with the
@@ -550,18 +551,28 @@ class _Loop:
             fitres = identify(self.nominal, self.logs, PARAMETERS)
         except ValueError as e:
             raise PlantError(f"round {k}: the logs cannot be identified: {e}") from e
+        if not fitres["converged"]:  # said with the warnings, so never silent
+            fitres["warnings"] = [
+                *fitres["warnings"],
+                f"the fit did not converge in {fitres['iterations']} iterations: the estimates "
+                "are where it stopped",
+            ]
         bad = unidentified(fitres)
-        if bad and not self.a["allow_unidentified"]:
+        why = [f"the logs do not pin down {', '.join(bad)}"] if bad else []
+        if not fitres["converged"]:
+            why.append("the fit did not converge")
+        if why and not self.a["allow_unidentified"]:
             self.summary["refused"] = {
                 "round": k,
                 "parameters": bad,
+                "converged": fitres["converged"],
                 "warnings": fitres["warnings"],
                 "estimates": fitres["estimates"],
             }
             raise UnidentifiedError(
-                f"round {k}: the identified model is not deployed: the logs do not pin down "
-                f"{', '.join(bad)} (tuned.yaml stays round {k - 1}'s; allow_unidentified "
-                "(--allow-unidentified) deploys it anyway)",
+                f"round {k}: the identified model is not deployed: {' and '.join(why)} "
+                f"(tuned.yaml stays round {k - 1}'s; allow_unidentified (--allow-unidentified) "
+                "deploys it anyway)",
                 list(fitres["warnings"]),
             )
         return fitres
@@ -700,8 +711,8 @@ def active_tune(
         pdf: write ``active.pdf``.
         overwrite: replace a run already in ``output`` (removed whole before this one
             starts) instead of refusing it.
-        allow_unidentified: deploy a model whose parameters the logs do not pin down instead
-            of stopping with :class:`UnidentifiedError`.
+        allow_unidentified: deploy a model whose parameters the logs do not pin down, or whose
+            fit did not converge, instead of stopping with :class:`UnidentifiedError`.
 
     Returns:
         the summary written to ``summary.json``: ``rounds`` (``round``, ``experiments``,

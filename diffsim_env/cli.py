@@ -710,7 +710,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--allow-unidentified",
         action="store_true",
-        help="deploy a model whose parameters the logs do not pin down (default: stop, exit 2)",
+        help="deploy a model whose parameters the logs do not pin down or whose fit did not "
+        "converge (default: stop, exit 2)",
     )
     p.add_argument("--quiet", action="store_true", help="no table")
     p.set_defaults(func=cmd_active)

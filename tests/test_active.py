@@ -396,6 +396,29 @@ def test_a_model_the_logs_do_not_pin_down_is_not_deployed(tmp_path):
     assert s["rounds"][1]["warnings"]
 
 
+def test_a_fit_that_did_not_converge_is_not_deployed_silently(tmp_path, monkeypatch):
+    import diffsim_env.active as active_mod
+    from diffsim_env.active import UnidentifiedError
+
+    real = active_mod.identify
+    monkeypatch.setattr(
+        active_mod, "identify", lambda *a, **k: {**real(*a, **k), "converged": False}
+    )
+    with pytest.raises(UnidentifiedError, match=r"not deployed: the fit did not converge \("):
+        active_tune(SimulatedPlant(PLANT), MODEL, budget=1, output=None, pdf=False, **SMALL)
+    s = active_tune(
+        SimulatedPlant(PLANT),
+        MODEL,
+        budget=1,
+        output=None,
+        pdf=False,
+        allow_unidentified=True,
+        **SMALL,
+    )
+    assert s["rounds"][1]["converged"] is False
+    assert any("the fit did not converge in " in w for w in s["rounds"][1]["warnings"])
+
+
 def test_the_cli_prints_why_it_refuses_to_deploy(tmp_path):
     still = _still_robot(MODEL, tmp_path)
     script = tmp_path / "still_plant.sh"
