@@ -667,6 +667,7 @@ def tune(
         "training_seeds": [int(seeds[0]), int(seeds[-1])],
         "controller": p.controller_type,
         "tuned": list(names),
+        "key": key,
         "search_space": {n: {"low": box[n][0], "high": box[n][1], "log": True} for n in names},
         f"given_{key}": given,
         f"tuned_{key}": best,

@@ -4,6 +4,7 @@ studies, held-out evaluation, and `fit`, the tuning alone."""
 from __future__ import annotations
 
 import csv
+import json
 import os
 import subprocess
 import sys
@@ -13,6 +14,8 @@ import numpy as np
 import pytest
 
 optuna = pytest.importorskip("optuna")
+
+from conftest import run_cli  # noqa: E402
 
 from diffsim_env import batch_rollout, load_problem, sensitivities  # noqa: E402
 from diffsim_env.tune import (  # noqa: E402
@@ -364,3 +367,15 @@ def test_fit_works_for_every_sampler(sampler):
     assert r["start_cost"] == pytest.approx(out[0], rel=1e-12)
     assert r["cost"] == pytest.approx(out[1], rel=1e-12) and r["cost"] <= out[0]
     assert r["cost"] == min(t["cost"] for t in r["trials"])
+
+
+def test_the_cli_prints_an_mpc_problems_table(tmp_path):
+    # The table names the knobs' key (MPC's weights); it read the gains' and failed after the
+    # outputs were written.
+    r = run_cli(
+        "tune", "--problem", "random_tracks_mpc", "--trials", "2", "--realizations", "2",
+        "--heldout", "2", "--output", str(tmp_path / "out"),
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    assert "| mpc_weights | position, heading, effort, rate |" in r.stdout
+    assert json.loads((tmp_path / "out" / "summary.json").read_text())["key"] == "mpc_weights"
