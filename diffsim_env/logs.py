@@ -72,6 +72,13 @@ def strict_json(obj: Any) -> str:
     return json.dumps(finite_or_none(obj), indent=2, allow_nan=False)
 
 
+def _umask() -> int:
+    """The process's umask (read by setting it, so set back at once)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
 @contextlib.contextmanager
 def replaced_whole(path: Path) -> Iterator[Path]:
     """Yield a temporary path beside ``path`` to write; on success it replaces ``path`` in one
@@ -81,6 +88,9 @@ def replaced_whole(path: Path) -> Iterator[Path]:
     os.close(fd)
     try:
         yield Path(tmp)
+        # mkstemp's file is private (0600); the output gets the mode any new file gets (0644
+        # under the usual umask), so that a robot's driver running as another user reads it.
+        os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(OSError):

@@ -5,6 +5,7 @@ that fail (one line naming the round, the finished rounds kept)."""
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -440,3 +441,16 @@ def test_summaries_are_strict_json(tmp_path):
 
     json.loads((tmp_path / "summary.json").read_text(), parse_constant=refuse)
     assert s["rounds"][1]["at_bound"] == []
+
+
+def test_outputs_get_the_mode_of_any_new_file(tmp_path):
+    # They were written private (0600, mkstemp's mode): a driver running as another user could
+    # not read its round_K.yaml. Now the umask decides, as for any file a program creates.
+    old = os.umask(0o027)
+    try:
+        out = tmp_path / "out"
+        active_tune(SimulatedPlant(PLANT), MODEL, budget=1, output=out, pdf=False, **SMALL)
+    finally:
+        os.umask(old)
+    files = [p for p in out.rglob("*") if p.is_file()]
+    assert files and {p.stat().st_mode & 0o777 for p in files} == {0o640}, files
