@@ -52,12 +52,15 @@ them); its track and start-heading randomization is kept.
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import fcntl
 import math
+import os
 import shutil
 import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -118,6 +121,8 @@ MAX_PREDICT_SEEDS = 10_000
 MAX_TRUE_SEEDS = 100_000
 #: What the loop writes into its output directory.
 OUTPUTS = ("tuned.yaml", "summary.json", "rounds.csv", "active.pdf", "experiments")
+#: Held (locked) by the run writing into an output directory, removed when it ends.
+LOCK_FILE = ".diffsim-active.lock"
 
 
 class UnidentifiedError(RuntimeError):
@@ -339,6 +344,11 @@ def _claim_output(output: str | Path | None, overwrite: bool) -> tuple[Path, Any
     out = Path(output)
     if out.exists() and not out.is_dir():
         raise ActiveError("output", f"{out} exists and is not a directory")
+    _refuse_another_run(out, overwrite)
+    return out, None
+
+
+def _refuse_another_run(out: Path, overwrite: bool) -> None:
     old = [n for n in OUTPUTS if (out / n).exists() or (out / n).is_symlink()]
     if old and not overwrite:
         raise ActiveError(
@@ -346,7 +356,42 @@ def _claim_output(output: str | Path | None, overwrite: bool) -> tuple[Path, Any
             f"{out} holds another run ({', '.join(old)}): give a new directory, or overwrite "
             "(--overwrite) to replace that run whole",
         )
-    return out, None
+
+
+@contextlib.contextmanager
+def _locked_output(out: Path, overwrite: bool) -> Iterator[None]:
+    """``out`` created and held for this run alone: an exclusive lock on its
+    :data:`LOCK_FILE` (the system drops it when the process ends, however it ends), and the
+    other-run check repeated under it, so that two runs started together never mix."""
+    out.mkdir(parents=True, exist_ok=True)
+    lock = out / LOCK_FILE
+    while True:
+        fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.read(fd, 32).decode(errors="replace").strip() or "?"
+            os.close(fd)
+            raise ActiveError(
+                "output", f"{out} is being written by another run (pid {holder}): give another directory"
+            ) from None
+        # The file locked must still be the one at the path (a finishing run unlinks it).
+        try:
+            same = os.stat(lock).st_ino == os.fstat(fd).st_ino
+        except FileNotFoundError:
+            same = False
+        if same:
+            break
+        os.close(fd)
+    try:
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()}\n".encode())
+        _refuse_another_run(out, overwrite)
+        yield
+    finally:
+        with contextlib.suppress(OSError):
+            os.unlink(lock)
+        os.close(fd)
 
 
 def _clear_run(out: Path) -> None:
@@ -729,26 +774,33 @@ def active_tune(
     out, tmp = _claim_output(output, a["overwrite"])
     # Every check passed: from here on, work and outputs.
     try:
-        if tmp is None:
-            _clear_run(out)
-        out.mkdir(parents=True, exist_ok=True)
-        loop = _Loop(a, plant_fn, problems, out, say)
-        loop.round_zero()
-        try:
-            for k in range(1, a["budget"] + 1):
-                choice = loop.choose(k)
-                if choice is None:
-                    break
-                log = loop.run(k, choice)
-                tuned = loop.retune(k, loop.identify(k))
-                loop.predict(k, choice, log, tuned)
-            if loop.summary["stopped"] is None:
-                loop.summary["stopped"] = f"budget of {a['budget']} experiment(s) used"
-        finally:
-            loop.finish(a["pdf"])
+        with _locked_output(out, a["overwrite"]) if tmp is None else contextlib.nullcontext():
+            return _run_loop(a, plant_fn, problems, out, say, clear=tmp is None)
     finally:
         if tmp is not None:
             tmp.cleanup()
+
+
+def _run_loop(
+    a: dict[str, Any], plant_fn: Any, problems: Any, out: Path, say: Any, clear: bool
+) -> dict[str, Any]:
+    """The loop's rounds into ``out`` (held for this run), the arguments checked."""
+    if clear:
+        _clear_run(out)
+    loop = _Loop(a, plant_fn, problems, out, say)
+    loop.round_zero()
+    try:
+        for k in range(1, a["budget"] + 1):
+            choice = loop.choose(k)
+            if choice is None:
+                break
+            log = loop.run(k, choice)
+            tuned = loop.retune(k, loop.identify(k))
+            loop.predict(k, choice, log, tuned)
+        if loop.summary["stopped"] is None:
+            loop.summary["stopped"] = f"budget of {a['budget']} experiment(s) used"
+    finally:
+        loop.finish(a["pdf"])
     return loop.summary
 
 

@@ -454,3 +454,28 @@ def test_outputs_get_the_mode_of_any_new_file(tmp_path):
         os.umask(old)
     files = [p for p in out.rglob("*") if p.is_file()]
     assert files and {p.stat().st_mode & 0o777 for p in files} == {0o640}, files
+
+
+def test_a_directory_another_run_is_writing_into_is_refused(tmp_path):
+    # Two runs started together into one new directory passed the other-run check before
+    # either had written anything, and mixed their files. A run holds the directory's lock
+    # while it writes; here the test holds it, as a run in another process would.
+    import fcntl
+
+    from diffsim_env.active import LOCK_FILE
+
+    out = tmp_path / "out"
+    out.mkdir()
+    with open(out / LOCK_FILE, "w") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        f.write("4242\n")
+        f.flush()
+        with pytest.raises(
+            ActiveError, match=r"^output: .* is being written by another run \(pid 4242\)"
+        ):
+            active_tune(SimulatedPlant(PLANT), MODEL, budget=1, output=out, pdf=False, **SMALL)
+    assert sorted(p.name for p in out.iterdir()) == [LOCK_FILE]
+    # Released (its process ended), the directory is free; the lock file goes with the run.
+    active_tune(SimulatedPlant(PLANT), MODEL, budget=1, output=out, pdf=False, **SMALL)
+    assert LOCK_FILE not in [p.name for p in out.iterdir()]
+    assert (out / "summary.json").is_file()
