@@ -373,7 +373,8 @@ def _locked_output(out: Path, overwrite: bool) -> Iterator[None]:
             holder = os.read(fd, 32).decode(errors="replace").strip() or "?"
             os.close(fd)
             raise ActiveError(
-                "output", f"{out} is being written by another run (pid {holder}): give another directory"
+                "output",
+                f"{out} is being written by another run (pid {holder}): give another directory",
             ) from None
         # The file locked must still be the one at the path (a finishing run unlinks it).
         try:
