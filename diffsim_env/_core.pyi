@@ -8,6 +8,7 @@ import numpy as np
 import numpy.typing as npt
 
 __version__: str
+MAX_ENVS: int
 
 def signals() -> list[str]:
     """Names of the logged signals, in log order."""

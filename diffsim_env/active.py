@@ -284,6 +284,12 @@ def _check_arguments(a: dict[str, Any]) -> dict[str, Any]:
     for name in ("pdf", "overwrite", "allow_unidentified"):
         if not isinstance(a[name], bool | np.bool_):
             raise ActiveError(name, f"expected True or False, got {a[name]!r}")
+    if a["output"] is not None and not isinstance(a["output"], str | os.PathLike):
+        raise ActiveError(
+            "output", f"expected a directory path or None, got {type(a['output']).__name__}"
+        )
+    if not callable(a["say"]):
+        raise ActiveError("say", f"expected a callable taking a line, got {a['say']!r}")
     return out
 
 

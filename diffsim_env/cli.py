@@ -468,6 +468,15 @@ def _positive_int(text: str) -> int:
     return v
 
 
+def _integer(text: str) -> int:
+    """An integer flag whose range the library checks (and names, with its documented
+    limits): here only that it is an integer."""
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+
+
 def _non_negative_int(text: str) -> int:
     try:
         v = int(text)
@@ -670,8 +679,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--problem", required=True, help="the starting belief (the nominal robot)")
     p.add_argument("--task", help="what the gains are for (default: the problem's own track)")
-    p.add_argument("--budget", type=_positive_int, default=3, help="most experiments (default 3)")
-    p.add_argument("--seed", type=_non_negative_int, default=0, help="the loop's seed")
+    p.add_argument("--budget", type=_integer, default=3, help="most experiments (default 3)")
+    p.add_argument("--seed", type=_integer, default=0, help="the loop's seed")
     p.add_argument(
         "--criterion",
         default="C",
@@ -679,14 +688,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="C: least predicted uncertainty of the tuned cost (default); D: D-optimal; random",
     )
     p.add_argument(
-        "--candidates", type=_positive_int, default=16, help="candidate tracks per round (16)"
+        "--candidates", type=_integer, default=16, help="candidate tracks per round (16)"
     )
-    p.add_argument(
-        "--realizations", type=_positive_int, default=16, help="tuning realizations (16)"
-    )
-    p.add_argument(
-        "--trials", type=_positive_int, default=40, help="tuner evaluations per round (40)"
-    )
+    p.add_argument("--realizations", type=_integer, default=16, help="tuning realizations (16)")
+    p.add_argument("--trials", type=_integer, default=40, help="tuner evaluations per round (40)")
     p.add_argument("--cost", default="aligned", choices=["aligned", "legacy"], help="the cost")
     p.add_argument(
         "--stop-below",

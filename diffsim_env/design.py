@@ -67,6 +67,8 @@ def rank(
         candidates = int(candidates)
         if not 2 <= candidates <= 10_000:
             raise ValueError(f"candidates: must be in [2, 10000], got {candidates}")
+        if seed + candidates > 2**64:  # the candidates' seeds seed .. seed + N - 1
+            raise ValueError(f"seed: must be at most 2**64 - candidates ({candidates}), got {seed}")
         seeds = np.arange(seed, seed + candidates, dtype=np.uint64)
         res = _core.design_rank(
             p, params and list(params), seeds, None, criterion, realizations, pri, grad

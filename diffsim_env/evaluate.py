@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+import diffsim_env._core as _core
 from diffsim_env._staging import staged_outputs
 from diffsim_env.logs import strict_json
 from diffsim_env.problem import load_problem, with_randomize
@@ -320,10 +321,12 @@ def evaluate(
     :func:`default_baselines`) on the same tasks; see the module doc."""
     import stable_baselines3 as sb3
 
-    if episodes < 1:
-        raise EvaluationError(f"--episodes must be >= 1, got {episodes}")
-    if seed < 0:
-        raise EvaluationError(f"--seed must be >= 0, got {seed}")
+    # Checked before the model is loaded. The tasks run as one vector env of ``episodes``
+    # sub-environments with seeds seed .. seed + episodes - 1.
+    if not 1 <= episodes <= _core.MAX_ENVS:
+        raise EvaluationError(f"--episodes must be in [1, {_core.MAX_ENVS}], got {episodes}")
+    if not 0 <= seed <= 2**64 - episodes:
+        raise EvaluationError(f"--seed must be in [0, 2**64 - --episodes ({episodes})], got {seed}")
     path, cfg = load_run(model_path)
     trained_on = _env_name(cfg["env_id"])
     if env_id is not None and _env_name(env_id) != trained_on:

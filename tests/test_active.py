@@ -265,6 +265,10 @@ def test_a_sensors_section_is_the_truth_and_identification_finds_it():
         ("--plant-timeout", "1e9", "--plant-timeout: must be a number of seconds"),
         ("--realizations", "1000000000", "--realizations: must be in [1, 1024], got 1000000000"),
         ("--trials", "5000", "--trials: must be in [1, 1000]"),
+        ("--realizations", "-1", "--realizations: must be in [1, 1024], got -1"),
+        ("--candidates", "1", "--candidates: must be in [2, 100], got 1"),
+        ("--seed", "-1", "--seed: must be an integer in [0, 2**32), got -1"),
+        ("--plant", "python -m 'x", "--plant: cannot split the command"),
         ("--plant", "missing.yaml", "--plant: no such file 'missing.yaml'"),
         ("--plant", "no-such-robot-driver --go", "--plant: the command 'no-such-robot-driver'"),
         ("--problem", "missing.yaml", "--problem: no such file 'missing.yaml'"),
@@ -293,11 +297,14 @@ def test_bad_cli_arguments_are_named_as_typed_before_any_output(tmp_path, flag, 
         ({"budget": 1.0}, "budget"),
         ({"overwrite": "yes"}, "overwrite"),
         ({"sampler": "annealing"}, "sampler"),
+        ({"output": 123}, "output"),
+        ({"say": None}, "say"),
     ],
 )
 def test_bounds_of_the_loop_name_the_argument(tmp_path, kwargs, field):
     with pytest.raises(ActiveError, match=f"^{field}: "):
-        active_tune(PLANT, MODEL, output=tmp_path / "out", **kwargs)
+        active_tune(PLANT, MODEL, **{"output": tmp_path / "out", **kwargs})
+    assert not (tmp_path / "out").exists()
     assert not (tmp_path / "out").exists()
 
 

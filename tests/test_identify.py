@@ -292,6 +292,9 @@ def test_design_bad_arguments_are_named():
         design.rank("random_tracks", 4, criterion="Z")
     with pytest.raises(ValueError, match="candidates"):
         design.rank("random_tracks", 1)
+    # The candidates' seeds seed .. seed + N - 1 must fit (it was an internal OverflowError).
+    with pytest.raises(ValueError, match=r"^seed: must be at most 2\*\*64 - candidates \(4\)"):
+        design.rank("random_tracks", 4, seed=2**64 - 1)
 
 
 def test_trajectory_size_is_capped():

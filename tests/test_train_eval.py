@@ -185,7 +185,12 @@ def test_default_row_equals_batch_rollout_and_zero_actions(trained, tmp_path):
     [
         (["--env", "CartPole-v1"], "unknown environment id"),
         (["--env", "DiffDriveWheels-v0"], "trained on DiffDriveGains-v0, not DiffDriveWheels-v0"),
-        (["--episodes", "0"], "--episodes must be >= 1"),
+        (["--episodes", "0"], "--episodes must be in [1, 1048576], got 0"),
+        (["--episodes", "1000000000"], "--episodes must be in [1, 1048576], got 1000000000"),
+        (
+            ["--episodes", "2", "--seed", str(2**64 - 1)],
+            "--seed must be in [0, 2**64 - --episodes (2)], got 18446744073709551615",
+        ),
         (["--problem", "nope"], "no bundled problem 'nope'"),
         (["--baseline", "nope"], "--baseline: no bundled problem 'nope'"),
         (["--baseline", "default"], "--baseline: 'default' is a reserved name"),

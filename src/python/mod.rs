@@ -171,6 +171,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(mpc_weight_names, m)?)?;
     m.add_function(wrap_pyfunction!(wrap_angle, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    m.add("MAX_ENVS", crate::rl::batch::MAX_ENVS)?;
     // rust-numpy imports NumPy's C API (running Python code) at its first use and panics if
     // that import fails; a Ctrl-C landing there, at the first array argument of a process,
     // was a panic instead of a KeyboardInterrupt. Import it here, while the module loads.
