@@ -99,7 +99,11 @@ def summarize(per_episode: dict[str, np.ndarray]) -> dict[str, Any]:
     at a collision, so its metrics cover the ticks before it; the default controller's
     ``batch_rollout`` drives on: compare collision rates before costs."""
     m, lo, hi = mean_ci(per_episode["tracking_cost"])
+    fallbacks = np.asarray(per_episode.get("mpc_fallbacks", [0]))
     return {
+        # MPC's ticks that fell back to the geometric law: they change what its cost means.
+        "mpc_fallbacks": int(fallbacks.sum()),
+        "mpc_fallback_tasks": int((fallbacks > 0).sum()),
         "tracking_cost": {"mean": m, "ci95": [lo, hi]},
         "median_tracking_cost": float(np.median(per_episode["tracking_cost"])),
         "worst_1pct_share": tail_share(per_episode["tracking_cost"]),
@@ -514,6 +518,11 @@ def table(res: dict[str, Any]) -> str:
     controllers = [("policy", res["policy"]), (default_label, res["default"]), *named]
     for name, s in controllers:
         tc = s["tracking_cost"]
+        if s.get("mpc_fallbacks"):
+            name += (
+                f" (MPC fell back to the geometric law on {s['mpc_fallbacks']} ticks of "
+                f"{s['mpc_fallback_tasks']} tasks)"
+            )
         rows.append(
             f"| {name} | {tc['mean']:.4g} [{tc['ci95'][0]:.4g}, {tc['ci95'][1]:.4g}] | "
             f"{s['median_tracking_cost']:.4g} | {100 * s['worst_1pct_share']:.1f}% | "

@@ -159,6 +159,35 @@ def test_a_starved_solver_falls_back_and_the_metrics_say_so():
     assert info["mpc_fallbacks"] == m["mpc_fallbacks"]
 
 
+def test_evaluate_says_where_mpc_fell_back():
+    # A figure whose meaning the fallbacks change says so on its line of evaluate's table.
+    from diffsim_env.evaluate import run_static, summarize, table
+
+    p = mpc_problem("empty", max_iterations=1, tolerance=1e-12)
+    starved = p.to_dict()["controller"]
+    r = run_static(p, {"starved": starved}, np.arange(2, dtype=np.uint64))
+    s = summarize(r["starved"])
+    assert s["mpc_fallbacks"] == int(r["starved"]["mpc_fallbacks"].sum()) > 0
+    assert s["mpc_fallback_tasks"] == 2
+    res = {
+        "problem": "empty",
+        "episodes": 2,
+        "policy": summarize(r["starved"]),
+        "default": {**s, "controller": starved},
+        "difference": {
+            "tracking_cost_policy_minus_default": {"mean": 0.0, "ci95": [0.0, 0.0]},
+            "relative_change": 0.0,
+            "median_relative_change": 0.0,
+            "policy_better_fraction": 0.0,
+            "significant": False,
+        },
+    }
+    rows = table(res).splitlines()
+    want = f"(MPC fell back to the geometric law on {s['mpc_fallbacks']} ticks of 2 tasks)"
+    assert rows[2].startswith(f"| policy {want} |") and want in rows[3], rows
+    assert "fell back" not in table({**res, "policy": {**s, "mpc_fallbacks": 0}}).splitlines()[2]
+
+
 def test_tune_tunes_mpcs_weights(tmp_path):
     pytest.importorskip("optuna")
     from diffsim_env.tune import tune

@@ -175,6 +175,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     // rust-numpy imports NumPy's C API (running Python code) at its first use and panics if
     // that import fails; a Ctrl-C landing there, at the first array argument of a process,
     // was a panic instead of a KeyboardInterrupt. Import it here, while the module loads.
+    // Without NumPy (a declared dependency) that is an ImportError, not a panic.
+    m.py().import("numpy")?;
     numpy::PyArray1::<f64>::zeros(m.py(), [0], false);
     Ok(())
 }
