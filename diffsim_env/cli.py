@@ -299,6 +299,8 @@ def cmd_identify(args: argparse.Namespace) -> int:
         caveats = []
         if res["at_bound"]:
             caveats.append(f"held at a bound of its range: {', '.join(res['at_bound'])}")
+        if res["near_bound"]:
+            caveats.append(f"interval past a bound: {', '.join(res['near_bound'])}")
         if not res["converged"]:
             caveats.append("not converged")
         if res["warnings"]:

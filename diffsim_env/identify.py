@@ -28,6 +28,7 @@ EXPERIMENT_COLUMNS = ("t", "ur_cmd", "ul_cmd", "ur_hat", "ul_hat", "meas_x", "me
 #: ``sensors.*`` noise levels are the sensors' true standard deviations) and the default set
 #: (the robot's four); defined in the core.
 _ALL, _DEFAULT = _core.identify_parameters()
+_RANGES = dict(_core.identify_parameter_ranges())
 PARAMETERS: tuple[str, ...] = tuple(_ALL)
 DEFAULT_PARAMETERS: tuple[str, ...] = tuple(_DEFAULT)
 #: The sensors' three noise levels, identified from the encoder residuals and the innovations.
@@ -151,7 +152,9 @@ def identify(
 
     Returns:
         ``estimates`` (``{name: {value, std, ci95, robust_std}}``: the Fisher (Cramér-Rao)
-        standard deviation and its 95 % interval, and the sandwich standard deviation that
+        standard deviation and its 95 % interval, within the schema's range (``near_bound``
+        names those whose interval reached past a bound no robot can have, with a warning),
+        and the sandwich standard deviation that
         does not rely on the Gaussian model of the slip; ``None`` where the data carries no
         information), ``fim``, ``loss`` and ``validation_loss`` (negative
         log-likelihood per measurement), ``warnings``, ``residual_rms``, ``model`` (the full
@@ -197,15 +200,26 @@ def identify(
     res["covariance"] = [[finite(x) for x in row] for row in res["covariance"]]
     res["robust_std"] = [finite(x) for x in res["robust_std"]]
     est = {}
+    res["near_bound"] = []
     for name, v, s, rs in zip(
         res["params"], res["values"], res["std"], res["robust_std"], strict=True
     ):
-        est[name] = {
-            "value": v,
-            "std": s,
-            "ci95": [v - 1.96 * s, v + 1.96 * s] if s is not None else None,
-            "robust_std": rs,
-        }
+        est[name] = {"value": v, "std": s, "ci95": None, "robust_std": rs}
+        if s is None:
+            continue
+        # The interval within the schema's range: no valid robot lies outside it. One that
+        # reaches past a bound no robot can have (the upper one; a lower one above 0) means
+        # the data hardly tells the estimate from such a robot: said, and not deployed.
+        lo, hi = _RANGES[name]
+        a, b = v - 1.96 * s, v + 1.96 * s
+        if name not in res["at_bound"] and (b > hi or (lo > 0 and a < lo)):
+            res["near_bound"].append(name)
+            res["warnings"].append(
+                f"{name}: its 95 % interval [{a:.6g}, {b:.6g}] reaches past the bound "
+                f"{hi if b > hi else lo} of its range [{lo}, {hi}] (the data hardly tells it "
+                "from a value no valid robot has)"
+            )
+        est[name]["ci95"] = [max(a, lo), min(b, hi)]
     res["estimates"] = est
     res["fim"] = [[float(x) for x in row] for row in res["fim"]]
     res["logs"] = [
@@ -221,11 +235,13 @@ def identify(
 def unidentified(result: dict[str, Any]) -> list[str]:
     """The parameters of an :func:`identify` result that the logs do not pin down: a "not
     identifiable" warning (no information, or a standard deviation above the parameter's
-    threshold) or an estimate held at a bound of its schema range (``at_bound``)."""
+    threshold), an estimate held at a bound of its schema range (``at_bound``) or whose 95 %
+    interval reaches past one that no robot can have (``near_bound``)."""
     bad = [
         n
         for n in result["params"]
         if n in result["at_bound"]
+        or n in result.get("near_bound", ())
         or any(w.startswith(f"{n}: not identifiable") for w in result["warnings"])
     ]
     return bad

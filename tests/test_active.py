@@ -427,6 +427,23 @@ def test_a_fit_that_did_not_converge_is_not_deployed_silently(tmp_path, monkeypa
     assert any("the fit did not converge in " in w for w in s["rounds"][1]["warnings"])
 
 
+def test_intervals_stay_within_the_schemas_ranges_and_say_when_they_reach_past(tmp_path):
+    # A log of a robot that never moved: wheel_radius's interval reached below 1 mm, the
+    # smallest wheel a robot may have, and was printed so.
+    from diffsim_env._core import identify_parameter_ranges
+    from diffsim_env.identify import identify, unidentified
+
+    r = identify(MODEL, [_still_robot(MODEL, tmp_path)])
+    ranges = dict(identify_parameter_ranges())
+    for name, e in r["estimates"].items():
+        if e["ci95"] is not None:
+            lo, hi = ranges[name]
+            assert lo <= e["ci95"][0] <= e["value"] <= e["ci95"][1] <= hi, (name, e)
+    assert r["near_bound"] == ["robot.wheel_radius"]
+    assert any(w.startswith("robot.wheel_radius: its 95 % interval [-") for w in r["warnings"])
+    assert "robot.wheel_radius" in unidentified(r)
+
+
 def test_the_cli_prints_why_it_refuses_to_deploy(tmp_path):
     still = _still_robot(MODEL, tmp_path)
     script = tmp_path / "still_plant.sh"
