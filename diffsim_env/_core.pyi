@@ -9,6 +9,7 @@ import numpy.typing as npt
 
 __version__: str
 MAX_ENVS: int
+MAX_EXPERIMENT_TICKS: int
 
 def signals() -> list[str]:
     """Names of the logged signals, in log order."""

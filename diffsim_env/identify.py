@@ -79,9 +79,17 @@ def _log_text(path: Path) -> str:
 
 def read_log(path: str | Path) -> dict[str, np.ndarray]:
     """The columns of a CSV log written by ``diffsim simulate`` (or any CSV with a header): a
-    regular UTF-8 text file of at most :data:`MAX_LOG_BYTES` bytes."""
+    regular UTF-8 text file of at most :data:`MAX_LOG_BYTES` bytes and
+    ``MAX_EXPERIMENT_TICKS`` (1,000,000) rows."""
     path = Path(path)
     text = _log_text(path)
+    # Counted before parsing, which takes several times the text's memory.
+    rows = text.count("\n", text.find("\n") + 1) + (not text.endswith("\n"))
+    if rows > _core.MAX_EXPERIMENT_TICKS:
+        raise LogError(
+            f"{path}: {rows} rows is more than an experiment may have "
+            f"({_core.MAX_EXPERIMENT_TICKS} ticks)"
+        )
     header = text.split("\n", 1)[0].strip()
     names = [h.strip() for h in header.split(",")]
     if not header or len(set(names)) != len(names):

@@ -323,7 +323,7 @@ def _log_of_round(tmp_path):
     return log
 
 
-@pytest.mark.parametrize("kind", ["directory", "fifo", "binary", "huge", "number"])
+@pytest.mark.parametrize("kind", ["directory", "fifo", "binary", "huge", "long", "number"])
 def test_a_log_that_is_no_text_file_is_a_plant_error_naming_the_round(tmp_path, kind):
     import os
 
@@ -341,6 +341,9 @@ def test_a_log_that_is_no_text_file_is_a_plant_error_naming_the_round(tmp_path, 
         with bad.open("wb") as f:  # sparse: no disk used
             f.truncate(MAX_LOG_BYTES + 1)
         expect = f"larger than a log may be ({MAX_LOG_BYTES} bytes)"
+    elif kind == "long":  # within the bytes, beyond the ticks: refused before it is parsed
+        bad.write_text("t\n" + "0\n" * 1_000_001)
+        expect = "1000001 rows is more than an experiment may have (1000000 ticks)"
     else:
         expect = "the plant returned 42 (int), not the path of a log"
     fn = (lambda _p: 42) if kind == "number" else (lambda _p: bad)
