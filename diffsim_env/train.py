@@ -38,6 +38,7 @@ beside the model.
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import platform
 import shlex
 import sys
@@ -230,6 +231,7 @@ def curve_callback(cfg: dict[str, Any], out: Path, t0: float) -> Any:
             self.rows.append((self.num_timesteps, round(time.perf_counter() - t0, 1), cost))
             if cost < self.best:
                 self.best, self.best_step = cost, self.num_timesteps
+                (out / "best").mkdir(exist_ok=True)  # SB3 warns when it makes it itself
                 self.model.save(out / "best" / "model.zip")
                 if hasattr(venv, "save"):
                     venv.save(str(out / "best" / "vecnormalize.pkl"))
@@ -300,6 +302,9 @@ def train(
 
     import diffsim_env
 
+    # SB3 raises a plain ImportError for its tensorboard log only once training has started.
+    if importlib.util.find_spec("tensorboard") is None:
+        raise ModuleNotFoundError("No module named 'tensorboard'", name="tensorboard")
     torch.set_num_threads(int(cfg["torch_threads"]))
     out.mkdir(parents=True, exist_ok=True)
     # The config goes beside the run first, so that an interrupted run still has it.

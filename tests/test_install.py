@@ -24,6 +24,8 @@ HIDE = "import sys\nfor m in {mods!r}: sys.modules[m] = None\n"
         (["scipy", "optuna"], ["tune", "--trials", "2", "--output", "out"]),
         (["stable_baselines3", "torch"], ["evaluate", "--model", "ppo_gains", "--episodes", "2"]),
         (["yaml"], ["train", "ppo_gains", "--timesteps", "8"]),
+        # SB3 raised a plain ImportError for it, once training had started: an internal error.
+        (["tensorboard"], ["train", "ppo_gains", "--timesteps", "8"]),
     ],
 )
 def test_a_missing_optional_dependency_names_its_extra(tmp_path, mods, command):
@@ -112,3 +114,35 @@ def test_a_source_folder_without_the_extension_says_what_to_do(tmp_path):
     last = r.stderr.strip().splitlines()[-1]
     assert last.startswith("ModuleNotFoundError: No module named 'diffsim_env._core': ")
     assert "pip install -e ." in last and "another directory" in last
+
+
+def test_the_declared_rust_version_builds_every_locked_dependency():
+    # Cargo.toml said 1.80 while the locked nalgebra needs 1.89: the minimum must be the
+    # highest that any locked dependency declares.
+    import json
+    import shutil
+    import tomllib
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    if shutil.which("cargo") is None:
+        pytest.skip("no cargo")
+    meta = subprocess.run(
+        ["cargo", "metadata", "--format-version", "1", "--locked", "--offline"],
+        cwd=root, capture_output=True, text=True, timeout=300, check=True,
+    )  # fmt: skip
+    m = json.loads(meta.stdout)
+    used = {n["id"] for n in m["resolve"]["nodes"]}
+
+    def version(v: str) -> tuple[int, ...]:
+        return tuple(int(x) for x in v.split("."))[:2]
+
+    need = max(
+        (version(p["rust_version"]), p["name"])
+        for p in m["packages"]
+        if p["id"] in used and p.get("rust_version") and p["name"] != "diffsim"
+    )
+    declared = tomllib.loads((root / "Cargo.toml").read_text())["package"]["rust-version"]
+    assert version(declared) >= need[0], f"{need[1]} needs Rust {need[0]}, declared {declared}"
+    readme = (root / "README.md").read_text()
+    assert f"needs Rust {declared} or" in readme.replace("\n", " ")
