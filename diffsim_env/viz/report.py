@@ -433,10 +433,10 @@ def feasibility_warnings(f: Mapping[str, Any]) -> list[str]:
     out = []
     if f["too_fast"]:
         out.append(
-            f"The robot cannot follow this reference. The reference needs up to "
-            f"{f['ref_speed']:.2f} m/s (wheel speeds up to {f['ref_wheel_speed']:.0f} rad/s), "
-            f"but the robot tops out at {f['robot_speed']:.2f} m/s (max_wheel_speed "
-            f"{f['max_wheel_speed']:g} rad/s): the wheels saturate and the robot falls behind, "
+            f"The robot cannot follow this reference. The reference needs wheel speeds up to "
+            f"{f['ref_wheel_speed']:.0f} rad/s (it drives at up to {f['ref_speed']:.2f} m/s, "
+            f"and turns), but the wheels top out at {f['max_wheel_speed']:g} rad/s "
+            f"(max_wheel_speed; {f['robot_speed']:.2f} m/s straight ahead): the wheels saturate and the robot falls behind, "
             f"so a large tracking error is what this problem is set up to show, not a bug. Give "
             f"the planner more time (planner.time) or the robot faster wheels to follow it "
             f"(the bundled problem 'feasible' is this path on a robot that can)."
