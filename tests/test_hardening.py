@@ -427,10 +427,10 @@ def test_a_diverged_log_is_named_by_tick_and_signal():
 # Rerun in a foreground shell, they passed. And the signal was sent a fixed delay after a
 # READY printed *before* the call, so on a loaded machine it could land before the call (or
 # before the ``try``). Now every child starts with SIGINT at its default (Python's handler
-# installed), and the signal is sent once the child is inside the call: the child prints
-# READY immediately before calling the core function itself (no Python frame in between, so
-# the only place the interrupt can land is that call or the print before it); an interrupt
-# that lands on the print is reported as EARLY and the child tries again.
+# installed), and the signal is sent once the child is inside the call: a watcher thread
+# prints READY once the main thread has set the flag just before calling the core function
+# (see ``INSIDE`` below), and the profiler's event for the call tells whether the call itself
+# answered the interrupt.
 
 
 def _sigint_default() -> None:
