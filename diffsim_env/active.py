@@ -588,7 +588,13 @@ class _Loop:
         self.say(f"round {k}: running {exp_path.name} on the plant")
         kept = self.exp_dir / f"round_{k}.csv"
         log_path = Path(self.plant_fn(exp_path, kept, k))
-        _check_plant_log(log_path, k, self.model.dt)
+        try:
+            _check_plant_log(log_path, k, self.model.dt)
+        except PlantError as e:  # with what was stopped of the plant's processes, if any
+            left = [n for n in getattr(self.plant_fn, "notes", []) if n.startswith(f"round {k}:")]
+            if left:
+                raise PlantError(f"{e}; {left[-1].removeprefix(f'round {k}: ')}") from e
+            raise
         if log_path.resolve() != kept.resolve():
             with replaced_whole(kept) as tmp:
                 shutil.copyfile(log_path, tmp)

@@ -13,8 +13,9 @@ A plant is a robot. Three kinds:
   running in its process group is then stopped. **Every way the loop stops while the command
   runs** (Ctrl-C, SIGTERM, SIGHUP, an error, the time-out) **stops the command's whole process
   group first**: SIGTERM, then SIGKILL after :data:`PLANT_STOP_GRACE` seconds (at once on a
-  second signal), and the loop waits until no process of the group is left before it goes on
-  or exits, and says so (the error line, or the exception's note).
+  second signal), and the loop waits until no process of the group is left (at most
+  :data:`KILL_WAIT` seconds after SIGKILL) before it goes on or exits, and says so (the error
+  line, or the exception's note).
 - :class:`CallablePlant`: a Python callable ``f(experiment_path) -> log_path``.
 
 A plant that fails raises :class:`PlantError` naming the round.
@@ -29,8 +30,9 @@ import shutil
 import signal
 import subprocess
 import tempfile
+import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -68,17 +70,19 @@ class ActiveError(ValueError):
 # Process groups
 
 
-def _group_alive(pgid: int) -> bool:
-    """Whether a process of group ``pgid`` is still running (zombies, which no longer run,
-    do not count: an orphan's zombie waits for a reaper that a container may not have)."""
+def _group_running(pgid: int) -> list[int]:
+    """The pids of group ``pgid`` that still run (zombies, which no longer run, do not count:
+    an orphan's zombie waits for a reaper that a container may not have); ``[pgid]`` where
+    the system has no ``/proc`` to tell them apart."""
     try:
         os.killpg(pgid, 0)
     except ProcessLookupError:
-        return False
+        return []
     except PermissionError:
-        return True
+        pass  # a process of another user: it runs, /proc says which
     if not os.path.isdir("/proc"):
-        return True
+        return [pgid]
+    pids = []
     for entry in os.listdir("/proc"):
         if not entry.isdigit():
             continue
@@ -90,8 +94,8 @@ def _group_alive(pgid: int) -> bool:
         # "pid (comm) state ppid pgrp ...": comm may hold spaces and parentheses.
         fields = stat[stat.rindex(")") + 2 :].split()
         if len(fields) > 2 and int(fields[2]) == pgid and fields[0] not in ("Z", "X"):
-            return True
-    return False
+            pids.append(int(entry))
+    return pids
 
 
 def _kill(pgid: int, sig: int) -> None:
@@ -99,57 +103,92 @@ def _kill(pgid: int, sig: int) -> None:
         os.killpg(pgid, sig)
 
 
-def _wait_gone(proc: subprocess.Popen, pgid: int, seconds: float) -> bool:
-    """Wait up to ``seconds`` until no process of group ``pgid`` runs; whether none does."""
-    deadline = time.monotonic() + seconds
-    while _group_alive(pgid):
-        if time.monotonic() > deadline:
-            return False
-        time.sleep(0.01)
-        proc.poll()
-    return True
+#: Seconds to wait for a group after SIGKILL (which cannot be caught: only a process stuck in
+#: the kernel, on a hung device say, outlives it).
+KILL_WAIT = 10.0
+_STOP_SIGNALS = tuple(
+    getattr(signal, n) for n in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, n)
+)
 
 
-def stop_group(proc: subprocess.Popen, grace: float = PLANT_STOP_GRACE, label: str = "") -> str:
-    """Stop every process of ``proc``'s group (SIGTERM, SIGKILL after ``grace`` seconds), wait
-    until none runs, reap ``proc``; returns what was done, for a message (``""`` when nothing
-    was left running).
+@contextlib.contextmanager
+def _signals_deferred(received: list[int]) -> Iterator[None]:
+    """While the group is stopped, Ctrl-C, SIGTERM and SIGHUP only append to ``received``
+    (the stop then gives no more grace) instead of raising in the middle of it; a signal the
+    process ignores stays ignored. The previous handlers come back afterwards. Only the main
+    thread receives signals: elsewhere nothing changes."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = {}
+    try:
+        for sig in _STOP_SIGNALS:
+            if signal.getsignal(sig) is not signal.SIG_IGN:
+                old[sig] = signal.signal(sig, lambda signum, _frame: received.append(signum))
+        yield
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
 
-    A second signal while it waits (Ctrl-C, SIGTERM, SIGHUP: any exception) gives no more
-    grace: the group gets SIGKILL, the wait goes on until none of it runs (further signals do
-    not cut it short), and the exception goes on with a note of what was stopped, prefixed by
-    ``label`` (``"round 2"``)."""
+
+def stop_group(
+    proc: subprocess.Popen,
+    grace: float = PLANT_STOP_GRACE,
+    label: str = "",
+    resignal: bool = True,
+) -> str:
+    """Stop every process of ``proc``'s group: SIGTERM, then SIGKILL after ``grace`` seconds
+    or at once when a signal comes meanwhile, and wait for the group (at most
+    :data:`KILL_WAIT` seconds after SIGKILL); reap ``proc``. Returns what was done, for a
+    message (``""`` when nothing was left running), naming any process that outlived SIGKILL.
+
+    No signal interrupts the stop. One that came during it is raised again afterwards, with
+    the returned text as its exception's note (prefixed by ``label``), unless ``resignal`` is
+    false: the caller is already on its way out with an exception of its own."""
     pgid = proc.pid
+    received: list[int] = []
+    with _signals_deferred(received):
+        done = _stop(proc, pgid, grace, received)
+    if received and resignal:
+        try:
+            signal.raise_signal(received[0])  # the handler it would have met
+        except BaseException as e:
+            if done:
+                e.add_note(f"{label}: {done}" if label else done)
+            raise
+    return done
+
+
+def _stop(proc: subprocess.Popen, pgid: int, grace: float, hurry: list[int]) -> str:
     proc.poll()
-    if not _group_alive(pgid):
+    if not _group_running(pgid):
         proc.wait()
         return ""
     _kill(pgid, signal.SIGTERM)
     sent = "SIGTERM"
-    try:
-        if not _wait_gone(proc, pgid, grace):
-            sent = f"SIGTERM, then SIGKILL after {grace:g} s"
+    deadline = time.monotonic() + grace
+    while _group_running(pgid):
+        if hurry or time.monotonic() > deadline:
+            sent = (
+                "SIGTERM, then SIGKILL at a second signal"
+                if hurry
+                else f"SIGTERM, then SIGKILL after {grace:g} s"
+            )
             _kill(pgid, signal.SIGKILL)
-            _wait_gone(proc, pgid, float("inf"))
-    except BaseException as e:
-        _kill(pgid, signal.SIGKILL)
-        while True:
-            try:
-                # SIGKILL cannot be caught: bounded unless a process is stuck in the kernel.
-                _wait_gone(proc, pgid, 10 * grace)
-                break
-            except BaseException:  # a third signal: keep waiting for the group
-                continue
-        with contextlib.suppress(BaseException):
-            proc.wait(timeout=grace)
-        prefix = f"{label}: " if label else ""
-        e.add_note(
-            f"{prefix}stopped the plant command's process group {pgid} "
-            "(SIGTERM, then SIGKILL at a second signal)"
-        )
-        raise
-    proc.wait()
-    return f"stopped the plant command's process group {pgid} ({sent})"
+            break
+        time.sleep(0.01)
+        proc.poll()
+    end = time.monotonic() + KILL_WAIT
+    while (left := _group_running(pgid)) and time.monotonic() < end:
+        time.sleep(0.01)
+        proc.poll()
+    with contextlib.suppress(subprocess.TimeoutExpired):
+        proc.wait(timeout=KILL_WAIT)
+    done = f"stopped the plant command's process group {pgid} ({sent})"
+    if left:
+        pids = ", ".join(map(str, left[:10]))
+        done += f"; still running {KILL_WAIT:g} s after SIGKILL: pid {pids} (stuck in the kernel?)"
+    return done
 
 
 def _tail(f: Any, size: int = OUTPUT_TAIL_BYTES) -> str:
@@ -258,7 +297,12 @@ class CommandPlant:
                     f"(--plant-timeout); {note}"
                 ) from None
             except BaseException as e:  # Ctrl-C, SIGTERM, anything: the robot stops first
-                if note := stop_group(proc, label=label):
+                try:
+                    note = stop_group(proc, label=label, resignal=False)
+                except BaseException:  # a signal before the stop took them over: no grace
+                    _kill(proc.pid, signal.SIGKILL)
+                    raise
+                if note:
                     e.add_note(f"{label}: {note}")
                 raise
             # The command exited: whatever it left running in its group is stopped too.

@@ -5,6 +5,7 @@ plant has written its pids (the test waits for that file, never for a delay)."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import shlex
 import signal
@@ -122,57 +123,89 @@ def test_a_time_out_stops_the_plant_group(tmp_path):
     assert not any(running(x) for x in pids), pids
 
 
-def _leave(pids_file: Path) -> subprocess.Popen:
-    """A process group whose leader starts a child that ignores SIGTERM, writes both pids and
-    exits; returned once the leader has exited (the child runs)."""
+@pytest.fixture
+def left_child(tmp_path):
+    """A process group whose leader started a child that ignores SIGTERM, wrote both pids and
+    exited: ``(proc, pids)`` once the leader has exited (the child runs). The group is killed
+    at the end whatever the test did, so that a failing test leaks nothing."""
+    pids_file = tmp_path / "pids"
     script = (
         f"trap '' TERM; sleep 100000 & echo $$ $! > {pids_file}.tmp && "
         f"mv {pids_file}.tmp {pids_file}"
     )
     proc = subprocess.Popen(["sh", "-c", script], start_new_session=True)
     proc.wait(timeout=600)
-    return proc
+    yield proc, [int(x) for x in pids_file.read_text().split()]
+    with contextlib.suppress(ProcessLookupError, PermissionError):
+        os.killpg(proc.pid, signal.SIGKILL)
 
 
-def test_a_signal_while_a_left_child_is_stopped_kills_the_group_and_says_so(tmp_path, monkeypatch):
+class _SignalAtFirstPause:
+    """A stand-in for the plant module's ``time``: its first ``sleep`` (the stop's first wait
+    for the group, in the grace before SIGKILL) sends ``signals`` to this process, as a user
+    pressing Ctrl-C again would, so that no timing is assumed."""
+
+    def __init__(self, *signals: int):
+        self.signals = list(signals)
+        self.monotonic = time.monotonic
+
+    def sleep(self, seconds: float) -> None:
+        while self.signals:
+            os.kill(os.getpid(), self.signals.pop(0))
+        time.sleep(seconds)
+
+
+def test_a_signal_while_a_left_child_is_stopped_kills_the_group_and_says_so(
+    left_child, monkeypatch
+):
     # The plant exited and left a child that ignores SIGTERM: diffsim is in the grace before
-    # SIGKILL when a second signal comes (injected at the wait's first pause, so that no
-    # timing is assumed). The group gets SIGKILL at once, the wait goes on until none of it
-    # runs, and the exception carries what was stopped.
+    # SIGKILL (600 s here) when a second and a third signal come. Neither interrupts the stop:
+    # the group gets SIGKILL at once, the wait goes on until none of it runs, and then the
+    # first signal is raised again, carrying what was stopped.
     import diffsim_env.plant as plant_mod
 
-    pids_file = tmp_path / "pids"
-    proc = _leave(pids_file)
-    pids = [int(x) for x in pids_file.read_text().split()]
+    proc, pids = left_child
     assert running(pids[1])
-    real_sleep, calls = time.sleep, []
-
-    def interrupted_sleep(seconds):
-        calls.append(seconds)
-        if len(calls) in (1, 2):  # the second signal, then a third during the SIGKILL wait
-            raise KeyboardInterrupt
-        real_sleep(seconds)
-
-    monkeypatch.setattr(plant_mod.time, "sleep", interrupted_sleep)
+    monkeypatch.setattr(plant_mod, "time", _SignalAtFirstPause(signal.SIGINT, signal.SIGINT))
     with pytest.raises(KeyboardInterrupt) as e:
         plant_mod.stop_group(proc, grace=600, label="round 2")
-    monkeypatch.undo()
     assert e.value.__notes__ == [
         f"round 2: stopped the plant command's process group {pids[0]} "
         "(SIGTERM, then SIGKILL at a second signal)"
     ]
     assert not running(pids[1])
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # handlers restored
 
 
-def test_a_failing_plant_that_leaves_a_child_says_it_was_stopped(tmp_path):
-    pids_file = tmp_path / "pids"
-    script = (
-        f"sleep 100000 & echo $$ $! > {pids_file}.tmp && mv {pids_file}.tmp {pids_file}; exit 3"
+def test_a_second_signal_on_the_way_out_only_cuts_the_grace_short(left_child, monkeypatch):
+    # diffsim is already leaving with an exception of its own (the first signal): the second
+    # one hurries the stop and is not raised over the first.
+    import diffsim_env.plant as plant_mod
+
+    proc, pids = left_child
+    monkeypatch.setattr(plant_mod, "time", _SignalAtFirstPause(signal.SIGINT))
+    note = plant_mod.stop_group(proc, grace=600, resignal=False)
+    assert note == (
+        f"stopped the plant command's process group {pids[0]} "
+        "(SIGTERM, then SIGKILL at a second signal)"
     )
+    assert not running(pids[1])
+
+
+@pytest.mark.parametrize(
+    ("end", "message"),
+    [
+        ("exit 3", "round 1: the plant command exited with status 3: "),
+        ('echo "$(dirname "$1")"', "round 1: the plant's log "),  # a directory, not a log
+    ],
+)
+def test_a_failing_plant_that_leaves_a_child_says_it_was_stopped(tmp_path, end, message):
+    pids_file = tmp_path / "pids"
+    script = f"sleep 100000 & echo $$ $! > {pids_file}.tmp && mv {pids_file}.tmp {pids_file}; {end}"
     with pytest.raises(PlantError) as e:
         active_tune(_sh_plant(script), MODEL, budget=1, output=None, pdf=False, **SMALL_KW)
     pids = [int(x) for x in pids_file.read_text().split()]
-    assert str(e.value).startswith("round 1: the plant command exited with status 3: "), e.value
+    assert str(e.value).startswith(message), e.value
     assert f"; stopped the plant command's process group {pids[0]} (SIGTERM)" in str(e.value)
     assert not any(running(x) for x in pids), pids
 
