@@ -199,8 +199,13 @@ def run_static(
     out: dict[str, dict[str, np.ndarray]] = {}
     if by_gains:
         q = next(iter(by_gains.values()))
-        res = batch_rollout(q, np.array([r.gains for r in by_gains.values()]), seeds)
-        out |= {n: {k: v[j] for k, v in res.items()} for j, n in enumerate(by_gains)}
+        names = list(by_gains)
+        # In calls of at most the core's episodes per rollout (rows x seeds).
+        per = max(1, _core.MAX_ROLLOUT_EPISODES // len(seeds))
+        for i in range(0, len(names), per):
+            part = names[i : i + per]
+            res = batch_rollout(q, np.array([by_gains[n].gains for n in part]), seeds)
+            out |= {n: {k: v[j] for k, v in res.items()} for j, n in enumerate(part)}
     for n, q in problems.items():
         if n not in by_gains:
             res = batch_rollout(q, None, seeds)
@@ -256,12 +261,24 @@ class Policy:
         return action
 
 
-def run_policy(policy: Policy, episodes: int, seed: int) -> dict[str, np.ndarray]:
-    """The policy's first episode on each of ``episodes`` sub-environments (seeds seed + i)."""
+def policy_env(env_id: str, env_kwargs: dict[str, Any], episodes: int, seed: int) -> Any:
+    """The vector env a policy is evaluated in: one sub-environment a task; the vector env's
+    size limits are the user's ``--episodes``."""
     from diffsim_env.sb3 import DiffDriveVecEnv
 
+    try:
+        return DiffDriveVecEnv(env_id, num_envs=episodes, seed=seed, **env_kwargs)
+    except ValueError as e:
+        if str(e).startswith("num_envs: "):
+            raise EvaluationError(f"--episodes: {str(e).removeprefix('num_envs: ')}") from None
+        raise
+
+
+def run_policy(policy: Policy, episodes: int, seed: int, venv: Any = None) -> dict[str, np.ndarray]:
+    """The policy's first episode on each of ``episodes`` sub-environments (seeds seed + i),
+    in ``venv`` when given (a :func:`policy_env` of them)."""
     model, env_id = policy.model, policy.env_id
-    venv: Any = DiffDriveVecEnv(env_id, num_envs=episodes, seed=seed, **policy.env_kwargs)
+    venv = policy_env(env_id, policy.env_kwargs, episodes, seed) if venv is None else venv
     if venv.observation_space.shape != model.observation_space.shape:
         raise EvaluationError(
             f"--model: the model observes {model.observation_space.shape}, "
@@ -343,6 +360,11 @@ def evaluate(
     algo = getattr(sb3, str(cfg["algo"]), None)
     if algo is None:
         raise EvaluationError(f"--model: unknown algorithm {cfg['algo']!r} in config.yaml")
+    # The problem, the baselines and the tasks' env first: bad input is an error before the
+    # model is loaded and before any work.
+    problem_src = env_kwargs.get("problem", "empty")
+    p, others = static_controllers(env_kwargs, baselines)
+    venv = policy_env(cfg["env_id"], env_kwargs, episodes, seed)
     try:
         with warnings.catch_warnings():
             # An SAC model trained with n-step returns saved its replay buffer's class, and
@@ -359,11 +381,8 @@ def evaluate(
         observation_normalizer(vn_path if vn_path.is_file() else None),
     )
 
-    # The problem and the baselines first: bad input is an error before any work.
-    problem_src = env_kwargs.get("problem", "empty")
-    p, others = static_controllers(env_kwargs, baselines)
     say(f"policy on {episodes} tasks")
-    policy = run_policy(agent, episodes, seed)
+    policy = run_policy(agent, episodes, seed, venv)
     say(f"the problem's controller and {len(others)} baseline(s) on the same tasks")
     seeds = np.arange(seed, seed + episodes, dtype=np.uint64)
     static = run_static(p, {"default": p.to_dict()["controller"], **others}, seeds)

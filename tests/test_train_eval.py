@@ -187,6 +187,7 @@ def test_default_row_equals_batch_rollout_and_zero_actions(trained, tmp_path):
         (["--env", "DiffDriveWheels-v0"], "trained on DiffDriveGains-v0, not DiffDriveWheels-v0"),
         (["--episodes", "0"], "--episodes must be in [1, 1048576], got 0"),
         (["--episodes", "1000000000"], "--episodes must be in [1, 1048576], got 1000000000"),
+        (["--episodes", "1000000"], "--episodes: 1000000 environments x "),  # ticks per step
         (
             ["--episodes", "2", "--seed", str(2**64 - 1)],
             "--seed must be in [0, 2**64 - --episodes (2)], got 18446744073709551615",
