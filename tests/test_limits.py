@@ -39,6 +39,13 @@ def test_absurd_num_envs(n):
         DiffDriveVectorEnv("DiffDriveWheels-v0", num_envs=n)
 
 
+def test_a_batch_of_randomized_tasks_counts_their_longest_references_and_the_action_record():
+    # The memory bound counted the first task's reference alone: 50,000 random_tracks
+    # environments passed as 3.3 GB and grew to about 11 GB (longer tasks, the action record).
+    with pytest.raises(ValueError, match=r"^num_envs: 50000 environments of about \d+ bytes"):
+        DiffDriveVectorEnv("DiffDriveWheels-v0", num_envs=50_000, problem="random_tracks")
+
+
 @pytest.mark.parametrize(
     ("kwargs", "match"),
     [

@@ -228,7 +228,7 @@ impl PyBatch {
         self.batch.check_actions(acts).map_err(env_err)?;
         // Copied into the batch's record while the caller's array is held, and before any
         // mutable view of the buffers exists (the actions could be a view of one of them).
-        self.batch.stage(acts);
+        self.batch.stage(acts).map_err(env_err)?;
         let b = &self.bufs;
         let (obs, rewards, terminated, truncated, final_obs, final_metrics, reset) = (
             b.obs.bind(py),

@@ -153,6 +153,9 @@ pub fn metrics_row(m: &EpisodeMetrics) -> [f64; METRICS_ROW] {
     ]
 }
 
+/// Tasks a randomized problem draws to estimate a batch's memory ([`Batch::new`]).
+const MEMORY_DRAWS: u64 = 8;
+
 /// `N` environments of one problem and one spec.
 #[derive(Debug, Clone)]
 pub struct Batch {
@@ -225,7 +228,27 @@ impl Batch {
                 ),
             ));
         }
-        // Each environment of a randomized problem holds its own episode's reference.
+        // Each environment of a randomized problem holds its own episode's reference, whose
+        // length varies from task to task: the mean of a few drawn tasks, doubled (tasks
+        // longer than the mean, the allocator's rounding). The action record keeps every step
+        // since the oldest running episode began, trimmed once that is half of it, in a
+        // vector that grows by doubling: up to 4 of the longest episode's steps of actions.
+        let (ref_bytes, longest) = if problem.is_randomized() {
+            let sample = std::mem::size_of_val(&problem.reference().samples()[0]);
+            let (mut samples, mut longest) = (0, 0);
+            for seed in 0..MEMORY_DRAWS {
+                let e = problem
+                    .try_episode(seed)
+                    .map_err(|e| EnvError::new(e.field, e.message))?;
+                samples += e.reference().samples().len();
+                longest = longest.max(e.n_ticks());
+            }
+            let mean = samples.div_ceil(MEMORY_DRAWS as usize);
+            (2 * mean * sample + std::mem::size_of::<Problem>(), longest)
+        } else {
+            (0, problem.n_ticks())
+        };
+        let steps = longest.div_ceil(spec.decision_ticks.max(1)) + 1;
         let per_env = std::mem::size_of::<Env>()
             + 2 * spec.obs_dim() * std::mem::size_of::<f32>()
             + 64
@@ -234,15 +257,8 @@ impl Batch {
             } else {
                 0
             }
-            + if problem.is_randomized() {
-                let sample = std::mem::size_of_val(&problem.reference().samples()[0]);
-                let first = problem
-                    .try_episode(0)
-                    .map_err(|e| EnvError::new(e.field, e.message))?;
-                first.reference().samples().len() * sample + std::mem::size_of::<Problem>()
-            } else {
-                0
-            };
+            + ref_bytes
+            + 4 * steps * spec.action_dim() * std::mem::size_of::<f32>();
         if per_env.saturating_mul(n) > MAX_BATCH_BYTES {
             return Err(EnvError::new(
                 "num_envs",
@@ -495,23 +511,37 @@ impl Batch {
         mode: Autoreset,
         out: StepBuffers<'_>,
     ) -> Result<StepCounts, EnvError> {
-        self.stage(actions);
+        self.stage(actions)?;
         self.step_staged(mode, out)
     }
 
     /// Copy the next step's actions (`N * action_dim`, checked) into the batch's record, where
     /// [`Batch::step_staged`] reads them: the one copy a step makes of its actions (a binding
-    /// makes it while it still holds the caller's array, then lets go of it).
-    pub fn stage(&mut self, actions: &[f32]) {
+    /// makes it while it still holds the caller's array, then lets go of it). The record
+    /// grows with the steps: memory that is not there is an error naming `num_envs`, not an
+    /// abort.
+    pub fn stage(&mut self, actions: &[f32]) -> Result<(), EnvError> {
         let row = self.envs.len() * self.spec.action_dim();
         assert_eq!(actions.len(), row, "stage: actions of the wrong length");
         if self.staged {
             let at = self.actions.len() - row;
             self.actions[at..].copy_from_slice(actions);
         } else {
+            self.actions.try_reserve(row).map_err(|_| {
+                EnvError::new(
+                    "num_envs",
+                    format!(
+                        "cannot allocate memory for the record of the actions ({} bytes a \
+                         step, kept since the oldest running episode began): fewer \
+                         environments",
+                        row * std::mem::size_of::<f32>()
+                    ),
+                )
+            })?;
             self.actions.extend_from_slice(actions);
             self.staged = true;
         }
+        Ok(())
     }
 
     /// [`Batch::step`] with the actions of the last [`Batch::stage`].
