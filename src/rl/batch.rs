@@ -412,7 +412,7 @@ impl Batch {
                 *s = self.now;
             }
         }
-        if self.now % 64 == 0 {
+        if self.now.is_multiple_of(64) {
             let oldest = self.start.iter().copied().min().unwrap_or(self.now);
             if (oldest - self.first) * 2 >= self.now - self.first {
                 self.actions.drain(..(oldest - self.first) as usize * row);
@@ -443,7 +443,7 @@ impl Batch {
     ) -> Result<(), EnvError> {
         let d = self.spec.obs_dim();
         for (i, s) in self.start.iter_mut().enumerate() {
-            if !mask.is_some_and(|m| !m[i]) {
+            if mask.is_none_or(|m| m[i]) {
                 *s = self.now;
             }
         }
@@ -632,7 +632,7 @@ impl Batch {
                 if let Err((i, e)) = res {
                     let i = p * size + i;
                     let mut first = failed.lock().unwrap_or_else(|p| p.into_inner());
-                    if first.as_ref().map_or(true, |(j, _)| i < *j) {
+                    if first.as_ref().is_none_or(|(j, _)| i < *j) {
                         *first = Some((i, e));
                     }
                 }

@@ -576,7 +576,7 @@ impl Env {
     /// (bit for bit the same state, observation and log); writes the current observation.
     pub fn replay(&mut self, h: &EnvHistory, obs: &mut [f32]) -> Result<(), EnvError> {
         let n = self.spec.action_dim();
-        if h.actions.len() % n != 0 {
+        if !h.actions.len().is_multiple_of(n) {
             return Err(EnvError::new(
                 "history",
                 format!(

@@ -159,7 +159,7 @@ impl Pool {
             while self.epoch.load(Ordering::Acquire) == seen {
                 std::hint::spin_loop();
                 spins = spins.wrapping_add(1);
-                if spins % 64 == 0 && t0.elapsed() >= SPIN {
+                if spins.is_multiple_of(64) && t0.elapsed() >= SPIN {
                     break;
                 }
             }
