@@ -26,7 +26,7 @@ from gymnasium.vector.utils import batch_space
 import diffsim_env._core as _core
 from diffsim_env import _args as args
 from diffsim_env._core import metric_names
-from diffsim_env.envs._base import observation_space, settings
+from diffsim_env.envs._base import NOT_TAKEN, observation_space, settings
 from diffsim_env.problem import ProblemLike, load_problem, with_randomize
 
 #: Per-episode metrics reported at the end of an episode, in the batch's column order.
@@ -96,9 +96,11 @@ class _Batch:
         randomize: bool | dict[str, Any] | None,
         given: dict[str, Any],
     ):
-        if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer):
-            raise ValueError(f"num_envs: must be an integer >= 1, got {num_envs!r}")
-        core_kwargs = settings(owner, given)
+        if not args.is_int(num_envs):
+            raise TypeError(f"num_envs: expected an integer, got {num_envs!r}")
+        if not 1 <= int(num_envs) <= _core.MAX_ENVS:
+            raise ValueError(f"num_envs: must be in [1, {_core.MAX_ENVS}], got {int(num_envs)}")
+        core_kwargs = settings(owner, given, exclude=NOT_TAKEN[kind])
         self.problem = with_randomize(load_problem(problem), randomize)
         self._args = (kind, int(num_envs), autoreset, core_kwargs)
         self._open_core()
@@ -235,8 +237,9 @@ class DiffDriveVectorEnv(VectorEnv):
             ``infos["final_obs"]`` and ``infos["final_info"]`` hold the ended episodes) or
             ``DISABLED`` (reset ended sub-environments yourself with
             ``reset(options={"reset_mask": mask})``).
-        copy: return copies of the observation and reward arrays (default); ``False`` returns
-            the internal buffers, overwritten by the next step.
+        copy: return a copy of the observations (default); ``False`` returns the internal
+            buffer, overwritten by the next step. Rewards, ``terminated`` and ``truncated``
+            are new arrays every step either way, as in Gymnasium's vector envs.
 
     The other arguments (``problem``, ``residual``, ``decision_ticks``, ``reward_scale``,
     ``action_penalty``, ``collision_penalty``, ``lookahead``, ``gain_low``, ``gain_high``,
@@ -246,7 +249,7 @@ class DiffDriveVectorEnv(VectorEnv):
     later episodes continue each sub-environment's seed sequence exactly as the single
     environment's ``reset()`` does. The episode metrics arrive in ``infos`` at the end of each
     episode (``tracking_cost``, ``rms_pos``, ``rms_heading``, ``final_error``, ``collided``,
-    ``tracking_cost_legacy``, ``ticks``, each with its ``_name`` mask).
+    ``tracking_cost_legacy``, ``ticks``, ``mpc_fallbacks``, each with its ``_name`` mask).
     """
 
     metadata: ClassVar[dict[str, Any]] = {
@@ -337,9 +340,10 @@ class DiffDriveVectorEnv(VectorEnv):
                 )
             else:
                 infos.update(metrics)
-        if self.copy:
-            return b.obs.copy(), b.rewards.copy(), b.terminated.copy(), b.truncated.copy(), infos
-        return b.obs, b.rewards, b.terminated, b.truncated, infos
+        # As Gymnasium's own vector envs: ``copy`` is about the observations; rewards and
+        # flags are fresh arrays every step (a buffer that keeps them must see each step's).
+        obs = b.obs.copy() if self.copy else b.obs
+        return obs, b.rewards.copy(), b.terminated.copy(), b.truncated.copy(), infos
 
     @property
     def episode_seeds(self) -> np.ndarray:

@@ -222,6 +222,35 @@ def test_vector_env_lifecycle_errors():
     assert "closed" in repr(envs)
 
 
+def test_render_after_close_is_refused():
+    # It rebuilt the renderer (in human mode, a new window) after close() had let it go.
+    env = gym.make("diffsim_env:DiffDriveWheels-v0", render_mode="rgb_array").unwrapped
+    env.reset(seed=0)
+    assert env.render().shape[2] == 3
+    env.close()
+    with pytest.raises(RuntimeError, match=r"used after close\(\)"):
+        env.render()
+
+
+def test_the_vector_envs_take_the_settings_the_single_env_takes():
+    # The wheel env has no gain bounds: the vector envs took them and ignored them.
+    with pytest.raises(TypeError, match="unexpected keyword argument 'gain_low'"):
+        DiffDriveVectorEnv("DiffDriveWheels-v0", num_envs=2, gain_low=[0.0] * 7)
+    with pytest.raises(TypeError, match="unexpected keyword argument 'residual_scale'"):
+        DiffDriveVectorEnv("DiffDriveGains-v0", num_envs=2, residual_scale=0.1)
+    pytest.importorskip("stable_baselines3")
+    from diffsim_env.sb3 import DiffDriveVecEnv
+
+    with pytest.raises(TypeError, match="unexpected keyword argument 'gain_high'"):
+        DiffDriveVecEnv("DiffDriveWheels-v0", num_envs=2, gain_high=[1.0] * 7)
+
+
+@pytest.mark.parametrize(("n", "error"), [(1.0, TypeError), ("4", TypeError), (True, TypeError), (None, TypeError), (0, ValueError), (-1, ValueError)])  # fmt: skip
+def test_num_envs_of_the_wrong_type_or_value(n, error):
+    with pytest.raises(error, match=r"^num_envs: (expected an integer|must be in \[1, 1048576\])"):
+        DiffDriveVectorEnv("DiffDriveWheels-v0", num_envs=n)
+
+
 def test_sb3_adapter_after_close():
     pytest.importorskip("stable_baselines3")
     from diffsim_env.sb3 import DiffDriveVecEnv

@@ -155,7 +155,6 @@ def test_bad_actions(actions, match):
     ("kwargs", "match"),
     [
         ({"num_envs": 0}, "num_envs"),
-        ({"num_envs": 2.5}, "num_envs"),
         ({"env_id": "CartPole-v1"}, "env_id"),
         ({"autoreset_mode": "Sometimes"}, "Sometimes"),
         ({"env_id": "DiffDriveGains-v0", "residual": True}, "residual"),
@@ -176,8 +175,12 @@ def test_bad_seeds(seed):
 def test_copy_false_returns_the_internal_buffers():
     envs = DiffDriveVectorEnv("DiffDriveWheels-v0", num_envs=2, copy=False)
     o1, _ = envs.reset(seed=0)
-    o2, *_ = envs.step(np.zeros((2, 2), np.float32))
+    o2, r2, te2, tr2, _ = envs.step(np.zeros((2, 2), np.float32))
     assert o1 is o2
+    # As in Gymnasium's vector envs, copy is about the observations: rewards and flags are
+    # new arrays every step, so that a buffer keeping them sees every episode's end.
+    _, r3, te3, tr3, _ = envs.step(np.zeros((2, 2), np.float32))
+    assert r2 is not r3 and te2 is not te3 and tr2 is not tr3
     envs = DiffDriveVectorEnv("DiffDriveWheels-v0", num_envs=2)
     o1, _ = envs.reset(seed=0)
     o2, *_ = envs.step(np.zeros((2, 2), np.float32))
@@ -196,7 +199,8 @@ def test_steps_write_into_the_arrays_allocated_once():
         ends = 0
         for _ in range(520):  # past the end of the first episodes (501 ticks)
             out = envs.step(actions)
-            assert [id(x) for x in out[:4]] == buffers
+            assert [id(x) for x in (b.obs, b.rewards, b.terminated, b.truncated)] == buffers
+            assert out[0] is b.obs  # copy=False: the observations are the buffer itself
             assert b.ended == int((out[2] | out[3]).sum())
             assert ("tracking_cost" in out[4]) == (b.ended > 0)
             ends += b.ended

@@ -17,6 +17,13 @@ from diffsim_env.problem import ProblemLike, load_problem, with_randomize
 #: (``EnvSettings`` in ``src/env.rs``, where their defaults and ranges live). Every
 #: environment class takes them as keyword arguments and checks them with :func:`settings`.
 SETTINGS: tuple[tuple[str, str], ...] = tuple(_core.EnvCore.settings_fields())
+#: The settings an environment of each kind does not take (the gains' bounds are the gain
+#: action's, the residual's scale the wheel action's): single and vector envs alike.
+NOT_TAKEN = {
+    "wheels": ("gain_low", "gain_high"),
+    "residual": ("gain_low", "gain_high"),
+    "gains": ("residual_scale",),
+}
 
 _CHECKS = {
     "count": args.integer,
@@ -156,6 +163,7 @@ class DiffDriveBaseEnv(gym.Env):
 
     def render(self) -> np.ndarray | None:
         """``rgb_array``: an RGB frame (top view); ``human``: draw it in a window."""
+        self._check_open()  # a closed env has let its renderer (and window) go
         if self.render_mode is None:
             gym.logger.warn("render() called without a render_mode; pass render_mode= to make()")
             return None

@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
-from diffsim_env.envs._base import DiffDriveBaseEnv
+from diffsim_env.envs._base import NOT_TAKEN, DiffDriveBaseEnv
 from diffsim_env.envs._base import settings as _settings
 from diffsim_env.problem import ProblemLike
 
@@ -66,7 +66,8 @@ class DiffDriveGainsEnv(DiffDriveBaseEnv):
 
     Termination: collision with an obstacle or the bounds. Truncation: ``sim_time`` is over.
     The final ``info`` holds ``tracking_cost``, ``rms_pos``, ``rms_heading``,
-    ``final_error``, ``collided``, ``tracking_cost_legacy`` and ``ticks``.
+    ``final_error``, ``collided``, ``tracking_cost_legacy``, ``ticks`` and ``mpc_fallbacks``
+    (always 0 here: the gain environment runs the geometric law).
 
     ## Arguments
 
@@ -104,7 +105,7 @@ class DiffDriveGainsEnv(DiffDriveBaseEnv):
             problem=problem,
             randomize=randomize,
             render_mode=render_mode,
-            **_settings(type(self).__name__, settings, exclude=("residual_scale",)),
+            **_settings(type(self).__name__, settings, exclude=NOT_TAKEN["gains"]),
         )
 
     @property

@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import Any
 
 from diffsim_env._args import boolean
-from diffsim_env.envs._base import DiffDriveBaseEnv
+from diffsim_env.envs._base import NOT_TAKEN, DiffDriveBaseEnv
 from diffsim_env.envs._base import settings as _settings
 from diffsim_env.problem import ProblemLike
 
@@ -78,7 +78,8 @@ class DiffDriveWheelsEnv(DiffDriveBaseEnv):
     Termination: the robot's disc (radius ``base_diameter / 2``) touches an obstacle or
     leaves the bounds. Truncation: ``sim_time`` is over (``round(sim_time / time_step) + 1``
     ticks). The final ``info`` holds the episode metrics ``tracking_cost``, ``rms_pos``,
-    ``rms_heading``, ``final_error``, ``collided``, ``tracking_cost_legacy`` and ``ticks``.
+    ``rms_heading``, ``final_error``, ``collided``, ``tracking_cost_legacy``, ``ticks`` and
+    ``mpc_fallbacks`` (ticks where MPC fell back to the geometric law; 0 for it).
 
     ## Arguments
 
@@ -126,5 +127,5 @@ class DiffDriveWheelsEnv(DiffDriveBaseEnv):
             problem=problem,
             randomize=randomize,
             render_mode=render_mode,
-            **_settings(type(self).__name__, settings, exclude=("gain_low", "gain_high")),
+            **_settings(type(self).__name__, settings, exclude=NOT_TAKEN["wheels"]),
         )

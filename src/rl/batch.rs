@@ -235,15 +235,18 @@ impl Batch {
         // vector that grows by doubling: up to 4 of the longest episode's steps of actions.
         let (ref_bytes, longest) = if problem.is_randomized() {
             let sample = std::mem::size_of_val(&problem.reference().samples()[0]);
-            let (mut samples, mut longest) = (0, 0);
-            for seed in 0..MEMORY_DRAWS {
-                let e = problem
-                    .try_episode(seed)
-                    .map_err(|e| EnvError::new(e.field, e.message))?;
+            let (mut samples, mut longest, mut drawn) = (0, 0, 0);
+            // A task that cannot be drawn is an error at the reset that draws it, not here.
+            for e in (0..MEMORY_DRAWS).filter_map(|seed| problem.try_episode(seed).ok()) {
                 samples += e.reference().samples().len();
                 longest = longest.max(e.n_ticks());
+                drawn += 1;
             }
-            let mean = samples.div_ceil(MEMORY_DRAWS as usize);
+            if drawn == 0 {
+                (samples, longest, drawn) =
+                    (problem.reference().samples().len(), problem.n_ticks(), 1);
+            }
+            let mean = samples.div_ceil(drawn);
             (2 * mean * sample + std::mem::size_of::<Problem>(), longest)
         } else {
             (0, problem.n_ticks())
