@@ -382,6 +382,9 @@ def _locked_output(out: Path, overwrite: bool) -> Iterator[None]:
                 "output",
                 f"{out} is being written by another run (pid {holder}): give another directory",
             ) from None
+        except OSError as e:  # a file system without locks
+            os.close(fd)
+            raise ActiveError("output", f"{out}: cannot lock {LOCK_FILE}: {e}") from None
         # The file locked must still be the one at the path (a finishing run unlinks it).
         try:
             same = os.stat(lock).st_ino == os.fstat(fd).st_ino
@@ -788,19 +791,19 @@ def active_tune(
     # Every check passed: from here on, work and outputs.
     try:
         with _locked_output(out, a["overwrite"]) if tmp is None else contextlib.nullcontext():
-            return _run_loop(a, plant_fn, problems, out, say, clear=tmp is None)
+            return _run_loop(a, plant_fn, problems, out, clear=tmp is None)
     finally:
         if tmp is not None:
             tmp.cleanup()
 
 
 def _run_loop(
-    a: dict[str, Any], plant_fn: Any, problems: Any, out: Path, say: Any, clear: bool
+    a: dict[str, Any], plant_fn: Any, problems: Any, out: Path, clear: bool
 ) -> dict[str, Any]:
     """The loop's rounds into ``out`` (held for this run), the arguments checked."""
     if clear:
         _clear_run(out)
-    loop = _Loop(a, plant_fn, problems, out, say)
+    loop = _Loop(a, plant_fn, problems, out, a["say"])
     loop.round_zero()
     try:
         for k in range(1, a["budget"] + 1):

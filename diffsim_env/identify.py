@@ -161,7 +161,8 @@ def identify(
     Returns:
         ``estimates`` (``{name: {value, std, ci95, robust_std}}``: the Fisher (Cramér-Rao)
         standard deviation and its 95 % interval, within the schema's range (``near_bound``
-        names those whose interval reached past a bound no robot can have, with a warning),
+        names the identifiable ones whose interval reached past a bound no robot can have,
+        with a warning),
         and the sandwich standard deviation that
         does not rely on the Gaussian model of the slip; ``None`` where the data carries no
         information), ``fim``, ``loss`` and ``validation_loss`` (negative
@@ -216,11 +217,12 @@ def identify(
         if s is None:
             continue
         # The interval within the schema's range: no valid robot lies outside it. One that
-        # reaches past a bound no robot can have (the upper one; a lower one above 0) means
-        # the data hardly tells the estimate from such a robot: said, and not deployed.
+        # reaches past a bound no robot can have (the upper one; a lower one above 0) is
+        # said, so that the clipped interval is not read as the data's own.
         lo, hi = _RANGES[name]
         a, b = v - 1.96 * s, v + 1.96 * s
-        if name not in res["at_bound"] and (b > hi or (lo > 0 and a < lo)):
+        vague = any(w.startswith(f"{name}: not identifiable") for w in res["warnings"])
+        if name not in res["at_bound"] and not vague and (b > hi or (lo > 0 and a < lo)):
             res["near_bound"].append(name)
             res["warnings"].append(
                 f"{name}: its 95 % interval [{a:.6g}, {b:.6g}] reaches past the bound "
@@ -243,13 +245,11 @@ def identify(
 def unidentified(result: dict[str, Any]) -> list[str]:
     """The parameters of an :func:`identify` result that the logs do not pin down: a "not
     identifiable" warning (no information, or a standard deviation above the parameter's
-    threshold), an estimate held at a bound of its schema range (``at_bound``) or whose 95 %
-    interval reaches past one that no robot can have (``near_bound``)."""
+    threshold) or an estimate held at a bound of its schema range (``at_bound``)."""
     bad = [
         n
         for n in result["params"]
         if n in result["at_bound"]
-        or n in result.get("near_bound", ())
         or any(w.startswith(f"{n}: not identifiable") for w in result["warnings"])
     ]
     return bad

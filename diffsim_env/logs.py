@@ -73,7 +73,15 @@ def strict_json(obj: Any) -> str:
 
 
 def _umask() -> int:
-    """The process's umask (read by setting it, so set back at once)."""
+    """The process's umask: read from ``/proc`` (setting it to read it would change it for a
+    moment for every thread), or by setting it back at once where there is none."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except OSError:
+        pass
     mask = os.umask(0o022)
     os.umask(mask)
     return mask

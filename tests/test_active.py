@@ -305,7 +305,6 @@ def test_bounds_of_the_loop_name_the_argument(tmp_path, kwargs, field):
     with pytest.raises(ActiveError, match=f"^{field}: "):
         active_tune(PLANT, MODEL, **{"output": tmp_path / "out", **kwargs})
     assert not (tmp_path / "out").exists()
-    assert not (tmp_path / "out").exists()
 
 
 def test_numpy_integers_are_accepted():
@@ -430,9 +429,10 @@ def test_a_fit_that_did_not_converge_is_not_deployed_silently(tmp_path, monkeypa
     assert any("the fit did not converge in " in w for w in s["rounds"][1]["warnings"])
 
 
-def test_intervals_stay_within_the_schemas_ranges_and_say_when_they_reach_past(tmp_path):
+def test_intervals_stay_within_the_schemas_ranges(tmp_path):
     # A log of a robot that never moved: wheel_radius's interval reached below 1 mm, the
-    # smallest wheel a robot may have, and was printed so.
+    # smallest wheel a robot may have, and was printed so. Not identifiable, it is not
+    # deployed, and it needs no second warning.
     from diffsim_env._core import identify_parameter_ranges
     from diffsim_env.identify import identify, unidentified
 
@@ -442,9 +442,32 @@ def test_intervals_stay_within_the_schemas_ranges_and_say_when_they_reach_past(t
         if e["ci95"] is not None:
             lo, hi = ranges[name]
             assert lo <= e["ci95"][0] <= e["value"] <= e["ci95"][1] <= hi, (name, e)
-    assert r["near_bound"] == ["robot.wheel_radius"]
-    assert any(w.startswith("robot.wheel_radius: its 95 % interval [-") for w in r["warnings"])
-    assert "robot.wheel_radius" in unidentified(r)
+    assert r["estimates"]["robot.wheel_radius"]["ci95"][0] == 0.001
+    assert "robot.wheel_radius" in unidentified(r) and r["near_bound"] == []
+
+
+def test_an_identified_interval_past_a_bound_is_said(tmp_path, monkeypatch):
+    # An estimate the data pins down, near a bound no robot can have (slip 0.95 +- 0.03): its
+    # interval is shown within the range and a warning says it was clipped there.
+    import importlib
+
+    ident = importlib.import_module("diffsim_env.identify")  # the module, not the function
+    real = ident._core.identify
+
+    def near(*a, **k):
+        res = real(*a, **k)
+        i = list(res["params"]).index("robot.slip")
+        res["values"][i], res["std"][i] = 0.95, 0.03
+        return res
+
+    monkeypatch.setattr(ident._core, "identify", near)
+    r = ident.identify(MODEL, [_log_of_round(tmp_path)])
+    assert r["near_bound"] == ["robot.slip"]
+    assert r["estimates"]["robot.slip"]["ci95"] == [pytest.approx(0.95 - 1.96 * 0.03), 0.999]
+    assert any(
+        w.startswith("robot.slip: its 95 % interval [0.8912, 1.0088] reaches past the bound 0.999")
+        for w in r["warnings"]
+    ), r["warnings"]
 
 
 def test_the_cli_prints_why_it_refuses_to_deploy(tmp_path):
