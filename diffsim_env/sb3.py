@@ -13,6 +13,7 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 from stable_baselines3.sac.policies import SACPolicy
 
+from diffsim_env import _args as args
 from diffsim_env.envs._base import observation_space
 from diffsim_env.vector import COUNTS, METRICS, _Batch
 
@@ -52,6 +53,12 @@ class DiffDriveVecEnv(VecEnv):
 
     def reset(self) -> np.ndarray:
         b = self._open()
+        # Options of set_options(), as DummyVecEnv passes them on: the environments take none,
+        # so any key is an error naming it (as the single environment's reset gives).
+        given = self._options
+        self._reset_options()  # options are for one reset, taken or refused
+        for options in given:
+            args.options_dict(options, ())
         seed, self._next_seed = self._next_seed, None
         b.reset(seed)
         self._ep_return[:] = 0.0
@@ -96,9 +103,13 @@ class DiffDriveVecEnv(VecEnv):
                 },
             }
 
-    def seed(self, seed: int | None = None) -> list[int | None]:
+    def seed(self, seed: int | None = None) -> list[int]:
+        """The seeds of the next reset, ``seed + i``; ``None`` draws ``seed`` (as SB3's
+        ``VecEnv.seed``)."""
+        if seed is None:
+            seed = int(np.random.randint(0, np.iinfo(np.uint32).max, dtype=np.uint32))
         self._next_seed = seed
-        return [None if seed is None else seed + i for i in range(self.num_envs)]
+        return [seed + i for i in range(self.num_envs)]
 
     def close(self) -> None:
         self._b = None  # type: ignore[assignment]

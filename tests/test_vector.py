@@ -361,3 +361,21 @@ def test_batch_rollout_equals_simulator_one_by_one():
 def test_batch_rollout_bad_input(gains, seeds, match):
     with pytest.raises(ValueError, match=match):
         batch_rollout("feasible", gains, seeds)
+
+
+def test_sb3_adapter_seeds_and_options_as_sb3_vec_envs():
+    # seed(None) draws a seed (it returned [None, ...] and left the sequence unseeded), and
+    # set_options reaches the next reset as DummyVecEnv passes it on (it was ignored).
+    from diffsim_env.sb3 import DiffDriveVecEnv
+
+    venv = DiffDriveVecEnv("DiffDriveWheels-v0", num_envs=2)
+    np.random.seed(0)
+    seeds = venv.seed()
+    assert seeds[1] == seeds[0] + 1 and isinstance(seeds[0], int)
+    first = venv.reset()
+    venv.seed(seeds[0])
+    assert np.array_equal(venv.reset(), first)
+    venv.set_options({"mask": True})
+    with pytest.raises(ValueError, match="options: unknown key 'mask'"):
+        venv.reset()
+    venv.reset()  # the options were for one reset
