@@ -154,6 +154,18 @@ class _Batch:
         self.core.replay(history)
 
     def reset(self, seed: Any = None, mask: np.ndarray | None = None) -> None:
+        if isinstance(seed, list | tuple) and any(s is None for s in seed):
+            # As Gymnasium's vector envs: a None entry resets that sub-environment without a
+            # seed (its own sequence; a random one before any seed), the others with theirs.
+            if len(seed) != self.n:
+                raise ValueError(f"seed: expected an int or {self.n} seeds, got {len(seed)}")
+            given = np.array([s is not None for s in seed])
+            todo = np.ones(self.n, bool) if mask is None else np.asarray(mask, dtype=bool)
+            if (todo & ~given).any():
+                self.reset(None, todo & ~given)
+            if (todo & given).any():
+                self.reset([0 if s is None else s for s in seed], todo & given)
+            return
         seeds = _seeds(seed, self.n)
         if seeds is None and not self.seeded:
             seeds = _seeds(
@@ -245,7 +257,8 @@ class DiffDriveVectorEnv(VectorEnv):
     ``action_penalty``, ``collision_penalty``, ``lookahead``, ``gain_low``, ``gain_high``,
     ``residual_scale``, ``randomize``) are those of the single environment.
 
-    ``reset(seed=s)`` seeds sub-environment ``i`` with ``s + i`` (or ``seed[i]`` for a list);
+    ``reset(seed=s)`` seeds sub-environment ``i`` with ``s + i`` (or ``seed[i]`` for a list,
+    where ``None`` leaves that one to its own sequence, as in Gymnasium's vector envs);
     later episodes continue each sub-environment's seed sequence exactly as the single
     environment's ``reset()`` does. The episode metrics arrive in ``infos`` at the end of each
     episode (``tracking_cost``, ``rms_pos``, ``rms_heading``, ``final_error``, ``collided``,

@@ -379,3 +379,18 @@ def test_sb3_adapter_seeds_and_options_as_sb3_vec_envs():
     with pytest.raises(ValueError, match="options: unknown key 'mask'"):
         venv.reset()
     venv.reset()  # the options were for one reset
+
+
+def test_a_seed_list_with_none_entries_seeds_the_others_as_gymnasium_does():
+    envs = DiffDriveVectorEnv("DiffDriveWheels-v0", num_envs=3, problem="random_tracks")
+    single = DiffDriveVectorEnv("DiffDriveWheels-v0", num_envs=3, problem="random_tracks")
+    obs, _ = envs.reset(seed=[None, 7, None])
+    ref, _ = single.reset(seed=[0, 7, 0])
+    assert np.array_equal(obs[1], ref[1])  # the seeded one is seed 7's task
+    assert envs.episode_seeds[1] == 7
+    envs.reset(seed=[5, None, 6])  # None: the next of its own sequence
+    single.reset(options={"reset_mask": np.array([False, True, False])})
+    assert envs.episode_seeds[0] == 5 and envs.episode_seeds[2] == 6
+    assert envs.episode_seeds[1] == single.episode_seeds[1] != 7
+    with pytest.raises(ValueError, match="seed"):
+        envs.reset(seed=[None, -1, None])
