@@ -170,7 +170,7 @@ def _stop(proc: subprocess.Popen, pgid: int, grace: float, hurry: list[int]) -> 
     while _group_running(pgid):
         if hurry or time.monotonic() > deadline:
             sent = (
-                "SIGTERM, then SIGKILL at a second signal"
+                "SIGTERM, then SIGKILL at once on a signal"
                 if hurry
                 else f"SIGTERM, then SIGKILL after {grace:g} s"
             )

@@ -171,7 +171,7 @@ def test_a_signal_while_a_left_child_is_stopped_kills_the_group_and_says_so(
         plant_mod.stop_group(proc, grace=600, label="round 2")
     assert e.value.__notes__ == [
         f"round 2: stopped the plant command's process group {pids[0]} "
-        "(SIGTERM, then SIGKILL at a second signal)"
+        "(SIGTERM, then SIGKILL at once on a signal)"
     ]
     assert not running(pids[1])
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # handlers restored
@@ -187,7 +187,7 @@ def test_a_second_signal_on_the_way_out_only_cuts_the_grace_short(left_child, mo
     note = plant_mod.stop_group(proc, grace=600, resignal=False)
     assert note == (
         f"stopped the plant command's process group {pids[0]} "
-        "(SIGTERM, then SIGKILL at a second signal)"
+        "(SIGTERM, then SIGKILL at once on a signal)"
     )
     assert not running(pids[1])
 
