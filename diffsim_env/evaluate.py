@@ -101,9 +101,6 @@ def summarize(per_episode: dict[str, np.ndarray]) -> dict[str, Any]:
     m, lo, hi = mean_ci(per_episode["tracking_cost"])
     fallbacks = np.asarray(per_episode.get("mpc_fallbacks", [0]))
     return {
-        # MPC's ticks that fell back to the geometric law: they change what its cost means.
-        "mpc_fallbacks": int(fallbacks.sum()),
-        "mpc_fallback_tasks": int((fallbacks > 0).sum()),
         "tracking_cost": {"mean": m, "ci95": [lo, hi]},
         "median_tracking_cost": float(np.median(per_episode["tracking_cost"])),
         "worst_1pct_share": tail_share(per_episode["tracking_cost"]),
@@ -111,6 +108,9 @@ def summarize(per_episode: dict[str, np.ndarray]) -> dict[str, Any]:
         "rms_heading": float(np.mean(per_episode["rms_heading"])),
         "final_error": float(np.mean(per_episode["final_error"])),
         "collision_rate": float(np.mean(per_episode["collided"])),
+        # MPC's ticks that fell back to the geometric law: they change what its cost means.
+        "mpc_fallbacks": int(fallbacks.sum()),
+        "mpc_fallback_tasks": int((fallbacks > 0).sum()),
     }
 
 
