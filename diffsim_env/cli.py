@@ -471,8 +471,8 @@ def _positive_int(text: str) -> int:
 
 
 def _integer(text: str) -> int:
-    """An integer flag whose range the library checks (and names, with its documented
-    limits): here only that it is an integer."""
+    """An integer flag, its range left to the library (which names it with its documented
+    limits) or to the types below."""
     try:
         return int(text)
     except ValueError:
@@ -480,10 +480,7 @@ def _integer(text: str) -> int:
 
 
 def _non_negative_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    v = _integer(text)
     if v < 0 or v >= 2**64:
         raise argparse.ArgumentTypeError(f"must be in [0, 2**64), got {v}")
     return v

@@ -162,9 +162,8 @@ def identify(
         ``estimates`` (``{name: {value, std, ci95, robust_std}}``: the Fisher (Cramér-Rao)
         standard deviation and its 95 % interval, within the schema's range (``near_bound``
         names the identifiable ones whose interval reached past a bound no robot can have,
-        with a warning),
-        and the sandwich standard deviation that
-        does not rely on the Gaussian model of the slip; ``None`` where the data carries no
+        with a warning), and the sandwich standard deviation that does not rely on the
+        Gaussian model of the slip; ``None`` where the data carries no
         information), ``fim``, ``loss`` and ``validation_loss`` (negative
         log-likelihood per measurement), ``warnings``, ``residual_rms``, ``model`` (the full
         robot), ``noise`` (encoder angle, position and heading noise: fitted or known),
@@ -221,8 +220,11 @@ def identify(
         # said, so that the clipped interval is not read as the data's own.
         lo, hi = _RANGES[name]
         a, b = v - 1.96 * s, v + 1.96 * s
-        vague = any(w.startswith(f"{name}: not identifiable") for w in res["warnings"])
-        if name not in res["at_bound"] and not vague and (b > hi or (lo > 0 and a < lo)):
+        if (
+            name not in res["at_bound"]
+            and not _not_identifiable(res, name)
+            and (b > hi or (lo > 0 and a < lo))
+        ):
             res["near_bound"].append(name)
             res["warnings"].append(
                 f"{name}: its 95 % interval [{a:.6g}, {b:.6g}] reaches past the bound "
@@ -246,13 +248,12 @@ def unidentified(result: dict[str, Any]) -> list[str]:
     """The parameters of an :func:`identify` result that the logs do not pin down: a "not
     identifiable" warning (no information, or a standard deviation above the parameter's
     threshold) or an estimate held at a bound of its schema range (``at_bound``)."""
-    bad = [
-        n
-        for n in result["params"]
-        if n in result["at_bound"]
-        or any(w.startswith(f"{n}: not identifiable") for w in result["warnings"])
-    ]
-    return bad
+    return [n for n in result["params"] if n in result["at_bound"] or _not_identifiable(result, n)]
+
+
+def _not_identifiable(result: dict[str, Any], name: str) -> bool:
+    """Whether the core warned that the experiments carry (almost) no information on ``name``."""
+    return any(w.startswith(f"{name}: not identifiable") for w in result["warnings"])
 
 
 def identified_problem(problem: ProblemLike, result: dict[str, Any]) -> Any:
