@@ -46,6 +46,7 @@ pub mod limits;
 pub mod math;
 pub mod metrics;
 pub mod model;
+pub mod onboard;
 pub mod problem;
 pub mod randomize;
 pub mod real;
@@ -57,7 +58,7 @@ mod python;
 
 // The modules under their former paths (the crate's public paths stay).
 pub use analysis::{design, identify, sensitivity};
-pub use model::{estimator, params, planner, robot, world};
+pub use model::{estimator, params, planner, robot, sensors, world};
 pub use rl::{batch, env};
 
 /// The geometric law's module under its former path ([`control::geometric`]).
@@ -68,5 +69,6 @@ pub use control::mpc;
 pub use config::{parse_yaml, ConfigError, Gains, ProblemConfig, SensorsConfig};
 pub use math::{wrap_angle, Pose, Wheels};
 pub use metrics::EpisodeMetrics;
+pub use onboard::{Onboard, OnboardError, Readings};
 pub use problem::Problem;
 pub use sim::{simulate, Command, Sim, SimError, TickRecord, SIGNALS};

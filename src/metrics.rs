@@ -71,9 +71,11 @@ pub struct EpisodeMetrics<T = f64> {
     pub tracking_cost_legacy: T,
     /// Ticks the metrics cover.
     pub ticks: usize,
-    /// Ticks on which MPC's solve did not converge and the geometric law's command was used
-    /// (0 for the geometric law).
-    pub mpc_fallbacks: usize,
+    /// Ticks on which the law's own command failed and its fallback was used (MPC: a solve
+    /// that did not converge, replaced by the geometric law's command; 0 for the geometric
+    /// law). Reported as `mpc_fallbacks` (the name results have always had).
+    #[serde(rename = "mpc_fallbacks")]
+    pub fallbacks: usize,
 }
 
 /// Names of the episode metrics, in the order of [`EpisodeMetrics::values`].
@@ -109,7 +111,7 @@ pub struct MetricsAccumulator<T = f64> {
     /// Sum of the legacy costs.
     pub sum_legacy: T,
     pub collided: bool,
-    pub mpc_fallbacks: usize,
+    pub fallbacks: usize,
 }
 
 impl<T: Real> MetricsAccumulator<T> {
@@ -134,7 +136,7 @@ impl<T: Real> MetricsAccumulator<T> {
             collided: self.collided,
             tracking_cost_legacy: self.sum_legacy / n,
             ticks: self.ticks,
-            mpc_fallbacks: self.mpc_fallbacks,
+            fallbacks: self.fallbacks,
         }
     }
 }

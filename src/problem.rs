@@ -13,8 +13,10 @@ use crate::math::{Pose, Wheels};
 use crate::model::estimator::Estimator;
 use crate::model::planner::Reference;
 use crate::model::robot::{wheel_speeds, Robot};
+use crate::model::sensors::Sensors;
 use crate::model::world::World;
 use crate::randomize::DrawStats;
+use crate::sim::Models;
 
 /// A problem ready to simulate. Immutable; share it with `Arc`.
 #[derive(Debug, Clone, PartialEq)]
@@ -26,6 +28,7 @@ pub struct Problem {
     pub(crate) law: ControlLaw,
     pub(crate) robot: Robot,
     pub(crate) estimator: Estimator,
+    pub(crate) sensors: Sensors,
 }
 
 impl Problem {
@@ -104,6 +107,7 @@ impl Problem {
             law: ControlLaw::from_config(&config),
             robot: Robot::from_config(&config),
             estimator: Estimator::from_config(&config),
+            sensors: Sensors::from_config(&config),
             reference,
             n_ticks: config.n_ticks(),
             config,
@@ -201,6 +205,16 @@ impl Problem {
     /// simulation checks for that with `sim::check_episode` and raises instead.
     pub fn episode(self: &Arc<Self>, seed: u64) -> Arc<Problem> {
         self.try_episode(seed).unwrap_or_else(|_| self.clone())
+    }
+
+    /// The models one tick runs ([`crate::sim::tick`]): the robot, its sensors, the
+    /// estimator.
+    pub fn models(&self) -> Models<'_> {
+        Models {
+            robot: &self.robot,
+            sensors: &self.sensors,
+            estimator: &self.estimator,
+        }
     }
 
     /// Whether episodes draw their own task ([`Problem::episode`]).

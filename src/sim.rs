@@ -1,13 +1,17 @@
-//! One simulation: owns the robot, estimator and controller state and the random stream, and
-//! advances them one tick at a time in the order of the established implementation:
+//! One simulation: an [`Onboard`] stack (filter, reference, law) in a simulated plant (the
+//! robot's body, its sensors drawn from the truth, the world and the cost), advanced one tick
+//! at a time in the order of the established implementation:
 //!
-//! 1. estimator: encoder prediction from the previous tick's motor outputs, then the pose
-//!    measurement update ([`crate::model::estimator`]);
-//! 2. reference: the planner's sample at `t = k dt`, or the last one after `planner.time`;
-//! 3. controller: wheel commands from the reference, the estimate and the encoder speeds
-//!    ([`crate::controller`]) — or the caller's commands;
-//! 4. robot: saturation, lag, slip and kinematics ([`crate::model::robot`]);
-//! 5. record: cost ([`crate::metrics`]), collision ([`crate::model::world`]) and every signal.
+//! 1. plant: the sensors' readings of the tick, drawn from the truth: the encoders from the
+//!    previous tick's motor outputs, the pose measurement ([`crate::model::sensors`]);
+//! 2. on board: the estimator's update from those readings ([`crate::model::estimator`]), the
+//!    reference sample at `t = k dt` (the last one after `planner.time`) and the law's wheel
+//!    commands ([`crate::control`]) — or the caller's commands ([`crate::onboard`]);
+//! 3. plant: saturation, lag, slip and kinematics ([`crate::model::robot`]);
+//! 4. world: cost ([`crate::metrics`]), collision ([`crate::model::world`]) and every signal.
+//!
+//! [`tick`] is that tick, the one definition, generic over the scalar: the simulator runs it
+//! over `f64` and the sensitivity module over dual numbers.
 //!
 //! The random stream is a xoshiro256++ seeded with `seed_from_u64(seed)`; each tick draws the
 //! same seven numbers (two encoder normals, three measurement normals, two slip uniforms)
@@ -16,20 +20,22 @@
 use std::sync::Arc;
 
 use nalgebra::Matrix3;
-use rand::SeedableRng;
+use rand::{Rng, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
 
 use crate::config::Gains;
-use crate::control::geometric::{ControlGains, PiState};
-use crate::control::{compose, LawState};
+use crate::control::geometric::PiState;
 pub use crate::control::{Command, Seen};
 use crate::error::ConfigError;
 use crate::math::{wrap_angle, Pose, Wheels};
 use crate::metrics::{EpisodeMetrics, MetricsAccumulator, TickError};
-use crate::model::estimator::EstimatorState;
+use crate::model::estimator::{Estimator, EstimatorState};
 use crate::model::planner::RefSample;
-use crate::model::robot::{BodySpeed, RobotState};
+use crate::model::robot::{BodySpeed, Robot, RobotState};
+use crate::model::sensors::{Readings, Sensors};
+use crate::onboard::{decide, Onboard};
 use crate::problem::Problem;
+use crate::real::Real;
 
 /// Why a tick could not be taken.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -225,27 +231,131 @@ pub struct TickOutcome {
     pub collided: bool,
 }
 
+/// The models one tick runs, over a scalar: the plant's robot and sensors, and the onboard
+/// estimator.
+#[derive(Debug, Clone, Copy)]
+pub struct Models<'a, T = f64> {
+    pub robot: &'a Robot<T>,
+    pub sensors: &'a Sensors<T>,
+    pub estimator: &'a Estimator<T>,
+}
+
+/// What a tick's sensing and filtering left beyond what the law sees.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Sensed<T = f64> {
+    /// The pose measurement (dead reckoning: the noisy odometry the law is given).
+    meas: Pose<T>,
+    det_s: T,
+    /// The filter's estimate before this tick's update.
+    hat_plot: Pose<T>,
+    /// The motor outputs the encoders read (the previous tick's).
+    u_in: Wheels<T>,
+}
+
+/// What one tick produced, over a scalar.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Ticked<T = f64> {
+    pub seen: Seen<T>,
+    pub cmd: Wheels<T>,
+    /// The true pose before the robot's step (the pose the estimate refers to).
+    pub before: Pose<T>,
+    pub body: BodySpeed<T>,
+    /// The pose after the step against the reference of its own time, and the legacy pairing.
+    pub error: TickError<T>,
+    pub error_legacy: TickError<T>,
+    pub collided: bool,
+}
+
+/// The plant's readings of a tick (the sensors drawn from the truth: encoders, then the pose),
+/// and the onboard filter's update from them.
+#[inline(always)]
+pub(crate) fn sense<T: Real, R: Rng + ?Sized>(
+    m: &Models<'_, T>,
+    robot: &RobotState<T>,
+    est: &mut EstimatorState<T>,
+    rng: &mut R,
+) -> (Sensed<T>, Seen<T>) {
+    let hat_plot = est.pose;
+    let u_in = robot.wheels;
+    let encoders = m.sensors.encoders(u_in, rng);
+    let meas = m
+        .sensors
+        .pose(&m.estimator.measured(est, encoders, &robot.pose), rng);
+    let out = m.estimator.update(
+        est,
+        &Readings {
+            encoders,
+            pose: Some(meas),
+        },
+    );
+    (
+        Sensed {
+            meas,
+            det_s: out.det_s,
+            hat_plot,
+            u_in,
+        },
+        Seen::from(&out),
+    )
+}
+
+/// One tick of `problem`'s loop, the one definition over any scalar: the plant's readings and
+/// the filter's update ([`sense`], unless `sensed` already holds them), the onboard law's
+/// command from what it sees at tick `k` (`law`, given the reference through `problem`), the
+/// robot's step, and the world's cost and collision.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+pub(crate) fn tick<T: Real, R: Rng + ?Sized>(
+    m: &Models<'_, T>,
+    problem: &Problem,
+    robot: &mut RobotState<T>,
+    est: &mut EstimatorState<T>,
+    k: usize,
+    sensed: Option<(Sensed<T>, Seen<T>)>,
+    law: impl FnOnce(&Seen<T>) -> Wheels<T>,
+    rng: &mut R,
+) -> (Sensed<T>, Ticked<T>) {
+    let (sensed, seen) = match sensed {
+        Some(s) => s,
+        None => sense(m, robot, est, rng),
+    };
+    let cmd = law(&seen);
+    let before = robot.pose;
+    let body = m.robot.step(robot, cmd, rng);
+    let pose = robot.pose;
+    let reference = problem.reference();
+    let error = TickError::after_tick(&pose, reference, k);
+    let error_legacy = TickError::new(&pose, reference.at_tick(k));
+    let collided = problem
+        .world()
+        .collides(pose.x.re(), pose.y.re(), problem.robot_radius());
+    (
+        sensed,
+        Ticked {
+            seen,
+            cmd,
+            before,
+            body,
+            error,
+            error_legacy,
+            collided,
+        },
+    )
+}
+
 /// One running simulation of a [`Problem`].
 #[derive(Debug, Clone)]
 pub struct Sim {
     /// The problem as given (its `randomize:` section, if any, draws each episode's task).
     base: Arc<Problem>,
-    /// The problem of the current episode.
-    problem: Arc<Problem>,
-    gains: Gains,
-    /// `gains` as the controller takes them.
-    control_gains: ControlGains,
+    /// What the robot runs, on the problem of the current episode.
+    board: Onboard,
     seed: u64,
-    k: usize,
     robot: RobotState,
-    est: EstimatorState,
-    /// The control law's state (PI integrators, or MPC's warm start and early solve).
-    law: LawState,
     rng: Xoshiro256PlusPlus,
     metrics: MetricsAccumulator,
-    seen: Seen,
-    /// The estimator phase of the next tick, when [`Sim::prepare`] ran it early.
-    pending: Option<Estimated>,
+    /// The sensing of the next tick, when [`Sim::prepare`] ran it early.
+    pending: Option<Sensed>,
     /// The last tick's record when `has_last`: out of line (half a kilobyte that the fast
     /// path, which records nothing, would otherwise carry through the cache), allocated at the
     /// first recorded tick and reused.
@@ -255,35 +365,16 @@ pub struct Sim {
     log_overflow: bool,
 }
 
-/// What a tick's estimator phase leaves for its record beyond [`Sim::seen`] (which holds the
-/// estimate, its sine and cosine, and the encoder speeds).
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct Estimated {
-    meas: Pose,
-    det_s: f64,
-    hat_plot: Pose,
-    u_in: Wheels,
-}
-
 impl Sim {
     /// A simulation at tick 0 with the problem's gains.
     pub fn new(problem: Arc<Problem>, seed: u64) -> Self {
-        let gains = problem.gains();
         let mut sim = Self {
             robot: RobotState::default(),
-            est: problem
-                .estimator
-                .initial_state(problem.estimator_start_pose()),
             base: problem.clone(),
-            problem,
-            gains,
-            control_gains: gains.into(),
+            board: Onboard::unchecked(problem),
             seed,
-            k: 0,
-            law: LawState::default(),
             rng: Xoshiro256PlusPlus::seed_from_u64(seed),
             metrics: MetricsAccumulator::default(),
-            seen: Seen::initial(Pose::default()),
             pending: None,
             last: None,
             has_last: false,
@@ -297,21 +388,19 @@ impl Sim {
     /// Back to tick 0 with a new seed (and, for a randomized problem, the seed's task); keeps
     /// the current gains and the logging choice.
     pub fn reset(&mut self, seed: u64) {
-        if self.base.is_randomized() {
-            self.problem = self.base.episode(seed);
-        }
-        let p = &self.problem;
-        self.seed = seed;
-        self.k = 0;
+        let problem = if self.base.is_randomized() {
+            self.base.episode(seed)
+        } else {
+            self.board.problem.clone()
+        };
         self.robot = RobotState {
-            pose: p.start_pose(),
+            pose: problem.start_pose(),
             wheels: Wheels::ZERO,
         };
-        self.est = p.estimator.initial_state(p.estimator_start_pose());
-        self.law.reset();
+        self.board.restart(problem);
+        self.seed = seed;
         self.rng = Xoshiro256PlusPlus::seed_from_u64(seed);
         self.metrics = MetricsAccumulator::default();
-        self.seen = Seen::initial(self.est.pose);
         self.pending = None;
         self.has_last = false;
         if let Some(log) = &mut self.log {
@@ -323,7 +412,7 @@ impl Sim {
     /// Keep a record of every tick from now on (see [`Sim::log`]); refused for problems longer
     /// than [`MAX_LOG_TICKS`] ticks (about 0.5 KB a tick).
     pub fn enable_log(&mut self) -> Result<(), SimError> {
-        let n = self.problem.n_ticks();
+        let n = self.board.problem.n_ticks();
         if n > MAX_LOG_TICKS {
             return Err(SimError::LogTooLong(n));
         }
@@ -340,17 +429,14 @@ impl Sim {
 
     /// Use other gains from the next tick on (validated: finite, >= 0).
     pub fn set_gains(&mut self, gains: Gains) -> Result<(), crate::error::ConfigError> {
-        gains.validate("gains")?;
-        self.gains = gains;
-        self.control_gains = gains.into();
-        Ok(())
+        self.board.set_gains(gains)
     }
 
     /// Advance one tick.
     #[inline]
     pub fn tick(&mut self, command: Command) -> Result<&TickRecord, SimError> {
         if self.done() {
-            return Err(SimError::Done(self.problem.n_ticks()));
+            return Err(SimError::Done(self.board.problem.n_ticks()));
         }
         if let Command::Wheels(w) | Command::Residual(w) = command {
             if !(w.r.is_finite() && w.l.is_finite()) {
@@ -361,41 +447,19 @@ impl Sim {
         Ok(self.last.as_deref().expect("advance records the tick"))
     }
 
-    /// Step 1 of a tick: the estimator's update from the previous motor outputs and the
-    /// measurement of the current true pose.
-    #[inline(always)]
-    fn estimate_phase(&mut self) -> Estimated {
-        let hat_plot = self.est.pose;
-        let u_in = self.robot.wheels;
-        let out =
-            self.problem
-                .estimator
-                .update(&mut self.est, u_in, &self.robot.pose, &mut self.rng);
-        self.seen = Seen {
-            estimate: out.estimate,
-            estimate_sin_cos: out.estimate_sin_cos,
-            u_hat: out.u_hat,
-        };
-        Estimated {
-            meas: out.meas,
-            det_s: out.det_s,
-            hat_plot,
-            u_in,
-        }
-    }
-
-    /// Run step 1 (the estimator) of the next tick now, so that [`Sim::seen`] is exactly what
-    /// the controller will use at that tick, and whatever the law can run ahead (MPC's solve);
-    /// the tick itself then skips it. The random stream and every result are the same as
-    /// without it. No-op when done or already prepared.
+    /// Run the sensing of the next tick now (the plant's readings and the filter's update), so
+    /// that [`Sim::seen`] is exactly what the law will use at that tick, and whatever the law
+    /// can run ahead (MPC's solve); the tick itself then skips it. The random stream and every
+    /// result are the same as without it. No-op when done or already prepared.
     #[inline]
     pub fn prepare(&mut self) {
         if self.pending.is_none() && !self.done() {
-            let e = self.estimate_phase();
-            let p = &*self.problem;
-            p.law
-                .prepare(&mut self.law, &self.seen, p.reference(), self.k);
-            self.pending = Some(e);
+            let b = &mut self.board;
+            let (sensed, seen) = sense(&b.problem.models(), &self.robot, &mut b.est, &mut self.rng);
+            b.seen = seen;
+            b.det_s = sensed.det_s;
+            b.prepare();
+            self.pending = Some(sensed);
         }
     }
 
@@ -404,77 +468,69 @@ impl Sim {
     /// only the state and the metrics advance (the fast path of whole-episode runs).
     #[inline(always)]
     pub(crate) fn advance<const RECORD: bool>(&mut self, command: Command) -> TickOutcome {
-        // 1. estimator (unless `prepare` already ran it for this tick)
-        let Estimated {
-            meas,
-            det_s,
-            hat_plot,
-            u_in,
-        } = match self.pending.take() {
-            Some(e) => e,
-            None => self.estimate_phase(),
-        };
-        let p = &*self.problem;
-        let k = self.k;
-        // 2. reference
-        let ref_idx = p.reference().index_at_tick(k);
-        let reference = &p.reference().samples()[ref_idx];
-        // 3. the law's command (or the caller's, or both), 4. robot
+        let b = &mut self.board;
+        let k = b.k;
+        let p = &*b.problem;
+        let pending = self.pending.take().map(|s| (s, b.seen));
         let mut fallback = false;
-        let cmd = compose(command, p.law.max_wheel_speed(), || {
-            let c = p.law.command(
-                &mut self.law,
-                &self.control_gains,
-                &self.seen,
-                p.reference(),
-                k,
-            );
-            fallback = c.fallback;
-            c.wheels
-        });
-        p.law.applied(&mut self.law, cmd);
-        self.metrics.mpc_fallbacks += usize::from(fallback);
-        let before = self.robot.pose;
-        let body = p.robot.step(&mut self.robot, cmd, &mut self.rng);
-        // 5. record
-        let pose = self.robot.pose;
-        let error = TickError::after_tick(&pose, p.reference(), k);
-        let error_legacy = TickError::new(&pose, reference);
-        let collided = p.world().collides(pose.x, pose.y, p.robot_radius());
-        self.metrics.add(&error, &error_legacy, collided);
-        self.k = k + 1;
+        let (sensed, t) = tick(
+            &p.models(),
+            p,
+            &mut self.robot,
+            &mut b.est,
+            k,
+            pending,
+            |seen| {
+                b.seen = *seen;
+                let c = decide(p, &mut b.law, &b.control_gains, &b.seen, k, command);
+                fallback = c.fallback;
+                c.wheels
+            },
+            &mut self.rng,
+        );
+        b.det_s = sensed.det_s;
+        b.k = k + 1;
+        self.metrics.fallbacks += usize::from(fallback);
+        self.metrics.add(&t.error, &t.error_legacy, t.collided);
+        let outcome = TickOutcome {
+            error: t.error,
+            collided: t.collided,
+        };
         if !RECORD {
             self.has_last = false;
-            return TickOutcome { error, collided };
+            return outcome;
         }
-        let seen = &self.seen;
+        let pose = self.robot.pose;
+        let reference = p.reference();
+        let ref_idx = reference.index_at_tick(k);
+        let seen = &b.seen;
         let rec = TickRecord {
             k,
             t: k as f64 * p.dt(),
             ref_idx,
             pose,
             est: seen.estimate,
-            hat_post: self.est.pose,
-            hat_plot,
-            meas,
-            u_in,
+            hat_post: b.est.pose,
+            hat_plot: sensed.hat_plot,
+            meas: sensed.meas,
+            u_in: sensed.u_in,
             u_hat: seen.u_hat,
-            reference: *reference,
-            cmd,
+            reference: reference.samples()[ref_idx],
+            cmd: t.cmd,
             wheels: self.robot.wheels,
-            body,
-            pi: self.law.pi,
-            det_s,
-            p: self.est.p.to_matrix(),
-            error,
-            error_legacy,
-            collided,
-            err_pos: error.pos2.sqrt(),
-            err_heading: wrap_angle(pose.theta - p.reference().at_tick(k + 1).theta),
+            body: t.body,
+            pi: b.law.integrators(),
+            det_s: sensed.det_s,
+            p: b.est.p.to_matrix(),
+            error: t.error,
+            error_legacy: t.error_legacy,
+            collided: t.collided,
+            err_pos: t.error.pos2.sqrt(),
+            err_heading: wrap_angle(pose.theta - reference.at_tick(k + 1).theta),
             est_error: Pose::new(
-                seen.estimate.x - before.x,
-                seen.estimate.y - before.y,
-                wrap_angle(seen.estimate.theta - before.theta),
+                seen.estimate.x - t.before.x,
+                seen.estimate.y - t.before.y,
+                wrap_angle(seen.estimate.theta - t.before.theta),
             ),
         };
         if let Some(log) = &mut self.log {
@@ -490,7 +546,7 @@ impl Sim {
             None => self.last = Some(Box::new(rec)),
         }
         self.has_last = true;
-        TickOutcome { error, collided }
+        outcome
     }
 
     /// Run with the controller to the end; returns the episode's metrics.
@@ -509,33 +565,38 @@ impl Sim {
 
     /// The metrics of the ticks run so far (final error from the current pose).
     pub fn metrics(&self) -> EpisodeMetrics {
-        self.metrics.finish(&self.robot.pose, self.problem.goal())
+        self.metrics
+            .finish(&self.robot.pose, self.board.problem.goal())
     }
 
     /// The problem of the current episode.
     pub fn problem(&self) -> &Arc<Problem> {
-        &self.problem
+        &self.board.problem
     }
     /// The problem as given (the same as [`Sim::problem`] unless it is randomized).
     pub fn base_problem(&self) -> &Arc<Problem> {
         &self.base
     }
+    /// What the robot runs: the onboard stack in this simulation.
+    pub fn onboard(&self) -> &Onboard {
+        &self.board
+    }
     pub fn gains(&self) -> Gains {
-        self.gains
+        self.board.gains
     }
     pub fn seed(&self) -> u64 {
         self.seed
     }
     /// Ticks taken so far (the index of the next tick).
     pub fn k(&self) -> usize {
-        self.k
+        self.board.k
     }
     /// Time of the next tick, `k dt`.
     pub fn t(&self) -> f64 {
-        self.k as f64 * self.problem.dt()
+        self.board.t()
     }
     pub fn done(&self) -> bool {
-        self.k >= self.problem.n_ticks()
+        self.board.done()
     }
     /// The true pose.
     pub fn pose(&self) -> Pose {
@@ -548,11 +609,11 @@ impl Sim {
     /// The pose the controller used at the last tick (the start estimate before the first), or,
     /// after [`Sim::prepare`], the one it will use at the next tick.
     pub fn estimate(&self) -> Pose {
-        self.seen.estimate
+        self.board.seen.estimate
     }
     /// The estimate, its heading's sine and cosine, and the encoder speeds of [`Sim::estimate`].
     pub fn seen(&self) -> &Seen {
-        &self.seen
+        &self.board.seen
     }
 
     /// The wheel command the law will give at the next tick (clipped), without advancing
@@ -560,30 +621,24 @@ impl Sim {
     /// otherwise, or when done).
     pub fn controller_preview(&self) -> Option<Wheels> {
         self.pending.as_ref()?;
-        let p = &*self.problem;
-        Some(p.law.preview(
-            &self.law,
-            &self.control_gains,
-            &self.seen,
-            p.reference(),
-            self.k,
-        ))
+        Some(self.board.preview())
     }
     /// The law's prediction from its last used solve: the poses `(x, y, th)` it planned after
     /// 1..N ticks (empty for a law that does not predict, and before the first solve).
     pub fn prediction(&self) -> &[[f64; 3]] {
-        self.law.prediction()
+        self.board.law.prediction()
     }
     /// The reference sample of the next tick.
     pub fn reference(&self) -> &RefSample {
-        self.problem.reference().at_tick(self.k)
+        self.board.reference()
     }
     /// The EKF covariance (NaN for dead reckoning).
     pub fn covariance(&self) -> Matrix3<f64> {
-        self.est.p.to_matrix()
+        self.board.covariance()
     }
+    /// The law's wheel-loop integrators.
     pub fn pi_state(&self) -> PiState {
-        self.law.pi
+        self.board.law.integrators()
     }
     /// The record of the last tick, if it was recorded ([`Sim::tick`] records).
     pub fn last(&self) -> Option<&TickRecord> {
@@ -593,7 +648,7 @@ impl Sim {
     /// episode outgrew [`MAX_LOG_TICKS`].
     pub fn log(&self) -> Result<&[TickRecord], SimError> {
         if self.log_overflow {
-            return Err(SimError::LogTooLong(self.k));
+            return Err(SimError::LogTooLong(self.board.k));
         }
         Ok(self.log.as_deref().unwrap_or(&[]))
     }
@@ -601,9 +656,7 @@ impl Sim {
     /// validated bounds on every step): without the check, whose field names are formatted
     /// strings (seven allocations per call).
     pub(crate) fn set_valid_gains(&mut self, gains: Gains) {
-        debug_assert!(gains.validate("gains").is_ok());
-        self.gains = gains;
-        self.control_gains = gains.into();
+        self.board.set_valid_gains(gains);
     }
 }
 

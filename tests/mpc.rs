@@ -27,7 +27,7 @@ fn mean_cost(p: &Arc<Problem>, seeds: std::ops::Range<u64>) -> (f64, usize) {
     for s in seeds {
         let m = Sim::new(p.clone(), s).run();
         c += m.tracking_cost;
-        fallbacks += m.mpc_fallbacks;
+        fallbacks += m.fallbacks;
     }
     (c / n as f64, fallbacks)
 }
@@ -50,7 +50,7 @@ fn commands_stay_within_the_wheel_limit_at_every_tick() {
         at_limit += usize::from(rec.cmd.r.abs() == umax || rec.cmd.l.abs() == umax);
     }
     assert!(at_limit > 50, "the bounds bound on {at_limit} ticks only");
-    assert_eq!(sim.metrics().mpc_fallbacks, 0);
+    assert_eq!(sim.metrics().fallbacks, 0);
 }
 
 #[test]
@@ -62,10 +62,10 @@ fn a_solver_starved_of_iterations_falls_back_and_counts_it() {
     };
     let p = with_mpc(config("empty"), starved);
     let m = Sim::new(p, 0).run();
-    assert!(m.mpc_fallbacks > 0 && m.mpc_fallbacks <= m.ticks, "{m:?}");
+    assert!(m.fallbacks > 0 && m.fallbacks <= m.ticks, "{m:?}");
     // Given its iterations, the same problem never falls back.
     let p = with_mpc(config("empty"), MpcConfig::default());
-    assert_eq!(Sim::new(p, 0).run().mpc_fallbacks, 0);
+    assert_eq!(Sim::new(p, 0).run().fallbacks, 0);
 }
 
 #[test]
@@ -203,7 +203,7 @@ fn commands_match_the_hand_written_model_to_round_off() {
             k += 1;
         }
         assert_eq!(k, f[1] as usize, "seed {seed}: ticks");
-        assert_eq!(sim.metrics().mpc_fallbacks, f[2] as usize, "seed {seed}");
+        assert_eq!(sim.metrics().fallbacks, f[2] as usize, "seed {seed}");
         for (i, (now, then)) in [sr, sl, sq].iter().zip(&f[3..6]).enumerate() {
             close(*now, *then, &format!("seed {seed}: sum {i}"));
         }

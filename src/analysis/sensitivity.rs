@@ -1,5 +1,7 @@
-//! Exact derivatives of a simulation: the same tick (the same estimator, geometric law, robot
-//! and metrics code as [`crate::sim::Sim`]) run over [`Dual<N>`] instead of `f64`.
+//! Exact derivatives of a simulation: the simulator's own tick ([`crate::sim::tick`]: the same
+//! sensors, estimator, law, robot and metrics code as [`crate::sim::Sim`]) run over
+//! [`Dual<N>`] instead of `f64`, with the law's differentiable form
+//! ([`crate::control::ControlLaw::differentiable`]).
 //!
 //! Chosen parameters ([`Param`]) are seeded as the dual directions; everything else stays a
 //! constant. The random draws are held fixed (the same seed gives the same `xi` and `z`), and
@@ -18,15 +20,16 @@ use rand_xoshiro::Xoshiro256PlusPlus;
 use rayon::prelude::*;
 
 use crate::config::Gains;
-use crate::control::geometric::{Controller, PiState};
 use crate::error::ConfigError;
 use crate::math::{Pose, Wheels};
-use crate::metrics::{MetricsAccumulator, TickError};
+use crate::metrics::MetricsAccumulator;
 use crate::model::estimator::Estimator;
 use crate::model::params::{Param, PhysParams};
 use crate::model::robot::{Robot, RobotState};
+use crate::model::sensors::Sensors;
 use crate::problem::Problem;
 use crate::real::Dual;
+use crate::sim::{tick, Models};
 
 /// The metrics differentiated, in this order (a new one goes at the end: callers index them).
 pub const SENS_METRICS: [&str; 5] = [
@@ -114,12 +117,13 @@ fn seeded<const N: usize>(base: &PhysParams, params: &[Param]) -> PhysParams<Dua
     d
 }
 
-/// One episode over `Dual<N>`, with the problem's controller.
+/// One episode over `Dual<N>`, with the problem's law: the simulator's own tick
+/// ([`crate::sim::tick`]) over dual numbers.
 fn episode<const N: usize>(
     problem: &Arc<Problem>,
     req: &SensitivityRequest,
     seed: u64,
-) -> EpisodeSensitivity {
+) -> Result<EpisodeSensitivity, ConfigError> {
     let ep = problem.episode(seed);
     let cfg = ep.config();
     let mut base = PhysParams::from_config(cfg);
@@ -128,14 +132,19 @@ fn episode<const N: usize>(
     }
     let pd = seeded::<N>(&base, &req.params);
     let robot = Robot::from_params(&pd, cfg);
-    let ctrl = Controller::from_params(&pd, cfg);
-    let est = Estimator::from_params(&pd, cfg);
+    let sensors = Sensors::from_params(&pd, cfg);
+    let estimator = Estimator::from_params(&pd, cfg);
+    let models = Models {
+        robot: &robot,
+        sensors: &sensors,
+        estimator: &estimator,
+    };
+    let mut law = ep.law().differentiable(&pd, cfg)?;
     let mut state = RobotState {
         pose: Pose::lift(ep.start_pose()),
         wheels: Wheels::lift(Wheels::ZERO),
     };
-    let mut est_state = est.initial_state(Pose::lift(ep.estimator_start_pose()));
-    let mut pi = PiState::default();
+    let mut est_state = estimator.initial_state(Pose::lift(ep.estimator_start_pose()));
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
     let mut acc = MetricsAccumulator::default();
     let n = ep.n_ticks();
@@ -147,29 +156,25 @@ fn episode<const N: usize>(
             .map(|i| [p.x.eps[i], p.y.eps[i], p.theta.eps[i]])
             .collect()
     };
-    let radius = ep.robot_radius();
+    let reference = ep.reference();
     for k in 0..n {
-        let out = est.update(&mut est_state, state.wheels, &state.pose, &mut rng);
-        let reference = ep.reference().at_tick(k);
-        let cmd = ctrl.command(
-            &pd.gains,
-            &mut pi,
-            &out.estimate,
-            out.estimate_sin_cos,
-            reference,
-            out.u_hat,
+        let (_, t) = tick(
+            &models,
+            &ep,
+            &mut state,
+            &mut est_state,
+            k,
+            None,
+            |seen| law.command(seen, reference, k),
+            &mut rng,
         );
-        robot.step(&mut state, cmd, &mut rng);
-        let p = state.pose;
-        let err = TickError::after_tick(&p, ep.reference(), k);
-        let legacy = TickError::new(&p, reference);
-        let collided = ep.world().collides(p.x.re, p.y.re, radius);
-        acc.add(&err, &legacy, collided);
+        acc.add(&t.error, &t.error_legacy, t.collided);
         if req.trajectories {
+            let p = state.pose;
             poses.push(p.re());
             poses_jac.push(jac(&p));
-            estimates.push(out.estimate.re());
-            estimates_jac.push(jac(&out.estimate));
+            estimates.push(t.seen.estimate.re());
+            estimates_jac.push(jac(&t.seen.estimate));
         }
     }
     let m = acc.finish(&state.pose, ep.goal());
@@ -180,7 +185,7 @@ fn episode<const N: usize>(
         m.final_error,
         m.tracking_cost_legacy,
     ];
-    EpisodeSensitivity {
+    Ok(EpisodeSensitivity {
         metrics: vals.map(|v| v.re),
         metrics_jac: (0..np).map(|i| vals.map(|v| v.eps[i])).collect(),
         poses,
@@ -188,7 +193,7 @@ fn episode<const N: usize>(
         estimates,
         estimates_jac,
         collided: m.collided,
-    }
+    })
 }
 
 /// Values and exact Jacobians of every seed's episode (in parallel over seeds).
@@ -198,15 +203,11 @@ pub fn sensitivities(
     seeds: &[u64],
 ) -> Result<Vec<EpisodeSensitivity>, ConfigError> {
     req.check()?;
-    if !problem.law().is_differentiable() {
-        // The dual-number runs differentiate the geometric law; an MPC solve's derivatives
-        // (through its active set) are not built.
-        return Err(ConfigError::new(
-            "problem",
-            "its controller is MPC (controller.type: mpc): sensitivities differentiate the \
-             geometric law only",
-        ));
-    }
+    // A law the dual-number runs cannot differentiate is refused before any work.
+    problem.law().differentiable(
+        &PhysParams::<Dual<1>>::lift(&PhysParams::from_config(problem.config())),
+        problem.config(),
+    )?;
     if seeds.len() > MAX_SEEDS {
         return Err(ConfigError::new(
             "seeds",
@@ -256,7 +257,7 @@ pub fn sensitivities(
     macro_rules! dispatch {
         ($($n:literal),*) => {
             match SUPPORTED_SIZES.iter().find(|&&s| s >= p) {
-                $(Some($n) => Ok(seeds.par_iter().map(|&s| episode::<$n>(problem, req, s)).collect()),)*
+                $(Some($n) => seeds.par_iter().map(|&s| episode::<$n>(problem, req, s)).collect(),)*
                 _ => unreachable!("checked: 1 <= P <= 19"),
             }
         };

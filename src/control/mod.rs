@@ -20,6 +20,8 @@ use serde::Serialize;
 use crate::config::{Gains, ProblemConfig, GAIN_NAMES};
 use crate::error::ConfigError;
 use crate::math::{Pose, Wheels};
+use crate::model::estimator::EstimatorOutput;
+use crate::model::params::PhysParams;
 use crate::model::planner::Reference;
 use crate::real::Real;
 
@@ -41,11 +43,11 @@ pub enum Command {
 /// What the controller sees at a tick: the estimate of the pose, its heading's sine and
 /// cosine, and the encoder speeds.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Seen {
-    pub estimate: Pose,
+pub struct Seen<T = f64> {
+    pub estimate: Pose<T>,
     /// `(sin, cos)` of `estimate.theta`.
-    pub estimate_sin_cos: (f64, f64),
-    pub u_hat: Wheels,
+    pub estimate_sin_cos: (T, T),
+    pub u_hat: Wheels<T>,
 }
 
 impl Seen {
@@ -56,6 +58,41 @@ impl Seen {
             estimate_sin_cos: crate::math::sin_cos(estimate.theta),
             u_hat: Wheels::ZERO,
         }
+    }
+}
+
+impl<T: Real> From<&EstimatorOutput<T>> for Seen<T> {
+    #[inline(always)]
+    fn from(out: &EstimatorOutput<T>) -> Self {
+        Self {
+            estimate: out.estimate,
+            estimate_sin_cos: out.estimate_sin_cos,
+            u_hat: out.u_hat,
+        }
+    }
+}
+
+/// A law over another scalar, for the dual-number runs ([`crate::analysis::sensitivity`]):
+/// its model and knobs from parameters of that scalar, and its state.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DifferentiableLaw<T> {
+    controller: Controller<T>,
+    gains: ControlGains<T>,
+    pi: PiState<T>,
+}
+
+impl<T: Real> DifferentiableLaw<T> {
+    /// The command of tick `k` (clipped); advances the law's state.
+    #[inline]
+    pub fn command(&mut self, seen: &Seen<T>, reference: &Reference, k: usize) -> Wheels<T> {
+        self.controller.command(
+            &self.gains,
+            &mut self.pi,
+            &seen.estimate,
+            seen.estimate_sin_cos,
+            reference.at_tick(k),
+            seen.u_hat,
+        )
     }
 }
 
@@ -118,6 +155,12 @@ impl LawState {
     /// for a law that does not predict, and before the first solve).
     pub fn prediction(&self) -> &[[f64; 3]] {
         self.mpc.as_deref().map_or(&[], MpcState::predicted)
+    }
+
+    /// The wheel loops' integrators `(I_r, I_l)` (the geometric law's; MPC's fallback advances
+    /// them).
+    pub fn integrators(&self) -> PiState {
+        self.pi
     }
 
     /// MPC's state, allocated at its first use.
@@ -188,6 +231,27 @@ impl ControlLaw {
     /// its active set) are not built.
     pub fn is_differentiable(&self) -> bool {
         matches!(self, Self::Geometric(_))
+    }
+
+    /// The law over the scalar of `params` (its model and gains from them), at the start of an
+    /// episode; an error naming `problem` for a law that is not differentiable.
+    pub fn differentiable<T: Real>(
+        &self,
+        params: &PhysParams<T>,
+        cfg: &ProblemConfig,
+    ) -> Result<DifferentiableLaw<T>, ConfigError> {
+        match self {
+            Self::Geometric(_) => Ok(DifferentiableLaw {
+                controller: Controller::from_params(params, cfg),
+                gains: params.gains,
+                pi: PiState::default(),
+            }),
+            Self::Mpc { .. } => Err(ConfigError::new(
+                "problem",
+                "its controller is MPC (controller.type: mpc): sensitivities differentiate the \
+                 geometric law only",
+            )),
+        }
     }
 
     /// Whether the law's command is the seven gains' (an action that sets gains acts on it).

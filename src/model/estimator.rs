@@ -1,35 +1,32 @@
-//! Pose estimation from the wheel encoders: dead reckoning or an extended Kalman filter.
+//! Pose estimation from the wheel encoders: dead reckoning or an extended Kalman filter. This
+//! is the filter a robot runs on board; it takes a tick's sensor readings
+//! ([`Readings`]: encoder speeds and a pose measurement or none), which the simulated plant
+//! draws from the truth ([`crate::model::sensors`]) and a real robot reads from its hardware.
 //!
-//! **Encoders.** The estimator reads the motor outputs `u` of the previous tick (before slip)
-//! as angle increments `dphi = u dt + N(0, enc_angle_noise^2)`, so `u_hat = dphi / dt`.
-//!
-//! **Prediction** (both kinds) with the estimator's own `r`, `L` and the heading before the
-//! update: `v = r (u_hat,r + u_hat,l)/2`, `omega = r (u_hat,r - u_hat,l)/L`,
-//! `x += v cos th dt`, `y += v sin th dt`, `th += omega dt`.
+//! **Prediction** (both kinds) from the encoder speeds `u_hat` with the estimator's own `r`,
+//! `L` and the heading before the update: `v = r (u_hat,r + u_hat,l)/2`,
+//! `omega = r (u_hat,r - u_hat,l)/L`, `x += v cos th dt`, `y += v sin th dt`, `th += omega dt`.
 //!
 //! **EKF.** `F = [[1, 0, -v sin th dt], [0, 1, v cos th dt], [0, 0, 1]]`,
 //! `P <- F P F^T + Q`, `Q = diag(proc_pos_std^2, proc_pos_std^2, proc_theta_std^2)`.
-//! The measurement is the true pose plus `N(0, R)`, `R = diag(noise_pos^2, noise_pos^2,
-//! noise_angle^2)`, with `H = I`: residual `y = z - x` (angle wrapped), `S = P + R`,
-//! `K = P S^-1`, `x += K y` (heading wrapped), `P <- (I - K) P`. When `S` is singular
-//! (`det S <= `[`SINGULAR_DET`], which happens when `Q = R = 0` collapses `P` after the first
-//! update), `1e-6 I` is added to `S` first, so the gain is about 0 and the estimate never NaN.
-//! Initial `P = diag(0.05^2, 0.05^2, (5 deg)^2)`.
+//! With a pose measurement `z` and `R = diag(noise_pos^2, noise_pos^2, noise_angle^2)` (the
+//! estimator's own figures, whatever the sensors' true noise), `H = I`: residual `y = z - x`
+//! (angle wrapped), `S = P + R`, `K = P S^-1`, `x += K y` (heading wrapped), `P <- (I - K) P`.
+//! When `S` is singular (`det S <= `[`SINGULAR_DET`], which happens when `Q = R = 0` collapses
+//! `P` after the first update), `1e-6 I` is added to `S` first, so the gain is about 0 and the
+//! estimate never NaN. A tick without a measurement keeps the prediction. Initial
+//! `P = diag(0.05^2, 0.05^2, (5 deg)^2)`.
 //!
-//! **True and assumed noise.** The draws above (encoder and pose measurement) use the sensors'
-//! true noise, a problem's `sensors:` section where it has one; the filter's `R` is always the
-//! estimator's own `noise_pos`, `noise_angle`. Without the section they are the same numbers.
-//!
-//! **Dead reckoning.** The prediction alone; the controller receives it plus the measurement
-//! noise.
+//! **Dead reckoning.** The prediction alone; the controller receives the tick's pose
+//! measurement, which in the seed's model is the odometry plus the measurement noise
+//! ([`Estimator::measured`]), or the odometry itself on a tick without one.
 
 use nalgebra::Matrix3;
-use rand::{Rng, RngExt};
-use rand_distr::StandardNormal;
 
 use crate::config::{EstimatorKind, ProblemConfig};
 use crate::math::{Pose, Wheels};
 use crate::model::params::PhysParams;
+use crate::model::sensors::Readings;
 use crate::real::Real;
 
 /// `det S` at or below which `S` is treated as singular. A covariance collapsed by a perfect
@@ -214,11 +211,6 @@ pub struct Estimator<T = f64> {
     /// `r / L` of the estimator's model.
     r_over_l: T,
     dt: f64,
-    /// The sensors' true noise (what the draws are scaled by): encoder speed noise std
-    /// (`enc_angle_noise / dt`) and the pose measurement's.
-    enc_speed_std: T,
-    noise_pos: T,
-    noise_angle: T,
     /// Diagonal of Q.
     q: [T; 3],
     /// Diagonal of R.
@@ -245,9 +237,8 @@ pub struct EstimatorOutput<T = f64> {
     pub estimate_sin_cos: (T, T),
     /// Encoder wheel speeds.
     pub u_hat: Wheels<T>,
-    /// The pose measurement (dead reckoning: the noisy estimate itself).
-    pub meas: Pose<T>,
-    /// `det S` before regularisation (NaN for dead reckoning).
+    /// `det S` before regularisation (NaN for dead reckoning and for a tick without a pose
+    /// measurement).
     pub det_s: T,
 }
 
@@ -267,16 +258,11 @@ impl<T: Real> Estimator<T> {
     /// The estimator of `params` (its kind and time step from `cfg`).
     pub fn from_params(params: &PhysParams<T>, cfg: &ProblemConfig) -> Self {
         let p = params;
-        let dt = cfg.time_step;
-        let [enc, pos, angle] = p.true_noise();
         Self {
             kind: cfg.estimator.kind,
             wheel_radius: p.est_wheel_radius,
             r_over_l: p.est_wheel_radius / p.est_base_diameter,
-            dt,
-            enc_speed_std: enc / dt,
-            noise_pos: pos,
-            noise_angle: angle,
+            dt: cfg.time_step,
             q: [
                 p.proc_pos_std * p.proc_pos_std,
                 p.proc_pos_std * p.proc_pos_std,
@@ -306,25 +292,11 @@ impl<T: Real> Estimator<T> {
         }
     }
 
-    /// One update from the motor outputs `u_in` of the previous tick and the true pose.
-    /// Draws five normals (two encoders, three measurement components), always; the noise is
-    /// reparameterized, `n = sigma z`.
-    #[inline]
-    pub fn update<R: Rng + ?Sized>(
-        &self,
-        st: &mut EstimatorState<T>,
-        u_in: Wheels<T>,
-        truth: &Pose<T>,
-        rng: &mut R,
-    ) -> EstimatorOutput<T> {
+    /// The prediction from encoder speeds `u_hat` with the heading before the update (the
+    /// heading not wrapped), and the body speed `v` it used.
+    #[inline(always)]
+    fn predict(&self, st: &EstimatorState<T>, u_hat: Wheels<T>) -> (Pose<T>, T) {
         let dt = self.dt;
-        let n_r: f64 = rng.sample(StandardNormal);
-        let n_l: f64 = rng.sample(StandardNormal);
-        // (u dt + N(0, enc^2)) / dt
-        let u_hat = Wheels::new(
-            u_in.r + self.enc_speed_std * n_r,
-            u_in.l + self.enc_speed_std * n_l,
-        );
         let v = self.wheel_radius * (u_hat.r + u_hat.l) * 0.5;
         let omega = self.r_over_l * (u_hat.r - u_hat.l);
         let (sin, cos) = st.sin_cos;
@@ -333,37 +305,66 @@ impl<T: Real> Estimator<T> {
             st.pose.y + v * sin * dt,
             st.pose.theta + omega * dt,
         );
-        let m: [f64; 3] = [
-            rng.sample(StandardNormal),
-            rng.sample(StandardNormal),
-            rng.sample(StandardNormal),
-        ];
+        (prior, v)
+    }
+
+    /// What the pose sensor measures under this estimator at the tick whose encoder speeds are
+    /// `u_hat`: the true pose `truth` (EKF) or, the seed's dead reckoning, the odometry (the
+    /// pose the update from `u_hat` will reach). See [`crate::model::sensors`].
+    #[inline]
+    pub fn measured(&self, st: &EstimatorState<T>, u_hat: Wheels<T>, truth: &Pose<T>) -> Pose<T> {
+        match self.kind {
+            EstimatorKind::Kf => *truth,
+            EstimatorKind::Dr => {
+                let (prior, _) = self.predict(st, u_hat);
+                Pose::new(prior.x, prior.y, prior.theta.wrap_angle())
+            }
+        }
+    }
+
+    /// One update from a tick's readings: the prediction from the encoder speeds, then (EKF)
+    /// the measurement update with the pose measurement, if the tick has one.
+    ///
+    /// Dead reckoning keeps the odometry; the controller is given the tick's pose measurement
+    /// if there is one (the seed's model, where that measurement is the odometry seen through
+    /// the pose sensor's noise), else the odometry.
+    #[inline]
+    pub fn update(&self, st: &mut EstimatorState<T>, readings: &Readings<T>) -> EstimatorOutput<T> {
+        let u_hat = readings.encoders;
+        let (prior, v) = self.predict(st, u_hat);
+        let nan = T::cst(f64::NAN);
         match self.kind {
             EstimatorKind::Dr => {
                 st.pose = Pose::new(prior.x, prior.y, prior.theta.wrap_angle());
                 st.sin_cos = st.pose.theta.sin_cos();
-                let noisy = Pose::new(
-                    st.pose.x + self.noise_pos * m[0],
-                    st.pose.y + self.noise_pos * m[1],
-                    (st.pose.theta + self.noise_angle * m[2]).wrap_angle(),
-                );
+                let (estimate, estimate_sin_cos) = match readings.pose {
+                    Some(z) => (z, z.theta.sin_cos()),
+                    None => (st.pose, st.sin_cos),
+                };
                 EstimatorOutput {
-                    estimate: noisy,
-                    estimate_sin_cos: noisy.theta.sin_cos(),
+                    estimate,
+                    estimate_sin_cos,
                     u_hat,
-                    meas: noisy,
-                    det_s: T::cst(f64::NAN),
+                    det_s: nan,
                 }
             }
             EstimatorKind::Kf => {
+                let dt = self.dt;
+                let (sin, cos) = st.sin_cos;
                 let p =
                     st.p.propagate(-v * sin * dt, v * cos * dt)
                         .add_diagonal(self.q);
-                let z = Pose::new(
-                    truth.x + self.noise_pos * m[0],
-                    truth.y + self.noise_pos * m[1],
-                    (truth.theta + self.noise_angle * m[2]).wrap_angle(),
-                );
+                let Some(z) = readings.pose else {
+                    st.pose = Pose::new(prior.x, prior.y, prior.theta.wrap_angle());
+                    st.sin_cos = st.pose.theta.sin_cos();
+                    st.p = p;
+                    return EstimatorOutput {
+                        estimate: st.pose,
+                        estimate_sin_cos: st.sin_cos,
+                        u_hat,
+                        det_s: nan,
+                    };
+                };
                 let u = p.measurement_update(self.r, prior, z);
                 st.pose = u.pose;
                 st.sin_cos = st.pose.theta.sin_cos();
@@ -379,7 +380,6 @@ impl<T: Real> Estimator<T> {
                     estimate: st.pose,
                     estimate_sin_cos: st.sin_cos,
                     u_hat,
-                    meas: z,
                     det_s,
                 }
             }
@@ -400,9 +400,6 @@ mod tests {
             wheel_radius: 0.02,
             r_over_l: 0.2,
             dt: 0.01,
-            enc_speed_std: 0.0,
-            noise_pos: noise,
-            noise_angle: noise,
             q: [1e-4, 1e-4, 1e-4],
             r: [noise * noise; 3],
         }
@@ -412,15 +409,33 @@ mod tests {
         Robot::new(r, 0.1, 50.0, 0.0, (0.0, 0.0), 0.01)
     }
 
+    /// Noiseless encoders and a pose measurement of `truth` with noise `noise`.
+    fn readings(u: Wheels, truth: &Pose, noise: f64, rng: &mut impl rand::Rng) -> Readings {
+        use rand::RngExt;
+        let mut n = || noise * rng.sample::<f64, _>(rand_distr::StandardNormal);
+        Readings {
+            encoders: u,
+            pose: Some(Pose::new(
+                truth.x + n(),
+                truth.y + n(),
+                crate::math::wrap_angle(truth.theta + n()),
+            )),
+        }
+    }
+
     /// Drive the robot on an arc and feed the estimator; returns the worst estimate error.
-    fn track(e: &Estimator, rb: &Robot, seed: u64) -> f64 {
+    fn track(e: &Estimator, rb: &Robot, noise: f64, seed: u64) -> f64 {
         let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
         let mut s = RobotState::default();
         let mut st = e.initial_state(Pose::default());
         let mut worst: f64 = 0.0;
         let wrap_angle = crate::math::wrap_angle;
         for k in 0..500 {
-            let out = e.update(&mut st, s.wheels, &s.pose, &mut rng);
+            let mut r = readings(s.wheels, &s.pose, noise, &mut rng);
+            if e.kind() == EstimatorKind::Dr {
+                r.pose = None;
+            }
+            let out = e.update(&mut st, &r);
             for v in [out.estimate.x, out.estimate.y, out.estimate.theta] {
                 assert!(v.is_finite());
             }
@@ -435,7 +450,7 @@ mod tests {
     #[test]
     fn perfect_model_without_noise_tracks_truth() {
         for kind in [EstimatorKind::Kf, EstimatorKind::Dr] {
-            let worst = track(&est(kind, 0.0), &robot(0.02), 1);
+            let worst = track(&est(kind, 0.0), &robot(0.02), 0.0, 1);
             assert!(worst < 1e-12, "{kind:?}: {worst}");
         }
     }
@@ -447,14 +462,42 @@ mod tests {
         e.q = [0.0; 3];
         let mut rng = Xoshiro256PlusPlus::seed_from_u64(1);
         let mut st = e.initial_state(Pose::default());
-        let first = e.update(&mut st, Wheels::ZERO, &Pose::new(0.1, 0.0, 0.0), &mut rng);
+        let first = e.update(
+            &mut st,
+            &readings(Wheels::ZERO, &Pose::new(0.1, 0.0, 0.0), 0.0, &mut rng),
+        );
         assert!(first.det_s > 0.0);
         assert!((first.estimate.x - 0.1).abs() < 1e-12); // K = I on the first update
-        let out = e.update(&mut st, Wheels::ZERO, &Pose::new(0.5, 0.5, 1.0), &mut rng);
+        let out = e.update(
+            &mut st,
+            &readings(Wheels::ZERO, &Pose::new(0.5, 0.5, 1.0), 0.0, &mut rng),
+        );
         assert!(out.det_s.abs() <= SINGULAR_DET);
         // Gain ~ 0: the estimate stays at the prediction and ignores the measurement.
         assert!((out.estimate.x - 0.1).abs() < 1e-9, "{:?}", out.estimate);
         assert!(st.p.0.iter().all(|v| v.is_finite()));
+    }
+
+    #[test]
+    fn a_tick_without_a_measurement_predicts_only() {
+        let e = est(EstimatorKind::Kf, 0.01);
+        let mut st = e.initial_state(Pose::default());
+        let u = Wheels::new(10.0, 5.0);
+        let before = st.p;
+        let out = e.update(
+            &mut st,
+            &Readings {
+                encoders: u,
+                pose: None,
+            },
+        );
+        // The prediction alone: the odometry (what dead reckoning reaches from the same state).
+        let dr = est(EstimatorKind::Dr, 0.0);
+        let odometry = dr.measured(&dr.initial_state(Pose::default()), u, &Pose::default());
+        assert_eq!(out.estimate, odometry);
+        assert!(out.estimate.x > 0.0);
+        assert!(out.det_s.is_nan());
+        assert!(st.p.0[0] > before.0[0]);
     }
 
     #[test]
@@ -474,8 +517,8 @@ mod tests {
         // Estimator believes r = 0.02, the robot has 0.021: dead reckoning drifts, the EKF
         // corrects with (noisy) pose measurements.
         let rb = robot(0.021);
-        let dr = track(&est(EstimatorKind::Dr, 0.0), &rb, 2);
-        let kf = track(&est(EstimatorKind::Kf, 0.01), &rb, 2);
+        let dr = track(&est(EstimatorKind::Dr, 0.0), &rb, 0.0, 2);
+        let kf = track(&est(EstimatorKind::Kf, 0.01), &rb, 0.01, 2);
         assert!(dr > 0.05, "{dr}");
         assert!(kf < 0.05, "{kf}");
     }

@@ -7,4 +7,5 @@ pub mod estimator;
 pub mod params;
 pub mod planner;
 pub mod robot;
+pub mod sensors;
 pub mod world;

@@ -149,7 +149,7 @@ pub fn metrics_row(m: &EpisodeMetrics) -> [f64; METRICS_ROW] {
         v[4],
         v[5],
         m.ticks as f64,
-        m.mpc_fallbacks as f64,
+        m.fallbacks as f64,
     ]
 }
 

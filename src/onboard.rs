@@ -1,0 +1,420 @@
+//! What a robot runs: the filter, the reference and the control law, stepped on the robot's
+//! own sensor readings. Nothing here knows the true robot, its sensors' noise or the world.
+//!
+//! At tick `k` (time `t = k dt`) the onboard step takes that tick's [`Readings`] (the encoder
+//! speeds, the motor outputs over the last tick, and a pose measurement or none) and
+//!
+//! 1. updates the estimator ([`crate::model::estimator`]): the prediction from the encoders,
+//!    then the measurement update when the tick has a measurement;
+//! 2. takes the reference sample of `t = k dt` (the last one after `planner.time`);
+//! 3. computes the law's wheel command ([`crate::control`]) from the estimate, the encoder
+//!    speeds and the reference (or takes the caller's command, or adds the caller's offset:
+//!    [`Command`]), clipped to `+-max_wheel_speed`.
+//!
+//! [`crate::sim::Sim`] is an [`Onboard`] in a simulated plant: it draws the readings from the
+//! truth and calls the same step, so an [`Onboard`] fed a simulation's logged readings
+//! (`ur_hat, ul_hat, meas_x, meas_y, meas_theta`) returns its commands bit for bit.
+
+use std::sync::Arc;
+
+use nalgebra::Matrix3;
+
+use crate::config::Gains;
+use crate::control::geometric::ControlGains;
+use crate::control::{compose, Command, LawCommand, LawState, Seen};
+use crate::error::ConfigError;
+use crate::math::{Pose, Wheels};
+use crate::model::estimator::{EstimatorOutput, EstimatorState};
+use crate::model::planner::RefSample;
+pub use crate::model::sensors::Readings;
+use crate::problem::Problem;
+
+/// Why an onboard step was refused (nothing reaches the motors).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum OnboardError {
+    #[error("the run is done ({0} ticks); reset it first")]
+    Done(usize),
+    #[error("{0} must be finite, got {1}")]
+    NonFinite(&'static str, f64),
+}
+
+/// The onboard stack of one problem (one task): estimator state, law state, gains, tick.
+#[derive(Debug, Clone)]
+pub struct Onboard {
+    pub(crate) problem: Arc<Problem>,
+    pub(crate) gains: Gains,
+    /// `gains` as the law takes them.
+    pub(crate) control_gains: ControlGains,
+    pub(crate) k: usize,
+    pub(crate) est: EstimatorState,
+    /// The control law's state (PI integrators, or MPC's warm start and early solve).
+    pub(crate) law: LawState,
+    /// What the law uses at the current tick (after the filter's update).
+    pub(crate) seen: Seen,
+    /// `det S` of the last update (NaN without a measurement, and for dead reckoning).
+    pub(crate) det_s: f64,
+}
+
+/// One onboard step, as a robot's log records it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct OnboardRecord {
+    pub k: usize,
+    pub t: f64,
+    pub ref_idx: usize,
+    pub readings: Readings,
+    /// The pose the law used.
+    pub est: Pose,
+    /// The filter's internal estimate after the update.
+    pub hat_post: Pose,
+    pub reference: RefSample,
+    /// The command (clipped).
+    pub cmd: Wheels,
+    /// Whether the command is a fallback of a law whose own solve failed.
+    pub fallback: bool,
+    pub integrators: (f64, f64),
+    pub det_s: f64,
+    pub p: Matrix3<f64>,
+}
+
+/// Names of an onboard log's columns, in the order of [`OnboardRecord::values`]; each is the
+/// simulator's column of the same name ([`crate::sim::SIGNALS`]), so `diffsim identify`
+/// reads a robot's log as it reads a simulated one.
+pub const ONBOARD_SIGNALS: [&str; 38] = [
+    "k",
+    "t",
+    "ref_idx",
+    "ur_hat",
+    "ul_hat",
+    "meas_x",
+    "meas_y",
+    "meas_theta",
+    "est_x",
+    "est_y",
+    "est_theta",
+    "hat_post_x",
+    "hat_post_y",
+    "hat_post_theta",
+    "ref_x",
+    "ref_y",
+    "ref_theta",
+    "ref_vx",
+    "ref_vy",
+    "ref_omega",
+    "ref_ax",
+    "ref_ay",
+    "ur_cmd",
+    "ul_cmd",
+    "fallback",
+    "ir",
+    "il",
+    "detS",
+    "P00",
+    "P01",
+    "P02",
+    "P10",
+    "P11",
+    "P12",
+    "P20",
+    "P21",
+    "P22",
+    "has_meas",
+];
+
+impl OnboardRecord {
+    /// The columns, in the order of [`ONBOARD_SIGNALS`] (a tick without a measurement has NaN
+    /// in `meas_*` and 0 in `has_meas`).
+    pub fn values(&self) -> [f64; ONBOARD_SIGNALS.len()] {
+        let r = &self.reference;
+        let p = &self.p;
+        let m = self
+            .readings
+            .pose
+            .unwrap_or(Pose::new(f64::NAN, f64::NAN, f64::NAN));
+        [
+            self.k as f64,
+            self.t,
+            self.ref_idx as f64,
+            self.readings.encoders.r,
+            self.readings.encoders.l,
+            m.x,
+            m.y,
+            m.theta,
+            self.est.x,
+            self.est.y,
+            self.est.theta,
+            self.hat_post.x,
+            self.hat_post.y,
+            self.hat_post.theta,
+            r.x,
+            r.y,
+            r.theta,
+            r.vx,
+            r.vy,
+            r.omega,
+            r.ax,
+            r.ay,
+            self.cmd.r,
+            self.cmd.l,
+            f64::from(u8::from(self.fallback)),
+            self.integrators.0,
+            self.integrators.1,
+            self.det_s,
+            p[(0, 0)],
+            p[(0, 1)],
+            p[(0, 2)],
+            p[(1, 0)],
+            p[(1, 1)],
+            p[(1, 2)],
+            p[(2, 0)],
+            p[(2, 1)],
+            p[(2, 2)],
+            f64::from(u8::from(self.readings.pose.is_some())),
+        ]
+    }
+}
+
+/// The law's command at tick `k` from what it sees (or the caller's command, or both: the one
+/// rule of [`compose`]); tells the law what the robot was given. The onboard step's law half,
+/// the one definition for [`Onboard::step`] and the simulator's tick.
+#[inline(always)]
+pub(crate) fn decide(
+    problem: &Problem,
+    law: &mut LawState,
+    gains: &ControlGains,
+    seen: &Seen,
+    k: usize,
+    command: Command,
+) -> LawCommand {
+    let mut fallback = false;
+    let wheels = compose(command, problem.law.max_wheel_speed(), || {
+        let c = problem
+            .law
+            .command(law, gains, seen, problem.reference(), k);
+        fallback = c.fallback;
+        c.wheels
+    });
+    problem.law.applied(law, wheels);
+    LawCommand { wheels, fallback }
+}
+
+impl Onboard {
+    /// The onboard stack of `problem` at tick 0 with its gains. A randomized problem is
+    /// refused (a robot runs one task): draw one with [`Problem::try_episode`] first.
+    pub fn new(problem: Arc<Problem>) -> Result<Self, ConfigError> {
+        if problem.is_randomized() {
+            return Err(ConfigError::new(
+                "problem",
+                "it has a randomize: section and a robot runs one task; draw one first \
+                 (Problem.episode(seed))",
+            ));
+        }
+        Ok(Self::unchecked(problem))
+    }
+
+    /// [`Onboard::new`] for any problem (the simulator's, whose episodes are drawn tasks).
+    pub(crate) fn unchecked(problem: Arc<Problem>) -> Self {
+        let gains = problem.gains();
+        let est = problem
+            .estimator
+            .initial_state(problem.estimator_start_pose());
+        Self {
+            seen: Seen::initial(est.pose),
+            est,
+            problem,
+            gains,
+            control_gains: gains.into(),
+            k: 0,
+            law: LawState::default(),
+            det_s: f64::NAN,
+        }
+    }
+
+    /// Back to tick 0 on `problem` (the same, or the next episode's task); keeps the gains
+    /// and the law's allocations.
+    pub(crate) fn restart(&mut self, problem: Arc<Problem>) {
+        self.problem = problem;
+        self.k = 0;
+        self.est = self
+            .problem
+            .estimator
+            .initial_state(self.problem.estimator_start_pose());
+        self.law.reset();
+        self.seen = Seen::initial(self.est.pose);
+        self.det_s = f64::NAN;
+    }
+
+    /// Back to tick 0; keeps the gains.
+    pub fn reset(&mut self) {
+        self.restart(self.problem.clone());
+    }
+
+    /// The filter's update from a tick's readings (the onboard step's first half); sets what
+    /// the law sees.
+    #[inline(always)]
+    pub(crate) fn filter(&mut self, readings: &Readings) -> EstimatorOutput {
+        let out = self.problem.estimator.update(&mut self.est, readings);
+        self.seen = Seen::from(&out);
+        self.det_s = out.det_s;
+        out
+    }
+
+    /// The law's half of the step at the current tick; advances the tick.
+    #[inline(always)]
+    pub(crate) fn act(&mut self, command: Command) -> LawCommand {
+        let c = decide(
+            &self.problem,
+            &mut self.law,
+            &self.control_gains,
+            &self.seen,
+            self.k,
+            command,
+        );
+        self.k += 1;
+        c
+    }
+
+    /// Check a tick's inputs: not done, every number finite (nothing else reaches a motor).
+    pub fn check(&self, readings: &Readings, command: Command) -> Result<(), OnboardError> {
+        if self.done() {
+            return Err(OnboardError::Done(self.problem.n_ticks()));
+        }
+        let finite = |name: &'static str, v: f64| {
+            if v.is_finite() {
+                Ok(())
+            } else {
+                Err(OnboardError::NonFinite(name, v))
+            }
+        };
+        finite("encoders[0]", readings.encoders.r)?;
+        finite("encoders[1]", readings.encoders.l)?;
+        if let Some(m) = readings.pose {
+            finite("measurement[0]", m.x)?;
+            finite("measurement[1]", m.y)?;
+            finite("measurement[2]", m.theta)?;
+        }
+        if let Command::Wheels(w) | Command::Residual(w) = command {
+            finite("wheel_cmd[0]", w.r)?;
+            finite("wheel_cmd[1]", w.l)?;
+        }
+        Ok(())
+    }
+
+    /// One onboard step: the tick's readings in, the wheel command (rad/s, clipped) out.
+    pub fn step(
+        &mut self,
+        readings: &Readings,
+        command: Command,
+    ) -> Result<LawCommand, OnboardError> {
+        self.check(readings, command)?;
+        self.filter(readings);
+        Ok(self.act(command))
+    }
+
+    /// [`Onboard::step`], and its record.
+    pub fn step_recorded(
+        &mut self,
+        readings: &Readings,
+        command: Command,
+    ) -> Result<OnboardRecord, OnboardError> {
+        let k = self.k;
+        let c = self.step(readings, command)?;
+        let reference = self.problem.reference();
+        let ref_idx = reference.index_at_tick(k);
+        Ok(OnboardRecord {
+            k,
+            t: k as f64 * self.problem.dt(),
+            ref_idx,
+            readings: *readings,
+            est: self.seen.estimate,
+            hat_post: self.est.pose,
+            reference: reference.samples()[ref_idx],
+            cmd: c.wheels,
+            fallback: c.fallback,
+            integrators: {
+                let pi = self.law.integrators();
+                (pi.ir, pi.il)
+            },
+            det_s: self.det_s,
+            p: self.est.p.to_matrix(),
+        })
+    }
+
+    /// Use other gains from the next tick on (validated: finite, >= 0).
+    pub fn set_gains(&mut self, gains: Gains) -> Result<(), ConfigError> {
+        gains.validate("gains")?;
+        self.set_valid_gains(gains);
+        Ok(())
+    }
+
+    /// [`Onboard::set_gains`] for gains known to be valid.
+    #[inline]
+    pub(crate) fn set_valid_gains(&mut self, gains: Gains) {
+        debug_assert!(gains.validate("gains").is_ok());
+        self.gains = gains;
+        self.control_gains = gains.into();
+    }
+
+    /// Run ahead what the law can once the filter has updated for the current tick (MPC's
+    /// solve); changes no result.
+    #[inline]
+    pub(crate) fn prepare(&mut self) {
+        let p = &*self.problem;
+        p.law
+            .prepare(&mut self.law, &self.seen, p.reference(), self.k);
+    }
+
+    /// The command the law would give at the current tick, after the filter's update, without
+    /// advancing anything.
+    pub fn preview(&self) -> Wheels {
+        let p = &*self.problem;
+        p.law.preview(
+            &self.law,
+            &self.control_gains,
+            &self.seen,
+            p.reference(),
+            self.k,
+        )
+    }
+
+    pub fn problem(&self) -> &Arc<Problem> {
+        &self.problem
+    }
+    pub fn gains(&self) -> Gains {
+        self.gains
+    }
+    /// The tick the next step takes.
+    pub fn k(&self) -> usize {
+        self.k
+    }
+    /// Time of the next step, `k dt`.
+    pub fn t(&self) -> f64 {
+        self.k as f64 * self.problem.dt()
+    }
+    pub fn done(&self) -> bool {
+        self.k >= self.problem.n_ticks()
+    }
+    /// The pose the law used at the last step (the start estimate before the first).
+    pub fn estimate(&self) -> Pose {
+        self.seen.estimate
+    }
+    /// The estimate, its heading's sine and cosine, and the encoder speeds the law uses.
+    pub fn seen(&self) -> &Seen {
+        &self.seen
+    }
+    /// The filter's covariance (NaN for dead reckoning).
+    pub fn covariance(&self) -> Matrix3<f64> {
+        self.est.p.to_matrix()
+    }
+    /// The filter's internal estimate.
+    pub fn filter_estimate(&self) -> Pose {
+        self.est.pose
+    }
+    /// The reference sample of the next step.
+    pub fn reference(&self) -> &RefSample {
+        self.problem.reference().at_tick(self.k)
+    }
+    /// The law's state (its integrators, its prediction).
+    pub fn law_state(&self) -> &LawState {
+        &self.law
+    }
+}
