@@ -27,6 +27,7 @@ except ModuleNotFoundError as e:  # a source checkout's folder, imported instead
     ) from None
 from diffsim_env.active import active_tune
 from diffsim_env.identify import identify
+from diffsim_env.onboard import Onboard
 from diffsim_env.problem import (
     bundled_models,
     bundled_problems,
@@ -41,6 +42,7 @@ from diffsim_env.vector import DiffDriveVectorEnv, batch_rollout
 
 __all__ = [
     "DiffDriveVectorEnv",
+    "Onboard",
     "Problem",
     "Simulator",
     "active_tune",

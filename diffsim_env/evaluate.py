@@ -261,6 +261,32 @@ class Policy:
         return action
 
 
+def load_policy(path: Path, cfg: dict[str, Any]) -> Policy:
+    """The model at ``path`` (a :func:`load_run`'s) as it acts in its run's env: on the CPU,
+    deterministic, with the run's observation normalization (``vecnormalize.pkl`` beside it).
+    The one loader of :func:`evaluate` and of :class:`diffsim_env.Onboard`."""
+    import stable_baselines3 as sb3
+
+    algo = getattr(sb3, str(cfg["algo"]), None)
+    if algo is None:
+        raise EvaluationError(f"--model: unknown algorithm {cfg['algo']!r} in config.yaml")
+    try:
+        with warnings.catch_warnings():
+            # An SAC model trained with n-step returns saved its replay buffer's class, and
+            # loading it warns that n_steps is ignored: no replay buffer is used here.
+            warnings.filterwarnings("ignore", message="`n_steps=.* is ignored")
+            model = algo.load(path, device="cpu")
+    except Exception as e:  # SB3 raises many kinds for a file that is not its model
+        raise EvaluationError(f"--model: cannot load {path} as {cfg['algo']}: {e}") from e
+    vn_path = path.parent / "vecnormalize.pkl"
+    return Policy(
+        model,
+        cfg["env_id"],
+        dict(cfg.get("env_kwargs") or {}),
+        observation_normalizer(vn_path if vn_path.is_file() else None),
+    )
+
+
 def policy_env(env_id: str, env_kwargs: dict[str, Any], episodes: int, seed: int) -> Any:
     """The vector env a policy is evaluated in: one sub-environment a task; the vector env's
     size limits are the user's ``--episodes``."""
@@ -357,29 +383,14 @@ def evaluate(
     env_kwargs = dict(cfg.get("env_kwargs") or {})
     if problem is not None:
         env_kwargs["problem"] = problem
-    algo = getattr(sb3, str(cfg["algo"]), None)
-    if algo is None:
+    if getattr(sb3, str(cfg["algo"]), None) is None:
         raise EvaluationError(f"--model: unknown algorithm {cfg['algo']!r} in config.yaml")
     # The problem, the baselines and the tasks' env first: bad input is an error before the
     # model is loaded and before any work.
     problem_src = env_kwargs.get("problem", "empty")
     p, others = static_controllers(env_kwargs, baselines)
     venv = policy_env(cfg["env_id"], env_kwargs, episodes, seed)
-    try:
-        with warnings.catch_warnings():
-            # An SAC model trained with n-step returns saved its replay buffer's class, and
-            # loading it warns that n_steps is ignored: no replay buffer is used here.
-            warnings.filterwarnings("ignore", message="`n_steps=.* is ignored")
-            model = algo.load(path, device="cpu")
-    except Exception as e:  # SB3 raises many kinds for a file that is not its model
-        raise EvaluationError(f"--model: cannot load {path} as {cfg['algo']}: {e}") from e
-    vn_path = path.parent / "vecnormalize.pkl"
-    agent = Policy(
-        model,
-        cfg["env_id"],
-        env_kwargs,
-        observation_normalizer(vn_path if vn_path.is_file() else None),
-    )
+    agent = load_policy(path, {**cfg, "env_kwargs": env_kwargs})
 
     say(f"policy on {episodes} tasks")
     policy = run_policy(agent, episodes, seed, venv)

@@ -34,8 +34,18 @@ use crate::problem::Problem;
 pub enum OnboardError {
     #[error("the run is done ({0} ticks); reset it first")]
     Done(usize),
-    #[error("{0} must be finite, got {1}")]
+    #[error("{0}: must be finite, got {1}")]
     NonFinite(&'static str, f64),
+    #[error("{0}")]
+    Order(&'static str),
+}
+
+fn finite(name: &'static str, v: f64) -> Result<(), OnboardError> {
+    if v.is_finite() {
+        Ok(())
+    } else {
+        Err(OnboardError::NonFinite(name, v))
+    }
 }
 
 /// The onboard stack of one problem (one task): estimator state, law state, gains, tick.
@@ -53,6 +63,8 @@ pub struct Onboard {
     pub(crate) seen: Seen,
     /// `det S` of the last update (NaN without a measurement, and for dead reckoning).
     pub(crate) det_s: f64,
+    /// Whether [`Onboard::sense`] ran for the current tick (only the public two-step use).
+    sensed: bool,
 }
 
 /// One onboard step, as a robot's log records it.
@@ -226,6 +238,7 @@ impl Onboard {
             k: 0,
             law: LawState::default(),
             det_s: f64::NAN,
+            sensed: false,
         }
     }
 
@@ -241,6 +254,7 @@ impl Onboard {
         self.law.reset();
         self.seen = Seen::initial(self.est.pose);
         self.det_s = f64::NAN;
+        self.sensed = false;
     }
 
     /// Back to tick 0; keeps the gains.
@@ -260,7 +274,7 @@ impl Onboard {
 
     /// The law's half of the step at the current tick; advances the tick.
     #[inline(always)]
-    pub(crate) fn act(&mut self, command: Command) -> LawCommand {
+    fn command_now(&mut self, command: Command) -> LawCommand {
         let c = decide(
             &self.problem,
             &mut self.law,
@@ -273,18 +287,19 @@ impl Onboard {
         c
     }
 
-    /// Check a tick's inputs: not done, every number finite (nothing else reaches a motor).
-    pub fn check(&self, readings: &Readings, command: Command) -> Result<(), OnboardError> {
+    /// The first half of a step: the tick's readings checked (not done, every number finite)
+    /// and the filter's update from them; then the law can be previewed
+    /// ([`Onboard::preview`]) and observed before [`Onboard::act`] commands the tick. A
+    /// second call for the same tick is refused.
+    pub fn sense(&mut self, readings: &Readings) -> Result<(), OnboardError> {
         if self.done() {
             return Err(OnboardError::Done(self.problem.n_ticks()));
         }
-        let finite = |name: &'static str, v: f64| {
-            if v.is_finite() {
-                Ok(())
-            } else {
-                Err(OnboardError::NonFinite(name, v))
-            }
-        };
+        if self.sensed {
+            return Err(OnboardError::Order(
+                "this tick's readings were given already; act() commands it",
+            ));
+        }
         finite("encoders[0]", readings.encoders.r)?;
         finite("encoders[1]", readings.encoders.l)?;
         if let Some(m) = readings.pose {
@@ -292,11 +307,29 @@ impl Onboard {
             finite("measurement[1]", m.y)?;
             finite("measurement[2]", m.theta)?;
         }
+        self.filter(readings);
+        self.prepare();
+        self.sensed = true;
+        Ok(())
+    }
+
+    /// The second half of a step: the tick's command (the law's, the caller's, or the law's
+    /// plus the caller's offset: [`Command`]), clipped; advances to the next tick. Needs
+    /// [`Onboard::sense`] for this tick first.
+    pub fn act(&mut self, command: Command) -> Result<LawCommand, OnboardError> {
+        if !self.sensed {
+            return Err(if self.done() {
+                OnboardError::Done(self.problem.n_ticks())
+            } else {
+                OnboardError::Order("no readings for this tick: sense() comes first")
+            });
+        }
         if let Command::Wheels(w) | Command::Residual(w) = command {
             finite("wheel_cmd[0]", w.r)?;
             finite("wheel_cmd[1]", w.l)?;
         }
-        Ok(())
+        self.sensed = false;
+        Ok(self.command_now(command))
     }
 
     /// One onboard step: the tick's readings in, the wheel command (rad/s, clipped) out.
@@ -305,22 +338,22 @@ impl Onboard {
         readings: &Readings,
         command: Command,
     ) -> Result<LawCommand, OnboardError> {
-        self.check(readings, command)?;
-        self.filter(readings);
-        Ok(self.act(command))
+        if let Command::Wheels(w) | Command::Residual(w) = command {
+            finite("wheel_cmd[0]", w.r)?;
+            finite("wheel_cmd[1]", w.l)?;
+        }
+        self.sense(readings)?;
+        self.act(command)
     }
 
-    /// [`Onboard::step`], and its record.
-    pub fn step_recorded(
-        &mut self,
-        readings: &Readings,
-        command: Command,
-    ) -> Result<OnboardRecord, OnboardError> {
-        let k = self.k;
-        let c = self.step(readings, command)?;
+    /// The record of the step just taken (after [`Onboard::act`]): tick `k`, its readings and
+    /// its command `c`, with the filter's and the law's state now.
+    pub fn record(&self, readings: &Readings, c: LawCommand) -> OnboardRecord {
+        let k = self.k - 1;
         let reference = self.problem.reference();
         let ref_idx = reference.index_at_tick(k);
-        Ok(OnboardRecord {
+        let pi = self.law.integrators();
+        OnboardRecord {
             k,
             t: k as f64 * self.problem.dt(),
             ref_idx,
@@ -330,13 +363,10 @@ impl Onboard {
             reference: reference.samples()[ref_idx],
             cmd: c.wheels,
             fallback: c.fallback,
-            integrators: {
-                let pi = self.law.integrators();
-                (pi.ir, pi.il)
-            },
+            integrators: (pi.ir, pi.il),
             det_s: self.det_s,
             p: self.est.p.to_matrix(),
-        })
+        }
     }
 
     /// Use other gains from the next tick on (validated: finite, >= 0).
@@ -363,8 +393,8 @@ impl Onboard {
             .prepare(&mut self.law, &self.seen, p.reference(), self.k);
     }
 
-    /// The command the law would give at the current tick, after the filter's update, without
-    /// advancing anything.
+    /// The command the law would give at the current tick, after the filter's update
+    /// ([`Onboard::sense`]), without advancing anything.
     pub fn preview(&self) -> Wheels {
         let p = &*self.problem;
         p.law.preview(

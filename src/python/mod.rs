@@ -13,6 +13,7 @@ use pyo3::types::PyDict;
 mod analysis;
 mod batch;
 mod env;
+mod onboard;
 mod problem;
 mod sim;
 
@@ -155,6 +156,8 @@ fn metric_names() -> Vec<&'static str> {
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<problem::PyProblem>()?;
     m.add_class::<sim::PySim>()?;
+    m.add_class::<onboard::PyOnboard>()?;
+    m.add_function(wrap_pyfunction!(onboard::onboard_signals, m)?)?;
     m.add_class::<env::PyEnvCore>()?;
     m.add_class::<batch::PyBatch>()?;
     m.add_function(wrap_pyfunction!(batch::batch_rollout, m)?)?;

@@ -34,6 +34,28 @@ fn record_dict<'py>(py: Python<'py>, rec: &TickRecord) -> PyResult<Bound<'py, Py
     Ok(d)
 }
 
+/// A reference sample as a dict.
+pub(crate) fn reference_dict<'py>(
+    py: Python<'py>,
+    r: &crate::model::planner::RefSample,
+) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    for (name, v) in [
+        ("x", r.x),
+        ("y", r.y),
+        ("theta", r.theta),
+        ("vx", r.vx),
+        ("vy", r.vy),
+        ("v", r.v),
+        ("omega", r.omega),
+        ("ax", r.ax),
+        ("ay", r.ay),
+    ] {
+        d.set_item(name, v)?;
+    }
+    Ok(d)
+}
+
 /// Two finite wheel speeds.
 fn wheels_from(cmd: &Bound<'_, PyAny>) -> PyResult<Wheels> {
     super::problem::reject_non_real("wheel_cmd", cmd)?;
@@ -221,22 +243,7 @@ impl PySim {
     /// The reference sample of the next tick.
     #[getter]
     fn reference<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        let r = self.sim.reference();
-        let d = PyDict::new(py);
-        for (name, v) in [
-            ("x", r.x),
-            ("y", r.y),
-            ("theta", r.theta),
-            ("vx", r.vx),
-            ("vy", r.vy),
-            ("v", r.v),
-            ("omega", r.omega),
-            ("ax", r.ax),
-            ("ay", r.ay),
-        ] {
-            d.set_item(name, v)?;
-        }
-        Ok(d)
+        reference_dict(py, self.sim.reference())
     }
     #[getter]
     fn problem(&self) -> PyProblem {

@@ -52,6 +52,7 @@ use crate::config::{Gains, GAIN_NAMES, MAX_TICKS};
 use crate::control::geometric::TrackingError;
 use crate::limits::{num, MAX_GAIN, MAX_REWARD_WEIGHT};
 use crate::metrics::EpisodeMetrics;
+use crate::onboard::Onboard;
 use crate::problem::Problem;
 use crate::sim::check_episode;
 use crate::sim::{Command, Sim};
@@ -63,6 +64,17 @@ pub enum ActionKind {
     Wheels,
     Residual,
     Gains,
+}
+
+impl ActionKind {
+    /// The kind's name, as the bindings spell it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Wheels => "wheels",
+            Self::Residual => "residual",
+            Self::Gains => "gains",
+        }
+    }
 }
 
 /// A bad environment setting or input, naming the argument.
@@ -384,6 +396,85 @@ impl EnvSpec {
         (low, high)
     }
 
+    /// What action `a` does on `problem` (see the module doc): the command of the ticks it is
+    /// held for, and for gain actions the gains it sets. The one action mapping of the
+    /// environments and of a policy on board.
+    #[inline]
+    pub fn decision(&self, problem: &Problem, action: &[f32]) -> (Command, Option<Gains>) {
+        let umax = problem.config().robot.max_wheel_speed;
+        let clip = |v: f32| f64::from(v).clamp(-1.0, 1.0);
+        match self.kind {
+            ActionKind::Wheels => (
+                Command::Wheels(Wheels::new(clip(action[0]) * umax, clip(action[1]) * umax)),
+                None,
+            ),
+            ActionKind::Residual => {
+                let u = self.residual_scale * umax;
+                (
+                    Command::Residual(Wheels::new(clip(action[0]) * u, clip(action[1]) * u)),
+                    None,
+                )
+            }
+            ActionKind::Gains => (
+                Command::Controller,
+                Some(self.gains_for(problem.gains(), action)),
+            ),
+        }
+    }
+
+    /// Write the observation of `board`'s current tick into `obs` (length
+    /// [`EnvSpec::obs_dim`]), after the filter's update of that tick: from what the robot
+    /// knows, so that the environments and a policy on board observe through this one
+    /// function. `preview` is the law's command for the tick (residual actions observe it);
+    /// `gain_logs` is [`EnvSpec::gain_logs`] at the problem's gains.
+    #[inline]
+    pub fn observe(
+        &self,
+        board: &Onboard,
+        preview: Wheels,
+        gain_logs: &[[f64; 2]; 7],
+        obs: &mut [f32],
+    ) {
+        let p = board.problem();
+        let seen = board.seen();
+        let e = seen.estimate;
+        let (s, c) = seen.estimate_sin_cos;
+        let k = board.k();
+        let reference = p.reference();
+        let r = reference.at_tick(k);
+        let umax = p.config().robot.max_wheel_speed;
+        let err = TrackingError::with_sin_cos(&e, (s, c), r);
+        obs[0] = err.ex as f32;
+        obs[1] = err.ey as f32;
+        obs[2] = err.sin_e as f32;
+        obs[3] = err.cos_e as f32;
+        obs[4] = r.v as f32;
+        obs[5] = r.omega as f32;
+        obs[6] = (seen.u_hat.r / umax) as f32;
+        obs[7] = (seen.u_hat.l / umax) as f32;
+        let mut i = 8;
+        for &d in &self.lookahead {
+            let q = TrackingError::with_sin_cos(&e, (s, c), reference.at_tick(k.saturating_add(d)));
+            obs[i] = q.ex as f32;
+            obs[i + 1] = q.ey as f32;
+            i += 2;
+        }
+        let n = p.n_ticks();
+        obs[i] = (1.0 - k as f64 / n as f64) as f32;
+        i += 1;
+        if self.kind == ActionKind::Residual {
+            obs[i] = (preview.r / umax) as f32;
+            obs[i + 1] = (preview.l / umax) as f32;
+        }
+        if self.kind == ActionKind::Gains {
+            let g = board.gains().to_array();
+            let g0 = p.gains().to_array();
+            for j in 0..7 {
+                obs[i + j] = self.gain_action_logs(j, g0[j], g[j], gain_logs[j]) as f32;
+            }
+        }
+    }
+
     /// Gains for a gain action (clipped to `[-1, 1]`); see the module doc.
     pub fn gains_for(&self, g0: Gains, action: &[f32]) -> Gains {
         let g0 = g0.to_array();
@@ -430,7 +521,7 @@ impl EnvSpec {
 
     /// [`EnvSpec::gain_logs_of`] of every gain at the problem's gains `g0` (zeros, unused, for
     /// the other action kinds).
-    fn gain_logs(&self, g0: Gains) -> [[f64; 2]; 7] {
+    pub fn gain_logs(&self, g0: Gains) -> [[f64; 2]; 7] {
         if self.kind != ActionKind::Gains {
             return [[0.0; 2]; 7];
         }
@@ -705,24 +796,12 @@ impl Env {
     #[inline]
     pub(crate) fn step_unchecked(&mut self, action: &[f32], obs: &mut [f32]) -> StepOutcome {
         let spec = &*self.spec;
-        let umax = self.sim.problem().config().robot.max_wheel_speed;
-        let clip = |v: f32| f64::from(v).clamp(-1.0, 1.0);
-        let command = match spec.kind {
-            ActionKind::Wheels => {
-                Command::Wheels(Wheels::new(clip(action[0]) * umax, clip(action[1]) * umax))
-            }
-            ActionKind::Residual => {
-                let u = spec.residual_scale * umax;
-                Command::Residual(Wheels::new(clip(action[0]) * u, clip(action[1]) * u))
-            }
-            ActionKind::Gains => {
-                let g = spec.gains_for(self.sim.problem().gains(), action);
-                // Bounds are finite, >= 0 and at most MAX_GAIN (validated), so the mapped
-                // gains are valid: no check (it allocates) on every step.
-                self.sim.set_valid_gains(g);
-                Command::Controller
-            }
-        };
+        let (command, gains) = spec.decision(self.sim.problem(), action);
+        if let Some(g) = gains {
+            // Bounds are finite, >= 0 and at most MAX_GAIN (validated), so the mapped gains
+            // are valid: no check (it allocates) on every step.
+            self.sim.set_valid_gains(g);
+        }
         let mut cost = 0.0;
         let mut last_cost = 0.0;
         let mut collided = false;
@@ -783,49 +862,9 @@ impl Env {
     /// Write the observation of the current state into `obs` (length [`EnvSpec::obs_dim`]).
     #[inline]
     pub fn observe(&self, obs: &mut [f32]) {
-        let sim = &self.sim;
-        let p = sim.problem();
-        let seen = sim.seen();
-        let e = seen.estimate;
-        let (s, c) = seen.estimate_sin_cos;
-        let k = sim.k();
-        let reference = p.reference();
-        let r = reference.at_tick(k);
-        let umax = p.config().robot.max_wheel_speed;
-        let err = TrackingError::with_sin_cos(&e, (s, c), r);
-        obs[0] = err.ex as f32;
-        obs[1] = err.ey as f32;
-        obs[2] = err.sin_e as f32;
-        obs[3] = err.cos_e as f32;
-        obs[4] = r.v as f32;
-        obs[5] = r.omega as f32;
-        obs[6] = (seen.u_hat.r / umax) as f32;
-        obs[7] = (seen.u_hat.l / umax) as f32;
-        let mut i = 8;
-        for &d in &self.spec.lookahead {
-            let q = TrackingError::with_sin_cos(&e, (s, c), reference.at_tick(k.saturating_add(d)));
-            obs[i] = q.ex as f32;
-            obs[i + 1] = q.ey as f32;
-            i += 2;
-        }
-        let n = p.n_ticks();
-        obs[i] = (1.0 - k as f64 / n as f64) as f32;
-        i += 1;
-        if self.spec.kind == ActionKind::Residual {
-            let c = sim.controller_preview().unwrap_or(Wheels::ZERO);
-            obs[i] = (c.r / umax) as f32;
-            obs[i + 1] = (c.l / umax) as f32;
-        }
-        if self.spec.kind == ActionKind::Gains {
-            let g = sim.gains().to_array();
-            let g0 = p.gains().to_array();
-            for j in 0..7 {
-                obs[i + j] = self
-                    .spec
-                    .gain_action_logs(j, g0[j], g[j], self.gain_logs[j])
-                    as f32;
-            }
-        }
+        let preview = self.sim.controller_preview().unwrap_or(Wheels::ZERO);
+        self.spec
+            .observe(self.sim.onboard(), preview, &self.gain_logs, obs);
     }
 
     /// Metrics of the episode so far.

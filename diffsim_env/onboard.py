@@ -1,0 +1,222 @@
+"""What a robot runs: the filter, the reference and the control law (or a trained policy),
+stepped on the robot's own sensor readings. The equations live in the Rust core
+(``src/onboard.rs``); this class resolves the problem and the policy and calls it."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import diffsim_env._core as _core
+from diffsim_env.problem import ProblemLike, load_problem
+
+
+class OnboardError(ValueError):
+    """A problem or a policy that cannot run on board, named with what does not fit."""
+
+
+class Onboard:
+    """The onboard stack of one problem: what a robot runs each tick.
+
+    Args:
+        problem: a bundled name, a YAML path (an active loop's ``tuned.yaml``, an experiment
+            file), a dict or a :class:`~diffsim_env.Problem`. A problem with ``randomize:`` is
+            refused (a robot runs one task): draw one with ``problem.episode(seed)``.
+        policy: a trained model to drive with (a ``diffsim train`` output folder or its
+            ``model.zip``, or a bundled model's name such as ``"ppo_residual"``), with its
+            ``config.yaml`` and ``vecnormalize.pkl`` beside it. It observes as its training
+            environment did, normalized as in training, and its deterministic action is
+            mapped as there (gain adjustments held for ``decision_ticks``, wheel commands,
+            residuals on either law).
+        log: keep every step's record for :meth:`log`.
+
+    At tick ``k`` (``t = k dt``) :meth:`step` takes that tick's readings, the encoder speeds
+    (the motor outputs over the last tick) and a pose measurement or ``None``, updates the
+    filter, takes the reference sample of ``t`` and returns the law's wheel command. Fed a
+    :class:`~diffsim_env.Simulator`'s logged readings (``ur_hat, ul_hat, meas_x, meas_y,
+    meas_theta``), it returns that simulator's ``ur_cmd, ul_cmd`` bit for bit.
+
+    Example::
+
+        board = Onboard("feasible")
+        while not board.done:
+            encoders, pose = (0.0, 0.0), (0.0, 0.0, 0.0)    # read the robot's sensors here
+            ur, ul = board.step(encoders, pose)              # send (ur, ul) to the motors
+    """
+
+    def __init__(self, problem: ProblemLike, policy: str | Path | None = None, *, log: bool = True):
+        self.problem = load_problem(problem)
+        if self.problem.randomized:
+            raise OnboardError(
+                "problem: it has a randomize: section and a robot runs one task; draw one "
+                "first (problem.episode(seed))"
+            )
+        self.policy = None if policy is None else _load_policy(policy)
+        if self.policy is None:
+            self._core = _core.Onboard(self.problem, log=log)
+        else:
+            kind, settings = self.policy.core_args
+            _check_fit(self.policy, self.problem)
+            self._core = _core.Onboard(self.problem, kind, log=log, **settings)
+            if self._core.obs_dim != self.policy.obs_dim:
+                raise OnboardError(
+                    f"policy: it observes {self.policy.obs_dim} numbers, its environment "
+                    f"({self.policy.env_id}) gives {self._core.obs_dim}"
+                )
+
+    def step(
+        self,
+        encoders: Sequence[float],
+        measurement: Sequence[float] | None = None,
+        wheel_cmd: Sequence[float] | None = None,
+        residual: bool = False,
+    ) -> tuple[float, float]:
+        """One tick: ``encoders=(ur_hat, ul_hat)`` in rad/s, ``measurement=(x, y, theta)``
+        or ``None`` (no pose this tick: the filter predicts only); returns ``(ur_cmd,
+        ul_cmd)`` in rad/s, clipped to the wheel limit. ``wheel_cmd=(u_r, u_l)`` replaces the
+        law (or, with ``residual=True``, is added to it), as in
+        :meth:`Simulator.tick <diffsim_env.Simulator.tick>`; not with a policy.
+
+        A NaN or infinite reading, a wrong shape or type is a ``ValueError``/``TypeError``
+        naming the argument, and nothing is commanded; a step after the last tick
+        (:attr:`done`) is refused with a ``RuntimeError`` (hold the motors at zero then)."""
+        if self.policy is None:
+            return self._core.step(encoders, measurement, wheel_cmd, residual)
+        if wheel_cmd is not None:
+            raise ValueError("wheel_cmd: a policy commands this Onboard; give no wheel_cmd")
+        core = self._core
+        core.sense(encoders, measurement)
+        if core.decision_due:
+            core.set_action(self.policy.act(core.observation()))
+        return core.act()
+
+    def reset(self) -> None:
+        """Back to tick 0: the filter, the law, the policy's held action and the log."""
+        self._core.reset()
+
+    def set_gains(self, gains: Sequence[float]) -> None:
+        """Use other gains ``[kx, ky, ktheta, kp_r, kp_l, ki_r, ki_l]`` from the next tick on."""
+        self._core.set_gains(gains)
+
+    def log(self) -> dict[str, np.ndarray]:
+        """Every step so far: a dict of 1-D float64 arrays, the columns of
+        :func:`diffsim_env._core.onboard_signals` (``t, ur_cmd, ul_cmd, ur_hat, ul_hat,
+        meas_x, meas_y, meas_theta`` and the onboard signals; ``meas_*`` NaN on a tick
+        without a measurement). ``diffsim identify`` reads it as a robot's log."""
+        return self._core.log()
+
+    @property
+    def done(self) -> bool:
+        """Whether every tick of the problem has been stepped."""
+        return self._core.done
+
+    @property
+    def k(self) -> int:
+        """The tick the next step takes."""
+        return self._core.k
+
+    @property
+    def t(self) -> float:
+        """The time of the next step, ``k dt`` (s)."""
+        return self._core.t
+
+    @property
+    def n_ticks(self) -> int:
+        return self._core.n_ticks
+
+    @property
+    def dt(self) -> float:
+        return self._core.dt
+
+    @property
+    def estimate(self) -> tuple[float, float, float]:
+        """The pose the law used at the last step (the start estimate before the first)."""
+        return self._core.estimate
+
+    @property
+    def covariance(self) -> np.ndarray:
+        """The filter's 3x3 covariance (NaN for dead reckoning)."""
+        return self._core.covariance
+
+    @property
+    def reference(self) -> dict[str, float]:
+        """The reference sample of the next step."""
+        return self._core.reference
+
+    @property
+    def gains(self) -> list[float]:
+        return list(self._core.gains)
+
+    @property
+    def knobs(self) -> dict[str, Any]:
+        """The law's knobs (names, values, the schema's field), as the problem states them."""
+        return self.problem.knobs
+
+    @property
+    def prediction(self) -> np.ndarray:
+        """The law's predicted poses after 1..N ticks (MPC; empty ``(0, 3)`` otherwise)."""
+        return self._core.prediction
+
+
+class _Policy:
+    """A trained model as it acts on board: deterministic, its observations normalized as in
+    training, with its environment's kind and settings."""
+
+    def __init__(self, path: Path, cfg: dict[str, Any]):
+        from diffsim_env.evaluate import EvaluationError, load_policy
+
+        self.path = path
+        self.env_id = str(cfg["env_id"])
+        self.env_kwargs = dict(cfg.get("env_kwargs") or {})
+        try:
+            policy = load_policy(path, cfg)
+        except EvaluationError as e:
+            raise OnboardError(str(e).replace("--model: ", "policy: ", 1)) from None
+        self.act = policy.act
+        self.obs_dim = int(np.prod(policy.model.observation_space.shape))
+        env = _policy_env(self.env_id, self.env_kwargs)
+        self.core_args = env._core_args
+        self.env_problem = env.problem
+        env.close()
+
+
+def _policy_env(env_id: str, env_kwargs: dict[str, Any]) -> Any:
+    from diffsim_env.envs.gains import DiffDriveGainsEnv
+    from diffsim_env.envs.wheels import DiffDriveWheelsEnv
+
+    name = env_id.split(":")[-1]
+    cls = {"DiffDriveGains-v0": DiffDriveGainsEnv, "DiffDriveWheels-v0": DiffDriveWheelsEnv}.get(
+        name
+    )
+    if cls is None:
+        raise OnboardError(f"policy: its environment {env_id!r} has no onboard form")
+    return cls(**env_kwargs)
+
+
+def _load_policy(policy: str | Path) -> _Policy:
+    from diffsim_env.evaluate import EvaluationError, load_run
+
+    try:
+        path, cfg = load_run(policy)
+    except EvaluationError as e:
+        raise OnboardError(str(e).replace("--model: ", "policy: ", 1)) from None
+    return _Policy(path, cfg)
+
+
+def _check_fit(policy: _Policy, problem: Any) -> None:
+    """Refuse a problem the policy was not trained for: another law, time step or wheel
+    limit (its observations and actions would mean something else)."""
+    trained = policy.env_problem
+    for what, mine, theirs in (
+        ("controller.type", problem.controller_type, trained.controller_type),
+        ("time_step", problem.dt, trained.dt),
+        ("robot.max_wheel_speed", problem.max_wheel_speed, trained.max_wheel_speed),
+    ):
+        if mine != theirs:
+            raise OnboardError(
+                f"problem: its {what} is {mine}, the policy's environment ({policy.env_id} on "
+                f"{policy.env_kwargs.get('problem', 'empty')!r}, {policy.path}) has {theirs}"
+            )

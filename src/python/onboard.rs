@@ -1,0 +1,371 @@
+//! `Onboard`: the onboard stack (filter, reference, law, and a policy's view) stepped on a
+//! robot's readings from Python.
+
+use std::sync::Arc;
+
+use numpy::{PyArray1, PyArray2, PyArrayMethods};
+use pyo3::exceptions::{PyRuntimeError, PyTypeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyString};
+
+use super::config_err;
+use super::env::{build_spec, with_action};
+use super::problem::{gains_from, reject_non_real, PyProblem};
+use crate::control::Command;
+use crate::math::{Pose, Wheels};
+use crate::onboard::{Onboard, OnboardError, OnboardRecord, Readings, ONBOARD_SIGNALS};
+use crate::rl::env::EnvSpec;
+
+/// Most steps a log keeps (about 300 bytes each).
+const MAX_ONBOARD_LOG: usize = crate::sim::MAX_LOG_TICKS;
+
+fn onboard_err(e: OnboardError) -> PyErr {
+    match e {
+        OnboardError::NonFinite(..) => PyValueError::new_err(e.to_string()),
+        OnboardError::Done(_) | OnboardError::Order(_) => PyRuntimeError::new_err(e.to_string()),
+    }
+}
+
+/// `n` real numbers named `arg` (a sequence or a 1-D array): a `TypeError` for what is not a
+/// sequence of real numbers, a `ValueError` for the wrong count or a non-finite value.
+fn reals<const N: usize>(arg: &str, obj: &Bound<'_, PyAny>, what: &str) -> PyResult<[f64; N]> {
+    if obj.is_instance_of::<PyString>() {
+        return Err(PyTypeError::new_err(format!(
+            "{arg}: expected {N} numbers {what}, got a string"
+        )));
+    }
+    reject_non_real(arg, obj)?;
+    let v: Vec<f64> = obj.extract().map_err(|_| {
+        PyTypeError::new_err(format!(
+            "{arg}: expected {N} numbers {what}, got {}",
+            obj.get_type().name().map_or("?".into(), |n| n.to_string())
+        ))
+    })?;
+    let a: [f64; N] = v.as_slice().try_into().map_err(|_| {
+        PyValueError::new_err(format!(
+            "{arg}: expected {N} numbers {what}, got {}",
+            v.len()
+        ))
+    })?;
+    if let Some(x) = a.iter().find(|x| !x.is_finite()) {
+        return Err(PyValueError::new_err(format!(
+            "{arg}: must be finite, got {x}"
+        )));
+    }
+    Ok(a)
+}
+
+fn readings_from(
+    encoders: &Bound<'_, PyAny>,
+    measurement: Option<&Bound<'_, PyAny>>,
+) -> PyResult<Readings> {
+    let [r, l] = reals::<2>("encoders", encoders, "(ur_hat, ul_hat) in rad/s")?;
+    let pose = match measurement {
+        Some(m) if !m.is_none() => {
+            let [x, y, th] = reals::<3>("measurement", m, "(x, y, theta) or None")?;
+            Some(Pose::new(x, y, th))
+        }
+        _ => None,
+    };
+    Ok(Readings {
+        encoders: Wheels::new(r, l),
+        pose,
+    })
+}
+
+fn command_from(wheel_cmd: Option<&Bound<'_, PyAny>>, residual: bool) -> PyResult<Command> {
+    Ok(match wheel_cmd {
+        Some(c) if !c.is_none() => {
+            let [r, l] = reals::<2>("wheel_cmd", c, "(u_r, u_l) in rad/s")?;
+            let w = Wheels::new(r, l);
+            if residual {
+                Command::Residual(w)
+            } else {
+                Command::Wheels(w)
+            }
+        }
+        _ => Command::Controller,
+    })
+}
+
+/// A policy's environment on board: its spec, the gain observation's logarithms, and the
+/// command its last action holds.
+struct PolicyView {
+    spec: Arc<EnvSpec>,
+    gain_logs: [[f64; 2]; 7],
+    held: Command,
+}
+
+#[pyclass(name = "Onboard", module = "diffsim_env._core")]
+pub struct PyOnboard {
+    board: Onboard,
+    view: Option<PolicyView>,
+    /// The current tick's readings, between `sense` and `act`.
+    readings: Option<Readings>,
+    log: Option<Vec<OnboardRecord>>,
+}
+
+impl PyOnboard {
+    fn view(&self) -> PyResult<&PolicyView> {
+        self.view.as_ref().ok_or_else(|| {
+            PyRuntimeError::new_err("this Onboard was made without an environment kind (kind=...)")
+        })
+    }
+}
+
+#[pymethods]
+impl PyOnboard {
+    /// The onboard stack of `problem` (one task: a randomized problem is refused). With
+    /// `kind` (`"wheels"`, `"residual"`, `"gains"`) and the environment's settings, it also
+    /// observes as that environment does and maps its actions (`observation`, `set_action`).
+    #[new]
+    #[pyo3(signature = (problem, kind=None, log=true, **settings))]
+    fn new(
+        problem: &PyProblem,
+        kind: Option<&str>,
+        log: bool,
+        settings: Option<&Bound<'_, PyDict>>,
+    ) -> PyResult<Self> {
+        let board = Onboard::new(problem.inner.clone()).map_err(config_err)?;
+        let view = match kind {
+            Some(kind) => {
+                let spec = build_spec(problem, kind, settings)?;
+                Some(PolicyView {
+                    gain_logs: spec.gain_logs(problem.inner.gains()),
+                    spec: Arc::new(spec),
+                    held: Command::Controller,
+                })
+            }
+            None => {
+                if settings.is_some_and(|d| !d.is_empty()) {
+                    return Err(PyValueError::new_err(
+                        "settings: environment settings need kind= ('wheels', 'residual' or \
+                         'gains')",
+                    ));
+                }
+                None
+            }
+        };
+        let n = board.problem().n_ticks();
+        if log && n > MAX_ONBOARD_LOG {
+            return Err(PyValueError::new_err(format!(
+                "log: {n} ticks is more than a log keeps ({MAX_ONBOARD_LOG}); use log=False"
+            )));
+        }
+        Ok(Self {
+            board,
+            view,
+            readings: None,
+            log: log.then(|| Vec::with_capacity(n)),
+        })
+    }
+
+    /// Back to tick 0 (the filter, the law, a policy's held action and the log); keeps the
+    /// gains.
+    fn reset(&mut self) {
+        self.board.reset();
+        self.readings = None;
+        if let Some(v) = &mut self.view {
+            v.held = Command::Controller;
+            self.board.set_valid_gains(self.board.problem().gains());
+        }
+        if let Some(log) = &mut self.log {
+            log.clear();
+        }
+    }
+
+    /// The first half of a step: this tick's readings, `encoders=(ur_hat, ul_hat)` in rad/s
+    /// and `measurement=(x, y, theta)` or None (predict only), and the filter's update.
+    #[pyo3(signature = (encoders, measurement=None))]
+    fn sense(
+        &mut self,
+        encoders: &Bound<'_, PyAny>,
+        measurement: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<()> {
+        let r = readings_from(encoders, measurement)?;
+        self.board.sense(&r).map_err(onboard_err)?;
+        self.readings = Some(r);
+        Ok(())
+    }
+
+    /// The second half: the tick's command `(ur_cmd, ul_cmd)`, clipped. `wheel_cmd` replaces
+    /// the law (or, with `residual=True`, is added to it); without it, the law's command (or
+    /// the one a policy's action holds, `set_action`).
+    #[pyo3(signature = (wheel_cmd=None, residual=false))]
+    fn act(
+        &mut self,
+        wheel_cmd: Option<&Bound<'_, PyAny>>,
+        residual: bool,
+    ) -> PyResult<(f64, f64)> {
+        let mut command = command_from(wheel_cmd, residual)?;
+        if let Some(v) = &self.view {
+            if command != Command::Controller {
+                return Err(PyValueError::new_err(
+                    "wheel_cmd: a policy commands this Onboard; give no wheel_cmd",
+                ));
+            }
+            command = v.held;
+        }
+        let c = self.board.act(command).map_err(onboard_err)?;
+        let r = self.readings.take().expect("act succeeded, so sense ran");
+        if let Some(log) = &mut self.log {
+            log.push(self.board.record(&r, c));
+        }
+        Ok((c.wheels.r, c.wheels.l))
+    }
+
+    /// One step: `sense(encoders, measurement)` then `act(wheel_cmd, residual)`.
+    #[pyo3(signature = (encoders, measurement=None, wheel_cmd=None, residual=false))]
+    fn step(
+        &mut self,
+        encoders: &Bound<'_, PyAny>,
+        measurement: Option<&Bound<'_, PyAny>>,
+        wheel_cmd: Option<&Bound<'_, PyAny>>,
+        residual: bool,
+    ) -> PyResult<(f64, f64)> {
+        command_from(wheel_cmd, residual)?;
+        self.sense(encoders, measurement)?;
+        self.act(wheel_cmd, residual)
+    }
+
+    /// Whether the current tick starts a policy's decision (every `decision_ticks` ticks).
+    #[getter]
+    fn decision_due(&self) -> PyResult<bool> {
+        let v = self.view()?;
+        Ok(self.board.k().is_multiple_of(v.spec.decision_ticks))
+    }
+
+    /// The environment's observation of the current tick (after `sense`), float32.
+    fn observation<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<f32>>> {
+        let v = self.view()?;
+        if self.readings.is_none() {
+            return Err(PyRuntimeError::new_err(
+                "observation: no readings for this tick yet; sense() comes first",
+            ));
+        }
+        let mut obs = vec![0f32; v.spec.obs_dim()];
+        v.spec
+            .observe(&self.board, self.board.preview(), &v.gain_logs, &mut obs);
+        Ok(PyArray1::from_vec(py, obs))
+    }
+
+    /// A policy's action (`[-1, 1]`, the environment's mapping), held until the next.
+    fn set_action(&mut self, action: &Bound<'_, PyAny>) -> PyResult<()> {
+        let spec = self.view()?.spec.clone();
+        let (command, gains) = with_action(action, spec.action_dim(), |a| {
+            Ok(spec.decision(self.board.problem(), a))
+        })?;
+        if let Some(g) = gains {
+            self.board.set_valid_gains(g);
+        }
+        if let Some(v) = &mut self.view {
+            v.held = command;
+        }
+        Ok(())
+    }
+
+    /// Use other gains `[kx, ky, ktheta, kp_r, kp_l, ki_r, ki_l]` from the next tick on.
+    fn set_gains(&mut self, gains: &Bound<'_, PyAny>) -> PyResult<()> {
+        let g = gains_from("gains", gains)?;
+        self.board.set_gains(g).map_err(config_err)
+    }
+
+    /// Every step since the start: a dict of 1-D float64 arrays, the columns of
+    /// `onboard_signals()`.
+    fn log<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let log = self
+            .log
+            .as_deref()
+            .ok_or_else(|| PyRuntimeError::new_err("this Onboard keeps no log (log=False)"))?;
+        let d = PyDict::new(py);
+        let rows: Vec<[f64; ONBOARD_SIGNALS.len()]> =
+            log.iter().map(OnboardRecord::values).collect();
+        for (j, name) in ONBOARD_SIGNALS.iter().enumerate() {
+            let col: Vec<f64> = rows.iter().map(|r| r[j]).collect();
+            d.set_item(*name, PyArray1::from_vec(py, col))?;
+        }
+        Ok(d)
+    }
+
+    #[getter]
+    fn k(&self) -> usize {
+        self.board.k()
+    }
+    #[getter]
+    fn t(&self) -> f64 {
+        self.board.t()
+    }
+    #[getter]
+    fn done(&self) -> bool {
+        self.board.done()
+    }
+    #[getter]
+    fn n_ticks(&self) -> usize {
+        self.board.problem().n_ticks()
+    }
+    #[getter]
+    fn dt(&self) -> f64 {
+        self.board.problem().dt()
+    }
+    /// The pose the law used at the last step (the start estimate before the first).
+    #[getter]
+    fn estimate(&self) -> (f64, f64, f64) {
+        let e = self.board.estimate();
+        (e.x, e.y, e.theta)
+    }
+    /// The filter's covariance, 3x3 (NaN for dead reckoning).
+    #[getter]
+    fn covariance<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let p = self.board.covariance();
+        let flat: Vec<f64> = (0..3)
+            .flat_map(|i| (0..3).map(move |j| p[(i, j)]))
+            .collect();
+        PyArray1::from_vec(py, flat).reshape([3, 3])
+    }
+    #[getter]
+    fn gains(&self) -> [f64; 7] {
+        self.board.gains().to_array()
+    }
+    /// The law's predicted poses after 1..N ticks from its last used solve, shape `(N, 3)`
+    /// (`(0, 3)` for a law that does not predict).
+    #[getter]
+    fn prediction<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let p = self.board.law_state().prediction();
+        let flat: Vec<f64> = p.iter().flatten().copied().collect();
+        PyArray1::from_vec(py, flat).reshape([p.len(), 3])
+    }
+    /// The reference sample of the next step (of the current one between `sense` and `act`).
+    #[getter]
+    fn reference<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        super::sim::reference_dict(py, self.board.reference())
+    }
+    #[getter]
+    fn problem(&self) -> PyProblem {
+        PyProblem {
+            inner: self.board.problem().clone(),
+        }
+    }
+    /// The environment kind this Onboard observes and acts for (None without one).
+    #[getter]
+    fn kind(&self) -> Option<&'static str> {
+        self.view.as_ref().map(|v| v.spec.kind.name())
+    }
+    #[getter]
+    fn decision_ticks(&self) -> PyResult<usize> {
+        Ok(self.view()?.spec.decision_ticks)
+    }
+    #[getter]
+    fn obs_dim(&self) -> PyResult<usize> {
+        Ok(self.view()?.spec.obs_dim())
+    }
+    #[getter]
+    fn action_dim(&self) -> PyResult<usize> {
+        Ok(self.view()?.spec.action_dim())
+    }
+}
+
+/// The columns of an onboard log.
+#[pyfunction]
+pub(crate) fn onboard_signals() -> Vec<&'static str> {
+    ONBOARD_SIGNALS.to_vec()
+}
