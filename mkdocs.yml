@@ -75,6 +75,7 @@ nav:
   - Identification and design: identification.md
   - Active learning: active.md
   - A real robot (plant): plant.md
+  - Deploy on a robot: deploy.md
   - Other RL libraries: libraries.md
   - Limits and bad input: limits.md
   - Reference:

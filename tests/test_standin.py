@@ -5,13 +5,17 @@ setting shows its signature; bad settings are refused by name. Work is bounded i
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 import diffsim_env
+from diffsim_env.identify import read_log
+from diffsim_env.plants import example
 from diffsim_env.plants.standin import StandinRobot, ticks_of, wrap_angle
 
+DATA = Path(__file__).parent / "data"
 NOISE = ("noise_pos", "noise_angle", "enc_angle_noise")
 
 
@@ -335,3 +339,92 @@ def test_wrap_angle_is_half_open():
     assert wrap_angle(-math.pi) == -math.pi
     assert wrap_angle(3 * math.pi + 0.5) == pytest.approx(-math.pi + 0.5)
     assert wrap_angle(-1e-300) == -1e-300
+
+
+# ---- the example plant: the stand-in driven through Onboard
+
+
+def experiment(tmp_path, seconds: float = 1.0):
+    """``active_model.yaml`` shortened to ``seconds`` (``seconds / 0.01 + 1`` ticks)."""
+    d = diffsim_env.load_problem(DATA / "active_model.yaml").to_dict()
+    d["sim_time"] = seconds
+    path = tmp_path / "round_1.yaml"
+    path.write_text(diffsim_env.load_problem(d).to_yaml())
+    return path
+
+
+class Recording(StandinRobot):
+    """The stand-in, recording what was written to it."""
+
+    def __init__(self, *a, **k):
+        super().__init__(*a, **k)
+        self.written = []
+
+    def write(self, ur_cmd, ul_cmd):
+        self.written.append((ur_cmd, ul_cmd))
+        super().write(ur_cmd, ul_cmd)
+
+
+@pytest.fixture
+def recording(monkeypatch):
+    """The example plant's robot, kept for the test to look at."""
+    made = []
+
+    def make(problem, seed, **settings):
+        made.append(Recording(problem, seed=seed, **settings))
+        return made[-1]
+
+    monkeypatch.setattr(example, "make_robot", make)
+    monkeypatch.setattr(example, "stop_requested", False)
+    return made
+
+
+def test_the_plant_drives_the_standin_through_onboard(tmp_path, recording):
+    exp = experiment(tmp_path)
+    r = example.drive(exp, tmp_path / "log.csv", seed=3, pose_rate_hz=20, delay_ms=10)
+    (rb,) = recording
+    assert r.ticks == 101 and rb.k == 102  # every tick, then a zero command
+    assert rb.written[-1] == (0.0, 0.0)
+    log = read_log(r.log)
+    assert tuple(log) == example.COLUMNS and len(log["t"]) == 101
+    np.testing.assert_allclose(log["t"], np.arange(101) * 0.01, rtol=0, atol=1e-12)
+    assert [tuple(c) for c in zip(log["ur_cmd"], log["ul_cmd"], strict=True)] == rb.written[:-1]
+    assert np.flatnonzero(np.isfinite(log["meas_x"])).tolist() == list(range(0, 101, 5))
+    # The commands are Onboard's on the readings logged.
+    onboard = diffsim_env.Onboard(exp)
+    for k in range(101):
+        meas = (log["meas_x"][k], log["meas_y"][k], log["meas_theta"][k])
+        cmd = onboard.step(
+            (log["ur_hat"][k], log["ul_hat"][k]), None if np.isnan(meas[0]) else meas
+        )
+        assert cmd == (log["ur_cmd"][k], log["ul_cmd"][k])
+
+
+def test_the_plant_stops_the_motors_on_sigterm(tmp_path, recording, monkeypatch):
+    monkeypatch.setattr(example, "stop_requested", True)  # as the SIGTERM handler does
+    with pytest.raises(example.StoppedError):
+        example.drive(experiment(tmp_path), tmp_path / "log.csv")
+    assert recording[0].written == [(0.0, 0.0)]
+    assert not (tmp_path / "log.csv").exists()
+
+
+def test_the_plant_in_real_time_counts_its_deadlines(tmp_path, recording):
+    r = example.drive(experiment(tmp_path, 0.1), tmp_path / "log.csv", realtime=True)
+    assert r.ticks == 11 and len(r.step_s) == 11 and np.all(r.step_s > 0)
+    assert 0 <= r.missed <= 11
+    assert "11 ticks (real time, " in r.summary()
+
+
+def test_the_plant_refuses_a_bad_flag_by_name(tmp_path, capsys):
+    exp = experiment(tmp_path)
+    for flags, msg in [
+        (["--delay-ms", "-3"], "--delay-ms: must be in [0, 10000], got -3"),
+        (["--motor", "5,0"], "--motor: the damping must be > 0"),
+        (["--pose-rate", "1000"], "--pose-rate: must be in (0, 100] Hz"),
+        (["--motor", "5"], "argument --motor: expected two numbers"),
+    ]:
+        with pytest.raises(SystemExit) as e:
+            example.main([str(exp), *flags])
+        assert e.value.code == 2
+        assert msg in capsys.readouterr().err
+    assert not (tmp_path / "round_1_robot.csv").exists()
