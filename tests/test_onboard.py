@@ -1,0 +1,131 @@
+"""diffsim_env.Onboard: the onboard stack fed a simulation's (or an environment's) own
+readings gives its commands bit for bit; bad input never reaches a motor."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import diffsim_env
+from diffsim_env import Onboard, Simulator, identify, load_problem
+from diffsim_env.evaluate import load_policy, load_run, replay
+from diffsim_env.identify import EXPERIMENT_COLUMNS
+from diffsim_env.onboard import OnboardError
+
+def readings(log: dict[str, np.ndarray], k: int) -> tuple[tuple[float, float], tuple[float, ...]]:
+    return (log["ur_hat"][k], log["ul_hat"][k]), (
+        log["meas_x"][k],
+        log["meas_y"][k],
+        log["meas_theta"][k],
+    )
+
+
+def drive(task, seed: int, residual: bool | None) -> tuple[dict, np.ndarray]:
+    """A simulation's log and the commands an Onboard gives on its readings (``residual``:
+    None for the law alone, else offsets added or wheel commands given instead)."""
+    sim = Simulator(task, seed=seed)
+    rng = np.random.default_rng(seed)
+    extra = rng.normal(scale=4.0, size=(sim.n_ticks, 2))
+    for k in range(sim.n_ticks):
+        sim.tick(None if residual is None else tuple(extra[k]), residual=bool(residual))
+    log = sim.log()
+    board = Onboard(task)
+    out = []
+    for k in range(len(log["k"])):
+        enc, meas = readings(log, k)
+        cmd = None if residual is None else tuple(extra[k])
+        out.append(board.step(enc, meas, cmd, residual=bool(residual)))
+    return log, np.array(out), board
+
+
+@pytest.mark.parametrize(
+    "name", ["feasible", "dead_reckoning", "obstacles", "random_tracks_mpc", "random_tracks_tuned"]
+)
+@pytest.mark.parametrize("residual", [None, True, False])
+def test_fed_a_simulators_readings_it_gives_its_commands_bit_for_bit(name, residual):
+    p = load_problem(name)
+    task = p.episode(4) if p.randomized else p
+    log, out, board = drive(task, 4, residual)
+    assert np.array_equal(out[:, 0], log["ur_cmd"]) and np.array_equal(out[:, 1], log["ul_cmd"])
+    own = board.log()
+    for c in ("t", "est_x", "est_theta", "hat_post_y", "ref_x", "ir", "il", "detS", "P11"):
+        assert np.array_equal(own[c], log[c], equal_nan=True), c
+    assert board.done and board.k == task.n_ticks
+
+
+def test_every_shipped_policy_commands_as_in_its_environment():
+    for name in diffsim_env.bundled_models():
+        path, cfg = load_run(name)
+        log, task, _ = replay(load_policy(path, cfg), seed=21)
+        board = Onboard(task, policy=name)
+        out = np.array([board.step(*readings(log, k)) for k in range(len(log["k"]))])
+        assert np.array_equal(out[:, 0], log["ur_cmd"]), name
+        assert np.array_equal(out[:, 1], log["ul_cmd"]), name
+        # reset() starts over: the same commands again.
+        board.reset()
+        again = [board.step(*readings(log, k)) for k in range(5)]
+        assert np.array_equal(np.array(again), out[:5]), name
+
+
+def test_a_policy_that_does_not_fit_is_refused_naming_both():
+    task = load_problem("random_tracks").episode(1)  # the geometric law
+    with pytest.raises(OnboardError, match=r"controller.type is geometric.*ppo_residual_mpc.*mpc"):
+        Onboard(task, policy="ppo_residual_mpc")
+    with pytest.raises(OnboardError, match="policy: no such model file"):
+        Onboard(task, policy="no/such/model")
+    board = Onboard(task, policy="ppo_residual")
+    with pytest.raises(ValueError, match="wheel_cmd: a policy commands"):
+        board.step((0.0, 0.0), (0.0, 0.0, 0.0), wheel_cmd=(1.0, 1.0))
+
+
+def test_a_randomized_problem_is_refused_unless_a_task_is_drawn():
+    with pytest.raises(OnboardError, match="problem: it has a randomize: section"):
+        Onboard("random_tracks")
+    assert Onboard(load_problem("random_tracks").episode(0)).n_ticks > 0
+
+
+def test_bad_readings_never_reach_a_motor():
+    board = Onboard("feasible")
+    for kwargs, err, match in [
+        ({"encoders": (float("nan"), 0.0)}, ValueError, "encoders: must be finite, got NaN"),
+        ({"encoders": (0.0, 0.0, 0.0)}, ValueError, "encoders: expected 2 numbers"),
+        ({"encoders": "ab"}, TypeError, "encoders: expected 2 numbers"),
+        ({"encoders": (True, 0.0)}, TypeError, "encoders: expected real numbers"),
+        ({"encoders": None}, TypeError, "encoders: expected 2 numbers"),
+        (
+            {"encoders": (0, 0), "measurement": (0.0, float("inf"), 0.0)},
+            ValueError,
+            "measurement: must be finite",
+        ),
+        ({"encoders": (0, 0), "measurement": (0.0, 0.0)}, ValueError, "measurement: expected 3"),
+        ({"encoders": (0, 0), "wheel_cmd": (0.0, float("nan"))}, ValueError, "wheel_cmd: must be"),
+    ]:
+        with pytest.raises(err, match=match):
+            board.step(**kwargs)
+        assert board.k == 0, kwargs  # nothing was stepped
+    ur, ul = board.step(np.array([1.0, 2.0]), None)  # an array is a sequence too
+    assert (ur, ul) == (board.log()["ur_cmd"][0], board.log()["ul_cmd"][0])
+    while not board.done:
+        board.step((0.0, 0.0))
+    with pytest.raises(RuntimeError, match="the run is done"):
+        board.step((0.0, 0.0))
+
+
+def test_without_a_measurement_the_filter_predicts_only():
+    board = Onboard("feasible")
+    p0 = board.covariance.copy()
+    board.step((10.0, 10.0), None)
+    assert board.covariance[0, 0] > p0[0, 0]
+    log = board.log()
+    assert np.isnan(log["meas_x"][0]) and log["has_meas"][0] == 0.0
+    assert np.isnan(log["detS"][0])
+
+
+def test_its_log_is_one_identification_reads(tmp_path):
+    log, _, board = drive(load_problem("peer_default"), 2, None)
+    own = board.log()
+    for c in EXPERIMENT_COLUMNS:
+        assert c in own
+    a = identify("peer_default", [log])
+    b = identify("peer_default", [own])
+    assert a["estimates"] == b["estimates"]
