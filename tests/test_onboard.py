@@ -12,6 +12,7 @@ from diffsim_env.evaluate import load_policy, load_run, replay
 from diffsim_env.identify import EXPERIMENT_COLUMNS
 from diffsim_env.onboard import OnboardError
 
+
 def readings(log: dict[str, np.ndarray], k: int) -> tuple[tuple[float, float], tuple[float, ...]]:
     return (log["ur_hat"][k], log["ul_hat"][k]), (
         log["meas_x"][k],
