@@ -21,7 +21,7 @@ use nalgebra::Matrix3;
 
 use crate::config::Gains;
 use crate::control::geometric::ControlGains;
-use crate::control::{compose, Command, LawCommand, LawState, Seen};
+use crate::control::{Command, LawCommand, LawState, Seen};
 use crate::error::ConfigError;
 use crate::math::{Pose, Wheels};
 use crate::model::estimator::{EstimatorOutput, EstimatorState};
@@ -186,7 +186,7 @@ impl OnboardRecord {
 }
 
 /// The law's command at tick `k` from what it sees (or the caller's command, or both: the one
-/// rule of [`compose`]); tells the law what the robot was given. The onboard step's law half,
+/// rule of [`Command::compose`]); tells the law what the robot was given. The onboard step's law half,
 /// the one definition for [`Onboard::step`] and the simulator's tick.
 #[inline(always)]
 pub(crate) fn decide(
@@ -197,14 +197,18 @@ pub(crate) fn decide(
     k: usize,
     command: Command,
 ) -> LawCommand {
-    let mut fallback = false;
-    let wheels = compose(command, problem.law.max_wheel_speed(), || {
-        let c = problem
+    let own = if command.needs_law() {
+        problem
             .law
-            .command(law, gains, seen, problem.reference(), k);
-        fallback = c.fallback;
-        c.wheels
-    });
+            .command(law, gains, seen, problem.reference(), k)
+    } else {
+        LawCommand {
+            wheels: Wheels::ZERO,
+            fallback: false,
+        }
+    };
+    let wheels = command.compose(problem.law.max_wheel_speed(), own.wheels);
+    let fallback = own.fallback;
     problem.law.applied(law, wheels);
     LawCommand { wheels, fallback }
 }

@@ -255,7 +255,6 @@ pub(crate) struct Sensed<T = f64> {
 /// What one tick produced, over a scalar.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Ticked<T = f64> {
-    pub seen: Seen<T>,
     pub cmd: Wheels<T>,
     /// The true pose before the robot's step (the pose the estimate refers to).
     pub before: Pose<T>,
@@ -267,14 +266,15 @@ pub struct Ticked<T = f64> {
 }
 
 /// The plant's readings of a tick (the sensors drawn from the truth: encoders, then the pose),
-/// and the onboard filter's update from them.
+/// and the onboard filter's update from them, which sets what the law sees (`seen`).
 #[inline(always)]
 pub(crate) fn sense<T: Real, R: Rng + ?Sized>(
     m: &Models<'_, T>,
     robot: &RobotState<T>,
     est: &mut EstimatorState<T>,
+    seen: &mut Seen<T>,
     rng: &mut R,
-) -> (Sensed<T>, Seen<T>) {
+) -> Sensed<T> {
     let hat_plot = est.pose;
     let u_in = robot.wheels;
     let encoders = m.sensors.encoders(u_in, rng);
@@ -288,21 +288,19 @@ pub(crate) fn sense<T: Real, R: Rng + ?Sized>(
             pose: Some(meas),
         },
     );
-    (
-        Sensed {
-            meas,
-            det_s: out.det_s,
-            hat_plot,
-            u_in,
-        },
-        Seen::from(&out),
-    )
+    *seen = Seen::from(&out);
+    Sensed {
+        meas,
+        det_s: out.det_s,
+        hat_plot,
+        u_in,
+    }
 }
 
 /// One tick of `problem`'s loop, the one definition over any scalar: the plant's readings and
-/// the filter's update ([`sense`], unless `sensed` already holds them), the onboard law's
-/// command from what it sees at tick `k` (`law`, given the reference through `problem`), the
-/// robot's step, and the world's cost and collision.
+/// the filter's update ([`sense`], unless `sensed` already holds them and `seen` what they
+/// gave), the onboard law's command from what it sees at tick `k` (`law`, given the
+/// reference through `problem`), the robot's step, and the world's cost and collision.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 pub(crate) fn tick<T: Real, R: Rng + ?Sized>(
@@ -310,16 +308,17 @@ pub(crate) fn tick<T: Real, R: Rng + ?Sized>(
     problem: &Problem,
     robot: &mut RobotState<T>,
     est: &mut EstimatorState<T>,
+    seen: &mut Seen<T>,
     k: usize,
-    sensed: Option<(Sensed<T>, Seen<T>)>,
+    sensed: Option<Sensed<T>>,
     law: impl FnOnce(&Seen<T>) -> Wheels<T>,
     rng: &mut R,
 ) -> (Sensed<T>, Ticked<T>) {
-    let (sensed, seen) = match sensed {
+    let sensed = match sensed {
         Some(s) => s,
-        None => sense(m, robot, est, rng),
+        None => sense(m, robot, est, seen, rng),
     };
-    let cmd = law(&seen);
+    let cmd = law(seen);
     let before = robot.pose;
     let body = m.robot.step(robot, cmd, rng);
     let pose = robot.pose;
@@ -332,7 +331,6 @@ pub(crate) fn tick<T: Real, R: Rng + ?Sized>(
     (
         sensed,
         Ticked {
-            seen,
             cmd,
             before,
             body,
@@ -455,9 +453,13 @@ impl Sim {
     pub fn prepare(&mut self) {
         if self.pending.is_none() && !self.done() {
             let b = &mut self.board;
-            let (sensed, seen) = sense(&b.problem.models(), &self.robot, &mut b.est, &mut self.rng);
-            b.seen = seen;
-            b.det_s = sensed.det_s;
+            let sensed = sense(
+                &b.problem.models(),
+                &self.robot,
+                &mut b.est,
+                &mut b.seen,
+                &mut self.rng,
+            );
             b.prepare();
             self.pending = Some(sensed);
         }
@@ -471,24 +473,22 @@ impl Sim {
         let b = &mut self.board;
         let k = b.k;
         let p = &*b.problem;
-        let pending = self.pending.take().map(|s| (s, b.seen));
         let mut fallback = false;
         let (sensed, t) = tick(
             &p.models(),
             p,
             &mut self.robot,
             &mut b.est,
+            &mut b.seen,
             k,
-            pending,
+            self.pending.take(),
             |seen| {
-                b.seen = *seen;
-                let c = decide(p, &mut b.law, &b.control_gains, &b.seen, k, command);
+                let c = decide(p, &mut b.law, &b.control_gains, seen, k, command);
                 fallback = c.fallback;
                 c.wheels
             },
             &mut self.rng,
         );
-        b.det_s = sensed.det_s;
         b.k = k + 1;
         self.metrics.fallbacks += usize::from(fallback);
         self.metrics.add(&t.error, &t.error_legacy, t.collided);

@@ -20,6 +20,7 @@ use rand_xoshiro::Xoshiro256PlusPlus;
 use rayon::prelude::*;
 
 use crate::config::Gains;
+use crate::control::Seen;
 use crate::error::ConfigError;
 use crate::math::{Pose, Wheels};
 use crate::metrics::MetricsAccumulator;
@@ -157,12 +158,18 @@ fn episode<const N: usize>(
             .collect()
     };
     let reference = ep.reference();
+    let mut seen = Seen {
+        estimate: est_state.pose,
+        estimate_sin_cos: est_state.sin_cos,
+        u_hat: Wheels::lift(Wheels::ZERO),
+    };
     for k in 0..n {
         let (_, t) = tick(
             &models,
             &ep,
             &mut state,
             &mut est_state,
+            &mut seen,
             k,
             None,
             |seen| law.command(seen, reference, k),
@@ -173,8 +180,8 @@ fn episode<const N: usize>(
             let p = state.pose;
             poses.push(p.re());
             poses_jac.push(jac(&p));
-            estimates.push(t.seen.estimate.re());
-            estimates_jac.push(jac(&t.seen.estimate));
+            estimates.push(seen.estimate.re());
+            estimates_jac.push(jac(&seen.estimate));
         }
     }
     let m = acc.finish(&state.pose, ep.goal());

@@ -9,8 +9,8 @@
 //! resets), so [`crate::sim::Sim`], the RL environments, residual actions and the metrics call
 //! the law without asking which one runs.
 //!
-//! Every law returns wheel commands clipped to `+-max_wheel_speed`; [`compose`] is the one rule
-//! that combines them with a caller's command ([`Command`]).
+//! Every law returns wheel commands clipped to `+-max_wheel_speed`; [`Command::compose`] is the
+//! one rule that combines them with a caller's command.
 
 pub mod geometric;
 pub mod mpc;
@@ -96,18 +96,22 @@ impl<T: Real> DifferentiableLaw<T> {
     }
 }
 
-/// The command the robot is given: the law's own (already clipped), the caller's, or the law's
-/// plus the caller's offset, clipped to `+-max`. The one definition of that rule, over any
-/// scalar (the simulator and its dual-number runs, the sensitivity module's); `law` is called
-/// only when its command is used.
-#[inline(always)]
-pub fn compose<T: Real>(command: Command, max: f64, law: impl FnOnce() -> Wheels<T>) -> Wheels<T> {
-    match command {
-        Command::Controller => law(),
-        Command::Wheels(w) => Wheels::lift(w).clip(max),
-        Command::Residual(w) => {
-            let c = law();
-            Wheels::new(c.r + w.r, c.l + w.l).clip(max)
+impl Command {
+    /// Whether the robot's command needs the law's own ([`Command::compose`]).
+    #[inline(always)]
+    pub fn needs_law(self) -> bool {
+        !matches!(self, Self::Wheels(_))
+    }
+
+    /// The command the robot is given: the law's own `law` (already clipped), the caller's,
+    /// or the law's plus the caller's offset, clipped to `+-max`. The one definition of that
+    /// rule, over any scalar; `law` is read only when [`Command::needs_law`].
+    #[inline(always)]
+    pub fn compose<T: Real>(self, max: f64, law: Wheels<T>) -> Wheels<T> {
+        match self {
+            Self::Controller => law,
+            Self::Wheels(w) => Wheels::lift(w).clip(max),
+            Self::Residual(w) => Wheels::new(law.r + w.r, law.l + w.l).clip(max),
         }
     }
 }
