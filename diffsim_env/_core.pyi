@@ -26,11 +26,14 @@ def metric_names() -> list[str]:
 
 def batch_rollout(
     problem: Problem,
-    gains: npt.NDArray[np.float64],
+    knobs: npt.NDArray[np.float64] | None,
     seeds: npt.NDArray[np.uint64],
     threads: int | None = None,
+    *,
+    gains: npt.NDArray[np.float64] | None = None,
 ) -> npt.NDArray[np.float64]:
-    """(M, R, 7) metrics of every gain row and seed; use diffsim_env.batch_rollout."""
+    """(M, R, 7) metrics of every knob row (or gain row) and seed; use
+    diffsim_env.batch_rollout."""
 
 class Problem:
     """A validated problem with its planned reference."""

@@ -192,24 +192,27 @@ def run_static(
     p: Any, controllers: dict[str, dict[str, Any]], seeds: np.ndarray
 ) -> dict[str, dict[str, np.ndarray]]:
     """Every static controller on ``p``'s tasks of ``seeds``: per name, the metric arrays.
-    Those whose law's knobs are the gains run as gain rows of one ``batch_rollout``, every
-    other law (MPC) as its own."""
+    Controllers whose problems differ only in the values of their law's knobs (the gains of
+    geometric ones, the weights of MPC ones otherwise alike) run as knob rows of one
+    ``batch_rollout``."""
     problems = {n: with_controller(p, c) for n, c in controllers.items()}
-    by_gains = {n: q for n, q in problems.items() if q.knobs["key"] == "gains"}
+    groups: list[tuple[Any, list[str]]] = []
+    for n, q in problems.items():
+        values = q.knobs["values"]
+        for base, names in groups:
+            if base.knobs["names"] == q.knobs["names"] and base.with_knobs(values) == q:
+                names.append(n)
+                break
+        else:
+            groups.append((q, [n]))
     out: dict[str, dict[str, np.ndarray]] = {}
-    if by_gains:
-        q = next(iter(by_gains.values()))
-        names = list(by_gains)
-        # In calls of at most the core's episodes per rollout (rows x seeds).
-        per = max(1, _core.MAX_ROLLOUT_EPISODES // len(seeds))
+    # In calls of at most the core's episodes per rollout (rows x seeds).
+    per = max(1, _core.MAX_ROLLOUT_EPISODES // len(seeds))
+    for base, names in groups:
         for i in range(0, len(names), per):
             part = names[i : i + per]
-            res = batch_rollout(q, np.array([by_gains[n].gains for n in part]), seeds)
+            res = batch_rollout(base, [problems[n].knobs["values"] for n in part], seeds)
             out |= {n: {k: v[j] for k, v in res.items()} for j, n in enumerate(part)}
-    for n, q in problems.items():
-        if n not in by_gains:
-            res = batch_rollout(q, None, seeds)
-            out[n] = {k: v[0] for k, v in res.items()}
     return {n: out[n] for n in controllers}
 
 

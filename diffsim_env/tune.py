@@ -153,17 +153,6 @@ def with_knobs(p: Any, values: list[float]) -> Any:
     return p.with_knobs(values, knobs(p)[2])
 
 
-def rollout_rows(
-    p: Any, rows: list[list[float]], seeds: np.ndarray, threads: int | None = None
-) -> dict[str, np.ndarray]:
-    """``batch_rollout`` of every row of :func:`knobs` values on ``seeds``: ``(M, R)``. Gain
-    rows run as one batch (``batch_rollout`` takes gain rows); other knobs one batch a row."""
-    if knobs(p)[2] == "gains":
-        return batch_rollout(p, np.array(rows), seeds, threads=threads)
-    outs = [batch_rollout(with_knobs(p, r), None, seeds, threads=threads) for r in rows]
-    return {k: np.concatenate([o[k] for o in outs]) for k in outs[0]}
-
-
 def bounds(
     given: list[float], names: tuple[str, ...] = GAIN_NAMES
 ) -> dict[str, tuple[float, float]]:
@@ -203,7 +192,7 @@ def heldout(
     seeds = np.arange(n, dtype=np.uint64) + np.uint64(HELDOUT_SEED0)
     names = list(rows)
     key = knobs(problem)[2]
-    out = rollout_rows(problem, [rows[k] for k in names], seeds, threads=threads)
+    out = batch_rollout(problem, [rows[k] for k in names], seeds, threads=threads)
     res: dict[str, Any] = {"seeds": [int(seeds[0]), int(seeds[-1])], "n": n, "metric": metric}
     for i, k in enumerate(names):
         res[k] = {key: rows[k]}
@@ -422,7 +411,7 @@ def _gradient(**a: Any) -> dict[str, Any]:
 
     # The opening design: one plain batch of its rows (as many as the budget allows).
     rows = [[d[n] for n in names] for d in a["design"][:trials]]
-    costs = rollout_rows(p, rows, seeds)[metric].mean(axis=1)
+    costs = batch_rollout(p, rows, seeds)[metric].mean(axis=1)
     for i, (r, c) in enumerate(zip(rows, costs, strict=True)):
         record(np.array(r), float(c), i)
 
@@ -535,7 +524,7 @@ def _optuna(**a: Any) -> dict[str, Any]:
     n_before = len(st.trials)
 
     def cost_of(g: list[float]) -> float:
-        return float(rollout_rows(p, [g], seeds)[metric].mean())
+        return float(batch_rollout(p, [g], seeds)[metric].mean())
 
     def attrs(c: float) -> dict[str, Any]:
         return {"worker": worker, "wall": time.perf_counter() - t0, metric: c}
@@ -545,7 +534,7 @@ def _optuna(**a: Any) -> dict[str, Any]:
         # The process that creates the study runs its opening design (the given gains first)
         # and records the trials directly: no waiting queue for concurrent workers to race on.
         rows = design[:remaining]
-        costs = rollout_rows(p, [[r[n] for n in names] for r in rows], seeds)[metric]
+        costs = batch_rollout(p, [[r[n] for n in names] for r in rows], seeds)[metric]
         for i, (params, c) in enumerate(zip(rows, costs.mean(axis=1), strict=True)):
             st.add_trial(
                 optuna.trial.create_trial(
@@ -672,7 +661,7 @@ def tune(
         f"given_{key}": given,
         f"tuned_{key}": best,
         "training_cost": {
-            "given": float(rollout_rows(p, [given], seeds)[metric].mean()),
+            "given": float(batch_rollout(p, [given], seeds)[metric].mean()),
             "given_clipped_into_the_space": res["start_cost"],
             "tuned": res["cost"],
         },

@@ -392,32 +392,53 @@ def make_vector_gains(num_envs: int = 1, **kwargs: Any) -> DiffDriveVectorEnv:
 
 
 def batch_rollout(
-    problem: ProblemLike, gains: Any, seeds: Any, threads: int | None = None
+    problem: ProblemLike,
+    knobs: Any = None,
+    seeds: Any = None,
+    threads: int | None = None,
+    *,
+    gains: Any = None,
 ) -> dict[str, np.ndarray]:
-    """Whole episodes with the controller for every row of ``gains`` and every seed.
+    """Whole episodes for every row of the law's knobs and every seed, in one batch
+    whatever the law.
 
     Args:
         problem: a bundled name, a YAML path, a dict or a ``Problem``.
-        gains: array of shape ``(M, 7)`` (or ``(7,)`` for one row):
-            ``[kx, ky, ktheta, kp_r, kp_l, ki_r, ki_l]`` per row, finite and >= 0; ``None``:
-            the problem's own controller, whichever its type (one row). With an MPC
-            problem the gains are those of its fallback law.
+        knobs: knob rows, an array of shape ``(M, K)`` (or ``(K,)`` for one row): per row the
+            values of the problem's law's knobs (``problem.knobs``, in its order): the
+            geometric law's 7 gains ``[kx, ky, ktheta, kp_r, kp_l, ki_r, ki_l]``, finite and
+            >= 0, or MPC's 4 weights ``[position, heading, effort, rate]``. ``None``: the
+            problem as it is (one row).
         seeds: ``R`` non-negative integer seeds (the same for every row: common random
             numbers).
         threads: worker threads (default: all cores).
+        gains: instead of ``knobs``, rows of shape ``(M, 7)`` of the geometric law's gains
+            whatever the law (with MPC, those of its fallback law). The keyword of this
+            argument before knob rows; for the geometric law ``gains=`` and ``knobs=`` are
+            the same rows.
 
     Returns:
         a dict of ``(M, R)`` arrays: ``tracking_cost``, ``rms_pos``, ``rms_heading``,
         ``final_error``, ``tracking_cost_legacy`` (float64), ``collided`` (bool), ``ticks``
-        and ``mpc_fallbacks`` (int64). Entry
-        ``[m, r]`` equals ``Simulator(problem.with_gains(gains[m]), seed=seeds[r]).run()``.
+        and ``mpc_fallbacks`` (int64). Entry ``[m, r]`` equals
+        ``Simulator(problem.with_knobs(knobs[m]), seed=seeds[r]).run()`` (with ``gains``:
+        ``problem.with_gains(gains[m])``), bit for bit.
     """
     p = load_problem(problem)
-    g = args.real_array("gains", p.gains if gains is None else gains)
-    if g.ndim == 1:
-        g = g[None, :]
-    if g.ndim != 2 or g.shape[1] != 7:
-        raise ValueError(f"gains: expected shape (M, 7), got {g.shape}")
+    if seeds is None:
+        raise TypeError("batch_rollout() missing required argument: 'seeds'")
+    if knobs is not None and gains is not None:
+        raise TypeError("batch_rollout: give knobs or gains (gain rows), not both")
+    rows = {}
+    for name, v in (("knobs", knobs), ("gains", gains)):
+        if v is not None:
+            a = args.real_array(name, v)
+            if a.ndim == 1:
+                a = a[None, :]
+            width = 7 if name == "gains" else len(p.knobs["names"])
+            if a.ndim != 2 or (name == "gains" and a.shape[1] != width):
+                raise ValueError(f"{name}: expected shape (M, {width}), got {a.shape}")
+            rows[name] = np.ascontiguousarray(a)
     try:
         s = np.asarray(seeds)
     except Exception as e:
@@ -427,7 +448,11 @@ def batch_rollout(
     if threads is not None:
         threads = args.integer("threads", threads, minimum=1)
     out = _core.batch_rollout(
-        p, np.ascontiguousarray(g), np.ascontiguousarray(s.astype(np.uint64)), threads
+        p,
+        rows.get("knobs"),
+        np.ascontiguousarray(s.astype(np.uint64)),
+        threads,
+        gains=rows.get("gains"),
     )
     result = {name: out[:, :, j] for j, name in enumerate(METRICS)}
     result["collided"] = result["collided"] > 0.5

@@ -106,11 +106,11 @@ fn main() {
             (8192, Parallel::Auto),
         ] {
             if n == 1024 && par == Parallel::Auto {
-                let gains = [p.gains()];
+                let rows = diffsim::batch::Rows::own(&p);
                 let seeds: Vec<u64> = (0..(work / p.n_ticks()) as u64).collect();
                 let mut out = vec![diffsim::metrics::EpisodeMetrics::default(); seeds.len()];
                 let t0 = Instant::now();
-                diffsim::batch::rollout(&p, &gains, &seeds, &mut out);
+                diffsim::batch::rollout(&rows, &seeds, &mut out);
                 add(
                     "rollout pool (ns/tick)".into(),
                     t0.elapsed().as_nanos() as f64 / (seeds.len() * p.n_ticks()) as f64,

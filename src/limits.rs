@@ -24,7 +24,7 @@ pub const MAX_DOCUMENT_NODES: usize = 100_000;
 pub const MAX_OBSTACLES: usize = 1_000;
 /// Most interior waypoints a randomized track may draw (`randomize.track.waypoints`).
 pub const MAX_RANDOM_WAYPOINTS: u32 = 20;
-/// Most episodes of one `batch_rollout` (gain rows x seeds).
+/// Most episodes of one `batch_rollout` (knob rows x seeds).
 pub const MAX_ROLLOUT_EPISODES: usize = 1 << 22;
 /// Most worker threads a call may ask for.
 pub const MAX_THREADS: usize = 256;

@@ -232,10 +232,27 @@ impl Problem {
     /// gains, or MPC's weights), no replanning; errors name `arg`.
     pub fn with_knobs(&self, values: &[f64], arg: &str) -> Result<Self, ConfigError> {
         let config = self.law.with_knobs(&self.config, values, arg)?;
+        Ok(self.with_law_config(config))
+    }
+
+    /// The same problem with `config`, which differs from its own only in the control law's
+    /// settings (no replanning, no validation beyond the law's: the caller changed only what
+    /// [`ControlLaw::apply_knobs`] validated).
+    pub(crate) fn with_law_config(&self, config: ProblemConfig) -> Self {
         let mut p = self.clone();
         p.law = ControlLaw::from_config(&config);
         p.config = config;
-        Ok(p)
+        p
+    }
+
+    /// About the bytes a copy of this problem takes (its reference, world, waypoints and
+    /// obstacles).
+    pub(crate) fn approx_bytes(&self) -> usize {
+        std::mem::size_of::<Self>()
+            + std::mem::size_of_val(self.reference.samples())
+            + std::mem::size_of_val(self.world.obstacles.as_slice())
+            + 2 * std::mem::size_of_val(self.config.planner.waypoints.as_slice())
+            + std::mem::size_of_val(self.config.environment.obstacles.as_slice())
     }
 
     /// The control law.

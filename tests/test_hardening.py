@@ -43,8 +43,10 @@ def test_a_huge_rollout_is_refused_before_any_allocation():
     seeds = np.zeros(100_000, np.uint64)
     # 1e10 episodes: refused by the count (an attempt to allocate their results would fail
     # with a MemoryError, and to run them would take days).
-    with pytest.raises(ValueError, match=r"gains: 100000 gain rows x 100000 seeds .* \(4194304\)"):
+    with pytest.raises(ValueError, match=r"knobs: 100000 rows x 100000 seeds .* \(4194304\)"):
         batch_rollout("empty", gains, seeds)
+    with pytest.raises(ValueError, match=r"gains: 100000 rows x 100000 seeds .* \(4194304\)"):
+        batch_rollout("empty", gains=gains, seeds=seeds)
 
 
 @pytest.mark.parametrize("threads", [257, 10**9, 2**70])

@@ -84,6 +84,62 @@ def test_batch_rollout_runs_the_problems_own_controller_in_parallel():
     assert out["tracking_cost"].mean() < 0.5 * geometric["tracking_cost"].mean()
 
 
+def test_knob_rows_of_weights_run_as_one_batch_equal_to_each_rows_own_problem():
+    # 17 seeds: the engine's chunks of 16 episodes straddle the rows.
+    seeds = np.arange(9_150_000_000, 9_150_000_017)
+    w = MPC.knobs["values"]
+    rows = [w, [2 * w[0], 0.5 * w[1], w[2], 10 * w[3]], [w[0], 3 * w[1], 4 * w[2], w[3]]]
+    out = batch_rollout(MPC, rows, seeds)
+    assert out["tracking_cost"].shape == (3, 17)
+    for m, row in enumerate(rows):
+        own = batch_rollout(MPC.with_knobs(row), None, seeds)
+        for name in out:
+            assert np.array_equal(out[name][m], own[name][0]), (name, m)
+    for m, j in ((1, 0), (2, 16)):
+        expect = Simulator(MPC.with_knobs(rows[m]), seed=int(seeds[j])).run()
+        assert out["tracking_cost"][m, j] == expect["tracking_cost"]
+    # The weights reached the law, and the first row (MPC's own weights) is the problem itself.
+    assert not np.array_equal(out["tracking_cost"][0], out["tracking_cost"][1])
+    assert np.array_equal(
+        out["tracking_cost"][0], batch_rollout(MPC, None, seeds)["tracking_cost"][0]
+    )
+    # One row as a 1-D array.
+    one = batch_rollout(MPC, rows[1], seeds[:2])
+    assert np.array_equal(one["tracking_cost"][0], out["tracking_cost"][1, :2])
+
+
+def test_gain_rows_of_an_mpc_problem_keep_setting_its_fallback_gains():
+    seeds = np.arange(9_160_000_000, 9_160_000_004)
+    g = np.array(MPC.gains)
+    out = batch_rollout(MPC, gains=[g, 0.5 * g], seeds=seeds)
+    for m, row in enumerate([g, 0.5 * g]):
+        for j, s in enumerate(seeds):
+            expect = Simulator(MPC.with_gains(list(row)), seed=int(s)).run()
+            assert out["tracking_cost"][m, j] == expect["tracking_cost"]
+            assert out["mpc_fallbacks"][m, j] == expect["mpc_fallbacks"]
+
+
+@pytest.mark.parametrize(
+    ("kw", "error", "match"),
+    [
+        (
+            {"knobs": np.ones((3, 7))},
+            ValueError,
+            r"^knobs\[0\]: needs 4 values \(position, heading, effort, rate\), got 7$",
+        ),
+        ({"knobs": [[1, 1, 1, 1], [1, np.nan, 1, 1]]}, ValueError, r"knobs\[1\]\.heading"),
+        ({"knobs": [[1, 1, 0, 0]]}, ValueError, r"knobs\[0\]\.effort: effort and rate"),
+        ({"knobs": np.ones((1, 1, 4))}, ValueError, r"knobs: expected shape \(M, 4\)"),
+        ({"gains": np.ones((1, 4))}, ValueError, r"gains: expected shape \(M, 7\)"),
+        ({"gains": -np.ones((1, 7))}, ValueError, r"gains\[0\]\.kx: must be >= 0"),
+        ({"knobs": np.ones((1, 4)), "gains": np.ones((1, 7))}, TypeError, "not both"),
+    ],
+)
+def test_bad_knob_rows_name_the_argument(kw, error, match):
+    with pytest.raises(error, match=match):
+        batch_rollout(MPC, seeds=[1], **kw)
+
+
 def test_the_residual_env_adds_its_action_to_mpcs_command():
     env = gym.make("diffsim_env:DiffDriveWheels-v0", problem=MPC, residual=True)
     obs, _ = env.reset(seed=11)

@@ -342,6 +342,12 @@ def test_batch_rollout_equals_simulator_one_by_one():
             expect = Simulator(problem.with_gains(list(gains[m])), seed=int(s), log=False).run()
             for name in out:
                 assert out[name][m, r] == expect[name], (name, m, s)
+    # Knob rows are the gain rows of the geometric law: the keyword of before, the same bits.
+    by_gains = batch_rollout(problem, gains=gains, seeds=seeds)
+    by_knobs = batch_rollout(problem, knobs=gains, seeds=seeds)
+    for name in out:
+        assert np.array_equal(by_gains[name], out[name]), name
+        assert np.array_equal(by_knobs[name], out[name]), name
     one = batch_rollout("feasible", g0, [5], threads=1)
     assert one["tracking_cost"].shape == (1, 1)
     assert one["tracking_cost"][0, 0] == Simulator("feasible", seed=5).run()["tracking_cost"]
@@ -350,9 +356,10 @@ def test_batch_rollout_equals_simulator_one_by_one():
 @pytest.mark.parametrize(
     ("gains", "seeds", "match"),
     [
-        (np.zeros((2, 6)), [1], "gains: expected shape"),
-        (np.full((1, 7), np.nan), [1], r"gains\[0\]\.kx: must be a finite"),
-        (-np.ones((1, 7)), [1], r"gains\[0\]\.kx: must be >= 0"),
+        (np.zeros((2, 6)), [1], r"knobs\[0\]: needs 7 values \(kx, ky, .*\), got 6"),
+        (np.zeros((2, 2, 7)), [1], r"knobs: expected shape \(M, 7\)"),
+        (np.full((1, 7), np.nan), [1], r"knobs\[0\]\.kx: must be a finite"),
+        (-np.ones((1, 7)), [1], r"knobs\[0\]\.kx: must be >= 0"),
         (np.ones((1, 7)), [-1], "seeds"),
         (np.ones((1, 7)), [[1, 2]], "seeds"),
         (np.ones((1, 7)), [1.5], "seeds"),

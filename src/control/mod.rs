@@ -147,6 +147,16 @@ pub struct Knobs {
     pub values: Vec<f64>,
 }
 
+/// What a row of knob values changes ([`ControlLaw::apply_knobs`]).
+#[derive(Debug, Clone, PartialEq)]
+pub enum KnobSetting {
+    /// The gains a simulation runs with: the problem's own simulations take them as they are
+    /// (`Sim::set_gains`), nothing is rebuilt.
+    Gains(Gains),
+    /// The problem's configuration with the law's knobs changed: its law is rebuilt from it.
+    Config(Box<ProblemConfig>),
+}
+
 impl ControlLaw {
     /// The law `cfg` configures.
     pub fn from_config(cfg: &ProblemConfig) -> Self {
@@ -218,14 +228,16 @@ impl ControlLaw {
         }
     }
 
-    /// `cfg` with these knob values (in the order of [`ControlLaw::knobs`]), validated; errors
+    /// These knob values (in the order of [`ControlLaw::knobs`]), validated, as what they
+    /// change: gains, which a simulation takes as it runs (`Sim::set_gains`; the geometric
+    /// law's knobs), or the problem's configuration (MPC's weights live in its law). Errors
     /// name `arg[i]` / `arg.name`.
-    pub fn with_knobs(
+    pub fn apply_knobs(
         &self,
         cfg: &ProblemConfig,
         values: &[f64],
         arg: &str,
-    ) -> Result<ProblemConfig, ConfigError> {
+    ) -> Result<KnobSetting, ConfigError> {
         let knobs = self.knobs(cfg);
         if values.len() != knobs.names.len() {
             return Err(ConfigError::new(
@@ -238,14 +250,13 @@ impl ControlLaw {
                 ),
             ));
         }
-        let mut cfg = cfg.clone();
         match self {
             Self::Geometric(_) => {
                 let mut g = [0.0; 7];
                 g.copy_from_slice(values);
                 let gains = Gains::from_array(g);
                 gains.validate(arg)?;
-                cfg.controller.gains = gains;
+                Ok(KnobSetting::Gains(gains))
             }
             Self::Mpc { mpc, .. } => {
                 let mut w = [0.0; 4];
@@ -255,10 +266,29 @@ impl ControlLaw {
                     field: e.field.replace("controller.mpc.", &format!("{arg}.")),
                     ..e
                 })?;
+                let mut cfg = cfg.clone();
                 cfg.controller.mpc = Some(m);
+                Ok(KnobSetting::Config(Box::new(cfg)))
             }
         }
-        Ok(cfg)
+    }
+
+    /// `cfg` with these knob values (in the order of [`ControlLaw::knobs`]), validated; errors
+    /// name `arg[i]` / `arg.name`.
+    pub fn with_knobs(
+        &self,
+        cfg: &ProblemConfig,
+        values: &[f64],
+        arg: &str,
+    ) -> Result<ProblemConfig, ConfigError> {
+        Ok(match self.apply_knobs(cfg, values, arg)? {
+            KnobSetting::Gains(gains) => {
+                let mut cfg = cfg.clone();
+                cfg.controller.gains = gains;
+                cfg
+            }
+            KnobSetting::Config(cfg) => *cfg,
+        })
     }
 
     /// Run ahead what the law can do once the estimator phase of tick `k` is known: MPC solves

@@ -7,7 +7,7 @@ use numpy::{
     PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2,
     PyUntypedArrayMethods,
 };
-use pyo3::exceptions::{PyRuntimeError, PyValueError};
+use pyo3::exceptions::{PyRuntimeError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
@@ -18,7 +18,7 @@ use crate::config::Gains;
 use crate::limits::MAX_THREADS;
 use crate::metrics::EpisodeMetrics;
 use crate::rl::batch::{
-    check_rollout, metrics_row, rollout_cancellable, try_vec, Autoreset, Batch, RolloutError,
+    check_rollout, metrics_row, rollout_cancellable, try_vec, Autoreset, Batch, RolloutError, Rows,
     StepBuffers, METRICS_ROW,
 };
 use std::sync::atomic::AtomicBool;
@@ -309,24 +309,22 @@ impl PyBatch {
 /// (it ends within milliseconds anyway).
 const WATCH_MIN_TICKS: usize = 1_000_000;
 
-/// Whole episodes for every row of `gains` (M, 7) and every seed (R,): an (M, R, 7) array of
-/// `tracking_cost, rms_pos, rms_heading, final_error, collided, tracking_cost_legacy, ticks`. Ctrl-C stops it
-/// within a fraction of a second with `KeyboardInterrupt`.
+/// Whole episodes for every row and every seed (R,): an (M, R, 7) array of `tracking_cost,
+/// rms_pos, rms_heading, final_error, collided, tracking_cost_legacy, ticks`. The rows are
+/// `knobs` (M, K), rows of the problem's law's knobs (`Problem.knobs`), or `gains` (M, 7),
+/// rows of the geometric law's gains whatever the law (with MPC, its fallback's); neither:
+/// one row, the problem as it is. Ctrl-C stops it within a fraction of a second with
+/// `KeyboardInterrupt`.
 #[pyfunction]
-#[pyo3(signature = (problem, gains, seeds, threads=None))]
+#[pyo3(signature = (problem, knobs, seeds, threads=None, *, gains=None))]
 pub fn batch_rollout<'py>(
     py: Python<'py>,
     problem: &PyProblem,
-    gains: PyReadonlyArray2<'py, f64>,
+    knobs: Option<PyReadonlyArray2<'py, f64>>,
     seeds: PyReadonlyArray1<'py, u64>,
     threads: Option<i128>,
+    gains: Option<PyReadonlyArray2<'py, f64>>,
 ) -> PyResult<Bound<'py, PyArray3<f64>>> {
-    let shape = gains.shape();
-    if shape.len() != 2 || shape[1] != 7 {
-        return Err(PyValueError::new_err(format!(
-            "gains: expected shape (M, 7), got {shape:?}"
-        )));
-    }
     let threads = match threads {
         None => None,
         Some(t) if (1..=MAX_THREADS as i128).contains(&t) => Some(t as usize),
@@ -336,30 +334,51 @@ pub fn batch_rollout<'py>(
             )))
         }
     };
-    let (m, r) = (shape[0], seeds.len());
-    check_rollout(m, r).map_err(env_err)?;
-    let g = gains
-        .as_slice()
-        .map_err(|_| PyValueError::new_err("gains: must be C-contiguous"))?;
-    let rows: Vec<Gains> = g
-        .chunks(7)
-        .enumerate()
-        .map(|(m, row)| {
-            let gains = Gains::from_array(row.try_into().expect("rows of 7"));
-            gains.validate(&format!("gains[{m}]")).map(|_| gains)
-        })
-        .collect::<Result<_, _>>()
-        .map_err(super::config_err)?;
+    let p = &problem.inner;
+    let r = seeds.len();
+    let rows = match (&knobs, &gains) {
+        (Some(_), Some(_)) => {
+            return Err(PyTypeError::new_err(
+                "batch_rollout: give knobs or gains (gain rows), not both",
+            ))
+        }
+        (None, None) => Rows::own(p),
+        (Some(a), None) => {
+            let shape = a.shape();
+            check_rollout("knobs", shape[0], r).map_err(env_err)?;
+            let v = a
+                .as_slice()
+                .map_err(|_| PyValueError::new_err("knobs: must be C-contiguous"))?;
+            Rows::knobs(p, v, shape[0], shape[1], "knobs").map_err(super::config_err)?
+        }
+        (None, Some(a)) => {
+            let shape = a.shape();
+            if shape[1] != 7 {
+                return Err(PyValueError::new_err(format!(
+                    "gains: expected shape (M, 7), got {shape:?}"
+                )));
+            }
+            check_rollout("gains", shape[0], r).map_err(env_err)?;
+            let g = a
+                .as_slice()
+                .map_err(|_| PyValueError::new_err("gains: must be C-contiguous"))?;
+            let rows: Vec<Gains> = g
+                .chunks_exact(7)
+                .map(|row| Gains::from_array(row.try_into().expect("rows of 7")))
+                .collect();
+            Rows::gains(p, &rows, "gains").map_err(super::config_err)?
+        }
+    };
+    let m = rows.len();
     let seeds = seeds
         .as_slice()
         .map_err(|_| PyValueError::new_err("seeds: must be contiguous"))?
         .to_vec();
-    let p = problem.inner.clone();
-    let mut out = try_vec("gains", m * r, EpisodeMetrics::default()).map_err(env_err)?;
+    let mut out = try_vec(rows.arg(), m * r, EpisodeMetrics::default()).map_err(env_err)?;
     let cancel = AtomicBool::new(false);
     let work = |out: &mut Vec<EpisodeMetrics>| -> PyResult<()> {
         let run = |out: &mut Vec<EpisodeMetrics>| {
-            rollout_cancellable(&p, &rows, &seeds, out, &cancel).map_err(|e| match e {
+            rollout_cancellable(&rows, &seeds, out, &cancel).map_err(|e| match e {
                 RolloutError::Refused(e) | RolloutError::Episode(e) => env_err(e),
                 RolloutError::Cancelled => PyRuntimeError::new_err("batch_rollout: interrupted"),
             })
@@ -379,7 +398,7 @@ pub fn batch_rollout<'py>(
     } else {
         interruptible(py, &cancel, || work(&mut out))??;
     }
-    let mut flat = try_vec("gains", m * r * METRICS_ROW, 0.0).map_err(env_err)?;
+    let mut flat = try_vec(rows.arg(), m * r * METRICS_ROW, 0.0).map_err(env_err)?;
     for (row, metrics) in flat.chunks_mut(METRICS_ROW).zip(&out) {
         row.copy_from_slice(&metrics_row(metrics));
     }

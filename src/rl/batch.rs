@@ -6,8 +6,10 @@
 //! tick, at least [`PARALLEL_MIN_NS`]). It reuses the single
 //! environment's action mapping, observation and reward: there is no second copy.
 //!
-//! [`rollout`] runs whole episodes for every (gain row, seed) pair with the problem's
-//! controller and returns their metrics: the engine of gain tuning.
+//! [`rollout`] runs whole episodes for every (row, seed) pair with the problem's controller
+//! and returns their metrics: the engine of tuning. A row is a row of the law's knobs
+//! ([`Rows::knobs`]: the geometric law's gains, MPC's weights), run as one batch whatever the
+//! law.
 
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
@@ -16,6 +18,8 @@ use std::time::Instant;
 use rayon::prelude::*;
 
 use crate::config::Gains;
+use crate::control::KnobSetting;
+use crate::error::ConfigError;
 use crate::limits::{MAX_BATCH_BYTES, MAX_ROLLOUT_EPISODES, MAX_STEP_TICKS};
 use crate::metrics::EpisodeMetrics;
 use crate::problem::Problem;
@@ -776,31 +780,165 @@ pub enum RolloutError {
     Cancelled,
 }
 
-/// Check the size of a rollout of `rows` gain rows by `seeds` seeds before anything runs.
-pub fn check_rollout(rows: usize, seeds: usize) -> Result<(), EnvError> {
+/// Check the size of a rollout of `rows` rows (named `arg`) by `seeds` seeds before anything
+/// runs.
+pub fn check_rollout(arg: &str, rows: usize, seeds: usize) -> Result<(), EnvError> {
     let episodes = rows.saturating_mul(seeds);
     if episodes > MAX_ROLLOUT_EPISODES {
         return Err(EnvError::new(
-            "gains",
+            arg,
             format!(
-                "{rows} gain rows x {seeds} seeds = {episodes} episodes, more than one rollout \
-                 may run ({MAX_ROLLOUT_EPISODES}); split it"
+                "{rows} rows x {seeds} seeds = {episodes} episodes, more than one rollout may \
+                 run ({MAX_ROLLOUT_EPISODES}); split it"
             ),
         ));
     }
     Ok(())
 }
 
-/// Whole episodes with the problem's controller for every row of `gains` and every seed:
-/// `out[m * seeds.len() + r]` is the metrics of gains `m` with seed `r`. Runs in parallel on
-/// the rayon pool; no allocation per tick.
-pub fn rollout(problem: &Arc<Problem>, gains: &[Gains], seeds: &[u64], out: &mut [EpisodeMetrics]) {
+/// The rows of a rollout: what the episodes of each row run. Built from rows of the problem's
+/// law's knobs ([`Rows::knobs`], whatever the law), of gains ([`Rows::gains`]) or the problem
+/// as it is ([`Rows::own`]).
+#[derive(Debug, Clone)]
+pub struct Rows {
+    /// The problem as given: the simulations of gain rows run it.
+    problem: Arc<Problem>,
+    rows: Vec<Row>,
+    /// The argument the rows came in (errors name `arg[m]`).
+    arg: String,
+}
+
+#[derive(Debug, Clone)]
+enum Row {
+    /// The problem's own episodes with these gains (set on its simulations, nothing rebuilt:
+    /// the geometric law's knobs; with another law, its fallback's gains).
+    Gains(Gains),
+    /// Another problem (the given one with other knobs of a law that keeps them in itself,
+    /// such as MPC's weights), built once and shared by the row's episodes, with its gains.
+    Problem(Arc<Problem>),
+}
+
+impl Rows {
+    /// One row: `problem` as it is.
+    pub fn own(problem: &Arc<Problem>) -> Self {
+        Self {
+            problem: problem.clone(),
+            rows: vec![Row::Gains(problem.gains())],
+            arg: "knobs".into(),
+        }
+    }
+
+    /// Rows of the geometric law's gains on `problem`, whatever its law (with MPC, the gains
+    /// of its fallback), validated; errors name `arg[m]`.
+    pub fn gains(problem: &Arc<Problem>, gains: &[Gains], arg: &str) -> Result<Self, ConfigError> {
+        for (m, g) in gains.iter().enumerate() {
+            g.validate(&format!("{arg}[{m}]"))?;
+        }
+        Ok(Self {
+            problem: problem.clone(),
+            rows: gains.iter().copied().map(Row::Gains).collect(),
+            arg: arg.into(),
+        })
+    }
+
+    /// `m` rows of the problem's law's knobs ([`crate::control::ControlLaw::knobs`]: the
+    /// geometric law's seven gains, MPC's four weights), `width` values each, row after row in
+    /// `values`; validated, errors name `arg[m]`. Rows of gains run on the problem's own
+    /// simulations (the fast path); a law that keeps its knobs in itself gets a problem a row.
+    pub fn knobs(
+        problem: &Arc<Problem>,
+        values: &[f64],
+        m: usize,
+        width: usize,
+        arg: &str,
+    ) -> Result<Self, ConfigError> {
+        if m.checked_mul(width) != Some(values.len()) {
+            return Err(ConfigError::new(
+                arg,
+                format!("expected {m} rows of {width} values, got {}", values.len()),
+            ));
+        }
+        let mut rows = Vec::new();
+        rows.try_reserve_exact(m)
+            .map_err(|_| ConfigError::new(arg, format!("cannot allocate {m} rows")))?;
+        let (law, cfg) = (problem.law(), problem.config());
+        for i in 0..m {
+            let row = &values[i * width..(i + 1) * width];
+            rows.push(match law.apply_knobs(cfg, row, &format!("{arg}[{i}]"))? {
+                KnobSetting::Gains(g) => Row::Gains(g),
+                KnobSetting::Config(c) => {
+                    if i == 0 {
+                        check_row_problems(problem, m, arg)?;
+                    }
+                    Row::Problem(Arc::new(problem.with_law_config(*c)))
+                }
+            });
+        }
+        Ok(Self {
+            problem: problem.clone(),
+            rows,
+            arg: arg.into(),
+        })
+    }
+
+    /// How many rows.
+    pub fn len(&self) -> usize {
+        self.rows.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.rows.is_empty()
+    }
+
+    /// The argument the rows came in (errors name `arg[m]`).
+    pub fn arg(&self) -> &str {
+        &self.arg
+    }
+
+    /// The problem the rows were built from.
+    pub fn problem(&self) -> &Arc<Problem> {
+        &self.problem
+    }
+
+    /// The problem row `m`'s episodes run and their gains.
+    #[inline]
+    fn row(&self, m: usize) -> (&Arc<Problem>, Gains) {
+        match &self.rows[m] {
+            Row::Gains(g) => (&self.problem, *g),
+            Row::Problem(p) => (p, p.gains()),
+        }
+    }
+}
+
+/// Refuse `m` copies of `problem` (one a row) beyond [`MAX_BATCH_BYTES`].
+fn check_row_problems(problem: &Problem, m: usize, arg: &str) -> Result<(), ConfigError> {
+    let each = problem.approx_bytes();
+    if each.saturating_mul(m) > MAX_BATCH_BYTES {
+        return Err(ConfigError::new(
+            arg,
+            format!(
+                "{m} rows of a problem of about {each} bytes each (a problem a row: the law keeps \
+                 its knobs in itself) are more than a rollout may take ({MAX_BATCH_BYTES} \
+                 bytes); split it"
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// Whole episodes for every row and every seed: `out[m * seeds.len() + r]` is the metrics of
+/// row `m` with seed `r`. Runs in parallel on the rayon pool; no allocation per tick.
+///
+/// # Panics
+/// If `out` does not have `rows.len() * seeds.len()` slots or an episode fails (see
+/// [`rollout_cancellable`], which returns those as errors).
+pub fn rollout(rows: &Rows, seeds: &[u64], out: &mut [EpisodeMetrics]) {
     assert_eq!(
         out.len(),
-        gains.len() * seeds.len(),
+        rows.len() * seeds.len(),
         "rollout: output length"
     );
-    if let Err(e) = rollout_cancellable(problem, gains, seeds, out, &AtomicBool::new(false)) {
+    if let Err(e) = rollout_cancellable(rows, seeds, out, &AtomicBool::new(false)) {
         panic!("rollout: {e}");
     }
 }
@@ -809,27 +947,28 @@ pub fn rollout(problem: &Arc<Problem>, gains: &[Gains], seeds: &[u64], out: &mut
 /// task cannot be drawn or whose metrics are not finite, and stops within a few hundred
 /// microseconds of `cancel` being set.
 pub fn rollout_cancellable(
-    problem: &Arc<Problem>,
-    gains: &[Gains],
+    rows: &Rows,
     seeds: &[u64],
     out: &mut [EpisodeMetrics],
     cancel: &AtomicBool,
 ) -> Result<(), RolloutError> {
     let r = seeds.len();
-    check_rollout(gains.len(), r).map_err(RolloutError::Refused)?;
-    if out.len() != gains.len() * r {
+    let arg = rows.arg.as_str();
+    check_rollout(arg, rows.len(), r).map_err(RolloutError::Refused)?;
+    if out.len() != rows.len() * r {
         return Err(RolloutError::Refused(EnvError::new(
             "out",
-            format!("expected {} slots, got {}", gains.len() * r, out.len()),
+            format!("expected {} slots, got {}", rows.len() * r, out.len()),
         )));
     }
     if r == 0 {
         return Ok(());
     }
-    // Chunks of up to 16 episodes share one Sim (reset, not rebuilt).
+    // Chunks of up to 16 episodes share one Sim (reset, not rebuilt, while its row's problem
+    // stays the same: always for gain rows).
     let size = r.clamp(1, 16);
     out.par_chunks_mut(size).enumerate().try_for_each_init(
-        || Sim::new(problem.clone(), 0),
+        || None::<Sim>,
         |sim, (c, chunk)| {
             let start = c * size;
             for (j, slot) in chunk.iter_mut().enumerate() {
@@ -838,15 +977,23 @@ pub fn rollout_cancellable(
                 if cancel.load(Ordering::Relaxed) {
                     return Err(RolloutError::Cancelled);
                 }
-                sim.reset(seeds[s]);
+                let (problem, gains) = rows.row(m);
+                let sim = match sim {
+                    Some(sim) if Arc::ptr_eq(sim.base_problem(), problem) => {
+                        sim.reset(seeds[s]);
+                        sim
+                    }
+                    // A new Sim is reset to its seed.
+                    _ => sim.insert(Sim::new(problem.clone(), seeds[s])),
+                };
                 check_episode(sim).map_err(|e| {
                     RolloutError::Episode(EnvError::new(
                         e.field,
                         format!("{} (seeds[{s}] = {})", e.message, seeds[s]),
                     ))
                 })?;
-                // Gains are validated by the caller.
-                sim.set_gains(gains[m]).ok();
+                // The rows' gains were validated when they were built.
+                sim.set_valid_gains(gains);
                 // Sim::run, in slices, looking at the cancel flag between them.
                 while !sim.done() {
                     for _ in 0..CANCEL_EVERY {
@@ -862,9 +1009,9 @@ pub fn rollout_cancellable(
                 *slot = sim.metrics();
                 if !slot.values().iter().all(|v| v.is_finite()) {
                     return Err(RolloutError::Episode(EnvError::new(
-                        "gains",
+                        arg,
                         format!(
-                            "the episode of gains[{m}] with seeds[{s}] = {} diverged: {:?}",
+                            "the episode of {arg}[{m}] with seeds[{s}] = {} diverged: {:?}",
                             seeds[s], slot
                         ),
                     )));
@@ -1004,7 +1151,7 @@ mod tests {
         let gains = [g0, Gains::from_array(g1)];
         let seeds: Vec<u64> = (0..37).collect();
         let mut out = vec![EpisodeMetrics::default(); gains.len() * seeds.len()];
-        rollout(&p, &gains, &seeds, &mut out);
+        rollout(&Rows::gains(&p, &gains, "gains").unwrap(), &seeds, &mut out);
         for (m, g) in gains.iter().enumerate() {
             for (r, &s) in seeds.iter().enumerate() {
                 let mut sim = Sim::new(p.clone(), s);
@@ -1012,5 +1159,84 @@ mod tests {
                 assert_eq!(out[m * seeds.len() + r], sim.run(), "gains {m} seed {s}");
             }
         }
+        // The geometric law's knob rows are its gain rows: the same path, the same bits.
+        let flat: Vec<f64> = gains.iter().flat_map(|g| g.to_array()).collect();
+        let rows = Rows::knobs(&p, &flat, 2, 7, "knobs").unwrap();
+        assert!(rows.rows.iter().all(|r| matches!(r, Row::Gains(_))));
+        let mut again = vec![EpisodeMetrics::default(); out.len()];
+        rollout(&rows, &seeds, &mut again);
+        assert_eq!(out, again);
+    }
+
+    /// Rows of MPC's weights run as one batch, each row's episodes equal to those of the
+    /// problem `with_knobs` of that row, bit for bit (17 seeds: chunks of 16 straddle rows).
+    #[test]
+    fn mpc_knob_rows_equal_each_rows_own_problem() {
+        let p = problem("random_tracks_mpc");
+        let w = p.law().knobs(p.config()).values;
+        let rows = [w.clone(), vec![2.0 * w[0], 0.5 * w[1], w[2], 10.0 * w[3]]];
+        let flat: Vec<f64> = rows.concat();
+        let seeds: Vec<u64> = (500..517).collect();
+        let knob_rows = Rows::knobs(&p, &flat, 2, 4, "knobs").unwrap();
+        let mut out = vec![EpisodeMetrics::default(); 2 * seeds.len()];
+        rollout(&knob_rows, &seeds, &mut out);
+        for (m, row) in rows.iter().enumerate() {
+            let q = Arc::new(p.with_knobs(row, "knobs").unwrap());
+            let mut own = vec![EpisodeMetrics::default(); seeds.len()];
+            rollout(&Rows::own(&q), &seeds, &mut own);
+            assert_eq!(
+                &out[m * seeds.len()..(m + 1) * seeds.len()],
+                &own[..],
+                "row {m}"
+            );
+            for &r in &[0, 16] {
+                let sim_m = Sim::new(q.clone(), seeds[r]).run();
+                assert_eq!(out[m * seeds.len() + r], sim_m, "row {m} seed {}", seeds[r]);
+            }
+        }
+        // The rows differ (the weights reached the law).
+        assert_ne!(out[..seeds.len()], out[seeds.len()..]);
+        // Gain rows of an MPC problem still set its fallback's gains on the problem itself.
+        let mut by_gains = vec![EpisodeMetrics::default(); seeds.len()];
+        rollout(
+            &Rows::gains(&p, &[p.gains()], "gains").unwrap(),
+            &seeds,
+            &mut by_gains,
+        );
+        assert_eq!(&by_gains[..], &out[..seeds.len()]);
+    }
+
+    #[test]
+    fn bad_knob_rows_name_the_row() {
+        let mpc = problem("random_tracks_mpc");
+        let e = Rows::knobs(&mpc, &[1.0; 14], 2, 7, "knobs").unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "knobs[0]: needs 4 values (position, heading, effort, rate), got 7"
+        );
+        let mut v = [1.0; 8];
+        v[5] = f64::NAN;
+        let e = Rows::knobs(&mpc, &v, 2, 4, "knobs").unwrap_err();
+        assert_eq!(e.field, "knobs[1].heading", "{e}");
+        let geo = problem("feasible");
+        let e = Rows::knobs(&geo, &[1.0; 8], 2, 4, "knobs").unwrap_err();
+        assert!(
+            e.to_string().starts_with("knobs[0]: needs 7 values (kx, "),
+            "{e}"
+        );
+        let e = Rows::knobs(&geo, &[-1.0; 7], 1, 7, "knobs").unwrap_err();
+        assert_eq!(e.field, "knobs[0].kx", "{e}");
+        let e = Rows::knobs(&geo, &[1.0; 7], 2, 7, "knobs").unwrap_err();
+        assert_eq!(e.field, "knobs", "{e}");
+        // No rows, whatever the width: an empty rollout.
+        let none = Rows::knobs(&geo, &[], 0, 3, "knobs").unwrap();
+        rollout(&none, &[1, 2], &mut []);
+        let e = Rows::gains(&geo, &[Gains::from_array([f64::INFINITY; 7])], "gains").unwrap_err();
+        assert_eq!(e.field, "gains[0].kx", "{e}");
+        let e = check_rollout("knobs", 1 << 12, 1 << 12).unwrap_err();
+        assert!(
+            e.arg == "knobs" && e.message.contains("4096 rows x 4096 seeds"),
+            "{e}"
+        );
     }
 }
