@@ -217,15 +217,16 @@ impl Problem {
     }
 
     /// The same problem with other MPC weights `[position, heading, effort, rate]` (no
-    /// replanning); an error unless its controller is MPC.
-    pub fn with_mpc_weights(&self, weights: [f64; 4]) -> Result<Self, ConfigError> {
+    /// replanning): [`Problem::with_knobs`] of an MPC problem, a convenience; an error unless
+    /// its controller is MPC. Errors name `mpc_weights`.
+    pub fn with_mpc_weights(&self, weights: &[f64]) -> Result<Self, ConfigError> {
         if self.law.mpc().is_none() {
             return Err(ConfigError::new(
                 "mpc_weights",
                 "the problem's controller is not MPC (controller.type: mpc)",
             ));
         }
-        self.with_knobs(&weights, "mpc_weights")
+        self.with_knobs(weights, "mpc_weights")
     }
 
     /// The same problem with other values of its law's knobs ([`ControlLaw::knobs`]: the

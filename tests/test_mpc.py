@@ -65,7 +65,10 @@ def test_mpc_settings_under_the_geometric_law_are_refused():
         load_problem(d)
     with pytest.raises(ValueError, match="mpc_weights: the problem's controller is not MPC"):
         load_problem("feasible").with_mpc_weights([1, 1, 1, 1])
-    with pytest.raises(ValueError, match="mpc_weights: expected 4 numbers"):
+    # A convenience for with_knobs: the generic path's errors, named mpc_weights.
+    with pytest.raises(
+        ValueError, match=r"mpc_weights: needs 4 values \(position, heading, effort, rate\), got 3"
+    ):
         MPC.with_mpc_weights([1, 1, 1])
     with pytest.raises(ValueError, match=r"mpc_weights\.position"):
         MPC.with_mpc_weights([float("nan"), 1, 1, 1])

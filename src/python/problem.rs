@@ -26,6 +26,14 @@ impl PyProblem {
     }
 }
 
+/// A sequence of real numbers for `arg` (a knob row).
+fn knob_values(arg: &str, values: &Bound<'_, PyAny>) -> PyResult<Vec<f64>> {
+    reject_non_real(arg, values)?;
+    values
+        .extract()
+        .map_err(|_| PyValueError::new_err(format!("{arg}: expected a sequence of numbers")))
+}
+
 /// A `TypeError` naming `arg` if `obj` (a number or a sequence of them) holds a bool or a
 /// complex number: Python would turn `True` into 1.0 and numpy `1+0j` into 1.0 silently.
 pub(crate) fn reject_non_real(arg: &str, obj: &Bound<'_, PyAny>) -> PyResult<()> {
@@ -241,21 +249,13 @@ impl PyProblem {
         self.inner.with_gains(g).map(Self::new).map_err(config_err)
     }
 
-    /// The same problem with other MPC weights `[position, heading, effort, rate]`; a
-    /// `ValueError` unless its controller is MPC.
+    /// The same problem with other MPC weights `[position, heading, effort, rate]`: a
+    /// convenience for [`with_knobs`](Problem.with_knobs) of an MPC problem (errors name
+    /// `mpc_weights`); a `ValueError` unless its controller is MPC.
     fn with_mpc_weights(&self, weights: &Bound<'_, PyAny>) -> PyResult<Self> {
-        reject_non_real("mpc_weights", weights)?;
-        let v: Vec<f64> = weights.extract().map_err(|_| {
-            pyo3::exceptions::PyValueError::new_err("mpc_weights: expected 4 numbers")
-        })?;
-        let w: [f64; 4] = v.as_slice().try_into().map_err(|_| {
-            pyo3::exceptions::PyValueError::new_err(format!(
-                "mpc_weights: expected 4 numbers [position, heading, effort, rate], got {}",
-                v.len()
-            ))
-        })?;
+        let v = knob_values("mpc_weights", weights)?;
         self.inner
-            .with_mpc_weights(w)
+            .with_mpc_weights(&v)
             .map(Self::new)
             .map_err(config_err)
     }
@@ -278,10 +278,7 @@ impl PyProblem {
     /// `ValueError` naming `arg` (default `"knobs"`) for a wrong count or value.
     #[pyo3(signature = (values, arg = "knobs"))]
     fn with_knobs(&self, values: &Bound<'_, PyAny>, arg: &str) -> PyResult<Self> {
-        reject_non_real(arg, values)?;
-        let v: Vec<f64> = values
-            .extract()
-            .map_err(|_| PyValueError::new_err(format!("{arg}: expected a sequence of numbers")))?;
+        let v = knob_values(arg, values)?;
         self.inner
             .with_knobs(&v, arg)
             .map(Self::new)
@@ -295,10 +292,12 @@ impl PyProblem {
         self.inner.law().is_differentiable()
     }
 
-    /// MPC's weights `[position, heading, effort, rate]`, or `None` for the geometric law.
+    /// MPC's weights `[position, heading, effort, rate]`, or `None` for the geometric law: a
+    /// convenience for the [`knobs`](Problem.knobs)' values of an MPC problem.
     #[getter]
-    fn mpc_weights(&self) -> Option<[f64; 4]> {
-        self.inner.config().controller.mpc().map(|m| m.weights())
+    fn mpc_weights(&self) -> Option<Vec<f64>> {
+        let p = &self.inner;
+        p.mpc().map(|_| p.law().knobs(p.config()).values)
     }
 
     /// Ticks per episode, `round(sim_time / time_step) + 1`.
