@@ -231,25 +231,43 @@ impl Problem {
     }
 
     /// The same problem with other MPC weights `[position, heading, effort, rate]` (no
-    /// replanning); an error unless its controller is MPC.
-    pub fn with_mpc_weights(&self, weights: [f64; 4]) -> Result<Self, ConfigError> {
+    /// replanning): [`Problem::with_knobs`] of an MPC problem, a convenience; an error unless
+    /// its controller is MPC. Errors name `mpc_weights`.
+    pub fn with_mpc_weights(&self, weights: &[f64]) -> Result<Self, ConfigError> {
         if self.law.mpc().is_none() {
             return Err(ConfigError::new(
                 "mpc_weights",
                 "the problem's controller is not MPC (controller.type: mpc)",
             ));
         }
-        self.with_knobs(&weights, "mpc_weights")
+        self.with_knobs(weights, "mpc_weights")
     }
 
     /// The same problem with other values of its law's knobs ([`ControlLaw::knobs`]: the
     /// gains, or MPC's weights), no replanning; errors name `arg`.
     pub fn with_knobs(&self, values: &[f64], arg: &str) -> Result<Self, ConfigError> {
         let config = self.law.with_knobs(&self.config, values, arg)?;
+        Ok(self.with_law_config(config))
+    }
+
+    /// The same problem with `config`, which differs from its own only in the control law's
+    /// settings (no replanning, no validation beyond the law's: the caller changed only what
+    /// [`ControlLaw::apply_knobs`] validated).
+    pub(crate) fn with_law_config(&self, config: ProblemConfig) -> Self {
         let mut p = self.clone();
         p.law = ControlLaw::from_config(&config);
         p.config = config;
-        Ok(p)
+        p
+    }
+
+    /// About the bytes a copy of this problem takes (its reference, world, waypoints and
+    /// obstacles).
+    pub(crate) fn approx_bytes(&self) -> usize {
+        std::mem::size_of::<Self>()
+            + std::mem::size_of_val(self.reference.samples())
+            + std::mem::size_of_val(self.world.obstacles.as_slice())
+            + 2 * std::mem::size_of_val(self.config.planner.waypoints.as_slice())
+            + std::mem::size_of_val(self.config.environment.obstacles.as_slice())
     }
 
     /// The control law.
