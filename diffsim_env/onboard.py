@@ -13,6 +13,14 @@ import numpy as np
 import diffsim_env._core as _core
 from diffsim_env.problem import ProblemLike, load_problem
 
+#: Numbers as the core takes them: a sequence (tuple, list) or a 1-D array.
+Reals = Sequence[float] | np.ndarray
+
+
+def _core_property(name: str, doc: str) -> property:
+    """A read-only attribute of the Rust core's, with its documentation."""
+    return property(lambda self: getattr(self._core, name), doc=doc)
+
 
 class OnboardError(ValueError):
     """A problem or a policy that cannot run on board, named with what does not fit."""
@@ -69,9 +77,9 @@ class Onboard:
 
     def step(
         self,
-        encoders: Sequence[float],
-        measurement: Sequence[float] | None = None,
-        wheel_cmd: Sequence[float] | None = None,
+        encoders: Reals,
+        measurement: Reals | None = None,
+        wheel_cmd: Reals | None = None,
         residual: bool = False,
     ) -> tuple[float, float]:
         """One tick: ``encoders=(ur_hat, ul_hat)`` in rad/s, ``measurement=(x, y, theta)``
@@ -108,57 +116,31 @@ class Onboard:
         without a measurement). ``diffsim identify`` reads it as a robot's log."""
         return self._core.log()
 
-    @property
-    def done(self) -> bool:
-        """Whether every tick of the problem has been stepped."""
-        return self._core.done
-
-    @property
-    def k(self) -> int:
-        """The tick the next step takes."""
-        return self._core.k
-
-    @property
-    def t(self) -> float:
-        """The time of the next step, ``k dt`` (s)."""
-        return self._core.t
+    done = _core_property("done", "Whether every tick of the problem has been stepped.")
+    k = _core_property("k", "The tick the next step takes.")
+    t = _core_property("t", "The time of the next step, ``k dt`` (s).")
+    estimate = _core_property(
+        "estimate", "The pose the law used at the last step (the start estimate before the first)."
+    )
+    covariance = _core_property(
+        "covariance", "The filter's 3x3 covariance (NaN for dead reckoning)."
+    )
+    reference = _core_property("reference", "The reference sample of the next step.")
+    gains = _core_property("gains", "The gains the law uses.")
+    prediction = _core_property(
+        "prediction",
+        "The law's predicted poses after 1..N ticks (MPC; empty ``(0, 3)`` otherwise).",
+    )
 
     @property
     def n_ticks(self) -> int:
-        return self._core.n_ticks
-
-    @property
-    def dt(self) -> float:
-        return self._core.dt
-
-    @property
-    def estimate(self) -> tuple[float, float, float]:
-        """The pose the law used at the last step (the start estimate before the first)."""
-        return self._core.estimate
-
-    @property
-    def covariance(self) -> np.ndarray:
-        """The filter's 3x3 covariance (NaN for dead reckoning)."""
-        return self._core.covariance
-
-    @property
-    def reference(self) -> dict[str, float]:
-        """The reference sample of the next step."""
-        return self._core.reference
-
-    @property
-    def gains(self) -> list[float]:
-        return list(self._core.gains)
+        """The problem's ticks, ``round(sim_time / time_step) + 1``."""
+        return self.problem.n_ticks
 
     @property
     def knobs(self) -> dict[str, Any]:
         """The law's knobs (names, values, the schema's field), as the problem states them."""
         return self.problem.knobs
-
-    @property
-    def prediction(self) -> np.ndarray:
-        """The law's predicted poses after 1..N ticks (MPC; empty ``(0, 3)`` otherwise)."""
-        return self._core.prediction
 
 
 class _Policy:

@@ -5,7 +5,7 @@
 //! `cargo run --release --example onboard_tick -- [problem.yaml] [episodes] [repeats]`.
 #[path = "common/args.rs"]
 mod args;
-use args::Args;
+use args::{median, Args};
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -39,11 +39,6 @@ fn record(p: &Arc<Problem>, seed: u64) -> Recorded {
         readings,
         commands,
     }
-}
-
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
 }
 
 fn main() {

@@ -11,17 +11,12 @@
 //!   `Always` / `Auto`: split over the threads always / when the work pays (the hand-off).
 #[path = "common/args.rs"]
 mod args;
-use args::Args;
+use args::{median, Args};
 use std::sync::Arc;
 use std::time::Instant;
 
 use diffsim::batch::{Autoreset, Batch, OwnedStepBuffers, Parallel};
 use diffsim::env::{ActionKind, Env, EnvSpec};
-
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
-}
 
 fn main() {
     let mut args = Args::new();

@@ -109,6 +109,40 @@ def cost(names: tuple[str, ...], repeats: int) -> list[dict[str, Any]]:
     return out
 
 
+def policy_cost(name: str, problem: str, repeats: int) -> dict[str, Any]:
+    """``Onboard.step`` with a shipped SB3 policy on a task of its problem: the whole step
+    (sense, observation, the policy's forward pass, act) and the policy's share, medians of
+    ``repeats`` episodes (a decision every ``decision_ticks`` ticks)."""
+    task = _problem(problem)
+    stream = _stream(task)
+    steps, shares = [], []
+    for _ in range(repeats + 1):  # the first warms up
+        onboard = diffsim_env.Onboard(task, policy=name, log=False)
+        act, spent = onboard.policy.act, [0.0]
+
+        def timed(obs: Any, act: Any = act, spent: list[float] = spent) -> Any:
+            t = time.perf_counter()
+            out = act(obs)
+            spent[0] += time.perf_counter() - t
+            return out
+
+        onboard.policy.act = timed
+        t0 = time.perf_counter()
+        for encoders, measurement in stream:
+            onboard.step(encoders, measurement)
+        total = time.perf_counter() - t0
+        steps.append(total / len(stream) * 1e6)
+        shares.append(spent[0] / total)
+    return {
+        "policy": name,
+        "problem": problem,
+        "ticks": len(stream),
+        "step_us": statistics.median(steps[1:]),
+        "policy_share": statistics.median(shares[1:]),
+        "runs": repeats,
+    }
+
+
 def realtime(seconds: float) -> dict[str, Any]:
     """The example plant at 100 Hz in real time for ``seconds``."""
     d = diffsim_env.load_problem("empty").to_dict()
@@ -150,6 +184,14 @@ def main(argv: list[str] | None = None) -> int:
             f"| {c['problem']} | {c['controller']} | {c['simulator_tick_us']:.2f} | "
             f"{c['onboard_step_us']:.2f} | {c['ratio']:.2f} |"
         )
+    result["policy"] = [
+        policy_cost("ppo_residual", "random_tracks_tuned", args.repeats),
+        policy_cost("ppo_gains", "random_tracks", args.repeats),
+    ]
+    print("\n| policy | ticks | Onboard.step with the policy (us) | the policy's share |")
+    print("| --- | ---: | ---: | ---: |")
+    for c in result["policy"]:
+        print(f"| {c['policy']} | {c['ticks']} | {c['step_us']:.1f} | {c['policy_share']:.0%} |")
     if not args.no_realtime:
         print(f"\nreal time: the example plant at 100 Hz for {args.seconds:g} s ...", flush=True)
         rt = realtime(args.seconds)

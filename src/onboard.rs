@@ -14,6 +14,67 @@
 //! [`crate::sim::Sim`] is an [`Onboard`] in a simulated plant: it draws the readings from the
 //! truth and calls the same step, so an [`Onboard`] fed a simulation's logged readings
 //! (`ur_hat, ul_hat, meas_x, meas_y, meas_theta`) returns its commands bit for bit.
+//!
+//! A driver's loop, with the robot's hardware interface behind a trait of its own:
+//!
+//! ```
+//! use std::sync::Arc;
+//!
+//! use diffsim::{Command, Onboard, Pose, Problem, Readings, Wheels};
+//!
+//! /// The robot's hardware interface (yours).
+//! trait Robot {
+//!     /// The encoder speeds of this tick (rad/s) and the pose measurement, if one came.
+//!     fn read(&mut self) -> (f64, f64, Option<(f64, f64, f64)>);
+//!     /// Send the wheel speeds (rad/s).
+//!     fn write(&mut self, ur: f64, ul: f64);
+//! }
+//!
+//! fn run(yaml: &str, robot: &mut impl Robot) -> Result<(), Box<dyn std::error::Error>> {
+//!     let problem = Arc::new(Problem::from_yaml_str(yaml)?);
+//!     let mut onboard = Onboard::new(problem)?;
+//!     while !onboard.done() {
+//!         let (ur_hat, ul_hat, pose) = robot.read();
+//!         let readings = Readings {
+//!             encoders: Wheels::new(ur_hat, ul_hat),
+//!             pose: pose.map(|(x, y, th)| Pose::new(x, y, th)),
+//!         };
+//!         // The law's command (or Command::Wheels / Command::Residual). A NaN reading is an
+//!         // error and no command: stop the motors.
+//!         match onboard.step(&readings, Command::Controller) {
+//!             Ok(cmd) => robot.write(cmd.wheels.r, cmd.wheels.l),
+//!             Err(e) => {
+//!                 robot.write(0.0, 0.0);
+//!                 return Err(e.into());
+//!             }
+//!         }
+//!     }
+//!     robot.write(0.0, 0.0);
+//!     Ok(())
+//! }
+//!
+//! /// A robot that stands still and sees itself at the origin, every other tick.
+//! struct Still(usize, Vec<(f64, f64)>);
+//! impl Robot for Still {
+//!     fn read(&mut self) -> (f64, f64, Option<(f64, f64, f64)>) {
+//!         self.0 += 1;
+//!         (0.0, 0.0, (self.0 % 2 == 1).then_some((0.0, 0.0, 0.0)))
+//!     }
+//!     fn write(&mut self, ur: f64, ul: f64) {
+//!         self.1.push((ur, ul));
+//!     }
+//! }
+//!
+//! let yaml = std::fs::read_to_string(concat!(
+//!     env!("CARGO_MANIFEST_DIR"),
+//!     "/diffsim_env/problems/feasible.yaml"
+//! ))?;
+//! let mut robot = Still(0, vec![]);
+//! run(&yaml, &mut robot)?;
+//! assert_eq!(robot.1.len(), 502); // 501 ticks, then the motors stopped
+//! assert_eq!(robot.1.last(), Some(&(0.0, 0.0)));
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
 
 use std::sync::Arc;
 
@@ -28,6 +89,7 @@ use crate::model::estimator::{EstimatorOutput, EstimatorState};
 use crate::model::planner::RefSample;
 pub use crate::model::sensors::Readings;
 use crate::problem::Problem;
+use crate::sim::{concat, covariance_values, pose_values, reference_values, SIGNALS};
 
 /// Why an onboard step was refused (nothing reaches the motors).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -88,100 +150,65 @@ pub struct OnboardRecord {
     pub p: Matrix3<f64>,
 }
 
-/// Names of an onboard log's columns, in the order of [`OnboardRecord::values`]; each is the
-/// simulator's column of the same name ([`crate::sim::SIGNALS`]), so `diffsim identify`
-/// reads a robot's log as it reads a simulated one.
-pub const ONBOARD_SIGNALS: [&str; 38] = [
-    "k",
-    "t",
-    "ref_idx",
-    "ur_hat",
-    "ul_hat",
-    "meas_x",
-    "meas_y",
-    "meas_theta",
-    "est_x",
-    "est_y",
-    "est_theta",
-    "hat_post_x",
-    "hat_post_y",
-    "hat_post_theta",
-    "ref_x",
-    "ref_y",
-    "ref_theta",
-    "ref_vx",
-    "ref_vy",
-    "ref_omega",
-    "ref_ax",
-    "ref_ay",
-    "ur_cmd",
-    "ul_cmd",
-    "fallback",
-    "ir",
-    "il",
-    "detS",
-    "P00",
-    "P01",
-    "P02",
-    "P10",
-    "P11",
-    "P12",
-    "P20",
-    "P21",
-    "P22",
-    "has_meas",
+/// The simulator's columns ([`SIGNALS`]) an onboard log has too, as index ranges: tick and
+/// time, the encoders, the measurement, the estimates, the reference, the command, the
+/// integrators, `det S` and the covariance.
+const FROM_SIGNALS: [(usize, usize); 8] = [
+    (0, 3),   // k, t, ref_idx
+    (20, 22), // ur_hat, ul_hat
+    (15, 18), // meas_*
+    (6, 12),  // est_*, hat_post_*
+    (22, 30), // ref_*
+    (30, 32), // ur_cmd, ul_cmd
+    (36, 38), // ir, il
+    (38, 48), // detS, P00 .. P22
 ];
 
+/// Names of an onboard log's columns, in the order of [`OnboardRecord::values`]: the
+/// simulator's columns of the same names ([`SIGNALS`]), so that `diffsim identify` reads a
+/// robot's log as it reads a simulated one, then `fallback` (1 where the law's own command
+/// failed) and `has_meas` (0 on a tick without a pose measurement).
+pub fn onboard_signals() -> Vec<&'static str> {
+    let mut names: Vec<&'static str> = FROM_SIGNALS
+        .iter()
+        .flat_map(|&(a, b)| SIGNALS[a..b].iter().copied())
+        .collect();
+    names.extend(["fallback", "has_meas"]);
+    names
+}
+
+/// The number of columns of an onboard log.
+pub const ONBOARD_COLUMNS: usize = 38;
+
 impl OnboardRecord {
-    /// The columns, in the order of [`ONBOARD_SIGNALS`] (a tick without a measurement has NaN
+    /// The columns, in the order of [`onboard_signals`] (a tick without a measurement has NaN
     /// in `meas_*` and 0 in `has_meas`).
-    pub fn values(&self) -> [f64; ONBOARD_SIGNALS.len()] {
-        let r = &self.reference;
-        let p = &self.p;
+    pub fn values(&self) -> [f64; ONBOARD_COLUMNS] {
         let m = self
             .readings
             .pose
             .unwrap_or(Pose::new(f64::NAN, f64::NAN, f64::NAN));
-        [
+        let head = [
             self.k as f64,
             self.t,
             self.ref_idx as f64,
             self.readings.encoders.r,
             self.readings.encoders.l,
-            m.x,
-            m.y,
-            m.theta,
-            self.est.x,
-            self.est.y,
-            self.est.theta,
-            self.hat_post.x,
-            self.hat_post.y,
-            self.hat_post.theta,
-            r.x,
-            r.y,
-            r.theta,
-            r.vx,
-            r.vy,
-            r.omega,
-            r.ax,
-            r.ay,
-            self.cmd.r,
-            self.cmd.l,
-            f64::from(u8::from(self.fallback)),
-            self.integrators.0,
-            self.integrators.1,
-            self.det_s,
-            p[(0, 0)],
-            p[(0, 1)],
-            p[(0, 2)],
-            p[(1, 0)],
-            p[(1, 1)],
-            p[(1, 2)],
-            p[(2, 0)],
-            p[(2, 1)],
-            p[(2, 2)],
-            f64::from(u8::from(self.readings.pose.is_some())),
-        ]
+        ];
+        let (ir, il) = self.integrators;
+        concat(&[
+            &head,
+            &pose_values(&m),
+            &pose_values(&self.est),
+            &pose_values(&self.hat_post),
+            &reference_values(&self.reference),
+            &[self.cmd.r, self.cmd.l, ir, il, self.det_s],
+            &covariance_values(&self.p),
+            &[
+                f64::from(u8::from(self.fallback)),
+                f64::from(u8::from(self.readings.pose.is_some())),
+            ],
+        ])
     }
 }
 
@@ -450,5 +477,24 @@ impl Onboard {
     /// The law's state (its integrators, its prediction).
     pub fn law_state(&self) -> &LawState {
         &self.law
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_log_columns_are_the_simulators_of_the_same_names() {
+        let names = onboard_signals();
+        assert_eq!(names.len(), ONBOARD_COLUMNS);
+        for n in &names[..ONBOARD_COLUMNS - 2] {
+            assert!(SIGNALS.contains(n), "{n}");
+        }
+        assert_eq!(
+            &names[3..8],
+            &["ur_hat", "ul_hat", "meas_x", "meas_y", "meas_theta"]
+        );
+        assert_eq!(&names[ONBOARD_COLUMNS - 2..], &["fallback", "has_meas"]);
     }
 }

@@ -15,8 +15,8 @@ use crate::model::planner::Reference;
 use crate::model::robot::{wheel_speeds, Robot};
 use crate::model::sensors::Sensors;
 use crate::model::world::World;
+use crate::model::Models;
 use crate::randomize::DrawStats;
-use crate::sim::Models;
 
 /// A problem ready to simulate. Immutable; share it with `Arc`.
 #[derive(Debug, Clone, PartialEq)]

@@ -29,10 +29,11 @@ pub use crate::control::{Command, Seen};
 use crate::error::ConfigError;
 use crate::math::{wrap_angle, Pose, Wheels};
 use crate::metrics::{EpisodeMetrics, MetricsAccumulator, TickError};
-use crate::model::estimator::{Estimator, EstimatorState};
+use crate::model::estimator::EstimatorState;
 use crate::model::planner::RefSample;
-use crate::model::robot::{BodySpeed, Robot, RobotState};
-use crate::model::sensors::{Readings, Sensors};
+use crate::model::robot::{BodySpeed, RobotState};
+use crate::model::sensors::Readings;
+pub use crate::model::Models;
 use crate::onboard::{decide, Onboard};
 use crate::problem::Problem;
 use crate::real::Real;
@@ -160,39 +161,9 @@ pub const SIGNALS: [&str; 56] = [
 impl TickRecord {
     /// The signals as numbers, in the order of [`SIGNALS`].
     pub fn values(&self) -> [f64; 56] {
-        let r = &self.reference;
-        let p = &self.p;
-        [
-            self.k as f64,
-            self.t,
-            self.ref_idx as f64,
-            self.pose.x,
-            self.pose.y,
-            self.pose.theta,
-            self.est.x,
-            self.est.y,
-            self.est.theta,
-            self.hat_post.x,
-            self.hat_post.y,
-            self.hat_post.theta,
-            self.hat_plot.x,
-            self.hat_plot.y,
-            self.hat_plot.theta,
-            self.meas.x,
-            self.meas.y,
-            self.meas.theta,
-            self.u_in.r,
-            self.u_in.l,
-            self.u_hat.r,
-            self.u_hat.l,
-            r.x,
-            r.y,
-            r.theta,
-            r.vx,
-            r.vy,
-            r.omega,
-            r.ax,
-            r.ay,
+        let head = [self.k as f64, self.t, self.ref_idx as f64];
+        let wheels_in = [self.u_in.r, self.u_in.l, self.u_hat.r, self.u_hat.l];
+        let motion = [
             self.cmd.r,
             self.cmd.l,
             self.wheels.r,
@@ -202,15 +173,8 @@ impl TickRecord {
             self.pi.ir,
             self.pi.il,
             self.det_s,
-            p[(0, 0)],
-            p[(0, 1)],
-            p[(0, 2)],
-            p[(1, 0)],
-            p[(1, 1)],
-            p[(1, 2)],
-            p[(2, 0)],
-            p[(2, 1)],
-            p[(2, 2)],
+        ];
+        let tail = [
             self.error.cost(),
             f64::from(u8::from(self.collided)),
             self.error_legacy.cost(),
@@ -219,8 +183,48 @@ impl TickRecord {
             self.est_error.x,
             self.est_error.y,
             self.est_error.theta,
-        ]
+        ];
+        concat(&[
+            &head,
+            &pose_values(&self.pose),
+            &pose_values(&self.est),
+            &pose_values(&self.hat_post),
+            &pose_values(&self.hat_plot),
+            &pose_values(&self.meas),
+            &wheels_in,
+            &reference_values(&self.reference),
+            &motion,
+            &covariance_values(&self.p),
+            &tail,
+        ])
     }
+}
+
+/// The parts of a log row, one after the other (exactly `N` numbers).
+pub(crate) fn concat<const N: usize>(parts: &[&[f64]]) -> [f64; N] {
+    let mut out = [0.0; N];
+    let mut i = 0;
+    for part in parts {
+        out[i..i + part.len()].copy_from_slice(part);
+        i += part.len();
+    }
+    debug_assert_eq!(i, N);
+    out
+}
+
+/// A pose's logged columns (`x, y, theta`).
+pub(crate) fn pose_values(p: &Pose) -> [f64; 3] {
+    [p.x, p.y, p.theta]
+}
+
+/// A reference sample's logged columns (`ref_x` .. `ref_ay`).
+pub(crate) fn reference_values(r: &RefSample) -> [f64; 8] {
+    [r.x, r.y, r.theta, r.vx, r.vy, r.omega, r.ax, r.ay]
+}
+
+/// A covariance's logged columns (`P00` .. `P22`, row by row).
+pub(crate) fn covariance_values(p: &Matrix3<f64>) -> [f64; 9] {
+    std::array::from_fn(|i| p[(i / 3, i % 3)])
 }
 
 /// What every tick reports, recorded or not.
@@ -229,15 +233,6 @@ pub struct TickOutcome {
     /// The aligned error (see [`crate::metrics`]).
     pub error: TickError,
     pub collided: bool,
-}
-
-/// The models one tick runs, over a scalar: the plant's robot and sensors, and the onboard
-/// estimator.
-#[derive(Debug, Clone, Copy)]
-pub struct Models<'a, T = f64> {
-    pub robot: &'a Robot<T>,
-    pub sensors: &'a Sensors<T>,
-    pub estimator: &'a Estimator<T>,
 }
 
 /// What a tick's sensing and filtering left beyond what the law sees.

@@ -7,19 +7,20 @@ use std::sync::Arc;
 use common::{bundled, problem};
 use diffsim::{Command, Onboard, OnboardError, Pose, Problem, Readings, Sim, Wheels};
 
-const BUNDLED: [&str; 11] = [
-    "empty",
-    "ideal",
-    "feasible",
-    "figure_eight",
-    "dead_reckoning",
-    "obstacles",
-    "peer_default",
-    "tune_benchmark",
-    "random_tracks",
-    "random_tracks_mpc",
-    "random_tracks_tuned",
-];
+/// Every bundled problem's name.
+fn bundled_names() -> Vec<String> {
+    let dir = bundled("empty").parent().unwrap().to_path_buf();
+    let mut names: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .filter_map(|e| {
+            let name = e.unwrap().file_name().into_string().unwrap();
+            name.strip_suffix(".yaml").map(str::to_string)
+        })
+        .collect();
+    names.sort();
+    assert!(names.len() >= 11, "{names:?}");
+    names
+}
 
 /// The caller's command of tick `k` in `mode` (0: the law, 1: a residual, 2: wheels).
 fn command(mode: u8, k: usize) -> Command {
@@ -33,8 +34,8 @@ fn command(mode: u8, k: usize) -> Command {
 
 #[test]
 fn fed_a_simulations_readings_it_gives_its_commands_bit_for_bit() {
-    for name in BUNDLED {
-        let base = problem(bundled(name));
+    for name in bundled_names() {
+        let base = problem(bundled(&name));
         for seed in [0, 5] {
             let task = base.episode(seed);
             for mode in 0..3 {

@@ -119,11 +119,19 @@ def test_simulator_tick_by_tick():
 
 
 @pytest.mark.parametrize(
-    "cmd", [(float("nan"), 0.0), (1.0,), (1.0, 2.0, 3.0), "ab", (float("inf"), 1.0)]
+    ("cmd", "error"),
+    [
+        ((float("nan"), 0.0), ValueError),
+        ((1.0,), ValueError),
+        ((1.0, 2.0, 3.0), ValueError),
+        ("ab", TypeError),
+        (3.0, TypeError),
+        ((float("inf"), 1.0), ValueError),
+    ],
 )
-def test_bad_wheel_commands(cmd):
+def test_bad_wheel_commands(cmd, error):
     sim = Simulator("ideal", seed=0)
-    with pytest.raises(ValueError, match="wheel_cmd"):
+    with pytest.raises(error, match="wheel_cmd"):
         sim.tick(cmd)
     assert sim.k == 0
 

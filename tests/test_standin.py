@@ -29,14 +29,14 @@ def problem(
 ) -> dict:
     """``empty`` with a chosen robot; no slip, no noise, no lag unless given."""
     d = diffsim_env.load_problem("empty").to_dict()
-    d["robot"].update(
-        wheel_radius=r,
-        base_diameter=base,
-        time_constant=tau,
-        slip_r=slip,
-        slip_l=slip,
-        max_wheel_speed=max_speed,
-    )
+    d["robot"] |= {
+        "wheel_radius": r,
+        "base_diameter": base,
+        "time_constant": tau,
+        "slip_r": slip,
+        "slip_l": slip,
+        "max_wheel_speed": max_speed,
+    }
     for k in NOISE:
         d["estimator"][k] = noise
     return d

@@ -21,3 +21,10 @@ impl Args {
             .unwrap_or(default)
     }
 }
+
+/// The median of `v`.
+#[allow(dead_code)] // not every example takes medians
+pub fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}

@@ -211,10 +211,7 @@ pub fn sensitivities(
 ) -> Result<Vec<EpisodeSensitivity>, ConfigError> {
     req.check()?;
     // A law the dual-number runs cannot differentiate is refused before any work.
-    problem.law().differentiable(
-        &PhysParams::<Dual<1>>::lift(&PhysParams::from_config(problem.config())),
-        problem.config(),
-    )?;
+    problem.law().check_differentiable()?;
     if seeds.len() > MAX_SEEDS {
         return Err(ConfigError::new(
             "seeds",

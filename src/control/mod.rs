@@ -247,6 +247,23 @@ impl ControlLaw {
         matches!(self, Self::Geometric(_))
     }
 
+    /// An error naming `problem` unless [`ControlLaw::is_differentiable`].
+    pub fn check_differentiable(&self) -> Result<(), ConfigError> {
+        if self.is_differentiable() {
+            Ok(())
+        } else {
+            Err(ConfigError::new(
+                "problem",
+                format!(
+                    "its controller is {} (controller.type: {}): sensitivities differentiate \
+                     the geometric law only",
+                    self.name().to_uppercase(),
+                    self.name()
+                ),
+            ))
+        }
+    }
+
     /// The law over the scalar of `params` (its model and gains from them), at the start of an
     /// episode; an error naming `problem` for a law that is not differentiable.
     pub fn differentiable<T: Real>(
@@ -254,18 +271,12 @@ impl ControlLaw {
         params: &PhysParams<T>,
         cfg: &ProblemConfig,
     ) -> Result<DifferentiableLaw<T>, ConfigError> {
-        match self {
-            Self::Geometric(_) => Ok(DifferentiableLaw {
-                controller: Controller::from_params(params, cfg),
-                gains: params.gains,
-                pi: PiState::default(),
-            }),
-            Self::Mpc { .. } => Err(ConfigError::new(
-                "problem",
-                "its controller is MPC (controller.type: mpc): sensitivities differentiate the \
-                 geometric law only",
-            )),
-        }
+        self.check_differentiable()?;
+        Ok(DifferentiableLaw {
+            controller: Controller::from_params(params, cfg),
+            gains: params.gains,
+            pi: PiState::default(),
+        })
     }
 
     /// Whether the law's command is the seven gains' (an action that sets gains acts on it).

@@ -9,3 +9,16 @@ pub mod planner;
 pub mod robot;
 pub mod sensors;
 pub mod world;
+
+use estimator::Estimator;
+use robot::Robot;
+use sensors::Sensors;
+
+/// The models one tick runs ([`crate::sim::tick`]), over a scalar: the plant's robot and
+/// sensors, and the onboard estimator.
+#[derive(Debug, Clone, Copy)]
+pub struct Models<'a, T = f64> {
+    pub robot: &'a Robot<T>,
+    pub sensors: &'a Sensors<T>,
+    pub estimator: &'a Estimator<T>,
+}

@@ -6,9 +6,10 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{channel, RecvTimeoutError};
 use std::time::Duration;
 
+use pyo3::exceptions::PyTypeError;
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
-use pyo3::types::PyDict;
+use pyo3::types::{PyDict, PyFloat, PyInt, PyList, PyString, PyTuple};
 
 mod analysis;
 mod batch;
@@ -40,6 +41,88 @@ pub(crate) fn sim_err(e: SimError) -> PyErr {
         SimError::NonFiniteCommand(..) => PyValueError::new_err(format!("wheel_cmd: {e}")),
         SimError::LogTooLong(_) => PyValueError::new_err(e.to_string()),
     }
+}
+
+/// `n` real numbers named `arg` (a sequence or a 1-D array): a `TypeError` for what is not a
+/// sequence of real numbers, a `ValueError` for the wrong count or a non-finite value.
+pub(crate) fn reals<const N: usize>(
+    arg: &str,
+    obj: &Bound<'_, PyAny>,
+    what: &str,
+) -> PyResult<[f64; N]> {
+    // The common case first, without the general checks' attribute look-ups: a tuple or a
+    // list of N Python floats (or ints, not bools).
+    let quick = |items: &mut dyn Iterator<Item = Bound<'_, PyAny>>| -> Option<[f64; N]> {
+        let mut a = [0.0; N];
+        for (i, v) in items.enumerate() {
+            let x = if v.is_exact_instance_of::<PyFloat>() || v.is_exact_instance_of::<PyInt>() {
+                v.extract::<f64>().ok()?
+            } else {
+                return None;
+            };
+            a[i] = x;
+        }
+        Some(a).filter(|a| a.iter().all(|x| x.is_finite()))
+    };
+    let fast = if let Ok(t) = obj.cast::<PyTuple>() {
+        (t.len() == N).then(|| quick(&mut t.iter())).flatten()
+    } else if let Ok(l) = obj.cast::<PyList>() {
+        (l.len() == N).then(|| quick(&mut l.iter())).flatten()
+    } else {
+        None
+    };
+    if let Some(a) = fast {
+        return Ok(a);
+    }
+    if obj.is_instance_of::<PyString>() {
+        return Err(PyTypeError::new_err(format!(
+            "{arg}: expected {N} numbers {what}, got a string"
+        )));
+    }
+    problem::reject_non_real(arg, obj)?;
+    let v: Vec<f64> = obj.extract().map_err(|_| {
+        PyTypeError::new_err(format!(
+            "{arg}: expected {N} numbers {what}, got {}",
+            obj.get_type().name().map_or("?".into(), |n| n.to_string())
+        ))
+    })?;
+    let a: [f64; N] = v.as_slice().try_into().map_err(|_| {
+        PyValueError::new_err(format!(
+            "{arg}: expected {N} numbers {what}, got {}",
+            v.len()
+        ))
+    })?;
+    if let Some(x) = a.iter().find(|x| !x.is_finite()) {
+        return Err(PyValueError::new_err(format!(
+            "{arg}: must be finite, got {x}"
+        )));
+    }
+    Ok(a)
+}
+
+/// A log as a dict of 1-D float64 arrays, one per column of `names`.
+pub(crate) fn columns_dict<'py, const N: usize>(
+    py: Python<'py>,
+    names: &[&str],
+    rows: &[[f64; N]],
+) -> PyResult<Bound<'py, PyDict>> {
+    debug_assert_eq!(names.len(), N);
+    let d = PyDict::new(py);
+    for (j, name) in names.iter().enumerate() {
+        let col: Vec<f64> = rows.iter().map(|r| r[j]).collect();
+        d.set_item(*name, numpy::PyArray1::from_vec(py, col))?;
+    }
+    Ok(d)
+}
+
+/// Poses `(x, y, th)` as an `(N, 3)` float64 array.
+pub(crate) fn poses_array<'py>(
+    py: Python<'py>,
+    poses: &[[f64; 3]],
+) -> PyResult<Bound<'py, numpy::PyArray2<f64>>> {
+    use numpy::PyArrayMethods;
+    let flat: Vec<f64> = poses.iter().flatten().copied().collect();
+    numpy::PyArray1::from_vec(py, flat).reshape([poses.len(), 3])
 }
 
 /// How often a long call looks at Python's signals (Ctrl-C).

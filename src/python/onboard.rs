@@ -4,16 +4,18 @@
 use std::sync::Arc;
 
 use numpy::{PyArray1, PyArray2, PyArrayMethods};
-use pyo3::exceptions::{PyRuntimeError, PyTypeError, PyValueError};
+use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
-use pyo3::types::{PyDict, PyString};
+use pyo3::types::PyDict;
 
-use super::config_err;
 use super::env::{build_spec, with_action};
-use super::problem::{gains_from, reject_non_real, PyProblem};
+use super::problem::{gains_from, PyProblem};
+use super::{config_err, reals};
 use crate::control::Command;
 use crate::math::{Pose, Wheels};
-use crate::onboard::{Onboard, OnboardError, OnboardRecord, Readings, ONBOARD_SIGNALS};
+use crate::onboard::{
+    onboard_signals as signal_names, Onboard, OnboardError, OnboardRecord, Readings,
+};
 use crate::rl::env::EnvSpec;
 
 /// Most steps a log keeps (about 300 bytes each).
@@ -24,35 +26,6 @@ fn onboard_err(e: OnboardError) -> PyErr {
         OnboardError::NonFinite(..) => PyValueError::new_err(e.to_string()),
         OnboardError::Done(_) | OnboardError::Order(_) => PyRuntimeError::new_err(e.to_string()),
     }
-}
-
-/// `n` real numbers named `arg` (a sequence or a 1-D array): a `TypeError` for what is not a
-/// sequence of real numbers, a `ValueError` for the wrong count or a non-finite value.
-fn reals<const N: usize>(arg: &str, obj: &Bound<'_, PyAny>, what: &str) -> PyResult<[f64; N]> {
-    if obj.is_instance_of::<PyString>() {
-        return Err(PyTypeError::new_err(format!(
-            "{arg}: expected {N} numbers {what}, got a string"
-        )));
-    }
-    reject_non_real(arg, obj)?;
-    let v: Vec<f64> = obj.extract().map_err(|_| {
-        PyTypeError::new_err(format!(
-            "{arg}: expected {N} numbers {what}, got {}",
-            obj.get_type().name().map_or("?".into(), |n| n.to_string())
-        ))
-    })?;
-    let a: [f64; N] = v.as_slice().try_into().map_err(|_| {
-        PyValueError::new_err(format!(
-            "{arg}: expected {N} numbers {what}, got {}",
-            v.len()
-        ))
-    })?;
-    if let Some(x) = a.iter().find(|x| !x.is_finite()) {
-        return Err(PyValueError::new_err(format!(
-            "{arg}: must be finite, got {x}"
-        )));
-    }
-    Ok(a)
 }
 
 fn readings_from(
@@ -106,6 +79,29 @@ pub struct PyOnboard {
 }
 
 impl PyOnboard {
+    /// The command of this tick: the caller's, or a policy's held one (then the caller may
+    /// give none).
+    fn command(&self, command: Command) -> PyResult<Command> {
+        match &self.view {
+            Some(_) if command != Command::Controller => Err(PyValueError::new_err(
+                "wheel_cmd: a policy commands this Onboard; give no wheel_cmd",
+            )),
+            Some(v) => Ok(v.held),
+            None => Ok(command),
+        }
+    }
+
+    /// The act half with the caller's command parsed.
+    fn act_with(&mut self, command: Command) -> PyResult<(f64, f64)> {
+        let command = self.command(command)?;
+        let c = self.board.act(command).map_err(onboard_err)?;
+        let r = self.readings.take().expect("act succeeded, so sense ran");
+        if let Some(log) = &mut self.log {
+            log.push(self.board.record(&r, c));
+        }
+        Ok((c.wheels.r, c.wheels.l))
+    }
+
     fn view(&self) -> PyResult<&PolicyView> {
         self.view.as_ref().ok_or_else(|| {
             PyRuntimeError::new_err("this Onboard was made without an environment kind (kind=...)")
@@ -197,24 +193,12 @@ impl PyOnboard {
         wheel_cmd: Option<&Bound<'_, PyAny>>,
         residual: bool,
     ) -> PyResult<(f64, f64)> {
-        let mut command = command_from(wheel_cmd, residual)?;
-        if let Some(v) = &self.view {
-            if command != Command::Controller {
-                return Err(PyValueError::new_err(
-                    "wheel_cmd: a policy commands this Onboard; give no wheel_cmd",
-                ));
-            }
-            command = v.held;
-        }
-        let c = self.board.act(command).map_err(onboard_err)?;
-        let r = self.readings.take().expect("act succeeded, so sense ran");
-        if let Some(log) = &mut self.log {
-            log.push(self.board.record(&r, c));
-        }
-        Ok((c.wheels.r, c.wheels.l))
+        let command = command_from(wheel_cmd, residual)?;
+        self.act_with(command)
     }
 
-    /// One step: `sense(encoders, measurement)` then `act(wheel_cmd, residual)`.
+    /// One step: `sense(encoders, measurement)` then `act(wheel_cmd, residual)`; every
+    /// argument is checked before anything is stepped.
     #[pyo3(signature = (encoders, measurement=None, wheel_cmd=None, residual=false))]
     fn step(
         &mut self,
@@ -223,9 +207,10 @@ impl PyOnboard {
         wheel_cmd: Option<&Bound<'_, PyAny>>,
         residual: bool,
     ) -> PyResult<(f64, f64)> {
-        command_from(wheel_cmd, residual)?;
+        let command = command_from(wheel_cmd, residual)?;
+        self.command(command)?;
         self.sense(encoders, measurement)?;
-        self.act(wheel_cmd, residual)
+        self.act_with(command)
     }
 
     /// Whether the current tick starts a policy's decision (every `decision_ticks` ticks).
@@ -277,41 +262,25 @@ impl PyOnboard {
             .log
             .as_deref()
             .ok_or_else(|| PyRuntimeError::new_err("this Onboard keeps no log (log=False)"))?;
-        let d = PyDict::new(py);
-        let rows: Vec<[f64; ONBOARD_SIGNALS.len()]> =
-            log.iter().map(OnboardRecord::values).collect();
-        for (j, name) in ONBOARD_SIGNALS.iter().enumerate() {
-            let col: Vec<f64> = rows.iter().map(|r| r[j]).collect();
-            d.set_item(*name, PyArray1::from_vec(py, col))?;
-        }
-        Ok(d)
+        let rows: Vec<_> = log.iter().map(OnboardRecord::values).collect();
+        super::columns_dict(py, &signal_names(), &rows)
     }
 
+    /// The tick the next step takes.
     #[getter]
     fn k(&self) -> usize {
         self.board.k()
-    }
-    #[getter]
-    fn t(&self) -> f64 {
-        self.board.t()
-    }
-    #[getter]
-    fn done(&self) -> bool {
-        self.board.done()
-    }
-    #[getter]
-    fn n_ticks(&self) -> usize {
-        self.board.problem().n_ticks()
-    }
-    #[getter]
-    fn dt(&self) -> f64 {
-        self.board.problem().dt()
     }
     /// The pose the law used at the last step (the start estimate before the first).
     #[getter]
     fn estimate(&self) -> (f64, f64, f64) {
         let e = self.board.estimate();
         (e.x, e.y, e.theta)
+    }
+    /// The time of the next step, `k dt` (s).
+    #[getter]
+    fn t(&self) -> f64 {
+        self.board.t()
     }
     /// The filter's covariance, 3x3 (NaN for dead reckoning).
     #[getter]
@@ -322,6 +291,11 @@ impl PyOnboard {
             .collect();
         PyArray1::from_vec(py, flat).reshape([3, 3])
     }
+    /// Whether every tick of the problem has been stepped.
+    #[getter]
+    fn done(&self) -> bool {
+        self.board.done()
+    }
     #[getter]
     fn gains(&self) -> [f64; 7] {
         self.board.gains().to_array()
@@ -330,9 +304,7 @@ impl PyOnboard {
     /// (`(0, 3)` for a law that does not predict).
     #[getter]
     fn prediction<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let p = self.board.law_state().prediction();
-        let flat: Vec<f64> = p.iter().flatten().copied().collect();
-        PyArray1::from_vec(py, flat).reshape([p.len(), 3])
+        super::poses_array(py, self.board.law_state().prediction())
     }
     /// The reference sample of the next step (of the current one between `sense` and `act`).
     #[getter]
@@ -367,5 +339,5 @@ impl PyOnboard {
 /// The columns of an onboard log.
 #[pyfunction]
 pub(crate) fn onboard_signals() -> Vec<&'static str> {
-    ONBOARD_SIGNALS.to_vec()
+    signal_names()
 }

@@ -1,7 +1,7 @@
 //! `Sim`: one simulation stepped from Python.
 
-use numpy::{PyArray1, PyArray2, PyArrayMethods};
-use pyo3::exceptions::{PyRuntimeError, PyValueError};
+use numpy::PyArray2;
+use pyo3::exceptions::PyRuntimeError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
@@ -58,31 +58,14 @@ pub(crate) fn reference_dict<'py>(
 
 /// Two finite wheel speeds.
 fn wheels_from(cmd: &Bound<'_, PyAny>) -> PyResult<Wheels> {
-    super::problem::reject_non_real("wheel_cmd", cmd)?;
-    let v: Vec<f64> = cmd.extract().map_err(|_| {
-        PyValueError::new_err("wheel_cmd: expected two numbers (u_r, u_l) in rad/s")
-    })?;
-    match v[..] {
-        [r, l] if r.is_finite() && l.is_finite() => Ok(Wheels::new(r, l)),
-        [r, l] => Err(PyValueError::new_err(format!(
-            "wheel_cmd: must be finite, got ({r}, {l})"
-        ))),
-        _ => Err(PyValueError::new_err(format!(
-            "wheel_cmd: expected two numbers (u_r, u_l), got {}",
-            v.len()
-        ))),
-    }
+    let [r, l] = super::reals::<2>("wheel_cmd", cmd, "(u_r, u_l) in rad/s")?;
+    Ok(Wheels::new(r, l))
 }
 
 /// A log as a dict of 1-D float64 arrays, one per signal.
 pub(crate) fn log_dict<'py>(py: Python<'py>, log: &[TickRecord]) -> PyResult<Bound<'py, PyDict>> {
-    let d = PyDict::new(py);
-    let rows: Vec<[f64; crate::sim::SIGNALS.len()]> = log.iter().map(TickRecord::values).collect();
-    for (j, name) in SIGNALS.iter().enumerate() {
-        let col: Vec<f64> = rows.iter().map(|r| r[j]).collect();
-        d.set_item(*name, PyArray1::from_vec(py, col))?;
-    }
-    Ok(d)
+    let rows: Vec<_> = log.iter().map(TickRecord::values).collect();
+    super::columns_dict(py, &SIGNALS, &rows)
 }
 
 impl PySim {
@@ -236,9 +219,7 @@ impl PySim {
     /// (`(0, 3)` for the geometric law).
     #[getter]
     fn mpc_prediction<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let p = self.sim.prediction();
-        let flat: Vec<f64> = p.iter().flatten().copied().collect();
-        PyArray1::from_vec(py, flat).reshape([p.len(), 3])
+        super::poses_array(py, self.sim.prediction())
     }
     /// The reference sample of the next tick.
     #[getter]
