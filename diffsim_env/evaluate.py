@@ -80,7 +80,7 @@ def load_run(model: str | Path) -> tuple[Path, dict[str, Any]]:
     cfg_path = path.parent / "config.yaml"
     if not cfg_path.is_file():
         raise EvaluationError(
-            f"--model: no config.yaml beside {path} (train with `python -m train.train`)"
+            f"--model: no config.yaml beside {path} (train with `diffsim train`)"
         )
     try:
         cfg = yaml.safe_load(cfg_path.read_text())
@@ -339,13 +339,9 @@ def run_policy(policy: Policy, episodes: int, seed: int, venv: Any = None) -> di
 
 def replay(policy: Policy, seed: int) -> tuple[dict[str, np.ndarray], Any, dict[str, Any]]:
     """One logged episode of the policy: (log, episode problem, metrics)."""
-    from diffsim_env.envs.gains import DiffDriveGainsEnv
-    from diffsim_env.envs.wheels import DiffDriveWheelsEnv
+    from diffsim_env.envs import make_env
 
-    cls = (
-        DiffDriveGainsEnv if _env_name(policy.env_id) == "DiffDriveGains-v0" else DiffDriveWheelsEnv
-    )
-    env = cls(**policy.env_kwargs)
+    env = make_env(_env_name(policy.env_id), **policy.env_kwargs)
     env._core.enable_log()
     obs, _ = env.reset(seed=seed)
     while True:

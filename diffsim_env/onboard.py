@@ -63,6 +63,7 @@ class Onboard:
                 "first (problem.episode(seed))"
             )
         self.policy = None if policy is None else _load_policy(policy)
+        self._open_tick = False
         if self.policy is None:
             self._core = _core.Onboard(self.problem, log=log)
         else:
@@ -96,18 +97,35 @@ class Onboard:
         if wheel_cmd is not None:
             raise ValueError("wheel_cmd: a policy commands this Onboard; give no wheel_cmd")
         core = self._core
+        if self._open_tick:
+            raise RuntimeError(
+                f"the policy failed at tick {core.k}; nothing was commanded since: reset() first"
+            )
         core.sense(encoders, measurement)
         if core.decision_due:
+            self._open_tick = True  # until the policy has acted
             core.set_action(self.policy.act(core.observation()))
+            self._open_tick = False
         return core.act()
 
     def reset(self) -> None:
-        """Back to tick 0: the filter, the law, the policy's held action and the log."""
+        """Back to tick 0: the filter, the law and the log; the gains stay as set
+        (:meth:`set_gains`). With a policy, its held action too, and the gains go back to the
+        problem's (its environment starts each episode with them)."""
         self._core.reset()
+        self._open_tick = False
 
     def set_gains(self, gains: Sequence[float]) -> None:
-        """Use other gains ``[kx, ky, ktheta, kp_r, kp_l, ki_r, ki_l]`` from the next tick on."""
+        """Use other gains ``[kx, ky, ktheta, kp_r, kp_l, ki_r, ki_l]`` from the next tick on
+        (kept by :meth:`reset`); refused with a policy, which drives with its environment's
+        gains."""
         self._core.set_gains(gains)
+
+    def set_knobs(self, values: Sequence[float]) -> None:
+        """Use other values of the law's knobs (:attr:`knobs`: the geometric law's seven gains,
+        MPC's four weights) from the next tick on (kept by :meth:`reset`); refused with a
+        policy."""
+        self._core.set_knobs(values)
 
     def log(self) -> dict[str, np.ndarray]:
         """Every step so far: a dict of 1-D float64 arrays, the columns of
@@ -137,10 +155,11 @@ class Onboard:
         """The problem's ticks, ``round(sim_time / time_step) + 1``."""
         return self.problem.n_ticks
 
-    @property
-    def knobs(self) -> dict[str, Any]:
-        """The law's knobs (names, values, the schema's field), as the problem states them."""
-        return self.problem.knobs
+    knobs = _core_property(
+        "knobs",
+        "The law's knobs now: ``key``, ``field``, ``names`` and ``values`` (the gains as set, or "
+        "MPC's weights).",
+    )
 
 
 class _Policy:
@@ -159,28 +178,24 @@ class _Policy:
             raise OnboardError(str(e).replace("--model: ", "policy: ", 1)) from None
         self.act = policy.act
         self.obs_dim = int(np.prod(policy.model.observation_space.shape))
-        env = _policy_env(self.env_id, self.env_kwargs)
+        from diffsim_env.envs import make_env
+
+        try:
+            env = make_env(self.env_id, **self.env_kwargs)
+        except ValueError as e:
+            raise OnboardError(f"policy: its config.yaml's {e}") from None
         self.core_args = env._core_args
         self.env_problem = env.problem
         env.close()
 
 
-def _policy_env(env_id: str, env_kwargs: dict[str, Any]) -> Any:
-    from diffsim_env.envs.gains import DiffDriveGainsEnv
-    from diffsim_env.envs.wheels import DiffDriveWheelsEnv
-
-    name = env_id.split(":")[-1]
-    cls = {"DiffDriveGains-v0": DiffDriveGainsEnv, "DiffDriveWheels-v0": DiffDriveWheelsEnv}.get(
-        name
-    )
-    if cls is None:
-        raise OnboardError(f"policy: its environment {env_id!r} has no onboard form")
-    return cls(**env_kwargs)
-
-
 def _load_policy(policy: str | Path) -> _Policy:
     from diffsim_env.evaluate import EvaluationError, load_run
 
+    if not isinstance(policy, str | Path):
+        raise TypeError(
+            f"policy: expected a model's path or a bundled model's name, got {type(policy).__name__}"
+        )
     try:
         path, cfg = load_run(policy)
     except EvaluationError as e:

@@ -50,6 +50,7 @@ pub mod onboard;
 pub mod problem;
 pub mod randomize;
 pub mod real;
+pub mod record;
 pub mod rl;
 pub mod sim;
 

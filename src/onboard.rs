@@ -82,14 +82,14 @@ use nalgebra::Matrix3;
 
 use crate::config::Gains;
 use crate::control::geometric::ControlGains;
-use crate::control::{Command, LawCommand, LawState, Seen};
+use crate::control::{Command, KnobSetting, LawCommand, LawState, Seen};
 use crate::error::ConfigError;
 use crate::math::{Pose, Wheels};
 use crate::model::estimator::{EstimatorOutput, EstimatorState};
 use crate::model::planner::RefSample;
 pub use crate::model::sensors::Readings;
 use crate::problem::Problem;
-use crate::sim::{concat, covariance_values, pose_values, reference_values, SIGNALS};
+pub use crate::record::{onboard_signals, OnboardRecord, ONBOARD_COLUMNS};
 
 /// Why an onboard step was refused (nothing reaches the motors).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -127,89 +127,6 @@ pub struct Onboard {
     pub(crate) det_s: f64,
     /// Whether [`Onboard::sense`] ran for the current tick (only the public two-step use).
     sensed: bool,
-}
-
-/// One onboard step, as a robot's log records it.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct OnboardRecord {
-    pub k: usize,
-    pub t: f64,
-    pub ref_idx: usize,
-    pub readings: Readings,
-    /// The pose the law used.
-    pub est: Pose,
-    /// The filter's internal estimate after the update.
-    pub hat_post: Pose,
-    pub reference: RefSample,
-    /// The command (clipped).
-    pub cmd: Wheels,
-    /// Whether the command is a fallback of a law whose own solve failed.
-    pub fallback: bool,
-    pub integrators: (f64, f64),
-    pub det_s: f64,
-    pub p: Matrix3<f64>,
-}
-
-/// The simulator's columns ([`SIGNALS`]) an onboard log has too, as index ranges: tick and
-/// time, the encoders, the measurement, the estimates, the reference, the command, the
-/// integrators, `det S` and the covariance.
-const FROM_SIGNALS: [(usize, usize); 8] = [
-    (0, 3),   // k, t, ref_idx
-    (20, 22), // ur_hat, ul_hat
-    (15, 18), // meas_*
-    (6, 12),  // est_*, hat_post_*
-    (22, 30), // ref_*
-    (30, 32), // ur_cmd, ul_cmd
-    (36, 38), // ir, il
-    (38, 48), // detS, P00 .. P22
-];
-
-/// Names of an onboard log's columns, in the order of [`OnboardRecord::values`]: the
-/// simulator's columns of the same names ([`SIGNALS`]), so that `diffsim identify` reads a
-/// robot's log as it reads a simulated one, then `fallback` (1 where the law's own command
-/// failed) and `has_meas` (0 on a tick without a pose measurement).
-pub fn onboard_signals() -> Vec<&'static str> {
-    let mut names: Vec<&'static str> = FROM_SIGNALS
-        .iter()
-        .flat_map(|&(a, b)| SIGNALS[a..b].iter().copied())
-        .collect();
-    names.extend(["fallback", "has_meas"]);
-    names
-}
-
-/// The number of columns of an onboard log.
-pub const ONBOARD_COLUMNS: usize = 38;
-
-impl OnboardRecord {
-    /// The columns, in the order of [`onboard_signals`] (a tick without a measurement has NaN
-    /// in `meas_*` and 0 in `has_meas`).
-    pub fn values(&self) -> [f64; ONBOARD_COLUMNS] {
-        let m = self
-            .readings
-            .pose
-            .unwrap_or(Pose::new(f64::NAN, f64::NAN, f64::NAN));
-        let head = [
-            self.k as f64,
-            self.t,
-            self.ref_idx as f64,
-            self.readings.encoders.r,
-            self.readings.encoders.l,
-        ];
-        let (ir, il) = self.integrators;
-        concat(&[
-            &head,
-            &pose_values(&m),
-            &pose_values(&self.est),
-            &pose_values(&self.hat_post),
-            &reference_values(&self.reference),
-            &[self.cmd.r, self.cmd.l, ir, il, self.det_s],
-            &covariance_values(&self.p),
-            &[
-                f64::from(u8::from(self.fallback)),
-                f64::from(u8::from(self.readings.pose.is_some())),
-            ],
-        ])
-    }
 }
 
 /// The law's command at tick `k` from what it sees (or the caller's command, or both: the one
@@ -407,6 +324,27 @@ impl Onboard {
         Ok(())
     }
 
+    /// Use other values of the law's knobs (in the order of [`crate::control::Knobs`]:
+    /// the geometric law's seven gains, MPC's four weights) from the next tick on; errors name
+    /// `knobs[i]` / `knobs.name`.
+    pub fn set_knobs(&mut self, values: &[f64]) -> Result<(), ConfigError> {
+        let p = &self.problem;
+        match p.law.apply_knobs(p.config(), values, "knobs")? {
+            KnobSetting::Gains(g) => self.set_valid_gains(g),
+            KnobSetting::Config(cfg) => {
+                self.problem = Arc::new(p.with_law_config(*cfg));
+            }
+        }
+        Ok(())
+    }
+
+    /// The law's knobs with their values now (the gains as set, or MPC's weights).
+    pub fn knobs(&self) -> crate::control::Knobs {
+        let mut cfg = self.problem.config().clone();
+        cfg.controller.gains = self.gains;
+        self.problem.law.knobs(&cfg)
+    }
+
     /// [`Onboard::set_gains`] for gains known to be valid.
     #[inline]
     pub(crate) fn set_valid_gains(&mut self, gains: Gains) {
@@ -477,24 +415,5 @@ impl Onboard {
     /// The law's state (its integrators, its prediction).
     pub fn law_state(&self) -> &LawState {
         &self.law
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn the_log_columns_are_the_simulators_of_the_same_names() {
-        let names = onboard_signals();
-        assert_eq!(names.len(), ONBOARD_COLUMNS);
-        for n in &names[..ONBOARD_COLUMNS - 2] {
-            assert!(SIGNALS.contains(n), "{n}");
-        }
-        assert_eq!(
-            &names[3..8],
-            &["ur_hat", "ul_hat", "meas_x", "meas_y", "meas_theta"]
-        );
-        assert_eq!(&names[ONBOARD_COLUMNS - 2..], &["fallback", "has_meas"]);
     }
 }

@@ -74,9 +74,31 @@ def test_a_policy_that_does_not_fit_is_refused_naming_both():
         Onboard(task, policy="ppo_residual_mpc")
     with pytest.raises(OnboardError, match="policy: no such model file"):
         Onboard(task, policy="no/such/model")
+    with pytest.raises(TypeError, match="policy: expected a model's path"):
+        Onboard(task, policy=3)
     board = Onboard(task, policy="ppo_residual")
     with pytest.raises(ValueError, match="wheel_cmd: a policy commands"):
         board.step((0.0, 0.0), (0.0, 0.0, 0.0), wheel_cmd=(1.0, 1.0))
+    with pytest.raises(ValueError, match="gains: a policy drives this Onboard"):
+        board.set_gains([1.0] * 7)
+    assert board.k == 0
+
+
+def test_a_failing_policy_leaves_no_half_tick():
+    task = load_problem("random_tracks").episode(1)
+    board = Onboard(task, policy="ppo_residual")
+
+    def broken(obs):
+        raise RuntimeError("the network is gone")
+
+    board.policy.act = broken
+    with pytest.raises(RuntimeError, match="the network is gone"):
+        board.step((0.0, 0.0), (0.0, 0.0, 0.0))
+    with pytest.raises(RuntimeError, match="the policy failed at tick 0; nothing was commanded"):
+        board.step((0.0, 0.0), (0.0, 0.0, 0.0))
+    board.reset()
+    board.policy = Onboard(task, policy="ppo_residual").policy
+    assert board.k == 0 and len(board.step((0.0, 0.0), (0.0, 0.0, 0.0))) == 2
 
 
 def test_a_randomized_problem_is_refused_unless_a_task_is_drawn():
@@ -93,6 +115,11 @@ def test_bad_readings_never_reach_a_motor():
         ({"encoders": "ab"}, TypeError, "encoders: expected 2 numbers"),
         ({"encoders": (True, 0.0)}, TypeError, "encoders: expected real numbers"),
         ({"encoders": None}, TypeError, "encoders: expected 2 numbers"),
+        ({"encoders": b"ab"}, TypeError, "encoders: expected 2 numbers .* got bytes"),
+        ({"encoders": ("a", 0.0)}, TypeError, r"encoders\[0\]: expected a real number, got 'a'"),
+        ({"encoders": np.array([0.0, np.nan])}, ValueError, "encoders: must be finite"),
+        ({"encoders": (0, 0), "residual": True}, ValueError, "residual: True needs a wheel_cmd"),
+        ({"encoders": (0, 0), "residual": "yes"}, TypeError, "residual: expected True or False"),
         (
             {"encoders": (0, 0), "measurement": (0.0, float("inf"), 0.0)},
             ValueError,
@@ -130,3 +157,20 @@ def test_its_log_is_one_identification_reads(tmp_path):
     a = identify("peer_default", [log])
     b = identify("peer_default", [own])
     assert a["estimates"] == b["estimates"]
+
+
+def test_set_knobs_acts_as_the_problem_with_those_knobs():
+    for name, values in (
+        ("feasible", [4.0, 6.0, 2.0, 0.3, 0.3, 0.1, 0.1]),
+        ("random_tracks_mpc", [2.0, 0.5, 0.01, 0.01]),
+    ):
+        p = load_problem(name)
+        task = p.episode(2) if p.randomized else p
+        log, _, _ = drive(task.with_knobs(values), 2, None)
+        board = Onboard(task)
+        board.set_knobs(values)
+        assert board.knobs["values"] == pytest.approx(values)
+        out = np.array([board.step(*readings(log, k)) for k in range(len(log["k"]))])
+        assert np.array_equal(out[:, 0], log["ur_cmd"]), name
+    with pytest.raises(ValueError, match=r"knobs: needs 7 values"):
+        Onboard("feasible").set_knobs([1.0, 2.0])

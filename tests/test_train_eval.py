@@ -370,3 +370,17 @@ def test_sac_layer_norm_critics_train_save_and_load(tmp_path):
     np.testing.assert_array_equal(
         model.predict(obs, deterministic=True)[0], loaded.predict(obs, deterministic=True)[0]
     )
+
+
+def test_a_trained_output_runs_on_board_as_in_its_environment(trained):
+    from diffsim_env import Onboard
+    from diffsim_env.evaluate import load_policy, load_run, replay
+
+    for name, d in trained.items():
+        path, cfg = load_run(d)
+        log, task, _ = replay(load_policy(path, cfg), seed=5)
+        board = Onboard(task, policy=d)
+        for k in range(len(log["k"])):
+            enc = (log["ur_hat"][k], log["ul_hat"][k])
+            meas = (log["meas_x"][k], log["meas_y"][k], log["meas_theta"][k])
+            assert board.step(enc, meas) == (log["ur_cmd"][k], log["ul_cmd"][k]), (name, k)

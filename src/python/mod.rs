@@ -6,10 +6,13 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{channel, RecvTimeoutError};
 use std::time::Duration;
 
+use numpy::PyArrayMethods;
 use pyo3::exceptions::PyTypeError;
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
-use pyo3::types::{PyDict, PyFloat, PyInt, PyList, PyString, PyTuple};
+use pyo3::types::{
+    PyBool, PyByteArray, PyBytes, PyDict, PyFloat, PyInt, PyList, PyString, PyTuple,
+};
 
 mod analysis;
 mod batch;
@@ -44,60 +47,98 @@ pub(crate) fn sim_err(e: SimError) -> PyErr {
 }
 
 /// `n` real numbers named `arg` (a sequence or a 1-D array): a `TypeError` for what is not a
-/// sequence of real numbers, a `ValueError` for the wrong count or a non-finite value.
+/// sequence of real numbers (naming the item that is not), a `ValueError` for the wrong count
+/// or a non-finite value.
 pub(crate) fn reals<const N: usize>(
     arg: &str,
     obj: &Bound<'_, PyAny>,
     what: &str,
 ) -> PyResult<[f64; N]> {
-    // The common case first, without the general checks' attribute look-ups: a tuple or a
-    // list of N Python floats (or ints, not bools).
+    let finite = |a: [f64; N]| -> PyResult<[f64; N]> {
+        match a.iter().find(|x| !x.is_finite()) {
+            Some(x) => Err(PyValueError::new_err(format!(
+                "{arg}: must be finite, got {x}"
+            ))),
+            None => Ok(a),
+        }
+    };
+    // The common cases first, without the general checks' attribute look-ups: a tuple or a
+    // list of N Python floats (or ints, not bools), a 1-D float64 array of N.
     let quick = |items: &mut dyn Iterator<Item = Bound<'_, PyAny>>| -> Option<[f64; N]> {
         let mut a = [0.0; N];
         for (i, v) in items.enumerate() {
-            let x = if v.is_exact_instance_of::<PyFloat>() || v.is_exact_instance_of::<PyInt>() {
-                v.extract::<f64>().ok()?
-            } else {
+            if !(v.is_exact_instance_of::<PyFloat>() || v.is_exact_instance_of::<PyInt>()) {
                 return None;
-            };
-            a[i] = x;
+            }
+            a[i] = v.extract::<f64>().ok()?;
         }
-        Some(a).filter(|a| a.iter().all(|x| x.is_finite()))
+        Some(a)
     };
     let fast = if let Ok(t) = obj.cast::<PyTuple>() {
         (t.len() == N).then(|| quick(&mut t.iter())).flatten()
     } else if let Ok(l) = obj.cast::<PyList>() {
         (l.len() == N).then(|| quick(&mut l.iter())).flatten()
+    } else if let Ok(arr) = obj.cast::<numpy::PyArray1<f64>>() {
+        let ro = arr.readonly();
+        ro.as_slice()
+            .ok()
+            .and_then(|s| <[f64; N]>::try_from(s).ok())
     } else {
         None
     };
     if let Some(a) = fast {
-        return Ok(a);
+        return finite(a);
     }
+    let expected = |got: String| {
+        PyTypeError::new_err(format!("{arg}: expected {N} numbers {what}, got {got}"))
+    };
     if obj.is_instance_of::<PyString>() {
-        return Err(PyTypeError::new_err(format!(
-            "{arg}: expected {N} numbers {what}, got a string"
-        )));
+        return Err(expected("a string".into()));
+    }
+    if obj.is_instance_of::<PyBytes>() || obj.is_instance_of::<PyByteArray>() {
+        return Err(expected("bytes".into()));
     }
     problem::reject_non_real(arg, obj)?;
-    let v: Vec<f64> = obj.extract().map_err(|_| {
-        PyTypeError::new_err(format!(
-            "{arg}: expected {N} numbers {what}, got {}",
-            obj.get_type().name().map_or("?".into(), |n| n.to_string())
-        ))
-    })?;
+    let Ok(v) = obj.extract::<Vec<f64>>() else {
+        // Name the item that is not a number, if it is a sequence.
+        if let Ok(items) = obj.try_iter() {
+            for (i, item) in items.take(64).enumerate() {
+                let item = item?;
+                if item.extract::<f64>().is_err() {
+                    return Err(PyTypeError::new_err(format!(
+                        "{arg}[{i}]: expected a real number, got {}",
+                        item.repr()?
+                    )));
+                }
+            }
+        }
+        return Err(expected(
+            obj.get_type().name().map_or("?".into(), |n| n.to_string()),
+        ));
+    };
     let a: [f64; N] = v.as_slice().try_into().map_err(|_| {
         PyValueError::new_err(format!(
             "{arg}: expected {N} numbers {what}, got {}",
             v.len()
         ))
     })?;
-    if let Some(x) = a.iter().find(|x| !x.is_finite()) {
-        return Err(PyValueError::new_err(format!(
-            "{arg}: must be finite, got {x}"
-        )));
+    finite(a)
+}
+
+/// A flag named `arg`: a bool (or numpy's), else a `TypeError` naming it.
+pub(crate) fn flag(arg: &str, obj: &Bound<'_, PyAny>) -> PyResult<bool> {
+    if obj.is_instance_of::<PyBool>()
+        || obj
+            .get_type()
+            .name()
+            .is_ok_and(|n| n == "bool" || n == "bool_")
+    {
+        return obj.is_truthy();
     }
-    Ok(a)
+    Err(PyTypeError::new_err(format!(
+        "{arg}: expected True or False, got {}",
+        obj.repr()?
+    )))
 }
 
 /// A log as a dict of 1-D float64 arrays, one per column of `names`.

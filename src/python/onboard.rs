@@ -10,7 +10,7 @@ use pyo3::types::PyDict;
 
 use super::env::{build_spec, with_action};
 use super::problem::{gains_from, PyProblem};
-use super::{config_err, reals};
+use super::{config_err, flag, reals};
 use crate::control::Command;
 use crate::math::{Pose, Wheels};
 use crate::onboard::{
@@ -46,7 +46,14 @@ fn readings_from(
     })
 }
 
-fn command_from(wheel_cmd: Option<&Bound<'_, PyAny>>, residual: bool) -> PyResult<Command> {
+fn command_from(
+    wheel_cmd: Option<&Bound<'_, PyAny>>,
+    residual: Option<&Bound<'_, PyAny>>,
+) -> PyResult<Command> {
+    let residual = match residual {
+        Some(r) => flag("residual", r)?,
+        None => false,
+    };
     Ok(match wheel_cmd {
         Some(c) if !c.is_none() => {
             let [r, l] = reals::<2>("wheel_cmd", c, "(u_r, u_l) in rad/s")?;
@@ -56,6 +63,11 @@ fn command_from(wheel_cmd: Option<&Bound<'_, PyAny>>, residual: bool) -> PyResul
             } else {
                 Command::Wheels(w)
             }
+        }
+        _ if residual => {
+            return Err(PyValueError::new_err(
+                "residual: True needs a wheel_cmd (the offset added to the law's command)",
+            ))
         }
         _ => Command::Controller,
     })
@@ -100,6 +112,18 @@ impl PyOnboard {
             log.push(self.board.record(&r, c));
         }
         Ok((c.wheels.r, c.wheels.l))
+    }
+
+    /// An error naming `arg` when a policy drives: it runs with its training environment's
+    /// gains (a gain policy sets its own).
+    fn no_policy(&self, arg: &str) -> PyResult<()> {
+        match &self.view {
+            Some(_) => Err(PyValueError::new_err(format!(
+                "{arg}: a policy drives this Onboard with its environment's gains; make an \
+                 Onboard of the problem with other knobs instead (problem.with_knobs)"
+            ))),
+            None => Ok(()),
+        }
     }
 
     fn view(&self) -> PyResult<&PolicyView> {
@@ -187,11 +211,11 @@ impl PyOnboard {
     /// The second half: the tick's command `(ur_cmd, ul_cmd)`, clipped. `wheel_cmd` replaces
     /// the law (or, with `residual=True`, is added to it); without it, the law's command (or
     /// the one a policy's action holds, `set_action`).
-    #[pyo3(signature = (wheel_cmd=None, residual=false))]
+    #[pyo3(signature = (wheel_cmd=None, residual=None))]
     fn act(
         &mut self,
         wheel_cmd: Option<&Bound<'_, PyAny>>,
-        residual: bool,
+        residual: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<(f64, f64)> {
         let command = command_from(wheel_cmd, residual)?;
         self.act_with(command)
@@ -199,13 +223,13 @@ impl PyOnboard {
 
     /// One step: `sense(encoders, measurement)` then `act(wheel_cmd, residual)`; every
     /// argument is checked before anything is stepped.
-    #[pyo3(signature = (encoders, measurement=None, wheel_cmd=None, residual=false))]
+    #[pyo3(signature = (encoders, measurement=None, wheel_cmd=None, residual=None))]
     fn step(
         &mut self,
         encoders: &Bound<'_, PyAny>,
         measurement: Option<&Bound<'_, PyAny>>,
         wheel_cmd: Option<&Bound<'_, PyAny>>,
-        residual: bool,
+        residual: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<(f64, f64)> {
         let command = command_from(wheel_cmd, residual)?;
         self.command(command)?;
@@ -251,8 +275,25 @@ impl PyOnboard {
 
     /// Use other gains `[kx, ky, ktheta, kp_r, kp_l, ki_r, ki_l]` from the next tick on.
     fn set_gains(&mut self, gains: &Bound<'_, PyAny>) -> PyResult<()> {
+        self.no_policy("gains")?;
         let g = gains_from("gains", gains)?;
         self.board.set_gains(g).map_err(config_err)
+    }
+
+    /// Use other values of the law's knobs (`problem.knobs`: the seven gains, or MPC's four
+    /// weights) from the next tick on.
+    fn set_knobs(&mut self, values: &Bound<'_, PyAny>) -> PyResult<()> {
+        self.no_policy("knobs")?;
+        let v = super::problem::knob_values("knobs", values)?;
+        self.board.set_knobs(&v).map_err(config_err)
+    }
+
+    /// The law's knobs now: `{"key", "field", "names", "values"}` (the gains as set, or MPC's
+    /// weights).
+    #[getter]
+    fn knobs<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        pythonize::pythonize(py, &self.board.knobs())
+            .map_err(|e| PyValueError::new_err(e.to_string()))
     }
 
     /// Every step since the start: a dict of 1-D float64 arrays, the columns of

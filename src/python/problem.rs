@@ -27,7 +27,7 @@ impl PyProblem {
 }
 
 /// A sequence of real numbers for `arg` (a knob row).
-fn knob_values(arg: &str, values: &Bound<'_, PyAny>) -> PyResult<Vec<f64>> {
+pub(crate) fn knob_values(arg: &str, values: &Bound<'_, PyAny>) -> PyResult<Vec<f64>> {
     reject_non_real(arg, values)?;
     values
         .extract()
@@ -40,6 +40,8 @@ pub(crate) fn reject_non_real(arg: &str, obj: &Bound<'_, PyAny>) -> PyResult<()>
     let bad = |v: &Bound<'_, PyAny>| -> bool {
         v.is_instance_of::<PyBool>()
             || v.is_instance_of::<pyo3::types::PyComplex>()
+            || v.is_instance_of::<pyo3::types::PyBytes>()
+            || v.is_instance_of::<pyo3::types::PyByteArray>()
             || v.getattr("dtype")
                 .and_then(|d| d.getattr("kind"))
                 .and_then(|k| k.extract::<String>())
