@@ -10,6 +10,7 @@ import numpy.typing as npt
 __version__: str
 MAX_ENVS: int
 MAX_EXPERIMENT_TICKS: int
+MIN_MEASURED_TICKS: int
 MAX_ROLLOUT_EPISODES: int
 
 def signals() -> list[str]:

@@ -835,8 +835,9 @@ def _predicted_gain(
 
 def _check_plant_log(path: Path, round_: int, dt: float) -> None:
     """The plant's log is a regular text file within the size limit and has what
-    identification reads (columns, time step, finite numbers): a :class:`PlantError` naming
-    the round otherwise."""
+    identification reads (columns, time step, finite numbers; a tick without a pose
+    measurement has all three ``meas_*`` NaN, and at least 3 ticks have one): a
+    :class:`PlantError` naming the round otherwise."""
     from diffsim_env.identify import experiment_array
 
     try:

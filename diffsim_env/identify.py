@@ -111,8 +111,12 @@ def read_log(path: str | Path) -> dict[str, np.ndarray]:
 def experiment_array(log: dict[str, np.ndarray], dt: float, name: str = "log") -> np.ndarray:
     """The ``(T, 7)`` array the core fits (commands, encoders, measurements), after checks.
 
-    Raises :class:`LogError` naming the log and the problem: missing columns, fewer than 3
-    rows, a time column whose step is not the problem's, NaN or inf in a needed column.
+    A tick without a pose measurement (a pose sensor slower than the control loop, a dropped
+    frame) has all three of ``meas_x, meas_y, meas_theta`` NaN: identification predicts it
+    only. Raises :class:`LogError` naming the log and the problem: missing columns, fewer than
+    3 rows, a time column whose step is not the problem's, NaN or inf in any other needed
+    column or in only part of a measurement, fewer than ``MIN_MEASURED_TICKS`` (3) measured
+    ticks.
     """
     missing = [c for c in EXPERIMENT_COLUMNS if c not in log]
     if missing:
@@ -121,12 +125,27 @@ def experiment_array(log: dict[str, np.ndarray], dt: float, name: str = "log") -
     if len(t) < 3:
         raise LogError(f"{name}: needs at least 3 rows, got {len(t)}")
     cols = np.column_stack([np.asarray(log[c], dtype=float) for c in EXPERIMENT_COLUMNS])
-    bad = ~np.isfinite(cols).all(axis=1)
+    meas = cols[:, 5:8]
+    unmeasured = np.isnan(meas).all(axis=1)
+    bad = ~np.isfinite(cols)
+    bad[unmeasured, 5:8] = False
     if bad.any():
-        row = int(np.argmax(bad))
-        col = EXPERIMENT_COLUMNS[int(np.argmax(~np.isfinite(cols[row])))]
+        row = int(np.argmax(bad.any(axis=1)))
+        i = int(np.argmax(bad[row]))
+        why = (
+            " (a tick without a pose measurement has all three of meas_x, meas_y, meas_theta NaN)"
+            if i >= 5
+            else ""
+        )
         raise LogError(
-            f"{name}: row {row + 1} has a non-finite {col} ({cols[row, EXPERIMENT_COLUMNS.index(col)]})"
+            f"{name}: row {row + 1} has a non-finite {EXPERIMENT_COLUMNS[i]} ({cols[row, i]}){why}"
+        )
+    measured = len(t) - int(unmeasured.sum())
+    if measured < _core.MIN_MEASURED_TICKS:
+        which = "none" if measured == 0 else f"only {measured}"
+        raise LogError(
+            f"{name}: {which} of its {len(t)} rows have a pose measurement (meas_x, meas_y, "
+            f"meas_theta not NaN); identification needs at least {_core.MIN_MEASURED_TICKS}"
         )
     steps = np.diff(t)
     if not np.allclose(steps, dt, rtol=1e-6, atol=1e-9):
@@ -154,7 +173,8 @@ def identify(
             values, never from the robot section, which in a simulated experiment is the
             hidden truth; the estimator's model is the fallback start of r and L.
         logs: experiment logs (dicts of columns, or CSV paths); only
-            :data:`EXPERIMENT_COLUMNS` are read.
+            :data:`EXPERIMENT_COLUMNS` are read. A tick without a pose measurement has all
+            three ``meas_*`` NaN and is predicted only (its innovation NaN in ``traces``).
         params: names from :data:`PARAMETERS` (default: radius, base, time constant, slip).
         validate: logs to score the identified model on (not fitted).
 

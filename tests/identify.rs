@@ -251,3 +251,137 @@ fn c_optimal_design_scores_the_posterior_variance_of_the_cost() {
     let e = candidate(&p, &params, &[3], Criterion::C, &nan).unwrap_err();
     assert_eq!(e.field, "prior", "{e}");
 }
+
+/// `e` with the pose measurement of every tick but each `every`-th (from tick `first`) made
+/// missing (all three NaN), as a pose sensor slower than the control loop logs it.
+fn thinned(e: &Experiment, every: usize, first: usize) -> Experiment {
+    let nan = diffsim::math::Pose::new(f64::NAN, f64::NAN, f64::NAN);
+    let mut out = e.clone();
+    for (k, z) in out.meas.iter_mut().enumerate() {
+        if k < first || !(k - first).is_multiple_of(every) {
+            *z = nan;
+        }
+    }
+    out
+}
+
+/// A pose sensor at half and a fifth of the control rate: the same log with its measurements
+/// thinned is identified near the truth, each tick without a measurement predicted only (no
+/// innovation, not counted), and the Fisher standard deviations of what the poses carry grow
+/// as measurements are removed.
+#[test]
+fn a_log_with_missing_measurements_is_identified_and_less_certain() {
+    use diffsim::identify::evaluate;
+    let p = common::problem(common::bundled("peer_default"));
+    let t = truth(&p);
+    let full = experiment(&p, 7);
+    let n = full.cmd.len();
+    let mut stds = Vec::new();
+    for every in [1, 2, 5] {
+        let e = thinned(&full, every, 0);
+        let f = fit(std::slice::from_ref(&e), &sensors(&p), &opts(&p)).unwrap();
+        assert!(f.converged, "1 in {every}: {f:?}");
+        let rel: Vec<f64> = (0..4).map(|i| (f.values[i] - t[i]).abs() / t[i]).collect();
+        println!(
+            "1 in {every} measured: relative errors {rel:?}, std {:?}",
+            f.std
+        );
+        assert!(
+            rel[0] < 0.01 && rel[1] < 0.03 && rel[2] < 0.1,
+            "1 in {every}: {rel:?}"
+        );
+        for (i, t) in t.iter().enumerate() {
+            assert!(
+                (f.values[i] - t).abs() <= 3.0 * f.std[i],
+                "1 in {every}: {:?} {} +- {} vs {t}",
+                IdParam::DEFAULT[i],
+                f.values[i],
+                f.std[i],
+            );
+        }
+        // The trace: an innovation exactly on the measured ticks after the first.
+        let tr = &f.traces[0];
+        assert_eq!(tr.innovation.len(), n);
+        for k in 0..n {
+            let has = k > 0 && k.is_multiple_of(every);
+            assert_eq!(tr.innovation[k][0].is_finite(), has, "tick {k}");
+            assert_eq!(tr.innovation_std[k][2].is_finite(), has, "tick {k}");
+            assert_eq!(tr.predicted[k].x.is_finite(), k > 0, "tick {k}");
+        }
+        // Two encoder readings a tick, three numbers a measured tick after the first.
+        let measured = (n - 1) / every + 1;
+        let ev = evaluate(&[e], &f.sensors, &f.model, None);
+        assert_eq!(ev.count, 2 * n + 3 * (measured - 1));
+        stds.push(f.std.clone());
+    }
+    // Radius, base and slip are seen through the poses: fewer poses, less known.
+    for i in [0, 1, 3] {
+        assert!(
+            stds[0][i] < stds[1][i] && stds[1][i] < stds[2][i],
+            "{:?}: std at 100 %, 50 %, 20 % measured: {} {} {}",
+            IdParam::DEFAULT[i],
+            stds[0][i],
+            stds[1][i],
+            stds[2][i]
+        );
+    }
+}
+
+/// Ticks before the first measurement: the motors and encoders run from tick 0, the pose
+/// filter starts at the first measured tick; nothing is predicted before it.
+#[test]
+fn the_filter_starts_at_the_first_measured_tick() {
+    let p = common::problem(common::bundled("peer_default"));
+    let e = thinned(&experiment(&p, 8), 2, 9);
+    let f = fit(std::slice::from_ref(&e), &sensors(&p), &opts(&p)).unwrap();
+    assert!(f.converged, "{f:?}");
+    let tr = &f.traces[0];
+    assert!(tr.predicted[..=9].iter().all(|z| z.x.is_nan()));
+    assert!(tr.predicted[10..].iter().all(|z| z.x.is_finite()));
+    assert!(tr.innovation[..=10].iter().all(|y| y[0].is_nan()));
+    assert!(tr.innovation[11][0].is_finite() && tr.innovation[12][0].is_nan());
+    assert_eq!(tr.motor.len(), e.cmd.len());
+    let t = truth(&p);
+    assert!((f.values[0] - t[0]).abs() / t[0] < 0.01, "{f:?}");
+}
+
+/// Only a whole measurement may be missing, commands and encoders never, and a log needs a
+/// few measured ticks: errors name the log, the row and the column.
+#[test]
+fn partly_missing_rows_and_logs_without_measurements_are_refused() {
+    let p = common::problem(common::bundled("peer_default"));
+    let full = experiment(&p, 9);
+    let refused = |e: Experiment| {
+        let err = fit(&[e], &sensors(&p), &opts(&p)).unwrap_err();
+        assert_eq!(err.field, "logs[0]", "{err}");
+        err.message
+    };
+    let mut e = full.clone();
+    e.meas[12].y = f64::NAN;
+    let m = refused(e);
+    assert!(m.contains("row 12") && m.contains("meas_y is NaN"), "{m}");
+    let mut e = thinned(&full, 2, 0);
+    e.meas[13].theta = 0.1; // meas_x, meas_y NaN, meas_theta not
+    let m = refused(e);
+    assert!(m.contains("row 13") && m.contains("meas_x is NaN"), "{m}");
+    let mut e = full.clone();
+    e.meas[14].x = f64::INFINITY;
+    let m = refused(e);
+    assert!(m.contains("row 14: meas_x is inf"), "{m}");
+    for (col, set) in [
+        (
+            "ur_cmd",
+            (|e: &mut Experiment| e.cmd[5].r = f64::NAN) as fn(&mut Experiment),
+        ),
+        ("ul_hat", |e: &mut Experiment| e.enc[5].l = f64::NAN),
+    ] {
+        let mut e = thinned(&full, 5, 0);
+        set(&mut e);
+        let m = refused(e);
+        assert!(m.contains(&format!("row 5: {col} is NaN")), "{m}");
+    }
+    let m = refused(thinned(&full, full.cmd.len(), full.cmd.len()));
+    assert!(m.contains("none of its") && m.contains("at least 3"), "{m}");
+    let m = refused(thinned(&full, full.cmd.len() - 1, 0));
+    assert!(m.contains("only 2 of its"), "{m}");
+}

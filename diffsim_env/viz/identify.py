@@ -53,7 +53,9 @@ def write_identify_pdf(path: Path, result: dict[str, Any], dt: float) -> None:
             fig, axes = plt.subplots(4, 1, figsize=(11, 8.5), sharex=True)
             z = tr["innovation"] / tr["innovation_std"]
             for j, lab in enumerate(("x", "y", "theta")):
-                axes[j].plot(t, z[:, j], lw=0.6, color="C1")
+                # Only the measured ticks have an innovation (NaN elsewhere).
+                ok = np.isfinite(z[:, j])
+                axes[j].plot(t[ok], z[ok, j], lw=0.6, color="C1")
                 axes[j].axhline(1.96, ls=":", color="k", lw=0.6)
                 axes[j].axhline(-1.96, ls=":", color="k", lw=0.6)
                 axes[j].set_ylabel(f"{lab} innovation / std")

@@ -2,8 +2,9 @@
 //! exact derivatives, and the Fisher information of an experiment.
 //!
 //! **Data.** Only what a real robot records: the wheel commands `c_k` (as sent, clipped), the
-//! encoder speeds `u_hat_k` and the pose measurements `z_k` of every tick (and `dt`). True-state
-//! columns are never read.
+//! encoder speeds `u_hat_k` of every tick, the pose measurements `z_k` of the ticks that have
+//! one (a tick without is all three `NaN`: a pose sensor slower than the control loop, or a
+//! dropped frame), and `dt`. True-state columns are never read.
 //!
 //! **Model** (the simulator's own equations, [`crate::model::robot`]): the motor outputs follow the
 //! lag `w_k = alpha w_{k-1} + (1 - alpha) clip(c_k)` from `w_{-1} = 0` (deterministic given the
@@ -16,8 +17,10 @@
 //! extended Kalman filter over `P` whose process noise is the slip's own covariance (`var eps =
 //! s^2 / 3`, mapped through the kinematics: `Q_k = G_k diag(w_r^2 s_r^2, w_l^2 s_l^2) G_k^T / 3`),
 //! so the negative log-likelihood is `sum_k 1/2 (ln det S_k + y_k^T S_k^-1 y_k)` over the
-//! innovations `y_k`, `S_k` (prediction-error decomposition). The filter starts at `z_0` with
-//! covariance `R`. Slip and sensor noise are in the model, so the information is that of the
+//! innovations `y_k`, `S_k` (prediction-error decomposition) of the measured ticks; a tick
+//! without a measurement is predicted only (no update, no term, not counted). The filter starts
+//! at the first measured tick `z_j` with covariance `R` (the encoder part and the motor lag run
+//! from tick 0). Slip and sensor noise are in the model, so the information is that of the
 //! stochastic experiment, not of a noise-free one. The encoder part is `sum_k ln sigma_e +
 //! (u_hat - w)^2 / (2 sigma_e^2)`.
 //!
@@ -254,7 +257,10 @@ impl Experiment {
         }
     }
 
-    /// Equal lengths, at least 3 ticks, every number finite.
+    /// Equal lengths, at least 3 ticks, commands and encoders finite on every tick, and a
+    /// pose measurement either finite or missing as a whole (all three NaN: a predict-only
+    /// tick) with at least [`MIN_MEASURED_TICKS`] ticks measured. An error names the row (the
+    /// tick) and the column otherwise.
     pub fn check(&self, name: &str) -> Result<(), ConfigError> {
         let n = self.cmd.len();
         if n > MAX_EXPERIMENT_TICKS {
@@ -276,25 +282,78 @@ impl Experiment {
         }
         for k in 0..n {
             let (c, e, z) = (self.cmd[k], self.enc[k], self.meas[k]);
-            if ![c.r, c.l, e.r, e.l, z.x, z.y, z.theta]
-                .iter()
-                .all(|v| v.is_finite())
-            {
-                return Err(ConfigError::new(name, format!("row {k} is not finite")));
+            let values = [c.r, c.l, e.r, e.l, z.x, z.y, z.theta];
+            // A missing measurement is all three of it NaN; everything else must be finite.
+            let checked = if is_missing(&z) {
+                &values[..4]
+            } else {
+                &values[..]
+            };
+            if let Some(i) = checked.iter().position(|v| !v.is_finite()) {
+                let why = if i < 4 {
+                    "commands and encoders must be finite on every tick"
+                } else {
+                    "a tick without a pose measurement has all three of meas_x, meas_y, meas_theta NaN"
+                };
+                return Err(ConfigError::new(
+                    name,
+                    format!("row {k}: {} is {} ({why})", COLUMNS[i], values[i]),
+                ));
             }
+        }
+        let measured = self.meas.iter().filter(|z| is_measured(z)).count();
+        if measured < MIN_MEASURED_TICKS {
+            return Err(ConfigError::new(
+                name,
+                format!(
+                    "{} of its {n} ticks have a pose measurement (meas_x, meas_y, meas_theta not NaN); identification needs at least {MIN_MEASURED_TICKS}",
+                    if measured == 0 {
+                        "none".to_string()
+                    } else {
+                        format!("only {measured}")
+                    }
+                ),
+            ));
         }
         Ok(())
     }
 }
 
+/// The fewest ticks with a pose measurement an experiment may have: the first starts the
+/// filter, each later one is an innovation.
+pub const MIN_MEASURED_TICKS: usize = 3;
+
+/// An experiment's columns as a log names them (for errors).
+const COLUMNS: [&str; 7] = [
+    "ur_cmd",
+    "ul_cmd",
+    "ur_hat",
+    "ul_hat",
+    "meas_x",
+    "meas_y",
+    "meas_theta",
+];
+
+/// Whether a tick has a pose measurement (all three finite).
+fn is_measured(z: &Pose) -> bool {
+    z.x.is_finite() && z.y.is_finite() && z.theta.is_finite()
+}
+
+/// Whether a tick's pose measurement is missing (all three NaN): a predict-only tick.
+fn is_missing(z: &Pose) -> bool {
+    z.x.is_nan() && z.y.is_nan() && z.theta.is_nan()
+}
+
 /// The per-tick signals of a fit, for plots.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct Trace {
-    /// The filter's one-step prediction of each measured pose (`NaN` at tick 0).
+    /// The filter's one-step prediction of each tick's measured pose (`NaN` up to and at the
+    /// first measured tick, where the filter starts; on a tick without a measurement too: the
+    /// filter carries it on to the next).
     pub predicted: Vec<Pose>,
-    /// Innovations `z - prediction` (angle wrapped).
+    /// Innovations `z - prediction` (angle wrapped; `NaN` on a tick without a measurement).
     pub innovation: Vec<[f64; 3]>,
-    /// Their standard deviations `sqrt(diag S)`.
+    /// Their standard deviations `sqrt(diag S)` (`NaN` where the innovation is).
     pub innovation_std: Vec<[f64; 3]>,
     /// The model's motor outputs, compared with the encoders one tick later.
     pub motor: Vec<Wheels>,
@@ -367,16 +426,28 @@ fn evaluate_one(
     };
     let mut count = 0;
     let n = exp.cmd.len();
-    // Motor output after the previous tick (w_{-1} = 0).
+    // Motor output after the previous tick (w_{-1} = 0): the motors and encoders run from
+    // tick 0 whatever is measured.
     let mut w = Wheels::new(D5::cst(0.0), D5::cst(0.0));
-    // Filter state: the pose measured at the current tick.
-    let mut x = Pose::<D5>::lift(exp.meas[0]);
+    // The pose filter starts at the first measured tick, from its measurement with covariance
+    // R (ticks before it have no pose to predict from).
+    let start = exp.meas.iter().position(is_measured).unwrap_or(n);
+    let nan = f64::NAN;
+    let mut x = Pose::<D5>::lift(
+        exp.meas
+            .get(start)
+            .copied()
+            .unwrap_or(Pose::new(nan, nan, nan)),
+    );
     let mut p = Sym3([rp, zero, zero, rp, zero, ra]);
-    if let Some(t) = trace.as_deref_mut() {
-        let nan = f64::NAN;
-        t.predicted.push(Pose::new(nan, nan, nan));
+    // No prediction of a tick: before the filter starts (tick 0 included).
+    let no_innovation = |t: &mut Trace, pred: Pose| {
+        t.predicted.push(pred);
         t.innovation.push([nan; 3]);
         t.innovation_std.push([nan; 3]);
+    };
+    if let Some(t) = trace.as_deref_mut() {
+        no_innovation(t, Pose::new(nan, nan, nan));
     }
     for k in 0..n {
         if k % CANCEL_TICKS == 0 && k > 0 && cancel.load(Ordering::Relaxed) {
@@ -408,6 +479,12 @@ fn evaluate_one(
         if k + 1 == n {
             break;
         }
+        if k < start {
+            if let Some(t) = trace.as_deref_mut() {
+                no_innovation(t, Pose::new(nan, nan, nan));
+            }
+            continue;
+        }
         let (sin, cos) = x.theta.sin_cos();
         let body = kinematics(&mut x, w, r, r_over_l, dt);
         // Slip noise mapped through the kinematics: G = d(x, y, th) / d(eps_r, eps_l).
@@ -423,6 +500,14 @@ fn evaluate_one(
             .propagate(-(body.v * sin * dt), body.v * cos * dt)
             .plus(qm);
         let z = exp.meas[k + 1];
+        if !is_measured(&z) {
+            // A predict-only tick: the filter carries the prediction to the next tick, no
+            // likelihood term, nothing counted.
+            if let Some(t) = trace.as_deref_mut() {
+                no_innovation(t, x.re());
+            }
+            continue;
+        }
         let u = p.measurement_update(rdiag, x, Pose::lift(z));
         let (y, adj) = (u.y, u.adj);
         // y^T S^-1 y = y^T adj y / det.
@@ -616,19 +701,31 @@ pub fn initial_guess(exps: &[Experiment], sensors: &Sensors) -> [Option<f64>; 3]
     } else {
         None
     };
-    // Windows of M ticks: measured displacement along the mean heading against the encoder
-    // distance per unit radius; measured turn against the encoder turn per unit r / L.
+    // Windows of M ticks or more between measured ticks: measured displacement along the
+    // mean heading against the encoder distance per unit radius; measured turn against the
+    // encoder turn per unit r / L. A window ends at the first measured tick M or more ticks
+    // after its start (so M ticks exactly where every tick is measured); one longer than
+    // MAX_WINDOW (a long gap in the measurements, where a turn may pass half a revolution)
+    // is not used.
     const M: usize = 25;
+    const MAX_WINDOW: usize = 4 * M;
     let (mut sdp, mut spp, mut sth, mut stt) = (0.0, 0.0, 0.0, 0.0);
     for e in exps {
         let n = e.cmd.len();
-        let mut k = 0;
-        while k + M < n {
-            let (z0, z1) = (e.meas[k], e.meas[k + M]);
+        let next_measured = |from: usize| (from..n).find(|&j| is_measured(&e.meas[j]));
+        let Some(mut k) = next_measured(0) else {
+            continue;
+        };
+        while let Some(end) = next_measured(k + M) {
+            let start = std::mem::replace(&mut k, end);
+            if end - start > MAX_WINDOW {
+                continue;
+            }
+            let (z0, z1) = (e.meas[start], e.meas[end]);
             let (mut dist, mut turn) = (0.0, 0.0);
-            // z_k -> z_{k+M} is the move of ticks k .. k+M-1; the encoder one tick later reads
-            // the motor output of each of them.
-            for j in k..k + M {
+            // z_start -> z_end is the move of ticks start .. end-1; the encoder one tick later
+            // reads the motor output of each of them.
+            for j in start..end {
                 let u = e.enc[j + 1];
                 dist += 0.5 * (u.r + u.l) * dt;
                 turn += (u.r - u.l) * dt;
@@ -639,7 +736,6 @@ pub fn initial_guess(exps: &[Experiment], sensors: &Sensors) -> [Option<f64>; 3]
             spp += dist * dist;
             sth += crate::math::wrap_angle(z1.theta - z0.theta) * turn;
             stt += turn * turn;
-            k += M;
         }
     }
     let r = (spp > 0.0).then(|| sdp / spp).filter(|v| *v > 0.0);
@@ -876,6 +972,10 @@ pub fn fit_cancellable(
     let mut cnt = 0usize;
     for t in &traces {
         for (y, s) in t.innovation.iter().zip(&t.innovation_std).skip(1) {
+            // NaN: a tick without a measurement (or before the first).
+            if y[0].is_nan() {
+                continue;
+            }
             for c in 0..3 {
                 ss += (y[c] / s[c]).powi(2);
                 cnt += 1;

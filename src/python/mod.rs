@@ -176,6 +176,10 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add("MAX_ENVS", crate::rl::batch::MAX_ENVS)?;
     m.add("MAX_EXPERIMENT_TICKS", crate::limits::MAX_EXPERIMENT_TICKS)?;
+    m.add(
+        "MIN_MEASURED_TICKS",
+        crate::analysis::identify::MIN_MEASURED_TICKS,
+    )?;
     m.add("MAX_ROLLOUT_EPISODES", crate::limits::MAX_ROLLOUT_EPISODES)?;
     // rust-numpy imports NumPy's C API (running Python code) at its first use and panics if
     // that import fails; a Ctrl-C landing there, at the first array argument of a process,
