@@ -79,9 +79,7 @@ def load_run(model: str | Path) -> tuple[Path, dict[str, Any]]:
         raise EvaluationError(f"--model: no such model file {str(path)!r}")
     cfg_path = path.parent / "config.yaml"
     if not cfg_path.is_file():
-        raise EvaluationError(
-            f"--model: no config.yaml beside {path} (train with `diffsim train`)"
-        )
+        raise EvaluationError(f"--model: no config.yaml beside {path} (train with `diffsim train`)")
     try:
         cfg = yaml.safe_load(cfg_path.read_text())
     except yaml.YAMLError as e:
