@@ -272,8 +272,8 @@ def cmd_identify(args: argparse.Namespace) -> int:
     from diffsim_env.identify import identify, write_outputs
 
     t0 = time.perf_counter()
-    with _flags("params", "problem"):
-        res = identify(args.problem, args.logs, args.params, args.validate)
+    with _flags("params", "problem", "max_delay"):
+        res = identify(args.problem, args.logs, args.params, args.validate, args.max_delay)
     out = Path(args.output)
     names = ["identified.yaml", "identify.pdf", "summary.json"]
     command = " ".join(["diffsim", *args.argv])
@@ -285,7 +285,9 @@ def cmd_identify(args: argparse.Namespace) -> int:
             f"{'robust std':>11}"
         )
         for n, e in res["estimates"].items():
-            if e["std"] is None:
+            if n == "robot.delay_ticks":
+                print(f"{n:<22} {e['value']:>12d} {'-':>10} {'profiled (integer)':>27}")
+            elif e["std"] is None:
                 print(f"{n:<22} {e['value']:>12.6g} {'-':>10} {'not identifiable':>27}")
             else:
                 lo, hi = e["ci95"]
@@ -637,6 +639,13 @@ def build_parser() -> argparse.ArgumentParser:
     also = " ".join(n for n in known if n not in default)
     p.add_argument(
         "--params", nargs="+", help=f"parameters (default: {' '.join(default)}; also {also})"
+    )
+    p.add_argument(
+        "--max-delay",
+        type=_non_negative_int,
+        default=6,
+        help="with robot.delay_ticks among --params: the largest actuation delay the profile "
+        "tries, in ticks (default: 6)",
     )
     _outputs(p, cmd_identify, "results/identify", "output directory", quiet="no table")
 

@@ -31,6 +31,11 @@ _ALL, _DEFAULT = _core.identify_parameters()
 _RANGES = dict(_core.identify_parameter_ranges())
 PARAMETERS: tuple[str, ...] = tuple(_ALL)
 DEFAULT_PARAMETERS: tuple[str, ...] = tuple(_DEFAULT)
+#: The actuation delay in whole ticks: an integer, identified by profiling the likelihood over
+#: ``0..max_delay`` (the other parameters fitted at each candidate), with no Fisher std.
+DELAY_PARAMETER = "robot.delay_ticks"
+#: The largest delay the profile tries by default, in ticks (60 ms at 100 Hz).
+DEFAULT_MAX_DELAY = 6
 #: The sensors' three noise levels, identified from the encoder residuals and the innovations.
 NOISE_PARAMETERS: tuple[str, ...] = tuple(n for n in PARAMETERS if n.startswith("sensors."))
 
@@ -162,6 +167,7 @@ def identify(
     logs: Sequence[dict[str, np.ndarray] | str | Path],
     params: Sequence[str] | None = None,
     validate: Sequence[dict[str, np.ndarray] | str | Path] = (),
+    max_delay: int = DEFAULT_MAX_DELAY,
 ) -> dict[str, Any]:
     """Identify the true robot from experiment logs.
 
@@ -176,7 +182,12 @@ def identify(
             :data:`EXPERIMENT_COLUMNS` are read. A tick without a pose measurement has all
             three ``meas_*`` NaN and is predicted only (its innovation NaN in ``traces``).
         params: names from :data:`PARAMETERS` (default: radius, base, time constant, slip).
+            With ``robot.delay_ticks`` (and at least one other), the actuation delay is
+            profiled: the others are fitted for each delay ``0..max_delay`` ticks and the
+            fit of the highest likelihood is kept. Without it, the delay is the problem's
+            ``robot.delay_ticks`` (known, like the time step).
         validate: logs to score the identified model on (not fitted).
+        max_delay: the largest delay the profile tries, in ticks (``[0, 10]``).
 
     Returns:
         ``estimates`` (``{name: {value, std, ci95, robust_std}}``: the Fisher (Cramér-Rao)
@@ -188,11 +199,20 @@ def identify(
         log-likelihood per measurement), ``warnings``, ``residual_rms``, ``model`` (the full
         robot), ``noise`` (encoder angle, position and heading noise: fitted or known),
         ``traces`` (per log: predicted poses, innovations and their std, motor
-        outputs), ``converged``, ``iterations``.
+        outputs), ``converged``, ``iterations``; ``delay_ticks`` (the model's delay: fitted or
+        known) and, when it is fitted, ``estimates["robot.delay_ticks"]`` (its value; ``std``
+        and ``ci95`` ``None``: an integer has no Fisher information) and ``delay_profile``
+        (per candidate: ``ticks`` and the ``log_likelihood`` of its best fit, constant terms
+        dropped; ``None`` where that fit failed).
+        ``params``, ``values``, ``std``, ``fim`` are the continuous parameters'.
     """
     p = load_problem(problem)
     if isinstance(params, str):
         raise TypeError("params: expected a list of parameter names, got a str")
+    if isinstance(max_delay, bool) or not isinstance(max_delay, int | np.integer):
+        raise TypeError(f"max_delay: expected an int, got {type(max_delay).__name__}")
+    if max_delay < 0:
+        raise ValueError(f"max_delay: must be in [0, 10] ticks, got {max_delay}")
     for arg, v in (("logs", logs), ("validate", validate)):
         if isinstance(v, str | Path | dict):
             raise TypeError(f"{arg}: expected a list of logs (paths or dicts of columns), got one")
@@ -215,7 +235,9 @@ def identify(
         for i, x in enumerate(items)
     }
     try:
-        res = _core.identify(p, exps, None if params is None else list(params), vals or None)
+        res = _core.identify(
+            p, exps, None if params is None else list(params), vals or None, int(max_delay)
+        )
     except ValueError as e:
         # The core names a log by its place (logs[0]); the user's name is its file.
         text = re.sub(r"^(logs|validate)\[\d+\]", lambda m: names.get(m[0], m[0]), str(e))
@@ -252,6 +274,19 @@ def identify(
                 "from a value no valid robot has)"
             )
         est[name]["ci95"] = [max(a, lo), min(b, hi)]
+    profile = res.pop("delay_profile")
+    if res["delay_fitted"]:
+        res["delay_profile"] = [
+            {"ticks": d, "log_likelihood": finite(-nll)} for d, nll in enumerate(profile)
+        ]
+        est[DELAY_PARAMETER] = {
+            "value": res["delay_ticks"],
+            "std": None,
+            "ci95": None,
+            "robust_std": None,
+            "note": f"an integer: the best of the likelihood profile over 0..{max_delay} ticks "
+            "(delay_profile), no Fisher standard deviation",
+        }
     res["estimates"] = est
     res["fim"] = [[float(x) for x in row] for row in res["fim"]]
     res["logs"] = [
@@ -287,6 +322,7 @@ def identified_problem(problem: ProblemLike, result: dict[str, Any]) -> Any:
     d["robot"].update(
         wheel_radius=r, base_diameter=base, time_constant=tau, slip_r=slip_r, slip_l=slip_l
     )
+    d["robot"]["delay_ticks"] = int(result.get("delay_ticks", 0))
     d["estimator"].update(
         wheel_radius=r, base_diameter=base, enc_angle_noise=enc, noise_pos=pos, noise_angle=angle
     )
@@ -308,7 +344,10 @@ def write_outputs(
     }
     ident = identified_problem(problem, result)
     notes = "".join(
-        f"#   {n} = {e['value']:.6g} (std {e['std'] if e['std'] is not None else 'unbounded'})\n"
+        f"#   {n} = {e['value']} (profiled: an integer, no std)\n"
+        if n == DELAY_PARAMETER
+        else f"#   {n} = {e['value']:.6g} "
+        f"(std {e['std'] if e['std'] is not None else 'unbounded'})\n"
         for n, e in result["estimates"].items()
     )
     files["yaml"].write_text(f"# Identified by: {command}\n{notes}" + ident.to_yaml())

@@ -81,6 +81,7 @@ fn main() {
             let mut state = diffsim::robot::RobotState {
                 pose: e.task.start_pose(),
                 wheels: Wheels::ZERO,
+                ..Default::default()
             };
             for c in &e.commands {
                 let enc = m.sensors.encoders(state.wheels, &mut rng);

@@ -55,6 +55,9 @@ pub const BASE_DIAMETER: (f64, f64) = (1e-3, 100.0);
 pub const MAX_WHEEL_SPEED: (f64, f64) = (1e-2, 1e4);
 /// Largest `robot.time_constant` in s.
 pub const MAX_TIME_CONSTANT: f64 = 1e3;
+/// Longest `robot.delay_ticks`, in ticks: the robot keeps this many commands in flight (a
+/// fixed ring in its state, so the state stays `Copy`; 100 ms at 10 ms ticks).
+pub const MAX_DELAY_TICKS: usize = 10;
 /// Largest noise standard deviation (`noise_pos` m, `noise_angle` rad, `enc_angle_noise`
 /// rad, `proc_pos_std`, `proc_theta_std`).
 pub const MAX_NOISE: f64 = 100.0;

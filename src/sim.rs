@@ -215,6 +215,7 @@ impl Sim {
         self.robot = RobotState {
             pose: problem.start_pose(),
             wheels: Wheels::ZERO,
+            in_flight: Default::default(),
         };
         self.board.restart(problem);
         self.seed = seed;

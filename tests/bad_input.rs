@@ -176,6 +176,33 @@ fn malformed_problems_name_the_field() {
             "must be >= 0, got -0.1",
         ),
         (
+            "delay past its limit",
+            edit(
+                "time_constant: 0.05",
+                "time_constant: 0.05\n  delay_ticks: 11",
+            ),
+            "robot.delay_ticks",
+            "must be in [0, 10] ticks, got 11",
+        ),
+        (
+            "negative delay",
+            edit(
+                "time_constant: 0.05",
+                "time_constant: 0.05\n  delay_ticks: -1",
+            ),
+            "robot.delay_ticks",
+            "-1",
+        ),
+        (
+            "fractional delay",
+            edit(
+                "time_constant: 0.05",
+                "time_constant: 0.05\n  delay_ticks: 2.5",
+            ),
+            "robot.delay_ticks",
+            "2.5",
+        ),
+        (
             "slip = 1",
             edit("slip_r: 0.4", "slip_r: 1.0"),
             "robot.slip_r",

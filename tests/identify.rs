@@ -28,6 +28,7 @@ fn opts(p: &Problem) -> FitOptions {
         params: IdParam::DEFAULT.to_vec(),
         nominal: [e.wheel_radius, e.base_diameter, 0.05, 0.05, 0.05],
         max_iterations: 100,
+        max_delay: 0,
     }
 }
 
@@ -70,6 +71,90 @@ fn a_straight_line_leaves_the_base_unidentified() {
         .warnings
         .iter()
         .all(|w| !w.starts_with("robot.base_diameter")));
+}
+
+/// `p` with an actuation delay of `d` ticks.
+fn delayed(p: &Problem, d: u32) -> Arc<Problem> {
+    let mut cfg = p.config().clone();
+    cfg.robot.delay_ticks = d;
+    Arc::new(Problem::new(cfg).unwrap())
+}
+
+/// A robot whose commands arrive 4 ticks late (40 ms at dt = 0.01 s): the profile over 0..=6
+/// ticks finds 4, and the other parameters near the truth.
+#[test]
+fn an_actuation_delay_is_identified_by_its_profile() {
+    let base = common::problem(common::bundled("peer_default"));
+    assert_eq!(base.config().time_step, 0.01);
+    let p = delayed(&base, 4);
+    let t = truth(&p);
+    let mut o = opts(&p);
+    o.params.push(IdParam::DelayTicks);
+    o.max_delay = 6;
+    // The nominal problem's own delay is 0: the profile must not need it.
+    let known = sensors(&base);
+    for seed in [3, 4] {
+        let f = fit(&[experiment(&p, 2000 + seed)], &known, &o).unwrap();
+        assert_eq!(
+            f.delay_ticks, 4,
+            "seed {seed}: profile {:?}",
+            f.delay_profile
+        );
+        assert_eq!(f.delay_profile.len(), 7);
+        let best = f.delay_profile[4];
+        assert!(f.delay_profile.iter().all(|&v| v >= best));
+        // The continuous parameters only in values/std; the model has the delay.
+        assert_eq!(f.params, IdParam::DEFAULT.to_vec());
+        assert_eq!(f.values.len(), 4);
+        assert_eq!(f.sensors.delay_ticks, 4);
+        assert!(f.converged, "seed {seed}: {f:?}");
+        for (i, tol) in [(0, 0.01), (1, 0.03), (2, 0.1)] {
+            let e = (f.values[i] - t[i]).abs() / t[i];
+            assert!(e < tol, "seed {seed}: {:?} off by {e}", IdParam::DEFAULT[i]);
+        }
+    }
+    // Without the delay in the model, the 4-parameter fit misreads it (the case).
+    let f = fit(&[experiment(&p, 2003)], &known, &opts(&p)).unwrap();
+    assert!((f.values[2] - t[2]).abs() / t[2] > 0.1, "{:?}", f.values);
+}
+
+/// On a robot without a delay the profile picks 0, and its fit is the plain 4-parameter fit
+/// bit for bit (the delay-0 model is the model without a delay).
+#[test]
+fn without_a_delay_the_profile_is_the_plain_fit() {
+    let p = common::problem(common::bundled("peer_default"));
+    let exp = experiment(&p, 1000);
+    let plain = fit(std::slice::from_ref(&exp), &sensors(&p), &opts(&p)).unwrap();
+    assert_eq!(plain.delay_ticks, 0);
+    assert!(plain.delay_profile.is_empty());
+    let mut o = opts(&p);
+    o.params.push(IdParam::DelayTicks);
+    o.max_delay = 2;
+    let f = fit(&[exp], &sensors(&p), &o).unwrap();
+    assert_eq!(f.delay_ticks, 0, "{:?}", f.delay_profile);
+    assert_eq!(f.values, plain.values);
+    assert_eq!(f.std, plain.std);
+    assert_eq!(f.delay_profile[0], plain.nll);
+    // A delay alone, named twice, or a profile past the schema's range is refused.
+    for (params, max) in [
+        (vec![IdParam::DelayTicks], 2),
+        (
+            vec![
+                IdParam::WheelRadius,
+                IdParam::DelayTicks,
+                IdParam::DelayTicks,
+            ],
+            2,
+        ),
+        (vec![IdParam::WheelRadius, IdParam::DelayTicks], 11),
+    ] {
+        let o = FitOptions {
+            params,
+            max_delay: max,
+            ..opts(&p)
+        };
+        assert!(fit(&[experiment(&p, 1000)], &sensors(&p), &o).is_err());
+    }
 }
 
 #[test]

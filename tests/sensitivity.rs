@@ -40,24 +40,55 @@ fn metrics_and_poses(p: Arc<Problem>, seed: u64) -> (Vec<f64>, Vec<[f64; 3]>) {
 #[test]
 fn every_parameter_matches_central_differences() {
     let base = common::problem(common::bundled("feasible"));
+    matches_central_differences(&base, &Param::ALL, 11);
+}
+
+/// With an actuation delay (an integer, not differentiated) the other parameters' derivatives
+/// still match central differences: the dual-number run delays its commands as the plain one.
+#[test]
+fn with_an_actuation_delay_the_derivatives_match_central_differences() {
+    let base = common::problem(common::bundled("feasible"));
+    let mut cfg = base.config().clone();
+    cfg.robot.delay_ticks = 3;
+    let delayed = Arc::new(Problem::new(cfg).unwrap());
+    // The delay changes the run (so the derivatives below are of another trajectory).
+    let plain = metrics_and_poses(base.clone(), 11).0;
+    let late = metrics_and_poses(delayed.clone(), 11).0;
+    assert_ne!(plain, late);
+    let params = [
+        Param::Kx,
+        Param::KpR,
+        Param::WheelRadius,
+        Param::BaseDiameter,
+        Param::TimeConstant,
+        Param::SlipR,
+        Param::EstWheelRadius,
+        Param::EncAngleNoise,
+        Param::NoisePos,
+    ];
+    matches_central_differences(&delayed, &params, 11);
+}
+
+/// The exact derivatives of `params` on `base`'s run of `seed` against fourth-order central
+/// differences with common random numbers: metrics and the last pose.
+fn matches_central_differences(base: &Arc<Problem>, params: &[Param], seed: u64) {
     let req = SensitivityRequest {
-        params: Param::ALL.to_vec(),
+        params: params.to_vec(),
         gains: None,
         trajectories: true,
     };
-    let seed = 11;
-    let sens = &sensitivities(&base, &req, &[seed]).unwrap()[0];
+    let sens = &sensitivities(base, &req, &[seed]).unwrap()[0];
     let mut worst_metric: f64 = 0.0;
     let mut worst_pose: f64 = 0.0;
-    for (i, &p) in Param::ALL.iter().enumerate() {
+    for (i, &p) in params.iter().enumerate() {
         let v = PhysParams::from_config(base.config()).get(p);
         // A relative step of 3e-4 (smaller steps meet round-off) and the fourth-order central
         // difference (8 (f(h) - f(-h)) - (f(2h) - f(-2h))) / 12h, truncation error O(h^4).
         let h = 3e-4 * v.abs().max(1e-3);
-        let (mp, pp) = metrics_and_poses(moved(&base, p, h), seed);
-        let (mm, pm) = metrics_and_poses(moved(&base, p, -h), seed);
-        let (mp2, pp2) = metrics_and_poses(moved(&base, p, 2.0 * h), seed);
-        let (mm2, pm2) = metrics_and_poses(moved(&base, p, -2.0 * h), seed);
+        let (mp, pp) = metrics_and_poses(moved(base, p, h), seed);
+        let (mm, pm) = metrics_and_poses(moved(base, p, -h), seed);
+        let (mp2, pp2) = metrics_and_poses(moved(base, p, 2.0 * h), seed);
+        let (mm2, pm2) = metrics_and_poses(moved(base, p, -2.0 * h), seed);
         let diff4 =
             |fp: f64, fm: f64, fp2: f64, fm2: f64| (8.0 * (fp - fm) - (fp2 - fm2)) / (12.0 * h);
         for m in 0..SENS_METRICS.len() {

@@ -160,6 +160,7 @@ def full_problem() -> dict:
         {"center": [-1.95, -1.95], "radius": 0.02},
     ]
     d["robot"]["type"] = "differential_drive"
+    d["robot"]["delay_ticks"] = 2
     d["estimator"]["start"] = [0.0, 0.0, 0.0]
     d["controller"]["mpc"]["time_constant"] = 0.05
     d["sensors"] = {"noise_pos": 0.01, "noise_angle": 0.03, "enc_angle_noise": 0.005}
@@ -258,7 +259,7 @@ def test_schema_ranges_are_the_cores():
             continue
         lo_kind, lo, hi, hi_kind = m[1], float(m[2]), float(m[3]), m[4]
         base = base_for(field)
-        integer = field.split(".")[-1] in ("horizon", "max_iterations")
+        integer = field.split(".")[-1] in ("horizon", "max_iterations", "delay_ticks")
         step = 1 if integer else None
         below = lo if lo_kind == "(" else lo - (step or max(abs(lo), 1.0) * 1e-6)
         above = hi if hi_kind == ")" else hi + (step or max(abs(hi), 1.0) * 1e-6)

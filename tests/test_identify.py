@@ -407,3 +407,33 @@ def test_noisier_sensors_than_assumed_with_the_default_parameters_are_at_a_bound
 
     full = identify(model, [sim.log()], [*DEFAULT_PARAMETERS, *NOISE_PARAMETERS])
     assert full["at_bound"] == [] and full["estimates"]["robot.slip"]["value"] < 0.5
+
+
+def test_the_identify_command_profiles_an_actuation_delay(tmp_path, capsys):
+    """A robot whose commands arrive 4 ticks (40 ms) late, identified with
+    ``robot.delay_ticks`` among the parameters: the profile's best is 4, reported with its
+    log-likelihood per candidate and no Fisher std, and written to identified.yaml."""
+    d = de.load_problem("peer_default").to_dict()
+    d["robot"]["delay_ticks"] = 4
+    path = tmp_path / "late.csv"
+    write_log_csv(path, experiment_log(de.Problem.from_dict(d), 21))
+    out = tmp_path / "id"
+    params = ["robot.wheel_radius", "robot.base_diameter", "robot.time_constant", "robot.slip"]
+    argv = ["identify", str(path), "--problem", "peer_default", "--output", str(out)]
+    rc = main([*argv, "--params", *params, "robot.delay_ticks", "--max-delay", "5"])
+    assert rc == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["delay_ticks"] == 4 and s["delay_fitted"] is True
+    e = s["estimates"]["robot.delay_ticks"]
+    assert e["value"] == 4 and e["std"] is None and e["ci95"] is None
+    profile = s["delay_profile"]
+    assert [c["ticks"] for c in profile] == list(range(6))
+    assert max(profile, key=lambda c: c["log_likelihood"])["ticks"] == 4
+    assert s["params"] == params and np.asarray(s["fim"]).shape == (4, 4)
+    assert abs(s["estimates"]["robot.time_constant"]["value"] - 0.1) < 0.01
+    assert de.load_problem(str(out / "identified.yaml")).to_dict()["robot"]["delay_ticks"] == 4
+    assert "profiled" in capsys.readouterr().out
+    # Past the schema's range, the flag is named.
+    rc = main([*argv, "--params", "robot.wheel_radius", "robot.delay_ticks", "--max-delay", "11"])
+    assert rc == 2
+    assert "--max-delay" in capsys.readouterr().err

@@ -105,6 +105,32 @@ def test_with_settings_off_it_is_diffsims_robot(name):
     assert np.array_equal(np.array(meas[1:]), poses[:-1])
 
 
+@pytest.mark.parametrize("name", ["empty", "feasible"])
+def test_the_delay_is_diffsims_delay_ticks(name):
+    """The stand-in's ``delay_ms=40`` (written apart) and diffsim's ``robot.delay_ticks: 4``
+    at 10 ms ticks, slip and noise off: the simulator's own commands give its encoder readings
+    exactly and its true poses to round-off."""
+    d = diffsim_env.load_problem(name).to_dict()
+    assert d["time_step"] == 0.01
+    d["robot"].update(slip_r=0.0, slip_l=0.0)
+    for k in NOISE:
+        d["estimator"][k] = 0.0
+    d.pop("sensors", None)
+    late = {**d, "robot": {**d["robot"], "delay_ticks": 4}}
+    sim = diffsim_env.Simulator(late, seed=0)
+    sim.run()
+    log = sim.log()
+    cmds = list(zip(log["ur_cmd"], log["ul_cmd"], strict=True))
+    # The motor stays at rest until the first command arrives (read one tick later).
+    assert np.all(log["ur_hat"][:5] == 0.0) and np.any(log["ur_cmd"][:4] != 0.0)
+    rb = StandinRobot(d, delay_ms=40)
+    assert rb.delay_ticks == 4
+    enc, _, poses = drive(rb, cmds)
+    assert np.array_equal(enc, np.column_stack([log["ur_hat"], log["ul_hat"]]))
+    truth = np.column_stack([log["x"], log["y"], log["theta"]])
+    np.testing.assert_allclose(poses, truth, rtol=0, atol=1e-12)
+
+
 def test_a_name_a_path_or_a_problem_is_read_as_its_dict(tmp_path):
     p = diffsim_env.load_problem("empty")
     path = tmp_path / "p.yaml"

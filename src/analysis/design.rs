@@ -132,6 +132,12 @@ pub fn candidate(
         return Err(ConfigError::new("realizations", "must be >= 1"));
     }
     check_params(params)?;
+    if params.iter().any(|p| p.is_integer()) {
+        return Err(ConfigError::new(
+            "params",
+            "robot.delay_ticks is a whole number without Fisher information: experiment design ranks by the continuous parameters (the candidates are simulated with the problem's own delay)",
+        ));
+    }
     check_prior(prior, params.len(), criterion)?;
     check_experiment_problem(problem, "candidate")?;
     // The belief about the truth: its robot and its sensors' noise (a `sensors:` section's, with

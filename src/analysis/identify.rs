@@ -7,7 +7,8 @@
 //! dropped frame), and `dt`. True-state columns are never read.
 //!
 //! **Model** (the simulator's own equations, [`crate::model::robot`]): the motor outputs follow the
-//! lag `w_k = alpha w_{k-1} + (1 - alpha) clip(c_k)` from `w_{-1} = 0` (deterministic given the
+//! lag `w_k = alpha w_{k-1} + (1 - alpha) clip(c_{k-d})` from `w_{-1} = 0` (`d` the actuation
+//! delay in ticks, `c_j = 0` for `j < 0`) (deterministic given the
 //! commands and `tau`); the encoders read `u_hat_k = w_{k-1} + N(0, sigma_e^2)`,
 //! `sigma_e = enc_angle_noise / dt`; the pose measured at tick `k` is the pose after tick
 //! `k - 1`, `z_k = P_{k-1} + N(0, R)`, and `P_k = f(P_{k-1}, w_k (1 - eps_k))` with the
@@ -45,7 +46,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use nalgebra::{DMatrix, DVector, Matrix3, SymmetricEigen};
 
 use crate::error::ConfigError;
-use crate::limits::{MAX_EXPERIMENT_TICKS, MAX_IDENTIFY_TICKS};
+use crate::limits::{MAX_DELAY_TICKS, MAX_EXPERIMENT_TICKS, MAX_IDENTIFY_TICKS};
 use crate::math::{Pose, Wheels};
 use crate::model::estimator::Sym3;
 use crate::model::params::{lookup, names, Field, FIELDS};
@@ -67,10 +68,13 @@ pub enum IdParam {
     EncNoise,
     PosNoise,
     AngleNoise,
+    /// The actuation delay in whole ticks (an integer: identified by profiling the
+    /// likelihood over `0..=FitOptions::max_delay`, the others fitted for each candidate).
+    DelayTicks,
 }
 
 impl IdParam {
-    pub const ALL: [IdParam; 9] = [
+    pub const ALL: [IdParam; 10] = [
         IdParam::WheelRadius,
         IdParam::BaseDiameter,
         IdParam::TimeConstant,
@@ -80,10 +84,11 @@ impl IdParam {
         IdParam::EncNoise,
         IdParam::PosNoise,
         IdParam::AngleNoise,
+        IdParam::DelayTicks,
     ];
     /// Their entries in the parameter registry ([`FIELDS`]).
-    const FIELD: [usize; 9] = [7, 8, 9, 19, 10, 11, 20, 21, 22];
-    pub const NAMES: [&'static str; 9] = names(Self::FIELD);
+    const FIELD: [usize; 10] = [7, 8, 9, 19, 10, 11, 20, 21, 22, 23];
+    pub const NAMES: [&'static str; 10] = names(Self::FIELD);
     /// The default set: radius, base, time constant, one slip.
     pub const DEFAULT: [IdParam; 4] = [
         IdParam::WheelRadius,
@@ -128,8 +133,13 @@ impl IdParam {
         }
     }
 
+    /// Whether it is a whole number (the delay): profiled, not a likelihood coordinate.
+    pub const fn is_integer(self) -> bool {
+        self.field().integer
+    }
+
     /// Its column in the likelihood's coordinates `[r, L, tau, s_r, s_l, sigma_enc,
-    /// sigma_pos, sigma_angle]` ([`COORDS`]).
+    /// sigma_pos, sigma_angle]` ([`COORDS`]); none for the delay (an integer).
     pub(crate) fn columns(self) -> &'static [usize] {
         match self {
             IdParam::WheelRadius => &[0],
@@ -141,6 +151,7 @@ impl IdParam {
             IdParam::EncNoise => &[5],
             IdParam::PosNoise => &[6],
             IdParam::AngleNoise => &[7],
+            IdParam::DelayTicks => &[],
         }
     }
 }
@@ -148,12 +159,15 @@ impl IdParam {
 /// The true robot's model: `[wheel_radius, base_diameter, time_constant, slip_r, slip_l]`.
 pub type Model = [f64; 5];
 
-/// What is known: the time step, the wheel-speed limit and the sensor noise (the noise unless
-/// it is fitted).
+/// What is known: the time step, the wheel-speed limit, the actuation delay and the sensor
+/// noise (the delay and the noise unless they are fitted).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Sensors {
     pub dt: f64,
     pub max_wheel_speed: f64,
+    /// The actuation delay in ticks (`robot.delay_ticks`): the command of tick `k` reaches
+    /// the motor at tick `k + delay_ticks`.
+    pub delay_ticks: usize,
     /// Encoder angle noise (rad, per tick).
     pub enc_angle_noise: f64,
     pub noise_pos: f64,
@@ -168,6 +182,7 @@ impl Sensors {
         Self {
             dt: c.time_step,
             max_wheel_speed: c.robot.max_wheel_speed,
+            delay_ticks: c.robot.delay_ticks as usize,
             enc_angle_noise: c.estimator.enc_angle_noise,
             noise_pos: c.estimator.noise_pos,
             noise_angle: c.estimator.noise_angle,
@@ -254,6 +269,17 @@ impl Experiment {
             cmd: log.iter().map(|r| r.cmd).collect(),
             enc: log.iter().map(|r| r.u_hat).collect(),
             meas: log.iter().map(|r| r.meas).collect(),
+        }
+    }
+
+    /// The command that reaches the motor at tick `k` with a delay of `d` ticks: the one of
+    /// tick `k - d`, 0 before the first arrives.
+    #[inline]
+    pub fn applied(&self, k: usize, d: usize) -> Wheels {
+        if k >= d {
+            self.cmd[k - d]
+        } else {
+            Wheels::ZERO
         }
     }
 
@@ -471,7 +497,10 @@ fn evaluate_one(
             count += 1;
         }
         // Motor output of tick k, then the move to the pose measured at tick k + 1.
-        let c = Wheels::lift(exp.cmd[k].clip(sensors.max_wheel_speed));
+        let c = Wheels::lift(
+            exp.applied(k, sensors.delay_ticks)
+                .clip(sensors.max_wheel_speed),
+        );
         w = motor_lag(w, c, alpha, beta);
         if let Some(t) = trace.as_deref_mut() {
             t.motor.push(w.re());
@@ -621,7 +650,13 @@ pub struct FitOptions {
     /// the parameters not fitted).
     pub nominal: Model,
     pub max_iterations: usize,
+    /// The largest actuation delay the profile tries when `params` has
+    /// [`IdParam::DelayTicks`] (at most [`MAX_DELAY_TICKS`]); unused otherwise.
+    pub max_delay: usize,
 }
+
+/// The default [`FitOptions::max_delay`]: 6 ticks (60 ms at 100 Hz).
+pub const DEFAULT_MAX_DELAY: usize = 6;
 
 /// A fitted model with its uncertainty.
 #[derive(Debug, Clone, PartialEq)]
@@ -644,6 +679,8 @@ pub struct Fit {
     pub traces: Vec<Trace>,
     /// Negative log-likelihood per scalar measurement (constant terms dropped).
     pub loss: f64,
+    /// The negative log-likelihood itself (constant terms dropped).
+    pub nll: f64,
     pub iterations: usize,
     pub converged: bool,
     /// Parameters the data does not pin down (relative standard deviation above
@@ -656,6 +693,14 @@ pub struct Fit {
     /// ([`IdParam::schema_range`]): the data asks for a value no valid robot has (also in
     /// `warnings`).
     pub at_bound: Vec<IdParam>,
+    /// The actuation delay of the model, in ticks: the best of the profile when it is
+    /// fitted (`params` then has [`IdParam::DelayTicks`], which has no entry in `values`,
+    /// `std`, `fim`: an integer has no Fisher information), else the known one.
+    pub delay_ticks: usize,
+    /// When the delay is fitted: the negative log-likelihood (constant terms dropped) of the
+    /// best fit of the other parameters at each candidate delay `0..=max_delay` (infinite
+    /// where that fit failed); empty otherwise.
+    pub delay_profile: Vec<f64>,
 }
 
 /// Parameters mapped to the five model coordinates: `A` with `theta_full = A theta_free`.
@@ -683,7 +728,9 @@ pub fn initial_guess(exps: &[Experiment], sensors: &Sensors) -> [Option<f64>; 3]
     let (mut sab, mut sbb) = (0.0, 0.0);
     for e in exps {
         for k in 0..e.cmd.len().saturating_sub(1) {
-            let c = e.cmd[k].clip(sensors.max_wheel_speed);
+            let c = e
+                .applied(k, sensors.delay_ticks)
+                .clip(sensors.max_wheel_speed);
             for (a, b) in [
                 (e.enc[k + 1].r - c.r, e.enc[k].r - c.r),
                 (e.enc[k + 1].l - c.l, e.enc[k].l - c.l),
@@ -808,6 +855,11 @@ pub fn fit(exps: &[Experiment], sensors: &Sensors, opts: &FitOptions) -> Result<
 
 /// [`fit`], answering `cancel` between likelihood evaluations (and every few thousand ticks
 /// inside one): once it is set, the fit stops with [`interrupted`].
+///
+/// With [`IdParam::DelayTicks`] among the parameters, the delay is profiled: the other
+/// parameters are fitted for each candidate `d` in `0..=opts.max_delay` and the fit of the
+/// least negative log-likelihood is kept (the same data and measurement count for every
+/// candidate, so their likelihoods compare directly).
 pub fn fit_cancellable(
     exps: &[Experiment],
     sensors: &Sensors,
@@ -815,6 +867,61 @@ pub fn fit_cancellable(
     cancel: &AtomicBool,
 ) -> Result<Fit, ConfigError> {
     check_inputs(exps, sensors, opts)?;
+    if !opts.params.contains(&IdParam::DelayTicks) {
+        return fit_continuous(exps, sensors, opts, cancel);
+    }
+    let inner = FitOptions {
+        params: opts
+            .params
+            .iter()
+            .copied()
+            .filter(|p| !p.is_integer())
+            .collect(),
+        ..opts.clone()
+    };
+    let mut best: Option<(f64, Fit)> = None;
+    let mut profile = Vec::with_capacity(opts.max_delay + 1);
+    let mut first_err = None;
+    for d in 0..=opts.max_delay {
+        let s = Sensors {
+            delay_ticks: d,
+            ..*sensors
+        };
+        match fit_continuous(exps, &s, &inner, cancel) {
+            Ok(f) => {
+                let nll = f.nll;
+                profile.push(nll);
+                if best.as_ref().is_none_or(|(b, _)| nll < *b) {
+                    best = Some((nll, f));
+                }
+            }
+            Err(e) if cancel.load(Ordering::Relaxed) => return Err(e),
+            Err(e) => {
+                profile.push(f64::INFINITY);
+                first_err.get_or_insert(e);
+            }
+        }
+    }
+    let Some((_, mut f)) = best else {
+        return Err(first_err.unwrap_or_else(interrupted));
+    };
+    f.delay_profile = profile;
+    if f.delay_ticks == opts.max_delay && opts.max_delay > 0 {
+        f.warnings.push(format!(
+            "robot.delay_ticks: {} ticks, the largest candidate tried (the delay may be longer: raise the largest delay tried, at most {MAX_DELAY_TICKS})",
+            opts.max_delay
+        ));
+    }
+    Ok(f)
+}
+
+/// The fit of the continuous parameters (every one of `opts.params`), the delay known.
+fn fit_continuous(
+    exps: &[Experiment],
+    sensors: &Sensors,
+    opts: &FitOptions,
+    cancel: &AtomicBool,
+) -> Result<Fit, ConfigError> {
     let a = selection(&opts.params);
     let lower = lower(sensors.dt);
     let upper = upper();
@@ -1003,6 +1110,9 @@ pub fn fit_cancellable(
         warnings,
         residual_rms: (ss / cnt.max(1) as f64).sqrt(),
         at_bound,
+        delay_ticks: sensors.delay_ticks,
+        delay_profile: Vec::new(),
+        nll: ev.nll,
     })
 }
 
@@ -1104,7 +1214,7 @@ pub fn check_params(params: &[IdParam]) -> Result<(), ConfigError> {
     for (i, p) in params.iter().enumerate() {
         let clash = params[..i]
             .iter()
-            .any(|q| p.columns().iter().any(|c| q.columns().contains(c)));
+            .any(|q| q == p || p.columns().iter().any(|c| q.columns().contains(c)));
         if clash {
             return Err(ConfigError::new(
                 "params",
@@ -1148,6 +1258,23 @@ fn check_inputs(
         ));
     }
     check_params(&opts.params)?;
+    if opts.params.contains(&IdParam::DelayTicks) {
+        if opts.params.iter().all(|p| p.is_integer()) {
+            return Err(ConfigError::new(
+                "params",
+                "robot.delay_ticks is profiled with the other parameters fitted at each candidate: name at least one more",
+            ));
+        }
+        if opts.max_delay > MAX_DELAY_TICKS {
+            return Err(ConfigError::new(
+                "max_delay",
+                format!(
+                    "must be in [0, {MAX_DELAY_TICKS}] ticks (robot.delay_ticks' range), got {}",
+                    opts.max_delay
+                ),
+            ));
+        }
+    }
     if !opts.nominal.iter().all(|v| v.is_finite() && *v >= 0.0) {
         return Err(ConfigError::new(
             "nominal",
@@ -1176,6 +1303,7 @@ mod tests {
         Sensors {
             dt: 0.01,
             max_wheel_speed: 150.0,
+            delay_ticks: 0,
             enc_angle_noise: 0.005,
             noise_pos: 0.01,
             noise_angle: 0.03,
@@ -1188,6 +1316,7 @@ mod tests {
             params: IdParam::DEFAULT.to_vec(),
             nominal: [0.015, 0.09, 0.05, 0.1, 0.1],
             max_iterations: 100,
+            max_delay: 0,
         };
         let exps = [straight(10_000)];
         let e = fit_cancellable(&exps, &sensors(), &opts, &AtomicBool::new(true)).unwrap_err();

@@ -144,6 +144,7 @@ fn episode<const N: usize>(
     let mut state = RobotState {
         pose: Pose::lift(ep.start_pose()),
         wheels: Wheels::lift(Wheels::ZERO),
+        in_flight: Default::default(),
     };
     let mut est_state = estimator.initial_state(Pose::lift(ep.estimator_start_pose()));
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);

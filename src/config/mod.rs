@@ -27,6 +27,7 @@
 //!   time_constant: 0.05        # s, >= 0 (first-order motor lag; < 1e-3 means none)
 //!   slip_r: 0.4                # in [0, 1): eps ~ U[-slip, slip], wheel *= 1 - eps
 //!   slip_l: 0.5
+//!   delay_ticks: 0             # optional, integer in [0, 10]: a command reaches the motor this many ticks late
 //! estimator:
 //!   type: kf                   # kf (extended Kalman filter) or dr (dead reckoning)
 //!   wheel_radius: 0.015        # the estimator's (and controller's) model of the robot
@@ -63,7 +64,7 @@ use randomize::RandomizeConfig;
 
 use crate::limits::{
     check_document, in_range, magnitude, non_negative, positive, positive_in, up_to, BASE_DIAMETER,
-    MAX_COORDINATE, MAX_DURATION, MAX_GAIN, MAX_HEADING, MAX_NOISE, MAX_OBSTACLES,
+    MAX_COORDINATE, MAX_DELAY_TICKS, MAX_DURATION, MAX_GAIN, MAX_HEADING, MAX_NOISE, MAX_OBSTACLES,
     MAX_TIME_CONSTANT, MAX_WHEEL_SPEED, TIME_STEP, WHEEL_RADIUS,
 };
 
@@ -331,6 +332,15 @@ pub struct RobotConfig {
     pub time_constant: f64,
     pub slip_r: f64,
     pub slip_l: f64,
+    /// Actuation delay in whole ticks: the command given at tick `k` reaches the motor (the
+    /// lag) at tick `k + delay_ticks`; before the first one arrives the motor's input is 0.
+    /// Absent or 0: none. At most [`crate::limits::MAX_DELAY_TICKS`].
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub delay_ticks: u32,
+}
+
+fn is_zero(v: &u32) -> bool {
+    *v == 0
 }
 
 impl RobotConfig {
@@ -583,6 +593,15 @@ impl ProblemConfig {
             MAX_TIME_CONSTANT,
             "s",
         )?;
+        if r.delay_ticks as usize > MAX_DELAY_TICKS {
+            return Err(ConfigError::new(
+                "robot.delay_ticks",
+                format!(
+                    "must be in [0, {MAX_DELAY_TICKS}] ticks, got {}",
+                    r.delay_ticks
+                ),
+            ));
+        }
         for (field, s) in [("robot.slip_r", r.slip_r), ("robot.slip_l", r.slip_l)] {
             non_negative(field, s)?;
             if s >= 1.0 {

@@ -11,7 +11,9 @@ use serde::Serialize;
 
 use crate::config::{ProblemConfig, SensorsConfig};
 use crate::error::ConfigError;
-use crate::limits::{BASE_DIAMETER, MAX_GAIN, MAX_NOISE, MAX_TIME_CONSTANT, WHEEL_RADIUS};
+use crate::limits::{
+    BASE_DIAMETER, MAX_DELAY_TICKS, MAX_GAIN, MAX_NOISE, MAX_TIME_CONSTANT, WHEEL_RADIUS,
+};
 use crate::real::Real;
 
 /// The seven gains over any scalar (the schema's [`Gains`] is the `f64` form).
@@ -91,6 +93,9 @@ pub struct Field {
     /// `sensors.*` noise the `estimator.*` one (one number where the problem has no `sensors:`
     /// section; the derivative then moves the filter's assumed noise too).
     pub moves: &'static [&'static str],
+    /// A whole number (`robot.delay_ticks`): never differentiated (it moves no [`Param`]),
+    /// identified by profiling the likelihood over its range, with no Fisher information.
+    pub integer: bool,
 }
 
 const fn field(
@@ -106,6 +111,7 @@ const fn field(
         fields,
         range,
         moves,
+        integer: false,
     }
 }
 
@@ -115,8 +121,8 @@ const NOISE: (f64, f64) = (0.0, MAX_NOISE);
 const LAG: (f64, f64) = (0.0, MAX_TIME_CONSTANT);
 
 /// The registry: first the [`Param`]s in their order, then the fields only identification
-/// names (`robot.slip`, the sensors' noise).
-pub const FIELDS: [Field; 23] = [
+/// names (`robot.slip`, the sensors' noise, the actuation delay: an integer).
+pub const FIELDS: [Field; 24] = [
     field("kx", "controller.gains", &["kx"], GAIN, &["kx"]),
     field("ky", "controller.gains", &["ky"], GAIN, &["ky"]),
     field("ktheta", "controller.gains", &["ktheta"], GAIN, &["ktheta"]),
@@ -236,6 +242,16 @@ pub const FIELDS: [Field; 23] = [
         NOISE,
         &["estimator.noise_angle"],
     ),
+    Field {
+        integer: true,
+        ..field(
+            "robot.delay_ticks",
+            "robot",
+            &["delay_ticks"],
+            (0.0, MAX_DELAY_TICKS as f64),
+            &[],
+        )
+    },
 ];
 
 /// The registry's entry called `name` (or, with `short`, its name without the section:
@@ -503,7 +519,11 @@ mod registry_tests {
                 (f.range.1 * 1.01 + 1.0, false),
             ] {
                 let mut doc = base.clone();
-                let value = serde_norway::Value::from(v);
+                let value = if f.integer {
+                    serde_norway::Value::from(v.round() as u64)
+                } else {
+                    serde_norway::Value::from(v)
+                };
                 if f.section == "controller.gains" {
                     // The gains are a list in the schema's order.
                     let i = crate::config::GAIN_NAMES.iter().position(|g| *g == f.name);

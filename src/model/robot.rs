@@ -1,7 +1,10 @@
-//! The true robot: saturation, first-order motor lag, multiplicative slip, kinematics.
+//! The true robot: saturation, actuation delay, first-order motor lag, multiplicative slip,
+//! kinematics.
 //!
-//! Per tick, with command `u_c` (already clipped by the controller):
+//! Per tick `k`, with command `u_c` (already clipped by the controller):
 //! 1. `u_c = clip(u_c, +-max_wheel_speed)`;
+//!    delay of `d` whole ticks (`robot.delay_ticks`, 0 without): the motor's input at tick `k`
+//!    is the command of tick `k - d`, and 0 for `k < d` (the robot at rest);
 //! 2. motor lag `u <- alpha u + (1 - alpha) u_c`, `alpha = exp(-dt / tau)` (`alpha = 0` when
 //!    `tau < 1e-3`); `u` is the motor output the encoders see;
 //! 3. slip `u_s = u (1 - eps)`, `eps ~ U[-slip, slip]` per wheel;
@@ -13,6 +16,7 @@ use std::ops::Mul;
 use rand::{Rng, RngExt};
 
 use crate::config::ProblemConfig;
+use crate::limits::MAX_DELAY_TICKS;
 use crate::math::{Pose, Wheels};
 use crate::model::params::PhysParams;
 use crate::real::Real;
@@ -34,6 +38,8 @@ pub struct Robot<T = f64> {
     slip_r: T,
     slip_l: T,
     dt: f64,
+    /// Actuation delay in ticks, at most [`MAX_DELAY_TICKS`].
+    delay: usize,
 }
 
 /// The robot's state.
@@ -42,6 +48,31 @@ pub struct RobotState<T = f64> {
     pub pose: Pose<T>,
     /// Motor output, before slip.
     pub wheels: Wheels<T>,
+    /// The commands in flight (with an actuation delay; untouched without one).
+    pub in_flight: InFlight<T>,
+}
+
+/// The clipped commands given but not yet applied: a ring of the last `d` commands (a fixed
+/// array of [`MAX_DELAY_TICKS`], so that the state stays `Copy` and allocation-free). All
+/// zeros at rest: until the first command arrives the motor's input is 0.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct InFlight<T = f64> {
+    slots: [Wheels<T>; MAX_DELAY_TICKS],
+    /// The oldest command's slot (in `0..d`).
+    head: usize,
+}
+
+impl<T: Real> InFlight<T> {
+    /// Give `cmd` and take the command of `d` ticks ago (`1 <= d <= MAX_DELAY_TICKS`).
+    #[inline]
+    fn exchange(&mut self, cmd: Wheels<T>, d: usize) -> Wheels<T> {
+        let out = std::mem::replace(&mut self.slots[self.head], cmd);
+        self.head += 1;
+        if self.head >= d {
+            self.head = 0;
+        }
+        out
+    }
 }
 
 /// Body speeds the robot achieved in one tick.
@@ -143,7 +174,22 @@ impl<T: Real> Robot<T> {
             slip_r: slip.0,
             slip_l: slip.1,
             dt,
+            delay: 0,
         }
+    }
+
+    /// This robot with an actuation delay of `ticks` whole ticks (at most
+    /// [`MAX_DELAY_TICKS`]: more is held there; the schema refuses it before).
+    pub fn with_delay(self, ticks: usize) -> Self {
+        Self {
+            delay: ticks.min(MAX_DELAY_TICKS),
+            ..self
+        }
+    }
+
+    /// The actuation delay in ticks.
+    pub fn delay_ticks(&self) -> usize {
+        self.delay
     }
 
     /// The robot of `params` (the rest of `cfg`: wheel-speed limit, time step).
@@ -156,6 +202,7 @@ impl<T: Real> Robot<T> {
             (params.slip_r, params.slip_l),
             cfg.time_step,
         )
+        .with_delay(cfg.robot.delay_ticks as usize)
     }
 
     /// One tick of the model without saturation and slip (slip's mean is none): motor lag,
@@ -186,7 +233,10 @@ impl<T: Real> Robot<T> {
         cmd: Wheels<T>,
         rng: &mut R,
     ) -> BodySpeed<T> {
-        let cmd = cmd.clip(self.max_wheel_speed);
+        let mut cmd = cmd.clip(self.max_wheel_speed);
+        if self.delay > 0 {
+            cmd = s.in_flight.exchange(cmd, self.delay);
+        }
         s.wheels = motor_lag(s.wheels, cmd, self.alpha, self.beta);
         let eps_r = self.slip_r * (2.0 * rng.random::<f64>() - 1.0);
         let eps_l = self.slip_l * (2.0 * rng.random::<f64>() - 1.0);
@@ -270,6 +320,30 @@ mod tests {
         let expect = 10.0 * (1.0 - (-0.05f64 / tau).exp());
         assert!((s.wheels.r - expect).abs() < 1e-9 && (s.wheels.l + expect).abs() < 1e-9);
         assert_eq!(lag_alpha(0.01, 0.0009), 0.0);
+    }
+
+    #[test]
+    fn a_delayed_command_reaches_the_motor_d_ticks_later() {
+        let d = 4;
+        let late = robot(0.0, 0.0).with_delay(d);
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(1);
+        let mut s = RobotState::default();
+        let mut out = vec![];
+        for k in 0..12 {
+            late.step(&mut s, Wheels::new(k as f64, -(k as f64)), &mut rng);
+            out.push(s.wheels.r);
+        }
+        // No lag: the motor's input is the command of d ticks before, 0 at first.
+        let expect: Vec<f64> = (0..12).map(|k| (k as f64 - d as f64).max(0.0)).collect();
+        assert_eq!(out, expect);
+        // Without a delay the state's ring is never touched.
+        let mut s0 = RobotState::default();
+        robot(0.0, 0.0).step(&mut s0, Wheels::new(1.0, 1.0), &mut rng);
+        assert_eq!(s0.in_flight, InFlight::default());
+        assert_eq!(
+            robot(0.0, 0.0).with_delay(99).delay_ticks(),
+            MAX_DELAY_TICKS
+        );
     }
 
     #[test]

@@ -16,7 +16,7 @@ use super::{config_err, interruptible};
 use crate::analysis::design::{rank_cancellable, track_candidate, Criterion, Prior};
 use crate::analysis::identify::{
     check_experiment_problem, check_params, evaluate_cancellable, fit_cancellable, robot_model,
-    Experiment, FitOptions, IdParam, Sensors,
+    Experiment, FitOptions, IdParam, Sensors, DEFAULT_MAX_DELAY,
 };
 use crate::analysis::sensitivity::{
     sensitivities as run_sens, EpisodeSensitivity, SensitivityRequest, MAX_SEEDS,
@@ -281,13 +281,14 @@ fn matrix(m: &nalgebra::DMatrix<f64>) -> Vec<Vec<f64>> {
 /// Maximum-likelihood identification of the true robot from experiment arrays (see
 /// `diffsim_env.identify`).
 #[pyfunction]
-#[pyo3(signature = (problem, logs, params=None, validate=None))]
+#[pyo3(signature = (problem, logs, params=None, validate=None, max_delay=DEFAULT_MAX_DELAY))]
 pub fn identify<'py>(
     py: Python<'py>,
     problem: &PyProblem,
     logs: Vec<PyReadonlyArray2<'py, f64>>,
     params: Option<Vec<String>>,
     validate: Option<Vec<PyReadonlyArray2<'py, f64>>>,
+    max_delay: usize,
 ) -> PyResult<Bound<'py, PyDict>> {
     let params = id_params(params)?;
     let exps: Vec<Experiment> = logs
@@ -317,6 +318,7 @@ pub fn identify<'py>(
             c.robot.slip_l,
         ],
         max_iterations: 100,
+        max_delay,
     };
     // On a thread of its own, answering Ctrl-C between likelihood evaluations.
     let cancel = AtomicBool::new(false);
@@ -328,13 +330,19 @@ pub fn identify<'py>(
             for (i, v) in vals.iter().enumerate() {
                 v.check(&format!("validate[{i}]"))?;
             }
+            // The fitted sensors carry the model's delay (fitted or known).
             let e = evaluate_cancellable(&vals, &f.sensors, &f.model, None, &cancel);
             Some(e.nll / e.count.max(1) as f64)
         };
         Ok((f, val))
     })?
     .map_err(config_err)?;
-    let d = named_result(py, params.iter().map(|p| p.name()))?;
+    // `params` are the continuous ones (`values`, `std`, `fim` follow them); the delay is
+    // reported on its own.
+    let d = named_result(py, f.params.iter().map(|p| p.name()))?;
+    d.set_item("delay_ticks", f.delay_ticks)?;
+    d.set_item("delay_fitted", params.contains(&IdParam::DelayTicks))?;
+    d.set_item("delay_profile", f.delay_profile.clone())?;
     d.set_item("values", f.values.clone())?;
     d.set_item("std", f.std.clone())?;
     d.set_item("robust_std", f.robust_std.clone())?;
