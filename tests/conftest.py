@@ -33,6 +33,20 @@ def read_golden(name: str) -> dict[str, np.ndarray]:
     return {n: np.asarray(arr[n], dtype=float) for n in arr.dtype.names}
 
 
+def one_line_error(capsys, argv: list[str], *needles: str) -> str:
+    """``diffsim ARGV`` in this process: exit status 2 and one stderr line holding every
+    needle; returns the line."""
+    from diffsim_env.cli import main
+
+    rc = main(argv)
+    err = capsys.readouterr().err.strip()
+    assert rc == 2, err
+    assert len(err.splitlines()) == 1, err
+    for n in needles:
+        assert n in err, err
+    return err
+
+
 def run_cli(*args: str) -> subprocess.CompletedProcess:
     """``python -m diffsim_env ARGS`` in a subprocess, its output captured as text."""
     return subprocess.run(

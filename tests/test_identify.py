@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import one_line_error
 
 import diffsim_env
 import diffsim_env as de
@@ -180,16 +181,6 @@ def test_straight_line_warns_that_the_base_is_not_identifiable(tmp_path, capsys)
     assert not any(w.startswith("robot.base_diameter") for w in full["warnings"])
 
 
-def _one_line_error(capsys, argv, *needles):
-    rc = main(argv)
-    err = capsys.readouterr().err.strip()
-    assert rc == 2, err
-    assert len(err.splitlines()) == 1, err
-    for n in needles:
-        assert n in err, err
-    return err
-
-
 def test_bad_logs_exit_2_with_one_line(logs, tmp_path, capsys):
     full = read_log(logs[0])
     names = list(full)
@@ -207,14 +198,14 @@ def test_bad_logs_exit_2_with_one_line(logs, tmp_path, capsys):
         return str(p)
 
     missing = write("missing.csv", {n: full[n] for n in names if n != "ur_hat"})
-    _one_line_error(
+    one_line_error(
         capsys,
         ["identify", missing, "--problem", "peer_default", "--output", str(tmp_path / "o1")],
         "missing column",
         "ur_hat",
     )
     slow = write("dt.csv", {**full, "t": full["t"] * 2})
-    _one_line_error(
+    one_line_error(
         capsys,
         ["identify", slow, "--problem", "peer_default", "--output", str(tmp_path / "o2")],
         "time step",
@@ -223,7 +214,7 @@ def test_bad_logs_exit_2_with_one_line(logs, tmp_path, capsys):
     nan = dict(full)
     nan["meas_y"] = full["meas_y"].copy()
     nan["meas_y"][10] = np.nan
-    _one_line_error(
+    one_line_error(
         capsys,
         [
             "identify",
@@ -236,7 +227,7 @@ def test_bad_logs_exit_2_with_one_line(logs, tmp_path, capsys):
         "row 11",
         "meas_y",
     )
-    _one_line_error(
+    one_line_error(
         capsys,
         [
             "identify",
@@ -250,7 +241,7 @@ def test_bad_logs_exit_2_with_one_line(logs, tmp_path, capsys):
         ],
         "robot.mass",
     )
-    _one_line_error(
+    one_line_error(
         capsys,
         [
             "identify",
@@ -326,7 +317,7 @@ def test_design_cli_writes_the_best_track(tmp_path, capsys):
     best = de.load_problem(str(out / "best.yaml"))
     assert not best.randomized
     assert best.to_dict()["robot"] == de.load_problem("random_tracks").to_dict()["robot"]
-    _one_line_error(
+    one_line_error(
         capsys,
         ["design", "--problem", "peer_default", "--output", str(tmp_path / "d2")],
         "randomize",

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import one_line_error
 
 import diffsim_env as de
 from diffsim_env.active import PlantError, SimulatedPlant, active_tune
@@ -51,16 +52,6 @@ def sim_log() -> dict[str, np.ndarray]:
     sim = de.Simulator("peer_default", seed=21)
     sim.run()
     return sim.log()
-
-
-def _one_line_error(capsys, argv, *needles):
-    rc = main(argv)
-    err = capsys.readouterr().err.strip()
-    assert rc == 2, err
-    assert len(err.splitlines()) == 1, err
-    for n in needles:
-        assert n in err, err
-    return err
 
 
 def test_the_cli_identifies_a_log_with_a_pose_every_fifth_tick(sim_log, tmp_path, capsys):
@@ -117,7 +108,7 @@ def test_logs_without_measurements_or_with_partly_missing_rows_are_refused(
     def refused(name, log, *needles):
         path = write(tmp_path / name, log)
         out = tmp_path / f"out_{name}"
-        _one_line_error(
+        one_line_error(
             capsys,
             ["identify", str(path), "--problem", "peer_default", "--output", str(out)],
             str(path),
