@@ -159,11 +159,7 @@ fn episode<const N: usize>(
             .collect()
     };
     let reference = ep.reference();
-    let mut seen = Seen {
-        estimate: est_state.pose,
-        estimate_sin_cos: est_state.sin_cos,
-        u_hat: Wheels::lift(Wheels::ZERO),
-    };
+    let mut seen = Seen::initial(est_state.pose);
     for k in 0..n {
         let (_, t) = tick(
             &models,

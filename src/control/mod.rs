@@ -50,13 +50,13 @@ pub struct Seen<T = f64> {
     pub u_hat: Wheels<T>,
 }
 
-impl Seen {
+impl<T: Real> Seen<T> {
     /// Before the first tick: the start estimate, no encoder speed.
-    pub fn initial(estimate: Pose) -> Self {
+    pub fn initial(estimate: Pose<T>) -> Self {
         Self {
             estimate,
-            estimate_sin_cos: crate::math::sin_cos(estimate.theta),
-            u_hat: Wheels::ZERO,
+            estimate_sin_cos: estimate.theta.sin_cos(),
+            u_hat: Wheels::lift(Wheels::ZERO),
         }
     }
 }
