@@ -254,7 +254,7 @@ impl PyOnboard {
         }
         let mut obs = vec![0f32; v.spec.obs_dim()];
         v.spec
-            .observe(&self.board, self.board.preview(), &v.gain_logs, &mut obs);
+            .observe(&self.board, || self.board.preview(), &v.gain_logs, &mut obs);
         Ok(PyArray1::from_vec(py, obs))
     }
 

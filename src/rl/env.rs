@@ -425,13 +425,14 @@ impl EnvSpec {
     /// Write the observation of `board`'s current tick into `obs` (length
     /// [`EnvSpec::obs_dim`]), after the filter's update of that tick: from what the robot
     /// knows, so that the environments and a policy on board observe through this one
-    /// function. `preview` is the law's command for the tick (residual actions observe it);
-    /// `gain_logs` is [`EnvSpec::gain_logs`] at the problem's gains.
+    /// function. `preview` gives the law's command for the tick (only residual actions
+    /// observe it, and only they pay for it); `gain_logs` is [`EnvSpec::gain_logs`] at the
+    /// problem's gains.
     #[inline]
     pub fn observe(
         &self,
         board: &Onboard,
-        preview: Wheels,
+        preview: impl FnOnce() -> Wheels,
         gain_logs: &[[f64; 2]; 7],
         obs: &mut [f32],
     ) {
@@ -463,8 +464,9 @@ impl EnvSpec {
         obs[i] = (1.0 - k as f64 / n as f64) as f32;
         i += 1;
         if self.kind == ActionKind::Residual {
-            obs[i] = (preview.r / umax) as f32;
-            obs[i + 1] = (preview.l / umax) as f32;
+            let c = preview();
+            obs[i] = (c.r / umax) as f32;
+            obs[i + 1] = (c.l / umax) as f32;
         }
         if self.kind == ActionKind::Gains {
             let g = board.gains().to_array();
@@ -862,9 +864,13 @@ impl Env {
     /// Write the observation of the current state into `obs` (length [`EnvSpec::obs_dim`]).
     #[inline]
     pub fn observe(&self, obs: &mut [f32]) {
-        let preview = self.sim.controller_preview().unwrap_or(Wheels::ZERO);
-        self.spec
-            .observe(self.sim.onboard(), preview, &self.gain_logs, obs);
+        let sim = &self.sim;
+        self.spec.observe(
+            sim.onboard(),
+            || sim.controller_preview().unwrap_or(Wheels::ZERO),
+            &self.gain_logs,
+            obs,
+        );
     }
 
     /// Metrics of the episode so far.
