@@ -94,7 +94,7 @@ class Onboard:
         (:attr:`done`) is refused with a ``RuntimeError`` (hold the motors at zero then)."""
         if self.policy is None:
             return self._core.step(encoders, measurement, wheel_cmd, residual)
-        if wheel_cmd is not None:
+        if wheel_cmd is not None or residual:
             raise ValueError("wheel_cmd: a policy commands this Onboard; give no wheel_cmd")
         core = self._core
         if self._open_tick:

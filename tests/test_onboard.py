@@ -79,6 +79,8 @@ def test_a_policy_that_does_not_fit_is_refused_naming_both():
     board = Onboard(task, policy="ppo_residual")
     with pytest.raises(ValueError, match="wheel_cmd: a policy commands"):
         board.step((0.0, 0.0), (0.0, 0.0, 0.0), wheel_cmd=(1.0, 1.0))
+    with pytest.raises(ValueError, match="wheel_cmd: a policy commands"):
+        board.step((0.0, 0.0), (0.0, 0.0, 0.0), residual=True)
     with pytest.raises(ValueError, match="gains: a policy drives this Onboard"):
         board.set_gains([1.0] * 7)
     assert board.k == 0
