@@ -25,9 +25,7 @@ except ModuleNotFoundError as e:  # a source checkout's folder, imported instead
         "a clone); run from another directory, or install editable (pip install -e .)",
         name=e.name,
     ) from None
-from diffsim_env.active import active_tune
 from diffsim_env.identify import identify
-from diffsim_env.onboard import Onboard
 from diffsim_env.problem import (
     bundled_models,
     bundled_problems,
@@ -38,7 +36,6 @@ from diffsim_env.problem import (
 )
 from diffsim_env.sensitivity import sensitivities
 from diffsim_env.simulator import Simulator
-from diffsim_env.vector import DiffDriveVectorEnv, batch_rollout
 
 __all__ = [
     "DiffDriveVectorEnv",
@@ -61,12 +58,25 @@ __all__ = [
 __version__ = "0.1.0"
 
 
-def __getattr__(name: str):
-    # The SB3 adapter imports torch: load it only when asked for.
-    if name == "DiffDriveVecEnv":
-        from diffsim_env.sb3 import DiffDriveVecEnv
+#: Names imported on first use: the SB3 adapter imports torch; the active loop, the vector
+#: env and the onboard stack the tuner and Gymnasium's spaces (a command that needs none of
+#: them, such as ``diffsim identify``, starts without them).
+_LAZY = {
+    "DiffDriveVecEnv": "diffsim_env.sb3",
+    "active_tune": "diffsim_env.active",
+    "DiffDriveVectorEnv": "diffsim_env.vector",
+    "batch_rollout": "diffsim_env.vector",
+    "Onboard": "diffsim_env.onboard",
+}
 
-        return DiffDriveVecEnv
+
+def __getattr__(name: str) -> object:
+    if name in _LAZY:
+        import importlib
+
+        value = getattr(importlib.import_module(_LAZY[name]), name)
+        globals()[name] = value
+        return value
     raise AttributeError(f"module 'diffsim_env' has no attribute {name!r}")
 
 

@@ -17,7 +17,10 @@ Each round ``k = 1 .. budget``:
    the logs could not pin down (a "not identifiable" warning, or an estimate held at a bound
    of its schema range) or whose fit did not converge is not deployed: the loop stops with
    an :class:`UnidentifiedError` naming the round and the parameters, unless
-   ``allow_unidentified``.
+   ``allow_unidentified``. A model that fails its model check (the logs are not what it
+   would produce: a robot of another structure, a driver's mistake) is not deployed either:
+   a :class:`MismatchError` names the failed tests and what they suggest, unless
+   ``allow_mismatch``.
 4. **Retune** the gains for the task on the identified model (:func:`diffsim_env.tune.fit`,
    warm-started from the previous round's gains, on common random numbers).
 5. **Predict** the deployed controller's cost with its uncertainty: the task run with the
@@ -71,6 +74,7 @@ from diffsim_env import design as _design
 from diffsim_env._args import is_int, is_real
 from diffsim_env.identify import (
     DEFAULT_PARAMETERS,
+    DELAY_PARAMETER,
     EXPERIMENT_COLUMNS,
     NOISE_PARAMETERS,
     LogError,
@@ -96,8 +100,11 @@ from diffsim_env.stats import mean_ci
 from diffsim_env.tune import COSTS, SAMPLERS, fit, training_seeds
 from diffsim_env.vector import batch_rollout
 
-#: What the loop identifies: the robot's four and the sensors' three noise levels.
+#: What the loop identifies: the robot's four and the sensors' three noise levels (the
+#: continuous parameters: the design, the posterior and the cost gradient are over these), and
+#: the actuation delay, profiled (:data:`IDENTIFIED`).
 PARAMETERS: tuple[str, ...] = (*DEFAULT_PARAMETERS, *NOISE_PARAMETERS)
+IDENTIFIED: tuple[str, ...] = (*PARAMETERS, DELAY_PARAMETER)
 #: The bundled problem whose track randomization candidates are drawn with when neither the
 #: model nor the task has one.
 DEFAULT_TRACK_PROBLEM = "random_tracks"
@@ -132,6 +139,11 @@ class UnidentifiedError(RuntimeError):
     def __init__(self, message: str, warnings: list[str]):
         super().__init__(message)
         self.warnings = warnings
+
+
+class MismatchError(UnidentifiedError):
+    """The identified model failed its model check (the logs are not what it would
+    produce): it is not deployed (names the round, the failed tests and what they suggest)."""
 
 
 # ---------------------------------------------------------------------------------------------
@@ -281,7 +293,7 @@ def _check_arguments(a: dict[str, Any]) -> dict[str, Any]:
     sb = a["stop_below"]
     if sb is not None and not (is_real(sb) and math.isfinite(sb) and sb >= 0):
         raise ActiveError("stop_below", f"must be a finite number >= 0, got {sb!r}")
-    for name in ("pdf", "overwrite", "allow_unidentified"):
+    for name in ("pdf", "overwrite", "allow_unidentified", "allow_mismatch"):
         if not isinstance(a[name], bool | np.bool_):
             raise ActiveError(name, f"expected True or False, got {a[name]!r}")
     if a["output"] is not None and not isinstance(a["output"], str | os.PathLike):
@@ -438,6 +450,8 @@ class _Loop:
         self.gains: list[float] = []
         self.fitres: dict[str, Any] | None = None
         self.logs: list[Path] = []
+        # The experiment each log ran (what the model check's bootstrap simulates).
+        self.experiments: list[Path] = []
         # The last finished round's (belief, gains): what tuned.yaml holds, whatever fails later.
         self.done: tuple[Any, list[float]] | None = None
         plant, problem, task = a["plant"], a["problem"], a["task"]
@@ -602,6 +616,7 @@ class _Loop:
             with replaced_whole(kept) as tmp:
                 shutil.copyfile(log_path, tmp)
         self.logs.append(kept)
+        self.experiments.append(exp_path)
         return kept
 
     def identify(self, k: int) -> dict[str, Any]:
@@ -609,7 +624,7 @@ class _Loop:
         :class:`UnidentifiedError` when they are not pinned down (unless allowed)."""
         self.say(f"round {k}: identifying from {len(self.logs)} log(s)")
         try:
-            fitres = identify(self.nominal, self.logs, PARAMETERS)
+            fitres = identify(self.nominal, self.logs, IDENTIFIED, experiments=self.experiments)
         except ValueError as e:
             raise PlantError(f"round {k}: the logs cannot be identified: {e}") from e
         if not fitres["converged"]:  # said with the warnings, so never silent
@@ -635,6 +650,20 @@ class _Loop:
                 f"(tuned.yaml stays round {k - 1}'s; allow_unidentified (--allow-unidentified) "
                 "deploys it anyway)",
                 list(fitres["warnings"]),
+            )
+        mc = fitres["model_check"]
+        if not mc["model_fits"] and not self.a["allow_mismatch"]:
+            self.summary["refused"] = {
+                "round": k,
+                "model_check": {n: mc[n] for n in ("model_fits", "tests", "warning", "level")},
+                "warnings": fitres["warnings"],
+                "estimates": fitres["estimates"],
+            }
+            raise MismatchError(
+                f"round {k}: the identified model is not deployed: its {mc['warning']} "
+                f"(tuned.yaml stays round {k - 1}'s; allow_mismatch (--allow-mismatch) deploys "
+                "it anyway)",
+                [w for w in fitres["warnings"] if w != mc["warning"]],
             )
         return fitres
 
@@ -667,6 +696,12 @@ class _Loop:
                 "converged": fitres["converged"],
                 "warnings": fitres["warnings"],
                 "at_bound": fitres["at_bound"],
+                "model_check": {
+                    "model_fits": fitres["model_check"]["model_fits"],
+                    "failed": [
+                        n for n, t in fitres["model_check"]["tests"].items() if not t["pass"]
+                    ],
+                },
                 "gains": self.gains,
                 "training_cost": tuned["cost"],
                 "predicted_cost": self.predicted_cost(self.belief, self.gains, fitres),
@@ -736,6 +771,7 @@ def active_tune(
     say: Callable[[str], None] = lambda _m: None,
     overwrite: bool = False,
     allow_unidentified: bool = False,
+    allow_mismatch: bool = False,
 ) -> dict[str, Any]:
     """Run the active-learning loop (see the module docstring); returns the summary.
 
@@ -774,6 +810,9 @@ def active_tune(
             starts) instead of refusing it.
         allow_unidentified: deploy a model whose parameters the logs do not pin down, or whose
             fit did not converge, instead of stopping with :class:`UnidentifiedError`.
+        allow_mismatch: deploy a model that fails its model check (the logs are not what it
+            would produce: a robot of another structure) instead of stopping with
+            :class:`MismatchError`, which names the failed tests and what they suggest.
 
     Returns:
         the summary written to ``summary.json``: ``rounds`` (``round``, ``experiments``,

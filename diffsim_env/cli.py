@@ -409,6 +409,7 @@ def cmd_active(args: argparse.Namespace) -> int:
             say=say,
             overwrite=args.overwrite,
             allow_unidentified=args.allow_unidentified,
+            allow_mismatch=args.allow_mismatch,
         )
     except ActiveError as e:
         # The argument in the user's own spelling (--plant-timeout, not plant_timeout).
@@ -725,6 +726,12 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="deploy a model whose parameters the logs do not pin down or whose fit did not "
         "converge (default: stop, exit 2)",
+    )
+    p.add_argument(
+        "--allow-mismatch",
+        action="store_true",
+        help="deploy a model that fails its model check (the logs are not what it would "
+        "produce; default: stop, exit 2, naming the failed tests and what they suggest)",
     )
     p.add_argument("--quiet", action="store_true", help="no table")
     p.set_defaults(func=cmd_active)

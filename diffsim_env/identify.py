@@ -168,6 +168,7 @@ def identify(
     params: Sequence[str] | None = None,
     validate: Sequence[dict[str, np.ndarray] | str | Path] = (),
     max_delay: int = DEFAULT_MAX_DELAY,
+    experiments: Sequence[ProblemLike] | None = None,
 ) -> dict[str, Any]:
     """Identify the true robot from experiment logs.
 
@@ -188,6 +189,8 @@ def identify(
             ``robot.delay_ticks`` (known, like the time step).
         validate: logs to score the identified model on (not fitted).
         max_delay: the largest delay the profile tries, in ticks (``[0, 10]``).
+        experiments: per log, the problem it ran (default: ``problem`` for every log): the
+            model check's bootstrap simulates each log's own experiment on the fitted robot.
 
     Returns:
         ``estimates`` (``{name: {value, std, ci95, robust_std}}``: the Fisher (Cramér-Rao)
@@ -205,6 +208,12 @@ def identify(
         (per candidate: ``ticks`` and the ``log_likelihood`` of its best fit, constant terms
         dropped; ``None`` where that fit failed).
         ``params``, ``values``, ``std``, ``fim`` are the continuous parameters'.
+        ``model_check``: the residual tests of the fit (``tests``: per test its
+        ``statistic``, ``threshold`` (and ``lower`` for a band), ``pass``, and on a failure
+        its ``suggestion``), ``model_fits``, the false-alarm ``level`` and the bootstrap's
+        ``replicates`` the thresholds come from, ``correlations`` for plots, and
+        ``warning``: the one line of a failed check (also in ``warnings``). See
+        ``docs/identification.md``.
     """
     p = load_problem(problem)
     if isinstance(params, str):
@@ -234,9 +243,23 @@ def identify(
         for what, items in (("logs", logs), ("validate", validate))
         for i, x in enumerate(items)
     }
+    if experiments is not None:
+        if isinstance(experiments, str | Path) or len(experiments) != len(exps):
+            raise ValueError(
+                f"experiments: expected one problem per log ({len(exps)}), got "
+                f"{1 if isinstance(experiments, str | Path) else len(experiments)}"
+            )
+        runs = [load_problem(e) for e in experiments]
+    else:
+        runs = None
     try:
         res = _core.identify(
-            p, exps, None if params is None else list(params), vals or None, int(max_delay)
+            p,
+            exps,
+            None if params is None else list(params),
+            vals or None,
+            int(max_delay),
+            runs,
         )
     except ValueError as e:
         # The core names a log by its place (logs[0]); the user's name is its file.
@@ -287,6 +310,8 @@ def identify(
             "note": f"an integer: the best of the likelihood profile over 0..{max_delay} ticks "
             "(delay_profile), no Fisher standard deviation",
         }
+    if res["model_check"]["warning"] is not None:
+        res["warnings"].append(res["model_check"]["warning"])
     res["estimates"] = est
     res["fim"] = [[float(x) for x in row] for row in res["fim"]]
     res["logs"] = [

@@ -57,7 +57,7 @@ def test_a_simulated_plant_is_identified_and_the_outputs_are_written(tmp_path):
         # The interval narrows as the experiments add up.
         first = s["rounds"][1]["estimates"][name]
         assert 0 < est["std"] < first["std"], (name, est, first)
-    assert set(last["estimates"]) == set(diffsim_env.active.PARAMETERS)
+    assert set(last["estimates"]) == set(diffsim_env.active.IDENTIFIED)
     # The deployed controller: the task with the identified robot in robot and estimator, and
     # the final gains.
     tuned = diffsim_env.load_problem(tmp_path / "tuned.yaml").to_dict()
@@ -399,11 +399,20 @@ def test_a_model_the_logs_do_not_pin_down_is_not_deployed(tmp_path):
     assert [r["round"] for r in s["rounds"]] == [0]
     assert s["refused"]["round"] == 1 and s["refused"]["parameters"]
     assert "round 0" in (out / "tuned.yaml").read_text().splitlines()[0]
-    # Told to, it deploys (and the warnings stay in the round).
+    # Told to, it deploys (and the warnings stay in the round). A robot that stands still
+    # is no robot of the model's either: its model check fails too, and is said.
     s = active_tune(
-        plant, MODEL, budget=1, output=None, pdf=False, allow_unidentified=True, **SMALL
+        plant,
+        MODEL,
+        budget=1,
+        output=None,
+        pdf=False,
+        allow_unidentified=True,
+        allow_mismatch=True,
+        **SMALL,
     )
     assert s["rounds"][1]["warnings"]
+    assert s["rounds"][1]["model_check"]["model_fits"] is False
 
 
 def test_a_fit_that_did_not_converge_is_not_deployed_silently(tmp_path, monkeypatch):

@@ -1,5 +1,7 @@
 """The PDF of ``diffsim identify``: fit of the predicted against the measured poses, the
-normalized residuals, and the 95 % confidence ellipse of wheel radius and base diameter."""
+normalized residuals, the model check (residual autocorrelations and the cross-correlation
+with the commands, within their calibrated bands, and every test's verdict), and the 95 %
+confidence ellipse of wheel radius and base diameter."""
 
 from __future__ import annotations
 
@@ -46,7 +48,7 @@ def write_identify_pdf(path: Path, result: dict[str, Any], dt: float) -> None:
                         frameon=False,
                     )
             a.set_xlabel("t [s]")
-            fig.tight_layout()
+            fig.subplots_adjust(left=0.07, right=0.98, bottom=0.07, top=0.93, wspace=0.25)
             pdf.savefig(fig)
             plt.close(fig)
 
@@ -70,9 +72,12 @@ def write_identify_pdf(path: Path, result: dict[str, Any], dt: float) -> None:
                 f"of the time; rms {result['residual_rms']:.2f})",
                 fontsize=10,
             )
-            fig.tight_layout()
+            fig.subplots_adjust(left=0.08, right=0.98, bottom=0.07, top=0.93, hspace=0.15)
             pdf.savefig(fig)
             plt.close(fig)
+
+        if "model_check" in result:
+            _check_page(pdf, plt, result["model_check"])
 
         fig, ax = plt.subplots(figsize=(8.5, 8.5))
         names = result["params"]
@@ -123,3 +128,60 @@ def write_identify_pdf(path: Path, result: dict[str, Any], dt: float) -> None:
         fig.subplots_adjust(bottom=0.25)
         pdf.savefig(fig)
         plt.close(fig)
+
+
+def _check_page(pdf: Any, plt: Any, mc: dict[str, Any]) -> None:
+    """The model check: the correlations against their bands, and each test's verdict."""
+    c = mc["correlations"]
+    fig, axes = plt.subplots(4, 1, figsize=(11, 8.5), height_ratios=(1, 1, 1, 1.3))
+    panels = (
+        ("encoder_acf", "encoder_band", 0, "wheel-speed error autocorrelation"),
+        ("pose_acf", "pose_band", 0, "pose innovation autocorrelation"),
+        ("command_xcorr", "command_band", 1, "wheel-speed error vs earlier command increment"),
+    )
+    for ax, (key, band, first, title) in zip(axes, panels, strict=False):
+        rho = np.asarray(c[key], dtype=float)
+        lags = np.arange(first, first + len(rho))
+        b = np.asarray([np.nan if v is None else v for v in c[band]], dtype=float)
+        ax.bar(lags, rho, width=0.6, color="C0")
+        ok = np.isfinite(b)
+        ax.fill_between(lags[ok], -b[ok], b[ok], color="0.85", step="mid", zorder=0)
+        ax.axhline(0, color="k", lw=0.5)
+        ax.set_ylabel("correlation", fontsize=8)
+        ax.set_title(f"{title} (grey: 99 % of the fitted model's own)", fontsize=9)
+        ax.set_xticks(lags)
+    axes[2].set_xlabel("lag [ticks]")
+    axes[3].axis("off")
+    lines = []
+    for name, t in mc["tests"].items():
+        band = (
+            f"[{t['lower']:.4g}, {t['threshold']:.4g}]"
+            if "lower" in t
+            else f"<= {t['threshold']:.4g}"
+        )
+        lines.append(
+            f"{'pass' if t['pass'] else 'FAIL'}  {name:<28} {t['statistic']:>10.4g}  {band}"
+        )
+    cal = (
+        f"thresholds from {mc['replicates']} closed-loop simulations of the fitted model"
+        if mc["replicates"]
+        else f"textbook thresholds ({mc['note']})"
+    )
+    head = (
+        f"model check: {'the model fits the logs' if mc['model_fits'] else 'the model does NOT fit'}"
+        f" ({cal}; {100 * mc['level']:g} % false alarms over the whole check)"
+    )
+    if mc.get("warning"):
+        head += "\n" + "\n".join(_wrap(mc["warning"], 130))
+    axes[3].text(
+        0.0, 1.0, head + "\n\n" + "\n".join(lines), fontsize=7, family="monospace", va="top"
+    )
+    fig.subplots_adjust(left=0.08, right=0.98, bottom=0.03, top=0.95, hspace=0.55)
+    pdf.savefig(fig)
+    plt.close(fig)
+
+
+def _wrap(text: str, width: int) -> list[str]:
+    import textwrap
+
+    return textwrap.wrap(text, width)

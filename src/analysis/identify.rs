@@ -252,7 +252,7 @@ pub fn robot_model(p: &crate::problem::Problem) -> Model {
 /// likelihood singular).
 const MIN_POS_STD: f64 = 1e-6;
 const MIN_ANGLE_STD: f64 = 1e-6;
-const MIN_ENC_SPEED_STD: f64 = 1e-6;
+pub(crate) const MIN_ENC_SPEED_STD: f64 = 1e-6;
 
 /// One experiment: what the robot recorded at every tick.
 #[derive(Debug, Clone, PartialEq, Default)]
@@ -383,6 +383,12 @@ pub struct Trace {
     pub innovation_std: Vec<[f64; 3]>,
     /// The model's motor outputs, compared with the encoders one tick later.
     pub motor: Vec<Wheels>,
+    /// The normalized innovation squared `y^T S^-1 y` of each measured tick (`NaN` where the
+    /// innovation is).
+    pub nis: Vec<f64>,
+    /// The filter's pose after each tick's measurement (its prediction on a tick without
+    /// one; `NaN` before the filter starts): where a k-step prediction starts.
+    pub filtered: Vec<Pose>,
 }
 
 /// Negative log-likelihood, its gradient and the Fisher information, in the [`COORDS`]
@@ -466,14 +472,17 @@ fn evaluate_one(
             .unwrap_or(Pose::new(nan, nan, nan)),
     );
     let mut p = Sym3([rp, zero, zero, rp, zero, ra]);
-    // No prediction of a tick: before the filter starts (tick 0 included).
-    let no_innovation = |t: &mut Trace, pred: Pose| {
+    // No innovation at a tick: before the filter starts (tick 0 included), or no measurement.
+    let no_innovation = |t: &mut Trace, pred: Pose, filtered: Pose| {
         t.predicted.push(pred);
         t.innovation.push([nan; 3]);
         t.innovation_std.push([nan; 3]);
+        t.nis.push(nan);
+        t.filtered.push(filtered);
     };
+    let unknown = Pose::new(nan, nan, nan);
     if let Some(t) = trace.as_deref_mut() {
-        no_innovation(t, Pose::new(nan, nan, nan));
+        no_innovation(t, unknown, if start == 0 { x.re() } else { unknown });
     }
     for k in 0..n {
         if k % CANCEL_TICKS == 0 && k > 0 && cancel.load(Ordering::Relaxed) {
@@ -510,7 +519,7 @@ fn evaluate_one(
         }
         if k < start {
             if let Some(t) = trace.as_deref_mut() {
-                no_innovation(t, Pose::new(nan, nan, nan));
+                no_innovation(t, unknown, if k + 1 == start { x.re() } else { unknown });
             }
             continue;
         }
@@ -533,7 +542,7 @@ fn evaluate_one(
             // A predict-only tick: the filter carries the prediction to the next tick, no
             // likelihood term, nothing counted.
             if let Some(t) = trace.as_deref_mut() {
-                no_innovation(t, x.re());
+                no_innovation(t, x.re(), x.re());
             }
             continue;
         }
@@ -572,6 +581,8 @@ fn evaluate_one(
             t.innovation.push(y.map(|v| v.re));
             t.innovation_std
                 .push([sre[(0, 0)].sqrt(), sre[(1, 1)].sqrt(), sre[(2, 2)].sqrt()]);
+            t.nis.push(quad.re / u.det.re);
+            t.filtered.push(u.pose.re());
         }
         x = u.pose;
         p = u.p;
@@ -1062,17 +1073,7 @@ fn fit_continuous(
         })
         .collect();
     let j = DMatrix::from_fn(COORDS, COORDS, |r, c| ev.scores[r][c]);
-    let j = a.transpose() * j * &a;
-    let robust_std = (0..values.len())
-        .map(|i| {
-            if !std[i].is_finite() {
-                return f64::INFINITY;
-            }
-            // Unidentified directions (NaN covariances) do not enter.
-            let row = cov.row(i).map(|v| if v.is_finite() { v } else { 0.0 });
-            (&row * &j * row.transpose())[(0, 0)].max(0.0).sqrt()
-        })
-        .collect();
+    let robust_std = robust_std(&cov, &(a.transpose() * j * &a), &std);
     let mut traces = Vec::new();
     eval(&model, Some(&mut traces))?;
     let mut ss = 0.0;
@@ -1114,6 +1115,22 @@ fn fit_continuous(
         delay_profile: Vec::new(),
         nll: ev.nll,
     })
+}
+
+/// Robust (sandwich) standard deviations `sqrt(diag I^-1 J I^-1)` from the covariance
+/// `I^-1`, the score outer products `J` and the Fisher standard deviations `std` (infinite
+/// where those are).
+pub(crate) fn robust_std(cov: &DMatrix<f64>, j: &DMatrix<f64>, std: &[f64]) -> Vec<f64> {
+    (0..std.len())
+        .map(|i| {
+            if !std[i].is_finite() {
+                return f64::INFINITY;
+            }
+            // Unidentified directions (NaN covariances) do not enter.
+            let row = cov.row(i).map(|v| if v.is_finite() { v } else { 0.0 });
+            (&row * j * row.transpose())[(0, 0)].max(0.0).sqrt()
+        })
+        .collect()
 }
 
 /// `I^-1` through the eigen-decomposition of the information scaled to relative units, and

@@ -2,6 +2,7 @@
 //! the robot and its sensors from logs (maximum likelihood, Fisher information), and
 //! experiment design.
 
+pub mod check;
 pub mod design;
 pub mod identify;
 pub mod sensitivity;

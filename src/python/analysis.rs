@@ -13,6 +13,7 @@ use std::sync::atomic::AtomicBool;
 
 use super::problem::{gains_from, PyProblem};
 use super::{config_err, interruptible};
+use crate::analysis::check::{check as model_check, CheckOptions, ModelCheck};
 use crate::analysis::design::{rank_cancellable, track_candidate, Criterion, Prior};
 use crate::analysis::identify::{
     check_experiment_problem, check_params, evaluate_cancellable, fit_cancellable, robot_model,
@@ -281,7 +282,8 @@ fn matrix(m: &nalgebra::DMatrix<f64>) -> Vec<Vec<f64>> {
 /// Maximum-likelihood identification of the true robot from experiment arrays (see
 /// `diffsim_env.identify`).
 #[pyfunction]
-#[pyo3(signature = (problem, logs, params=None, validate=None, max_delay=DEFAULT_MAX_DELAY))]
+#[pyo3(signature = (problem, logs, params=None, validate=None, max_delay=DEFAULT_MAX_DELAY, experiments=None, check_replicates=CheckOptions::default().replicates))]
+#[allow(clippy::too_many_arguments)]
 pub fn identify<'py>(
     py: Python<'py>,
     problem: &PyProblem,
@@ -289,6 +291,8 @@ pub fn identify<'py>(
     params: Option<Vec<String>>,
     validate: Option<Vec<PyReadonlyArray2<'py, f64>>>,
     max_delay: usize,
+    experiments: Option<Vec<PyRef<'py, PyProblem>>>,
+    check_replicates: usize,
 ) -> PyResult<Bound<'py, PyDict>> {
     let params = id_params(params)?;
     let exps: Vec<Experiment> = logs
@@ -322,7 +326,27 @@ pub fn identify<'py>(
     };
     // On a thread of its own, answering Ctrl-C between likelihood evaluations.
     let cancel = AtomicBool::new(false);
-    let (f, val) = interruptible(py, &cancel, || -> Result<_, crate::error::ConfigError> {
+    let runs: Vec<Arc<Problem>> = match experiments {
+        None => vec![p.clone(); exps.len()],
+        Some(list) => {
+            if list.len() != exps.len() {
+                return Err(PyValueError::new_err(format!(
+                    "experiments: {} problems for {} logs (one per log: the problem each ran)",
+                    list.len(),
+                    exps.len()
+                )));
+            }
+            list.iter().map(|q| q.inner.clone()).collect()
+        }
+    };
+    for (i, q) in runs.iter().enumerate() {
+        check_experiment_problem(q, &format!("experiments[{i}]")).map_err(config_err)?;
+    }
+    let check_opts = CheckOptions {
+        replicates: check_replicates,
+        ..CheckOptions::default()
+    };
+    let (f, val, mc) = interruptible(py, &cancel, || -> Result<_, crate::error::ConfigError> {
         let f = fit_cancellable(&exps, &sensors, &opts, &cancel)?;
         let val = if vals.is_empty() {
             None
@@ -334,7 +358,8 @@ pub fn identify<'py>(
             let e = evaluate_cancellable(&vals, &f.sensors, &f.model, None, &cancel);
             Some(e.nll / e.count.max(1) as f64)
         };
-        Ok((f, val))
+        let mc = model_check(&f, &runs, &exps, &vals, &sensors, &check_opts, &cancel)?;
+        Ok((f, val, mc))
     })?
     .map_err(config_err)?;
     // `params` are the continuous ones (`values`, `std`, `fim` follow them); the delay is
@@ -386,6 +411,50 @@ pub fn identify<'py>(
         tl.append(td)?;
     }
     d.set_item("traces", tl)?;
+    d.set_item("model_check", check_dict(py, &mc)?)?;
+    Ok(d)
+}
+
+/// A model check as the summary's `model_check`.
+fn check_dict<'py>(py: Python<'py>, mc: &ModelCheck) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    let tests = PyDict::new(py);
+    for t in &mc.tests {
+        let td = PyDict::new(py);
+        td.set_item("what", t.what)?;
+        td.set_item("statistic", t.statistic)?;
+        if let Some(lo) = t.lower {
+            td.set_item("lower", lo)?;
+        }
+        td.set_item("threshold", t.threshold)?;
+        td.set_item("pass", t.pass)?;
+        if let Some(dof) = t.dof {
+            td.set_item("dof", dof)?;
+        }
+        if !t.pass {
+            td.set_item("suggestion", t.suggestion.clone())?;
+        }
+        tests.set_item(t.name, td)?;
+    }
+    d.set_item("model_fits", mc.model_fits)?;
+    d.set_item("tests", tests)?;
+    d.set_item("failures", mc.failures())?;
+    d.set_item("warning", mc.warning())?;
+    d.set_item("level", mc.level)?;
+    d.set_item("replicates", mc.replicates)?;
+    d.set_item("lags", mc.lags)?;
+    d.set_item("command_lags", mc.command_lags)?;
+    d.set_item("kstep", mc.kstep)?;
+    d.set_item("note", mc.note.clone())?;
+    let c = &mc.correlations;
+    let cd = PyDict::new(py);
+    cd.set_item("encoder_acf", c.encoder_acf.clone())?;
+    cd.set_item("encoder_band", c.encoder_band.clone())?;
+    cd.set_item("pose_acf", c.pose_acf.clone())?;
+    cd.set_item("pose_band", c.pose_band.clone())?;
+    cd.set_item("command_xcorr", c.command_xcorr.clone())?;
+    cd.set_item("command_band", c.command_band.clone())?;
+    d.set_item("correlations", cd)?;
     Ok(d)
 }
 
