@@ -58,7 +58,7 @@ pub mod sim;
 mod python;
 
 // The modules under their former paths (the crate's public paths stay).
-pub use analysis::{design, identify, sensitivity};
+pub use analysis::{check, design, identify, sensitivity};
 pub use model::{estimator, params, planner, robot, sensors, world};
 pub use rl::{batch, env};
 

@@ -470,3 +470,50 @@ fn partly_missing_rows_and_logs_without_measurements_are_refused() {
     let m = refused(thinned(&full, full.cmd.len() - 1, 0));
     assert!(m.contains("only 2 of its"), "{m}");
 }
+
+/// The model check: a robot of the model's structure passes; one whose commands arrive 4
+/// ticks late fails (the cross-correlation with the commands first), and with the delay
+/// known to the model it passes again. Thresholds from the bootstrap, reproducible.
+#[test]
+fn the_model_check_tells_a_delay_the_model_lacks() {
+    use diffsim::check::{check, CheckOptions};
+    use std::sync::atomic::AtomicBool;
+    let base = common::problem(common::bundled("peer_default"));
+    let late = delayed(&base, 4);
+    let known = sensors(&base);
+    let o = opts(&base);
+    let run = |p: &Arc<Problem>, s: &Sensors| {
+        let exps = [experiment(p, 2101)];
+        let f = fit(&exps, s, &o).unwrap();
+        let c = CheckOptions::default();
+        check(
+            &f,
+            &[base.clone()],
+            &exps,
+            &[],
+            s,
+            &c,
+            &AtomicBool::new(false),
+        )
+        .unwrap()
+    };
+    let own = run(&base, &known);
+    assert!(own.model_fits, "{:?}", own.failures());
+    assert_eq!(own.replicates, CheckOptions::default().replicates);
+    assert_eq!(own.tests, run(&base, &known).tests, "the same check twice");
+    let bad = run(&late, &known);
+    assert!(!bad.model_fits);
+    let first = bad.tests.iter().find(|t| !t.pass).unwrap();
+    assert_eq!(first.name, "command_correlation");
+    assert!(
+        bad.warning().unwrap().contains("actuation delay"),
+        "{:?}",
+        bad.warning()
+    );
+    let with_delay = Sensors {
+        delay_ticks: 4,
+        ..known
+    };
+    let cleared = run(&late, &with_delay);
+    assert!(cleared.model_fits, "{:?}", cleared.failures());
+}

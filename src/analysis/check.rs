@@ -77,8 +77,8 @@ impl Default for CheckOptions {
         Self {
             lags: 10,
             command_lags: 10,
-            replicates: 100,
-            level: 0.05,
+            replicates: 200,
+            level: 0.02,
             kstep: 20,
             noise_factor: 10.0,
             seed: 0x00c4_ec4b,
