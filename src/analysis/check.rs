@@ -170,9 +170,11 @@ struct Stats {
     command_s: f64,
     nis_mean: f64,
     encoder_ms: f64,
-    /// `sum_c n mean(z_c)^2` of the innovations in the robot's frame (along-track, lateral,
-    /// heading).
+    /// `sum_c n mean(z_c)^2` of the position innovations in the robot's frame (along-track,
+    /// lateral).
     bias: f64,
+    /// `n mean(z)^2` of the heading innovations.
+    heading_bias: f64,
     /// `n rho^2` of the correlation of the NIS with the wheel speed.
     speed: f64,
     /// Mean squared normalized k-step prediction error (NaN without enough ticks).
@@ -328,7 +330,8 @@ fn stats(
     let rho = cov / (var_s * var_n).sqrt().max(1e-300);
     let mut out = Stats {
         nis_mean: nis / nf,
-        bias: body.iter().map(|b| b * b / nf).sum(),
+        bias: body[..2].iter().map(|b| b * b / nf).sum(),
+        heading_bias: body[2] * body[2] / nf,
         speed: if var_s > 0.0 { nf * rho * rho } else { 0.0 },
         kstep_ms: if n_ks > 0 {
             kss / n_ks as f64
@@ -614,7 +617,7 @@ pub fn check(
         }
     };
     let p = fit.values.len();
-    let mut calibrated_tests = 7;
+    let mut calibrated_tests = 8;
     if held_out.is_some() && calibrated {
         calibrated_tests += 1;
     }
@@ -707,18 +710,41 @@ pub fn check(
         dof: Some(dof),
         suggestion: "the pose errors are correlated in time: the motion or the pose sensor differs from the model (unequal wheels, slip that grows with speed, a late pose sensor)".into(),
     });
-    // A bias of the pose innovations in the robot's frame.
-    let thr = chi2_threshold(sample(&|r| r.stats.bias), 3.0, alpha);
-    tests.push(TestOutcome {
-        name: "pose_bias",
-        what: "mean pose innovation in the robot's frame (along-track, lateral, heading)",
-        statistic: logs.bias,
-        lower: None,
-        threshold: thr,
-        pass: logs.bias <= thr,
-        dof: Some(3),
-        suggestion: "the pose errors have a mean in the robot's frame: the robot drifts where the model does not (unequal wheels, a late pose sensor, a deadzone)".into(),
-    });
+    // A bias of the pose innovations in the robot's frame: the heading on its own (unequal
+    // wheels turn it), the position (a late pose lags along the track).
+    for (name, what, get, dof, suggestion) in [
+        (
+            "heading_bias",
+            "mean heading innovation",
+            (&|r: &Replicate| r.stats.heading_bias) as &dyn Fn(&Replicate) -> f64,
+            1,
+            "the heading drifts where the model does not (unequal wheels: the robot turns on a straight command; a deadzone)",
+        ),
+        (
+            "position_bias",
+            "mean position innovation in the robot's frame (along-track, lateral)",
+            &|r: &Replicate| r.stats.bias,
+            2,
+            "the position errors have a mean in the robot's frame (a pose sensor that lags, wheels larger or smaller than the model's)",
+        ),
+    ] {
+        let value = if name == "heading_bias" {
+            logs.heading_bias
+        } else {
+            logs.bias
+        };
+        let thr = chi2_threshold(sample(get), dof as f64, alpha);
+        tests.push(TestOutcome {
+            name,
+            what,
+            statistic: value,
+            lower: None,
+            threshold: thr,
+            pass: value <= thr,
+            dof: Some(dof),
+            suggestion: suggestion.into(),
+        });
+    }
     // Heteroscedasticity: innovations that grow with speed faster than the slip's.
     let thr = chi2_threshold(sample(&|r| r.stats.speed), 1.0, alpha);
     tests.push(TestOutcome {
