@@ -58,6 +58,9 @@ pub const MAX_TIME_CONSTANT: f64 = 1e3;
 /// Longest `robot.delay_ticks`, in ticks: the robot keeps this many commands in flight (a
 /// fixed ring in its state, so the state stays `Copy`; 100 ms at 10 ms ticks).
 pub const MAX_DELAY_TICKS: usize = 10;
+/// The range of `robot.motor_damping`, the damping ratio of a second-order motor: from
+/// barely damped (a step rings for tens of periods) to far overdamped.
+pub const MOTOR_DAMPING: (f64, f64) = (0.05, 5.0);
 /// Largest noise standard deviation (`noise_pos` m, `noise_angle` rad, `enc_angle_noise`
 /// rad, `proc_pos_std`, `proc_theta_std`).
 pub const MAX_NOISE: f64 = 100.0;

@@ -216,6 +216,7 @@ impl Sim {
             pose: problem.start_pose(),
             wheels: Wheels::ZERO,
             in_flight: Default::default(),
+            motor_rate: Default::default(),
         };
         self.board.restart(problem);
         self.seed = seed;

@@ -203,6 +203,42 @@ fn malformed_problems_name_the_field() {
             "2.5",
         ),
         (
+            "motor damping below its range",
+            edit(
+                "time_constant: 0.05",
+                "time_constant: 0.05\n  motor_damping: 0.01",
+            ),
+            "robot.motor_damping",
+            "0.01",
+        ),
+        (
+            "motor damping above its range",
+            edit(
+                "time_constant: 0.05",
+                "time_constant: 0.05\n  motor_damping: 6",
+            ),
+            "robot.motor_damping",
+            "6",
+        ),
+        (
+            "motor damping NaN",
+            edit(
+                "time_constant: 0.05",
+                "time_constant: 0.05\n  motor_damping: .nan",
+            ),
+            "robot.motor_damping",
+            "finite",
+        ),
+        (
+            "motor damping not a number",
+            edit(
+                "time_constant: 0.05",
+                "time_constant: 0.05\n  motor_damping: high",
+            ),
+            "robot.motor_damping",
+            "high",
+        ),
+        (
             "slip = 1",
             edit("slip_r: 0.4", "slip_r: 1.0"),
             "robot.slip_r",

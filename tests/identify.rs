@@ -157,6 +157,52 @@ fn without_a_delay_the_profile_is_the_plain_fit() {
     }
 }
 
+/// `p` with a second-order motor of damping ratio `zeta`.
+fn ringing(p: &Problem, zeta: f64) -> Arc<Problem> {
+    let mut cfg = p.config().clone();
+    cfg.robot.motor_damping = Some(zeta);
+    Arc::new(Problem::new(cfg).unwrap())
+}
+
+/// A robot whose motors ring (a second-order motor, damping 0.5 and 0.3): with
+/// `robot.motor_damping` among the parameters the fit recovers the damping, the time constant
+/// (the natural frequency), radius and base; the first-order model misreads the ringing as
+/// slip. The model's damping starts generic, not from the problem (the nominal one is first
+/// order).
+#[test]
+fn a_second_order_motor_is_identified_with_its_damping() {
+    let base = common::problem(common::bundled("peer_default"));
+    let known = sensors(&base);
+    assert_eq!(known.motor_damping, None);
+    let mut five = opts(&base);
+    five.params.push(IdParam::MotorDamping);
+    for (zeta, seed) in [(0.5, 3), (0.3, 4)] {
+        let p = ringing(&base, zeta);
+        let t = truth(&p);
+        let exp = experiment(&p, 3000 + seed);
+        let f = fit(std::slice::from_ref(&exp), &known, &five).unwrap();
+        assert!(f.converged, "zeta {zeta}: {f:?}");
+        assert_eq!(f.params[4], IdParam::MotorDamping);
+        assert_eq!(f.sensors.motor_damping, Some(f.values[4]));
+        let e = (f.values[4] - zeta).abs() / zeta;
+        assert!(e < 0.03, "zeta {zeta}: damping {} off by {e}", f.values[4]);
+        for (i, tol) in [(0, 0.01), (1, 0.03), (2, 0.03)] {
+            let e = (f.values[i] - t[i]).abs() / t[i];
+            assert!(e < tol, "zeta {zeta}: {:?} off by {e}", IdParam::DEFAULT[i]);
+        }
+        assert!((f.values[3] - t[3]).abs() < 0.05, "{:?}", f.values);
+        // The damping known (the problem's), not fitted: the 4-parameter fit of the same
+        // data is as good.
+        let k = fit(std::slice::from_ref(&exp), &sensors(&p), &opts(&p)).unwrap();
+        assert_eq!(k.sensors.motor_damping, Some(zeta));
+        assert!((k.values[3] - t[3]).abs() < 0.05, "{:?}", k.values);
+        // The first-order model reads the ringing as slip.
+        let f4 = fit(&[exp], &known, &opts(&p)).unwrap();
+        assert_eq!(f4.sensors.motor_damping, None);
+        assert!(f4.values[3] > 3.0 * t[3], "zeta {zeta}: {:?}", f4.values);
+    }
+}
+
 #[test]
 fn peer_setup_is_identified_accurately_and_calibrated() {
     let p = common::problem(common::bundled("peer_default"));

@@ -40,7 +40,42 @@ fn metrics_and_poses(p: Arc<Problem>, seed: u64) -> (Vec<f64>, Vec<[f64; 3]>) {
 #[test]
 fn every_parameter_matches_central_differences() {
     let base = common::problem(common::bundled("feasible"));
-    matches_central_differences(&base, &Param::ALL, 11);
+    // A first-order motor has no damping ratio (refused below).
+    let params: Vec<Param> = Param::ALL
+        .into_iter()
+        .filter(|p| *p != Param::MotorDamping)
+        .collect();
+    matches_central_differences(&base, &params, 11);
+}
+
+/// With a second-order motor (`robot.motor_damping`) every parameter's derivative, the
+/// damping's and the time constant's (its natural frequency) included, matches central
+/// differences: the dual numbers go through the motor's matrix exponential (`ad`, `bd`).
+#[test]
+fn with_a_second_order_motor_every_derivative_matches_central_differences() {
+    let base = common::problem(common::bundled("feasible"));
+    for zeta in [0.4, 1.5] {
+        let mut cfg = base.config().clone();
+        cfg.robot.motor_damping = Some(zeta);
+        // The ringing motor drives the law's commands past the problem's 150 rad/s: a limit
+        // out of reach keeps the clip (a kink central differences cannot see across) inactive.
+        cfg.robot.max_wheel_speed = 1000.0;
+        let ringing = Arc::new(Problem::new(cfg).unwrap());
+        assert_ne!(
+            metrics_and_poses(base.clone(), 11).0,
+            metrics_and_poses(ringing.clone(), 11).0
+        );
+        matches_central_differences(&ringing, &Param::ALL, 11);
+    }
+    // Without one, its derivative is refused, naming it.
+    let req = SensitivityRequest {
+        params: vec![Param::Kx, Param::MotorDamping],
+        gains: None,
+        trajectories: false,
+    };
+    let e = sensitivities(&base, &req, &[1]).unwrap_err();
+    assert_eq!(e.field, "params");
+    assert!(e.message.contains("robot.motor_damping"), "{e}");
 }
 
 /// With an actuation delay (an integer, not differentiated) the other parameters' derivatives

@@ -131,6 +131,41 @@ def test_the_delay_is_diffsims_delay_ticks(name):
     np.testing.assert_allclose(poses, truth, rtol=0, atol=1e-12)
 
 
+@pytest.mark.parametrize(("tau", "zeta"), [(0.05, 0.3), (0.1, 0.7), (0.02, 1.6)])
+def test_the_second_order_motor_is_diffsims_motor_damping(tau, zeta):
+    """The stand-in's ``motor=(f, zeta)`` (written apart) and diffsim's
+    ``robot.motor_damping: zeta`` with ``time_constant = 1 / (2 pi f)``, slip and noise off: on
+    the simulator's own commands (a step, then the controller's) the motor outputs agree to
+    round-off, and so do the poses."""
+    d = diffsim_env.load_problem("feasible").to_dict()
+    d["robot"].update(slip_r=0.0, slip_l=0.0, time_constant=tau, motor_damping=zeta)
+    for k in NOISE:
+        d["estimator"][k] = 0.0
+    d.pop("sensors", None)
+    sim = diffsim_env.Simulator(d, seed=0)
+    for _ in range(80):
+        sim.tick(wheel_cmd=(20.0, -10.0))
+    sim.run()
+    log = sim.log()
+    cmds = list(zip(log["ur_cmd"], log["ul_cmd"], strict=True))
+    assert np.all(np.asarray(cmds[:80]) == (20.0, -10.0))
+    rb = StandinRobot(d, motor=(1.0 / (2.0 * math.pi * tau), zeta))
+    wheels, poses = [], []
+    for c in cmds:
+        rb.write(*c)
+        wheels.append(rb.wheels)
+        poses.append(rb.pose)
+    ours = np.column_stack([log["ur"], log["ul"]])
+    scale = np.abs(ours).max()
+    assert scale > 1.0
+    np.testing.assert_allclose(np.asarray(wheels), ours, rtol=0, atol=1e-9 * scale)
+    truth = np.column_stack([log["x"], log["y"], log["theta"]])
+    np.testing.assert_allclose(np.asarray(poses), truth, rtol=0, atol=1e-9)
+    # An underdamped motor overshoots the step (the first-order lag never does).
+    if zeta < 1.0:
+        assert ours[:80, 0].max() > 20.0
+
+
 def test_a_name_a_path_or_a_problem_is_read_as_its_dict(tmp_path):
     p = diffsim_env.load_problem("empty")
     path = tmp_path / "p.yaml"

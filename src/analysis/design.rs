@@ -138,6 +138,12 @@ pub fn candidate(
             "robot.delay_ticks is a whole number without Fisher information: experiment design ranks by the continuous parameters (the candidates are simulated with the problem's own delay)",
         ));
     }
+    if params.contains(&IdParam::MotorDamping) && problem.config().robot.motor_damping.is_none() {
+        return Err(ConfigError::new(
+            "params",
+            "robot.motor_damping: the problem's motor is first order (no robot.motor_damping): the candidates would carry no information on a damping ratio; give the problem one (the belief about the robot)",
+        ));
+    }
     check_prior(prior, params.len(), criterion)?;
     check_experiment_problem(problem, "candidate")?;
     // The belief about the truth: its robot and its sensors' noise (a `sensors:` section's, with

@@ -50,7 +50,7 @@ use crate::limits::{MAX_DELAY_TICKS, MAX_EXPERIMENT_TICKS, MAX_IDENTIFY_TICKS};
 use crate::math::{Pose, Wheels};
 use crate::model::estimator::Sym3;
 use crate::model::params::{lookup, names, Field, FIELDS};
-use crate::model::robot::{kinematics, lag_alpha, motor_lag, MIN_TIME_CONSTANT};
+use crate::model::robot::{kinematics, lag_alpha, motor_lag, Motor2, MIN_TIME_CONSTANT};
 use crate::real::{Dual, Real};
 
 /// The parameters of the true robot and its sensors that can be identified.
@@ -71,10 +71,13 @@ pub enum IdParam {
     /// The actuation delay in whole ticks (an integer: identified by profiling the
     /// likelihood over `0..=FitOptions::max_delay`, the others fitted for each candidate).
     DelayTicks,
+    /// The damping ratio of a second-order motor (`robot.motor_damping`): fitted, the
+    /// likelihood's motor is second order with natural frequency `1 / time_constant`.
+    MotorDamping,
 }
 
 impl IdParam {
-    pub const ALL: [IdParam; 10] = [
+    pub const ALL: [IdParam; 11] = [
         IdParam::WheelRadius,
         IdParam::BaseDiameter,
         IdParam::TimeConstant,
@@ -85,10 +88,11 @@ impl IdParam {
         IdParam::PosNoise,
         IdParam::AngleNoise,
         IdParam::DelayTicks,
+        IdParam::MotorDamping,
     ];
     /// Their entries in the parameter registry ([`FIELDS`]).
-    const FIELD: [usize; 10] = [7, 8, 9, 19, 10, 11, 20, 21, 22, 23];
-    pub const NAMES: [&'static str; 10] = names(Self::FIELD);
+    const FIELD: [usize; 11] = [7, 8, 9, 20, 10, 11, 21, 22, 23, 24, 19];
+    pub const NAMES: [&'static str; 11] = names(Self::FIELD);
     /// The default set: radius, base, time constant, one slip.
     pub const DEFAULT: [IdParam; 4] = [
         IdParam::WheelRadius,
@@ -124,11 +128,14 @@ impl IdParam {
     }
 
     /// The relative standard deviation above which the data is said to carry almost no
-    /// information about it: 10 % for the geometry and the lag, 50 % for a slip half-width (a
+    /// information about it: 10 % for the geometry and the motor, 50 % for a slip half-width (a
     /// noise level, always known less well than the quantities it blurs).
     pub fn warn_above(self) -> f64 {
         match self {
-            IdParam::WheelRadius | IdParam::BaseDiameter | IdParam::TimeConstant => 0.1,
+            IdParam::WheelRadius
+            | IdParam::BaseDiameter
+            | IdParam::TimeConstant
+            | IdParam::MotorDamping => 0.1,
             _ => 0.5,
         }
     }
@@ -139,7 +146,7 @@ impl IdParam {
     }
 
     /// Its column in the likelihood's coordinates `[r, L, tau, s_r, s_l, sigma_enc,
-    /// sigma_pos, sigma_angle]` ([`COORDS`]); none for the delay (an integer).
+    /// sigma_pos, sigma_angle, zeta]` ([`COORDS`]); none for the delay (an integer).
     pub(crate) fn columns(self) -> &'static [usize] {
         match self {
             IdParam::WheelRadius => &[0],
@@ -152,6 +159,7 @@ impl IdParam {
             IdParam::PosNoise => &[6],
             IdParam::AngleNoise => &[7],
             IdParam::DelayTicks => &[],
+            IdParam::MotorDamping => &[8],
         }
     }
 }
@@ -159,8 +167,8 @@ impl IdParam {
 /// The true robot's model: `[wheel_radius, base_diameter, time_constant, slip_r, slip_l]`.
 pub type Model = [f64; 5];
 
-/// What is known: the time step, the wheel-speed limit, the actuation delay and the sensor
-/// noise (the delay and the noise unless they are fitted).
+/// What is known: the time step, the wheel-speed limit, the actuation delay, the motor's
+/// order (and damping) and the sensor noise (the delay, damping and noise unless fitted).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Sensors {
     pub dt: f64,
@@ -168,6 +176,10 @@ pub struct Sensors {
     /// The actuation delay in ticks (`robot.delay_ticks`): the command of tick `k` reaches
     /// the motor at tick `k + delay_ticks`.
     pub delay_ticks: usize,
+    /// The damping ratio of a second-order motor (`robot.motor_damping`), `None` for the
+    /// first-order lag. A fit of [`IdParam::MotorDamping`] makes it second order (and reports
+    /// the fitted value here).
+    pub motor_damping: Option<f64>,
     /// Encoder angle noise (rad, per tick).
     pub enc_angle_noise: f64,
     pub noise_pos: f64,
@@ -183,6 +195,7 @@ impl Sensors {
             dt: c.time_step,
             max_wheel_speed: c.robot.max_wheel_speed,
             delay_ticks: c.robot.delay_ticks as usize,
+            motor_damping: c.robot.motor_damping,
             enc_angle_noise: c.estimator.enc_angle_noise,
             noise_pos: c.estimator.noise_pos,
             noise_angle: c.estimator.noise_angle,
@@ -217,22 +230,38 @@ impl Sensors {
     }
 }
 
-/// Number of likelihood coordinates: the five of [`Model`], then the three noise levels.
-pub const COORDS: usize = 8;
+/// Number of likelihood coordinates: the five of [`Model`], the three noise levels, then the
+/// motor's damping ratio (no weight for a first-order motor).
+pub const COORDS: usize = 9;
 
-/// Likelihood coordinates as a model and sensors (`s` gives the rest of the sensors).
+/// Likelihood coordinates as a model and sensors (`s` gives the rest of the sensors; the
+/// damping is taken where `s` has a second-order motor).
 fn split(c: &[f64; COORDS], s: &Sensors) -> (Model, Sensors) {
     (
         [c[0], c[1], c[2], c[3], c[4]],
-        s.with_noise([c[5], c[6], c[7]]),
+        Sensors {
+            motor_damping: s.motor_damping.map(|_| c[8]),
+            ..s.with_noise([c[5], c[6], c[7]])
+        },
     )
 }
+
+/// The damping coordinate of a first-order motor: a placeholder no likelihood reads.
+const NO_DAMPING: f64 = 1.0;
 
 /// A model and sensors as likelihood coordinates.
 pub(crate) fn coords(model: &Model, sensors: &Sensors) -> [f64; COORDS] {
     let n = sensors.noise();
     [
-        model[0], model[1], model[2], model[3], model[4], n[0], n[1], n[2],
+        model[0],
+        model[1],
+        model[2],
+        model[3],
+        model[4],
+        n[0],
+        n[1],
+        n[2],
+        sensors.motor_damping.unwrap_or(NO_DAMPING),
     ]
 }
 
@@ -421,10 +450,17 @@ fn evaluate_one(
 ) -> Evaluation {
     let c = coords(model, sensors);
     let th: [D5; COORDS] = std::array::from_fn(|i| D5::var(c[i], i));
-    let [r, l, tau, s_r, s_l, n_enc, n_pos, n_ang] = th;
+    let [r, l, tau, s_r, s_l, n_enc, n_pos, n_ang, zeta] = th;
     let dt = sensors.dt;
     let alpha = lag_alpha(dt, tau);
     let beta = alpha.sub_from(1.0);
+    // The second-order motor where the sensors say so (the damping fitted or known), the
+    // simulator's own discretization; below the time constant cut-off no lag either way.
+    let motor2 = sensors
+        .motor_damping
+        .filter(|_| tau.re() >= MIN_TIME_CONSTANT)
+        .map(|_| Motor2::new(dt, tau, zeta));
+    let mut rate = Wheels::new(D5::cst(0.0), D5::cst(0.0));
     let r_over_l = r / l;
     let var_r = s_r * s_r / 3.0;
     let var_l = s_l * s_l / 3.0;
@@ -501,7 +537,15 @@ fn evaluate_one(
             exp.applied(k, sensors.delay_ticks)
                 .clip(sensors.max_wheel_speed),
         );
-        w = motor_lag(w, c, alpha, beta);
+        match &motor2 {
+            None => w = motor_lag(w, c, alpha, beta),
+            Some(m) => {
+                let (ur, dr) = m.step(w.r, rate.r, c.r);
+                let (ul, dl) = m.step(w.l, rate.l, c.l);
+                w = Wheels::new(ur, ul);
+                rate = Wheels::new(dr, dl);
+            }
+        }
         if let Some(t) = trace.as_deref_mut() {
             t.motor.push(w.re());
         }
@@ -723,6 +767,15 @@ pub(crate) fn reduce(ev: &Evaluation, a: &DMatrix<f64>) -> (DVector<f64>, DMatri
 /// Least-squares start from the data: `tau` from the encoder lag, `r` from windowed
 /// displacements, `r / L` from windowed turns. `None` entries fall back to the nominal.
 pub fn initial_guess(exps: &[Experiment], sensors: &Sensors) -> [Option<f64>; 3] {
+    guess_from(exps, sensors, false)
+}
+
+/// [`initial_guess`]; with `unwrap`, a window's turn is the sum of the wrapped turns between
+/// its measured ticks rather than the wrapped difference of its ends, so that a window that
+/// turns past half a revolution still counts (a ringing second-order motor can turn the robot
+/// that fast; used for a second-order motor, fitted or known, so that every fit of the
+/// first-order model starts as before).
+fn guess_from(exps: &[Experiment], sensors: &Sensors, unwrap: bool) -> [Option<f64>; 3] {
     let dt = sensors.dt;
     // enc_{k+1} - c_k = alpha (enc_k - c_k) + noise.
     let (mut sab, mut sbb) = (0.0, 0.0);
@@ -777,11 +830,24 @@ pub fn initial_guess(exps: &[Experiment], sensors: &Sensors) -> [Option<f64>; 3]
                 dist += 0.5 * (u.r + u.l) * dt;
                 turn += (u.r - u.l) * dt;
             }
-            let heading = z0.theta + 0.5 * crate::math::wrap_angle(z1.theta - z0.theta);
+            let measured_turn = if unwrap {
+                let mut last = z0.theta;
+                let mut sum = 0.0;
+                for j in start + 1..=end {
+                    if is_measured(&e.meas[j]) {
+                        sum += crate::math::wrap_angle(e.meas[j].theta - last);
+                        last = e.meas[j].theta;
+                    }
+                }
+                sum
+            } else {
+                crate::math::wrap_angle(z1.theta - z0.theta)
+            };
+            let heading = z0.theta + 0.5 * measured_turn;
             let d = (z1.x - z0.x) * heading.cos() + (z1.y - z0.y) * heading.sin();
             sdp += d * dist;
             spp += dist * dist;
-            sth += crate::math::wrap_angle(z1.theta - z0.theta) * turn;
+            sth += measured_turn * turn;
             stt += turn * turn;
         }
     }
@@ -792,6 +858,69 @@ pub fn initial_guess(exps: &[Experiment], sensors: &Sensors) -> [Option<f64>; 3]
         _ => None,
     };
     [r, l, tau]
+}
+
+/// Most ticks (over all experiments) [`motor2_start`] reads: enough for a start.
+const MOTOR2_START_TICKS: usize = 50_000;
+
+/// The start of a second-order motor's time constant and damping ratio: the least squares
+/// of the encoder residuals `enc_{k+1} - u_k` (the simulator's [`Motor2`] driven by the
+/// applied commands) over a grid of damping ratios across the schema's range (or the `known`
+/// one) and, when it is fitted, of time constants from a quarter to four times `tau` (else
+/// `tau` alone).
+fn motor2_start(
+    exps: &[Experiment],
+    sensors: &Sensors,
+    tau: f64,
+    fit_tau: bool,
+    known: Option<f64>,
+) -> (f64, f64) {
+    let (zlo, zhi) = IdParam::MotorDamping.schema_range();
+    let zetas: Vec<f64> = match known {
+        Some(z) => vec![z],
+        None => (0..=16)
+            .map(|i| zlo * (zhi / zlo).powf(i as f64 / 16.0))
+            .collect(),
+    };
+    let taus: Vec<f64> = if fit_tau {
+        (-8..=8)
+            .map(|j| tau * 2f64.powf(j as f64 / 4.0))
+            .filter(|t| *t >= LOWER_MODEL[2] && *t <= IdParam::TimeConstant.schema_range().1)
+            .collect()
+    } else {
+        vec![tau]
+    };
+    let mut best = (f64::INFINITY, tau, known.unwrap_or(GENERIC_DAMPING));
+    for &t in &taus {
+        if t < MIN_TIME_CONSTANT {
+            continue;
+        }
+        for &z in &zetas {
+            let m = Motor2::new(sensors.dt, t, z);
+            let mut ss = 0.0;
+            let mut ticks = 0;
+            for e in exps {
+                let (mut u, mut du) = (Wheels::ZERO, Wheels::ZERO);
+                for k in 0..e.cmd.len().saturating_sub(1) {
+                    if ticks >= MOTOR2_START_TICKS {
+                        break;
+                    }
+                    let c = e
+                        .applied(k, sensors.delay_ticks)
+                        .clip(sensors.max_wheel_speed);
+                    let (ur, dr) = m.step(u.r, du.r, c.r);
+                    let (ul, dl) = m.step(u.l, du.l, c.l);
+                    (u, du) = (Wheels::new(ur, ul), Wheels::new(dr, dl));
+                    ss += (e.enc[k + 1].r - u.r).powi(2) + (e.enc[k + 1].l - u.l).powi(2);
+                    ticks += 1;
+                }
+            }
+            if ss < best.0 {
+                best = (ss, t, z);
+            }
+        }
+    }
+    (best.1, best.2)
 }
 
 /// The bounds each coordinate is kept in during the fit (a time constant below
@@ -818,6 +947,7 @@ fn upper() -> [f64; COORDS] {
         EncNoise,
         PosNoise,
         AngleNoise,
+        MotorDamping,
     ]
     .map(|p| p.schema_range().1)
 }
@@ -841,12 +971,15 @@ fn lower(dt: f64) -> [f64; COORDS] {
         MIN_ENC_SPEED_STD * dt,
         MIN_POS_STD,
         MIN_ANGLE_STD,
+        IdParam::MotorDamping.schema_range().0,
     ]
 }
 /// Generic starts of the time constant and slip when the data gives none (never the
 /// problem's own robot section, which in a simulated experiment is the hidden truth).
 const GENERIC_TAU: f64 = 0.05;
 const GENERIC_SLIP: f64 = 0.05;
+/// The start of a fitted motor damping ratio.
+const GENERIC_DAMPING: f64 = 0.7;
 
 /// Maximum-likelihood fit of `opts.params` to the experiments.
 pub fn fit(exps: &[Experiment], sensors: &Sensors, opts: &FitOptions) -> Result<Fit, ConfigError> {
@@ -925,8 +1058,20 @@ fn fit_continuous(
     let a = selection(&opts.params);
     let lower = lower(sensors.dt);
     let upper = upper();
+    // A fitted damping makes the motor second order, from a generic start (never the
+    // problem's own value, which in a simulated experiment is the hidden truth).
+    let damped;
+    let sensors = if opts.params.contains(&IdParam::MotorDamping) {
+        damped = Sensors {
+            motor_damping: Some(GENERIC_DAMPING),
+            ..*sensors
+        };
+        &damped
+    } else {
+        sensors
+    };
     let mut model = coords(&opts.nominal, sensors);
-    let guess = initial_guess(exps, sensors);
+    let guess = guess_from(exps, sensors, sensors.motor_damping.is_some());
     for (c, g) in guess.iter().enumerate() {
         if let Some(v) = g {
             if a.row(c).iter().any(|&x| x != 0.0) && v.is_finite() {
@@ -943,6 +1088,12 @@ fn fit_continuous(
         if fitted(c) {
             model[c] = GENERIC_SLIP;
         }
+    }
+    // A second-order motor's fitted damping and/or time constant start from the best of a
+    // coarse grid of the encoder residuals: its ringing misleads the first-order lag's start.
+    if sensors.motor_damping.is_some() && (fitted(2) || fitted(8)) {
+        let known = (!fitted(8)).then_some(model[8]);
+        (model[2], model[8]) = motor2_start(exps, sensors, model[2], fitted(2), known);
     }
     for c in 0..COORDS {
         if c < 5 || fitted(c) {
@@ -1304,6 +1455,7 @@ mod tests {
             dt: 0.01,
             max_wheel_speed: 150.0,
             delay_ticks: 0,
+            motor_damping: None,
             enc_angle_noise: 0.005,
             noise_pos: 0.01,
             noise_angle: 0.03,

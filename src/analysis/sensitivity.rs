@@ -42,9 +42,9 @@ pub const SENS_METRICS: [&str; 5] = [
 ];
 
 /// Numbers of directions compiled in; a request is padded to the next one.
-pub const SUPPORTED_SIZES: [usize; 10] = [1, 2, 3, 4, 6, 8, 10, 12, 16, 19];
+pub const SUPPORTED_SIZES: [usize; 10] = [1, 2, 3, 4, 6, 8, 10, 12, 16, 20];
 
-/// Most seeds x ticks one call may ask for (about 10 s of one core at 19 directions).
+/// Most seeds x ticks one call may ask for (about 10 s of one core at 20 directions).
 pub const MAX_WORK: usize = 200_000_000;
 
 /// Most seeds one call takes.
@@ -145,6 +145,7 @@ fn episode<const N: usize>(
         pose: Pose::lift(ep.start_pose()),
         wheels: Wheels::lift(Wheels::ZERO),
         in_flight: Default::default(),
+        motor_rate: Default::default(),
     };
     let mut est_state = estimator.initial_state(Pose::lift(ep.estimator_start_pose()));
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
@@ -255,15 +256,22 @@ pub fn sensitivities(
             ),
         ));
     }
+    // A damping ratio only a second-order motor has (the schema's `None` is first order).
+    if req.params.contains(&Param::MotorDamping) && problem.config().robot.motor_damping.is_none() {
+        return Err(ConfigError::new(
+            "params",
+            "robot.motor_damping: the problem's motor is first order (no robot.motor_damping), which has no damping ratio to differentiate by; give the problem one",
+        ));
+    }
     macro_rules! dispatch {
         ($($n:literal),*) => {
             match SUPPORTED_SIZES.iter().find(|&&s| s >= p) {
                 $(Some($n) => seeds.par_iter().map(|&s| episode::<$n>(problem, req, s)).collect(),)*
-                _ => unreachable!("checked: 1 <= P <= 19"),
+                _ => unreachable!("checked: 1 <= P <= 20"),
             }
         };
     }
-    dispatch!(1, 2, 3, 4, 6, 8, 10, 12, 16, 19)
+    dispatch!(1, 2, 3, 4, 6, 8, 10, 12, 16, 20)
 }
 
 #[cfg(test)]

@@ -28,6 +28,7 @@
 //!   slip_r: 0.4                # in [0, 1): eps ~ U[-slip, slip], wheel *= 1 - eps
 //!   slip_l: 0.5
 //!   delay_ticks: 0             # optional, integer in [0, 10]: a command reaches the motor this many ticks late
+//!   motor_damping: 0.4         # optional, in [0.05, 5]: a second-order motor of this damping ratio, natural frequency 1 / time_constant rad/s
 //! estimator:
 //!   type: kf                   # kf (extended Kalman filter) or dr (dead reckoning)
 //!   wheel_radius: 0.015        # the estimator's (and controller's) model of the robot
@@ -65,7 +66,7 @@ use randomize::RandomizeConfig;
 use crate::limits::{
     check_document, in_range, magnitude, non_negative, positive, positive_in, up_to, BASE_DIAMETER,
     MAX_COORDINATE, MAX_DELAY_TICKS, MAX_DURATION, MAX_GAIN, MAX_HEADING, MAX_NOISE, MAX_OBSTACLES,
-    MAX_TIME_CONSTANT, MAX_WHEEL_SPEED, TIME_STEP, WHEEL_RADIUS,
+    MAX_TIME_CONSTANT, MAX_WHEEL_SPEED, MOTOR_DAMPING, TIME_STEP, WHEEL_RADIUS,
 };
 
 /// Most waypoints a planner problem may have (the KKT system is dense).
@@ -337,6 +338,12 @@ pub struct RobotConfig {
     /// Absent or 0: none. At most [`crate::limits::MAX_DELAY_TICKS`].
     #[serde(default, skip_serializing_if = "is_zero")]
     pub delay_ticks: u32,
+    /// The damping ratio `zeta` of a second-order motor per wheel, `u'' = w^2 (c - u) - 2 zeta
+    /// w u'` with natural frequency `w = 1 / time_constant` rad/s (discretized exactly for the
+    /// command held over the tick), in [`crate::limits::MOTOR_DAMPING`]. Absent or null: the
+    /// first-order lag. A `time_constant` below 1e-3 s is no lag either way.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub motor_damping: Option<f64>,
 }
 
 fn is_zero(v: &u32) -> bool {
@@ -601,6 +608,9 @@ impl ProblemConfig {
                     r.delay_ticks
                 ),
             ));
+        }
+        if let Some(z) = r.motor_damping {
+            in_range("robot.motor_damping", z, MOTOR_DAMPING, "")?;
         }
         for (field, s) in [("robot.slip_r", r.slip_r), ("robot.slip_l", r.slip_l)] {
             non_negative(field, s)?;

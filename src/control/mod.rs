@@ -118,6 +118,9 @@ impl Command {
 
 /// A problem's control law, fixed for its episodes (the knobs a simulation may change, the
 /// gains, are passed in).
+// One law per simulation, held inline (no indirection on the tick): MPC's variant is the
+// larger by its model of the robot.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, PartialEq)]
 pub enum ControlLaw {
     /// The geometric pose law with wheel PI loops.

@@ -211,6 +211,7 @@ impl Mpc {
                 pose: Pose::new(D::var(q.x, 0), D::var(q.y, 1), D::var(q.theta, 2)),
                 wheels: Wheels::new(D::var(w_j[0], 3), D::var(w_j[1], 4)),
                 in_flight: Default::default(),
+                motor_rate: Default::default(),
             };
             self.model
                 .predict(&mut st, Wheels::new(D::var(c[0], 5), D::var(c[1], 6)));

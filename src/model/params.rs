@@ -12,7 +12,8 @@ use serde::Serialize;
 use crate::config::{ProblemConfig, SensorsConfig};
 use crate::error::ConfigError;
 use crate::limits::{
-    BASE_DIAMETER, MAX_DELAY_TICKS, MAX_GAIN, MAX_NOISE, MAX_TIME_CONSTANT, WHEEL_RADIUS,
+    BASE_DIAMETER, MAX_DELAY_TICKS, MAX_GAIN, MAX_NOISE, MAX_TIME_CONSTANT, MOTOR_DAMPING,
+    WHEEL_RADIUS,
 };
 use crate::real::Real;
 
@@ -61,6 +62,10 @@ pub struct PhysParams<T = f64> {
     pub noise_angle: T,
     pub proc_pos_std: T,
     pub proc_theta_std: T,
+    /// The damping ratio of the true robot's second-order motor (`robot.motor_damping`); 0,
+    /// and unused, where the problem has none (a first-order motor: its robot is built from
+    /// the schema's `None`, and a derivative by it is refused).
+    pub motor_damping: T,
     /// The sensors' true noise `[enc_angle_noise, noise_pos, noise_angle]` where it is not the
     /// estimator's (a problem's `sensors:` section); `None` entries follow the estimator's
     /// values, so differentiating by `estimator.noise_pos` moves both when they are one.
@@ -122,7 +127,7 @@ const LAG: (f64, f64) = (0.0, MAX_TIME_CONSTANT);
 
 /// The registry: first the [`Param`]s in their order, then the fields only identification
 /// names (`robot.slip`, the sensors' noise, the actuation delay: an integer).
-pub const FIELDS: [Field; 24] = [
+pub const FIELDS: [Field; 25] = [
     field("kx", "controller.gains", &["kx"], GAIN, &["kx"]),
     field("ky", "controller.gains", &["ky"], GAIN, &["ky"]),
     field("ktheta", "controller.gains", &["ktheta"], GAIN, &["ktheta"]),
@@ -213,6 +218,13 @@ pub const FIELDS: [Field; 24] = [
         &["proc_theta_std"],
         NOISE,
         &["estimator.proc_theta_std"],
+    ),
+    field(
+        "robot.motor_damping",
+        "robot",
+        &["motor_damping"],
+        MOTOR_DAMPING,
+        &["robot.motor_damping"],
     ),
     field(
         "robot.slip",
@@ -309,10 +321,11 @@ pub enum Param {
     NoiseAngle,
     ProcPosStd,
     ProcThetaStd,
+    MotorDamping,
 }
 
 impl Param {
-    pub const ALL: [Param; 19] = [
+    pub const ALL: [Param; 20] = [
         Param::Kx,
         Param::Ky,
         Param::Ktheta,
@@ -332,12 +345,13 @@ impl Param {
         Param::NoiseAngle,
         Param::ProcPosStd,
         Param::ProcThetaStd,
+        Param::MotorDamping,
     ];
-    /// Their entries in [`FIELDS`] (the first 19, in order).
-    const FIELD: [usize; 19] = [
-        0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18,
+    /// Their entries in [`FIELDS`] (the first 20, in order).
+    const FIELD: [usize; 20] = [
+        0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19,
     ];
-    pub const NAMES: [&'static str; 19] = names(Self::FIELD);
+    pub const NAMES: [&'static str; 20] = names(Self::FIELD);
 
     pub fn name(self) -> &'static str {
         Self::NAMES[self as usize]
@@ -382,6 +396,7 @@ impl<T: Real> PhysParams<T> {
             Param::NoiseAngle => &mut self.noise_angle,
             Param::ProcPosStd => &mut self.proc_pos_std,
             Param::ProcThetaStd => &mut self.proc_theta_std,
+            Param::MotorDamping => &mut self.motor_damping,
         }
     }
 
@@ -411,6 +426,7 @@ impl<T: Real> PhysParams<T> {
             noise_angle: c(p.noise_angle),
             proc_pos_std: c(p.proc_pos_std),
             proc_theta_std: c(p.proc_theta_std),
+            motor_damping: c(p.motor_damping),
             sensors: p.sensors.map(|v| v.map(c)),
         }
     }
@@ -434,6 +450,7 @@ impl PhysParams {
             noise_angle: e.noise_angle,
             proc_pos_std: e.proc_pos_std,
             proc_theta_std: e.proc_theta_std,
+            motor_damping: r.motor_damping.unwrap_or(0.0),
             sensors: cfg
                 .sensors
                 .map(|s| [s.enc_angle_noise, s.noise_pos, s.noise_angle])
@@ -457,6 +474,10 @@ impl PhysParams {
         r.time_constant = self.time_constant;
         r.slip_r = self.slip_r;
         r.slip_l = self.slip_l;
+        // A first-order motor stays one (its placeholder 0 is no damping ratio).
+        if r.motor_damping.is_some() {
+            r.motor_damping = Some(self.motor_damping);
+        }
         e.wheel_radius = self.est_wheel_radius;
         e.base_diameter = self.est_base_diameter;
         e.enc_angle_noise = self.enc_angle_noise;

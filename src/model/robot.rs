@@ -1,5 +1,5 @@
-//! The true robot: saturation, actuation delay, first-order motor lag, multiplicative slip,
-//! kinematics.
+//! The true robot: saturation, actuation delay, first- or second-order motor, multiplicative
+//! slip, kinematics.
 //!
 //! Per tick `k`, with command `u_c` (already clipped by the controller):
 //! 1. `u_c = clip(u_c, +-max_wheel_speed)`;
@@ -7,6 +7,10 @@
 //!    is the command of tick `k - d`, and 0 for `k < d` (the robot at rest);
 //! 2. motor lag `u <- alpha u + (1 - alpha) u_c`, `alpha = exp(-dt / tau)` (`alpha = 0` when
 //!    `tau < 1e-3`); `u` is the motor output the encoders see;
+//!    or, with a damping ratio `zeta` (`robot.motor_damping`), a second-order motor per wheel,
+//!    `u'' = w^2 (u_c - u) - 2 zeta w u'` with `w = 1 / tau`, discretized exactly for the command
+//!    held over the tick: `[u, u'] <- Ad [u, u'] + Bd u_c` ([`Motor2`]; the output follows the
+//!    command when `tau < 1e-3`, as for the lag); the rate `u'` lives in [`RobotState`];
 //! 3. slip `u_s = u (1 - eps)`, `eps ~ U[-slip, slip]` per wheel;
 //! 4. `v = r (u_s,r + u_s,l) / 2`, `omega = r (u_s,r - u_s,l) / L` with the robot's own `r`, `L`;
 //!    `x += v cos th dt`, `y += v sin th dt` (heading before the update), `th <- wrap(th + omega dt)`.
@@ -40,6 +44,90 @@ pub struct Robot<T = f64> {
     dt: f64,
     /// Actuation delay in ticks, at most [`MAX_DELAY_TICKS`].
     delay: usize,
+    /// The second-order motor (`robot.motor_damping`); `None`: the first-order lag.
+    motor2: Option<Motor2<T>>,
+}
+
+/// A second-order motor per wheel, `u'' = w^2 (c - u) - 2 zeta w u'`, discretized exactly for
+/// the command `c` held over the tick (zero-order hold): `[u, u']_{k+1} = ad [u, u']_k + bd
+/// c_k`, with `[[ad, bd], [0, 1]] = exp(M dt)` of the augmented matrix `M = [[0, 1, 0], [-w^2,
+/// -2 zeta w, w^2], [0, 0, 0]]`. Unit gain: a held command is reached with no error.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Motor2<T = f64> {
+    pub ad: [[T; 2]; 2],
+    pub bd: [T; 2],
+}
+
+type Mat3<T> = [[T; 3]; 3];
+
+fn mat3_mul<T: Real>(a: &Mat3<T>, b: &Mat3<T>) -> Mat3<T> {
+    std::array::from_fn(|i| {
+        std::array::from_fn(|j| a[i][0] * b[0][j] + a[i][1] * b[1][j] + a[i][2] * b[2][j])
+    })
+}
+
+/// `exp(m)` of a 3x3 matrix over any scalar: scaling and squaring of a Taylor series (only
+/// `+`, `*` and division by `f64`, so that it carries dual numbers). Scaled until the largest
+/// absolute row sum (of the values) is at most 1/2, the series to the 18th power (a remainder
+/// below 1e-22 relative), then squared back.
+pub fn expm3<T: Real>(m: &Mat3<T>) -> Mat3<T> {
+    let norm = m
+        .iter()
+        .map(|row| row.iter().map(|v| v.re().abs()).sum::<f64>())
+        .fold(0.0, f64::max);
+    let mut squarings = 0;
+    let mut scale = 1.0;
+    while norm * scale > 0.5 && squarings < 64 {
+        scale *= 0.5;
+        squarings += 1;
+    }
+    let a: Mat3<T> = m.map(|row| row.map(|v| v * scale));
+    let eye: Mat3<T> =
+        std::array::from_fn(|i| std::array::from_fn(|j| T::cst(if i == j { 1.0 } else { 0.0 })));
+    let mut out = eye;
+    let mut term = eye;
+    for i in 1..=18 {
+        term = mat3_mul(&term, &a).map(|row| row.map(|v| v / i as f64));
+        for r in 0..3 {
+            for c in 0..3 {
+                out[r][c] += term[r][c];
+            }
+        }
+    }
+    for _ in 0..squarings {
+        out = mat3_mul(&out, &out);
+    }
+    out
+}
+
+impl<T: Real> Motor2<T> {
+    /// The motor of natural frequency `1 / tau` rad/s and damping ratio `zeta`, over a tick of
+    /// `dt` (`tau > 0`).
+    pub fn new(dt: f64, tau: T, zeta: T) -> Self {
+        let w = tau.recip();
+        let w2 = w * w;
+        let z = T::cst(0.0);
+        let m = [
+            [z, T::cst(dt), z],
+            [-(w2 * dt), -(zeta * w * (2.0 * dt)), w2 * dt],
+            [z, z, z],
+        ];
+        let e = expm3(&m);
+        Self {
+            ad: [[e[0][0], e[0][1]], [e[1][0], e[1][1]]],
+            bd: [e[0][2], e[1][2]],
+        }
+    }
+
+    /// One tick of one wheel: its output `u` and rate `du` under the command `c`.
+    #[inline(always)]
+    pub fn step(&self, u: T, du: T, c: T) -> (T, T) {
+        let (a, b) = (&self.ad, &self.bd);
+        (
+            a[0][0] * u + a[0][1] * du + b[0] * c,
+            a[1][0] * u + a[1][1] * du + b[1] * c,
+        )
+    }
 }
 
 /// The robot's state.
@@ -50,6 +138,9 @@ pub struct RobotState<T = f64> {
     pub wheels: Wheels<T>,
     /// The commands in flight (with an actuation delay; untouched without one).
     pub in_flight: InFlight<T>,
+    /// The motors' rates `u'` (rad/s^2) of a second-order motor; zero and untouched for the
+    /// first-order lag.
+    pub motor_rate: Wheels<T>,
 }
 
 /// The clipped commands given but not yet applied: a ring of the last `d` commands (a fixed
@@ -175,7 +266,24 @@ impl<T: Real> Robot<T> {
             slip_l: slip.1,
             dt,
             delay: 0,
+            motor2: None,
         }
+    }
+
+    /// This robot with a second-order motor of damping ratio `zeta` and natural frequency `1 /
+    /// tau` rad/s (`tau` the time constant it was built with), or the first-order lag for
+    /// `None`. Below [`MIN_TIME_CONSTANT`] the motor stays without lag (the output follows the
+    /// command).
+    pub fn with_motor_damping(self, tau: T, zeta: Option<T>) -> Self {
+        let motor2 = zeta
+            .filter(|_| tau.re() >= MIN_TIME_CONSTANT)
+            .map(|z| Motor2::new(self.dt, tau, z));
+        Self { motor2, ..self }
+    }
+
+    /// The second-order motor, if it has one.
+    pub fn motor2(&self) -> Option<&Motor2<T>> {
+        self.motor2.as_ref()
     }
 
     /// This robot with an actuation delay of `ticks` whole ticks (at most
@@ -203,11 +311,16 @@ impl<T: Real> Robot<T> {
             cfg.time_step,
         )
         .with_delay(cfg.robot.delay_ticks as usize)
+        .with_motor_damping(
+            params.time_constant,
+            cfg.robot.motor_damping.map(|_| params.motor_damping),
+        )
     }
 
-    /// One tick of the model without saturation and slip (slip's mean is none): motor lag,
-    /// then kinematics. The prediction of a controller that assumes these parameters (MPC);
-    /// with a dual-number state (the parameters constants), its per-tick Jacobians.
+    /// One tick of the model without saturation and slip (slip's mean is none): motor lag
+    /// (always the first-order one: a controller's model of the motor), then kinematics. The
+    /// prediction of a controller that assumes these parameters (MPC); with a dual-number
+    /// state (the parameters constants), its per-tick Jacobians.
     #[inline(always)]
     pub fn predict<S>(&self, s: &mut RobotState<S>, cmd: Wheels<S>) -> BodySpeed<S>
     where
@@ -237,7 +350,15 @@ impl<T: Real> Robot<T> {
         if self.delay > 0 {
             cmd = s.in_flight.exchange(cmd, self.delay);
         }
-        s.wheels = motor_lag(s.wheels, cmd, self.alpha, self.beta);
+        match &self.motor2 {
+            None => s.wheels = motor_lag(s.wheels, cmd, self.alpha, self.beta),
+            Some(m) => {
+                let (ur, dr) = m.step(s.wheels.r, s.motor_rate.r, cmd.r);
+                let (ul, dl) = m.step(s.wheels.l, s.motor_rate.l, cmd.l);
+                s.wheels = Wheels::new(ur, ul);
+                s.motor_rate = Wheels::new(dr, dl);
+            }
+        }
         let eps_r = self.slip_r * (2.0 * rng.random::<f64>() - 1.0);
         let eps_l = self.slip_l * (2.0 * rng.random::<f64>() - 1.0);
         let slipped = Wheels::new(
@@ -320,6 +441,69 @@ mod tests {
         let expect = 10.0 * (1.0 - (-0.05f64 / tau).exp());
         assert!((s.wheels.r - expect).abs() < 1e-9 && (s.wheels.l + expect).abs() < 1e-9);
         assert_eq!(lag_alpha(0.01, 0.0009), 0.0);
+    }
+
+    #[test]
+    fn the_second_order_motor_is_the_exact_step_response() {
+        // Underdamped, critically damped (nearly) and overdamped: the closed-form step
+        // response u(t) of u'' = w^2 (c - u) - 2 zeta w u' from rest, at the ticks.
+        let (tau, dt, c) = (0.05, 0.001, 10.0);
+        let w = 1.0 / tau;
+        for zeta in [0.3, 0.999, 2.0] {
+            let rb = robot(tau, 0.0).with_motor_damping(tau, Some(zeta));
+            assert!(rb.motor2().is_some());
+            let mut rng = Xoshiro256PlusPlus::seed_from_u64(1);
+            let mut s = RobotState::default();
+            for k in 1..=300 {
+                rb.step(&mut s, Wheels::new(c, -c), &mut rng);
+                let t = k as f64 * dt;
+                let exact = if zeta < 1.0 {
+                    let wd = w * (1.0 - zeta * zeta).sqrt();
+                    c * (1.0
+                        - (-zeta * w * t).exp() * ((wd * t).cos() + zeta * w / wd * (wd * t).sin()))
+                } else {
+                    let q = (zeta * zeta - 1.0).sqrt();
+                    let (p1, p2) = (-w * (zeta - q), -w * (zeta + q));
+                    c * (1.0 + (p2 * (p1 * t).exp() - p1 * (p2 * t).exp()) / (p1 - p2))
+                };
+                assert!((s.wheels.r - exact).abs() < 1e-9, "zeta {zeta} k {k}");
+                assert_eq!(s.wheels.l, -s.wheels.r);
+            }
+            // Unit gain: the held command is reached.
+            for _ in 0..20_000 {
+                rb.step(&mut s, Wheels::new(c, -c), &mut rng);
+            }
+            assert!((s.wheels.r - c).abs() < 1e-9 && s.motor_rate.r.abs() < 1e-6);
+        }
+        // Without a damping, or below the lag cut-off, no second-order motor: the rate is
+        // untouched, and without lag the output is the command.
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(1);
+        let first = robot(tau, 0.0).with_motor_damping(tau, None);
+        let mut s = RobotState::default();
+        first.step(&mut s, Wheels::new(c, c), &mut rng);
+        assert_eq!(s.motor_rate, Wheels::ZERO);
+        let none = robot(0.0005, 0.0).with_motor_damping(0.0005, Some(0.3));
+        assert!(none.motor2().is_none());
+        let mut s = RobotState::default();
+        none.step(&mut s, Wheels::new(c, c), &mut rng);
+        assert_eq!((s.wheels, s.motor_rate), (Wheels::new(c, c), Wheels::ZERO));
+    }
+
+    #[test]
+    fn expm3_is_the_exponential() {
+        // A diagonal matrix and a rotation generator.
+        let e = expm3(&[[1.0, 0.0, 0.0], [0.0, -2.0, 0.0], [0.0, 0.0, 30.0]]);
+        for (i, v) in [1f64, -2.0, 30.0].iter().enumerate() {
+            assert!(
+                (e[i][i] - v.exp()).abs() < 1e-13 * v.exp(),
+                "{i}: {}",
+                e[i][i]
+            );
+        }
+        let th = 7.0f64;
+        let e = expm3(&[[0.0, -th, 0.0], [th, 0.0, 0.0], [0.0, 0.0, 0.0]]);
+        assert!((e[0][0] - th.cos()).abs() < 1e-12 && (e[1][0] - th.sin()).abs() < 1e-12);
+        assert_eq!(e[2][2], 1.0);
     }
 
     #[test]

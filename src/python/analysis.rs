@@ -343,6 +343,8 @@ pub fn identify<'py>(
     d.set_item("delay_ticks", f.delay_ticks)?;
     d.set_item("delay_fitted", params.contains(&IdParam::DelayTicks))?;
     d.set_item("delay_profile", f.delay_profile.clone())?;
+    // The model's motor: its damping ratio (fitted or the problem's), None for first order.
+    d.set_item("motor_damping", f.sensors.motor_damping)?;
     d.set_item("values", f.values.clone())?;
     d.set_item("std", f.std.clone())?;
     d.set_item("robust_std", f.robust_std.clone())?;
