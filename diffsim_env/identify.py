@@ -185,7 +185,10 @@ def identify(
             With ``robot.delay_ticks`` (and at least one other), the actuation delay is
             profiled: the others are fitted for each delay ``0..max_delay`` ticks and the
             fit of the highest likelihood is kept. Without it, the delay is the problem's
-            ``robot.delay_ticks`` (known, like the time step).
+            ``robot.delay_ticks`` (known, like the time step). With ``robot.motor_damping``
+            the model's motor is second order (natural frequency ``1 / time_constant``) and
+            its damping ratio is fitted; without it, the motor is the problem's: second order
+            with its ``robot.motor_damping`` when it has one, else the first-order lag.
         validate: logs to score the identified model on (not fitted).
         max_delay: the largest delay the profile tries, in ticks (``[0, 10]``).
 
@@ -199,7 +202,8 @@ def identify(
         log-likelihood per measurement), ``warnings``, ``residual_rms``, ``model`` (the full
         robot), ``noise`` (encoder angle, position and heading noise: fitted or known),
         ``traces`` (per log: predicted poses, innovations and their std, motor
-        outputs), ``converged``, ``iterations``; ``delay_ticks`` (the model's delay: fitted or
+        outputs), ``converged``, ``iterations``; ``motor_damping`` (the model's damping
+        ratio: fitted or the problem's; ``None`` for a first-order motor); ``delay_ticks`` (the model's delay: fitted or
         known) and, when it is fitted, ``estimates["robot.delay_ticks"]`` (its value; ``std``
         and ``ci95`` ``None``: an integer has no Fisher information) and ``delay_profile``
         (per candidate: ``ticks`` and the ``log_likelihood`` of its best fit, constant terms
@@ -314,7 +318,8 @@ def _not_identifiable(result: dict[str, Any], name: str) -> bool:
 def identified_problem(problem: ProblemLike, result: dict[str, Any]) -> Any:
     """The problem with the identified robot, and the estimator's model set to it: its wheel
     radius and base, and its noise levels to the identified (or known) ones, so that the filter
-    assumes the noise the sensors have (no ``sensors:`` section: they are one)."""
+    assumes the noise the sensors have (no ``sensors:`` section: they are one). A second-order
+    motor's damping ratio (fitted or known) is written as ``robot.motor_damping``."""
     p = load_problem(problem)
     d = p.to_dict()
     r, base, tau, slip_r, slip_l = result["model"]
@@ -323,6 +328,8 @@ def identified_problem(problem: ProblemLike, result: dict[str, Any]) -> Any:
         wheel_radius=r, base_diameter=base, time_constant=tau, slip_r=slip_r, slip_l=slip_l
     )
     d["robot"]["delay_ticks"] = int(result.get("delay_ticks", 0))
+    if result.get("motor_damping") is not None:
+        d["robot"]["motor_damping"] = float(result["motor_damping"])
     d["estimator"].update(
         wheel_radius=r, base_diameter=base, enc_angle_noise=enc, noise_pos=pos, noise_angle=angle
     )

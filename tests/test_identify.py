@@ -428,3 +428,40 @@ def test_the_identify_command_profiles_an_actuation_delay(tmp_path, capsys):
     rc = main([*argv, "--params", "robot.wheel_radius", "robot.delay_ticks", "--max-delay", "11"])
     assert rc == 2
     assert "--max-delay" in capsys.readouterr().err
+
+
+def test_a_ringing_motor_is_identified_with_its_damping(tmp_path, capsys):
+    """The stand-in robot (written apart from diffsim) with a second-order motor, damping 0.4
+    and natural frequency 1 / 0.08 s: with ``robot.motor_damping`` among the parameters the
+    CLI recovers the damping and the time constant within a few percent and the radius and
+    base as a first-order robot's; the first-order model misreads the ringing as slip at the
+    top of its range. The damping is written to identified.yaml."""
+    from diffsim_env.plants.example import drive
+
+    tau, zeta = 0.08, 0.4
+    log = tmp_path / "ringing.csv"
+    drive("peer_default", log, seed=5, motor=(1.0 / (2.0 * np.pi * tau), zeta))
+    capsys.readouterr()
+    truth = de.load_problem("peer_default").to_dict()["robot"]
+    assert truth.get("motor_damping") is None
+    out = tmp_path / "id"
+    params = ["robot.wheel_radius", "robot.base_diameter", "robot.time_constant", "robot.slip"]
+    argv = ["identify", str(log), "--problem", "peer_default", "--output", str(out)]
+    assert main([*argv, "--params", *params, "robot.motor_damping"]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    est = {n: e["value"] for n, e in s["estimates"].items()}
+    assert s["converged"] and s["at_bound"] == []
+    assert s["motor_damping"] == est["robot.motor_damping"]
+    assert abs(est["robot.motor_damping"] / zeta - 1) < 0.03, est
+    assert abs(est["robot.time_constant"] / tau - 1) < 0.03, est
+    assert abs(est["robot.wheel_radius"] / truth["wheel_radius"] - 1) < 0.02, est
+    assert abs(est["robot.base_diameter"] / truth["base_diameter"] - 1) < 0.03, est
+    assert abs(est["robot.slip"] - truth["slip_r"]) < 0.05, est
+    assert np.asarray(s["fim"]).shape == (5, 5)
+    robot = de.load_problem(str(out / "identified.yaml")).to_dict()["robot"]
+    assert robot["motor_damping"] == pytest.approx(est["robot.motor_damping"], rel=1e-6)
+    # Today's model of the same log: first order, the ringing read as slip.
+    four = identify("peer_default", [log], params)
+    assert four["motor_damping"] is None
+    assert four["estimates"]["robot.slip"]["value"] > 0.5, four["estimates"]
+    assert abs(four["estimates"]["robot.time_constant"]["value"] / tau - 1) > 0.3
