@@ -161,6 +161,7 @@ def full_problem() -> dict:
     ]
     d["robot"]["type"] = "differential_drive"
     d["robot"]["delay_ticks"] = 2
+    d["robot"]["motor_damping"] = 0.4
     d["estimator"]["start"] = [0.0, 0.0, 0.0]
     d["controller"]["mpc"]["time_constant"] = 0.05
     d["sensors"] = {"noise_pos": 0.01, "noise_angle": 0.03, "enc_angle_noise": 0.005}
