@@ -203,6 +203,28 @@ fn a_second_order_motor_is_identified_with_its_damping() {
     }
 }
 
+/// Experiment design ranks by a damping ratio on a problem with a second-order motor (it is
+/// informative: a few percent), and refuses it, naming it, on a first-order one.
+#[test]
+fn design_ranks_a_motor_damping_only_where_the_motor_has_one() {
+    use diffsim::design::{candidate, Criterion, Prior};
+    let base = common::problem(common::bundled("peer_default"));
+    let mut params = IdParam::DEFAULT.to_vec();
+    params.push(IdParam::MotorDamping);
+    let c = candidate(
+        &ringing(&base, 0.5),
+        &params,
+        &[1],
+        Criterion::D,
+        &Prior::default(),
+    );
+    let c = c.unwrap();
+    assert!(c.rel_std[4] > 0.0 && c.rel_std[4] < 0.05, "{:?}", c.rel_std);
+    let e = candidate(&base, &params, &[1], Criterion::D, &Prior::default()).unwrap_err();
+    assert_eq!(e.field, "params");
+    assert!(e.message.contains("robot.motor_damping"), "{e}");
+}
+
 #[test]
 fn peer_setup_is_identified_accurately_and_calibrated() {
     let p = common::problem(common::bundled("peer_default"));

@@ -8,8 +8,10 @@
 //!
 //! **Model** (the simulator's own equations, [`crate::model::robot`]): the motor outputs follow the
 //! lag `w_k = alpha w_{k-1} + (1 - alpha) clip(c_{k-d})` from `w_{-1} = 0` (`d` the actuation
-//! delay in ticks, `c_j = 0` for `j < 0`) (deterministic given the
-//! commands and `tau`); the encoders read `u_hat_k = w_{k-1} + N(0, sigma_e^2)`,
+//! delay in ticks, `c_j = 0` for `j < 0`) (deterministic given the commands and `tau`), or with
+//! a damping ratio `zeta` (fitted, [`IdParam::MotorDamping`], or the problem's
+//! `robot.motor_damping`) the simulator's second-order motor ([`crate::model::robot::Motor2`],
+//! natural frequency `1 / tau`); the encoders read `u_hat_k = w_{k-1} + N(0, sigma_e^2)`,
 //! `sigma_e = enc_angle_noise / dt`; the pose measured at tick `k` is the pose after tick
 //! `k - 1`, `z_k = P_{k-1} + N(0, R)`, and `P_k = f(P_{k-1}, w_k (1 - eps_k))` with the
 //! diff-drive kinematics of wheel radius `r` and base `L`, `eps ~ U[-s, s]` per wheel.
