@@ -31,6 +31,7 @@ from diffsim_env.plants.example import drive
 ROOT = Path(__file__).resolve().parent.parent
 PROBLEM = "peer_default"
 DELAY = "robot.delay_ticks"
+DAMPING = "robot.motor_damping"
 
 
 def draw_robot(rng: np.random.Generator, noise: bool) -> dict:
@@ -82,6 +83,12 @@ def cells(rng: np.random.Generator) -> dict:
             own,
             False,
             True,
+        ),
+        "second-order motor, damping 0.3-0.7, damping fitted": (
+            lambda d: {"motor": (motor_hz(d), u(0.3, 0.7))},
+            (*own, DAMPING),
+            False,
+            False,
         ),
         "deadzone 2-6 %": (lambda d: {"deadzone": u(0.02, 0.06)}, own, False, True),
         "deadzone 6-10 %": (lambda d: {"deadzone": u(0.06, 0.10)}, own, False, True),
@@ -148,11 +155,15 @@ def run_cell(name: str, cell: tuple, n: int, seed: int, tmp: Path) -> dict:
         for t, v in mc["tests"].items():
             tests[t] = tests.get(t, 0) + (not v["pass"])
         if DELAY in params:
-            truth_ticks = round(kw["delay_ms"] / 10.0)
-            delay_hits.append(res["delay_ticks"] == truth_ticks)
+            delay_hits.append(res["delay_ticks"] == round(kw["delay_ms"] / 10.0))
+        if DELAY in params or DAMPING in params:
             r = d["robot"]
             truth = [r["wheel_radius"], r["base_diameter"], r["time_constant"]]
-            errors.append([abs(v / t - 1) for v, t in zip(res["values"][:3], truth, strict=True)])
+            got = res["values"][:3]
+            if DAMPING in params:
+                truth.append(kw["motor"][1])
+                got.append(res["estimates"][DAMPING]["value"])
+            errors.append([abs(v / t - 1) for v, t in zip(got, truth, strict=True)])
     out = {
         "cell": name,
         "logs": n,
@@ -163,13 +174,11 @@ def run_cell(name: str, cell: tuple, n: int, seed: int, tmp: Path) -> dict:
         "identify_seconds_median": float(np.median(seconds)),
     }
     if delay_hits:
-        e = np.median(np.array(errors), axis=0)
         out["delay_to_the_tick"] = float(np.mean(delay_hits))
-        out["median_rel_error"] = {
-            "wheel_radius": float(e[0]),
-            "base_diameter": float(e[1]),
-            "time_constant": float(e[2]),
-        }
+    if errors:
+        e = np.median(np.array(errors), axis=0)
+        names = ("wheel_radius", "base_diameter", "time_constant", "motor_damping")
+        out["median_rel_error"] = {n: float(v) for n, v in zip(names, e, strict=False)}
     return out
 
 
@@ -193,12 +202,16 @@ def main() -> None:
             rows.append(row)
             what = "detected" if row["mismatch"] else "false alarms"
             extra = ""
-            if "delay_to_the_tick" in row:
+            if "median_rel_error" in row:
                 e = row["median_rel_error"]
                 extra = (
-                    f"; delay to the tick {100 * row['delay_to_the_tick']:.0f} %, median errors "
-                    f"r {100 * e['wheel_radius']:.2f} %, L {100 * e['base_diameter']:.2f} %, "
-                    f"tau {100 * e['time_constant']:.2f} %"
+                    (
+                        f"; delay to the tick {100 * row['delay_to_the_tick']:.0f} %"
+                        if "delay_to_the_tick" in row
+                        else ""
+                    )
+                    + "; median errors "
+                    + ", ".join(f"{n} {100 * v:.2f} %" for n, v in e.items())
                 )
             print(
                 f"{name:<48} {what:>12} {row['failed']:>4}/{n} ({100 * row['rate']:.0f} %){extra}",

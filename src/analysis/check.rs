@@ -395,6 +395,7 @@ fn fitted_problem(problem: &Problem, fit: &Fit) -> Result<Arc<Problem>, ConfigEr
     c.robot.slip_r = sr;
     c.robot.slip_l = sl;
     c.robot.delay_ticks = fit.delay_ticks as u32;
+    c.robot.motor_damping = fit.sensors.motor_damping;
     let s = &fit.sensors;
     c.sensors = Some(crate::config::SensorsConfig {
         noise_pos: Some(s.noise_pos),
