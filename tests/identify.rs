@@ -556,7 +556,7 @@ fn the_model_check_tells_a_delay_the_model_lacks() {
         let c = CheckOptions::default();
         check(
             &f,
-            &[base.clone()],
+            std::slice::from_ref(&base),
             &exps,
             &[],
             s,
