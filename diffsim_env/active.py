@@ -12,8 +12,11 @@ Each round ``k = 1 .. budget``:
    ``F`` the Fisher information (``src/design.rs``); ``D``: the D-optimal one after the
    information so far; ``random``: one at random (the benchmark's control).
 2. **Run** it on the plant, which returns a log CSV (the columns ``diffsim identify`` reads).
-3. **Identify** the robot (wheel radius, base, motor lag, slip) and the sensors' noise levels
-   from every log so far (maximum likelihood, ``src/identify.rs``). A model whose parameters
+3. **Identify** the robot (wheel radius, base, motor lag, slip, actuation delay) and the
+   sensors' noise levels from every log so far (maximum likelihood, ``src/identify.rs``);
+   where that model fails its model check or is not pinned down, the model grows: a
+   second-order motor (``robot.motor_damping``) is fitted too, and kept if it passes
+   (:data:`GROWN`). A model whose parameters
    the logs could not pin down (a "not identifiable" warning, or an estimate held at a bound
    of its schema range) or whose fit did not converge is not deployed: the loop stops with
    an :class:`UnidentifiedError` naming the round and the parameters, unless
@@ -105,6 +108,10 @@ from diffsim_env.vector import batch_rollout
 #: the actuation delay, profiled (:data:`IDENTIFIED`).
 PARAMETERS: tuple[str, ...] = (*DEFAULT_PARAMETERS, *NOISE_PARAMETERS)
 IDENTIFIED: tuple[str, ...] = (*PARAMETERS, DELAY_PARAMETER)
+#: The grown model the loop tries when the first-order one fails its model check (or is not
+#: pinned down): a second-order motor too. It is kept only if it passes.
+MOTOR_DAMPING = "robot.motor_damping"
+GROWN: tuple[str, ...] = (*IDENTIFIED, MOTOR_DAMPING)
 #: The bundled problem whose track randomization candidates are drawn with when neither the
 #: model nor the task has one.
 DEFAULT_TRACK_PROBLEM = "random_tracks"
@@ -198,13 +205,25 @@ def _track_settings(model: Any, task: Any) -> dict[str, Any]:
 # Posterior quantities
 
 
+def _of_parameters(res: dict[str, Any], key: str) -> np.ndarray:
+    """``values`` (a vector) or ``covariance``/``fim`` (a matrix) of an identification,
+    restricted to :data:`PARAMETERS` (a grown model's motor damping is held at its estimate:
+    the design, the posterior and the cost gradient are over the loop's parameters)."""
+    idx = [res["params"].index(n) for n in PARAMETERS]
+    a = np.array(
+        [np.nan if c is None else c for c in res[key]]
+        if key == "values"
+        else [[np.nan if c is None else c for c in row] for row in res[key]],
+        dtype=float,
+    )
+    return a[idx] if a.ndim == 1 else a[np.ix_(idx, idx)]
+
+
 def _posterior(res: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
     """The fitted values of :data:`PARAMETERS` and their covariance (unbounded entries at 0,
     with a 100 % relative variance on the diagonal)."""
-    v = np.array(res["values"], dtype=float)
-    cov = np.array(
-        [[np.nan if c is None else c for c in row] for row in res["covariance"]], dtype=float
-    )
+    v = _of_parameters(res, "values")
+    cov = _of_parameters(res, "covariance")
     bad = ~np.isfinite(np.diag(cov))
     cov = np.where(np.isfinite(cov), cov, 0.0)
     cov[bad, bad] = v[bad] ** 2
@@ -215,6 +234,17 @@ def _posterior(res: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
 #: (its section and fields), its schema range (a posterior draw must be a valid robot) and the
 #: sensitivity parameters it moves.
 _REGISTRY: dict[str, dict[str, Any]] = {f["name"]: f for f in _core.parameter_registry()}
+
+
+def _structure(problem: Any) -> tuple[Any, Any]:
+    """A robot's structure: its actuation delay and motor damping (None: first order)."""
+    r = problem.to_dict()["robot"]
+    return (r.get("delay_ticks", 0), r.get("motor_damping"))
+
+
+def _fits(res: dict[str, Any]) -> bool:
+    """An identification that converged, pins its parameters down and passes its check."""
+    return bool(res["converged"] and not unidentified(res) and res["model_check"]["model_fits"])
 
 
 def _robot_from(values: np.ndarray, belief: Any) -> dict[str, Any]:
@@ -558,7 +588,7 @@ class _Loop:
         self.say(f"round {k}: choosing an experiment")
         dp = _design_problem(self.belief, self.track, self.gains)
         cand_seed = CANDIDATE_SEED0 + a["seed"] * 10_000 + k * 100
-        prior = None if self.fitres is None else np.asarray(self.fitres["fim"], dtype=float)
+        prior = None if self.fitres is None else _of_parameters(self.fitres, "fim")
         # The cost's gradient: the C criterion's weight, and the stopping rule's.
         grad = (
             _cost_gradient(task_on(self.task, self.belief), self.gains, self.train, self.metric)
@@ -623,10 +653,20 @@ class _Loop:
         """The robot and sensors identified from every log so far; an
         :class:`UnidentifiedError` when they are not pinned down (unless allowed)."""
         self.say(f"round {k}: identifying from {len(self.logs)} log(s)")
-        try:
-            fitres = identify(self.nominal, self.logs, IDENTIFIED, experiments=self.experiments)
-        except ValueError as e:
-            raise PlantError(f"round {k}: the logs cannot be identified: {e}") from e
+        fitres = self._fit(k, IDENTIFIED)
+        if not _fits(fitres) and self.nominal.to_dict()["robot"].get("motor_damping") is None:
+            # The model grows where the robot needs it: a second-order motor, kept only if
+            # it passes where the first-order one did not.
+            self.say(f"round {k}: the first-order motor does not fit; trying a second-order one")
+            grown = self._fit(k, GROWN)
+            if _fits(grown):
+                first = fitres["model_check"]["warning"] or "its parameters not pinned down"
+                grown["warnings"] = [
+                    f"{MOTOR_DAMPING}: identified (a second-order motor), since the "
+                    f"first-order model did not fit: {first}",
+                    *grown["warnings"],
+                ]
+                fitres = grown
         if not fitres["converged"]:  # said with the warnings, so never silent
             fitres["warnings"] = [
                 *fitres["warnings"],
@@ -667,12 +707,26 @@ class _Loop:
             )
         return fitres
 
+    def _fit(self, k: int, params: tuple[str, ...]) -> dict[str, Any]:
+        try:
+            return identify(self.nominal, self.logs, params, experiments=self.experiments)
+        except ValueError as e:
+            raise PlantError(f"round {k}: the logs cannot be identified: {e}") from e
+
     def retune(self, k: int, fitres: dict[str, Any]) -> dict[str, Any]:
-        """The gains tuned on the identified model, warm-started at the last round's."""
+        """The gains tuned on the identified model, warm-started at the last round's; on a
+        model of another structure than the last round's (a delay or a second-order motor
+        found), from the problem's own gains too, keeping the better (the last round's gains
+        may be far from good on it)."""
+        before = _structure(self.belief)
         self.fitres = fitres
         self.belief = identified_problem(self.nominal, fitres)
         self.say(f"round {k}: retuning")
         tuned = self.tune_on(self.belief, self.gains)
+        if _structure(self.belief) != before:
+            fresh = self.tune_on(self.belief, None)
+            if fresh["cost"] < tuned["cost"]:
+                tuned = fresh
         self.gains = list(tuned["values"])
         return tuned
 

@@ -32,6 +32,7 @@ ROOT = Path(__file__).resolve().parent.parent
 PROBLEM = "peer_default"
 DELAY = "robot.delay_ticks"
 DAMPING = "robot.motor_damping"
+IDENTIFY = (sys.executable, "-m", "diffsim_env", "identify")
 
 
 def draw_robot(rng: np.random.Generator, noise: bool) -> dict:
@@ -182,12 +183,56 @@ def run_cell(name: str, cell: tuple, n: int, seed: int, tmp: Path) -> dict:
     return out
 
 
+def timing(repeats: int, tmp: Path) -> dict:
+    """``diffsim identify``'s whole command on a 500-tick log (medians of ``repeats``), and the
+    check's share: the core's fit with and without its 200 bootstrap simulations."""
+    import subprocess
+
+    import diffsim_env._core as core
+    from diffsim_env.identify import experiment_array, read_log
+
+    log = tmp / "timing.csv"
+    with contextlib.redirect_stdout(io.StringIO()):
+        drive(PROBLEM, log, seed=1)
+    cli = []
+    for i in range(repeats):
+        t0 = time.perf_counter()
+        subprocess.run(
+            [
+                *IDENTIFY,
+                str(log),
+                "--problem",
+                PROBLEM,
+                "--output",
+                str(tmp / f"out{i}"),
+                "--quiet",
+            ],
+            check=True,
+        )
+        cli.append(time.perf_counter() - t0)
+    p = de.load_problem(PROBLEM)
+    exp = experiment_array(read_log(log), p.dt)
+    with_check, without = [], []
+    for _ in range(repeats):
+        for reps, acc in ((200, with_check), (0, without)):
+            t0 = time.perf_counter()
+            core.identify(p, [exp], None, None, 6, None, reps)
+            acc.append(time.perf_counter() - t0)
+    return {
+        "cli_seconds_median": float(np.median(cli)),
+        "core_seconds_median": float(np.median(with_check)),
+        "core_without_check_seconds_median": float(np.median(without)),
+        "repeats": repeats,
+    }
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--logs", type=int, default=100)
     ap.add_argument("--quick", action="store_true", help="10 logs per cell")
     ap.add_argument("--seed", type=int, default=32)
     ap.add_argument("--only", nargs="*", help="cells whose name contains one of these")
+    ap.add_argument("--timing", type=int, default=5, help="repeats of the timing (0: none)")
     ap.add_argument("--out", default=str(ROOT / "docs" / "assets" / "bench_check.json"))
     a = ap.parse_args()
     n = 10 if a.quick else a.logs
@@ -217,8 +262,16 @@ def main() -> None:
                 f"{name:<48} {what:>12} {row['failed']:>4}/{n} ({100 * row['rate']:.0f} %){extra}",
                 flush=True,
             )
+        times = timing(a.timing, Path(d)) if a.timing else None
+    if times:
+        print(
+            f"identify's whole command on a 500-tick log: {times['cli_seconds_median']:.2f} s "
+            f"(median of {a.timing}); the core's fit {times['core_seconds_median']:.3f} s with "
+            f"the check, {times['core_without_check_seconds_median']:.3f} s without"
+        )
     out = {
         "machine": bench_machine(),
+        "timing": times,
         "command": "python scripts/bench_check.py " + " ".join(sys.argv[1:]),
         "problem": PROBLEM,
         "cells": rows,

@@ -173,3 +173,17 @@ def test_the_active_loop_does_not_deploy_a_model_that_fails_the_check(tmp_path):
     r1 = s["rounds"][1]
     assert r1["model_check"]["model_fits"] is False and r1["model_check"]["failed"]
     assert any(w.startswith("model check:") for w in r1["warnings"])
+
+
+def test_the_active_loop_grows_the_model_where_the_robot_needs_it(tmp_path):
+    from diffsim_env.active import SimulatedPlant, active_tune
+
+    d = diffsim_env.load_problem("empty").to_dict()
+    d["robot"]["motor_damping"] = 0.4  # a ringing motor: no first-order lag fits it
+    plant = tmp_path / "ringing.yaml"
+    plant.write_text(diffsim_env.load_problem(d).to_yaml())
+    s = active_tune(SimulatedPlant(plant), "empty", budget=1, output=None, pdf=False, **SMALL)
+    r1 = s["rounds"][1]
+    assert r1["model_check"]["model_fits"] is True
+    assert r1["estimates"]["robot.motor_damping"]["value"] == pytest.approx(0.4, rel=0.05)
+    assert r1["warnings"][0].startswith("robot.motor_damping: identified (a second-order motor)")
