@@ -71,9 +71,13 @@ def covered(name: str, fields: dict, seeds: list[int], budget: int, tmp: Path, n
     runs = []
     for s in seeds:
         t0 = time.perf_counter()
-        summ = active_tune(
-            plant, MODEL, budget=budget, seed=s, output=None, pdf=False, true_seeds=n_true
-        )
+        try:
+            summ = active_tune(
+                plant, MODEL, budget=budget, seed=s, output=None, pdf=False, true_seeds=n_true
+            )
+        except UnidentifiedError as e:  # a MismatchError too: a miss of the loop, said
+            runs.append({"seed": s, "refused": str(e)})
+            continue
         belief = plant.true_model()
         res = fit(
             task_on(de.load_problem(MODEL), belief),
@@ -146,6 +150,9 @@ def main() -> None:
             if fields is not None:
                 row = covered(name, fields, seeds, a.budget, Path(d), a.true_seeds)
                 for r in row["runs"]:
+                    if "refused" in r:
+                        print(f"{name:<34} seed {r['seed']}: REFUSED: {r['refused']}", flush=True)
+                        continue
                     rel = [c / r["oracle"] - 1 for c in r["costs"]]
                     print(
                         f"{name:<34} seed {r['seed']}: vs oracle by round "

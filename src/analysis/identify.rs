@@ -1068,6 +1068,31 @@ fn fit_continuous(
     opts: &FitOptions,
     cancel: &AtomicBool,
 ) -> Result<Fit, ConfigError> {
+    let first = fit_from(exps, sensors, opts, cancel, false)?;
+    let second_order =
+        sensors.motor_damping.is_some() || opts.params.contains(&IdParam::MotorDamping);
+    // A window that turned past half a revolution misleads the plain start of r and L (its
+    // turn wraps): then the unwrapped start is tried too and the better fit kept. Where no
+    // window does, the two starts are one and the fit is the plain one.
+    if second_order || guess_from(exps, sensors, false) == guess_from(exps, sensors, true) {
+        return Ok(first);
+    }
+    match fit_from(exps, sensors, opts, cancel, true) {
+        Ok(f) if f.nll < first.nll => Ok(f),
+        Err(e) if cancel.load(Ordering::Relaxed) => Err(e),
+        _ => Ok(first),
+    }
+}
+
+/// [`fit_continuous`] from the start of [`guess_from`] with `unwrap` (always unwrapped for a
+/// second-order motor).
+fn fit_from(
+    exps: &[Experiment],
+    sensors: &Sensors,
+    opts: &FitOptions,
+    cancel: &AtomicBool,
+    unwrap: bool,
+) -> Result<Fit, ConfigError> {
     let a = selection(&opts.params);
     let lower = lower(sensors.dt);
     let upper = upper();
@@ -1084,7 +1109,7 @@ fn fit_continuous(
         sensors
     };
     let mut model = coords(&opts.nominal, sensors);
-    let guess = guess_from(exps, sensors, sensors.motor_damping.is_some());
+    let guess = guess_from(exps, sensors, unwrap || sensors.motor_damping.is_some());
     for (c, g) in guess.iter().enumerate() {
         if let Some(v) = g {
             if a.row(c).iter().any(|&x| x != 0.0) && v.is_finite() {
