@@ -91,5 +91,6 @@ nav:
       - MPC (2026-12-18): results/2026-12-18-mpc.md
       - Gain tuning (2026-12-18): results/2026-12-18-tuning.md
       - Active learning (2026-12-18): results/2026-12-18-active.md
+      - Model check (2026-12-22): results/2026-12-22-model-check.md
   - Development: development.md
   - Changelog: changelog.md

@@ -48,6 +48,7 @@ ORACLE_TRIALS, ORACLE_REALIZATIONS = 120, 64
 
 #: name: (robot fields of diffsim's grown model, or None; the stand-in's settings, or None).
 STRUCTURES = {
+    "the model's own structure": ({}, None),
     "delay 40 ms": ({"delay_ticks": 4}, None),
     "second-order motor, damping 0.4": ({"motor_damping": 0.4}, None),
     "deadzone 8 %": (None, {"deadzone": 0.08}),
