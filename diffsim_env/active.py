@@ -677,11 +677,16 @@ class _Loop:
         why = [f"the logs do not pin down {', '.join(bad)}"] if bad else []
         if not fitres["converged"]:
             why.append("the fit did not converge")
+        if why and not fitres["model_check"]["model_fits"]:
+            why.append(f"its {fitres['model_check']['warning']}")
         if why and not self.a["allow_unidentified"]:
             self.summary["refused"] = {
                 "round": k,
                 "parameters": bad,
                 "converged": fitres["converged"],
+                "model_check": {
+                    n: fitres["model_check"][n] for n in ("model_fits", "tests", "warning", "level")
+                },
                 "warnings": fitres["warnings"],
                 "estimates": fitres["estimates"],
             }

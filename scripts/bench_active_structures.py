@@ -113,7 +113,7 @@ def uncovered(name: str, settings: dict, seeds: list[int], budget: int, tmp: Pat
                 drive(experiment, log, robot=ROBOT, seed=s, **settings)
             return log
 
-        out = tmp / f"run_{s}"
+        out = tmp / f"run_{name.split()[0]}_{s}"
         try:
             summ = active_tune(plant, MODEL, budget=budget, seed=s, output=out, pdf=False)
             runs.append({"seed": s, "refused": None, "deployed_rounds": len(summ["rounds"]) - 1})
@@ -129,7 +129,17 @@ def uncovered(name: str, settings: dict, seeds: list[int], budget: int, tmp: Pat
                 }
             )
         except UnidentifiedError as e:
-            runs.append({"seed": s, "refused": "unidentified", "why": str(e)})
+            summ = json.loads((out / "summary.json").read_text())
+            mc = summ["refused"]["model_check"]
+            runs.append(
+                {
+                    "seed": s,
+                    "refused": summ["refused"]["round"],
+                    "unidentified": summ["refused"]["parameters"],
+                    "failed": [n for n, t in mc["tests"].items() if not t["pass"]],
+                    "why": str(e),
+                }
+            )
     return {"structure": name, "covered": False, "runs": runs}
 
 

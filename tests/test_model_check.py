@@ -11,6 +11,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import diffsim_env
@@ -45,6 +46,10 @@ def test_a_robot_of_the_models_structure_passes_every_test(logs):
     assert mc["model_fits"] is True and mc["warning"] is None
     assert mc["replicates"] == 200 and mc["level"] == 0.02
     assert {
+        "pose_frozen",
+        "encoder_range",
+        "encoder_gain",
+        "turn_direction",
         "command_correlation",
         "encoder_whiteness",
         "pose_whiteness",
@@ -58,6 +63,7 @@ def test_a_robot_of_the_models_structure_passes_every_test(logs):
     for name, t in mc["tests"].items():
         assert set(t) >= TEST_FIELDS, name
         assert t["pass"] and t["statistic"] <= t["threshold"], name
+        assert t.get("lower", -np.inf) <= t["statistic"], name
         assert "suggestion" not in t
 
 
@@ -187,3 +193,54 @@ def test_the_active_loop_grows_the_model_where_the_robot_needs_it(tmp_path):
     assert r1["model_check"]["model_fits"] is True
     assert r1["estimates"]["robot.motor_damping"]["value"] == pytest.approx(0.4, rel=0.05)
     assert r1["warnings"][0].startswith("robot.motor_damping: identified (a second-order motor)")
+
+
+def _mistaken_log(mistake: str, seed: int = 0) -> dict[str, np.ndarray]:
+    """A stand-in run whose driver errs as drivers do: the log is what it recorded."""
+    from diffsim_env.plants.standin import StandinRobot
+
+    p = diffsim_env.load_problem(PROBLEM)
+    hw = StandinRobot(p.to_dict(), seed=seed)
+    board = diffsim_env.Onboard(p, log=False)
+    rows, frozen = [], None
+    while not board.done:
+        (er, el), meas = hw.read()
+        if mistake == "left encoder backwards":
+            el = -el
+        elif mistake == "encoders in deg/s":
+            er, el = np.degrees(er), np.degrees(el)
+        elif mistake == "left and right swapped":
+            er, el = el, er
+        elif mistake == "pose frozen" and board.k >= board.n_ticks // 2:
+            frozen = frozen or meas
+            meas = frozen
+        ur, ul = board.step((er, el), meas)
+        if mistake == "left and right swapped":
+            hw.write(ul, ur)
+        elif mistake == "right motor at 70 %":
+            hw.write(0.7 * ur, ul)
+        else:
+            hw.write(ur, ul)
+        rows.append((board.k * p.dt, ur, ul, er, el, *(meas or (np.nan,) * 3)))
+    cols = ("t", "ur_cmd", "ul_cmd", "ur_hat", "ul_hat", "meas_x", "meas_y", "meas_theta")
+    a = np.array(rows)
+    return {c: a[:, i] for i, c in enumerate(cols)}
+
+
+@pytest.mark.parametrize(
+    "mistake, named",
+    [
+        ("pose frozen", "froze"),
+        ("left encoder backwards", "left (ul_hat) encoder reads -1.00 times"),
+        ("left and right swapped", "left and right swapped"),
+        ("right motor at 70 %", "right (ur_hat) wheel turns 70 %"),
+        ("encoders in deg/s", "encoders in other units"),
+    ],
+)
+def test_a_drivers_mistake_fails_the_check_and_is_named(mistake, named):
+    from diffsim_env.active import IDENTIFIED
+
+    # Identified as the active loop does (the noise too, which would absorb the misfit).
+    mc = identify(PROBLEM, [_mistaken_log(mistake)], list(IDENTIFIED))["model_check"]
+    assert mc["model_fits"] is False
+    assert named in mc["warning"], mc["warning"]

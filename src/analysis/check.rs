@@ -179,6 +179,18 @@ struct Stats {
     speed: f64,
     /// Mean squared normalized k-step prediction error (NaN without enough ticks).
     kstep_ms: f64,
+    /// Per wheel, the least-squares gain of the encoders on the model's motor output (1 for
+    /// a right model: -1 for an encoder wired backwards, 57 for one in deg/s, 0.7 for a
+    /// motor that gives 70 % of its command).
+    encoder_gain: [f64; 2],
+    /// The least-squares gain of the measured heading change on the model's between measured
+    /// ticks at least [`TURN_WINDOW`] apart (-1 when left and right are swapped).
+    turn_gain: f64,
+    /// The longest run of consecutive pose measurements equal to the bit (1 for a sensor
+    /// with noise; more for one that froze or holds its last value).
+    frozen: usize,
+    /// Where that run starts: the log and its tick.
+    frozen_at: (usize, usize),
     encoder_acf: Vec<f64>,
     pose_acf: Vec<f64>,
     command_xcorr: Vec<f64>,
@@ -214,6 +226,11 @@ fn ljung_box(c: &[f64], n: usize) -> (f64, Vec<f64>) {
     (q, rho)
 }
 
+/// Ticks per window of the turn gain: short, so that no window turns near half a revolution
+/// (a robot with swapped wheels spins), and many, so that the sum sees the turn through the
+/// heading noise.
+const TURN_WINDOW: usize = 5;
+
 /// The normalized encoder residuals of tick `k` (`NaN` at tick 0, read before any output).
 fn encoder_residuals(exp: &Experiment, tr: &Trace, sig_e: f64) -> [Vec<f64>; 2] {
     let n = exp.enc.len();
@@ -245,10 +262,55 @@ fn stats(
     // Sums for the NIS-speed correlation: n, sx, sy, sxx, syy, sxy.
     let mut sp = [0.0; 6];
     let (mut kss, mut n_ks) = (0.0, 0usize);
+    let (mut swe, mut sww) = ([0.0; 2], [0.0; 2]);
+    let (mut szm, mut smm) = (0.0, 0.0);
+    let (mut frozen, mut frozen_at) = (0usize, (0usize, 0usize));
     let std = [sensors.noise_pos, sensors.noise_pos, sensors.noise_angle];
     let r_over_l = model[0] / model[1];
-    for (exp, tr) in exps.iter().zip(traces) {
+    for (i_log, (exp, tr)) in exps.iter().zip(traces).enumerate() {
         let res = encoder_residuals(exp, tr, sig_e);
+        for k in 1..exp.enc.len() {
+            let (e, m) = (exp.enc[k], tr.motor[k - 1]);
+            swe[0] += e.r * m.r;
+            swe[1] += e.l * m.l;
+            sww[0] += m.r * m.r;
+            sww[1] += m.l * m.l;
+        }
+        // The heading change between measured ticks at least TURN_WINDOW apart (the next
+        // measured one: a slower pose sensor has fewer) against the model's turn from its
+        // motor outputs in between.
+        let n = exp.meas.len();
+        let mut anchor = exp.meas.iter().position(|z| z.theta.is_finite());
+        for k in 0..n {
+            let Some(t) = anchor else { break };
+            let b = exp.meas[k];
+            if k < t + TURN_WINDOW || !b.theta.is_finite() {
+                continue;
+            }
+            let dm: f64 = tr.motor[t..k]
+                .iter()
+                .map(|w| (w.r - w.l) * r_over_l * sensors.dt)
+                .sum();
+            // The measured change unwrapped about the model's.
+            let dz = dm + wrap_angle(b.theta - exp.meas[t].theta - dm);
+            szm += dz * dm;
+            smm += dm * dm;
+            anchor = Some(k);
+        }
+        // Runs of pose measurements equal to the bit.
+        let mut run = 1;
+        for k in 1..n {
+            let (a, b) = (exp.meas[k - 1], exp.meas[k]);
+            if b.x.is_finite() && a.x == b.x && a.y == b.y && a.theta == b.theta {
+                run += 1;
+                if run > frozen {
+                    frozen = run;
+                    frozen_at = (i_log, k + 1 - run);
+                }
+            } else {
+                run = 1;
+            }
+        }
         for w in 0..2 {
             lagged(&res[w], &res[w], l, &mut enc[w], &mut n_enc[w]);
             let du: Vec<f64> = (0..exp.cmd.len())
@@ -329,6 +391,10 @@ fn stats(
     let var_n = sp[4] / nf - (sp[2] / nf).powi(2);
     let rho = cov / (var_s * var_n).sqrt().max(1e-300);
     let mut out = Stats {
+        encoder_gain: [0, 1].map(|w| swe[w] / sww[w].max(1e-300)),
+        turn_gain: if smm > 0.0 { szm / smm } else { 1.0 },
+        frozen: frozen.max(1),
+        frozen_at,
         nis_mean: nis / nf,
         bias: body[..2].iter().map(|b| b * b / nf).sum(),
         heading_bias: body[2] * body[2] / nf,
@@ -618,7 +684,7 @@ pub fn check(
         }
     };
     let p = fit.values.len();
-    let mut calibrated_tests = 8;
+    let mut calibrated_tests = 9;
     if held_out.is_some() && calibrated {
         calibrated_tests += 1;
     }
@@ -627,6 +693,91 @@ pub fn check(
     let z2 = normal_quantile(1.0 - alpha / 2.0);
     let mut tests = Vec::new();
     let dt_ms = fit.sensors.dt * 1e3;
+
+    // A driver's mistakes first: they explain everything after them.
+    let (log, tick) = logs.frozen_at;
+    tests.push(TestOutcome {
+        name: "pose_frozen",
+        what: "longest run of pose measurements equal to the bit (1 for a sensor with noise)",
+        statistic: logs.frozen as f64,
+        lower: None,
+        threshold: 1.0,
+        pass: logs.frozen <= 1,
+        dof: None,
+        suggestion: format!(
+            "the pose measurement repeats one value for {} ticks from row {} of log {}: a pose sensor that froze (tracking lost) or holds its last value (a slower sensor: leave meas_* NaN on the ticks without a new pose)",
+            logs.frozen,
+            tick + 1,
+            log + 1
+        ),
+    });
+    // No motor runs at twice its top speed (a second-order one overshoots by less): encoders
+    // beyond it are in other units.
+    let top = fit.sensors.max_wheel_speed;
+    // The data sheet's encoder noise: a fitted one may have absorbed the misfit.
+    let sig_e = (stated.enc_angle_noise / stated.dt).max(MIN_ENC_SPEED_STD);
+    let fastest = exps
+        .iter()
+        .flat_map(|e| e.enc.iter().flat_map(|w| [w.r.abs(), w.l.abs()]))
+        .fold(0.0, f64::max);
+    let limit = 2.0 * top + 6.0 * sig_e;
+    tests.push(TestOutcome {
+        name: "encoder_range",
+        what: "fastest encoder reading over the top wheel speed (max_wheel_speed)",
+        statistic: fastest / top,
+        lower: None,
+        threshold: limit / top,
+        pass: fastest <= limit,
+        dof: None,
+        suggestion: format!(
+            "the encoders read up to {:.1} times the top wheel speed {top} rad/s, which no motor reaches: encoders in other units (deg/s are 57.3 times rad/s) or a wrong counts-per-revolution",
+            fastest / top
+        ),
+    });
+    let gains = logs.encoder_gain;
+    let (mu, sd) = sample(&|r| 0.5 * (r.stats.encoder_gain[0] + r.stats.encoder_gain[1]))
+        .map(|(m, s)| (m, s * std::f64::consts::SQRT_2))
+        .unwrap_or((1.0, 0.01));
+    // At least 10 % either way: the test is for a driver's gross mistakes (a sign, a unit, a
+    // weak motor); a small misfit of the motor shows in the tests after it, which say more.
+    let half = (z2 * sd).max(0.1);
+    let (lo, hi) = (mu - half, mu + half);
+    let worst = if (gains[0] - 1.0).abs() >= (gains[1] - 1.0).abs() {
+        0
+    } else {
+        1
+    };
+    let g = gains[worst];
+    let wheel = ["right (ur_hat)", "left (ul_hat)"][worst];
+    tests.push(TestOutcome {
+        name: "encoder_gain",
+        what: "encoder speed over the model's motor output, per wheel (the farther from 1; its band at least 10 % wide)",
+        statistic: g,
+        lower: Some(lo),
+        threshold: hi,
+        pass: gains.iter().all(|g| *g > 0.0 && (lo..=hi).contains(g)),
+        dof: None,
+        suggestion: if g < 0.0 {
+            format!("the {wheel} encoder reads {g:.2} times its motor's speed: wired backwards, or its sign flipped in the driver")
+        } else if g > 3.0 {
+            format!("the {wheel} encoder reads {g:.1} times its motor's speed: encoders in other units (deg/s are 57.3 times rad/s) or a wrong counts-per-revolution")
+        } else {
+            format!("the {wheel} wheel turns {:.0} % of what its command gives in the model: a weaker motor, another gear ratio, or a command scaled in the driver", 100.0 * g)
+        },
+    });
+    // The sign of the turn only: its size is the geometry's, which the fit and the tests
+    // below see better.
+    let tg = logs.turn_gain;
+    tests.push(TestOutcome {
+        name: "turn_direction",
+        what: "measured heading change over the model's, in windows of 5 ticks (> 0)",
+        statistic: tg,
+        lower: Some(0.0),
+        threshold: f64::INFINITY,
+        pass: tg > 0.0,
+        dof: None,
+        suggestion: format!("the robot turns against its commands ({tg:.2} times the model's turn): left and right swapped (the motors, or the commands or encoders in the driver)"),
+    });
 
     // The command test, and the lags its correlation lasts over.
     let dof = 2 * m;
