@@ -934,7 +934,7 @@ def _check_plant_log(path: Path, round_: int, dt: float) -> None:
     from diffsim_env.identify import experiment_array
 
     try:
-        experiment_array(read_log(path), dt, str(path))
+        experiment_array(read_log(path, EXPERIMENT_COLUMNS), dt, str(path))
     except LogError as e:
         raise PlantError(f"round {round_}: the plant's log {e}") from e
 

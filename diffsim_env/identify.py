@@ -7,11 +7,9 @@ this module reads the logs, checks them, and writes the outputs.
 
 from __future__ import annotations
 
-import io
 import re
 import stat
 import time
-import warnings
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -67,7 +65,10 @@ def _log_text(path: Path) -> str:
         )
     try:
         with path.open("rb") as f:
-            data = f.read(MAX_LOG_BYTES + 1)
+            # Sized by the file (a read of the limit would allocate the limit at once).
+            data = f.read(st.st_size + 1)
+            if len(data) > st.st_size:  # it grew since stat
+                data += f.read(MAX_LOG_BYTES + 1 - len(data))
     except OSError as e:
         raise LogError(f"{path}: cannot read: {e.strerror or e}") from None
     if len(data) > MAX_LOG_BYTES:  # it grew since stat
@@ -82,35 +83,85 @@ def _log_text(path: Path) -> str:
         ) from None
 
 
-def read_log(path: str | Path) -> dict[str, np.ndarray]:
+#: Most columns a log may have (checked on its header, before any row is parsed: a row is
+#: parsed into memory proportional to its width). A ``diffsim simulate`` log has 56.
+MAX_LOG_COLUMNS = 512
+
+
+def _bad_cell(path: Path, rows: list[str], idx: list[int], names: list[str]) -> LogError:
+    """The first cell of the read columns that is not a number, as a :class:`LogError`
+    naming the file, the row (from 1, the header not counted) and the column."""
+    for r, line in enumerate(rows, start=1):
+        cells = line.split(",")
+        for i in idx:
+            cell = cells[i].strip()
+            if not cell:
+                return LogError(
+                    f"{path}: row {r}, column {names[i]}: an empty cell (a missing value: "
+                    "write nan, and a tick without a pose measurement has all three meas_* nan)"
+                )
+            try:
+                float(cell)
+            except ValueError:
+                text = cell if len(cell) <= 40 else cell[:37] + "..."
+                return LogError(f"{path}: row {r}, column {names[i]}: {text!r} is not a number")
+    return LogError(f"{path}: not a numeric CSV")
+
+
+def read_log(path: str | Path, columns: Sequence[str] | None = None) -> dict[str, np.ndarray]:
     """The columns of a CSV log written by ``diffsim simulate`` (or any CSV with a header): a
-    regular UTF-8 text file of at most :data:`MAX_LOG_BYTES` bytes and
-    ``MAX_EXPERIMENT_TICKS`` (1,000,000) rows."""
+    regular UTF-8 text file of at most :data:`MAX_LOG_BYTES` bytes, :data:`MAX_LOG_COLUMNS`
+    columns and ``MAX_EXPERIMENT_TICKS`` (1,000,000) rows.
+
+    With ``columns``, only those of them the header names are parsed (the others may hold
+    anything: they are never read); without, every column must be numeric. The handling
+    (``docs/plant.md``, "The log file"): a UTF-8 byte-order mark is skipped; lines end in
+    LF, CRLF or CR; empty or blank lines at the end are ignored, anywhere else they are an
+    error; every row has as many cells as the header has names; a read cell is a number
+    (``nan``, ``inf`` included), never empty, and ``#`` is no comment. Errors name the file
+    and the row (from 1, the header not counted)."""
     path = Path(path)
-    text = _log_text(path)
-    # Counted before parsing, which takes several times the text's memory.
-    rows = text.count("\n", text.find("\n") + 1) + (not text.endswith("\n"))
-    if rows > _core.MAX_EXPERIMENT_TICKS:
+    text = _log_text(path).removeprefix("\ufeff")
+    # Counted before anything is split or parsed, which takes several times the text's memory.
+    ends = text.count("\n") + text.count("\r") - text.count("\r\n")
+    rows_n = max(ends - 1, 0) + (not text.endswith(("\n", "\r")) and ends > 0)
+    if rows_n > _core.MAX_EXPERIMENT_TICKS:
         raise LogError(
-            f"{path}: {rows} rows is more than an experiment may have "
+            f"{path}: {rows_n} rows is more than an experiment may have "
             f"({_core.MAX_EXPERIMENT_TICKS} ticks)"
         )
-    header = text.split("\n", 1)[0].strip()
+    if "\r" in text:
+        text = text.replace("\r\n", "\n").replace("\r", "\n")
+    header, _, body = text.partition("\n")
+    width = header.count(",") + 1
+    if width > MAX_LOG_COLUMNS:
+        raise LogError(
+            f"{path}: the header has {width} columns, more than a log may have ({MAX_LOG_COLUMNS})"
+        )
     names = [h.strip() for h in header.split(",")]
-    if not header or len(set(names)) != len(names):
+    if not header.strip() or len(set(names)) != len(names):
         raise LogError(f"{path}: the first line must be a header of distinct column names")
-    try:
-        with warnings.catch_warnings():
-            # A header without rows is reported below (too few rows), not as a warning line.
-            warnings.simplefilter("ignore", UserWarning)
-            data = np.loadtxt(io.StringIO(text), delimiter=",", skiprows=1, ndmin=2)
-    except ValueError as e:
-        raise LogError(f"{path}: not a numeric CSV: {e}") from e
-    if data.size == 0:
+    rows = body.split("\n")
+    while rows and not rows[-1].strip():
+        rows.pop()
+    if not rows:
         raise LogError(f"{path}: has a header but no rows of data")
-    if data.shape[1] != len(names):
-        raise LogError(f"{path}: {data.shape[1]} columns of data under {len(names)} names")
-    return {n: data[:, i] for i, n in enumerate(names)}
+    for r, line in enumerate(rows, start=1):
+        if line.count(",") != width - 1:
+            if not line.strip():
+                raise LogError(f"{path}: row {r} is empty (a blank line among the rows)")
+            raise LogError(
+                f"{path}: row {r} has {line.count(',') + 1} cells under {width} column names"
+            )
+    wanted = names if columns is None else [c for c in columns if c in names]
+    idx = [names.index(c) for c in wanted]
+    if not idx:
+        return {}
+    try:
+        data = np.loadtxt(rows, delimiter=",", comments=None, usecols=idx, ndmin=2, dtype=float)
+    except ValueError:
+        raise _bad_cell(path, rows, idx, names) from None
+    return {n: data[:, j] for j, n in enumerate(wanted)}
 
 
 def experiment_array(log: dict[str, np.ndarray], dt: float, name: str = "log") -> np.ndarray:
@@ -234,7 +285,7 @@ def identify(
         out = []
         for i, item in enumerate(items):
             name = str(item) if isinstance(item, str | Path) else f"{what}[{i}]"
-            log = read_log(item) if isinstance(item, str | Path) else item
+            log = read_log(item, EXPERIMENT_COLUMNS) if isinstance(item, str | Path) else item
             out.append(experiment_array(log, p.dt, name))
         return out
 

@@ -465,3 +465,69 @@ def test_a_ringing_motor_is_identified_with_its_damping(tmp_path, capsys):
     assert four["motor_damping"] is None
     assert four["estimates"]["robot.slip"]["value"] > 0.5, four["estimates"]
     assert abs(four["estimates"]["robot.time_constant"]["value"] / tau - 1) > 0.3
+
+
+# Issue 33, point 2 (item 4): how a log's text is read. Only EXPERIMENT_COLUMNS are parsed;
+# each irregularity has its documented handling (docs/plant.md, "The log file") or one error
+# naming the file and the row (from 1, the header not counted).
+_HEADER = ",".join(EXPERIMENT_COLUMNS)
+_ROW = "0,1,2,3,4,5,6,7"
+_ROW2 = "0.01,1,2,3,4,5,6,7"
+
+
+@pytest.mark.parametrize(
+    ("text", "t"),
+    [
+        ("\ufeff" + _HEADER + "\n" + _ROW + "\n", [0.0]),  # a byte-order mark is skipped
+        (_HEADER + ",note\n" + _ROW + ",left # not a number\n", [0.0]),  # never read
+        (_HEADER + "\r" + _ROW + "\r" + _ROW2 + "\r", [0.0, 0.01]),  # CR-only line ends
+        (_HEADER + "\r\n" + _ROW + "\r\n" + _ROW2, [0.0, 0.01]),  # CRLF, no final one
+        (_HEADER + "\n" + _ROW + "\n\n  \n", [0.0]),  # blank lines at the end
+    ],
+)
+def test_a_log_is_read_with_its_documented_handling(tmp_path, text, t):
+    log = tmp_path / "log.csv"
+    log.write_text(text, newline="")
+    got = read_log(log, EXPERIMENT_COLUMNS)
+    assert list(got) == list(EXPERIMENT_COLUMNS)
+    assert got["t"].tolist() == t and got["meas_theta"].tolist() == [7.0] * len(t)
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        (_HEADER + "\n0,1,,3,4,5,6,7\n", "row 1, column ul_cmd: an empty cell"),
+        (_HEADER + "\n" + _ROW + "\n0,1,2#,3,4,5,6,7\n", "row 2, column ul_cmd: '2#' is not a"),
+        (_HEADER + "\n" + _ROW + "\n \t\n" + _ROW2 + "\n", "row 2 is empty (a blank line"),
+        (_HEADER + "\n" + _ROW + "\n" + _ROW + "," * 100_000 + "\n", "row 2 has 100008 cells"),
+        (",".join(f"c{i}" for i in range(513)) + "\n", "the header has 513 columns, more than"),
+    ],
+)
+def test_a_malformed_log_is_one_error_naming_the_file_and_the_row(tmp_path, text, message):
+    from diffsim_env.identify import MAX_LOG_COLUMNS, LogError
+
+    assert MAX_LOG_COLUMNS == 512
+    log = tmp_path / "log.csv"
+    log.write_text(text, newline="")
+    with pytest.raises(LogError) as e:
+        read_log(log, EXPERIMENT_COLUMNS)
+    assert str(e.value).startswith(f"{log}: "), e.value
+    assert message in str(e.value), e.value
+    assert "\n" not in str(e.value)
+
+
+def test_a_log_row_of_millions_of_columns_is_refused_before_it_is_parsed(tmp_path):
+    import tracemalloc
+
+    from diffsim_env.identify import LogError
+
+    log = tmp_path / "wide.csv"
+    log.write_text(_HEADER + "\n" + _ROW + "," * 4_000_000 + "\n")
+    tracemalloc.start()
+    try:
+        with pytest.raises(LogError, match="row 1 has 4000008 cells under 8 column names"):
+            read_log(log, EXPERIMENT_COLUMNS)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 100 << 20, peak  # the text and its lines, never a parse of the row
