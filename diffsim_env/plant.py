@@ -5,7 +5,7 @@ A plant is a robot. Three kinds:
 - :class:`SimulatedPlant`: a problem file whose robot and ``sensors:`` sections are the hidden
   truth (a simulated robot, for benchmarks and tests).
 - :class:`CommandPlant`: a command that drives a real robot, run as ``COMMAND EXPERIMENT.yaml``
-  in a process group of its own (a new session), its standard input closed; the last
+  (an absolute path) in a process group of its own (a new session), its standard input closed; the last
   non-empty line it prints on standard output is the path of the log CSV it wrote (relative
   paths are relative to the experiment file's directory when they do not exist as given).
   **The round ends when the command's process exits**, whatever its children do with the
@@ -273,6 +273,9 @@ class CommandPlant:
         self.notes: list[str] = []
 
     def __call__(self, experiment: Path, log: Path, round_: int) -> Path:
+        # Absolute: a driver that changes directory still finds it (and the log path it
+        # prints, if relative to the experiment's directory, is resolved against the same).
+        experiment = Path(os.path.abspath(experiment))
         with (
             tempfile.TemporaryFile("w+b") as out,
             tempfile.TemporaryFile("w+b") as err,

@@ -12,7 +12,9 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -55,24 +57,50 @@ def wait_for_pids(path: Path, proc: subprocess.Popen, deadline: float = 600.0) -
     return [int(x) for x in path.read_text().split()]
 
 
-def start(tmp_path: Path, plant: str, *extra: str) -> subprocess.Popen:
+def _sigint_ignored() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def start(
+    tmp_path: Path, plant: str, *extra: str, preexec: Any = _sigint_default
+) -> subprocess.Popen:
+    """``diffsim active`` in a subprocess whose SIGINT is the default whatever this test run
+    inherited (a run in the background or under ``nohup`` starts with SIGINT ignored)."""
     cmd = [sys.executable, "-m", "diffsim_env", "active", "--plant", plant, "--problem"]
     return subprocess.Popen(
         [*cmd, str(MODEL), *SMALL, "--output", str(tmp_path / "out"), *extra],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
-        preexec_fn=_sigint_default,
+        preexec_fn=preexec,
     )
 
 
+@pytest.fixture
+def sigint_raises() -> Iterator[None]:
+    """Ctrl-C raises ``KeyboardInterrupt`` in this process for the test, whatever the test
+    run inherited: started in the background or under ``nohup``, SIGINT is ignored and Python
+    installs no handler for it, so a signal the test sends itself would be lost (and a stop
+    would wait out its whole grace)."""
+    old = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
 @pytest.mark.parametrize(
-    ("sig", "status", "word"),
-    [(signal.SIGINT, 130, "interrupted"), (signal.SIGTERM, 143, "terminated by SIGTERM")],
+    ("sig", "status", "word", "preexec"),
+    [
+        (signal.SIGINT, 130, "interrupted", _sigint_default),
+        (signal.SIGTERM, 143, "terminated by SIGTERM", _sigint_default),
+        # Started ignoring SIGINT (a background job of a script): SIGTERM still stops it.
+        (signal.SIGTERM, 143, "terminated by SIGTERM", _sigint_ignored),
+    ],
 )
-def test_a_signal_to_diffsim_stops_the_plant_group_first(tmp_path, sig, status, word):
+def test_a_signal_to_diffsim_stops_the_plant_group_first(tmp_path, sig, status, word, preexec):
     pids_file = tmp_path / "pids"
-    p = start(tmp_path, f"{MISBEHAVING} --hang {pids_file}")
+    p = start(tmp_path, f"{MISBEHAVING} --hang {pids_file}", preexec=preexec)
     pids = wait_for_pids(pids_file, p)
     assert all(running(x) for x in pids)
     p.send_signal(sig)
@@ -156,7 +184,7 @@ class _SignalAtFirstPause:
 
 
 def test_a_signal_while_a_left_child_is_stopped_kills_the_group_and_says_so(
-    left_child, monkeypatch
+    left_child, monkeypatch, sigint_raises
 ):
     # The plant exited and left a child that ignores SIGTERM: diffsim is in the grace before
     # SIGKILL (600 s here) when a second and a third signal come. Neither interrupts the stop:
@@ -177,7 +205,9 @@ def test_a_signal_while_a_left_child_is_stopped_kills_the_group_and_says_so(
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # handlers restored
 
 
-def test_a_second_signal_on_the_way_out_only_cuts_the_grace_short(left_child, monkeypatch):
+def test_a_second_signal_on_the_way_out_only_cuts_the_grace_short(
+    left_child, monkeypatch, sigint_raises
+):
     # diffsim is already leaving with an exception of its own (the first signal): the second
     # one hurries the stop and is not raised over the first.
     import diffsim_env.plant as plant_mod
@@ -223,6 +253,21 @@ def test_a_plant_command_that_cannot_be_split_is_named(tmp_path):
     with pytest.raises(ActiveError, match=r"^plant: cannot split the command .*No closing quot"):
         active_tune("python -m 'x", MODEL, budget=1, output=tmp_path / "out", pdf=False)
     assert not (tmp_path / "out").exists()
+
+
+def test_the_plant_command_gets_an_absolute_experiment_path(tmp_path, monkeypatch):
+    # A driver that changes directory first still finds its experiment (the loop's output
+    # directory given relative).
+    from diffsim_env.plant import CommandPlant
+
+    driver = tmp_path / "driver.sh"
+    driver.write_text('#!/bin/sh\ncd / || exit 9\ntest -f "$1" || exit 5\necho "$1"\n')
+    driver.chmod(0o755)
+    monkeypatch.chdir(tmp_path)
+    Path("out").mkdir()
+    Path("out/round_1.yaml").write_text("x: 1\n")
+    got = CommandPlant(str(driver))(Path("out/round_1.yaml"), Path("out/round_1.csv"), 1)
+    assert got == tmp_path / "out" / "round_1.yaml"
 
 
 def test_the_round_ends_when_the_plant_exits_whatever_its_children_hold(tmp_path):
