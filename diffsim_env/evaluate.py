@@ -24,6 +24,7 @@ Needs stable-baselines3 (the ``train`` extra).
 
 from __future__ import annotations
 
+import os
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -53,6 +54,19 @@ TAIL = 0.01
 
 class EvaluationError(ValueError):
     """A bad model, environment or argument."""
+
+
+def _check_name(name: Any, what: str) -> str:
+    """The base name of the outputs (``results/eval_NAME.json`` ...): a plain name, never a
+    path (no separator, not ``.`` or ``..``), or an :class:`EvaluationError` naming ``what``."""
+    if not isinstance(name, str):
+        raise EvaluationError(f"{what}: expected a name, got {type(name).__name__}")
+    seps = {"/", os.sep, os.altsep or "/", "\0"}
+    if not name or name in (".", "..") or any(c in name for c in seps):
+        raise EvaluationError(
+            f"{what}: must be a plain name without '/' (not '.' or '..'), got {name!r}"
+        )
+    return name
 
 
 def _env_name(env_id: str) -> str:
@@ -365,6 +379,8 @@ def evaluate(
     :func:`default_baselines`) on the same tasks; see the module doc."""
     import stable_baselines3 as sb3
 
+    if name is not None:
+        _check_name(name, "--name")
     # Checked before the model is loaded. The tasks run as one vector env of ``episodes``
     # sub-environments with seeds seed .. seed + episodes - 1.
     if not 1 <= episodes <= _core.MAX_ENVS:
@@ -372,6 +388,8 @@ def evaluate(
     if not 0 <= seed <= 2**64 - episodes:
         raise EvaluationError(f"--seed must be in [0, 2**64 - --episodes ({episodes})], got {seed}")
     path, cfg = load_run(model_path)
+    if name is None:  # the run's own name: a path there would write outside the outputs too
+        name = _check_name(cfg.get("name") or path.parent.name, f"{path.parent}: name")
     trained_on = _env_name(cfg["env_id"])
     if env_id is not None and _env_name(env_id) != trained_on:
         raise EvaluationError(
@@ -420,7 +438,6 @@ def evaluate(
             for b, m in static.items()
         },
     }
-    name = name or cfg.get("name") or path.parent.name
     out = Path(out_dir)
     rel = {
         "json": f"results/eval_{name}.json",

@@ -22,12 +22,31 @@ def bundled_problems() -> list[str]:
     return sorted(p.stem for p in _problems_dir().glob("*.yaml"))
 
 
+def _short(text: str) -> str:
+    """``text`` quoted, its middle cut when it is long (an error line stays one short line)."""
+    return repr(text) if len(text) <= 80 else f"{text[:40]!r}...{text[-20:]!r} ({len(text)} chars)"
+
+
+def _is_file(path: Path, text: str) -> bool:
+    """Whether ``path`` is a file; a name the system cannot look up (too long, a NUL) is a
+    ``ValueError`` naming the argument (``problem``), not an ``OSError``."""
+    if "\0" in text:
+        raise ValueError(f"problem: {_short(text)} holds a NUL character: not a file name")
+    try:
+        return path.is_file()
+    except OSError as e:  # ENAMETOOLONG, EACCES on a parent, ...
+        raise ValueError(
+            f"problem: {_short(text)} is neither a bundled problem nor a readable file "
+            f"({e.strerror or e})"
+        ) from None
+
+
 def problem_path(name: str) -> Path:
     """Path of the bundled problem ``name``."""
     path = _problems_dir() / f"{name}.yaml"
-    if not path.is_file():
+    if not _is_file(path, name):
         raise ValueError(
-            f"problem: no bundled problem {name!r} (bundled: {', '.join(bundled_problems())})"
+            f"problem: no bundled problem {_short(name)} (bundled: {', '.join(bundled_problems())})"
         )
     return path
 
@@ -66,11 +85,13 @@ def load_problem(src: ProblemLike = "empty") -> Problem:
         return Problem.from_dict(src)
     if isinstance(src, str | os.PathLike):
         text = os.fspath(src)
+        if not isinstance(text, str):
+            raise TypeError(f"problem: expected a str path, got {type(text).__name__}")
         path = Path(text)
-        if path.is_file():
+        if _is_file(path, text):
             return Problem.from_file(path)
         if path.suffix in (".yaml", ".yml", ".json") or os.sep in text:
-            raise ValueError(f"problem: no such file {text!r}")
+            raise ValueError(f"problem: no such file {_short(text)}")
         return Problem.from_file(problem_path(text))
     raise TypeError(
         f"problem: expected a bundled name, a path, a dict or a Problem, got {type(src).__name__}"

@@ -170,3 +170,18 @@ def test_a_failing_evaluate_prints_its_error_alone(tmp_path: Path):
     assert out.returncode == 2
     lines = [line for line in out.stderr.splitlines() if line.strip()]
     assert len(lines) == 1 and lines[0].startswith("diffsim evaluate: error:"), out.stderr
+
+
+@pytest.mark.parametrize("name", ["sub/dir", "../../x", "..", ".", ""])
+def test_evaluate_name_is_a_plain_name(tmp_path: Path, name: str):
+    # Issue 33, point 2: --name is the base name of results/eval_NAME.json ...: a path there
+    # wrote outside the outputs. Refused before the model is loaded, nothing written.
+    pytest.importorskip("stable_baselines3")
+    out = run_cli(
+        "evaluate", "--model", "ppo_gains", "--episodes", "3", "--no-replay",
+        "--out-dir", str(tmp_path), "--name", name,
+    )  # fmt: skip
+    assert out.returncode == 2, out.stderr
+    lines = [line for line in out.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith("diffsim evaluate: error: --name: "), lines
+    assert list(tmp_path.iterdir()) == []

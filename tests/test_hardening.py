@@ -753,3 +753,13 @@ def test_ctrl_c_during_diffsim_identify_is_one_line_and_leaves_no_output(tmp_pat
     lines = [x for x in err.splitlines() if x.strip()]
     assert rc == 130 and lines == ["diffsim identify: interrupted"], err
     assert not out.exists()
+
+
+@pytest.mark.parametrize("text", ["x" * 300, "x" * 100_000, "y" * 300 + ".yaml", "a\0b"])
+def test_a_problem_name_the_system_cannot_look_up_is_a_value_error_naming_it(text):
+    # Issue 33, point 2: a very long string was an OSError (ENAMETOOLONG) from the lookup.
+    from diffsim_env.problem import load_problem
+
+    with pytest.raises(ValueError, match=r"^problem: ") as e:
+        load_problem(text)
+    assert len(str(e.value)) < 300 and "\n" not in str(e.value)
