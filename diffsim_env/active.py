@@ -45,7 +45,12 @@ status, a missing, irregular, non-text, oversized or malformed log, time-out) ra
 :class:`PlantError` naming the round; the rounds already done stay in the output directory.
 
 **Outputs.** A directory that already holds a run (any of :data:`OUTPUTS`) is refused, or,
-with ``overwrite``, that run is removed whole before the new one starts: runs never mix.
+with ``overwrite``, the files that run wrote are removed before the new one starts (its four
+files and, under ``experiments/``, :data:`OWN_EXPERIMENT_FILES`): runs never mix, and a
+user's own file beside them stays. A directory whose files are not an active run's (another
+tool's ``tuned.yaml`` or ``summary.json``, a symbolic link) is refused even with
+``overwrite``. A run that fails says why in ``summary.json``'s ``stopped``; a failure to
+write its final files never replaces the error that stopped it (it is a note on it).
 Every file is replaced whole (written beside, then renamed): an interrupt leaves the last
 finished round's files, never a partial one.
 
@@ -61,8 +66,10 @@ from __future__ import annotations
 import contextlib
 import csv
 import fcntl
+import json
 import math
 import os
+import re
 import shutil
 import tempfile
 import time
@@ -135,8 +142,25 @@ MAX_PREDICT_SEEDS = 10_000
 MAX_TRUE_SEEDS = 100_000
 #: What the loop writes into its output directory.
 OUTPUTS = ("tuned.yaml", "summary.json", "rounds.csv", "active.pdf", "experiments")
+#: What ``overwrite`` removes of a previous run under ``experiments/``: the loop's experiments
+#: and the logs it keeps beside them (``round_K.yaml``, ``round_K.csv``), and the logs a
+#: plant command writes beside its experiment (``round_K_*.csv``, as the example plant's
+#: ``round_K_robot.csv``); anything else there is left alone.
+OWN_EXPERIMENT_FILES = re.compile(r"round_[0-9]+(\.yaml|\.csv|_[^/]*\.csv)")
+#: The temporary files :func:`diffsim_env.logs.replaced_whole` writes beside an output
+#: (``.NAME.XXXXXXXX.part``), which only a killed run leaves.
+_PART = re.compile(
+    r"\.(tuned\.yaml|summary\.json|rounds\.csv|active\.pdf|round_[0-9]+\.(yaml|csv))\..+\.part"
+)
+#: How each of the loop's files begins (what tells an active run's directory from another
+#: tool's, such as ``diffsim tune``'s ``tuned.yaml`` and ``summary.json``).
+_TUNED_HEAD = "# Deployed controller of round "
+_ROUNDS_HEAD = "round,experiments,experiment,"
+_SUMMARY_KEYS = ("plant", "problem", "task", "budget", "criterion", "candidates", "rounds")
 #: Held (locked) by the run writing into an output directory, removed when it ends.
 LOCK_FILE = ".diffsim-active.lock"
+#: Largest ``summary.json`` read to tell an active run's directory (a run's is far smaller).
+MAX_SUMMARY_BYTES = 64 << 20
 
 
 class UnidentifiedError(RuntimeError):
@@ -330,6 +354,8 @@ def _check_arguments(a: dict[str, Any]) -> dict[str, Any]:
         raise ActiveError(
             "output", f"expected a directory path or None, got {type(a['output']).__name__}"
         )
+    if a["output"] is not None and os.fspath(a["output"]) in ("", b""):
+        raise ActiveError("output", "is empty: give a directory")
     if not callable(a["say"]):
         raise ActiveError("say", f"expected a callable taking a line, got {a['say']!r}")
     return out
@@ -390,20 +416,78 @@ def _claim_output(output: str | Path | None, overwrite: bool) -> tuple[Path, Any
         tmp = tempfile.TemporaryDirectory()
         return Path(tmp.name), tmp
     out = Path(output)
-    if out.exists() and not out.is_dir():
+    try:
+        not_dir = (out.exists() or out.is_symlink()) and not out.is_dir()
+    except OSError as e:  # no permission, a name too long
+        raise ActiveError("output", f"{out}: cannot use it: {e.strerror or e}") from None
+    if not_dir:  # a file, a device (/dev/null), a dangling symbolic link
         raise ActiveError("output", f"{out} exists and is not a directory")
     _refuse_another_run(out, overwrite)
     return out, None
 
 
 def _refuse_another_run(out: Path, overwrite: bool) -> None:
+    """Refuse a directory that holds a run, unless ``overwrite``; with it, refuse one whose
+    files are not all an active run's (another tool's outputs are never removed or mixed)."""
+    try:
+        _refuse(out, overwrite)
+    except OSError as e:  # a parent that is a file, no permission, a name too long
+        raise ActiveError("output", f"{out}: cannot use it: {e.strerror or e}") from None
+
+
+def _refuse(out: Path, overwrite: bool) -> None:
     old = [n for n in OUTPUTS if (out / n).exists() or (out / n).is_symlink()]
     if old and not overwrite:
         raise ActiveError(
             "output",
             f"{out} holds another run ({', '.join(old)}): give a new directory, or overwrite "
-            "(--overwrite) to replace that run whole",
+            "(--overwrite) to replace that run (only the files it wrote are removed)",
         )
+    if old and (why := _not_an_active_run(out)):
+        raise ActiveError(
+            "output",
+            f"{out} is not a diffsim active run's directory ({why}): overwrite (--overwrite) "
+            "replaces only an active run; give a new directory",
+        )
+
+
+def _head(p: Path, size: int) -> str:
+    with p.open("rb") as f:
+        return f.read(size).decode("utf-8", errors="replace")
+
+
+def _not_an_active_run(out: Path) -> str:
+    """Why ``out``'s outputs are not those of an active run (``""``: they are)."""
+    for name in OUTPUTS:
+        p = out / name
+        if p.is_symlink():
+            return f"{name} is a symbolic link"
+        if not p.exists():
+            continue
+        if name == "experiments":
+            if not p.is_dir():
+                return f"{name} is not a directory"
+        elif not p.is_file():
+            return f"{name} is not a regular file"
+    tuned, summary, rounds = (out / n for n in ("tuned.yaml", "summary.json", "rounds.csv"))
+    if tuned.is_file():
+        head = _head(tuned, 200).split("\n", 1)[0]
+        if not (head.startswith(_TUNED_HEAD) and "of diffsim active" in head):
+            return "its tuned.yaml is not one diffsim active wrote"
+    if summary.is_file():
+        try:
+            if summary.stat().st_size > MAX_SUMMARY_BYTES:
+                raise ValueError
+            d = json.loads(summary.read_text())
+        except (ValueError, UnicodeDecodeError):
+            d = None
+        if not (isinstance(d, dict) and all(k in d for k in _SUMMARY_KEYS)):
+            return "its summary.json is not one diffsim active wrote"
+    if rounds.is_file() and not _head(rounds, len(_ROUNDS_HEAD)).startswith(_ROUNDS_HEAD):
+        return "its rounds.csv is not one diffsim active wrote"
+    if (out / "active.pdf").is_file() and not (tuned.is_file() or summary.is_file()):
+        return "an active.pdf without the tuned.yaml or summary.json of its run"
+    return ""
 
 
 @contextlib.contextmanager
@@ -411,10 +495,18 @@ def _locked_output(out: Path, overwrite: bool) -> Iterator[None]:
     """``out`` created and held for this run alone: an exclusive lock on its
     :data:`LOCK_FILE` (the system drops it when the process ends, however it ends), and the
     other-run check repeated under it, so that two runs started together never mix."""
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:  # a parent that is a file, a read-only file system, no permission
+        raise ActiveError(
+            "output", f"{out}: cannot create the directory: {e.strerror or e}"
+        ) from None
     lock = out / LOCK_FILE
     while True:
-        fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as e:  # a directory this user cannot write into
+            raise ActiveError("output", f"{out}: cannot write into it: {e.strerror or e}") from None
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
@@ -447,13 +539,21 @@ def _locked_output(out: Path, overwrite: bool) -> Iterator[None]:
 
 
 def _clear_run(out: Path) -> None:
-    """Remove a previous run's outputs from ``out`` (what :data:`OUTPUTS` names, only)."""
-    for name in OUTPUTS:
-        p = out / name
-        if p.is_dir() and not p.is_symlink():
-            shutil.rmtree(p)
-        elif p.exists() or p.is_symlink():
-            p.unlink()
+    """Remove a previous active run's files from ``out`` (checked to be one's: see
+    :func:`_not_an_active_run`), and only those: its four files, under ``experiments/`` the
+    files :data:`OWN_EXPERIMENT_FILES` names, and the temporary files a killed run left.
+    Anything else (a user's file beside them, in ``experiments/`` too) stays."""
+    for p in out.iterdir():
+        if (p.name in OUTPUTS[:-1] or _PART.fullmatch(p.name)) and p.is_file():
+            with contextlib.suppress(FileNotFoundError):
+                p.unlink()
+    exp = out / "experiments"
+    if exp.is_dir() and not exp.is_symlink():
+        for p in exp.iterdir():
+            own = OWN_EXPERIMENT_FILES.fullmatch(p.name) or _PART.fullmatch(p.name)
+            if own and p.is_file() and not p.is_symlink():
+                with contextlib.suppress(FileNotFoundError):
+                    p.unlink()
 
 
 class _Loop:
@@ -793,14 +893,32 @@ class _Loop:
         with replaced_whole(self.out / "rounds.csv") as tmp:
             _write_rounds_csv(tmp, self.summary)
 
-    def finish(self, pdf: bool) -> None:
-        """On the way out, finished or not: the last finished round's files and the PDF."""
-        self.write_round_files()
-        if pdf and self.done is not None:
-            from diffsim_env.viz.active import write_active_pdf
+    def finish(self, pdf: bool, error: BaseException | None = None) -> None:
+        """On the way out, finished or not: the last finished round's files and the PDF.
 
-            with replaced_whole(self.out / "active.pdf") as tmp:
-                write_active_pdf(tmp, self.summary)
+        On a run that ``error`` stopped, a failure here (a full disk, a second interrupt) is a
+        note on ``error``, which the caller raises. On a finished run, a failure here stops
+        it: the summary is written again saying so (as far as it can be) and it is raised."""
+        try:
+            self.write_round_files()
+            if pdf and self.done is not None:
+                from diffsim_env.viz.active import write_active_pdf
+
+                with replaced_whole(self.out / "active.pdf") as tmp:
+                    write_active_pdf(tmp, self.summary)
+        except BaseException as w:
+            if error is None:
+                self.summary["stopped"] = f"{_why_stopped(w)} (while the final files were written)"
+                try:
+                    self.write_round_files()
+                except BaseException as w2:
+                    w.add_note(f"summary.json does not say so: {_why_stopped(w2)}")
+                raise
+            kept = self.summary["rounds"][-1]["round"] if self.done is not None else None
+            error.add_note(
+                f"the final files were not all written ({_why_stopped(w)}); "
+                + (f"{self.out} holds round {kept}'s" if kept is not None else "none was kept")
+            )
 
 
 def active_tune(
@@ -860,8 +978,9 @@ def active_tune(
         plant_timeout: seconds a plant command may take, finite, at most
             :data:`diffsim_env.plant.MAX_PLANT_TIMEOUT`.
         pdf: write ``active.pdf``.
-        overwrite: replace a run already in ``output`` (removed whole before this one
-            starts) instead of refusing it.
+        overwrite: replace an active run already in ``output`` (the files it wrote are
+            removed before this one starts, nothing else) instead of refusing it; a directory
+            holding another tool's outputs is refused all the same.
         allow_unidentified: deploy a model whose parameters the logs do not pin down, or whose
             fit did not converge, instead of stopping with :class:`UnidentifiedError`.
         allow_mismatch: deploy a model that fails its model check (the logs are not what it
@@ -897,8 +1016,9 @@ def _run_loop(
     if clear:
         _clear_run(out)
     loop = _Loop(a, plant_fn, problems, out, a["say"])
-    loop.round_zero()
+    k = 0
     try:
+        loop.round_zero()
         for k in range(1, a["budget"] + 1):
             choice = loop.choose(k)
             if choice is None:
@@ -906,11 +1026,28 @@ def _run_loop(
             log = loop.run(k, choice)
             tuned = loop.retune(k, loop.identify(k))
             loop.predict(k, choice, log, tuned)
-        if loop.summary["stopped"] is None:
-            loop.summary["stopped"] = f"budget of {a['budget']} experiment(s) used"
-    finally:
-        loop.finish(a["pdf"])
+    except BaseException as e:
+        # What stopped the run wins: the summary says it, and a failure to write the final
+        # files is only a note on it (the files of the last finished round stay).
+        if not isinstance(e, PlantError | UnidentifiedError) and isinstance(e, Exception):
+            e.add_note(f"in round {k}")
+        loop.summary["stopped"] = _why_stopped(e)
+        loop.finish(a["pdf"], error=e)
+        raise
+    if loop.summary["stopped"] is None:
+        loop.summary["stopped"] = f"budget of {a['budget']} experiment(s) used"
+    loop.finish(a["pdf"])
     return loop.summary
+
+
+def _why_stopped(e: BaseException) -> str:
+    """What ``summary.json``'s ``stopped`` says of a run that ``e`` stopped."""
+    if isinstance(e, KeyboardInterrupt):
+        return "interrupted (Ctrl-C)"
+    if isinstance(getattr(e, "signum", None), int):  # the command line's Terminated
+        return f"terminated by {e}"
+    text = " ".join(str(e).split()) or type(e).__name__
+    return text if isinstance(e, PlantError | UnidentifiedError) else f"{type(e).__name__}: {text}"
 
 
 def _predicted_gain(

@@ -418,9 +418,9 @@ def cmd_active(args: argparse.Namespace) -> int:
     except UnidentifiedError as e:
         for w in e.warnings:
             print(f"warning: {w}", file=sys.stderr)
-        raise CliError(f"{_one_line(e)} (the rounds before it are in {args.output})") from e
-    except PlantError as e:
-        raise CliError(f"{_one_line(e)} (the rounds before it are in {args.output})") from e
+        raise _kept(e, args.output) from e
+    except (PlantError, OSError) as e:  # a plant that failed, a full disk in a round
+        raise _kept(e, args.output) from e
     warnings = [
         f"round {r['round']}: {w}" for r in s["rounds"] for w in (r.get("warnings") or [])
     ] + list(s.get("plant_notes", []))
@@ -464,6 +464,15 @@ def cmd_active(args: argparse.Namespace) -> int:
     for w in warnings:
         print(f"warning: {w}", file=sys.stderr)
     return 0
+
+
+def _kept(e: BaseException, output: str) -> CliError:
+    """The error that stopped a run, saying where its finished rounds are, its notes kept
+    (what was stopped of the plant, a final file that could not be written)."""
+    err = CliError(f"{_one_line(e)} (the rounds before it are in {output})")
+    for note in getattr(e, "__notes__", []):
+        err.add_note(note)
+    return err
 
 
 def _positive_int(text: str) -> int:
@@ -719,7 +728,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--overwrite",
         action="store_true",
-        help="replace a run already in --output (removed whole first) instead of refusing",
+        help="replace a diffsim active run already in --output (only the files it wrote are "
+        "removed first) instead of refusing",
     )
     p.add_argument(
         "--allow-unidentified",

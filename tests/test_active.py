@@ -538,3 +538,210 @@ def test_a_directory_another_run_is_writing_into_is_refused(tmp_path):
     active_tune(SimulatedPlant(PLANT), MODEL, budget=1, output=out, pdf=False, **SMALL)
     assert LOCK_FILE not in [p.name for p in out.iterdir()]
     assert (out / "summary.json").is_file()
+
+
+# Issue 33, point 2, items 1 and 2: --overwrite removes only the loop's own files and refuses
+# another tool's directory; an error writing the final files never replaces the one that
+# stopped the run, and summary.json says why it stopped.
+
+
+def test_overwrite_removes_only_the_files_the_loop_wrote(tmp_path):
+    out = tmp_path / "out"
+    active_tune(PLANT, MODEL, budget=2, seed=1, output=out, pdf=False, **SMALL)
+    exp = out / "experiments"
+    (exp / "precious_log.csv").write_text("t\n0\n")  # the user's own
+    (out / "notes.txt").write_text("mine\n")
+    (exp / "round_2_robot.csv").write_text("t\n0\n")  # a plant command's log beside round 2
+    (exp / "plant_calls.txt").write_text("a plant's own file\n")
+    (out / ".summary.json.abcd1234.part").write_text("{")  # what a killed run leaves
+    (exp / ".round_2.csv.abcd1234.part").write_text("t\n")
+    s = active_tune(PLANT, MODEL, budget=1, output=out, pdf=False, overwrite=True, **SMALL)
+    assert len(s["rounds"]) == 2
+    assert sorted(p.name for p in exp.iterdir()) == [
+        "plant_calls.txt",
+        "precious_log.csv",
+        "round_1.csv",
+        "round_1.yaml",
+    ]
+    assert (exp / "precious_log.csv").read_text() == "t\n0\n"
+    assert sorted(p.name for p in out.iterdir()) == [
+        "experiments",
+        "notes.txt",
+        "rounds.csv",
+        "summary.json",
+        "tuned.yaml",
+    ]
+
+
+def _tune_outputs(out: Path) -> None:
+    """What ``diffsim tune`` writes (its own tuned.yaml and summary.json)."""
+    out.mkdir()
+    (out / "tuned.yaml").write_text("# The problem with the gains found by `diffsim tune`\n")
+    (out / "summary.json").write_text(json.dumps({"study": "s", "sampler": "tpe"}))
+    (out / "trials.csv").write_text("number\n")
+    (out / "convergence.pdf").write_bytes(b"%PDF")
+
+
+@pytest.mark.parametrize(
+    ("make", "why"),
+    [
+        (_tune_outputs, "its tuned.yaml is not one diffsim active wrote"),
+        (
+            lambda out: (out.mkdir(), (out / "summary.json").write_text("[1, 2]")),
+            "its summary.json is not one diffsim active wrote",
+        ),
+        (
+            lambda out: (out.mkdir(), (out / "rounds.csv").write_text("a,b\n")),
+            "its rounds.csv is not one diffsim active wrote",
+        ),
+        (
+            lambda out: (out.mkdir(), (out / "experiments").symlink_to(out.parent)),
+            "experiments is a symbolic link",
+        ),
+        (
+            lambda out: (out.mkdir(), (out / "active.pdf").write_bytes(b"%PDF")),
+            "an active.pdf without the tuned.yaml or summary.json of its run",
+        ),
+    ],
+)
+def test_overwrite_refuses_a_directory_that_is_not_an_active_runs(tmp_path, make, why):
+    out = tmp_path / "out"
+    make(out)
+    before = {p.name: p.is_symlink() or p.read_bytes() for p in out.iterdir()}
+    with pytest.raises(ActiveError, match=r"^output: .* is not a diffsim active run's") as e:
+        active_tune(PLANT, MODEL, budget=1, output=out, pdf=False, overwrite=True, **SMALL)
+    assert why in str(e.value), e.value
+    assert {p.name: p.is_symlink() or p.read_bytes() for p in out.iterdir()} == before
+
+
+@pytest.mark.parametrize(
+    ("output", "message"),
+    [
+        ("", "--output: is empty: give a directory"),
+        ("/dev/null", "--output: /dev/null exists and is not a directory"),
+        ("/dev/null/run", "--output: /dev/null/run: cannot create the directory: Not a direc"),
+    ],
+)
+def test_bad_output_directories_name_the_flag(tmp_path, monkeypatch, capsys, output, message):
+    from diffsim_env.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    argv = ["active", "--plant", str(PLANT), "--problem", str(MODEL), "--output", output]
+    assert main([*argv, "--budget", "1", "--candidates", "2", "--trials", "1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"diffsim active: error: {message}"), err
+    assert list(tmp_path.iterdir()) == []  # nothing written into the working directory
+
+
+class _Disk:
+    """Fails every write of the loop's round files once ``full`` is set (a full disk)."""
+
+    def __init__(self, monkeypatch):
+        import diffsim_env.active as active_mod
+
+        self.full = False
+        real = active_mod._Loop.write_round_files
+
+        def write(loop):
+            if self.full:
+                raise OSError(28, "No space left on device")
+            real(loop)
+
+        monkeypatch.setattr(active_mod._Loop, "write_round_files", write)
+
+
+def _failing_plant(tmp_path, disk, at: int, exc: BaseException):
+    hidden = SimulatedPlant(PLANT)
+    calls = []
+
+    def drive(experiment: Path) -> Path:
+        calls.append(experiment)
+        if len(calls) == at:
+            disk.full = True
+            raise exc
+        return hidden(experiment, tmp_path / f"log_{len(calls)}.csv", len(calls))
+
+    return drive
+
+
+def test_a_full_disk_on_the_way_out_never_replaces_the_plants_error(tmp_path, monkeypatch):
+    disk = _Disk(monkeypatch)
+    out = tmp_path / "out"
+    drive = _failing_plant(tmp_path, disk, 2, RuntimeError("motor driver lost"))
+    with pytest.raises(PlantError, match=r"^round 2: the plant raised RuntimeError: motor") as e:
+        active_tune(drive, MODEL, budget=3, output=out, pdf=False, **SMALL)
+    assert e.value.__notes__ == [
+        "the final files were not all written (OSError: [Errno 28] No space left on device); "
+        f"{out} holds round 1's"
+    ]
+    # Round 1's files, whole.
+    assert [r["round"] for r in json.loads((out / "summary.json").read_text())["rounds"]] == [0, 1]
+
+
+@pytest.mark.parametrize("exc", [KeyboardInterrupt(), OSError(28, "No space left on device")])
+def test_an_interrupt_or_an_error_in_a_round_wins_over_a_write_error(tmp_path, monkeypatch, exc):
+    disk = _Disk(monkeypatch)
+    out = tmp_path / "out"
+    with pytest.raises(BaseException) as e:
+        active_tune(
+            _failing_plant(tmp_path, disk, 1, exc), MODEL, budget=2, output=out, pdf=False, **SMALL
+        )
+    # The interrupt itself; the plant's OSError as the round's PlantError.
+    assert e.value is exc or (isinstance(e.value, PlantError) and e.value.__cause__ is exc)
+    assert e.value.__notes__[-1].startswith("the final files were not all written (OSError: ")
+    assert e.value.__notes__[-1].endswith(f"{out} holds round 0's")
+
+
+def test_a_failed_run_says_why_it_stopped(tmp_path):
+    out = tmp_path / "out"
+    hidden = SimulatedPlant(PLANT)
+
+    def drive(experiment: Path) -> Path:
+        if experiment.name == "round_2.yaml":
+            raise RuntimeError("motor driver lost")
+        return hidden(experiment, tmp_path / "log.csv", 1)
+
+    with pytest.raises(PlantError):
+        active_tune(drive, MODEL, budget=3, output=out, pdf=False, **SMALL)
+    s = json.loads((out / "summary.json").read_text())
+    assert s["stopped"] == "round 2: the plant raised RuntimeError: motor driver lost"
+    assert [r["round"] for r in s["rounds"]] == [0, 1]
+
+
+def test_an_interrupt_while_the_pdf_is_written_is_what_the_summary_says(tmp_path, monkeypatch):
+    import diffsim_env.viz.active as viz
+
+    def interrupted(path, summary):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(viz, "write_active_pdf", interrupted)
+    out = tmp_path / "out"
+    with pytest.raises(KeyboardInterrupt):
+        active_tune(PLANT, MODEL, budget=1, output=out, pdf=True, **SMALL)
+    s = json.loads((out / "summary.json").read_text())
+    assert s["stopped"] == "interrupted (Ctrl-C) (while the final files were written)"
+    assert not (out / "active.pdf").exists()
+
+
+def test_the_cli_reports_a_full_disk_in_a_round_with_its_round_and_the_rounds_kept(
+    tmp_path, monkeypatch, capsys
+):
+    from diffsim_env.cli import main
+
+    disk = _Disk(monkeypatch)
+
+    def full(self, experiment, log, round_):
+        disk.full = True
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(SimulatedPlant, "__call__", full)
+    out = tmp_path / "out"
+    argv = ["active", "--plant", str(PLANT), "--problem", str(MODEL), "--output", str(out)]
+    small = ["--candidates", "3", "--realizations", "4", "--trials", "4", "--budget", "1"]
+    assert main([*argv, *small]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [
+        f"diffsim active: error: [Errno 28] No space left on device (the rounds before it are "
+        f"in {out}) (in round 1; the final files were not all written (OSError: [Errno 28] No "
+        f"space left on device); {out} holds round 0's)"
+    ], err
