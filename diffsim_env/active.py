@@ -584,6 +584,8 @@ class _Loop:
         self.experiments: list[Path] = []
         # The last finished round's (belief, gains): what tuned.yaml holds, whatever fails later.
         self.done: tuple[Any, list[float]] | None = None
+        # The last round whose files were all written (what the output directory holds).
+        self.written: int | None = None
         plant, problem, task = a["plant"], a["problem"], a["task"]
         self.summary: dict[str, Any] = {
             "plant": str(plant) if isinstance(plant, str | Path) else type(plant_fn).__name__,
@@ -892,6 +894,7 @@ class _Loop:
         write_text_whole(self.out / "summary.json", strict_json(self.summary))
         with replaced_whole(self.out / "rounds.csv") as tmp:
             _write_rounds_csv(tmp, self.summary)
+        self.written = last
 
     def finish(self, pdf: bool, error: BaseException | None = None) -> None:
         """On the way out, finished or not: the last finished round's files and the PDF.
@@ -914,10 +917,14 @@ class _Loop:
                 except BaseException as w2:
                     w.add_note(f"summary.json does not say so: {_why_stopped(w2)}")
                 raise
-            kept = self.summary["rounds"][-1]["round"] if self.done is not None else None
+            kept = self.written
             error.add_note(
                 f"the final files were not all written ({_why_stopped(w)}); "
-                + (f"{self.out} holds round {kept}'s" if kept is not None else "none was kept")
+                + (
+                    f"{self.out} holds round {kept}'s"
+                    if kept is not None
+                    else f"{self.out} holds no round's"
+                )
             )
 
 

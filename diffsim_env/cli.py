@@ -469,7 +469,10 @@ def cmd_active(args: argparse.Namespace) -> int:
 def _kept(e: BaseException, output: str) -> CliError:
     """The error that stopped a run, saying where its finished rounds are, its notes kept
     (what was stopped of the plant, a final file that could not be written)."""
-    err = CliError(f"{_one_line(e)} (the rounds before it are in {output})")
+    # (the earlier run's files are removed before round 0: a summary there is this run's)
+    kept = (Path(output) / "summary.json").is_file()
+    where = f"the rounds before it are in {output}" if kept else "no round was finished"
+    err = CliError(f"{_one_line(e)} ({where})")
     for note in getattr(e, "__notes__", []):
         err.add_note(note)
     return err

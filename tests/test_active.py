@@ -745,3 +745,25 @@ def test_the_cli_reports_a_full_disk_in_a_round_with_its_round_and_the_rounds_ke
         f"in {out}) (in round 1; the final files were not all written (OSError: [Errno 28] No "
         f"space left on device); {out} holds round 0's)"
     ], err
+
+
+def test_an_error_before_any_round_finished_does_not_claim_rounds_were_kept(
+    tmp_path, monkeypatch, capsys
+):
+    import diffsim_env.active as active_mod
+    from diffsim_env.cli import main
+
+    def full(loop):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(active_mod._Loop, "write_round_files", full)
+    out = tmp_path / "out"
+    argv = ["active", "--plant", str(PLANT), "--problem", str(MODEL), "--output", str(out)]
+    small = ["--candidates", "3", "--realizations", "4", "--trials", "4", "--budget", "1"]
+    assert main([*argv, *small]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(
+        "diffsim active: error: [Errno 28] No space left on device (no round was finished) "
+        "(in round 0; the final files were not all written (OSError: [Errno 28] No space left "
+        f"on device); {out} holds no round's)"
+    ), err
