@@ -739,6 +739,7 @@ class _Loop:
         log_path = Path(self.plant_fn(exp_path, kept, k))
         try:
             _check_plant_log(log_path, k, self.model.dt)
+            self._check_against_experiment(k, log_path, exp_path)
         except PlantError as e:  # with what was stopped of the plant's processes, if any
             left = [n for n in getattr(self.plant_fn, "notes", []) if n.startswith(f"round {k}:")]
             if left:
@@ -813,6 +814,29 @@ class _Loop:
                 [w for w in fitres["warnings"] if w != mc["warning"]],
             )
         return fitres
+
+    def _check_against_experiment(self, k: int, log: Path, experiment: Path) -> None:
+        """The log is of this round's experiment: its rows are the experiment's ticks (a
+        partial log is refused), and it is no earlier round's log returned again (its
+        information would count twice): a :class:`PlantError` naming it otherwise."""
+        from diffsim_env.identify import experiment_array
+
+        dt = self.model.dt
+        new = experiment_array(read_log(log, EXPERIMENT_COLUMNS), dt, str(log))
+        for j, old in enumerate(self.logs, start=1):
+            before = experiment_array(read_log(old, EXPERIMENT_COLUMNS), dt, str(old))
+            if before.shape == new.shape and np.array_equal(before, new, equal_nan=True):
+                raise PlantError(
+                    f"round {k}: the plant's log {log} is round {j}'s log again ({old.name}): "
+                    "a driver that returned an old log? (its information would count twice)"
+                )
+        n = load_problem(experiment).n_ticks
+        if len(new) != n:
+            raise PlantError(
+                f"round {k}: the plant's log {log} has {len(new)} rows for an experiment of "
+                f"{n} ticks ({experiment.name}): a partial log (the driver stopped early, or "
+                "logged at another rate)"
+            )
 
     def _fit(self, k: int, params: tuple[str, ...]) -> dict[str, Any]:
         try:

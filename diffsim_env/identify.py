@@ -293,6 +293,7 @@ def identify(
     if not exps:
         raise LogError("logs: at least one experiment log is needed")
     vals = arrays(validate, "validate")
+    _refuse_repeats(logs, exps, validate, vals)
     names = {
         f"{what}[{i}]": str(x) if isinstance(x, str | Path) else f"{what}[{i}]"
         for what, items in (("logs", logs), ("validate", validate))
@@ -376,7 +377,42 @@ def identify(
         str(x) if isinstance(x, str | Path) else f"validate[{i}]" for i, x in enumerate(validate)
     ]
     res["experiments"] = exps
+    res["warnings"].extend(partial_logs(p, res))
     return res
+
+
+def _label(item: Any, what: str, i: int) -> str:
+    return str(item) if isinstance(item, str | Path) else f"{what}[{i}]"
+
+
+def _refuse_repeats(
+    logs: Sequence[Any], exps: list[np.ndarray], validate: Sequence[Any], vals: list[np.ndarray]
+) -> None:
+    """A log given twice (or a held-out log that is a fitted one) is a :class:`LogError`
+    naming both: its information would count twice (every interval too narrow by sqrt 2)."""
+    seen: list[tuple[str, np.ndarray]] = []
+    for what, items, arrays in (("logs", logs, exps), ("validate", validate, vals)):
+        for i, (item, a) in enumerate(zip(items, arrays, strict=True)):
+            name = _label(item, what, i)
+            for other, b in seen:
+                if a.shape == b.shape and np.array_equal(a, b, equal_nan=True):
+                    raise LogError(
+                        f"{what}: {name} is the same log as {other} (one experiment given "
+                        "twice: its information would count twice)"
+                    )
+            seen.append((name, a))
+
+
+def partial_logs(problem: ProblemLike, result: dict[str, Any]) -> list[str]:
+    """Warnings for logs shorter than the problem's experiment (a driver that stopped early,
+    or logged at another rate): each names the log, its rows and the experiment's ticks."""
+    n = load_problem(problem).n_ticks
+    return [
+        f"{name}: {len(e)} rows, {100 * len(e) / n:.0f} % of the experiment's {n} ticks "
+        "(a partial log: a driver that stopped early, or logged at another rate?)"
+        for name, e in zip(result["logs"], result["experiments"], strict=True)
+        if len(e) < n
+    ]
 
 
 def unidentified(result: dict[str, Any]) -> list[str]:

@@ -7,7 +7,8 @@ A plant is a robot. Three kinds:
 - :class:`CommandPlant`: a command that drives a real robot, run as ``COMMAND EXPERIMENT.yaml``
   (an absolute path) in a process group of its own (a new session), its standard input closed; the last
   non-empty line it prints on standard output is the path of the log CSV it wrote (relative
-  paths are relative to the experiment file's directory when they do not exist as given).
+  paths are relative to the experiment file's directory when they do not exist as given; one
+  that names a file in both places is refused: one of them is stale).
   **The round ends when the command's process exits**, whatever its children do with the
   output they inherited (standard output and error go to files, not pipes). Whatever it left
   running in its process group is then stopped. **Every way the loop stops while the command
@@ -322,8 +323,16 @@ class CommandPlant:
         if not lines:
             raise PlantError(f"{label}: the plant command printed no log path{also}")
         path = Path(lines[-1])
-        if not path.is_absolute() and not path.exists():
-            path = experiment.parent / path
+        if not path.is_absolute():
+            beside = experiment.parent / path
+            if path.exists() and beside.exists() and not os.path.samefile(path, beside):
+                raise PlantError(
+                    f"{label}: the log path the plant printed, {str(path)!r}, is relative and "
+                    f"names two files: {os.path.abspath(path)} and {beside} (one is stale: "
+                    "print an absolute path)"
+                )
+            if not path.exists():
+                path = beside
         return path
 
 

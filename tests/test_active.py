@@ -315,10 +315,11 @@ def test_numpy_integers_are_accepted():
     assert len(s["rounds"]) == 2 and s["seed"] == 3
 
 
-def _log_of_round(tmp_path):
-    """A valid plant log (the hidden robot driving the model's own track)."""
+def _log_of_round(tmp_path, experiment=MODEL):
+    """A valid plant log (the hidden robot driving the experiment: the model's own track by
+    default)."""
     log = tmp_path / "good.csv"
-    SimulatedPlant(PLANT)(MODEL, log, 1)
+    SimulatedPlant(PLANT)(experiment, log, 1)
     return log
 
 
@@ -374,7 +375,7 @@ def test_a_run_into_a_directory_holding_another_run_is_refused_or_replaced_whole
 def _still_robot(experiment: Path, tmp_path: Path) -> Path:
     """A log in which the robot never moved (motors dead: encoders read zero, the pose is
     the start's plus noise)."""
-    log = _log_of_round(tmp_path)
+    log = _log_of_round(tmp_path, experiment)
     lines = log.read_text().splitlines()
     names = lines[0].split(",")
     rows = np.array([[float(v) for v in x.split(",")] for x in lines[1:]])
@@ -480,9 +481,16 @@ def test_an_identified_interval_past_a_bound_is_said(tmp_path, monkeypatch):
 
 
 def test_the_cli_prints_why_it_refuses_to_deploy(tmp_path):
-    still = _still_robot(MODEL, tmp_path)
-    script = tmp_path / "still_plant.sh"
-    script.write_text(f"#!/bin/sh\necho {still}\n")
+    # A plant whose motors are dead on whatever experiment it is given.
+    script = tmp_path / "still_plant.py"
+    script.write_text(
+        f"#!{sys.executable}\n"
+        "import sys\n"
+        "from pathlib import Path\n"
+        f"sys.path.insert(0, {str(Path(__file__).parent)!r})\n"
+        "from test_active import _still_robot\n"
+        f"print(_still_robot(Path(sys.argv[1]), Path({str(tmp_path)!r})))\n"
+    )
     script.chmod(0o755)
     r = _cli(str(script), tmp_path / "out", "--budget", "1")
     lines = r.stderr.strip().splitlines()
