@@ -743,12 +743,15 @@ def test_ctrl_c_during_diffsim_identify_is_one_line_and_leaves_no_output(tmp_pat
     from diffsim_env.logs import write_log_csv
 
     model = os.path.join(DATA_DIR, "active_model.yaml")
-    sim = Simulator(model, seed=1)
-    sim.run()
-    log = tmp_path / "log.csv"
-    write_log_csv(log, sim.log())
+    # Forty distinct logs (the same log twice is refused: its information would count twice).
+    logs = []
+    for seed in range(1, 41):
+        sim = Simulator(model, seed=seed)
+        sim.run()
+        logs.append(tmp_path / f"log{seed}.csv")
+        write_log_csv(logs[-1], sim.log())
     out = tmp_path / "identified"
-    args = ["identify", *[str(log)] * 40, "--problem", model]
+    args = ["identify", *map(str, logs), "--problem", model]
     _, err, rc = run_marked_cli("identify", *args, "--output", str(out))
     lines = [x for x in err.splitlines() if x.strip()]
     assert rc == 130 and lines == ["diffsim identify: interrupted"], err
