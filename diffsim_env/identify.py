@@ -377,7 +377,8 @@ def identify(
         str(x) if isinstance(x, str | Path) else f"validate[{i}]" for i, x in enumerate(validate)
     ]
     res["experiments"] = exps
-    res["warnings"].extend(partial_logs(p, res))
+    # Each log against the experiment it ran (in the active loop, its round's: not the belief's).
+    res["warnings"].extend(partial_logs(runs or [p] * len(exps), res))
     return res
 
 
@@ -403,16 +404,19 @@ def _refuse_repeats(
             seen.append((name, a))
 
 
-def partial_logs(problem: ProblemLike, result: dict[str, Any]) -> list[str]:
-    """Warnings for logs shorter than the problem's experiment (a driver that stopped early,
-    or logged at another rate): each names the log, its rows and the experiment's ticks."""
-    n = load_problem(problem).n_ticks
-    return [
-        f"{name}: {len(e)} rows, {100 * len(e) / n:.0f} % of the experiment's {n} ticks "
-        "(a partial log: a driver that stopped early, or logged at another rate?)"
-        for name, e in zip(result["logs"], result["experiments"], strict=True)
-        if len(e) < n
-    ]
+def partial_logs(ran: Sequence[Any], result: dict[str, Any]) -> list[str]:
+    """Warnings for logs shorter than the experiment each ran (``ran[i]``, a problem: a
+    driver that stopped early, or logged at another rate): each names the log, its rows and
+    the experiment's ticks."""
+    out = []
+    for name, e, run in zip(result["logs"], result["experiments"], ran, strict=True):
+        n = load_problem(run).n_ticks
+        if len(e) < n:
+            out.append(
+                f"{name}: {len(e)} rows, {100 * len(e) / n:.0f} % of the experiment's {n} "
+                "ticks (a partial log: a driver that stopped early, or logged at another rate?)"
+            )
+    return out
 
 
 def unidentified(result: dict[str, Any]) -> list[str]:

@@ -119,3 +119,17 @@ def test_a_relative_log_path_naming_two_files_is_refused(tmp_path, monkeypatch):
         plant(experiment, exp_dir / "kept.csv", 1)
     os.remove(work / "log.csv")
     assert plant(experiment, exp_dir / "kept.csv", 1) == exp_dir / "log.csv"
+
+
+def test_each_log_is_compared_with_its_own_experiment():
+    # A shorter experiment than the belief's (as the active loop's designed tracks can be):
+    # its full log is no partial log of the experiment it ran.
+    d = diffsim_env.load_problem(PROBLEM).to_dict()
+    d["sim_time"] = d["sim_time"] / 2
+    short = diffsim_env.load_problem(d)
+    sim = diffsim_env.Simulator(short, seed=0)
+    sim.run()
+    partial = [w for w in identify(PROBLEM, [sim.log()])["warnings"] if "partial log" in w]
+    assert len(partial) == 1
+    res = identify(PROBLEM, [sim.log()], experiments=[short])
+    assert not [w for w in res["warnings"] if "partial log" in w]
