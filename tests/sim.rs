@@ -287,3 +287,42 @@ fn a_sensors_section_sets_the_true_noise_and_leaves_the_filter_its_own() {
         noisy.config()
     );
 }
+
+#[test]
+fn the_tracking_cost_pairs_the_pose_after_tick_k_with_the_reference_of_row_k_plus_1() {
+    // Computed here from the log, apart from the metrics module: the pose after tick k (time
+    // (k+1) dt) against the reference sample of that time, row min(k+1, last).
+    let p = problem(bundled("figure_eight"));
+    let mut s = Sim::new(p.clone(), 7);
+    s.enable_log().unwrap();
+    let m = s.run();
+    let samples = p.reference().samples();
+    let last = samples.len() - 1;
+    let cost = |shift: usize| {
+        let log = s.log().unwrap();
+        let sum: f64 = log
+            .iter()
+            .map(|r| {
+                let q = &samples[(r.k + shift).min(last)];
+                let (dx, dy) = (r.pose.x - q.x, r.pose.y - q.y);
+                let dth = (r.pose.theta - q.theta + std::f64::consts::PI)
+                    .rem_euclid(2.0 * std::f64::consts::PI)
+                    - std::f64::consts::PI;
+                dx * dx + dy * dy + dth * dth
+            })
+            .sum();
+        sum / log.len() as f64
+    };
+    let (aligned, legacy) = (cost(1), cost(0));
+    assert_eq!(m.ticks, s.log().unwrap().len());
+    assert!(
+        (m.tracking_cost - aligned).abs() <= 1e-12 * aligned,
+        "{m:?} {aligned}"
+    );
+    assert!((m.tracking_cost_legacy - legacy).abs() <= 1e-12 * legacy);
+    // The two pairings differ by far more than round-off on a moving reference.
+    assert!(
+        (aligned - legacy).abs() > 1e-3 * aligned,
+        "{aligned} {legacy}"
+    );
+}

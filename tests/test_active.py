@@ -775,3 +775,16 @@ def test_an_error_before_any_round_finished_does_not_claim_rounds_were_kept(
         "(in round 0; the final files were not all written (OSError: [Errno 28] No space left "
         f"on device); {out} holds no round's)"
     ), err
+
+
+def test_a_run_that_finished_in_the_window_before_the_lock_is_refused(tmp_path):
+    # Two runs started together both find the directory free; the second to take the lock
+    # must look again (the first has written its run there by then) and refuse.
+    from diffsim_env.active import _claim_output, _locked_output
+
+    out, _ = _claim_output(tmp_path / "out", overwrite=False)
+    out.mkdir()
+    (out / "summary.json").write_text("{}")  # the other run's, written in the window
+    with pytest.raises(ActiveError, match="holds another run"), _locked_output(out, False):
+        pass
+    assert not (out / ".diffsim-active.lock").exists()

@@ -90,6 +90,7 @@ def test_plan_writes_the_planner_plot(tmp_path: Path):
         (["simulate", "--problem", "nope"], "no bundled problem 'nope'"),
         (["simulate", "--problem", "missing.yaml"], "no such file"),
         (["simulate", "--seed", "-3"], "must be in [0, 2**64)"),
+        (["simulate", "--seed", str(2**64)], "must be in [0, 2**64), got 18446744073709551616"),
         (["simulate", "--output", "a/b"], "plain file name"),
         (["plan", "--problem", "nope"], "no bundled problem"),
         (["fly"], "invalid choice"),
@@ -185,3 +186,11 @@ def test_evaluate_name_is_a_plain_name(tmp_path: Path, name: str):
     lines = [line for line in out.stderr.splitlines() if line.strip()]
     assert len(lines) == 1 and lines[0].startswith("diffsim evaluate: error: --name: "), lines
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_seed_is_any_64_bit_integer_and_no_more():
+    assert cli._non_negative_int(str(2**64 - 1)) == 2**64 - 1
+    assert cli._non_negative_int("0") == 0
+    for bad in (2**64, -1):
+        with pytest.raises(Exception, match=r"must be in \[0, 2\*\*64\)"):
+            cli._non_negative_int(str(bad))

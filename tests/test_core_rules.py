@@ -64,6 +64,17 @@ def test_the_reference_states_the_wheel_speeds_it_needs_of_the_true_robot():
     assert f["ref_wheel_speed"] == pytest.approx(np.abs([ref["ur"], ref["ul"]]).max(), rel=1e-12)
 
 
+def test_the_peak_wheel_speed_is_either_wheels():
+    # A right turn: the left wheel, outside the turn, needs the higher speed.
+    d = diffsim_env.load_problem("empty").to_dict()
+    d["goal"], d["planner"] = [1.0, -1.0, -1.57], {"waypoints": [], "time": 4.0}
+    p = diffsim_env.load_problem(d)
+    ref, f = p.reference(), p.feasibility()
+    right, left = np.abs(ref["ur"]).max(), np.abs(ref["ul"]).max()
+    assert left > 1.03 * right
+    assert f["ref_wheel_speed"] == pytest.approx(left, rel=1e-12)
+
+
 def test_angles_are_wrapped_by_the_core():
     a = np.array([np.pi, -np.pi, 3 * np.pi, 1e-300 - np.pi, 0.5, np.nan])
     w = _core.wrap_angle(a)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 import subprocess
 import sys
@@ -68,10 +69,26 @@ def test_gymnasium_sync_vector_env_runs_through_autoresets():
         problem="feasible",
         decision_ticks=50,
     )
-    envs.reset(seed=0)
-    for _ in range(40):  # 11 steps an episode: several autoresets with large derived seeds
-        envs.step(np.zeros((2, 7), np.float32))
+    first, _ = envs.reset(seed=0)
+    starts, ends = [first], []
+    for i in range(40):  # 11 steps an episode: several autoresets with large derived seeds
+        obs, reward, terminated, truncated, _ = envs.step(np.zeros((2, 7), np.float32))
+        assert np.isfinite(obs).all() and np.isfinite(reward).all()
+        assert not terminated.any()
+        if truncated.any():
+            assert truncated.all()
+            ends.append(i)
+        elif i and i - 1 in ends:  # the next-step autoreset: a new episode, no reward
+            assert (reward == 0).all()
+            starts.append(obs)
+        else:
+            assert (reward < 0).all()
     envs.close()
+    # 500 ticks at 50 a decision: the 11th step truncates, the 12th starts the next episode.
+    assert ends == [10, 22, 34]
+    # Each episode is a new draw (its own derived seed), in each sub-environment.
+    for a, b in itertools.combinations(starts, 2):
+        assert not np.allclose(a, b)
 
 
 def test_the_agent_observes_the_estimate_the_controller_uses_next():

@@ -133,3 +133,10 @@ def test_each_log_is_compared_with_its_own_experiment():
     assert len(partial) == 1
     res = identify(PROBLEM, [sim.log()], experiments=[short])
     assert not [w for w in res["warnings"] if "partial log" in w]
+
+
+def test_a_header_that_names_a_column_twice_is_refused(tmp_path):
+    log = tmp_path / "twice.csv"
+    log.write_text("t,ur_cmd,t\n0,1,2\n")
+    with pytest.raises(LogError, match="header of distinct column names"):
+        read_log(log)

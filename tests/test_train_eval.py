@@ -103,6 +103,21 @@ def test_each_script_saves_a_model_that_evaluate_loads(trained, tmp_path):
     assert (tmp_path / "visualize" / "eval_ppo_gains_replay.pdf").is_file()
 
 
+def test_seeds_at_the_top_of_the_range_are_written_exactly(tmp_path):
+    # The fast twin of the test below, on a bundled model: seeds near 2**64, which a float
+    # (or '%g') would round to 1.8446744073709552e+19 for every one of them.
+    pytest.importorskip("stable_baselines3")
+    from diffsim_env.evaluate import evaluate
+
+    seed = 2**64 - 3
+    res = evaluate("ppo_gains", episodes=3, seed=seed, out_dir=tmp_path, replay_episode=False)
+    lines = (tmp_path / "results" / "eval_ppo_gains.csv").read_text().splitlines()
+    assert [line.split(",")[0] for line in lines[1:]] == [str(seed + i) for i in range(3)]
+    saved = json.loads((tmp_path / "results" / "eval_ppo_gains.json").read_text())
+    assert saved["seeds"] == [seed, seed + 2] == res["seeds"]
+    assert set(saved["worst_tasks"]["seeds"]) <= {seed, seed + 1, seed + 2}
+
+
 @pytest.mark.slow
 def test_seeds_in_csv_and_json_are_exact_integers(trained, tmp_path):
     from diffsim_env.evaluate import evaluate
