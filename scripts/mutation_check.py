@@ -87,7 +87,7 @@ MUTANTS = [
         "if v < 0 or v >= 2**64:",
         "if v < 0 or v > 2**64:",
         (T + "test_cli.py::test_a_seed_is_any_64_bit_integer_and_no_more",),
-        "--seed 2**64 accepted (and wrapped to 0 by the core)",
+        "--seed 2**64 accepted by the command line (the core's seeds are 64-bit)",
     ),
     Mutant(
         "csv_seed_float",
