@@ -272,8 +272,15 @@ def cmd_identify(args: argparse.Namespace) -> int:
     from diffsim_env.identify import identify, write_outputs
 
     t0 = time.perf_counter()
-    with _flags("params", "problem", "max_delay"):
-        res = identify(args.problem, args.logs, args.params, args.validate, args.max_delay)
+    with _flags("params", "problem", "max_delay", "topics"):
+        res = identify(
+            args.problem,
+            args.logs,
+            args.params,
+            args.validate,
+            args.max_delay,
+            topics=args.topics,
+        )
     out = Path(args.output)
     names = ["identified.yaml", "identify.pdf", "summary.json"]
     command = " ".join(["diffsim", *args.argv])
@@ -645,9 +652,21 @@ def build_parser() -> argparse.ArgumentParser:
         "information. Writes DIR/identified.yaml (the problem with the identified robot and "
         "estimator model), DIR/summary.json and DIR/identify.pdf.",
     )
-    p.add_argument("logs", nargs="+", help="experiment CSV logs (as diffsim simulate writes)")
+    p.add_argument(
+        "logs",
+        nargs="+",
+        help="experiment logs: CSV (as diffsim simulate writes) or ROS 2 bags (.mcap, .db3, a "
+        "bag directory)",
+    )
     p.add_argument("--problem", required=True, help="the problem the experiments ran (sensors, dt)")
     p.add_argument("--validate", nargs="*", default=[], help="logs to score the fit on")
+    p.add_argument(
+        "--topics",
+        metavar="ROLE=TOPIC,...",
+        help="the bags' topic map: commands=TOPIC (Float64MultiArray [right, left] or Twist), "
+        "wheels=TOPIC (JointState; right_joint=NAME, left_joint=NAME), pose=TOPIC "
+        "(PoseStamped or Odometry); a role not given is the bag's one topic of its types",
+    )
     known, default = _core.identify_parameters()  # the core's parameter registry
     also = " ".join(n for n in known if n not in default)
     p.add_argument(

@@ -14,6 +14,7 @@ OPTIONAL_MODULES = {
     "torchrl": "torchrl",
     "tensordict": "torchrl",
     "ray": "rllib",
+    "rosbags": "bags",
 }
 
 

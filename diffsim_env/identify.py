@@ -19,6 +19,7 @@ import numpy as np
 import diffsim_env._core as _core
 from diffsim_env.logs import strict_json
 from diffsim_env.problem import ProblemLike, load_problem
+from diffsim_env.resample import STEP_RTOL, Stream, check_increasing, resample, step_summary
 
 #: What a real robot records: the only columns identification reads.
 EXPERIMENT_COLUMNS = ("t", "ur_cmd", "ul_cmd", "ur_hat", "ul_hat", "meas_x", "meas_y", "meas_theta")
@@ -164,6 +165,34 @@ def read_log(path: str | Path, columns: Sequence[str] | None = None) -> dict[str
     return {n: data[:, j] for j, n in enumerate(wanted)}
 
 
+def _check_values(cols: np.ndarray, name: str) -> None:
+    """The experiment columns' values (``(T, 8)``, as :data:`EXPERIMENT_COLUMNS`): finite
+    commands and encoder readings, measurements all NaN or all finite, at least
+    ``MIN_MEASURED_TICKS`` measured rows; else a LogError naming the row (from 1)."""
+    meas = cols[:, 5:8]
+    unmeasured = np.isnan(meas).all(axis=1)
+    bad = ~np.isfinite(cols)
+    bad[unmeasured, 5:8] = False
+    if bad.any():
+        row = int(np.argmax(bad.any(axis=1)))
+        i = int(np.argmax(bad[row]))
+        why = (
+            " (a tick without a pose measurement has all three of meas_x, meas_y, meas_theta NaN)"
+            if i >= 5
+            else ""
+        )
+        raise LogError(
+            f"{name}: row {row + 1} has a non-finite {EXPERIMENT_COLUMNS[i]} ({cols[row, i]}){why}"
+        )
+    measured = len(cols) - int(unmeasured.sum())
+    if measured < _core.MIN_MEASURED_TICKS:
+        which = "none" if measured == 0 else f"only {measured}"
+        raise LogError(
+            f"{name}: {which} of its {len(cols)} rows have a pose measurement (meas_x, meas_y, "
+            f"meas_theta not NaN); identification needs at least {_core.MIN_MEASURED_TICKS}"
+        )
+
+
 def experiment_array(log: dict[str, np.ndarray], dt: float, name: str = "log") -> np.ndarray:
     """The ``(T, 7)`` array the core fits (commands, encoders, measurements), after checks.
 
@@ -181,36 +210,87 @@ def experiment_array(log: dict[str, np.ndarray], dt: float, name: str = "log") -
     if len(t) < 3:
         raise LogError(f"{name}: needs at least 3 rows, got {len(t)}")
     cols = np.column_stack([np.asarray(log[c], dtype=float) for c in EXPERIMENT_COLUMNS])
-    meas = cols[:, 5:8]
-    unmeasured = np.isnan(meas).all(axis=1)
-    bad = ~np.isfinite(cols)
-    bad[unmeasured, 5:8] = False
-    if bad.any():
-        row = int(np.argmax(bad.any(axis=1)))
-        i = int(np.argmax(bad[row]))
-        why = (
-            " (a tick without a pose measurement has all three of meas_x, meas_y, meas_theta NaN)"
-            if i >= 5
-            else ""
-        )
-        raise LogError(
-            f"{name}: row {row + 1} has a non-finite {EXPERIMENT_COLUMNS[i]} ({cols[row, i]}){why}"
-        )
-    measured = len(t) - int(unmeasured.sum())
-    if measured < _core.MIN_MEASURED_TICKS:
-        which = "none" if measured == 0 else f"only {measured}"
-        raise LogError(
-            f"{name}: {which} of its {len(t)} rows have a pose measurement (meas_x, meas_y, "
-            f"meas_theta not NaN); identification needs at least {_core.MIN_MEASURED_TICKS}"
-        )
+    _check_values(cols, name)
     steps = np.diff(t)
-    if not np.allclose(steps, dt, rtol=1e-6, atol=1e-9):
+    if not _exact_steps(steps, dt):
         i = int(np.argmax(np.abs(steps - dt)))
         raise LogError(
             f"{name}: time step {steps[i]:.6g} s at row {i + 2} does not match the problem's "
             f"time_step {dt:.6g} s"
         )
     return np.ascontiguousarray(cols[:, 1:])
+
+
+def _exact_steps(steps: np.ndarray, dt: float) -> bool:
+    return bool(np.allclose(steps, dt, rtol=STEP_RTOL, atol=1e-9))
+
+
+def experiment(
+    log: dict[str, np.ndarray], dt: float, name: str = "log"
+) -> tuple[np.ndarray, str | None]:
+    """The ``(T, 7)`` array the core fits from a log's columns, resampled onto the problem's
+    time step when its time column is another's or jitters; and the line that says so
+    (``None`` for a log at the problem's step, used as it is: :func:`experiment_array`).
+
+    Resampled (:func:`diffsim_env.resample.resample`): the grid starts at the first row;
+    commands held, encoder speeds and poses interpolated, a tick without a pose row within
+    half a tick predicted only. Raises :class:`LogError` naming the log and the row (from 1):
+    time that does not increase, a gap of more than ``MAX_GAP_TICKS`` (5) ticks, and the
+    checks of :func:`experiment_array`."""
+    missing = [c for c in EXPERIMENT_COLUMNS if c not in log]
+    if missing:
+        raise LogError(f"{name}: missing column(s) {', '.join(missing)}")
+    t = np.asarray(log["t"], dtype=float)
+    if len(t) < 3:
+        raise LogError(f"{name}: needs at least 3 rows, got {len(t)}")
+
+    def row(i: int) -> str:
+        return f"row {i + 1}"
+
+    check_increasing(Stream(t, np.empty((len(t), 0)), "rows", row), name)
+    if _exact_steps(np.diff(t), dt):
+        return experiment_array(log, dt, name), None
+    cols = np.column_stack([np.asarray(log[c], dtype=float) for c in EXPERIMENT_COLUMNS])
+    _check_values(cols, name)
+    posed = ~np.isnan(cols[:, 5])
+    grid, what = resample(
+        Stream(t - t[0], cols[:, 1:3], "commands", row),
+        Stream(t - t[0], cols[:, 3:5], "encoder speeds", row),
+        Stream(
+            t[posed] - t[0], cols[posed, 5:8], "poses", lambda i: row(int(np.flatnonzero(posed)[i]))
+        ),
+        dt,
+        name,
+    )
+    note = (
+        f"{name}: its time column is not at the problem's time_step {dt:.6g} s "
+        f"(steps {step_summary(t)}): resampled from its {len(t)} rows onto {what}"
+    )
+    return experiment_array(grid, dt, name), note
+
+
+def load_experiment(
+    item: dict[str, np.ndarray] | str | Path,
+    problem: Any,
+    name: str,
+    topics: Any = None,
+) -> tuple[np.ndarray, str | None]:
+    """One log (a dict of columns, a CSV path or a ROS 2 bag: a ``.mcap`` or ``.db3`` file or
+    a bag directory) as the ``(T, 7)`` array the core fits, and the line saying how it was
+    resampled (``None``: used as it is)."""
+    if isinstance(item, str | Path):
+        from diffsim_env import bags
+
+        if bags.is_bag(Path(item)):
+            streams, how = bags.read_bag(Path(item), topics, problem)
+            grid, what = resample(*streams, problem.dt, name)
+            note = (
+                f"{name}: a ROS 2 bag, {how}; resampled onto the problem's time_step "
+                f"{problem.dt:.6g} s from the first command (t = 0): {what}"
+            )
+            return experiment_array(grid, problem.dt, name), note
+        item = read_log(item, EXPERIMENT_COLUMNS)
+    return experiment(item, problem.dt, name)
 
 
 def identify(
@@ -220,6 +300,7 @@ def identify(
     validate: Sequence[dict[str, np.ndarray] | str | Path] = (),
     max_delay: int = DEFAULT_MAX_DELAY,
     experiments: Sequence[ProblemLike] | None = None,
+    topics: str | dict[str, str] | None = None,
 ) -> dict[str, Any]:
     """Identify the true robot from experiment logs.
 
@@ -230,9 +311,12 @@ def identify(
             robot section's values. Fitted ones start from the data (least squares) or generic
             values, never from the robot section, which in a simulated experiment is the
             hidden truth; the estimator's model is the fallback start of r and L.
-        logs: experiment logs (dicts of columns, or CSV paths); only
-            :data:`EXPERIMENT_COLUMNS` are read. A tick without a pose measurement has all
-            three ``meas_*`` NaN and is predicted only (its innovation NaN in ``traces``).
+        logs: experiment logs (dicts of columns, CSV paths, or ROS 2 bags: a ``.mcap`` or
+            ``.db3`` file or a bag directory); of a CSV log only :data:`EXPERIMENT_COLUMNS`
+            are read. A tick without a pose measurement has all three ``meas_*`` NaN and is
+            predicted only (its innovation NaN in ``traces``). A log whose time column jitters
+            or has another step than the problem's, and every bag, is resampled onto the
+            problem's time step (``resampled``, and a warning, say how).
         params: names from :data:`PARAMETERS` (default: radius, base, time constant, slip).
             With ``robot.delay_ticks`` (and at least one other), the actuation delay is
             profiled: the others are fitted for each delay ``0..max_delay`` ticks and the
@@ -245,6 +329,10 @@ def identify(
         max_delay: the largest delay the profile tries, in ticks (``[0, 10]``).
         experiments: per log, the problem it ran (default: ``problem`` for every log): the
             model check's bootstrap simulates each log's own experiment on the fitted robot.
+        topics: for bags, the topic map: ``{"commands": TOPIC, "wheels": TOPIC, "pose":
+            TOPIC, "right_joint": NAME, "left_joint": NAME}`` or the same as
+            ``"commands=/cmd,wheels=/joint_states"``; a role not given is the bag's one topic
+            of its types (:mod:`diffsim_env.bags`).
 
     Returns:
         ``estimates`` (``{name: {value, std, ci95, robust_std}}``: the Fisher (Cramér-Rao)
@@ -267,7 +355,8 @@ def identify(
         ``statistic``, ``threshold`` (and ``lower`` for a band), ``pass``, and on a failure
         its ``suggestion``), ``model_fits``, the false-alarm ``level`` and the bootstrap's
         ``replicates`` the thresholds come from, ``correlations`` for plots, and
-        ``warning``: the one line of a failed check (also in ``warnings``). See
+        ``warning``: the one line of a failed check (also in ``warnings``). ``resampled``:
+        one line per log that was resampled (first in ``warnings`` too). See
         ``docs/identification.md``.
     """
     p = load_problem(problem)
@@ -281,12 +370,23 @@ def identify(
         if isinstance(v, str | Path | dict):
             raise TypeError(f"{arg}: expected a list of logs (paths or dicts of columns), got one")
 
+    from diffsim_env import bags
+
+    topic_map = bags.topic_map(topics)
+    if topics is not None and not any(
+        isinstance(x, str | Path) and bags.is_bag(Path(x)) for x in (*logs, *validate)
+    ):
+        raise ValueError("topics: given, but no log is a ROS 2 bag (.mcap, .db3, a bag directory)")
+    notes: list[str] = []
+
     def arrays(items: Sequence[Any], what: str) -> list[np.ndarray]:
         out = []
         for i, item in enumerate(items):
             name = str(item) if isinstance(item, str | Path) else f"{what}[{i}]"
-            log = read_log(item, EXPERIMENT_COLUMNS) if isinstance(item, str | Path) else item
-            out.append(experiment_array(log, p.dt, name))
+            a, note = load_experiment(item, p, name, topic_map)
+            out.append(a)
+            if note is not None:
+                notes.append(note)
         return out
 
     exps = arrays(logs, "logs")
@@ -377,6 +477,9 @@ def identify(
         str(x) if isinstance(x, str | Path) else f"validate[{i}]" for i, x in enumerate(validate)
     ]
     res["experiments"] = exps
+    # How logs not at the problem's step (jittered CSV logs, bags) were put onto it: said.
+    res["resampled"] = notes
+    res["warnings"][:0] = notes
     # Each log against the experiment it ran (in the active loop, its round's: not the belief's).
     res["warnings"].extend(partial_logs(runs or [p] * len(exps), res))
     return res

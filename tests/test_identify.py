@@ -204,11 +204,13 @@ def test_bad_logs_exit_2_with_one_line(logs, tmp_path, capsys):
         "missing column",
         "ur_hat",
     )
-    slow = write("dt.csv", {**full, "t": full["t"] * 2})
+    # Rows 10 ticks apart: more than MAX_GAP_TICKS (a log at another step within it is
+    # resampled: tests/test_recorded_logs.py).
+    slow = write("dt.csv", {**full, "t": full["t"] * 10})
     one_line_error(
         capsys,
         ["identify", slow, "--problem", "peer_default", "--output", str(tmp_path / "o2")],
-        "time step",
+        "come every 0.1 s (median), more than 5 ticks",
         "time_step",
     )
     nan = dict(full)
