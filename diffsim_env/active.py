@@ -738,7 +738,6 @@ class _Loop:
         kept = self.exp_dir / f"round_{k}.csv"
         log_path = Path(self.plant_fn(exp_path, kept, k))
         try:
-            _check_plant_log(log_path, k, self.model.dt)
             self._check_against_experiment(k, log_path, exp_path)
         except PlantError as e:  # with what was stopped of the plant's processes, if any
             left = [n for n in getattr(self.plant_fn, "notes", []) if n.startswith(f"round {k}:")]
@@ -816,24 +815,24 @@ class _Loop:
         return fitres
 
     def _check_against_experiment(self, k: int, log: Path, experiment: Path) -> None:
-        """The log is of this round's experiment: its rows are the experiment's ticks (a
-        partial log is refused), and it is no earlier round's log returned again (its
-        information would count twice): a :class:`PlantError` naming it otherwise."""
-        from diffsim_env.identify import experiment_array
-
-        dt = self.model.dt
-        new = experiment_array(read_log(log, EXPERIMENT_COLUMNS), dt, str(log))
+        """The log is one identification reads (:func:`_read_plant_log`) and of this round's
+        experiment: its ticks are the experiment's (a partial log is refused; one resampled
+        from another step or jittered stamps may differ by a tick), and it is no earlier
+        round's log returned again (its information would count twice): a
+        :class:`PlantError` naming it otherwise."""
+        new, note = _read_plant_log(log, k, self.model.dt)
         for j, old in enumerate(self.logs, start=1):
-            before = experiment_array(read_log(old, EXPERIMENT_COLUMNS), dt, str(old))
+            before, _ = _read_plant_log(old, k, self.model.dt)
             if before.shape == new.shape and np.array_equal(before, new, equal_nan=True):
                 raise PlantError(
                     f"round {k}: the plant's log {log} is round {j}'s log again ({old.name}): "
                     "a driver that returned an old log? (its information would count twice)"
                 )
         n = load_problem(experiment).n_ticks
-        if len(new) != n:
+        if abs(len(new) - n) > (note is not None):
             raise PlantError(
-                f"round {k}: the plant's log {log} has {len(new)} rows for an experiment of "
+                f"round {k}: the plant's log {log} has {len(new)} "
+                f"{'ticks once resampled' if note else 'rows'} for an experiment of "
                 f"{n} ticks ({experiment.name}): a partial log (the driver stopped early, or "
                 "logged at another rate)"
             )
@@ -1099,15 +1098,16 @@ def _predicted_gain(
     return (math.sqrt(max(before, 0.0)) - math.sqrt(max(after, 0.0))) / cost
 
 
-def _check_plant_log(path: Path, round_: int, dt: float) -> None:
-    """The plant's log is a regular text file within the size limit and has what
-    identification reads (columns, time step, finite numbers; a tick without a pose
-    measurement has all three ``meas_*`` NaN, and at least 3 ticks have one): a
-    :class:`PlantError` naming the round otherwise."""
-    from diffsim_env.identify import experiment_array
+def _read_plant_log(path: Path, round_: int, dt: float) -> tuple[np.ndarray, str | None]:
+    """The plant's log as identification reads it (:func:`diffsim_env.identify.experiment`:
+    a regular text file within the size limit, the columns it needs, finite numbers, a tick
+    without a pose measurement with all three ``meas_*`` NaN; another time step or jittered
+    stamps resampled onto ``dt``), and the line saying how it was resampled (``None``: used
+    as it is); a :class:`PlantError` naming the round otherwise."""
+    from diffsim_env.identify import experiment
 
     try:
-        experiment_array(read_log(path, EXPERIMENT_COLUMNS), dt, str(path))
+        return experiment(read_log(path, EXPERIMENT_COLUMNS), dt, str(path))
     except LogError as e:
         raise PlantError(f"round {round_}: the plant's log {e}") from e
 

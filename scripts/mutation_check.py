@@ -165,7 +165,7 @@ MUTANTS = [
     Mutant(
         "partial_log",
         "diffsim_env/active.py",
-        "        if len(new) != n:\n            raise PlantError(",
+        "        if abs(len(new) - n) > (note is not None):\n            raise PlantError(",
         "        if False:\n            raise PlantError(",
         (T + "test_log_checks.py",),
         "a log of part of the experiment is fitted without a word",

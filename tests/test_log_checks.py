@@ -103,6 +103,33 @@ def test_the_active_loop_refuses_a_partial_log(tmp_path):
         active_tune(plant, "empty", budget=1, output=None, pdf=False, **SMALL)
 
 
+def test_the_active_loop_resamples_a_plant_log_at_another_rate_and_says_so(tmp_path):
+    # A driver that logs at twice the control rate: between two ticks the command held, the
+    # readings halfway. Resampled onto the problem's step, it is the log of the ticks.
+    hidden = SimulatedPlant("empty")
+
+    def plant(experiment: Path) -> Path:
+        cols = read_log(Path(hidden(experiment, tmp_path / "ticks.csv", 1)))
+        t = cols["t"]
+        fine = np.arange(2 * len(t) - 1) * (t[1] - t[0]) / 2
+        held = np.minimum(np.arange(len(fine)) // 2, len(t) - 1)
+        out = {c: np.interp(fine, t, v) for c, v in cols.items()}
+        out |= {c: cols[c][held] for c in ("ur_cmd", "ul_cmd")}
+        out["t"] = fine
+        path = tmp_path / "fast.csv"
+        names = list(out)
+        np.savetxt(
+            path, np.column_stack([out[c] for c in names]), delimiter=",",
+            header=",".join(names), comments="",
+        )  # fmt: skip
+        return path
+
+    res = active_tune(plant, "empty", budget=1, output=None, pdf=False, **SMALL)
+    said = [w for w in res["rounds"][1]["warnings"] if "resampled" in w]
+    assert said, res["rounds"][1]["warnings"]
+    assert res["rounds"][1]["model_check"]["model_fits"]
+
+
 def test_a_relative_log_path_naming_two_files_is_refused(tmp_path, monkeypatch):
     exp_dir = tmp_path / "experiments"
     exp_dir.mkdir()
