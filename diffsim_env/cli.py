@@ -229,6 +229,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
         cost=args.cost,
         progress=not args.quiet,
         say=say,
+        filter=args.filter,
     )
     print(tune.table(summary))
     print(f"wrote {args.output}/tuned.yaml, trials.csv, convergence.pdf, summary.json")
@@ -642,6 +643,12 @@ def build_parser() -> argparse.ArgumentParser:
         "the established implementation (pose against the reference one tick older)",
     )
     p.add_argument("--heldout", type=int, default=1000, help="held-out seeds (default: 1000)")
+    p.add_argument(
+        "--filter",
+        action="store_true",
+        help="tune the filter's process noise too (estimator.proc_pos_std, proc_theta_std; "
+        "with gp, tpe or cmaes)",
+    )
     _outputs(p, cmd_tune, "results/tune", "output directory", quiet="no progress")
 
     p = sub.add_parser(

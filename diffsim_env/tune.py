@@ -140,17 +140,18 @@ def training_seeds(seed: int, realizations: int) -> np.ndarray:
     return np.arange(realizations, dtype=np.uint64) + np.uint64(seed * 10**6)
 
 
-def knobs(p: Any) -> tuple[tuple[str, ...], list[float], str]:
-    """What a study of ``p`` tunes, as its control law states it (``Problem.knobs``): names,
-    given values and the summary's key (the seven gains of the geometric law, or MPC's four
-    weights)."""
-    k = p.knobs
-    return tuple(k["names"]), list(k["values"]), k["key"]
+def knobs(p: Any, filter: bool = False) -> tuple[tuple[str, ...], list[float], str]:
+    """What a study of ``p`` tunes, as the core states it (``Problem.tuning_knobs``): names,
+    given values and the summary's key (the seven gains of the geometric law, or MPC's
+    weights; with ``filter``, the filter's process noise after them, and the key ends in
+    ``_filter``)."""
+    k = p.tuning_knobs(filter)
+    return tuple(k["names"]), list(k["values"]), k["key"] + ("_filter" if filter else "")
 
 
-def with_knobs(p: Any, values: list[float]) -> Any:
+def with_knobs(p: Any, values: list[float], filter: bool = False) -> Any:
     """``p`` with these values of its :func:`knobs`."""
-    return p.with_knobs(values, knobs(p)[2])
+    return p.with_knobs(values, knobs(p, filter)[2], filter=filter)
 
 
 def bounds(
@@ -185,14 +186,15 @@ def heldout(
     n: int,
     threads: int | None = None,
     metric: str = "tracking_cost",
+    filter: bool = False,
 ) -> dict[str, Any]:
     """Each row of :func:`knobs` values on the same ``n`` held-out seeds: means with 95% CIs
     (of ``metric`` and of the other tracking cost), and the paired difference of ``metric`` of
     the last row against the first."""
     seeds = np.arange(n, dtype=np.uint64) + np.uint64(HELDOUT_SEED0)
     names = list(rows)
-    key = knobs(problem)[2]
-    out = batch_rollout(problem, [rows[k] for k in names], seeds, threads=threads)
+    key = knobs(problem, filter)[2]
+    out = batch_rollout(problem, [rows[k] for k in names], seeds, threads=threads, filter=filter)
     res: dict[str, Any] = {"seeds": [int(seeds[0]), int(seeds[-1])], "n": n, "metric": metric}
     for i, k in enumerate(names):
         res[k] = {key: rows[k]}
@@ -227,6 +229,7 @@ def fit(
     storage: str | None = None,
     study: str | None = None,
     progress: bool = False,
+    filter: bool = False,
 ) -> dict[str, Any]:
     """Tune the knobs of ``problem`` (its gains, or an MPC problem's weights) on ``seeds``;
     the best values found. No outputs, no held-out check: the tuning of :func:`tune` alone.
@@ -250,6 +253,9 @@ def fit(
         storage: an Optuna RDB URL (Optuna samplers only).
         study: the study's name in ``storage``.
         progress: Optuna's progress bar (on a terminal).
+        filter: tune the filter's process noise too (``estimator.proc_pos_std``,
+            ``estimator.proc_theta_std``, after the law's knobs): with an Optuna sampler
+            only (the gradient sampler differentiates the gains).
 
     Returns:
         ``values`` (the best, in the order of ``names``), ``cost`` (their mean cost on
@@ -267,8 +273,8 @@ def fit(
         raise TuneError(f"--cost: expected one of {', '.join(COSTS)}, got {cost!r}")
     metric = COSTS[cost]
     p = load_problem(problem)
-    names, given, key = knobs(p)
-    sampler = _resolve_sampler(sampler, p, storage)
+    names, given, key = _knobs_checked(p, filter)
+    sampler = _resolve_sampler(sampler, p, storage, filter)
     if sampler == "gradient" and storage is not None:
         raise TuneError(
             "--storage: the gradient sampler does not use Optuna storage (its descents are "
@@ -299,6 +305,7 @@ def fit(
         storage=storage,
         study=study,
         progress=progress,
+        filter=filter,
     )
     firsts = [t["cost"] for t in res["trials"] if t["design"] == 0]
     return {
@@ -363,11 +370,27 @@ def _check_start(start: Any, names: tuple[str, ...]) -> list[float]:
     return [float(x) for x in v]
 
 
-def _resolve_sampler(sampler: str | None, p: Any, storage: str | None) -> str:
+def _knobs_checked(p: Any, filter: bool) -> tuple[tuple[str, ...], list[float], str]:
+    """:func:`knobs`, a :class:`TuneError` naming ``--filter`` for a problem without a
+    filter."""
+    try:
+        return knobs(p, filter)
+    except ValueError as e:
+        raise TuneError(f"--{e}") from None
+
+
+def _resolve_sampler(sampler: str | None, p: Any, storage: str | None, filter: bool = False) -> str:
     if sampler is None:
-        return STUDY_SAMPLER if not p.differentiable or storage is not None else DEFAULT_SAMPLER
+        black_box = not p.differentiable or storage is not None or filter
+        return STUDY_SAMPLER if black_box else DEFAULT_SAMPLER
     if sampler not in SAMPLERS:
         raise TuneError(f"--sampler: expected one of {', '.join(SAMPLERS)}, got {sampler!r}")
+    if sampler == "gradient" and filter:
+        raise TuneError(
+            "--sampler gradient: it differentiates the gains only, not the filter's process "
+            "noise (--filter); use gp, tpe or cmaes, or leave --sampler out (the default is "
+            f"{STUDY_SAMPLER} with --filter)"
+        )
     if sampler == "gradient" and not p.differentiable:
         raise TuneError(
             f"--sampler gradient: the problem's controller (controller.type: "
@@ -524,7 +547,7 @@ def _optuna(**a: Any) -> dict[str, Any]:
     n_before = len(st.trials)
 
     def cost_of(g: list[float]) -> float:
-        return float(batch_rollout(p, [g], seeds)[metric].mean())
+        return float(batch_rollout(p, [g], seeds, filter=a["filter"])[metric].mean())
 
     def attrs(c: float) -> dict[str, Any]:
         return {"worker": worker, "wall": time.perf_counter() - t0, metric: c}
@@ -534,7 +557,9 @@ def _optuna(**a: Any) -> dict[str, Any]:
         # The process that creates the study runs its opening design (the given gains first)
         # and records the trials directly: no waiting queue for concurrent workers to race on.
         rows = design[:remaining]
-        costs = batch_rollout(p, [[r[n] for n in names] for r in rows], seeds)[metric]
+        costs = batch_rollout(p, [[r[n] for n in names] for r in rows], seeds, filter=a["filter"])[
+            metric
+        ]
         for i, (params, c) in enumerate(zip(rows, costs.mean(axis=1), strict=True)):
             st.add_trial(
                 optuna.trial.create_trial(
@@ -597,9 +622,11 @@ def tune(
     progress: bool = True,
     say: Callable[[str], None] = lambda _m: None,
     cost: str = "aligned",
+    filter: bool = False,
 ) -> dict[str, Any]:
     """Tune the gains of ``problem`` with :func:`fit` on :func:`training_seeds` (see the
     module docstring), check them on held-out seeds, write the outputs. Returns the summary.
+    ``filter``: the filter's process noise is tuned too (see :func:`fit`).
     ``sampler=None``: :data:`DEFAULT_SAMPLER` (:data:`STUDY_SAMPLER` for an MPC problem or
     with ``storage``);
     ``cost``: ``"aligned"`` (``tracking_cost``) or ``"legacy"`` (``tracking_cost_legacy``,
@@ -614,13 +641,14 @@ def tune(
     if cost not in COSTS:
         raise TuneError(f"--cost: expected one of {', '.join(COSTS)}, got {cost!r}")
     p = load_problem(problem)
-    sampler = _resolve_sampler(sampler, p, storage)
-    names, given, key = knobs(p)
+    names, given, key = _knobs_checked(p, filter)
+    sampler = _resolve_sampler(sampler, p, storage, filter)
     seeds = training_seeds(seed, realizations)
-    # The cost is part of the name: a shared study never mixes the two objectives.
+    # The cost and the knobs are part of the name: a shared study never mixes objectives.
     study_name = study or (
         f"diffsim-{Path(str(problem)).stem}-{sampler}-s{seed}-r{realizations}"
         + ("" if cost == "aligned" else f"-{cost}")
+        + ("-filter" if filter else "")
     )
     say(f"{trials} trials of {realizations} realizations, sampler {sampler}, study {study_name}")
     res = fit(
@@ -634,12 +662,13 @@ def tune(
         storage=storage,
         study=study_name,
         progress=progress,
+        filter=filter,
     )
     metric, box, best = res["metric"], res["box"], res["values"]
 
     say(f"held-out evaluation on {heldout_seeds} seeds")
     t1 = time.perf_counter()
-    ho = heldout(p, {"given": given, "tuned": best}, heldout_seeds, metric=metric)
+    ho = heldout(p, {"given": given, "tuned": best}, heldout_seeds, metric=metric, filter=filter)
     ho_wall = time.perf_counter() - t1
     summary = {
         "problem": str(problem),
@@ -657,11 +686,12 @@ def tune(
         "controller": p.controller_type,
         "tuned": list(names),
         "key": key,
+        "filter": filter,
         "search_space": {n: {"low": box[n][0], "high": box[n][1], "log": True} for n in names},
         f"given_{key}": given,
         f"tuned_{key}": best,
         "training_cost": {
-            "given": float(batch_rollout(p, [given], seeds)[metric].mean()),
+            "given": float(batch_rollout(p, [given], seeds, filter=filter)[metric].mean()),
             "given_clipped_into_the_space": res["start_cost"],
             "tuned": res["cost"],
         },
@@ -719,11 +749,15 @@ def _write_outputs(
 def _write_staged(
     paths: dict[str, Path], p: Any, trials: list[dict[str, Any]], summary: dict[str, Any]
 ) -> None:
-    names, _, key = knobs(p)
+    filter = summary["filter"]
+    names, _, key = knobs(p, filter)
+    what = key.removesuffix("_filter").replace("_", " ") + (
+        " and filter process noise" if filter else ""
+    )
     paths["tuned.yaml"].write_text(
-        f"# The problem with the {key.replace('_', ' ')} found by `diffsim tune` "
+        f"# The problem with the {what} found by `diffsim tune` "
         f"({summary['sampler']}, study {summary['study']}, {summary['trials_in_study']} "
-        "trials).\n" + with_knobs(p, summary[f"tuned_{key}"]).to_yaml()
+        "trials).\n" + with_knobs(p, summary[f"tuned_{key}"], filter).to_yaml()
     )
     with open(paths["trials.csv"], "w", newline="") as f:
         w = csv.writer(f)

@@ -398,6 +398,7 @@ def batch_rollout(
     threads: int | None = None,
     *,
     gains: Any = None,
+    filter: bool = False,
 ) -> dict[str, np.ndarray]:
     """Whole episodes for every row of the law's knobs and every seed, in one batch
     whatever the law.
@@ -416,6 +417,8 @@ def batch_rollout(
             whatever the law (with MPC, those of its fallback law). The keyword of this
             argument before knob rows; for the geometric law ``gains=`` and ``knobs=`` are
             the same rows.
+        filter: the knob rows hold, after the law's, the filter's process noise
+            ``[proc_pos_std, proc_theta_std]`` (``problem.tuning_knobs(filter=True)``).
 
     Returns:
         a dict of ``(M, R)`` arrays: ``tracking_cost``, ``rms_pos``, ``rms_heading``,
@@ -435,7 +438,7 @@ def batch_rollout(
             a = args.real_array(name, v)
             if a.ndim == 1:
                 a = a[None, :]
-            width = 7 if name == "gains" else len(p.knobs["names"])
+            width = 7 if name == "gains" else len(p.tuning_knobs(bool(filter))["names"])
             if a.ndim != 2 or (name == "gains" and a.shape[1] != width):
                 raise ValueError(f"{name}: expected shape (M, {width}), got {a.shape}")
             rows[name] = np.ascontiguousarray(a)
@@ -453,6 +456,7 @@ def batch_rollout(
         np.ascontiguousarray(s.astype(np.uint64)),
         threads,
         gains=rows.get("gains"),
+        filter=bool(filter),
     )
     result = {name: out[:, :, j] for j, name in enumerate(METRICS)}
     result["collided"] = result["collided"] > 0.5

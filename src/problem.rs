@@ -5,10 +5,10 @@ use std::io::Read;
 use std::path::Path;
 use std::sync::Arc;
 
-use crate::config::{parse_yaml, Gains, ProblemConfig, Waypoint};
-use crate::control::ControlLaw;
+use crate::config::{parse_yaml, EstimatorKind, Gains, ProblemConfig, Waypoint};
+use crate::control::{ControlLaw, KnobSetting, Knobs};
 use crate::error::ConfigError;
-use crate::limits::{num, MAX_REFERENCE_MAGNITUDE};
+use crate::limits::{num, positive, up_to, MAX_NOISE, MAX_REFERENCE_MAGNITUDE};
 use crate::math::{Pose, Wheels};
 use crate::model::estimator::Estimator;
 use crate::model::planner::Reference;
@@ -17,6 +17,11 @@ use crate::model::sensors::Sensors;
 use crate::model::world::World;
 use crate::model::Models;
 use crate::randomize::DrawStats;
+
+/// The knobs [`Problem::knobs`] adds after the law's with `filter`: the standard deviations
+/// of the process noise the estimator's filter assumes (`estimator.proc_pos_std`,
+/// `estimator.proc_theta_std`).
+pub const FILTER_KNOB_NAMES: [&str; 2] = ["proc_pos_std", "proc_theta_std"];
 
 /// A problem ready to simulate. Immutable; share it with `Arc`.
 #[derive(Debug, Clone, PartialEq)]
@@ -246,16 +251,90 @@ impl Problem {
     /// The same problem with other values of its law's knobs ([`ControlLaw::knobs`]: the
     /// gains, or MPC's weights), no replanning; errors name `arg`.
     pub fn with_knobs(&self, values: &[f64], arg: &str) -> Result<Self, ConfigError> {
-        let config = self.law.with_knobs(&self.config, values, arg)?;
-        Ok(self.with_law_config(config))
+        self.with_tuned(values, arg, false)
     }
 
-    /// The same problem with `config`, which differs from its own only in the control law's
-    /// settings (no replanning, no validation beyond the law's: the caller changed only what
-    /// [`ControlLaw::apply_knobs`] validated).
+    /// What tuning may change: the law's knobs ([`ControlLaw::knobs`]) and, with `filter`,
+    /// after them the process noise the estimator's filter assumes ([`FILTER_KNOB_NAMES`]);
+    /// an error naming `filter` for a problem without a filter (dead reckoning).
+    pub fn knobs(&self, filter: bool) -> Result<Knobs, ConfigError> {
+        let mut k = self.law.knobs(&self.config);
+        if filter {
+            self.check_filter()?;
+            let e = &self.config.estimator;
+            k.names.extend(FILTER_KNOB_NAMES);
+            k.values.extend([e.proc_pos_std, e.proc_theta_std]);
+        }
+        Ok(k)
+    }
+
+    /// These values of [`Problem::knobs`] (with `filter` or not), validated, as what they
+    /// change ([`KnobSetting`]: the filter's knobs live in the problem's configuration);
+    /// errors name `arg[i]` / `arg.name`.
+    pub fn apply_knobs(
+        &self,
+        values: &[f64],
+        arg: &str,
+        filter: bool,
+    ) -> Result<KnobSetting, ConfigError> {
+        if !filter {
+            return self.law.apply_knobs(&self.config, values, arg);
+        }
+        let names = self.knobs(true)?.names;
+        if values.len() != names.len() {
+            return Err(ConfigError::new(
+                arg,
+                format!(
+                    "needs {} values ({}), got {}",
+                    names.len(),
+                    names.join(", "),
+                    values.len()
+                ),
+            ));
+        }
+        let (law, noise) = values.split_at(values.len() - FILTER_KNOB_NAMES.len());
+        let mut config = self.law.with_knobs(&self.config, law, arg)?;
+        for (name, v) in FILTER_KNOB_NAMES.iter().zip(noise) {
+            let field = format!("{arg}.{name}");
+            positive(&field, *v)?;
+            up_to(&field, *v, MAX_NOISE, "")?;
+        }
+        config.estimator.proc_pos_std = noise[0];
+        config.estimator.proc_theta_std = noise[1];
+        Ok(KnobSetting::Config(Box::new(config)))
+    }
+
+    /// The same problem with these values of [`Problem::knobs`] (with `filter` or not), no
+    /// replanning; errors name `arg`.
+    pub fn with_tuned(&self, values: &[f64], arg: &str, filter: bool) -> Result<Self, ConfigError> {
+        Ok(match self.apply_knobs(values, arg, filter)? {
+            KnobSetting::Gains(gains) => {
+                let mut config = self.config.clone();
+                config.controller.gains = gains;
+                self.with_law_config(config)
+            }
+            KnobSetting::Config(config) => self.with_law_config(*config),
+        })
+    }
+
+    fn check_filter(&self) -> Result<(), ConfigError> {
+        match self.config.estimator.kind {
+            EstimatorKind::Kf => Ok(()),
+            EstimatorKind::Dr => Err(ConfigError::new(
+                "filter",
+                "the problem's estimator is dead reckoning (estimator.type: dr): it has no \
+                 filter whose process noise could be tuned",
+            )),
+        }
+    }
+
+    /// The same problem with `config`, which differs from its own only in what
+    /// [`Problem::apply_knobs`] changes and validated: the control law's settings and the
+    /// filter's process noise (no replanning; the law and the estimator are rebuilt).
     pub(crate) fn with_law_config(&self, config: ProblemConfig) -> Self {
         let mut p = self.clone();
         p.law = ControlLaw::from_config(&config);
+        p.estimator = Estimator::from_config(&config);
         p.config = config;
         p
     }

@@ -206,6 +206,14 @@ def test_two_processes_share_a_postgresql_study(tmp_path):
         (["--timeout", "-1"], "--timeout must be finite and > 0"),
         (["--cost", "mean"], "--cost: invalid choice: 'mean'"),
         (["--problem", "nope"], "no bundled problem 'nope'"),
+        (
+            ["--filter", "--sampler", "gradient"],
+            "--sampler gradient: it differentiates the gains only, not the filter's",
+        ),
+        (
+            ["--filter", "--problem", "dead_reckoning"],
+            "--filter: the problem's estimator is dead reckoning",
+        ),
     ],
 )
 def test_bad_arguments_are_one_clear_line(tmp_path, args, message):
@@ -379,3 +387,41 @@ def test_the_cli_prints_an_mpc_problems_table(tmp_path):
     assert r.returncode == 0, r.stderr
     assert "| mpc_weights | position, heading, effort, rate |" in r.stdout
     assert json.loads((tmp_path / "out" / "summary.json").read_text())["key"] == "mpc_weights"
+
+
+@pytest.mark.parametrize("problem", ["tune_benchmark", "random_tracks_mpc"])
+def test_the_filters_process_noise_is_a_knob_after_the_laws(problem):
+    p = load_problem(problem)
+    law, k = p.knobs, p.tuning_knobs(filter=True)
+    est = p.to_dict()["estimator"]
+    assert k["names"] == [*law["names"], "proc_pos_std", "proc_theta_std"]
+    assert k["values"] == [*law["values"], est["proc_pos_std"], est["proc_theta_std"]]
+    seeds = np.arange(4)
+    plain = batch_rollout(p, [law["values"]], seeds)["tracking_cost"]
+    assert (batch_rollout(p, [k["values"]], seeds, filter=True)["tracking_cost"] == plain).all()
+    row = [*law["values"], 0.25 * est["proc_pos_std"], 4 * est["proc_theta_std"]]
+    other = batch_rollout(p, [row], seeds, filter=True)["tracking_cost"]
+    assert (other != plain).all()
+    # The problem with those values, written out and read again, runs the same episodes: the
+    # filter as well as the law is rebuilt from the changed configuration.
+    q = p.with_knobs(row, filter=True)
+    assert q.to_dict()["estimator"]["proc_pos_std"] == 0.25 * est["proc_pos_std"]
+    again = load_problem(q.to_dict())
+    assert (batch_rollout(again, None, seeds)["tracking_cost"] == other).all()
+    with pytest.raises(ValueError, match=r"knobs\[0\]\.proc_pos_std: must be > 0"):
+        batch_rollout(p, [[*law["values"], 0.0, 1.0]], seeds, filter=True)
+    with pytest.raises(ValueError, match=r"needs \d+ values \(.*proc_theta_std\), got"):
+        batch_rollout(p, [law["values"]], seeds, filter=True)
+
+
+def test_tune_with_the_filter_writes_its_process_noise(tmp_path):
+    s = tune_benchmark(
+        tmp_path / "o", trials=20, realizations=4, heldout_seeds=20, sampler="cmaes",
+        filter=True,
+    )  # fmt: skip
+    assert s["filter"] and s["key"] == "gains_filter" and len(s["tuned_gains_filter"]) == 9
+    assert s["tuned"][-2:] == ["proc_pos_std", "proc_theta_std"]
+    tuned = load_problem(tmp_path / "o" / "tuned.yaml").to_dict()
+    assert tuned["estimator"]["proc_pos_std"] == s["tuned_gains_filter"][7]
+    assert tuned["controller"]["gains"] == s["tuned_gains_filter"][:7]
+    assert s["training_cost"]["tuned"] <= s["training_cost"]["given"]

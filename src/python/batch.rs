@@ -311,12 +311,13 @@ const WATCH_MIN_TICKS: usize = 1_000_000;
 
 /// Whole episodes for every row and every seed (R,): an (M, R, 7) array of `tracking_cost,
 /// rms_pos, rms_heading, final_error, collided, tracking_cost_legacy, ticks`. The rows are
-/// `knobs` (M, K), rows of the problem's law's knobs (`Problem.knobs`), or `gains` (M, 7),
+/// `knobs` (M, K), rows of the problem's law's knobs (`Problem.knobs`; with `filter`, the
+/// filter's process noise after them: `Problem.tuning_knobs(filter=True)`), or `gains` (M, 7),
 /// rows of the geometric law's gains whatever the law (with MPC, its fallback's); neither:
 /// one row, the problem as it is. Ctrl-C stops it within a fraction of a second with
 /// `KeyboardInterrupt`.
 #[pyfunction]
-#[pyo3(signature = (problem, knobs, seeds, threads=None, *, gains=None))]
+#[pyo3(signature = (problem, knobs, seeds, threads=None, *, gains=None, filter=false))]
 pub fn batch_rollout<'py>(
     py: Python<'py>,
     problem: &PyProblem,
@@ -324,6 +325,7 @@ pub fn batch_rollout<'py>(
     seeds: PyReadonlyArray1<'py, u64>,
     threads: Option<i128>,
     gains: Option<PyReadonlyArray2<'py, f64>>,
+    filter: bool,
 ) -> PyResult<Bound<'py, PyArray3<f64>>> {
     let threads = match threads {
         None => None,
@@ -349,7 +351,7 @@ pub fn batch_rollout<'py>(
             let v = a
                 .as_slice()
                 .map_err(|_| PyValueError::new_err("knobs: must be C-contiguous"))?;
-            Rows::knobs(p, v, shape[0], shape[1], "knobs").map_err(super::config_err)?
+            Rows::knobs(p, v, shape[0], shape[1], "knobs", filter).map_err(super::config_err)?
         }
         (None, Some(a)) => {
             let shape = a.shape();

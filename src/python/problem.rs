@@ -276,13 +276,23 @@ impl PyProblem {
             .map_err(|e| PyValueError::new_err(e.to_string()))
     }
 
-    /// The same problem with these values of its [`knobs`](Problem.knobs) (no replanning); a
+    /// What a tuning may change: the law's [`knobs`](Problem.knobs) and, with `filter`, after
+    /// them the process noise the estimator's filter assumes (`proc_pos_std`,
+    /// `proc_theta_std`); a `ValueError` naming `filter` for dead reckoning.
+    #[pyo3(signature = (filter = false))]
+    fn tuning_knobs<'py>(&self, py: Python<'py>, filter: bool) -> PyResult<Bound<'py, PyAny>> {
+        let k = self.inner.knobs(filter).map_err(config_err)?;
+        pythonize::pythonize(py, &k).map_err(|e| PyValueError::new_err(e.to_string()))
+    }
+
+    /// The same problem with these values of its [`knobs`](Problem.knobs) (with `filter`, of
+    /// its [`tuning_knobs(filter=True)`](Problem.tuning_knobs)), no replanning; a
     /// `ValueError` naming `arg` (default `"knobs"`) for a wrong count or value.
-    #[pyo3(signature = (values, arg = "knobs"))]
-    fn with_knobs(&self, values: &Bound<'_, PyAny>, arg: &str) -> PyResult<Self> {
+    #[pyo3(signature = (values, arg = "knobs", filter = false))]
+    fn with_knobs(&self, values: &Bound<'_, PyAny>, arg: &str, filter: bool) -> PyResult<Self> {
         let v = knob_values(arg, values)?;
         self.inner
-            .with_knobs(&v, arg)
+            .with_tuned(&v, arg, filter)
             .map(Self::new)
             .map_err(config_err)
     }

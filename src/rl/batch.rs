@@ -841,16 +841,18 @@ impl Rows {
         })
     }
 
-    /// `m` rows of the problem's law's knobs ([`crate::control::ControlLaw::knobs`]: the
-    /// geometric law's seven gains, MPC's four weights), `width` values each, row after row in
-    /// `values`; validated, errors name `arg[m]`. Rows of gains run on the problem's own
-    /// simulations (the fast path); a law that keeps its knobs in itself gets a problem a row.
+    /// `m` rows of the problem's knobs ([`Problem::knobs`]: the law's, the geometric law's seven
+    /// gains or MPC's weights, and with `filter` the filter's process noise after them),
+    /// `width` values each, row after row in `values`; validated, errors name `arg[m]`. Rows
+    /// of gains run on the problem's own simulations (the fast path); knobs that live in the
+    /// problem's configuration (MPC's, the filter's) get a problem a row.
     pub fn knobs(
         problem: &Arc<Problem>,
         values: &[f64],
         m: usize,
         width: usize,
         arg: &str,
+        filter: bool,
     ) -> Result<Self, ConfigError> {
         if m.checked_mul(width) != Some(values.len()) {
             return Err(ConfigError::new(
@@ -861,18 +863,19 @@ impl Rows {
         let mut rows = Vec::new();
         rows.try_reserve_exact(m)
             .map_err(|_| ConfigError::new(arg, format!("cannot allocate {m} rows")))?;
-        let (law, cfg) = (problem.law(), problem.config());
         for i in 0..m {
             let row = &values[i * width..(i + 1) * width];
-            rows.push(match law.apply_knobs(cfg, row, &format!("{arg}[{i}]"))? {
-                KnobSetting::Gains(g) => Row::Gains(g),
-                KnobSetting::Config(c) => {
-                    if i == 0 {
-                        check_row_problems(problem, m, arg)?;
+            rows.push(
+                match problem.apply_knobs(row, &format!("{arg}[{i}]"), filter)? {
+                    KnobSetting::Gains(g) => Row::Gains(g),
+                    KnobSetting::Config(c) => {
+                        if i == 0 {
+                            check_row_problems(problem, m, arg)?;
+                        }
+                        Row::Problem(Arc::new(problem.with_law_config(*c)))
                     }
-                    Row::Problem(Arc::new(problem.with_law_config(*c)))
-                }
-            });
+                },
+            );
         }
         Ok(Self {
             problem: problem.clone(),
@@ -1161,7 +1164,7 @@ mod tests {
         }
         // The geometric law's knob rows are its gain rows: the same path, the same bits.
         let flat: Vec<f64> = gains.iter().flat_map(|g| g.to_array()).collect();
-        let rows = Rows::knobs(&p, &flat, 2, 7, "knobs").unwrap();
+        let rows = Rows::knobs(&p, &flat, 2, 7, "knobs", false).unwrap();
         assert!(rows.rows.iter().all(|r| matches!(r, Row::Gains(_))));
         let mut again = vec![EpisodeMetrics::default(); out.len()];
         rollout(&rows, &seeds, &mut again);
@@ -1177,7 +1180,7 @@ mod tests {
         let rows = [w.clone(), vec![2.0 * w[0], 0.5 * w[1], w[2], 10.0 * w[3]]];
         let flat: Vec<f64> = rows.concat();
         let seeds: Vec<u64> = (500..517).collect();
-        let knob_rows = Rows::knobs(&p, &flat, 2, 4, "knobs").unwrap();
+        let knob_rows = Rows::knobs(&p, &flat, 2, 4, "knobs", false).unwrap();
         let mut out = vec![EpisodeMetrics::default(); 2 * seeds.len()];
         rollout(&knob_rows, &seeds, &mut out);
         for (m, row) in rows.iter().enumerate() {
@@ -1209,27 +1212,27 @@ mod tests {
     #[test]
     fn bad_knob_rows_name_the_row() {
         let mpc = problem("random_tracks_mpc");
-        let e = Rows::knobs(&mpc, &[1.0; 14], 2, 7, "knobs").unwrap_err();
+        let e = Rows::knobs(&mpc, &[1.0; 14], 2, 7, "knobs", false).unwrap_err();
         assert_eq!(
             e.to_string(),
             "knobs[0]: needs 4 values (position, heading, effort, rate), got 7"
         );
         let mut v = [1.0; 8];
         v[5] = f64::NAN;
-        let e = Rows::knobs(&mpc, &v, 2, 4, "knobs").unwrap_err();
+        let e = Rows::knobs(&mpc, &v, 2, 4, "knobs", false).unwrap_err();
         assert_eq!(e.field, "knobs[1].heading", "{e}");
         let geo = problem("feasible");
-        let e = Rows::knobs(&geo, &[1.0; 8], 2, 4, "knobs").unwrap_err();
+        let e = Rows::knobs(&geo, &[1.0; 8], 2, 4, "knobs", false).unwrap_err();
         assert!(
             e.to_string().starts_with("knobs[0]: needs 7 values (kx, "),
             "{e}"
         );
-        let e = Rows::knobs(&geo, &[-1.0; 7], 1, 7, "knobs").unwrap_err();
+        let e = Rows::knobs(&geo, &[-1.0; 7], 1, 7, "knobs", false).unwrap_err();
         assert_eq!(e.field, "knobs[0].kx", "{e}");
-        let e = Rows::knobs(&geo, &[1.0; 7], 2, 7, "knobs").unwrap_err();
+        let e = Rows::knobs(&geo, &[1.0; 7], 2, 7, "knobs", false).unwrap_err();
         assert_eq!(e.field, "knobs", "{e}");
         // No rows, whatever the width: an empty rollout.
-        let none = Rows::knobs(&geo, &[], 0, 3, "knobs").unwrap();
+        let none = Rows::knobs(&geo, &[], 0, 3, "knobs", false).unwrap();
         rollout(&none, &[1, 2], &mut []);
         let e = Rows::gains(&geo, &[Gains::from_array([f64::INFINITY; 7])], "gains").unwrap_err();
         assert_eq!(e.field, "gains[0].kx", "{e}");
