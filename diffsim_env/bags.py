@@ -157,8 +157,6 @@ def read_bag(
         raise LogError(f"{name}: reading a ROS 2 bag: {missing_extra(e) or e}") from None
     if not path.exists():
         raise LogError(f"{name}: does not exist")
-    est = problem.to_dict()["estimator"]
-    radius, base = float(est["wheel_radius"]), float(est["base_diameter"])
     try:
         reader = AnyReader([path], default_typestore=get_typestore(Stores.LATEST))
         reader.open()
@@ -222,7 +220,7 @@ def read_bag(
             elif conn.msgtype.startswith("geometry_msgs/msg/Twist"):
                 tw = msg.twist if hasattr(msg, "twist") else msg
                 lin, ang = float(tw.linear.x), float(tw.angular.z)
-                v = [(lin + ang * base / 2) / radius, (lin - ang * base / 2) / radius]
+                v = list(problem.model_wheel_speeds(lin, ang))
             elif role == "wheels":
                 names = tuple(str(n) for n in msg.name)
                 if names not in joints:

@@ -26,6 +26,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from diffsim_env import _core
+
 #: The longest gap between two samples of the commands or of the wheel speeds that resampling
 #: bridges, in ticks of the problem's time step (5 ticks, 50 ms at 100 Hz). A longer one is
 #: an error: the signals in between would be invented. Poses may have longer gaps (a pose
@@ -140,7 +142,7 @@ def resample(
         heading = np.unwrap(poses.values[:, 2])
         for c, v in enumerate((poses.values[:, 0], poses.values[:, 1], heading)):
             meas[near, c] = np.interp(grid[near], poses.t, v)
-        meas[near, 2] = (meas[near, 2] + np.pi) % (2 * np.pi) - np.pi
+        meas[near, 2] = _core.wrap_angle(meas[near, 2])  # the core's one wrap
     cols = {
         "t": dt * np.arange(n),
         "ur_cmd": cmd[:, 0],

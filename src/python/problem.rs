@@ -297,6 +297,15 @@ impl PyProblem {
             .map_err(config_err)
     }
 
+    /// The wheel speeds `(u_r, u_l)` (rad/s) of body speeds `v` (m/s) and `omega` (rad/s) as
+    /// the controller's model has them: `(v +- omega L / 2) / r` with the estimator's wheel
+    /// radius and base (for logs that record body speeds, such as a ROS `Twist`).
+    fn model_wheel_speeds(&self, v: f64, omega: f64) -> (f64, f64) {
+        let e = &self.inner.config().estimator;
+        let w = crate::model::robot::wheel_speeds(v, omega, 1.0 / e.wheel_radius, e.base_diameter);
+        (w.r, w.l)
+    }
+
     /// Whether the law has exact derivatives (sensitivities, the gradient tuner): the
     /// geometric law has; MPC has not.
     #[getter]
