@@ -459,6 +459,10 @@ impl Sim {
     pub fn covariance(&self) -> Matrix3<f64> {
         self.board.covariance()
     }
+    /// The law's state (its integrators, MPC's solves and prediction).
+    pub fn law_state(&self) -> &crate::control::LawState {
+        &self.board.law
+    }
     /// The law's wheel-loop integrators.
     pub fn pi_state(&self) -> PiState {
         self.board.law.integrators()

@@ -34,6 +34,39 @@ fn default_max_iterations() -> usize {
 fn default_tolerance() -> f64 {
     1e-4
 }
+fn one() -> usize {
+    1
+}
+fn is_one(v: &usize) -> bool {
+    *v == 1
+}
+fn is_default<T: Default + PartialEq>(v: &T) -> bool {
+    *v == T::default()
+}
+
+/// What MPC's command drives (`controller.mpc.inner`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Inner {
+    /// The wheels directly (MPC's command is the wheel command).
+    #[default]
+    None,
+    /// The geometric law's wheel PI loops, with `controller.gains`' `kp_r, kp_l, ki_r, ki_l`:
+    /// MPC's command is their wheel-speed reference `u*`, tracked on the encoders every tick.
+    Pi,
+}
+
+/// MPC's terminal cost (`controller.mpc.terminal`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Terminal {
+    /// The stage's state cost at the last step.
+    #[default]
+    None,
+    /// `z' P z` with `P` from the discrete Riccati equation of the linearization at the
+    /// horizon's end.
+    Riccati,
+}
 
 /// The `controller.mpc:` section.
 ///
@@ -50,6 +83,13 @@ fn default_tolerance() -> f64 {
 ///     time_constant: 0.05    # s, the model's motor lag (default: robot.time_constant)
 ///     max_iterations: 10     # box-DDP iterations per tick, 1 to 1000
 ///     tolerance: 0.0001      # converged when no command moves by more than this x u_max
+///     # the variants (the defaults are plain MPC):
+///     inner: none            # none | pi: MPC's command is the wheel PI loops' reference
+///     resolve_every: 1       # ticks between solves, 1 to horizon (between: the plan's next)
+///     along: 2.0             # weight on the along-track error^2; position then weighs the
+///                            # lateral error only (default: none, the isotropic position)
+///     terminal: none         # none | riccati: terminal cost from the discrete Riccati eq.
+///     block: 1               # ticks a command is held (move-blocking), divides horizon
 /// ```
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -70,6 +110,16 @@ pub struct MpcConfig {
     pub max_iterations: usize,
     #[serde(default = "default_tolerance")]
     pub tolerance: f64,
+    #[serde(default, skip_serializing_if = "is_default")]
+    pub inner: Inner,
+    #[serde(default = "one", skip_serializing_if = "is_one")]
+    pub resolve_every: usize,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub along: Option<f64>,
+    #[serde(default, skip_serializing_if = "is_default")]
+    pub terminal: Terminal,
+    #[serde(default = "one", skip_serializing_if = "is_one")]
+    pub block: usize,
 }
 
 impl Default for MpcConfig {
@@ -83,12 +133,19 @@ impl Default for MpcConfig {
             time_constant: None,
             max_iterations: default_max_iterations(),
             tolerance: default_tolerance(),
+            inner: Inner::None,
+            resolve_every: 1,
+            along: None,
+            terminal: Terminal::None,
+            block: 1,
         }
     }
 }
 
 /// Names of the weights, in the order of [`MpcConfig::weights`].
 pub const WEIGHT_NAMES: [&str; 4] = ["position", "heading", "effort", "rate"];
+/// Names of the weights with the error in the path frame (`along` given).
+pub const PATH_WEIGHT_NAMES: [&str; 5] = ["position", "along", "heading", "effort", "rate"];
 
 impl MpcConfig {
     pub fn validate(&self) -> Result<(), ConfigError> {
@@ -111,7 +168,10 @@ impl MpcConfig {
         for (name, w) in WEIGHT_NAMES.iter().zip(self.weights()) {
             up_to(&f(name), w, MAX_WEIGHT, "")?;
         }
-        if self.position + self.heading <= 0.0 {
+        if let Some(a) = self.along {
+            up_to(&f("along"), a, MAX_WEIGHT, "")?;
+        }
+        if self.position + self.heading + self.along.unwrap_or(0.0) <= 0.0 {
             return Err(ConfigError::new(
                 f("position"),
                 "position and heading weights are both 0: nothing to track",
@@ -127,6 +187,24 @@ impl MpcConfig {
         if let Some(tau) = self.time_constant {
             up_to(&f("time_constant"), tau, MAX_TIME_CONSTANT, "s")?;
         }
+        if !(1..=self.horizon).contains(&self.resolve_every) {
+            return Err(ConfigError::new(
+                f("resolve_every"),
+                format!(
+                    "must be in [1, horizon = {}] ticks (a plan lasts its horizon), got {}",
+                    self.horizon, self.resolve_every
+                ),
+            ));
+        }
+        if self.block == 0 || self.horizon % self.block != 0 {
+            return Err(ConfigError::new(
+                f("block"),
+                format!(
+                    "must divide the horizon ({} ticks) into whole blocks, got {}",
+                    self.horizon, self.block
+                ),
+            ));
+        }
         positive(&f("tolerance"), self.tolerance)?;
         in_range(&f("tolerance"), self.tolerance, (0.0, 1.0), "")?;
         Ok(())
@@ -141,5 +219,34 @@ impl MpcConfig {
     pub fn with_weights(mut self, w: [f64; 4]) -> Self {
         [self.position, self.heading, self.effort, self.rate] = w;
         self
+    }
+
+    /// The names of the weights tuning may change, in the order of [`MpcConfig::knob_weights`]:
+    /// [`WEIGHT_NAMES`], with `along` after `position` when it is given.
+    pub fn weight_names(&self) -> &'static [&'static str] {
+        if self.along.is_some() {
+            &PATH_WEIGHT_NAMES
+        } else {
+            &WEIGHT_NAMES
+        }
+    }
+
+    /// The values of [`MpcConfig::weight_names`].
+    pub fn knob_weights(&self) -> Vec<f64> {
+        match self.along {
+            Some(a) => vec![self.position, a, self.heading, self.effort, self.rate],
+            None => self.weights().to_vec(),
+        }
+    }
+
+    /// These values of [`MpcConfig::weight_names`] instead (their count checked and their
+    /// values validated by the caller).
+    pub fn with_knob_weights(mut self, w: &[f64]) -> Self {
+        if self.along.is_some() {
+            self.along = Some(w[1]);
+            self.with_weights([w[0], w[2], w[3], w[4]])
+        } else {
+            self.with_weights([w[0], w[1], w[2], w[3]])
+        }
     }
 }

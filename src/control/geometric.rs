@@ -140,6 +140,22 @@ impl<T: Real> Controller<T> {
         let half = omega * 0.5 * self.base_diameter;
         let ur_d = (v + half) * self.inv_wheel_radius;
         let ul_d = (v - half) * self.inv_wheel_radius;
+        self.wheel_loops(gains, pi, Wheels::new(ur_d, ul_d), u_hat)
+    }
+
+    /// The wheel PI loops alone: the command that tracks the wheel-speed reference `u_star`
+    /// on the encoder speeds `u_hat` (`e = u* - u_hat`, `I += e dt`, `u = u* + kp e + ki I`),
+    /// clipped; advances the integrators. The inner loops of [`Controller::command`], and of
+    /// cascaded MPC (`controller.mpc.inner: pi`).
+    #[inline]
+    pub fn wheel_loops(
+        &self,
+        gains: &ControlGains<T>,
+        pi: &mut PiState<T>,
+        u_star: Wheels<T>,
+        u_hat: Wheels<T>,
+    ) -> Wheels<T> {
+        let (ur_d, ul_d) = (u_star.r, u_star.l);
         let er = ur_d - u_hat.r;
         let el = ul_d - u_hat.l;
         pi.ir += er * self.dt;

@@ -26,7 +26,7 @@ use crate::model::planner::Reference;
 use crate::real::Real;
 
 use geometric::{ControlGains, Controller, PiState};
-use mpc::{Mpc, MpcState, WEIGHT_NAMES};
+use mpc::{Inner, Mpc, MpcState};
 
 /// Who commands the wheels this tick.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -145,6 +145,9 @@ pub struct LawState {
     /// Whether this tick's command came from a converged MPC solve (its warm start is kept
     /// once the robot is given the command).
     solved: bool,
+    /// Cascaded MPC's wheel-speed reference of this tick (MPC's own command, which its rate
+    /// term compares the next one with; the robot is given the PI loops' output).
+    reference: Option<Wheels>,
 }
 
 impl LawState {
@@ -156,6 +159,13 @@ impl LawState {
         }
         self.early = None;
         self.solved = false;
+        self.reference = None;
+    }
+
+    /// MPC's solves since the episode's start (0 for the geometric law): a tick that takes
+    /// its plan's next command (`resolve_every`) or another caller's command solves nothing.
+    pub fn mpc_solves(&self) -> usize {
+        self.mpc.as_deref().map_or(0, MpcState::solves)
     }
 
     /// The poses `(x, y, th)` the law predicted after 1..N ticks at its last used solve (empty
@@ -301,12 +311,21 @@ impl ControlLaw {
                 names: GAIN_NAMES.to_vec(),
                 values: cfg.controller.gains.to_array().to_vec(),
             },
-            Self::Mpc { mpc, .. } => Knobs {
-                key: "mpc_weights",
-                field: "controller.mpc",
-                names: WEIGHT_NAMES.to_vec(),
-                values: mpc.config().weights().to_vec(),
-            },
+            Self::Mpc { mpc, .. } => {
+                let m = mpc.config();
+                let mut names = m.weight_names().to_vec();
+                let mut values = m.knob_weights();
+                if m.inner == Inner::Pi {
+                    names.extend_from_slice(&GAIN_NAMES[3..]);
+                    values.extend_from_slice(&cfg.controller.gains.to_array()[3..]);
+                }
+                Knobs {
+                    key: "mpc_weights",
+                    field: "controller.mpc",
+                    names,
+                    values,
+                }
+            }
         }
     }
 
@@ -341,14 +360,21 @@ impl ControlLaw {
                 Ok(KnobSetting::Gains(gains))
             }
             Self::Mpc { mpc, .. } => {
-                let mut w = [0.0; 4];
-                w.copy_from_slice(values);
-                let m = mpc.config().with_weights(w);
+                let nw = mpc.config().weight_names().len();
+                let m = mpc.config().with_knob_weights(&values[..nw]);
                 m.validate().map_err(|e| ConfigError {
                     field: e.field.replace("controller.mpc.", &format!("{arg}.")),
                     ..e
                 })?;
                 let mut cfg = cfg.clone();
+                if m.inner == Inner::Pi {
+                    // The wheel loops' four gains, in controller.gains (the fallback's too).
+                    let mut g = cfg.controller.gains.to_array();
+                    g[3..].copy_from_slice(&values[nw..]);
+                    let gains = Gains::from_array(g);
+                    gains.validate(arg)?;
+                    cfg.controller.gains = gains;
+                }
                 cfg.controller.mpc = Some(m);
                 Ok(KnobSetting::Config(Box::new(cfg)))
             }
@@ -417,7 +443,13 @@ impl ControlLaw {
                 st.solved = solve.is_some();
                 match solve {
                     Some(w) => LawCommand {
-                        wheels: w,
+                        wheels: match mpc.config().inner {
+                            Inner::None => w,
+                            Inner::Pi => {
+                                st.reference = Some(w);
+                                fallback.wheel_loops(gains, &mut st.pi, w, seen.u_hat)
+                            }
+                        },
                         fallback: false,
                     },
                     None => LawCommand {
@@ -429,17 +461,19 @@ impl ControlLaw {
         }
     }
 
-    /// The robot was given `cmd` this tick (whoever commanded it): MPC keeps it for its rate
-    /// term and, if it came from this tick's solve, that solve as its warm start; an early
+    /// The robot was given `cmd` this tick (whoever commanded it): MPC keeps it (cascaded,
+    /// its own reference when it commanded) for its rate term and, if it came from this tick's solve, that solve as its warm start; an early
     /// solve not used is dropped.
     #[inline]
     pub fn applied(&self, st: &mut LawState, cmd: Wheels) {
         if let Self::Mpc { mpc, .. } = self {
             let solved = st.solved;
-            mpc.applied(st.mpc_state(), cmd, solved);
+            let own = st.reference.take().unwrap_or(cmd);
+            mpc.applied(st.mpc_state(), own, solved);
         }
         st.early = None;
         st.solved = false;
+        st.reference = None;
     }
 
     /// The command the law would give at tick `k` after [`ControlLaw::prepare`], without
@@ -453,7 +487,13 @@ impl ControlLaw {
         k: usize,
     ) -> Wheels {
         if let Some(Some(c)) = st.early {
-            return c;
+            return match self.mpc().map(|m| m.config().inner) {
+                Some(Inner::Pi) => {
+                    let mut pi = st.pi;
+                    self.geometric().wheel_loops(gains, &mut pi, c, seen.u_hat)
+                }
+                Some(Inner::None) | None => c,
+            };
         }
         let mut pi = st.pi;
         self.geometric().command(

@@ -33,23 +33,67 @@
 //! when no command moves by more than `tolerance x u_max` between iterations; a solve that
 //! has not converged in `max_iterations` (or is not finite) is not used: that tick takes the
 //! geometric law's command and counts as a fallback (`mpc_fallbacks` in the metrics).
+//!
+//! **Variants**, each a setting of the same section (the defaults are the plain law above, bit
+//! for bit); one model, one solver, every command clipped, fallbacks counted:
+//!
+//! - *Cascaded* (`inner: pi`): the solve's command is the wheel-speed reference `u*` of the
+//!   geometric law's wheel PI loops ([`crate::control::geometric::Controller::wheel_loops`],
+//!   with `controller.gains`' `kp_r, kp_l, ki_r, ki_l`, their integrators shared with the
+//!   fallback), which act on the encoders every tick; the rate term compares MPC's own
+//!   references. With kp = ki = 0 it is the plain law.
+//! - *Move-blocking in time* (`resolve_every: M`): a solve every `M` ticks; the ticks between
+//!   take the kept solution's command of their tick (`k - k_solve`), with no solve (a tick
+//!   past a failed solve too, while the kept plan is younger than `M`). The warm start shifts
+//!   the kept solution by `M` ticks.
+//! - *The error in the path frame* (`along`): the position term becomes
+//!   `q_p e_lat^2 + q_along e_along^2`, the error rotated into the reference's frame at its own
+//!   time (`position` then weighs the lateral error; `along = position` is the isotropic cost).
+//! - *Terminal cost* (`terminal: riccati`): the state cost of the last step is replaced by
+//!   `z' P z`, `P` from the discrete Riccati equation of the last step's linearization with the
+//!   stage cost's quadratic part (position, heading, effort, the rate term as a cross term on
+//!   the previous command; [`riccati_step`]). Bounded: an episode's first solve runs up to
+//!   [`TERMINAL_FIRST_STEPS`] fixed-point steps from the stage's state cost, each later one up to
+//!   [`TERMINAL_STEPS`] from the last kept solve's `P` (the linearization moves little per
+//!   tick); they stop early once converged. Where the last step is not stabilizable (a
+//!   reference at rest cannot correct a lateral error) the steps do not converge and `P` is the
+//!   cost-to-go of that many more steps.
+//! - *Move-blocking of the commands* (`block: b`, dividing the horizon): one command deviation
+//!   from the nominal held over each block of `b` ticks, so the QP has `N / b` steps: the
+//!   model's `b` ticks of a block run on the dual state give its Jacobians, the state cost is
+//!   taken at each block's end weighted by `b` (position, heading and effort weights times `b`;
+//!   the rate at a block's start only), and the bounds hold at every tick of the block. A
+//!   horizon of `N` ticks costs about the linearization of `N` ticks plus the Riccati passes of
+//!   `N / b` steps. The prediction is then the poses at the blocks' ends.
 
 use nalgebra::{SMatrix, SVector};
 
-pub use crate::config::mpc::{MpcConfig, MAX_HORIZON, MAX_ITERATIONS, MAX_WEIGHT, WEIGHT_NAMES};
+pub use crate::config::mpc::{
+    Inner, MpcConfig, Terminal, MAX_HORIZON, MAX_ITERATIONS, MAX_WEIGHT, PATH_WEIGHT_NAMES,
+    WEIGHT_NAMES,
+};
 use crate::config::ProblemConfig;
 use crate::math::{wrap_angle, Pose, Wheels};
 use crate::model::planner::Reference;
 use crate::model::robot::{lag_alpha, motor_lag_input, wheel_speeds, Robot, RobotState};
 use crate::real::Dual;
 
-const NZ: usize = 7;
+/// The dimension of the deviation state: pose (3), motor outputs (2), previous command (2).
+pub const NZ: usize = 7;
 type Vz = SVector<f64, NZ>;
-type Mzz = SMatrix<f64, NZ, NZ>;
+/// A matrix over the deviation state (the model's `A`, the terminal `P`).
+pub type Mzz = SMatrix<f64, NZ, NZ>;
 type Muz = SMatrix<f64, 2, NZ>;
-type Mzu = SMatrix<f64, NZ, 2>;
-type Muu = SMatrix<f64, 2, 2>;
+/// The model's input matrix `B` (and the stage cost's cross term `N`).
+pub type Mzu = SMatrix<f64, NZ, 2>;
+/// A matrix over the two commands (the stage cost's `R`).
+pub type Muu = SMatrix<f64, 2, 2>;
 type Vu = SVector<f64, 2>;
+
+/// Riccati steps of the terminal cost at an episode's first solve (from the stage's state
+/// cost), and at each later one (from the last kept solve's `P`).
+pub const TERMINAL_FIRST_STEPS: usize = 200;
+pub const TERMINAL_STEPS: usize = 4;
 
 /// The dual number of the model's per-tick Jacobians: pose (3), motor outputs (2), command (2).
 type D = Dual<7>;
@@ -84,6 +128,17 @@ pub struct MpcState {
     /// command ([`Mpc::applied`]): a solve whose command is not used changes nothing.
     candidate: Vec<[f64; 2]>,
     candidate_predicted: Vec<[f64; 3]>,
+    /// The tick of the kept solution's first command, and of the candidate's.
+    plan_tick: usize,
+    candidate_tick: usize,
+    /// Whether the latest [`Mpc::solve`] solved (rather than took its kept plan's next
+    /// command): only then is there a candidate to keep.
+    fresh: bool,
+    /// The terminal cost's `P` of the kept solution and of the candidate (`terminal: riccati`).
+    terminal: Option<Mzz>,
+    candidate_terminal: Option<Mzz>,
+    /// Solves run since the episode's start (a plan's ticks between them are not solves).
+    solves: usize,
     scratch: Scratch,
 }
 
@@ -105,6 +160,15 @@ struct Scratch {
     kfb: Vec<Muz>,
     /// `c*_j - c*_{j-1}` (with the applied previous command for `j = 0`), for the rate term.
     dc: Vec<Vu>,
+    /// Per tick of the horizon (the vectors above are per step, a block of ticks): the
+    /// nominal commands, and the reference's wheel speeds (one more).
+    ct: Vec<Vu>,
+    wt: Vec<Vu>,
+    /// With the error in the path frame: the position weight `[W00, W01, W11]` of the state
+    /// after each step (index 0 unused).
+    wp: Vec<[f64; 3]>,
+    /// The terminal cost's `P` of this solve (`terminal: riccati`).
+    p: Mzz,
 }
 
 impl MpcState {
@@ -115,6 +179,17 @@ impl MpcState {
         self.candidate.clear();
         self.candidate_predicted.clear();
         self.prev = [0.0; 2];
+        self.plan_tick = 0;
+        self.candidate_tick = 0;
+        self.fresh = false;
+        self.terminal = None;
+        self.candidate_terminal = None;
+        self.solves = 0;
+    }
+
+    /// Solves run since the episode's start.
+    pub fn solves(&self) -> usize {
+        self.solves
     }
 
     /// The predicted poses of the last solve, after 1..N ticks (empty before the first).
@@ -147,7 +222,8 @@ impl Mpc {
 
     /// The commands for tick `k` from the estimate and the encoder speeds; `None` when the
     /// solve did not converge (the caller falls back). The solve becomes the warm start only
-    /// through [`Mpc::applied`].
+    /// through [`Mpc::applied`]. With `resolve_every: M > 1`, a tick less than `M` ticks after
+    /// the kept solution's takes that plan's command of its tick and solves nothing.
     pub fn solve(
         &self,
         st: &mut MpcState,
@@ -156,7 +232,20 @@ impl Mpc {
         estimate: &Pose,
         u_hat: Wheels,
     ) -> Option<Wheels> {
+        let m = self.cfg.resolve_every;
+        if m > 1 {
+            let age = k.checked_sub(st.plan_tick).filter(|a| *a < m);
+            if let Some(c) = age.and_then(|a| st.commands.get(a)) {
+                st.fresh = false;
+                return Some(Wheels::new(c[0], c[1]).clip(self.umax));
+            }
+        }
+        st.solves += 1;
+        st.fresh = false;
         let n = self.cfg.horizon;
+        let nb = self.cfg.block;
+        // Steps of the QP: blocks of `nb` ticks, each with one command.
+        let ns = n / nb;
         let MpcState {
             commands,
             prev,
@@ -174,19 +263,23 @@ impl Mpc {
             &mut s.kff,
             &mut s.dc,
         ] {
-            v.resize(n, Vu::zeros());
+            v.resize(ns, Vu::zeros());
         }
-        s.a.resize(n, Mzz::zeros());
-        s.b.resize(n, Mzu::zeros());
-        s.d.resize(n, Vz::zeros());
-        s.kfb.resize(n, Muz::zeros());
-        s.z.resize(n + 1, Vz::zeros());
-        s.zn.resize(n + 1, Vz::zeros());
+        s.a.resize(ns, Mzz::zeros());
+        s.b.resize(ns, Mzu::zeros());
+        s.d.resize(ns, Vz::zeros());
+        s.kfb.resize(ns, Muz::zeros());
+        s.z.resize(ns + 1, Vz::zeros());
+        s.zn.resize(ns + 1, Vz::zeros());
+        s.ct.resize(n, Vu::zeros());
+        s.wt.resize(n + 1, Vu::zeros());
 
         // Linearization around the reference: nominal state j = (r_j, w_j) with w_j the
         // reference's wheel speeds, nominal command c*_j the one that takes the motors from w_j
-        // to w_{j+1}. One tick of the model at the nominal, over dual numbers, gives the affine
-        // term (its value against r_{j+1}) and the Jacobians A_j, B_j (its derivatives).
+        // to w_{j+1}. The model's ticks of a step at the nominal, over dual numbers, give the
+        // affine term (its value against the reference at the step's end) and the Jacobians
+        // A_i, B_i (its derivatives; a block's command deviation is one variable held over its
+        // ticks).
         let sample = |j: usize| reference.at_tick(k + j);
         let wheel = |j: usize| {
             let q = sample(j);
@@ -194,8 +287,8 @@ impl Mpc {
             Vu::new(w.r, w.l)
         };
         let mut w_j = wheel(0);
+        s.wt[0] = w_j;
         for j in 0..n {
-            let q = sample(j);
             let w_next = wheel(j + 1);
             let c = motor_lag_input(
                 Wheels::new(w_j[0], w_j[1]),
@@ -203,19 +296,36 @@ impl Mpc {
                 self.alpha,
                 self.beta,
             );
-            let c = Vu::new(c.r, c.l);
-            s.cref[j] = c;
-            s.lo[j] = Vu::repeat(-self.umax) - c;
-            s.hi[j] = Vu::repeat(self.umax) - c;
+            s.ct[j] = Vu::new(c.r, c.l);
+            s.wt[j + 1] = w_next;
+            w_j = w_next;
+        }
+        for i in 0..ns {
+            let j0 = i * nb;
+            let q = sample(j0);
+            let w0 = s.wt[j0];
+            let c = s.ct[j0];
+            s.cref[i] = c;
+            s.lo[i] = Vu::repeat(-self.umax) - c;
+            s.hi[i] = Vu::repeat(self.umax) - c;
             let mut st = RobotState {
                 pose: Pose::new(D::var(q.x, 0), D::var(q.y, 1), D::var(q.theta, 2)),
-                wheels: Wheels::new(D::var(w_j[0], 3), D::var(w_j[1], 4)),
+                wheels: Wheels::new(D::var(w0[0], 3), D::var(w0[1], 4)),
                 in_flight: Default::default(),
                 motor_rate: Default::default(),
             };
-            self.model
-                .predict(&mut st, Wheels::new(D::var(c[0], 5), D::var(c[1], 6)));
-            let nx = sample(j + 1);
+            for j in j0..j0 + nb {
+                let c = s.ct[j];
+                if j > j0 {
+                    // Every tick of the block keeps its nominal command within the bounds.
+                    s.lo[i] = s.lo[i].sup(&(Vu::repeat(-self.umax) - c));
+                    s.hi[i] = s.hi[i].inf(&(Vu::repeat(self.umax) - c));
+                }
+                self.model
+                    .predict(&mut st, Wheels::new(D::var(c[0], 5), D::var(c[1], 6)));
+            }
+            let nx = sample(j0 + nb);
+            let w_next = s.wt[j0 + nb];
             let out = [
                 st.pose.x,
                 st.pose.y,
@@ -229,30 +339,55 @@ impl Mpc {
             d[2] = wrap_angle(out[2].re - nx.theta);
             d[3] = out[3].re - w_next[0];
             d[4] = out[4].re - w_next[1];
-            s.d[j] = d;
+            s.d[i] = d;
             // The deviations' state is (pose, motor outputs, previous command): the model's
-            // derivatives fill the first five rows; the previous command becomes c_j.
+            // derivatives fill the first five rows; the previous command becomes c_i.
             let mut a = Mzz::zeros();
             let mut b = Mzu::zeros();
-            for (i, o) in out.iter().enumerate() {
+            for (r, o) in out.iter().enumerate() {
                 for col in 0..5 {
-                    a[(i, col)] = o.eps[col];
+                    a[(r, col)] = o.eps[col];
                 }
-                b[(i, 0)] = o.eps[5];
-                b[(i, 1)] = o.eps[6];
+                b[(r, 0)] = o.eps[5];
+                b[(r, 1)] = o.eps[6];
             }
             b[(5, 0)] = 1.0;
             b[(6, 1)] = 1.0;
-            s.a[j] = a;
-            s.b[j] = b;
-            w_j = w_next;
+            s.a[i] = a;
+            s.b[i] = b;
         }
-        // Rate term: c_j - c_{j-1} = (c*_j - c*_{j-1}) + u_j - z_j[5..7], with c*_{-1} the
-        // command applied at the previous tick.
+        // Rate term: c_i - c_{i-1} = (c*_i - c*_{i-1}) + u_i - z_i[5..7], with c*_{-1} the
+        // command applied at the previous tick (within a block the rate is the nominal's own,
+        // a constant).
         let prev = Vu::new(prev[0], prev[1]);
-        for j in 0..n {
-            let before = if j == 0 { prev } else { s.cref[j - 1] };
-            s.dc[j] = s.cref[j] - before;
+        for i in 0..ns {
+            let before = if i == 0 { prev } else { s.ct[i * nb - 1] };
+            s.dc[i] = s.cref[i] - before;
+        }
+        // The error in the path frame: the position weight of each step's end state.
+        if let Some(along) = self.cfg.along {
+            let (qp, qa) = (self.cfg.position * nb as f64, along * nb as f64);
+            s.wp.resize(ns + 1, [0.0; 3]);
+            for i in 1..=ns {
+                let q = sample(i * nb);
+                let (c, sn) = (q.cos_theta, q.sin_theta);
+                s.wp[i] = [
+                    qp + (qa - qp) * c * c,
+                    (qa - qp) * c * sn,
+                    qp + (qa - qp) * sn * sn,
+                ];
+            }
+        }
+        // The terminal cost: Riccati steps on the last step's linearization, from the kept
+        // solve's P (or from the stage's state cost at an episode's first solve).
+        if self.cfg.terminal == Terminal::Riccati {
+            let (q, r, nn) = self.stage_weights(s.wp.get(ns).copied());
+            let (start, steps) = match st.terminal {
+                Some(p) => (p, TERMINAL_STEPS),
+                None => (q, TERMINAL_FIRST_STEPS),
+            };
+            let (a, b) = (&s.a[ns - 1], &s.b[ns - 1]);
+            s.p = riccati(a, b, &q, &r, &nn, start, steps)?;
         }
 
         // The start: the estimate against r_0, the encoders against w_0.
@@ -267,17 +402,19 @@ impl Mpc {
         s.z[0] = z0;
         s.zn[0] = z0;
 
-        // Warm start: the last solution shifted by one tick (its last command repeated).
-        for j in 0..n {
+        // Warm start: the last solution shifted by the ticks it was used for (its last
+        // command repeated).
+        let shift = m;
+        for i in 0..ns {
             let c = commands
-                .get(j + 1)
+                .get(i * nb + shift)
                 .or(commands.last())
                 .map(|c| Vu::new(c[0], c[1]))
-                .unwrap_or(s.cref[j]);
-            s.u[j] = (c - s.cref[j]).sup(&s.lo[j]).inf(&s.hi[j]);
+                .unwrap_or(s.cref[i]);
+            s.u[i] = (c - s.cref[i]).sup(&s.lo[i]).inf(&s.hi[i]);
         }
-        for j in 0..n {
-            s.z[j + 1] = s.a[j] * s.z[j] + s.b[j] * s.u[j] + s.d[j];
+        for i in 0..ns {
+            s.z[i + 1] = s.a[i] * s.z[i] + s.b[i] * s.u[i] + s.d[i];
         }
         let mut cost = self.cost(s, &s.z, &s.u);
         let mut converged = false;
@@ -321,43 +458,163 @@ impl Mpc {
             return None;
         }
         candidate.clear();
-        candidate.extend((0..n).map(|j| [s.cref[j][0] + s.u[j][0], s.cref[j][1] + s.u[j][1]]));
+        candidate.extend((0..n).map(|j| {
+            let (c, u) = (&s.ct[j], &s.u[j / nb]);
+            [c[0] + u[0], c[1] + u[1]]
+        }));
         predicted.clear();
-        predicted.extend((1..=n).map(|j| {
-            let q = sample(j);
-            [q.x + s.z[j][0], q.y + s.z[j][1], q.theta + s.z[j][2]]
+        predicted.extend((1..=ns).map(|i| {
+            let q = sample(i * nb);
+            [q.x + s.z[i][0], q.y + s.z[i][1], q.theta + s.z[i][2]]
         }));
         let c0 = candidate[0];
+        st.candidate_tick = k;
+        st.candidate_terminal = (self.cfg.terminal == Terminal::Riccati).then_some(st.scratch.p);
+        st.fresh = true;
         Some(Wheels::new(c0[0], c0[1]).clip(self.umax))
+    }
+
+    /// The stage cost's quadratic part `z' Q z + u' R u + 2 z' N u` of a step (the weights as
+    /// the cost uses them, the rate term's deviation from the nominal's own taken as none),
+    /// with the path frame's position weight `wp` when given.
+    pub fn stage_weights(&self, wp: Option<[f64; 3]>) -> (Mzz, Muu, Mzu) {
+        let (qp, qt, qu, qd) = self.w();
+        let mut q = Mzz::zeros();
+        match (self.cfg.along, wp) {
+            (Some(_), Some(w)) => {
+                q[(0, 0)] = w[0];
+                q[(0, 1)] = w[1];
+                q[(1, 0)] = w[1];
+                q[(1, 1)] = w[2];
+            }
+            _ => {
+                q[(0, 0)] = qp;
+                q[(1, 1)] = qp;
+            }
+        }
+        q[(2, 2)] = qt;
+        q[(5, 5)] = qd;
+        q[(6, 6)] = qd;
+        let r = Muu::identity() * (qu + qd);
+        let mut nn = Mzu::zeros();
+        nn[(5, 0)] = -qd;
+        nn[(6, 1)] = -qd;
+        (q, r, nn)
+    }
+
+    /// The linearization `(A, B)` of the last step of tick `k`'s horizon and the terminal
+    /// `P` a solve from scratch would use with `steps` Riccati steps from the stage's state
+    /// cost (for checks; the law warm-starts `P` from its previous solve).
+    pub fn terminal_at(
+        &self,
+        reference: &Reference,
+        k: usize,
+        steps: usize,
+    ) -> Option<(Mzz, Mzu, Mzz)> {
+        let cfg = MpcConfig {
+            terminal: Terminal::None,
+            resolve_every: 1,
+            ..self.cfg
+        };
+        let plain = Self { cfg, ..*self };
+        let mut st = MpcState::default();
+        let z = Pose::new(
+            reference.at_tick(k).x,
+            reference.at_tick(k).y,
+            reference.at_tick(k).theta,
+        );
+        plain.solve(&mut st, reference, k, &z, Wheels::ZERO);
+        let s = &st.scratch;
+        let ns = s.a.len();
+        let (q, r, nn) = self.stage_weights(s.wp.get(ns).copied());
+        let (a, b) = (s.a[ns - 1], s.b[ns - 1]);
+        let p = riccati(&a, &b, &q, &r, &nn, q, steps)?;
+        Some((a, b, p))
     }
 
     /// Record the command the robot was given this tick (the rate term's `c_{-1}` next tick)
     /// and, if it came from the latest solve (`solved`), keep that solve as the warm start.
     pub fn applied(&self, st: &mut MpcState, cmd: Wheels, solved: bool) {
         st.prev = [cmd.r, cmd.l];
-        if solved {
+        if solved && st.fresh {
             std::mem::swap(&mut st.commands, &mut st.candidate);
             std::mem::swap(&mut st.predicted, &mut st.candidate_predicted);
+            st.plan_tick = st.candidate_tick;
+            st.terminal = st.candidate_terminal;
+        }
+        st.fresh = false;
+    }
+
+    /// Weights as used in the cost of a step: `(position, heading, effort / u_max^2,
+    /// rate / u_max^2)`, the first three times the ticks of a block (its end state stands for
+    /// its ticks' states; its command is held over them), the rate once (within a block the
+    /// command does not move from the nominal's own).
+    fn w(&self) -> (f64, f64, f64, f64) {
+        let u2 = self.umax * self.umax;
+        let nb = self.cfg.block as f64;
+        (
+            self.cfg.position * nb,
+            self.cfg.heading * nb,
+            self.cfg.effort / u2 * nb,
+            self.cfg.rate / u2,
+        )
+    }
+
+    /// The state cost of the state after step `i` (`z`); the terminal cost for the last.
+    #[inline(always)]
+    fn state_cost(&self, s: &Scratch, i: usize, last: bool, z: &Vz, qp: f64, qt: f64) -> f64 {
+        if last && self.cfg.terminal == Terminal::Riccati {
+            return (z.transpose() * s.p * z)[0];
+        }
+        match self.cfg.along {
+            Some(_) => {
+                let w = &s.wp[i];
+                w[0] * z[0] * z[0]
+                    + 2.0 * w[1] * z[0] * z[1]
+                    + w[2] * z[1] * z[1]
+                    + qt * z[2] * z[2]
+            }
+            None => qp * (z[0] * z[0] + z[1] * z[1]) + qt * z[2] * z[2],
         }
     }
 
-    /// Weights as used in the cost: `(position, heading, effort / u_max^2, rate / u_max^2)`.
-    fn w(&self) -> (f64, f64, f64, f64) {
-        let u2 = self.umax * self.umax;
-        (
-            self.cfg.position,
-            self.cfg.heading,
-            self.cfg.effort / u2,
-            self.cfg.rate / u2,
-        )
+    /// The gradient and Hessian of [`Mpc::state_cost`] into `lz`, `lzz`.
+    #[inline(always)]
+    fn state_terms(&self, s: &Scratch, i: usize, last: bool, z: &Vz, lz: &mut Vz, lzz: &mut Mzz) {
+        let (qp, qt, _, _) = self.w();
+        if last && self.cfg.terminal == Terminal::Riccati {
+            *lz = (s.p * z) * 2.0;
+            *lzz = s.p * 2.0;
+            return;
+        }
+        match self.cfg.along {
+            Some(_) => {
+                let w = &s.wp[i];
+                lz[0] = 2.0 * (w[0] * z[0] + w[1] * z[1]);
+                lz[1] = 2.0 * (w[1] * z[0] + w[2] * z[1]);
+                lzz[(0, 0)] = 2.0 * w[0];
+                lzz[(0, 1)] = 2.0 * w[1];
+                lzz[(1, 0)] = 2.0 * w[1];
+                lzz[(1, 1)] = 2.0 * w[2];
+            }
+            None => {
+                lz[0] = 2.0 * qp * z[0];
+                lz[1] = 2.0 * qp * z[1];
+                lzz[(0, 0)] = 2.0 * qp;
+                lzz[(1, 1)] = 2.0 * qp;
+            }
+        }
+        lz[2] = 2.0 * qt * z[2];
+        lzz[(2, 2)] = 2.0 * qt;
     }
 
     fn cost(&self, s: &Scratch, z: &[Vz], u: &[Vu]) -> f64 {
         let (qp, qt, qu, qd) = self.w();
         let mut c = 0.0;
-        for j in 0..u.len() {
+        let n = u.len();
+        for j in 0..n {
             let zj = &z[j + 1];
-            c += qp * (zj[0] * zj[0] + zj[1] * zj[1]) + qt * zj[2] * zj[2];
+            c += self.state_cost(s, j + 1, j + 1 == n, zj, qp, qt);
             let rate = s.dc[j] + u[j] - Vu::new(z[j][5], z[j][6]);
             c += qu * u[j].norm_squared() + qd * rate.norm_squared();
         }
@@ -368,18 +625,13 @@ impl Mpc {
     /// `None` if the pass is not finite.
     fn backward(&self, s: &mut Scratch) -> Option<bool> {
         let mut clamped = false;
-        let (qp, qt, qu, qd) = self.w();
+        let (_, _, qu, qd) = self.w();
         let n = s.u.len();
-        // Terminal: the state cost of z_N.
+        // Terminal: the state cost of z_N (or the Riccati terminal cost).
         let zn = &s.z[n];
         let mut vz = Vz::zeros();
-        vz[0] = 2.0 * qp * zn[0];
-        vz[1] = 2.0 * qp * zn[1];
-        vz[2] = 2.0 * qt * zn[2];
         let mut vzz = Mzz::zeros();
-        vzz[(0, 0)] = 2.0 * qp;
-        vzz[(1, 1)] = 2.0 * qp;
-        vzz[(2, 2)] = 2.0 * qt;
+        self.state_terms(s, n, true, zn, &mut vz, &mut vzz);
         for j in (0..n).rev() {
             let (a, b) = (&s.a[j], &s.b[j]);
             let z = &s.z[j];
@@ -389,12 +641,7 @@ impl Mpc {
             let mut lz = Vz::zeros();
             let mut lzz = Mzz::zeros();
             if j > 0 {
-                lz[0] = 2.0 * qp * z[0];
-                lz[1] = 2.0 * qp * z[1];
-                lz[2] = 2.0 * qt * z[2];
-                lzz[(0, 0)] = 2.0 * qp;
-                lzz[(1, 1)] = 2.0 * qp;
-                lzz[(2, 2)] = 2.0 * qt;
+                self.state_terms(s, j, false, z, &mut lz, &mut lzz);
             }
             lz[5] = -2.0 * qd * rate[0];
             lz[6] = -2.0 * qd * rate[1];
@@ -456,6 +703,42 @@ impl Mpc {
         }
         (moved, clipped)
     }
+}
+
+/// One step of the discrete Riccati recursion of `z+ = A z + B u` with the stage cost
+/// `z' Q z + u' R u + 2 z' N u`:
+/// `P+ = Q + A' P A - (A' P B + N) (R + B' P B)^-1 (B' P A + N')` (symmetrized); `None` if
+/// `R + B' P B` is singular.
+pub fn riccati_step(a: &Mzz, b: &Mzu, q: &Mzz, r: &Muu, n: &Mzu, p: &Mzz) -> Option<Mzz> {
+    let pb = p * b;
+    let s = r + b.transpose() * pb;
+    let m = a.transpose() * pb + n;
+    let inv = s.try_inverse()?;
+    let next = q + a.transpose() * p * a - m * inv * m.transpose();
+    Some((next + next.transpose()) * 0.5)
+}
+
+/// Up to `steps` Riccati steps from `p` ([`riccati_step`]), stopping once no entry moves by
+/// more than `1e-12` of the largest: the DARE's solution when the steps converge, else the
+/// cost-to-go of `steps` more steps of the model; `None` if a step is singular or not finite.
+pub fn riccati(
+    a: &Mzz,
+    b: &Mzu,
+    q: &Mzz,
+    r: &Muu,
+    n: &Mzu,
+    mut p: Mzz,
+    steps: usize,
+) -> Option<Mzz> {
+    for _ in 0..steps {
+        let next = riccati_step(a, b, q, r, n, &p)?;
+        let moved = (next - p).amax();
+        p = next;
+        if moved <= 1e-12 * p.amax() {
+            break;
+        }
+    }
+    p.iter().all(|v| v.is_finite()).then_some(p)
 }
 
 /// `min 1/2 x' H x + g' x` subject to `lo <= x <= hi` in two variables, exactly: the interior
