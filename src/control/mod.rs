@@ -168,6 +168,12 @@ impl LawState {
         self.mpc.as_deref().map_or(0, MpcState::solves)
     }
 
+    /// MPC's kept plan: its commands from the tick of its solve, one a tick of the horizon
+    /// (empty for the geometric law and before the first solve).
+    pub fn mpc_plan(&self) -> &[[f64; 2]] {
+        self.mpc.as_deref().map_or(&[], MpcState::plan)
+    }
+
     /// The poses `(x, y, th)` the law predicted after 1..N ticks at its last used solve (empty
     /// for a law that does not predict, and before the first solve).
     pub fn prediction(&self) -> &[[f64; 3]] {

@@ -192,6 +192,12 @@ impl MpcState {
         self.solves
     }
 
+    /// The kept solution's commands (rad/s), one a tick of its horizon from its solve's tick
+    /// (empty before the first).
+    pub fn plan(&self) -> &[[f64; 2]] {
+        &self.commands
+    }
+
     /// The predicted poses of the last solve, after 1..N ticks (empty before the first).
     pub fn predicted(&self) -> &[[f64; 3]] {
         &self.predicted
@@ -314,15 +320,24 @@ impl Mpc {
                 in_flight: Default::default(),
                 motor_rate: Default::default(),
             };
+            let (mut lo, mut hi) = (s.lo[i], s.hi[i]);
             for j in j0..j0 + nb {
                 let c = s.ct[j];
                 if j > j0 {
-                    // Every tick of the block keeps its nominal command within the bounds.
-                    s.lo[i] = s.lo[i].sup(&(Vu::repeat(-self.umax) - c));
-                    s.hi[i] = s.hi[i].inf(&(Vu::repeat(self.umax) - c));
+                    // Every tick of the block within the bounds ...
+                    lo = lo.sup(&(Vu::repeat(-self.umax) - c));
+                    hi = hi.inf(&(Vu::repeat(self.umax) - c));
                 }
                 self.model
                     .predict(&mut st, Wheels::new(D::var(c[0], 5), D::var(c[1], 6)));
+            }
+            // ... where one held deviation can keep them all (per wheel); else its first
+            // tick's (the nominal swings by more than the range within the block; the
+            // commands given are clipped at every tick anyway).
+            for w in 0..2 {
+                if lo[w] <= hi[w] {
+                    (s.lo[i][w], s.hi[i][w]) = (lo[w], hi[w]);
+                }
             }
             let nx = sample(j0 + nb);
             let w_next = s.wt[j0 + nb];
