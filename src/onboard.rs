@@ -325,14 +325,20 @@ impl Onboard {
     }
 
     /// Use other values of the law's knobs (in the order of [`crate::control::Knobs`]:
-    /// the geometric law's seven gains, MPC's four weights) from the next tick on; errors name
+    /// the geometric law's seven gains, MPC's weights and, cascaded, its wheel loops' four
+    /// gains) from the next tick on; errors name
     /// `knobs[i]` / `knobs.name`.
     pub fn set_knobs(&mut self, values: &[f64]) -> Result<(), ConfigError> {
         let p = &self.problem;
-        match p.law.apply_knobs(p.config(), values, "knobs")? {
+        // The gains as set are the base (cascaded MPC's knobs include its wheel loops' gains).
+        let mut base = p.config().clone();
+        base.controller.gains = self.gains;
+        match p.law.apply_knobs(&base, values, "knobs")? {
             KnobSetting::Gains(g) => self.set_valid_gains(g),
             KnobSetting::Config(cfg) => {
+                let gains = cfg.controller.gains;
                 self.problem = Arc::new(p.with_law_config(*cfg));
+                self.set_valid_gains(gains);
             }
         }
         Ok(())

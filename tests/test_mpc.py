@@ -346,3 +346,100 @@ def test_identify_then_tune_with_mpc(tmp_path):
     assert s["controller"] == "mpc" and load_problem(tmp_path / "tuned.yaml").mpc_weights == (
         pytest.approx(s["tuned_mpc_weights"])
     )
+
+
+def mpc_variant(**mpc) -> diffsim_env.Problem:
+    """``random_tracks_mpc`` with these variant settings in its MPC section."""
+    d = MPC.to_dict()
+    d["controller"]["mpc"].update(mpc)
+    return load_problem(d)
+
+
+CASCADE = mpc_variant(inner="pi", resolve_every=2)
+
+
+@pytest.mark.parametrize(
+    ("mpc", "message"),
+    [
+        ({"inner": "pid"}, r"controller.mpc.*pid"),
+        ({"terminal": "lqr"}, r"controller.mpc.*lqr"),
+        ({"resolve_every": 0}, r"controller.mpc.resolve_every: must be in \[1, horizon = 20\]"),
+        ({"resolve_every": 21}, r"controller.mpc.resolve_every"),
+        ({"block": 3}, r"controller.mpc.block: must divide the horizon \(20 ticks\)"),
+        ({"along": -1}, r"controller.mpc.along"),
+    ],
+)
+def test_bad_variant_settings_name_their_field(mpc, message):
+    with pytest.raises((ValueError, TypeError), match=message):
+        mpc_variant(**mpc)
+
+
+def test_a_variant_round_trips_and_its_knobs_reach_the_cascades_pi_gains():
+    p = mpc_variant(inner="pi", along=3.0, terminal="riccati", block=2, resolve_every=2)
+    assert load_problem(p.to_dict()) == p and diffsim_env.Problem.from_yaml(p.to_yaml()) == p
+    k = p.knobs
+    assert k["key"] == "mpc_weights"
+    assert k["names"] == [*("position", "along", "heading", "effort", "rate")] + [
+        "kp_r",
+        "kp_l",
+        "ki_r",
+        "ki_l",
+    ]
+    assert k["values"][5:] == p.gains[3:]
+    v = [*k["values"][:5], 0.1, 0.2, 0.0, 0.05]
+    q = p.with_knobs(v)
+    assert q.knobs["values"] == v and q.gains[:3] == p.gains[:3] and q.gains[3:] == v[5:]
+    with pytest.raises(ValueError, match=r"^knobs\.kp_l: must be >= 0"):
+        p.with_knobs([*v[:6], -1, *v[7:]])
+    # Knob rows of the variant run as one batch, each equal to its own problem.
+    seeds = np.arange(9_170_000_000, 9_170_000_003)
+    out = batch_rollout(p, [k["values"], v], seeds)
+    for m, row in enumerate([k["values"], v]):
+        own = Simulator(p.with_knobs(row), seed=int(seeds[1])).run()
+        assert out["tracking_cost"][m, 1] == own["tracking_cost"]
+    # A plain MPC problem keeps its four weights (what mpc_weight_names() lists).
+    assert MPC.knobs["names"] == diffsim_env._core.mpc_weight_names()
+
+
+def test_a_variant_pickles_mid_episode_bit_for_bit():
+    sim = Simulator(CASCADE, seed=5)
+    for _ in range(123):  # mid-plan: 123 is odd, the solve was at 122
+        sim.tick()
+    clone = pickle.loads(pickle.dumps(sim))
+    for _ in range(200):
+        assert sim.tick() == clone.tick()
+    env = gym.make("diffsim_env:DiffDriveWheels-v0", problem=CASCADE, residual=True)
+    env.reset(seed=3)
+    rng = np.random.default_rng(0)
+    for _ in range(41):
+        env.step(rng.uniform(-1, 1, 2).astype(np.float32))
+    twin = pickle.loads(pickle.dumps(env))
+    for _ in range(100):
+        act = rng.uniform(-1, 1, 2).astype(np.float32)
+        o1, r1, *_ = env.step(act)
+        o2, r2, *_ = twin.step(act)
+        assert np.array_equal(o1, o2) and r1 == r2
+
+
+def test_a_variants_vector_env_equals_its_single_envs():
+    n, steps = 3, 60
+    envs = gym.make_vec(
+        "diffsim_env:DiffDriveWheels-v0", num_envs=n, problem=CASCADE, residual=True
+    )
+    rng = np.random.default_rng(2)
+    actions = rng.uniform(-1, 1, size=(steps, n, 2)).astype(np.float32)
+    envs.reset(seed=20)
+    out = [envs.step(actions[t]) for t in range(steps)]
+    for i in range(n):
+        env = gym.make("diffsim_env:DiffDriveWheels-v0", problem=CASCADE, residual=True)
+        env.reset(seed=20 + i)
+        for t in range(steps):
+            obs, r, *_ = env.step(actions[t, i])
+            assert np.array_equal(out[t][0][i], obs) and out[t][1][i] == r, (i, t)
+    envs.close()
+    # Its own controller in batch_rollout equals the simulator, no fallback.
+    seeds = np.arange(9_180_000_000, 9_180_000_004)
+    res = batch_rollout(CASCADE, None, seeds)
+    for j, s in enumerate(seeds):
+        assert res["tracking_cost"][0, j] == Simulator(CASCADE, seed=int(s)).run()["tracking_cost"]
+    assert res["mpc_fallbacks"].sum() == 0

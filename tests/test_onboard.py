@@ -176,3 +176,21 @@ def test_set_knobs_acts_as_the_problem_with_those_knobs():
         assert np.array_equal(out[:, 0], log["ur_cmd"]), name
     with pytest.raises(ValueError, match=r"knobs: needs 7 values"):
         Onboard("feasible").set_knobs([1.0, 2.0])
+
+
+@pytest.mark.parametrize("residual", [None, True, False])
+def test_a_cascaded_mpc_variant_onboard_gives_its_commands_bit_for_bit(residual):
+    d = load_problem("random_tracks_mpc").to_dict()
+    d["controller"]["mpc"].update(inner="pi", resolve_every=2, along=3.0)
+    task = load_problem(d).episode(6)
+    log, out, board = drive(task, 6, residual)
+    assert np.array_equal(out[:, 0], log["ur_cmd"]) and np.array_equal(out[:, 1], log["ul_cmd"])
+    assert np.array_equal(board.log()["ir"], log["ir"])
+    # Its knobs include the wheel loops' gains: set onboard, as the problem with them.
+    values = [*task.knobs["values"][:5], 0.3, 0.2, 0.01, 0.02]
+    log, _, _ = drive(task.with_knobs(values), 6, None)
+    board = Onboard(task)
+    board.set_knobs(values)
+    assert board.knobs["values"] == pytest.approx(values)
+    out = np.array([board.step(*readings(log, k)) for k in range(len(log["k"]))])
+    assert np.array_equal(out[:, 0], log["ur_cmd"])
