@@ -1,6 +1,7 @@
 //! The cost of one MPC tick against one geometric tick, side by side on one core: whole
 //! episodes of the same tasks, the two controllers alternated repeat by repeat, medians.
-//! `cargo run --release --example mpc_tick -- [episodes] [repeats]`.
+//! `cargo run --release --example mpc_tick -- [episodes] [repeats] [mpc problem]` (the last,
+//! a path, in place of the bundled `random_tracks_mpc`: an MPC variant's).
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -29,7 +30,11 @@ fn main() {
     let repeats: u64 = args.next().and_then(|s| s.parse().ok()).unwrap_or(7);
     let load =
         |n: &str| Arc::new(Problem::from_path(format!("diffsim_env/problems/{n}.yaml")).unwrap());
-    let (geo, mpc) = (load("random_tracks_tuned"), load("random_tracks_mpc"));
+    let mpc = match args.next() {
+        Some(path) => Arc::new(Problem::from_path(&path).unwrap()),
+        None => load("random_tracks_mpc"),
+    };
+    let geo = load("random_tracks_tuned");
     let (mut tg, mut tm, mut ratio) = (vec![], vec![], vec![]);
     let mut sink = 0.0;
     for r in 0..repeats {

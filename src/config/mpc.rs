@@ -196,7 +196,7 @@ impl MpcConfig {
                 ),
             ));
         }
-        if self.block == 0 || self.horizon % self.block != 0 {
+        if self.block == 0 || !self.horizon.is_multiple_of(self.block) {
             return Err(ConfigError::new(
                 f("block"),
                 format!(
