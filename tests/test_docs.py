@@ -164,6 +164,10 @@ def full_problem() -> dict:
     d["robot"]["motor_damping"] = 0.4
     d["estimator"]["start"] = [0.0, 0.0, 0.0]
     d["controller"]["mpc"]["time_constant"] = 0.05
+    # MPC's variants (their defaults are not written back).
+    d["controller"]["mpc"].update(
+        inner="pi", resolve_every=2, along=1.0, terminal="riccati", block=2
+    )
     d["sensors"] = {"noise_pos": 0.01, "noise_angle": 0.03, "enc_angle_noise": 0.005}
     return d
 

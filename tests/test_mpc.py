@@ -379,12 +379,8 @@ def test_a_variant_round_trips_and_its_knobs_reach_the_cascades_pi_gains():
     assert load_problem(p.to_dict()) == p and diffsim_env.Problem.from_yaml(p.to_yaml()) == p
     k = p.knobs
     assert k["key"] == "mpc_weights"
-    assert k["names"] == [*("position", "along", "heading", "effort", "rate")] + [
-        "kp_r",
-        "kp_l",
-        "ki_r",
-        "ki_l",
-    ]
+    weights = ["position", "along", "heading", "effort", "rate"]
+    assert k["names"] == [*weights, "kp_r", "kp_l", "ki_r", "ki_l"]
     assert k["values"][5:] == p.gains[3:]
     v = [*k["values"][:5], 0.1, 0.2, 0.0, 0.05]
     q = p.with_knobs(v)
