@@ -439,3 +439,17 @@ def test_a_variants_vector_env_equals_its_single_envs():
     for j, s in enumerate(seeds):
         assert res["tracking_cost"][0, j] == Simulator(CASCADE, seed=int(s)).run()["tracking_cost"]
     assert res["mpc_fallbacks"].sum() == 0
+
+
+def test_tune_reaches_a_cascades_weights_and_loop_gains(tmp_path):
+    pytest.importorskip("optuna")
+    from diffsim_env.tune import tune
+
+    p = mpc_problem(inner="pi", along=2.0)
+    s = tune(p, trials=5, realizations=4, heldout_seeds=8, output=tmp_path, progress=False)
+    names = ["position", "along", "heading", "effort", "rate", "kp_r", "kp_l", "ki_r", "ki_l"]
+    assert s["tuned"] == names and len(s["tuned_mpc_weights"]) == 9
+    tuned = load_problem(tmp_path / "tuned.yaml")
+    assert tuned.knobs["values"] == pytest.approx(s["tuned_mpc_weights"])
+    assert tuned.gains[3:] == pytest.approx(s["tuned_mpc_weights"][5:])
+    assert tuned.to_dict()["controller"]["mpc"]["inner"] == "pi"
