@@ -484,7 +484,9 @@ impl Mpc {
         }));
         let c0 = candidate[0];
         st.candidate_tick = k;
-        st.candidate_terminal = (self.cfg.terminal == Terminal::Riccati).then_some(st.scratch.p);
+        if self.cfg.terminal == Terminal::Riccati {
+            st.candidate_terminal = Some(st.scratch.p);
+        }
         st.fresh = true;
         Some(Wheels::new(c0[0], c0[1]).clip(self.umax))
     }
@@ -492,6 +494,7 @@ impl Mpc {
     /// The stage cost's quadratic part `z' Q z + u' R u + 2 z' N u` of a step (the weights as
     /// the cost uses them, the rate term's deviation from the nominal's own taken as none),
     /// with the path frame's position weight `wp` when given.
+    #[inline(never)]
     pub fn stage_weights(&self, wp: Option<[f64; 3]>) -> (Mzz, Muu, Mzu) {
         let (qp, qt, qu, qd) = self.w();
         let mut q = Mzz::zeros();
@@ -555,7 +558,9 @@ impl Mpc {
             std::mem::swap(&mut st.commands, &mut st.candidate);
             std::mem::swap(&mut st.predicted, &mut st.candidate_predicted);
             st.plan_tick = st.candidate_tick;
-            st.terminal = st.candidate_terminal;
+            if self.cfg.terminal == Terminal::Riccati {
+                st.terminal = st.candidate_terminal;
+            }
         }
         st.fresh = false;
     }
@@ -595,8 +600,17 @@ impl Mpc {
 
     /// The gradient and Hessian of [`Mpc::state_cost`] into `lz`, `lzz`.
     #[inline(always)]
-    fn state_terms(&self, s: &Scratch, i: usize, last: bool, z: &Vz, lz: &mut Vz, lzz: &mut Mzz) {
-        let (qp, qt, _, _) = self.w();
+    #[allow(clippy::too_many_arguments)]
+    fn state_terms(
+        &self,
+        s: &Scratch,
+        i: usize,
+        last: bool,
+        z: &Vz,
+        (qp, qt): (f64, f64),
+        lz: &mut Vz,
+        lzz: &mut Mzz,
+    ) {
         if last && self.cfg.terminal == Terminal::Riccati {
             *lz = (s.p * z) * 2.0;
             *lzz = s.p * 2.0;
@@ -640,13 +654,13 @@ impl Mpc {
     /// `None` if the pass is not finite.
     fn backward(&self, s: &mut Scratch) -> Option<bool> {
         let mut clamped = false;
-        let (_, _, qu, qd) = self.w();
+        let (qp, qt, qu, qd) = self.w();
         let n = s.u.len();
         // Terminal: the state cost of z_N (or the Riccati terminal cost).
         let zn = &s.z[n];
         let mut vz = Vz::zeros();
         let mut vzz = Mzz::zeros();
-        self.state_terms(s, n, true, zn, &mut vz, &mut vzz);
+        self.state_terms(s, n, true, zn, (qp, qt), &mut vz, &mut vzz);
         for j in (0..n).rev() {
             let (a, b) = (&s.a[j], &s.b[j]);
             let z = &s.z[j];
@@ -656,7 +670,7 @@ impl Mpc {
             let mut lz = Vz::zeros();
             let mut lzz = Mzz::zeros();
             if j > 0 {
-                self.state_terms(s, j, false, z, &mut lz, &mut lzz);
+                self.state_terms(s, j, false, z, (qp, qt), &mut lz, &mut lzz);
             }
             lz[5] = -2.0 * qd * rate[0];
             lz[6] = -2.0 * qd * rate[1];
@@ -736,6 +750,7 @@ pub fn riccati_step(a: &Mzz, b: &Mzu, q: &Mzz, r: &Muu, n: &Mzu, p: &Mzz) -> Opt
 /// Up to `steps` Riccati steps from `p` ([`riccati_step`]), stopping once no entry moves by
 /// more than `1e-12` of the largest: the DARE's solution when the steps converge, else the
 /// cost-to-go of `steps` more steps of the model; `None` if a step is singular or not finite.
+#[inline(never)]
 pub fn riccati(
     a: &Mzz,
     b: &Mzu,
