@@ -473,10 +473,12 @@ impl Mpc {
             return None;
         }
         candidate.clear();
-        candidate.extend((0..n).map(|j| {
-            let (c, u) = (&s.ct[j], &s.u[j / nb]);
-            [c[0] + u[0], c[1] + u[1]]
-        }));
+        // Each tick's nominal plus its block's deviation (no division on the path of a tick).
+        candidate.extend(
+            s.ct.chunks(nb)
+                .zip(&s.u)
+                .flat_map(|(cs, u)| cs.iter().map(move |c| [c[0] + u[0], c[1] + u[1]])),
+        );
         predicted.clear();
         predicted.extend((1..=ns).map(|i| {
             let q = sample(i * nb);
