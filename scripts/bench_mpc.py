@@ -7,8 +7,8 @@ crossover of the laws over the sensor noise.
     python scripts/bench_mpc.py test      [--episodes 10000]         # seeds 14e9 .., once
     python scripts/bench_mpc.py crossover [--trials 60 --realizations 64 --episodes 500]
 
-Every controller starts from its bundled tuning (``random_tracks_tuned``'s gains,
-``random_tracks_mpc``'s weights and fallback gains, the bundled filter noise) and is tuned by
+Every controller starts from its earlier tuning (``random_tracks_tuned``'s gains and filter; for
+MPC, :data:`MPC_START`, the plain law's weights bundled before, on that filter) and is tuned by
 CMA-ES (``diffsim_env.tune.fit(..., sampler="cmaes", filter=True)``) on the same training
 seeds (``0 .. R-1``) for the same number of trials: each side gets ``trials x realizations``
 episodes, no more. The tuned problems are written to ``--out/tuned/NAME.yaml``; ``validate``
@@ -48,16 +48,21 @@ ROOT = Path(__file__).resolve().parent.parent
 VALIDATION_SEED0 = 5_000_000_000
 TEST_SEED0 = 14_000_000_000
 SCALES = (0.01, 0.03, 0.1, 0.3, 1.0, 2.0, 3.0)
+#: The cascade's start: the wheel loops' kp_r, kp_l, ki_r, ki_l (the best of a hand sweep on
+#: validation tasks, docs/controllers.md).
+CASCADE_LOOP_GAINS = [0.2, 0.2, 0.01, 0.01]
 
 #: The controllers: a bundled problem and the settings of its ``controller.mpc`` section.
 CONTROLLERS: dict[str, tuple[str, dict[str, Any]]] = {
     "geometric": ("random_tracks_tuned", {}),
     "mpc": ("random_tracks_mpc", {}),
     "mpc_cascaded": ("random_tracks_mpc", {"inner": "pi"}),
-    "mpc_path": ("random_tracks_mpc", {"along": 0.1}),
+    "mpc_path": ("random_tracks_mpc", {"along": 1.0}),
     "mpc_terminal": ("random_tracks_mpc", {"terminal": "riccati"}),
     "mpc_long": ("random_tracks_mpc", {"horizon": 100, "block": 5, "terminal": "riccati"}),
-    "mpc_cascaded_path": ("random_tracks_mpc", {"inner": "pi", "along": 0.1}),
+    "mpc_cascaded_terminal": ("random_tracks_mpc", {"inner": "pi", "terminal": "riccati"}),
+    "mpc_terminal_short": ("random_tracks_mpc", {"horizon": 10, "terminal": "riccati"}),
+    "mpc_cascaded_path": ("random_tracks_mpc", {"inner": "pi", "along": 1.0}),
     "mpc_cascaded_long": (
         "random_tracks_mpc",
         {"inner": "pi", "horizon": 100, "block": 5, "terminal": "riccati"},
@@ -80,12 +85,29 @@ def machine() -> dict[str, Any]:
     return {"cpu": cpu, "cores": os.cpu_count(), "python": sys.version.split()[0], "commit": commit}
 
 
+#: Where every MPC starts: the plain law's weights as they were bundled before this benchmark
+#: (``random_tracks_mpc`` until 2026-12-22), on ``random_tracks_tuned``'s filter and fallback.
+MPC_START = {
+    "horizon": 20,
+    "position": 7.063669490281034,
+    "heading": 1.0,
+    "effort": 0.23114341189704704,
+    "rate": 0.0010000000000000002,
+}
+
+
 def problem_dict(name: str, scale: float = 1.0) -> dict[str, Any]:
-    """The controller's problem as a dict, its sensor noise times ``scale``."""
+    """The controller's problem, at its start, as a dict, its sensor noise times ``scale``."""
     base, mpc = CONTROLLERS[name]
     d = copy.deepcopy(load_problem(base).to_dict())
-    if mpc:
-        d["controller"]["mpc"] = {**d["controller"].get("mpc", {}), **mpc}
+    if base == "random_tracks_mpc":
+        d = copy.deepcopy(load_problem("random_tracks_tuned").to_dict())
+        d["controller"]["type"] = "mpc"
+        d["controller"]["mpc"] = {**MPC_START, **mpc}
+    if "along" in mpc:  # from the isotropic cost
+        d["controller"]["mpc"]["along"] = d["controller"]["mpc"]["position"]
+    if mpc.get("inner") == "pi":  # low loop gains (the fallback's 3.8 make the cascade ring)
+        d["controller"]["gains"][3:] = CASCADE_LOOP_GAINS
     if scale != 1.0:
         for f in ("noise_pos", "noise_angle", "enc_angle_noise"):
             d["estimator"][f] *= scale
@@ -180,7 +202,7 @@ def evaluate_tuned(out: Path, names: list[str], seeds: np.ndarray, shipped: bool
     classical = [n for n in res if not n.startswith("mpc")]
     geo = min(classical, key=lambda n: res[n]["tracking_cost"].mean())
     rows = {n: row(n, m, res[geo]) for n, m in res.items()}
-    return {"reference": geo, "rows": rows, "seeds": [int(seeds[0]), int(seeds[-1])]}
+    return {"reference": geo, "rows": rows, "seeds": [int(seeds[0]), int(seeds[-1])], "runs": res}
 
 
 def cmd_tune(a: argparse.Namespace) -> None:
@@ -199,12 +221,40 @@ def cmd_tune(a: argparse.Namespace) -> None:
     path.write_text(json.dumps({"machine": machine(), "runs": kept + results}, indent=1))
 
 
+def policy_rows(names: list[str], seeds: np.ndarray, ref: dict[str, np.ndarray]) -> dict:
+    """Each shipped policy on the tasks of ``seeds`` (its first episode of each), paired with
+    the reference controller on the same tasks (a task where the policy collided and the
+    reference did not counts as lost)."""
+    from diffsim_env.evaluate import load_policy, load_run, policy_env, run_policy
+
+    rows = {}
+    for name in names:
+        path, cfg = load_run(name)
+        kw = dict(cfg.get("env_kwargs") or {})
+        venv = policy_env(cfg["env_id"], kw, len(seeds), int(seeds[0]))
+        m = run_policy(load_policy(path, cfg), len(seeds), int(seeds[0]), venv)
+        venv.close()
+        s = summarize(m)
+        lost = (m["collided"] > 0) & ~(ref["collided"] > 0)
+        s["difference"] = paired(m["tracking_cost"], ref["tracking_cost"], lost)
+        s["acts_on"] = kw.get("problem", "empty")
+        rows[name] = s
+        print(f"{name}: {s['tracking_cost']['mean']:.6g}", flush=True)
+    return rows
+
+
 def cmd_evaluate(a: argparse.Namespace, seed0: int, tag: str) -> None:
     out = Path(a.out)
     names = [n for n in (a.only or CONTROLLERS) if tuned_path(out, n).exists()]
     seeds = np.arange(seed0, seed0 + a.episodes, dtype=np.uint64)
     t0 = time.perf_counter()
     res = evaluate_tuned(out, names, seeds, shipped=True)
+    runs = res.pop("runs")
+    if a.policies:
+        # Against the stronger of the classical controllers: the tuned law or the best MPC.
+        best = min(res["rows"], key=lambda n: res["rows"][n]["tracking_cost"]["mean"])
+        res["strongest"] = best
+        res["policies"] = policy_rows(a.policies, seeds, runs[best])
     res["machine"] = machine()
     res["wall_seconds"] = time.perf_counter() - t0
     (out / f"{tag}.json").write_text(json.dumps(res, indent=1))
@@ -213,6 +263,10 @@ def cmd_evaluate(a: argparse.Namespace, seed0: int, tag: str) -> None:
         f"stronger classical law, {res['reference']}, paired per task\n"
     )
     print(table(res["rows"], res["reference"]))
+    if a.policies:
+        best = res["strongest"]
+        print(f"\nThe shipped policies against the strongest classical controller, {best}:\n")
+        print(table({best: res["rows"][best], **res["policies"]}, best))
 
 
 def cmd_crossover(a: argparse.Namespace) -> None:
@@ -310,6 +364,7 @@ def main() -> None:
     ap.add_argument("--only", nargs="*", choices=list(CONTROLLERS))
     ap.add_argument("--scales", nargs="*", type=float, default=list(SCALES))
     ap.add_argument("--policy", default=None, help="crossover: a shipped policy to add")
+    ap.add_argument("--policies", nargs="*", default=None, help="validate/test: shipped policies")
     ap.add_argument("--out", default="results/mpc")
     a = ap.parse_args()
     Path(a.out).mkdir(parents=True, exist_ok=True)

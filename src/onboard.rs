@@ -337,7 +337,7 @@ impl Onboard {
             KnobSetting::Gains(g) => self.set_valid_gains(g),
             KnobSetting::Config(cfg) => {
                 let gains = cfg.controller.gains;
-                self.problem = Arc::new(p.with_law_config(*cfg));
+                self.problem = Arc::new(p.with_knob_config(*cfg));
                 self.set_valid_gains(gains);
             }
         }

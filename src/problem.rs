@@ -311,9 +311,9 @@ impl Problem {
             KnobSetting::Gains(gains) => {
                 let mut config = self.config.clone();
                 config.controller.gains = gains;
-                self.with_law_config(config)
+                self.with_knob_config(config)
             }
-            KnobSetting::Config(config) => self.with_law_config(*config),
+            KnobSetting::Config(config) => self.with_knob_config(*config),
         })
     }
 
@@ -331,7 +331,7 @@ impl Problem {
     /// The same problem with `config`, which differs from its own only in what
     /// [`Problem::apply_knobs`] changes and validated: the control law's settings and the
     /// filter's process noise (no replanning; the law and the estimator are rebuilt).
-    pub(crate) fn with_law_config(&self, config: ProblemConfig) -> Self {
+    pub(crate) fn with_knob_config(&self, config: ProblemConfig) -> Self {
         let mut p = self.clone();
         p.law = ControlLaw::from_config(&config);
         p.estimator = Estimator::from_config(&config);

@@ -171,7 +171,8 @@ fn bad_mpc_settings_name_their_field() {
 #[test]
 fn commands_match_the_hand_written_model_to_round_off() {
     use diffsim::Wheels;
-    let p = Arc::new(Problem::from_path(bundled("random_tracks_mpc")).unwrap());
+    // The plain law's recording: the file random_tracks_mpc was when it was made.
+    let p = Arc::new(Problem::from_path(common::data("random_tracks_mpc_plain.yaml")).unwrap());
     let text = std::fs::read_to_string(common::data("mpc_commands.txt")).unwrap();
     let close = |a: f64, b: f64, what: &str| {
         assert!(

@@ -17,15 +17,22 @@ fn config(name: &str) -> ProblemConfig {
     parse_yaml(&std::fs::read_to_string(bundled(name)).unwrap()).unwrap()
 }
 
+/// The plain MPC law of `random_tracks` (as `random_tracks_mpc` was before its best variant
+/// replaced it): the variants are each measured against it.
+fn plain() -> ProblemConfig {
+    parse_yaml(&std::fs::read_to_string(common::data("random_tracks_mpc_plain.yaml")).unwrap())
+        .unwrap()
+}
+
 fn with_mpc(mut cfg: ProblemConfig, mpc: MpcConfig) -> Arc<Problem> {
     cfg.controller.kind = ControllerKind::Mpc;
     cfg.controller.mpc = Some(mpc);
     Arc::new(Problem::new(cfg).unwrap())
 }
 
-/// `random_tracks_mpc` with its MPC section changed by `f`.
+/// The plain `random_tracks` MPC with its MPC section changed by `f`.
 fn tracks(f: impl FnOnce(&mut MpcConfig)) -> Arc<Problem> {
-    let cfg = config("random_tracks_mpc");
+    let cfg = plain();
     let mut m = cfg.controller.mpc.unwrap();
     f(&mut m);
     with_mpc(cfg, m)
@@ -33,7 +40,7 @@ fn tracks(f: impl FnOnce(&mut MpcConfig)) -> Arc<Problem> {
 
 /// Every variant, each alone and the cascade with a re-solve every 2 ticks.
 fn variants() -> Vec<(&'static str, MpcConfig)> {
-    let base = config("random_tracks_mpc").controller.mpc.unwrap();
+    let base = plain().controller.mpc.unwrap();
     vec![
         (
             "inner: pi",
@@ -344,7 +351,7 @@ fn move_blocking_holds_the_command_deviation_within_blocks() {
 #[test]
 fn every_variant_runs_seeded_episodes_bit_for_bit_and_early_solves_change_nothing() {
     for (name, m) in variants() {
-        let cfg = config("random_tracks_mpc");
+        let cfg = plain();
         let p = with_mpc(cfg, m);
         for seed in [7, 8] {
             assert_eq!(
@@ -384,7 +391,7 @@ fn every_variant_runs_seeded_episodes_bit_for_bit_and_early_solves_change_nothin
 
 #[test]
 fn the_defaults_written_out_are_todays_mpc() {
-    let text = std::fs::read_to_string(bundled("random_tracks_mpc")).unwrap();
+    let text = std::fs::read_to_string(common::data("random_tracks_mpc_plain.yaml")).unwrap();
     let written = text.replace(
         "    horizon: 20\n",
         "    horizon: 20\n    inner: none\n    resolve_every: 1\n    terminal: none\n    block: 1\n",
@@ -527,7 +534,7 @@ fn bad_variant_settings_name_their_field() {
     });
     Problem::new(cfg).unwrap();
     // An unknown variant is refused by the schema, naming the section.
-    let text = std::fs::read_to_string(bundled("random_tracks_mpc"))
+    let text = std::fs::read_to_string(common::data("random_tracks_mpc_plain.yaml"))
         .unwrap()
         .replace("    horizon: 20\n", "    horizon: 20\n    inner: pid\n");
     let e = Problem::from_yaml_str(&text).unwrap_err();

@@ -1,15 +1,16 @@
-# random_tracks with model-predictive control (src/mpc.rs): the same tasks, robots and noise as
-# random_tracks; only the controller differs. MPC predicts with the estimator's wheel radius and
-# base diameter and the nominal motor lag (robot.time_constant, 0.05 s), never a drawn robot's,
-# over 20 ticks; a tick whose solve does not converge takes the geometric law with
-# random_tracks_tuned's gains (below). Weights tuned on training seeds only (0..127; the first
-# trial was the hand-set [1, 0.1, 0.03, 0.01]), on the aligned tracking_cost:
-#   diffsim tune --problem random_tracks_mpc.yaml --trials 120 --realizations 128 --seed 0 \
-#       --timeout 0 --output s1
-# Held-out (1000 seeds from 2**40): mean tracking_cost 0.000240 against 0.000250 for the
-# hand-set weights (-3.8%). A second stage centered on the result (--seed 1, seeds 1e6 ..,
-# 100 trials) scaled every weight up about sixfold, the same ratios, and gained 0.1%: only the
-# ratios matter, and these are at the optimum of this design.
+# random_tracks with model-predictive control (src/control/mpc.rs): the same tasks, robots and
+# sensor noise as random_tracks; the controller and its filter's assumed process noise differ.
+# MPC predicts with the estimator's wheel radius and base diameter and the nominal motor lag
+# (robot.time_constant, 0.05 s), never a drawn robot's, over 20 ticks, with a terminal cost
+# from the discrete Riccati equation of the horizon end's linearization (terminal: riccati); a
+# tick whose solve does not converge takes the geometric law with random_tracks_tuned's gains.
+# The best MPC of issue 34 (2026-12-22): its weights and the filter's process noise tuned
+# together on equal terms with the geometric law's gains and filter (CMA-ES, 100 trials x 128
+# training realizations, seeds 0..127, each from its bundled tuning), chosen among the variants
+# on 1000 validation tasks (seeds 5e9 ..):
+#   python scripts/bench_mpc.py tune --trials 100 --realizations 128 --only mpc_terminal
+# docs/results/2026-12-22-mpc-at-its-best.md has its results on 10,000 fresh test tasks.
+# (Before: the plain law, weights [7.06, 1, 0.231, 0.001], random_tracks' process noise.)
 sim_time: 5.0
 time_step: 0.01
 environment:
@@ -27,10 +28,11 @@ controller:
   type: mpc
   mpc:
     horizon: 20
-    position: 7.063669490281034
-    heading: 1.0
-    effort: 0.23114341189704704
-    rate: 0.0010000000000000002
+    position: 1.852660167882759
+    heading: 5.87848582345481
+    effort: 0.07743143466119168
+    rate: 0.0008525344736802676
+    terminal: riccati
   gains: [7.7001310626993185, 20.955886732726782, 11.699670054533728, 3.8054326550484845,
           3.8437758982200947, 0.03890595357159853, 0.20769287992859425]
 robot:
@@ -48,8 +50,8 @@ estimator:
   noise_pos: 0.01
   noise_angle: 0.03
   enc_angle_noise: 0.005
-  proc_pos_std: 0.02
-  proc_theta_std: 0.05
+  proc_pos_std: 0.0859785339857926
+  proc_theta_std: 0.00709363500626113
 randomize:
   track:
     waypoints: [1, 3]

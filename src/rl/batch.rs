@@ -872,7 +872,7 @@ impl Rows {
                         if i == 0 {
                             check_row_problems(problem, m, arg)?;
                         }
-                        Row::Problem(Arc::new(problem.with_law_config(*c)))
+                        Row::Problem(Arc::new(problem.with_knob_config(*c)))
                     }
                 },
             );

@@ -1,5 +1,5 @@
 # Residual wheel commands on top of model-predictive control: ppo_residual's settings, with
-# random_tracks_mpc (MPC with its tuned weights) as the controller the actions are added to.
+# random_tracks_mpc (the best MPC, tuned on equal terms) as the controller the actions are added to.
 # An MPC tick costs about a hundred geometric ticks, so the 30-minute budget of the MPC issue
 # buys far fewer steps than ppo_residual's 15 M.
 name: ppo_residual_mpc
@@ -32,5 +32,5 @@ hyperparams:
   policy_kwargs:
     net_arch: [128, 128]
     log_std_init: -2.5
-max_minutes: 29.0
+max_minutes: 25.0
 checkpoint_every: 1000000
