@@ -55,6 +55,9 @@ CASCADE_LOOP_GAINS = [0.2, 0.2, 0.01, 0.01]
 #: The controllers: a bundled problem and the settings of its ``controller.mpc`` section.
 CONTROLLERS: dict[str, tuple[str, dict[str, Any]]] = {
     "geometric": ("random_tracks_tuned", {}),
+    # The geometric law's gains by its own strongest tuner, the gradient sampler (its filter as
+    # bundled): the crossover's check that the black-box budget does not hold the law back.
+    "geometric_gradient": ("random_tracks_tuned", {}),
     "mpc": ("random_tracks_mpc", {}),
     "mpc_cascaded": ("random_tracks_mpc", {"inner": "pi"}),
     "mpc_path": ("random_tracks_mpc", {"along": 1.0}),
@@ -122,15 +125,16 @@ def tuned_path(out: Path, name: str, scale: float = 1.0) -> Path:
 def tune_one(name: str, scale: float, trials: int, realizations: int, out: Path) -> dict:
     p = load_problem(problem_dict(name, scale))
     t0 = time.perf_counter()
+    gradient = name.endswith("_gradient")
     res = fit(
         p,
         training_seeds(0, realizations),
-        sampler="cmaes",
+        sampler="gradient" if gradient else "cmaes",
         trials=trials,
         seed=0,
-        filter=True,
+        filter=not gradient,
     )
-    tuned = p.with_knobs(res["values"], filter=True)
+    tuned = p.with_knobs(res["values"], filter=not gradient)
     path = tuned_path(out, name, scale)
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(
@@ -194,9 +198,9 @@ def table(rows: dict[str, dict], ref: str) -> str:
 
 def evaluate_tuned(out: Path, names: list[str], seeds: np.ndarray, shipped: bool) -> dict:
     problems = {n: load_problem(tuned_path(out, n)) for n in names}
-    if shipped:  # the bundled tunings as they are (the geometric law's by the gradient tuner)
+    if shipped:  # the bundled tuned and given gains as they are
         problems |= {
-            f"{b} (shipped)": load_problem(b) for b in ("random_tracks_tuned", "random_tracks_mpc")
+            f"{b} (shipped)": load_problem(b) for b in ("random_tracks_tuned", "random_tracks")
         }
     res = run(problems, seeds)
     classical = [n for n in res if not n.startswith("mpc")]
@@ -284,6 +288,12 @@ def cmd_crossover(a: argparse.Namespace) -> None:
         if a.policy:
             rows.append({"scale": s, "controller": a.policy, **policy_at(a.policy, s, seeds)})
             print(f"x{s:g} {a.policy}: {rows[-1]['mean']:.6g}", flush=True)
+    # Rows of other controllers from an earlier run are kept (``--only`` adds or redoes some).
+    earlier = out / "crossover.json"
+    if earlier.exists():
+        redone = {r["controller"] for r in rows}
+        kept = [r for r in json.loads(earlier.read_text())["rows"] if r["controller"] not in redone]
+        rows = kept + rows
     with open(out / "crossover.csv", "w") as f:
         f.write("scale,controller,mean_tracking_cost,ci95_low,ci95_high\n")
         for r in rows:
