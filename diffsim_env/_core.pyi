@@ -25,6 +25,7 @@ def mpc_weight_names() -> list[str]:
 def metric_names() -> list[str]:
     """Names of the episode metrics."""
 
+def filter_knob_names() -> list[str]: ...
 def batch_rollout(
     problem: Problem,
     knobs: npt.NDArray[np.float64] | None,

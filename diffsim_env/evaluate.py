@@ -180,12 +180,15 @@ def default_baselines(problem: Any) -> list[str]:
 
 
 def baseline_controller(src: str) -> dict[str, Any]:
-    """The ``controller`` section of a baseline: a bundled problem name or a problem file."""
+    """A baseline's static controller: the ``controller`` section of a bundled problem name or
+    a problem file, and under ``filter`` the process noise its filter assumes (tuned with the
+    law: ``diffsim tune --filter``; the estimator's other settings are the task's)."""
     try:
-        return load_problem(src).to_dict()["controller"]
+        d = load_problem(src).to_dict()
     except (ValueError, OSError) as e:
         # load_problem names its argument "problem": here the argument is --baseline.
         raise EvaluationError(f"--baseline: {str(e).removeprefix('problem: ')}") from e
+    return {**d["controller"], "filter": {f: d["estimator"][f] for f in _core.filter_knob_names()}}
 
 
 def label(name: str, controller: dict[str, Any]) -> str:
@@ -194,9 +197,13 @@ def label(name: str, controller: dict[str, Any]) -> str:
 
 
 def with_controller(p: Any, controller: dict[str, Any]) -> Any:
-    """``p`` (its tasks, robots, noise) driven by another ``controller`` section."""
+    """``p`` (its tasks, robots, noise) driven by another ``controller`` section (with its
+    ``filter``, the process noise its filter assumes, if it has one: a
+    :func:`baseline_controller`)."""
     d = p.to_dict()
-    d["controller"] = controller
+    c = dict(controller)
+    d["estimator"].update(c.pop("filter", None) or {})
+    d["controller"] = c
     return load_problem(d)
 
 

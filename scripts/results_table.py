@@ -20,6 +20,7 @@ import numpy as np
 from diffsim_env.evaluate import (
     EVAL_EPISODES,
     EVAL_SEED0,
+    baseline_controller,
     evaluate,
     paired,
     run_static,
@@ -64,9 +65,7 @@ def main() -> int:
     # The static controllers among themselves: MPC against the given and the tuned gains.
     seeds = np.arange(a.seed, a.seed + a.episodes, dtype=np.uint64)
     base = load_problem(GIVEN)
-    runs = run_static(
-        base, {n: load_problem(n).to_dict()["controller"] for n in (GIVEN, TUNED, MPC)}, seeds
-    )
+    runs = run_static(base, {n: baseline_controller(n) for n in (GIVEN, TUNED, MPC)}, seeds)
     print(f"MPC ({MPC}) against the static gains on the same {a.episodes} tasks:\n")
     print("| controller | mean tracking_cost (worst 1% share) | MPC vs it |")
     print("|---|---|---|")

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import copy
 import pickle
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -279,12 +280,21 @@ def test_mpc_is_a_default_baseline_of_its_family():
     assert default_baselines("random_tracks_mpc") == ["random_tracks", "random_tracks_tuned"]
     assert default_baselines("feasible") == []
     # Each static controller runs on the tasks of the problem it is evaluated on.
+    from diffsim_env.evaluate import baseline_controller
+
     p = load_problem("random_tracks_tuned")
     controllers = {
         "tuned": p.to_dict()["controller"],
-        "mpc": MPC.to_dict()["controller"],
+        "mpc": baseline_controller("random_tracks_mpc"),
         "given": load_problem("random_tracks").to_dict()["controller"],
     }
+    # A baseline carries its filter's process noise (tuned with it), not the task's.
+    est = MPC.to_dict()["estimator"]
+    assert controllers["mpc"]["filter"] == {
+        "proc_pos_std": est["proc_pos_std"],
+        "proc_theta_std": est["proc_theta_std"],
+    }
+    assert est["proc_theta_std"] != p.to_dict()["estimator"]["proc_theta_std"]
     seeds = np.arange(9_200_000_000, 9_200_000_006)
     runs = run_static(p, controllers, seeds)
     assert list(runs) == ["tuned", "mpc", "given"]
@@ -348,9 +358,13 @@ def test_identify_then_tune_with_mpc(tmp_path):
     )
 
 
+#: The plain law (``random_tracks_mpc`` before its best variant replaced it).
+PLAIN = load_problem(Path(__file__).parent / "data" / "random_tracks_mpc_plain.yaml")
+
+
 def mpc_variant(**mpc) -> diffsim_env.Problem:
-    """``random_tracks_mpc`` with these variant settings in its MPC section."""
-    d = MPC.to_dict()
+    """The plain law with these variant settings in its MPC section."""
+    d = PLAIN.to_dict()
     d["controller"]["mpc"].update(mpc)
     return load_problem(d)
 

@@ -261,6 +261,13 @@ fn mpc_weight_names() -> Vec<&'static str> {
     crate::control::mpc::WEIGHT_NAMES.to_vec()
 }
 
+/// Names of the filter's knobs (`estimator.*`) that tuning may add after a law's
+/// (`Problem.tuning_knobs(filter=True)`): the process noise it assumes.
+#[pyfunction]
+fn filter_knob_names() -> Vec<&'static str> {
+    crate::problem::FILTER_KNOB_NAMES.to_vec()
+}
+
 /// Angles wrapped to `[-pi, pi)` as the core wraps them (element-wise; NaN stays NaN).
 #[pyfunction]
 fn wrap_angle<'py>(
@@ -297,6 +304,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(gain_names, m)?)?;
     m.add_function(wrap_pyfunction!(mpc_weight_names, m)?)?;
     m.add_function(wrap_pyfunction!(wrap_angle, m)?)?;
+    m.add_function(wrap_pyfunction!(filter_knob_names, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add("MAX_ENVS", crate::rl::batch::MAX_ENVS)?;
     m.add("MAX_EXPERIMENT_TICKS", crate::limits::MAX_EXPERIMENT_TICKS)?;

@@ -39,7 +39,7 @@ hyperparams:
     - 128
     - 128
     log_std_init: -2.5
-max_minutes: 29.0
+max_minutes: 25.0
 checkpoint_every: 1000000
 torch_threads: 1
 eval_seed: 3000000000
@@ -49,18 +49,18 @@ actor_warmup_steps: 0
 actor_lr_scale: 1.0
 critic_layer_norm: false
 trained:
-  timesteps: 9501552
-  wall_seconds: 1748.1
-  model_from_step: 6750016
-  validation_cost: 0.00018899302017439222
+  timesteps: 5731216
+  wall_seconds: 1510.7
+  model_from_step: 5000016
+  validation_cost: 0.00016880730903215293
   validation_baselines:
-    random_tracks_mpc mpc: 0.00023564576900842623
+    random_tracks_mpc mpc: 0.00019544476525621833
     random_tracks gains: 0.0026386188978434243
     random_tracks_tuned gains: 0.00021645156495835746
-  command: python -m train.train train/configs/ppo_residual_mpc.yaml --out runs/ppo_residual_mpc
+  command: diffsim train train/configs/ppo_residual_mpc.yaml --out runs/ppo_residual_mpc
   machine: x86_64
   versions:
     diffsim: 0.1.0
     stable_baselines3: 2.9.2
-    torch: 2.15.0+cu132
+    torch: 2.16.0+cu132
     python: 3.11.7
