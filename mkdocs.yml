@@ -92,5 +92,6 @@ nav:
       - Gain tuning (2026-12-18): results/2026-12-18-tuning.md
       - Active learning (2026-12-18): results/2026-12-18-active.md
       - Model check (2026-12-22): results/2026-12-22-model-check.md
+      - MPC at its best (2026-12-22): results/2026-12-22-mpc-at-its-best.md
   - Development: development.md
   - Changelog: changelog.md

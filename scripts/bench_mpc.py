@@ -177,7 +177,7 @@ def table(rows: dict[str, dict], ref: str) -> str:
     ]
     for n, s in rows.items():
         c = s["tracking_cost"]
-        d = s.get("difference")
+        d = None if n == ref else s.get("difference")
         base = rows[ref]["tracking_cost"]["mean"]
         if d is None:
             vs = "-"
