@@ -203,12 +203,7 @@ def experiment_array(log: dict[str, np.ndarray], dt: float, name: str = "log") -
     column or in only part of a measurement, fewer than ``MIN_MEASURED_TICKS`` (3) measured
     ticks.
     """
-    missing = [c for c in EXPERIMENT_COLUMNS if c not in log]
-    if missing:
-        raise LogError(f"{name}: missing column(s) {', '.join(missing)}")
-    t = np.asarray(log["t"], dtype=float)
-    if len(t) < 3:
-        raise LogError(f"{name}: needs at least 3 rows, got {len(t)}")
+    t = _time_column(log, name)
     cols = np.column_stack([np.asarray(log[c], dtype=float) for c in EXPERIMENT_COLUMNS])
     _check_values(cols, name)
     steps = np.diff(t)
@@ -219,6 +214,18 @@ def experiment_array(log: dict[str, np.ndarray], dt: float, name: str = "log") -
             f"time_step {dt:.6g} s"
         )
     return np.ascontiguousarray(cols[:, 1:])
+
+
+def _time_column(log: dict[str, np.ndarray], name: str) -> np.ndarray:
+    """The log's time column, once every column identification reads is there and it has at
+    least 3 rows; a :class:`LogError` naming the log otherwise."""
+    missing = [c for c in EXPERIMENT_COLUMNS if c not in log]
+    if missing:
+        raise LogError(f"{name}: missing column(s) {', '.join(missing)}")
+    t = np.asarray(log["t"], dtype=float)
+    if len(t) < 3:
+        raise LogError(f"{name}: needs at least 3 rows, got {len(t)}")
+    return t
 
 
 def _exact_steps(steps: np.ndarray, dt: float) -> bool:
@@ -237,12 +244,7 @@ def experiment(
     half a tick predicted only. Raises :class:`LogError` naming the log and the row (from 1):
     time that does not increase, a gap of more than ``MAX_GAP_TICKS`` (5) ticks, and the
     checks of :func:`experiment_array`."""
-    missing = [c for c in EXPERIMENT_COLUMNS if c not in log]
-    if missing:
-        raise LogError(f"{name}: missing column(s) {', '.join(missing)}")
-    t = np.asarray(log["t"], dtype=float)
-    if len(t) < 3:
-        raise LogError(f"{name}: needs at least 3 rows, got {len(t)}")
+    t = _time_column(log, name)
 
     def row(i: int) -> str:
         return f"row {i + 1}"

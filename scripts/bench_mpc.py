@@ -28,10 +28,7 @@ from __future__ import annotations
 import argparse
 import copy
 import json
-import os
-import platform
 import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -74,18 +71,13 @@ CONTROLLERS: dict[str, tuple[str, dict[str, Any]]] = {
 
 
 def machine() -> dict[str, Any]:
-    cpu = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
+    """What the benchmark ran on (:func:`diffsim_env.bench.machine`) and the commit."""
+    from diffsim_env.bench import machine as what
+
     commit = subprocess.run(
         ["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True
     ).stdout.strip()
-    return {"cpu": cpu, "cores": os.cpu_count(), "python": sys.version.split()[0], "commit": commit}
+    return {**what(), "commit": commit}
 
 
 #: Where every MPC starts: the plain law's weights as they were bundled before this benchmark
