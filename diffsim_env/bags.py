@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from diffsim_env.logs import LogError
 from diffsim_env.resample import Stream
 
 #: The roles of a topic map, and the joint-name keys of the ``wheels`` topic.
@@ -109,8 +110,6 @@ def _stamp(msg: Any) -> int:
 
 def _joints(names: list[str], wanted: dict[str, str], name: str, topic: str) -> tuple[int, int]:
     """The indices of the right and left wheel joints among a JointState's names."""
-    from diffsim_env.identify import LogError
-
     out = []
     for side in ("right", "left"):
         key = f"{side}_joint"
@@ -146,7 +145,6 @@ def read_bag(
     command), and how they were read (topics, types, stamps). Every error is a
     :class:`~diffsim_env.identify.LogError` naming the bag and the topic or message."""
     from diffsim_env.extras import missing_extra
-    from diffsim_env.identify import LogError
 
     name = str(path)
     wanted = dict(topics or {})

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 import diffsim_env._core as _core
-from diffsim_env.logs import strict_json
+from diffsim_env.logs import LogError, strict_json
 from diffsim_env.problem import ProblemLike, load_problem
 from diffsim_env.resample import STEP_RTOL, Stream, check_increasing, resample, step_summary
 
@@ -42,10 +42,6 @@ NOISE_PARAMETERS: tuple[str, ...] = tuple(n for n in PARAMETERS if n.startswith(
 #: Largest log file identification reads, in bytes (512 MiB: about 600,000 rows of a
 #: ``diffsim simulate`` log, 100 minutes of a robot logging at 100 Hz).
 MAX_LOG_BYTES = 1 << 29
-
-
-class LogError(ValueError):
-    """An experiment log that cannot be used (names the file and the problem)."""
 
 
 def _log_text(path: Path) -> str:

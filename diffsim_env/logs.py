@@ -24,6 +24,12 @@ from diffsim_env._core import signals
 NO_COVARIANCE = ("detS", "P00", "P01", "P02", "P10", "P11", "P12", "P20", "P21", "P22")
 
 
+class LogError(ValueError):
+    """An experiment log that cannot be used (names the file and the problem). Defined here,
+    beside the log's writers, so that every reader (``identify``, ``resample``, ``bags``)
+    takes it from one place; ``diffsim_env.identify.LogError`` is the same class."""
+
+
 def write_log_csv(path: Path, log: dict[str, np.ndarray]) -> None:
     """Every logged signal as a CSV column, one row per tick (full float64 precision)."""
     names = signals()

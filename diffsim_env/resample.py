@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from diffsim_env import _core
+from diffsim_env.logs import LogError
 
 #: The longest gap between two samples of the commands or of the wheel speeds that resampling
 #: bridges, in ticks of the problem's time step (5 ticks, 50 ms at 100 Hz). A longer one is
@@ -53,8 +54,6 @@ class Stream:
 def check_increasing(s: Stream, name: str) -> None:
     """Sample times that are finite and strictly increasing, else a LogError naming the
     sample."""
-    from diffsim_env.identify import LogError
-
     bad = ~np.isfinite(s.t)
     if bad.any():
         i = int(np.argmax(bad))
@@ -76,8 +75,6 @@ def step_summary(t: np.ndarray) -> str:
 
 
 def _check_gaps(s: Stream, dt: float, name: str) -> None:
-    from diffsim_env.identify import LogError
-
     steps = np.diff(s.t)
     limit = MAX_GAP_TICKS * dt * (1 + 1e-9)
     if len(steps) and np.median(steps) > limit:
@@ -105,8 +102,6 @@ def resample(
     ``commands`` and ``wheels`` have values ``(n, 2)`` (right, left; rad/s), ``poses``
     ``(n, 3)`` (x, y, heading; it may be empty). Their times are seconds from the first
     command (``commands.t[0] == 0``)."""
-    from diffsim_env.identify import LogError
-
     for s in (commands, wheels, poses):
         check_increasing(s, name)
     for s in (commands, wheels):

@@ -26,6 +26,22 @@ def mpc_problem(name: str = "feasible", **mpc) -> diffsim_env.Problem:
     return load_problem(d)
 
 
+def assert_residual_env_pickles(problem, steps: int) -> None:
+    """A residual env of ``problem`` pickled after ``steps`` random steps continues bit for
+    bit."""
+    env = gym.make("diffsim_env:DiffDriveWheels-v0", problem=problem, residual=True)
+    env.reset(seed=3)
+    rng = np.random.default_rng(0)
+    for _ in range(steps):
+        env.step(rng.uniform(-1, 1, 2).astype(np.float32))
+    twin = pickle.loads(pickle.dumps(env))
+    for _ in range(100):
+        act = rng.uniform(-1, 1, 2).astype(np.float32)
+        o1, r1, *_ = env.step(act)
+        o2, r2, *_ = twin.step(act)
+        assert np.array_equal(o1, o2) and r1 == r2
+
+
 def test_the_schema_round_trips_and_defaults():
     p = mpc_problem()
     assert p.controller_type == "mpc" and p.mpc_weights == [1.0, 1.0, 0.001, 0.001]
@@ -192,17 +208,7 @@ def test_simulator_and_env_pickle_mid_episode_bit_for_bit():
     for _ in range(200):
         a, b, c = sim.tick(), clone.tick(), deep.tick()
         assert a == b == c
-    env = gym.make("diffsim_env:DiffDriveWheels-v0", problem=MPC, residual=True)
-    env.reset(seed=3)
-    rng = np.random.default_rng(0)
-    for _ in range(40):
-        env.step(rng.uniform(-1, 1, 2).astype(np.float32))
-    twin = pickle.loads(pickle.dumps(env))
-    for _ in range(100):
-        act = rng.uniform(-1, 1, 2).astype(np.float32)
-        o1, r1, *_ = env.step(act)
-        o2, r2, *_ = twin.step(act)
-        assert np.array_equal(o1, o2) and r1 == r2
+    assert_residual_env_pickles(MPC, steps=40)
 
 
 def test_a_starved_solver_falls_back_and_the_metrics_say_so():
@@ -418,17 +424,7 @@ def test_a_variant_pickles_mid_episode_bit_for_bit():
     clone = pickle.loads(pickle.dumps(sim))
     for _ in range(200):
         assert sim.tick() == clone.tick()
-    env = gym.make("diffsim_env:DiffDriveWheels-v0", problem=CASCADE, residual=True)
-    env.reset(seed=3)
-    rng = np.random.default_rng(0)
-    for _ in range(41):
-        env.step(rng.uniform(-1, 1, 2).astype(np.float32))
-    twin = pickle.loads(pickle.dumps(env))
-    for _ in range(100):
-        act = rng.uniform(-1, 1, 2).astype(np.float32)
-        o1, r1, *_ = env.step(act)
-        o2, r2, *_ = twin.step(act)
-        assert np.array_equal(o1, o2) and r1 == r2
+    assert_residual_env_pickles(CASCADE, steps=41)
 
 
 def test_a_variants_vector_env_equals_its_single_envs():
